@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import itertools
 import numbers
-import os
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
@@ -39,11 +38,11 @@ from .errors import WeatheringError
 from .errors import finite_number as _finite, positive_number as _positive
 from .grid import Grid
 from .noise import hash_u64, value_noise, value_noise_grid
+from .parallel import THREADS as _THREADS
 
-_THREADS = max(1, min(8, os.cpu_count() or 1))
 
 __all__ = [
-    "grains", "grain_features", "strata", "bricks", "fbm", "image_stack", "material_volume",
+    "grains", "grain_features", "strata", "bricks", "fbm", "image_stack", "material_volume", "material_at",
     "MORTAR_MAX", "KINDS",
 ]
 
@@ -570,13 +569,23 @@ def _axes(grid: Grid, start: int, stop: int):
 
     On a snapped grid they are (global lattice index) * voxel_size, identical for the same world voxel in
     every grid; otherwise origin + index * voxel_size, as Grid.slab_points."""
+    ranges = [np.arange(start, stop), np.arange(grid.shape[1]), np.arange(grid.shape[2])]
+    return tuple(_coordinates(grid, a, ranges[a]) for a in range(3))
+
+
+def _coordinates(grid: Grid, axis: int, index) -> np.ndarray:
     h = float(grid.voxel_size)
     o = np.asarray(grid.origin, dtype=np.float64)
     lat = np.rint(o / h)
-    ranges = [np.arange(start, stop), np.arange(grid.shape[1]), np.arange(grid.shape[2])]
+    i = np.asarray(index).astype(np.float64)
     if np.allclose(lat * h, o, rtol=0.0, atol=1e-9 * max(h, 1.0)):
-        return tuple((lat[a] + ranges[a].astype(np.float64)) * h for a in range(3))
-    return tuple(o[a] + ranges[a].astype(np.float64) * h for a in range(3))
+        return (lat[axis] + i) * h
+    return o[axis] + i * h
+
+
+def _index_points(grid: Grid, where) -> np.ndarray:
+    """(N, 3) world centres of the voxels at index arrays ``where``, with :func:`_axes`' coordinates."""
+    return np.stack([_coordinates(grid, a, where[a]) for a in range(3)], axis=-1)
 
 
 def _attr(source, name):
@@ -584,6 +593,66 @@ def _attr(source, name):
         return getattr(source, name)
     except AttributeError:
         raise WeatheringError(f"material source has no '{name}' setting") from None
+
+
+def _evaluators(grid: Grid, source, seed: int, image_box):
+    """Validate a material source and return its evaluators on ``grid``: ``on_axes(xs, ys, zs)`` for a
+    tensor block of voxel centres and ``at_points(p)`` for (N, 3) voxel centres, bit-identical per voxel."""
+    kind = _attr(source, "kind")
+    if kind not in KINDS:
+        raise WeatheringError(f"unknown material kind {kind!r}; choose one of {', '.join(KINDS)}")
+    if kind == "grains":
+        g = _positive("grain size (scale)", _attr(source, "scale"))
+        return (lambda xs, ys, zs: _grains_axes(xs, ys, zs, g, seed),
+                lambda p: grains(p, g, seed=seed))
+    if kind == "strata":
+        t = _positive("strata thickness (scale)", _attr(source, "scale"))
+        n = _check_normal(_attr(source, "normal"))
+        jit = _finite("strata jitter", _attr(source, "jitter"), minimum=0.0)
+        if jit > 0 and STRATA_NOISE_SCALE * t < 0.5 * grid.voxel_size:
+            raise WeatheringError(
+                f"strata thickness {t:g} is far below the voxel size {grid.voxel_size:g}; raise the "
+                f"thickness or the resolution")
+
+        def strata_axes(xs, ys, zs):
+            s = (xs[:, None, None] * n[0] + ys[None, :, None] * n[1]) + zs[None, None, :] * n[2]
+            if jit > 0:
+                s = s + (jit * t) * value_noise_grid(xs, ys, zs, STRATA_NOISE_SCALE * t, seed=seed, stream=_S_STRATA_NOISE)
+            return _strata_values(s, t, seed)
+
+        return strata_axes, lambda p: strata(p, t, normal=n, jitter=jit, seed=seed)
+    if kind == "bricks":
+        b, m, off = _check_bricks(_attr(source, "brick_size"), _attr(source, "mortar"), _attr(source, "bond_offset"))
+        return (lambda xs, ys, zs: _bricks_axes(xs, ys, zs, b, m, off, seed),
+                lambda p: bricks(p, b, m, bond_offset=off, seed=seed))
+    if kind == "noise":
+        sc = _positive("noise scale", _attr(source, "scale"))
+        octv = _resolvable_octaves(sc, _check_octaves(_attr(source, "octaves")), grid.voxel_size)
+        return (lambda xs, ys, zs: _fbm_from(
+                    lambda s, sd, st: value_noise_grid(xs, ys, zs, s, seed=sd, stream=st), sc, octv, seed),
+                lambda p: _fbm_from(lambda s, sd, st: value_noise(p, s, seed=sd, stream=st), sc, octv, seed))
+    # image_stack
+    stack = _prepare_stack(_attr(source, "images"), bool(_attr(source, "permute")), seed)
+    if image_box is None:
+        lower, upper = _grid_box(grid, None, None)
+    else:
+        try:
+            bl, bu = image_box
+        except (TypeError, ValueError):
+            raise WeatheringError("image_box must be a pair (lower corner, upper corner)") from None
+        lower, upper = _grid_box(grid, bl, bu)
+
+    def stack_points(p):
+        S, H, W = stack.shape
+        return stack[_pixel_index(p[:, 2], lower[2], upper[2], S), _pixel_index(p[:, 1], lower[1], upper[1], H),
+                     _pixel_index(p[:, 0], lower[0], upper[0], W)]
+
+    return (lambda xs, ys, zs: _sample_stack(stack, lower, upper, xs, ys, zs)), stack_points
+
+
+# A voxel evaluated on its own costs a few times one in a dense block (gathers instead of separable
+# passes); a slab takes the point path when its masked voxels are fewer than its rectangle / this.
+_POINT_COST = 3
 
 
 def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_000_000, mask=None,
@@ -594,8 +663,9 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
     kind 'grains' (grain size ``scale``), 'strata' (thickness ``scale``, ``normal``, ``jitter``), 'bricks'
     (``brick_size``, ``mortar``, ``bond_offset``), 'noise' (fBm, feature size ``scale``, ``octaves``) or
     'image_stack' (``images``, ``permute``; placed over ``image_box = (lower, upper)`` in world units,
-    default the grid's extent). Work proceeds in slabs of about ``chunk_voxels`` voxels along axis 0.
-    ``mask`` (bool, grid.shape) limits the work to voxels where it is True; others get 0.
+    default the grid's extent). Work proceeds in slabs of at most ``chunk_voxels`` voxels along axis 0.
+    ``mask`` (bool, grid.shape) limits the work to voxels where it is True; others get 0. A thin mask
+    (the band of a shell the weathering reads) is evaluated voxel by voxel, with the same values.
     ``on_slab(fraction)`` is called after each slab (so a long job can report progress or be cancelled).
     For 'noise', octaves whose feature size falls below half a voxel are left out (they would only
     alias); the remaining octaves are normalised as :func:`fbm` with that many octaves.
@@ -603,9 +673,6 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
     if not isinstance(grid, Grid):
         raise WeatheringError("material_volume needs a core.grid.Grid")
     seed = _seed(seed)
-    kind = _attr(source, "kind")
-    if kind not in KINDS:
-        raise WeatheringError(f"unknown material kind {kind!r}; choose one of {', '.join(KINDS)}")
     try:
         chunk = int(chunk_voxels)
     except (TypeError, ValueError):
@@ -617,55 +684,17 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
         if mask.shape != tuple(grid.shape):
             raise WeatheringError(f"mask shape {mask.shape} does not match the grid shape {tuple(grid.shape)}")
         mask = mask.astype(bool, copy=False)
-
-    # Validate everything before any work, and build the per-slab evaluator.
-    if kind == "grains":
-        g = _positive("grain size (scale)", _attr(source, "scale"))
-        evaluate = lambda xs, ys, zs: _grains_axes(xs, ys, zs, g, seed)  # noqa: E731
-    elif kind == "strata":
-        t = _positive("strata thickness (scale)", _attr(source, "scale"))
-        n = _check_normal(_attr(source, "normal"))
-        jit = _finite("strata jitter", _attr(source, "jitter"), minimum=0.0)
-        if jit > 0 and STRATA_NOISE_SCALE * t < 0.5 * grid.voxel_size:
-            raise WeatheringError(
-                f"strata thickness {t:g} is far below the voxel size {grid.voxel_size:g}; raise the "
-                f"thickness or the resolution")
-
-        def evaluate(xs, ys, zs):
-            s = (xs[:, None, None] * n[0] + ys[None, :, None] * n[1]) + zs[None, None, :] * n[2]
-            if jit > 0:
-                s = s + (jit * t) * value_noise_grid(xs, ys, zs, STRATA_NOISE_SCALE * t, seed=seed, stream=_S_STRATA_NOISE)
-            return _strata_values(s, t, seed)
-    elif kind == "bricks":
-        b, m, off = _check_bricks(_attr(source, "brick_size"), _attr(source, "mortar"), _attr(source, "bond_offset"))
-
-        evaluate = lambda xs, ys, zs: _bricks_axes(xs, ys, zs, b, m, off, seed)  # noqa: E731
-    elif kind == "noise":
-        sc = _positive("noise scale", _attr(source, "scale"))
-        octv = _resolvable_octaves(sc, _check_octaves(_attr(source, "octaves")), grid.voxel_size)
-
-        def evaluate(xs, ys, zs):
-            return _fbm_from(lambda s, sd, st: value_noise_grid(xs, ys, zs, s, seed=sd, stream=st), sc, octv, seed)
-    else:  # image_stack
-        stack = _prepare_stack(_attr(source, "images"), bool(_attr(source, "permute")), seed)
-        if image_box is None:
-            lower, upper = _grid_box(grid, None, None)
-        else:
-            try:
-                bl, bu = image_box
-            except (TypeError, ValueError):
-                raise WeatheringError("image_box must be a pair (lower corner, upper corner)") from None
-            lower, upper = _grid_box(grid, bl, bu)
-        evaluate = lambda xs, ys, zs: _sample_stack(stack, lower, upper, xs, ys, zs)  # noqa: E731
+    # Validate everything before any work.
+    on_axes, at_points = _evaluators(grid, source, seed, image_box)
 
     nx, ny, nz = grid.shape
     out = np.zeros(grid.shape, dtype=np.float32)
-    step = max(1, chunk // (ny * nz))
+    # Several slabs per thread even on small grids, so both the threads and the mask rectangles fit well.
+    step = max(1, min(chunk // (ny * nz), -(-nx // (4 * _THREADS))))
 
     def slab(start: int, stop: int) -> None:
-        xs, ys, zs = _axes(grid, start, stop)
         if mask is None:
-            out[start:stop] = evaluate(xs, ys, zs)
+            out[start:stop] = on_axes(*_axes(grid, start, stop))
             return
         m = mask[start:stop]
         rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
@@ -673,8 +702,14 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
             return
         # Only the rectangle the mask covers in this slab: the values are functions of position alone.
         j0, j1, k0, k1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-        vals = evaluate(xs, ys[j0:j1], zs[k0:k1])
-        out[start:stop, j0:j1, k0:k1] = np.where(m[:, j0:j1, k0:k1], vals, np.float32(0.0))
+        m = m[:, j0:j1, k0:k1]
+        where = np.nonzero(m)
+        if _POINT_COST * where[0].size < m.size:
+            where = (where[0] + start, where[1] + j0, where[2] + k0)
+            out[where] = at_points(_index_points(grid, where))
+            return
+        xs, ys, zs = _axes(grid, start, stop)
+        out[start:stop, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
 
     # Slabs are independent and numpy releases the GIL in their array work, so threads use every core.
     starts = range(0, nx, step)
@@ -690,3 +725,17 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
                 future.cancel()
             raise
     return out
+
+
+def material_at(grid: Grid, source, index, *, seed: int = 0, image_box=None) -> np.ndarray:
+    """The material values :func:`material_volume` gives the voxels at integer ``index`` (N, 3) of
+    ``grid``, without building the volume (the surface attributes need a few thousand of them)."""
+    if not isinstance(grid, Grid):
+        raise WeatheringError("material_at needs a core.grid.Grid")
+    idx = np.asarray(index)
+    if idx.ndim != 2 or idx.shape[1] != 3 or not np.issubdtype(idx.dtype, np.integer):
+        raise WeatheringError(f"voxel indices must be an (N, 3) integer array, got {idx.dtype} {idx.shape}")
+    _, at_points = _evaluators(grid, source, _seed(seed), image_box)
+    if len(idx) == 0:
+        return np.zeros(0, dtype=np.float32)
+    return at_points(_index_points(grid, idx.T)).astype(np.float32, copy=False)

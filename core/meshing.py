@@ -150,8 +150,14 @@ def _touches_border(field: np.ndarray) -> bool:
 # Surface attributes
 
 
-def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, original_sdf, *, faces=None):
+def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, original_sdf, *, faces=None,
+                       distance=None):
     """Per-vertex (mineral_index (V,) int32, depth (V,) float32 world units).
+
+    material: the material volume on ``grid``, or a function from (N, 3) voxel indices to their material
+    values (``core.materials.material_at``), which spares building the volume for a surface. distance:
+    ``squared_distance_to_background`` of the original solid (``original_sdf < 0``) if the caller has it,
+    for depths beyond the stored band; otherwise it is computed here.
 
     mineral_index: the mineral whose interval [lower, upper) holds the material value at the vertex (the
     topmost interval includes its upper bound; values outside every interval take the nearest one).
@@ -162,9 +168,13 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise WeatheringError(f"vertices must have shape (V, 3), got {v.shape}")
-    mat = np.asarray(material)
-    if mat.shape != tuple(grid.shape):
-        raise WeatheringError(f"material has shape {mat.shape} but the grid is {tuple(grid.shape)}")
+    if not callable(material):
+        mat = np.asarray(material)
+        if mat.shape != tuple(grid.shape):
+            raise WeatheringError(f"material has shape {mat.shape} but the grid is {tuple(grid.shape)}")
+        material = lambda cells: mat[cells[:, 0], cells[:, 1], cells[:, 2]]  # noqa: E731
+    if distance is not None and np.shape(distance) != tuple(grid.shape):
+        raise WeatheringError(f"distance has shape {np.shape(distance)} but the grid is {tuple(grid.shape)}")
     orig = _check_sdf(original_sdf, grid)
     bounds = _mineral_bounds(minerals)
 
@@ -175,36 +185,44 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
         # and smoothed pits, whose surface floats up to half a voxel into the air, still read stone.
         probe = idx - _vertex_normals(v, faces)
     cell = np.clip(np.rint(probe).astype(np.int64), 0, np.asarray(grid.shape) - 1)
-    values = mat[cell[:, 0], cell[:, 1], cell[:, 2]]
-    index = _mineral_index(values, bounds)
+    # Neighbouring vertices share probe voxels: each is looked up once.
+    lin, back = np.unique(np.ravel_multi_index(tuple(cell.T), grid.shape), return_inverse=True)
+    cells = np.stack(np.unravel_index(lin, grid.shape), axis=1)
+    index = _mineral_index(np.asarray(material(cells))[back], bounds)
 
     depth = -ndimage.map_coordinates(orig, idx.T, order=1, mode="nearest")
     deep = depth > SDF_BAND - 0.5
     if deep.any():
-        depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep]))
+        depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance))
     depth = np.maximum(depth, 0.0) * grid.voxel_size
     return index.astype(np.int32), depth.astype(np.float32)
 
 
-def _depth_beyond_band(orig: np.ndarray, points: np.ndarray) -> np.ndarray:
+def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None) -> np.ndarray:
     """Depth in voxels below the original surface of index-space points deeper than the stored band.
 
     The distance e to the nearest outside voxel centre y overshoots the surface by y's own (sub-voxel,
     stored) distance outside, so e - sdf(y) is exact for a plane; y is found along the gradient of e.
+    distance: the squared e on the whole grid, if known.
     """
-    # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
-    box = bounding_box(orig < 0, 1)
-    origin = np.array([b.start for b in box], dtype=np.float64)
-    orig = orig[box]
-    points = points - origin
-    outside = _distance_to(orig >= 0)
-    e = ndimage.map_coordinates(outside, points.T, order=1, mode="nearest")
+    if distance is None:
+        # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
+        box = bounding_box(orig < 0, 1)
+        outside = _distance_to(orig[box] >= 0)
+    else:
+        # e is read within a voxel of the points only (the step to y reads the sdf instead).
+        lo = np.maximum(np.floor(points.min(axis=0)).astype(int) - 2, 0)
+        hi = np.minimum(np.ceil(points.max(axis=0)).astype(int) + 3, orig.shape)
+        box = tuple(slice(a, b) for a, b in zip(lo, hi))
+        outside = np.sqrt(np.asarray(distance, dtype=np.float32)[box])
+    local = points - np.array([b.start for b in box], dtype=np.float64)
+    e = ndimage.map_coordinates(outside, local.T, order=1, mode="nearest")
     grad = np.empty_like(points)
     for a in range(3):
         step = np.zeros(3)
         step[a] = 0.5
-        grad[:, a] = (ndimage.map_coordinates(outside, (points - step).T, order=1, mode="nearest")
-                      - ndimage.map_coordinates(outside, (points + step).T, order=1, mode="nearest"))
+        grad[:, a] = (ndimage.map_coordinates(outside, (local - step).T, order=1, mode="nearest")
+                      - ndimage.map_coordinates(outside, (local + step).T, order=1, mode="nearest"))
     norm = np.linalg.norm(grad, axis=1)
     # On the medial axis the gradient vanishes; there half a voxel is the best guess for sdf(y).
     ok = norm > 0.5
@@ -261,8 +279,7 @@ def _vertex_normals(vertices: np.ndarray, faces) -> np.ndarray:
         raise WeatheringError("faces must be (F, 3) indices into vertices")
     tri = vertices[f]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area: area weighting
-    n = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(n, f[:, c], fn)
+    corners = f.ravel()
+    n = np.stack([np.bincount(corners, np.repeat(fn[:, a], 3), minlength=len(vertices)) for a in range(3)], axis=1)
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)

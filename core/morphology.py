@@ -18,19 +18,18 @@ Squared distances between voxels are integers, so the comparisons are exact.
 """
 from __future__ import annotations
 
-import os
 
 import numpy as np
 from scipy import ndimage
 
 from .errors import WeatheringError
+from .parallel import THREADS as _THREADS
 
 try:  # a multi-threaded exact EDT, about 3x faster than scipy's and far lighter on memory
     import edt as _edt
 except ImportError:  # the extension still works with scipy alone
     _edt = None
 
-_THREADS = max(1, min(8, os.cpu_count() or 1))
 # Up to this many offsets (balls of radius < 1.6) shifting copies is cheaper than a distance transform.
 SHIFT_LIMIT = 19
 

@@ -70,15 +70,16 @@ def value_noise(points: np.ndarray, scale: float, *, seed: int = 0, stream: int 
             h = hash_uniform(b[:, 0] + dx, b[:, 1] + dy, b[:, 2] + dz, seed=seed, stream=stream)
             return (2.0 * h - 1.0).astype(np.float32)
 
-    out = np.zeros(len(p), dtype=np.float32)
+    # The same float32 operations in the same order as value_noise_grid (blend along z, then y, then x),
+    # so a voxel gets bit-identical noise whether its slab is evaluated densely or point by point.
     one = np.float32(1.0)
+    wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+    along_y = []
     for dx in (0, 1):
-        wx = w[:, 0] if dx else one - w[:, 0]
-        for dy in (0, 1):
-            wxy = wx * (w[:, 1] if dy else one - w[:, 1])
-            for dz in (0, 1):
-                wz = w[:, 2] if dz else one - w[:, 2]
-                out += wxy * wz * corner(dx, dy, dz)
+        along_z = [corner(dx, dy, 0) * (one - wz) + corner(dx, dy, 1) * wz for dy in (0, 1)]
+        along_y.append(along_z[0] * (one - wy) + along_z[1] * wy)
+    out = along_y[0] * (one - wx)
+    out += along_y[1] * wx
     return out.reshape(out_shape)
 
 
@@ -86,7 +87,7 @@ def value_noise_grid(xs, ys, zs, scale: float, *, seed: int = 0, stream: int = 0
     """:func:`value_noise` on the tensor grid xs × ys × zs (lattice units), shape (len(xs), len(ys), len(zs)).
 
     Same lattice values and weights, computed separably (blend along z, then y, then x), which costs a few
-    operations per voxel instead of eight gathers per point. float32, agrees with value_noise to rounding.
+    operations per voxel instead of eight gathers per point. float32, bit-identical to value_noise.
     """
     parts = []
     for a in (xs, ys, zs):

@@ -180,19 +180,13 @@ def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
     return extent / int(settings.resolution)
 
 
-def padding_voxels(settings: WeatherSettings) -> int:
-    """Background kept around the shape: the largest SE radius plus its spread (the voxeliser adds 2)."""
-    reach = max((m.radius_scale + m.spread_scale) for m in settings.minerals) * settings.radius
-    return int(np.ceil(max(reach, settings.radius)))
-
-
 def estimate(lower, upper, settings: WeatherSettings) -> Estimate:
     """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated."""
     check_settings(settings)
     from .voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
-    grid = grid_for(lower, upper, h, padding_voxels(settings))
+    grid = grid_for(lower, upper, h, 0)
     n = grid.voxel_count
     work = int(settings.iterations) if settings.radius > 0 else 0
     seconds = n * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
@@ -244,32 +238,41 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         raise WeatheringError("the mesh has no vertices")
     h = voxel_size_for(v.min(axis=0), v.max(axis=0), settings)
     report(0.0, "voxelising")
-    vox = voxelise.voxelise(v, t, voxel_size=h, padding=padding_voxels(settings))
+    # No padding beyond the voxeliser's own: the morphology counts the array border as background and
+    # the weathering never grows the stone, so extra background would only cost work.
+    vox = voxelise.voxelise(v, t, voxel_size=h, )
     step("voxelise", 0.15)
 
     minerals = core_minerals(settings)
-    # Only the stone (and the voxel around it the attributes may sample) needs a mineral: weathering never
-    # reaches outside it. An image stack spans the object's own bounds, as the paper stacks its slices.
-    from .morphology import ball, dilation
+    iterations = int(settings.iterations)
+    weathers = settings.radius > 0 and iterations > 0
+    from .morphology import squared_distance_to_background
 
-    material = materials.material_volume(vox.grid, settings.material, seed=int(settings.seed),
-                                         mask=dilation(vox.occupancy, ball(1.5)),
-                                         image_box=(v.min(axis=0), v.max(axis=0)),
-                                         on_slab=lambda f: report(0.15 + 0.15 * f, "material"))
+    # One distance transform serves the weathering's first erosion, where it reads the material, and
+    # the depth of deep hollows.
+    distance = squared_distance_to_background(vox.occupancy)
+    image_box = (v.min(axis=0), v.max(axis=0))  # an image stack spans the object's bounds, as the paper's slices
+    material = None
+    if weathers:
+        # Only the band where a mineral decides whether a voxel goes is evaluated (a tenth of the stone).
+        material = materials.material_volume(vox.grid, settings.material, seed=int(settings.seed),
+                                             mask=weathering.material_mask(distance, minerals, iterations),
+                                             image_box=image_box,
+                                             on_slab=lambda f: report(0.15 + 0.15 * f, "material"))
     step("material", 0.3)
 
-    iterations = int(settings.iterations)
-    if settings.radius > 0 and iterations > 0:
+    if weathers:
         def on_iteration(k):
             report(0.3 + 0.45 * k / iterations, f"weathering {k}/{iterations}")
 
         shape = weathering.weather(
             vox.occupancy, material, minerals, float(settings.radius), seed=int(settings.seed),
             iterations=iterations, correlation_length=correlation_voxels(settings, h),
-            lattice_origin=vox.grid.lattice_origin, on_iteration=on_iteration)
+            lattice_origin=vox.grid.lattice_origin, on_iteration=on_iteration, distance=distance)
         shape = weathering.drop_fragments(shape, vox.occupancy, float(settings.drop_fragments))
     else:
         shape = vox.occupancy
+    del material
     step("weather", 0.75)
     if not shape.any():
         raise WeatheringError("weathering removed the whole object; lower the radius or the iterations, "
@@ -277,7 +280,12 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
 
     verts, faces = meshing.mesh_volume(shape, vox.grid, original_sdf=vox.sdf, smoothing=float(settings.smoothing))
     step("mesh", 0.9)
-    index, depth = meshing.surface_attributes(verts, vox.grid, material, minerals, vox.sdf, faces=faces)
+
+    def material_at(cells):
+        return materials.material_at(vox.grid, settings.material, cells, seed=int(settings.seed), image_box=image_box)
+
+    index, depth = meshing.surface_attributes(verts, vox.grid, material_at, minerals, vox.sdf, faces=faces,
+                                              distance=distance)
     colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
     step("attributes", 1.0)
     stats = {

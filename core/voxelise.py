@@ -28,6 +28,7 @@ from scipy.sparse import csgraph
 
 from .errors import WeatheringError, positive_number
 from .grid import Grid
+from .parallel import map_threads
 
 #: |sdf| is clamped to this many voxels; marching cubes and the meshing blend only read the first couple.
 SDF_BAND = 3.0
@@ -81,7 +82,8 @@ def voxelise(vertices, triangles, *, resolution=None, voxel_size=None, padding=0
     inner = grid_for(lower, upper, h, 0)
     # Index coordinates: voxel centres (and so every ray) sit at integers.
     p = (tri - np.asarray(inner.origin)) / h
-    hits = [_axis_hits(p, axis, inner.shape) for axis in range(3)]
+    # The three axes are independent until their votes and distances are summed.
+    hits = map_threads(lambda axis: _axis_hits(p, axis, inner.shape), range(3))
     occ = _occupancy(hits, inner.shape)
     if not occ.any():
         raise WeatheringError(
@@ -270,36 +272,42 @@ def _axis_hits(p: np.ndarray, axis: int, shape) -> _Hits:
 
 
 def _occupancy(hits, shape) -> np.ndarray:
-    votes = np.zeros(shape, dtype=np.uint8)
-    winding = np.empty(shape, dtype=np.int16)
-    for h in hits:
-        n = shape[h.axis]
-        stride = (shape[1] * shape[2], shape[2], 1)[h.axis]
-        winding.fill(0)
-        # A ray along +axis entering through a face that faces -axis steps the winding up; the step
-        # applies from the first voxel centre past the crossing.
-        np.add.at(winding.reshape(-1), h.key + stride, -h.sign.astype(np.int16))
-        np.cumsum(winding, axis=h.axis, dtype=np.int16, out=winding)
-        total = np.take(winding, [n - 1], axis=h.axis)
-        from_start = winding != 0
-        # Counted from the far end: the same crossings, referenced to the ray's total.
-        from_end = winding != total
-        inconsistent = total != 0
-        if inconsistent.any():
-            # On a closed surface every full ray sums to zero however its parts overlap. A ray whose
-            # crossings do not sum to zero met faces wound against their neighbours (or a hole); the
-            # even-odd rule does not care about winding, so it decides those rays.
-            parity = np.zeros(shape, dtype=np.uint8)
-            np.bitwise_xor.at(parity.reshape(-1), h.key + stride, 1)
-            np.bitwise_xor.accumulate(parity, axis=h.axis, out=parity)
-            odd = np.take(parity, [n - 1], axis=h.axis)
-            np.copyto(from_start, parity == 1, where=inconsistent)
-            np.copyto(from_end, parity != odd, where=inconsistent)
-            del parity
-        votes += from_start
-        votes += from_end
+    votes = map_threads(lambda h: _axis_votes(h, shape), hits)
+    total = votes[0]
+    for v in votes[1:]:
+        total += v
+    return total >= 3
+
+
+def _axis_votes(h: _Hits, shape) -> np.ndarray:
+    """How many of the two ends of each voxel's ray along h.axis say it is inside (0, 1 or 2, uint8)."""
+    n = shape[h.axis]
+    stride = (shape[1] * shape[2], shape[2], 1)[h.axis]
+    winding = np.zeros(shape, dtype=np.int16)
+    # A ray along +axis entering through a face that faces -axis steps the winding up; the step
+    # applies from the first voxel centre past the crossing.
+    np.add.at(winding.reshape(-1), h.key + stride, -h.sign.astype(np.int16))
+    np.cumsum(winding, axis=h.axis, dtype=np.int16, out=winding)
+    total = np.take(winding, [n - 1], axis=h.axis)
+    from_start = winding != 0
+    # Counted from the far end: the same crossings, referenced to the ray's total.
+    from_end = winding != total
     del winding
-    return votes >= 3
+    inconsistent = total != 0
+    if inconsistent.any():
+        # On a closed surface every full ray sums to zero however its parts overlap. A ray whose
+        # crossings do not sum to zero met faces wound against their neighbours (or a hole); the
+        # even-odd rule does not care about winding, so it decides those rays.
+        parity = np.zeros(shape, dtype=np.uint8)
+        np.bitwise_xor.at(parity.reshape(-1), h.key + stride, 1)
+        np.bitwise_xor.accumulate(parity, axis=h.axis, out=parity)
+        odd = np.take(parity, [n - 1], axis=h.axis)
+        np.copyto(from_start, parity == 1, where=inconsistent)
+        np.copyto(from_end, parity != odd, where=inconsistent)
+        del parity
+    votes = from_start.view(np.uint8)
+    votes += from_end
+    return votes
 
 
 def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
@@ -326,10 +334,8 @@ def _signed_distance(occupancy: np.ndarray, hits) -> np.ndarray:
     # at one voxel from the surface.
     reach = _AXIS_REACH
     # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
-    # nearby), summed over the axes; the first axis scatters straight into the sum.
-    inv2 = np.zeros(shape, dtype=np.float32)
-    scratch = None
-    for h in hits:
+    # nearby), summed over the axes.
+    def axis_inv2(h):
         axis = h.axis
         stride = strides[axis]
         below = _changes(occupancy, axis)
@@ -354,13 +360,7 @@ def _signed_distance(occupancy: np.ndarray, hits) -> np.ndarray:
                 frac[pos[match]] = fr[match]
                 matched[pos[match]] = True
         coord = (below // stride) % shape[axis]
-        if axis == hits[0].axis:
-            target = inv2
-        else:
-            if scratch is None:
-                scratch = np.empty(shape, dtype=np.float32)
-            scratch.fill(0)
-            target = scratch
+        target = np.zeros(shape, dtype=np.float32)
         flat = target.reshape(-1)
         # a centre exactly on the surface gets a tiny finite distance rather than 1/0
         down = np.maximum(frac, 1e-4)
@@ -370,9 +370,13 @@ def _signed_distance(occupancy: np.ndarray, hits) -> np.ndarray:
             np.maximum.at(flat, below[ok] - o * stride, 1 / (down[ok] + o) ** 2)
             ok = coord + 1 + o < shape[axis]
             np.maximum.at(flat, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
-        if target is not inv2:
-            inv2 += target
-    del scratch
+        return target
+
+    parts = map_threads(axis_inv2, hits)
+    inv2 = parts[0]
+    for part in parts[1:]:
+        inv2 += part
+    del parts
     # No crossing within reach on any axis (inv2 == 0) ends up at the band like everything beyond it.
     np.maximum(inv2, np.float32(1 / SDF_BAND**2), out=inv2)
     np.sqrt(inv2, out=inv2)

@@ -104,6 +104,10 @@ class _Table:
             f"material values from {float(bad.min()):g} to {float(bad.max()):g} are covered by no mineral "
             f"(the minerals cover {self.describe()}); widen an interval or rescale the material")
 
+    def reach(self):
+        """The smallest and largest SE radius any mineral can draw: W(m) - s(m) (at least 0), W(m) + s(m)."""
+        return max(0.0, float(np.min(self.radius - self.spread))), float(np.max(self.radius + self.spread))
+
     def describe(self) -> str:
         return ", ".join(f"{m.name} [{m.lower:g}, {m.upper:g})" for m in self.sorted)
 
@@ -126,6 +130,7 @@ def weather(
     correlation_length: float = 8.0,
     lattice_origin=(0, 0, 0),
     on_iteration: Optional[Callable[[int], None]] = None,
+    distance=None,
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
@@ -134,7 +139,9 @@ def weather(
     seed: picks ε; the same seed gives the same voxels. correlation_length: size in voxels of the regions
     over which ε varies smoothly; 0 (or anything under half a voxel) draws ε independently per voxel. lattice_origin: global lattice index
     of voxel (0, 0, 0), so a volume cut from a larger one (or a neighbouring object on the same world
-    lattice) sees the same ε.
+    lattice) sees the same ε. distance: ``squared_distance_to_background(shape)`` if the caller already
+    has it (it saves one distance transform). The material is read only at the voxels
+    :func:`material_mask` names; elsewhere it may hold anything the table covers.
 
     Guarantees: result ⊂ opening(A, E) ⊂ A; with every spread 0 the result is exactly
     dilation(erosion_p(A), E) ∩ opening(A, E); minerals all with radius = `radius` and spread 0 give the
@@ -156,6 +163,8 @@ def weather(
         raise WeatheringError(f"correlation length must be ≥ 0 voxels, got {correlation_length!r}")
     origin = np.asarray(lattice_origin, dtype=np.int64).reshape(3)
 
+    if distance is not None and np.shape(distance) != a.shape:
+        raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     result = a.copy()
     for it in range(int(iterations)):
         box = bounding_box(result)
@@ -163,7 +172,8 @@ def weather(
             break
         sub = result[box]
         offset = origin + np.array([s.start for s in box])
-        result[box] = _weather_once(sub, m[box], table, r2, seed, it, correlation_length, offset)
+        d2 = np.asarray(distance, dtype=np.float32)[box] if it == 0 and distance is not None else None
+        result[box] = _weather_once(sub, m[box], table, r2, seed, it, correlation_length, offset, d2)
         if on_iteration is not None:
             on_iteration(it + 1)
     return result
@@ -182,8 +192,24 @@ def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, it
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
 
 
-def _weather_once(a, m, table, r2, seed, iteration, corr, offset):
-    d2 = squared_distance_to_background(a)
+def material_mask(distance, minerals: Sequence[Mineral], iterations: int = 1) -> np.ndarray:
+    """The voxels whose material :func:`weather` reads, from ``squared_distance_to_background(A)``.
+
+    ε and the mineral decide a voxel only in the band r_lo < d ≤ r_hi (the smallest and largest
+    W(m) ± s(m)); deeper voxels are kept and shallower ones removed whatever sits there. Later
+    iterations erode a smaller shape, whose distances are no larger, so their bands lie at d > r_lo.
+    """
+    r_lo, r_hi = _Table(minerals).reach()
+    d2 = np.asarray(distance)
+    reads = d2 > r_lo * r_lo
+    if int(iterations) <= 1:
+        reads &= d2 <= r_hi * r_hi
+    return reads
+
+
+def _weather_once(a, m, table, r2, seed, iteration, corr, offset, d2=None):
+    if d2 is None:
+        d2 = squared_distance_to_background(a)
     eroded = d2 > r2
     eroded_p = _erosion_p(d2, m, table, seed, iteration, corr, offset)
     del d2
@@ -194,8 +220,7 @@ def _weather_once(a, m, table, r2, seed, iteration, corr, offset):
 
 def _erosion_p(d2, m, table, seed, iteration, corr, offset):
     """Keep x iff d²(x) > R(x)² with R = max(0, W(m) + ε); ε is evaluated only where the answer depends on it."""
-    r_lo = max(0.0, float(np.min(table.radius - table.spread)))
-    r_hi = float(np.max(table.radius + table.spread))
+    r_lo, r_hi = table.reach()
     kept = d2 > r_hi * r_hi
     band = (d2 > r_lo * r_lo) & ~kept
     # Slabs along axis 0 bound the memory of the index arrays and of the smooth-noise block.

@@ -110,7 +110,7 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
     t = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     h = core.pipeline.voxel_size_for(v.min(0), v.max(0), s)
-    vox = core.voxelise.voxelise(v, t, voxel_size=h, padding=core.pipeline.padding_voxels(s))
+    vox = core.voxelise.voxelise(v, t, voxel_size=h)
     material = core.materials.material_volume(vox.grid, s.material)
     weathered = core.weathering.weather(
         vox.occupancy, material, core.pipeline.core_minerals(s), s.radius, iterations=s.iterations,

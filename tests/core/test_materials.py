@@ -114,6 +114,39 @@ def test_chunking_and_mask_do_not_change_values(kind):
     assert np.all(vm[~mask] == 0)
 
 
+def _stack_source():
+    imgs = np.random.default_rng(8).random((6, 9, 7)).astype(np.float32)
+    return MaterialSource(kind="image_stack", images=list(imgs), permute=True)
+
+
+@pytest.mark.parametrize("kind", sorted(SOURCES) + ["image_stack"])
+def test_thin_masks_and_material_at_give_the_dense_values(kind):
+    """A shell mask (what the weathering reads) takes the voxel-by-voxel path; material_at serves the
+    surface attributes. Both must give exactly the dense volume's values, or minerals would shift."""
+    source = _stack_source() if kind == "image_stack" else SOURCES[kind]
+    grid = Grid((-0.4, 0.1, 0.0), 0.04, (30, 26, 28))
+    box = ((-0.3, 0.2, 0.1), (0.7, 0.9, 1.0))
+    dense = M.material_volume(grid, source, seed=6, image_box=box)
+    idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), axis=-1)
+    r = np.linalg.norm(idx - np.array(grid.shape) / 2.0, axis=-1)
+    shell = (r > 10) & (r <= 11)
+    assert M._POINT_COST * shell.sum() < shell[:, 2:-2, 2:-2].size  # the point path is the one taken
+    thin = M.material_volume(grid, source, seed=6, mask=shell, image_box=box)
+    np.testing.assert_array_equal(thin[shell], dense[shell])
+    assert np.all(thin[~shell] == 0)
+    picked = np.argwhere(shell)[::7]
+    np.testing.assert_array_equal(M.material_at(grid, source, picked, seed=6, image_box=box),
+                                  dense[tuple(picked.T)])
+
+
+def test_material_at_refuses_what_is_not_voxel_indices():
+    grid = Grid((0, 0, 0), 0.1, (4, 4, 4))
+    with pytest.raises(WeatheringError, match="integer"):
+        M.material_at(grid, MaterialSource(), np.zeros((3, 3)))
+    with pytest.raises(WeatheringError, match=r"\(N, 3\)"):
+        M.material_at(grid, MaterialSource(), np.zeros((3, 2), int))
+
+
 @pytest.mark.parametrize("kind", ["grains", "bricks"])
 def test_material_volume_matches_point_function_exactly(kind):
     grid = Grid((-0.6, 0.3, 1.2), 0.03, (21, 19, 23))

@@ -361,6 +361,15 @@ def test_depth_is_how_far_the_surface_receded(weathered_slab, recession):
     assert depth[inner] == pytest.approx(s.top - v[inner, 2], abs=0.02 * h)
     assert np.abs(depth[untouched]).max() < 0.01 * h
     assert depth.min() >= 0
+    # what the pipeline passes instead: the weathering's own distance transform and a material function
+    from core.morphology import squared_distance_to_background
+    d2 = squared_distance_to_background(s.vox.occupancy)
+    asked = []
+    index2, depth2 = surface_attributes(v, g, lambda cells: asked.append(cells) or material[tuple(cells.T)],
+                                        TWO_MINERALS, s.vox.sdf, faces=f, distance=d2)
+    np.testing.assert_array_equal(index2, index)
+    np.testing.assert_allclose(depth2, depth, atol=1e-6 * h)
+    assert len(asked) == 1 and len(np.unique(asked[0], axis=0)) == len(asked[0]) < len(v)
 
 
 def test_minerals_cover_their_intervals_and_the_top_bound():

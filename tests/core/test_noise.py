@@ -42,4 +42,6 @@ def test_dense_sparse_and_grid_evaluations_agree():
     dense = value_noise(pts, 2.5, seed=4, stream=9)
     far = np.concatenate([pts.reshape(-1, 3), [[1e5, -1e5, 1e5]]])  # forces the sparse path
     sparse = value_noise(far, 2.5, seed=4, stream=9)[:-1].reshape(grid.shape)
-    assert np.allclose(grid, dense, atol=1e-5) and np.allclose(sparse, dense, atol=1e-5)
+    # bit-identical: material_volume evaluates a slab densely or point by point and must not tell
+    np.testing.assert_array_equal(grid, dense)
+    np.testing.assert_array_equal(sparse, dense)
