@@ -187,21 +187,20 @@ def _ring_search(c, f, best, value, seed: int, start: int = 2):
     todo = np.flatnonzero(_needs_wider(best, f, start - 1))
     r = start
     while todo.size:
-        cc, ff = c[todo], f[todo]
-        bb, vv = best[todo], value[todo]
-        for o in itertools.product(range(-r, r + 1), repeat=3):
-            if max(abs(o[0]), abs(o[1]), abs(o[2])) != r:
-                continue
-            jx, jy, jz, v = _cell_features(cc[:, 0] + o[0], cc[:, 1] + o[1], cc[:, 2] + o[2], seed)
-            d2 = _candidate_d2(o, jx, jy, jz, ff)
-            better = d2 < bb
-            bb = np.where(better, d2, bb)
-            vv = np.where(better, v, vv)
-        best[todo], value[todo] = bb, vv
-        todo = todo[_needs_wider(bb, ff, r)]
+        ring = np.array([o for o in itertools.product(range(-r, r + 1), repeat=3) if max(map(abs, o)) == r])
+        for chunk in np.array_split(todo, -(-todo.size // 8192)):
+            # every ring cell of every point at once: (points, ring) arrays instead of a loop per cell
+            cc = c[chunk][:, None, :] + ring[None, :, :]
+            jx, jy, jz, v = _cell_features(cc[..., 0], cc[..., 1], cc[..., 2], seed)
+            ff = f[chunk][:, None, :]
+            d2 = _candidate_d2(ring.T[:, None, :].astype(np.float32), jx, jy, jz, ff)
+            k = np.argmin(d2, axis=1)
+            near = np.take_along_axis(d2, k[:, None], axis=1)[:, 0]
+            better = near < best[chunk]
+            best[chunk[better]] = near[better]
+            value[chunk[better]] = np.take_along_axis(v, k[:, None], axis=1)[better, 0]
+        todo = todo[_needs_wider(best[todo], f[todo], r)]
         r += 1
-
-
 def _grains_flat(c: np.ndarray, f: np.ndarray, seed: int) -> np.ndarray:
     n = c.shape[0]
     best = np.full(n, np.inf, dtype=np.float32)

@@ -62,7 +62,8 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         shift -= 1
     # scikit-image's 'descent' winding (its default) is the one whose normals leave a solid that is
     # negative inside, checked by the signed-volume tests.
-    verts, faces, _, _ = marching_cubes(field, level=0.0, gradient_direction="descent", allow_degenerate=True)
+    verts, faces, _, _ = marching_cubes(field, level=0.0, gradient_direction="descent", allow_degenerate=True,
+                                        mask=_surface_cells(field < 0))
     vertices = (verts.astype(np.float64) + shift) * grid.voxel_size + np.asarray(grid.origin)
     return vertices, faces.astype(np.int32, copy=False)
 
@@ -140,6 +141,24 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float) -> np.ndarra
 def _distance_to(mask: np.ndarray) -> np.ndarray:
     """Euclidean distance in voxels from every voxel to the nearest True voxel of mask, float32."""
     return np.sqrt(edt_squared(~mask, black_border=False))
+
+
+def _surface_cells(inside: np.ndarray) -> np.ndarray:
+    """Where marching cubes must look: the cells whose eight corners are not all on one side.
+
+    The stone fills a fraction of its box, so skipping the rest halves the meshing. scikit-image reads
+    a cell's mask at its far corner (index + 1); the mask is set at both corners of every such cell so it
+    holds whichever corner a version reads (a test checks the result equals the unmasked one).
+    """
+    n0, n1, n2 = (n - 1 for n in inside.shape)
+    near = inside[:-1, :-1, :-1]
+    mixed = np.zeros(near.shape, dtype=bool)
+    for d in ((0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
+        mixed |= near != inside[d[0]:n0 + d[0], d[1]:n1 + d[1], d[2]:n2 + d[2]]
+    mask = np.zeros(inside.shape, dtype=bool)
+    mask[:-1, :-1, :-1] = mixed
+    mask[1:, 1:, 1:] |= mixed
+    return mask
 
 
 def _touches_border(field: np.ndarray) -> bool:

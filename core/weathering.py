@@ -15,6 +15,7 @@ the literal reading of Eq. 1).
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -210,11 +211,12 @@ def material_mask(distance, minerals: Sequence[Mineral], iterations: int = 1) ->
 def _weather_once(a, m, table, r2, seed, iteration, corr, offset, d2=None):
     if d2 is None:
         d2 = squared_distance_to_background(a)
-    eroded = d2 > r2
-    eroded_p = _erosion_p(d2, m, table, seed, iteration, corr, offset)
-    del d2
-    opened = dilate_ball(eroded, r2)
-    del eroded
+    # The plain opening does not depend on the material: its distance transform runs beside erosion_p.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        opened = pool.submit(dilate_ball, d2 > r2, r2)
+        eroded_p = _erosion_p(d2, m, table, seed, iteration, corr, offset)
+        del d2
+        opened = opened.result()
     return dilate_ball(eroded_p, r2) & opened
 
 

@@ -221,6 +221,20 @@ def test_default_smoothing_keeps_pits_and_bumps(weathered_slab):
     assert np.abs(v[flat, 2] - s.recess_floor).max() < 0.05 * h
 
 
+def test_skipping_cells_without_surface_changes_nothing(weathered_slab, monkeypatch):
+    """mesh_volume tells marching cubes which cells hold surface; the mesh must be the one a scan of every
+    cell gives (this breaks if scikit-image changes which corner of a cell it reads the mask at)."""
+    import core.meshing as meshing
+
+    s = weathered_slab
+    assert meshing._surface_cells(s.volume).mean() < 0.5  # it does skip most of the box
+    v, f = mesh_volume(s.volume, s.vox.grid, original_sdf=s.vox.sdf)
+    monkeypatch.setattr(meshing, "_surface_cells", lambda inside: None)
+    v_all, f_all = mesh_volume(s.volume, s.vox.grid, original_sdf=s.vox.sdf)
+    np.testing.assert_array_equal(v, v_all)
+    np.testing.assert_array_equal(f, f_all)
+
+
 def test_untouched_surface_stays_exactly_where_it_was(weathered_slab):
     s = weathered_slab
     g = s.vox.grid
