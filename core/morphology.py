@@ -29,6 +29,10 @@ try:  # a multi-threaded exact EDT, about 3x faster than scipy's and far lighter
     import edt as _edt
 except ImportError:  # the extension still works with scipy alone
     _edt = None
+try:  # connected components about 3x faster than scipy's label, from the same maintainers as edt
+    import cc3d as _cc3d
+except ImportError:
+    _cc3d = None
 
 # Up to this many offsets (balls of radius < 1.6) shifting copies is cheaper than a distance transform.
 SHIFT_LIMIT = 19
@@ -149,6 +153,16 @@ def edt_squared(mask: np.ndarray, *, black_border: bool) -> np.ndarray:
         return np.rint(np.square(d)).astype(np.float32)
     # No False voxel anywhere and no border seeds: nothing is within reach.
     return np.full(mask.shape, np.inf, dtype=np.float32)
+
+
+def label_pieces(volume: np.ndarray):
+    """(labels, count): 26-connected pieces of a bool volume numbered 1..count (0 = background), so
+    pieces touching at an edge or a corner count as one."""
+    a = np.ascontiguousarray(_as_volume(volume))
+    if _cc3d is not None:
+        labels, count = _cc3d.connected_components(a, connectivity=26, return_N=True)
+        return labels, int(count)
+    return ndimage.label(a, structure=np.ones((3, 3, 3), bool))
 
 
 def _ball_radius_squared(offsets: np.ndarray):

@@ -22,7 +22,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .errors import WeatheringError
-from .morphology import _as_volume, bounding_box, dilate_ball, radius_squared, squared_distance_to_background
+from .morphology import _as_volume, bounding_box, dilate_ball, label_pieces, radius_squared, squared_distance_to_background
 from .noise import hash_uniform, value_noise_grid
 
 # Value noise has a peaked distribution (std ≈ 0.37 on [-1, 1]); this gain brings its spread close to a
@@ -261,8 +261,6 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
     in one mesh) are judged each against itself, so a small pebble beside a big block survives.
     """
-    from scipy import ndimage
-
     a = _as_volume(shape)
     o = _as_volume(original)
     if o.shape != a.shape:
@@ -272,16 +270,15 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
         raise WeatheringError(f"the fragment threshold is a fraction from 0 to 1, got {min_fraction!r}")
     if min_fraction == 0.0 or not a.any():
         return a.copy()
-    full = np.ones((3, 3, 3), bool)  # 26-connected: pieces touching at an edge or corner stay together
-    pieces, count = ndimage.label(a, structure=full)
+    pieces, count = label_pieces(a)
     if count <= 1:
         return a.copy()
-    parts, _ = ndimage.label(o, structure=full)
+    parts, _ = label_pieces(o)
     piece_size = np.bincount(pieces.ravel(), minlength=count + 1)
     part_size = np.bincount(parts.ravel())
     # Every piece lies inside one original part (weathering never adds voxels).
-    first = ndimage.minimum_position(np.ones_like(pieces), pieces, index=np.arange(1, count + 1))
-    origin_part = np.array([parts[p] for p in first])
+    origin_part = np.zeros(count + 1, dtype=np.int64)
+    origin_part[pieces[a]] = parts[a]
     keep = np.zeros(count + 1, bool)
-    keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part]
+    keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part[1:]]
     return keep[pieces]

@@ -6,7 +6,7 @@ gitignored wheels/ folder; later runs reuse them and work offline. With
 a failed download also skips (with the pip output as the reason) rather than fails.
 
 The install runs in a child interpreter started with ``-I -S`` whose ``sys.path`` holds only the
-standard library, ``bpy`` and numpy (which Blender itself bundles). So scipy / scikit-image / edt can
+standard library, ``bpy`` and numpy (which Blender itself bundles). So scipy / scikit-image / edt / cc3d can
 only come from the wheels Blender unpacked out of the zip into the extensions' ``.local``
 site-packages -- not from this venv. ``BLENDER_USER_RESOURCES`` and ``HOME`` point at a temp dir, so
 nothing is written to the real Blender user config. Works on bpy 4.2 and 5.0.
@@ -148,7 +148,7 @@ try:
     report["sys_path_site_packages"] = [p for p in sys.path if "site-packages" in p]
     import importlib
     origins = {}
-    for name in ("numpy", "scipy", "scipy.ndimage", "skimage", "skimage.measure", "lazy_loader", "packaging", "edt"):
+    for name in ("numpy", "scipy", "scipy.ndimage", "skimage", "skimage.measure", "lazy_loader", "packaging", "edt", "cc3d"):
         mod = importlib.import_module(name)
         origins[name] = getattr(mod, "__file__", None)
     report["origins"] = origins
@@ -160,6 +160,8 @@ try:
     verts, faces, _n, _v = skimage.measure.marching_cubes(ball.astype(np.float32), 0.5)
     report["marching_cubes"] = [int(len(verts)), int(len(faces))]
     report["edt_max"] = [float(scipy.ndimage.distance_transform_edt(ball).max()), float(edt.edt(ball).max())]
+    import cc3d
+    report["cc3d_pieces"] = int(cc3d.connected_components(ball, return_N=True)[1])
     pkg = importlib.import_module(module)
     report["package_file"] = pkg.__file__
     core = importlib.import_module(module + ".core")
@@ -261,7 +263,7 @@ def test_wheels_were_unpacked_into_the_extension_site_packages(installed):
 def test_wheel_modules_load_from_the_extension_site_packages(installed):
     _no_errors(installed)
     site = Path(installed["site"]).resolve()
-    for name in ("scipy", "scipy.ndimage", "skimage", "skimage.measure", "lazy_loader", "packaging", "edt"):
+    for name in ("scipy", "scipy.ndimage", "skimage", "skimage.measure", "lazy_loader", "packaging", "edt", "cc3d"):
         origin = Path(installed["origins"][name]).resolve()
         assert origin.is_relative_to(site), f"{name} came from {origin}, not {site}"
     # numpy is Blender's own, never a bundled wheel.
@@ -271,6 +273,7 @@ def test_wheel_modules_load_from_the_extension_site_packages(installed):
     assert n_verts > 100 and n_faces > 100
     scipy_max, edt_max = installed["edt_max"]
     assert scipy_max == pytest.approx(edt_max) and scipy_max > 5
+    assert installed["cc3d_pieces"] == 1
 
 
 def test_operator_runs_from_the_installed_package(installed):

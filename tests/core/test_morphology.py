@@ -173,3 +173,46 @@ def test_scipy_fallback_gives_the_same_voxels(monkeypatch):
     without = (mo.erosion(a, se), mo.dilation(a, se), mo.opening(a, se))
     for x, y in zip(with_edt, without):
         assert np.array_equal(x, y)
+
+
+def brute_pieces(volume):
+    """26-connected pieces by flood fill over the set of voxels: a set of frozensets."""
+    todo = as_set(volume)
+    pieces = set()
+    steps = [d for d in itertools.product((-1, 0, 1), repeat=3) if d != (0, 0, 0)]
+    while todo:
+        seed = todo.pop()
+        piece, front = {seed}, [seed]
+        while front:
+            p = front.pop()
+            for d in steps:
+                q = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
+                if q in todo:
+                    todo.remove(q)
+                    piece.add(q)
+                    front.append(q)
+        pieces.add(frozenset(piece))
+    return pieces
+
+
+def labelled_pieces(labels, count):
+    assert labels.min() == 0 and (count == 0 or labels.max() == count)
+    return {frozenset(as_set(labels == k)) for k in range(1, count + 1)}
+
+
+@pytest.mark.parametrize("library", [True, False], ids=["cc3d", "scipy"])
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.2, 0.6))
+def test_label_pieces_matches_a_flood_fill(library, seed, density):
+    # cc3d where its wheel is installed, scipy where not: both must find the same 26-connected pieces
+    a = np.random.default_rng(seed).random((9, 8, 7)) < density
+    saved = mo._cc3d
+    try:
+        if not library:
+            mo._cc3d = None
+        elif mo._cc3d is None:
+            pytest.skip("cc3d is not installed")
+        labels, count = mo.label_pieces(a)
+    finally:
+        mo._cc3d = saved
+    assert labelled_pieces(labels, count) == brute_pieces(a)
