@@ -7,6 +7,7 @@ character when the artist turns the overall radius up or down.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -240,7 +241,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and
     # the weathering never grows the stone, so extra background would only cost work.
-    vox = voxelise.voxelise(v, t, voxel_size=h, )
+    occupancy, grid, signed_distance = voxelise.solid(v, t, voxel_size=h)
     step("voxelise", 0.15)
 
     minerals = core_minerals(settings)
@@ -248,50 +249,54 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     weathers = settings.radius > 0 and iterations > 0
     from .morphology import squared_distance_to_background
 
-    # One distance transform serves the weathering's first erosion, where it reads the material, and
-    # the depth of deep hollows.
-    distance = squared_distance_to_background(vox.occupancy)
-    image_box = (v.min(axis=0), v.max(axis=0))  # an image stack spans the object's bounds, as the paper's slices
-    material = None
-    if weathers:
-        # Only the band where a mineral decides whether a voxel goes is evaluated (a tenth of the stone).
-        material = materials.material_volume(vox.grid, settings.material, seed=int(settings.seed),
-                                             mask=weathering.material_mask(distance, minerals, iterations),
-                                             image_box=image_box,
-                                             on_slab=lambda f: report(0.15 + 0.15 * f, "material"))
-    step("material", 0.3)
+    # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        sdf = pool.submit(signed_distance)
+        # One distance transform serves the weathering's first erosion, where it reads the material, and
+        # the depth of deep hollows.
+        distance = squared_distance_to_background(occupancy)
+        image_box = (v.min(axis=0), v.max(axis=0))  # an image stack spans the object's bounds, as the paper's slices
+        material = None
+        if weathers:
+            # Only the band where a mineral decides whether a voxel goes is evaluated (a tenth of the stone).
+            material = materials.material_volume(grid, settings.material, seed=int(settings.seed),
+                                                 mask=weathering.material_mask(distance, minerals, iterations),
+                                                 image_box=image_box,
+                                                 on_slab=lambda f: report(0.15 + 0.15 * f, "material"))
+        step("material", 0.3)
 
-    if weathers:
-        def on_iteration(k):
-            report(0.3 + 0.45 * k / iterations, f"weathering {k}/{iterations}")
+        if weathers:
+            def on_iteration(k):
+                report(0.3 + 0.45 * k / iterations, f"weathering {k}/{iterations}")
 
-        shape = weathering.weather(
-            vox.occupancy, material, minerals, float(settings.radius), seed=int(settings.seed),
-            iterations=iterations, correlation_length=correlation_voxels(settings, h),
-            lattice_origin=vox.grid.lattice_origin, on_iteration=on_iteration, distance=distance)
-        shape = weathering.drop_fragments(shape, vox.occupancy, float(settings.drop_fragments))
-    else:
-        shape = vox.occupancy
-    del material
+            shape = weathering.weather(
+                occupancy, material, minerals, float(settings.radius), seed=int(settings.seed),
+                iterations=iterations, correlation_length=correlation_voxels(settings, h),
+                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance)
+            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
+        else:
+            shape = occupancy
+        del material
+        sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():
         raise WeatheringError("weathering removed the whole object; lower the radius or the iterations, "
                               "or raise the resolution")
 
-    verts, faces = meshing.mesh_volume(shape, vox.grid, original_sdf=vox.sdf, smoothing=float(settings.smoothing))
+    verts, faces = meshing.mesh_volume(shape, grid, original_sdf=sdf, smoothing=float(settings.smoothing))
     step("mesh", 0.9)
 
     def material_at(cells):
-        return materials.material_at(vox.grid, settings.material, cells, seed=int(settings.seed), image_box=image_box)
+        return materials.material_at(grid, settings.material, cells, seed=int(settings.seed), image_box=image_box)
 
-    index, depth = meshing.surface_attributes(verts, vox.grid, material_at, minerals, vox.sdf, faces=faces,
+    index, depth = meshing.surface_attributes(verts, grid, material_at, minerals, sdf, faces=faces,
                                               distance=distance)
     colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
     step("attributes", 1.0)
     stats = {
-        "grid_shape": vox.grid.shape,
+        "grid_shape": grid.shape,
         "voxel_size": h,
-        "voxels_before": int(vox.occupancy.sum()),
+        "voxels_before": int(occupancy.sum()),
         "voxels_after": int(shape.sum()),
         "timings": timings,
     }

@@ -60,9 +60,17 @@ def voxelise(vertices, triangles, *, resolution=None, voxel_size=None, padding=0
     """Solid voxels of a triangle mesh.
 
     resolution: voxels along the longest axis of the mesh bounds; voxel_size: world size of a voxel.
-    Give exactly one. padding: extra background voxels on every side beyond the minimum of 2 (callers
-    pass the largest structuring-element radius plus spread), so the shape never touches the border.
+    Give exactly one. padding: extra background voxels on every side beyond the minimum of 2.
     """
+    occupancy, grid, signed_distance = solid(vertices, triangles, resolution=resolution,
+                                             voxel_size=voxel_size, padding=padding)
+    return Voxels(occupancy, signed_distance(), grid)
+
+
+def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
+    """:func:`voxelise` in two steps: (occupancy, grid, signed_distance), where ``signed_distance()``
+    computes ``Voxels.sdf``; a caller may run it on another thread while it works with the occupancy
+    (which it must not modify)."""
     tri = _clean_triangles(vertices, triangles)
     lower = tri.reshape(-1, 3).min(axis=0)
     upper = tri.reshape(-1, 3).max(axis=0)
@@ -89,17 +97,21 @@ def voxelise(vertices, triangles, *, resolution=None, voxel_size=None, padding=0
         raise WeatheringError(
             "the mesh encloses no voxel centre at this resolution (a single sheet, or parts thinner than a "
             f"voxel of {h:.4g}); raise the resolution or give the mesh thickness (Solidify)")
-    dist = _signed_distance(occ, hits)
-    del hits
-    if padding == 0:
-        return Voxels(occ, dist, grid)
     core = tuple(slice(padding, padding + n) for n in inner.shape)
+
+    def signed_distance():
+        dist = _signed_distance(occ, hits)
+        if padding == 0:
+            return dist
+        sdf = np.full(grid.shape, SDF_BAND, dtype=np.float32)
+        sdf[core] = dist
+        return sdf
+
+    if padding == 0:
+        return occ, grid, signed_distance
     occupancy = np.zeros(grid.shape, dtype=bool)
     occupancy[core] = occ
-    del occ
-    sdf = np.full(grid.shape, SDF_BAND, dtype=np.float32)
-    sdf[core] = dist
-    return Voxels(occupancy, sdf, grid)
+    return occupancy, grid, signed_distance
 
 
 def grid_for(lower, upper, voxel_size: float, padding: int) -> Grid:
