@@ -22,6 +22,7 @@ from skimage.measure import marching_cubes
 from .errors import WeatheringError
 from .grid import Grid
 from .morphology import edt_squared, bounding_box
+from .parallel import THREADS, map_threads
 from .voxelise import SDF_BAND
 
 
@@ -46,13 +47,13 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
     orig = None if original_sdf is None else _check_sdf(original_sdf, grid)
     # The surface lies within one cell of the solids' box (a blur never pushes it past a bounding plane),
     # so the padding the weathering needed costs the meshing nothing.
-    solid = vol if orig is None else vol | (orig < 0)
-    box = bounding_box(solid, 1 + int(np.ceil(3 * sigma)))
-    del solid
+    was = None if orig is None else orig < 0
+    box = bounding_box(vol if orig is None else vol | was, 1 + int(np.ceil(3 * sigma)))
     if orig is None:
         field = _smoothed_indicator(vol[box], sigma)
     else:
-        field = _blended_field(vol[box], orig[box], sigma)
+        field = _blended_field(vol[box], orig[box], sigma, was[box])
+    del was
 
     field[np.abs(field) < _ZERO_NUDGE] = _ZERO_NUDGE
     # A closed surface needs background all around; pad only when a caller's volume reaches the border.
@@ -101,11 +102,11 @@ def _smoothed_indicator(vol: np.ndarray, sigma: float) -> np.ndarray:
     """-0.5 inside, +0.5 outside, blurred."""
     field = np.where(vol, np.float32(-0.5), np.float32(0.5))
     if sigma > 0:
-        ndimage.gaussian_filter(field, sigma, output=field, mode="nearest", truncate=3.0)
+        field = _blur(field, sigma, "nearest")
     return field
 
 
-def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float) -> np.ndarray:
+def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) -> np.ndarray:
     """The original's distance as a soft indicator, plus the blurred difference to the new volume.
 
     0.5 * clip(sdf, -1, 1) runs from -0.5 inside to +0.5 outside like the bool indicator, but crosses zero
@@ -117,7 +118,8 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float) -> np.ndarra
     """
     field = np.clip(orig, -1.0, 1.0)
     field *= np.float32(0.5)
-    was = orig < 0
+    if was is None:
+        was = orig < 0
     removed = was & ~vol
     added = vol & ~was
     del was
@@ -129,13 +131,32 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float) -> np.ndarra
     delta = removed[box].astype(np.float32)
     delta -= added[box]
     if sigma > 0:
-        ndimage.gaussian_filter(delta, sigma, output=delta, mode="constant", truncate=3.0)
+        delta = _blur(delta, sigma, "constant")
     floor = field[box].copy() if added.any() else None
     field[box] += delta
     if floor is not None:
         # never outside the original, even where a caller's volume grew
         np.maximum(field[box], floor, out=field[box])
     return field
+
+
+def _blur(volume: np.ndarray, sigma: float, mode: str) -> np.ndarray:
+    """Gaussian blur (truncated at 3 sigma) in slabs along axis 0 on every thread, bit-identical to one
+    call: each slab carries its neighbours' voxels within the kernel's reach, and the passes along the
+    other axes never mix slabs."""
+    reach = int(3.0 * sigma + 0.5)  # scipy's kernel radius for truncate=3
+    n = volume.shape[0]
+    cuts = np.linspace(0, n, min(THREADS, max(1, n // (4 * reach + 1))) + 1).astype(int)
+    out = np.empty_like(volume)
+
+    def slab(k):
+        a, b = cuts[k], cuts[k + 1]
+        lo, hi = max(0, a - reach), min(n, b + reach)
+        # The border rule applies at the array's own ends, which are the slabs' ends there too.
+        out[a:b] = ndimage.gaussian_filter(volume[lo:hi], sigma, mode=mode, truncate=3.0)[a - lo:b - lo]
+
+    map_threads(slab, range(len(cuts) - 1))
+    return out
 
 
 def _distance_to(mask: np.ndarray) -> np.ndarray:

@@ -410,3 +410,18 @@ def test_attribute_refusals(sphere_voxels):
         mineral_colours(np.array([0, 1, 2]), [(1, 0, 0), (0, 1, 0)])
     with pytest.raises(WeatheringError, match="colours"):
         mineral_colours(np.array([0]), [(1, 0)])
+
+
+@pytest.mark.parametrize("sigma", [0.4, 1.0, 2.3])
+@pytest.mark.parametrize("mode", ["constant", "nearest"])
+@pytest.mark.parametrize("n0", [3, 17, 64])
+def test_blur_on_threads_is_one_gaussian_filter(sigma, mode, n0, monkeypatch):
+    """The meshing blurs in slabs on every core; the voxels must be exactly one scipy call's."""
+    from scipy import ndimage
+
+    import core.meshing as meshing
+
+    monkeypatch.setattr(meshing, "THREADS", 3)  # more slabs than this machine may have cores
+    v = np.random.default_rng(n0).random((n0, 11, 9)).astype(np.float32)
+    expected = ndimage.gaussian_filter(v, sigma, mode=mode, truncate=3.0)
+    np.testing.assert_array_equal(meshing._blur(v, sigma, mode), expected)
