@@ -305,21 +305,33 @@ def _axis_votes(h: _Hits, shape) -> np.ndarray:
     # Counted from the far end: the same crossings, referenced to the ray's total.
     from_end = winding != total
     del winding
-    inconsistent = total != 0
-    if inconsistent.any():
+    inconsistent = np.flatnonzero(total != 0)
+    if inconsistent.size:
         # On a closed surface every full ray sums to zero however its parts overlap. A ray whose
         # crossings do not sum to zero met faces wound against their neighbours (or a hole); the
-        # even-odd rule does not care about winding, so it decides those rays.
-        parity = np.zeros(shape, dtype=np.uint8)
-        np.bitwise_xor.at(parity.reshape(-1), h.key + stride, 1)
-        np.bitwise_xor.accumulate(parity, axis=h.axis, out=parity)
-        odd = np.take(parity, [n - 1], axis=h.axis)
-        np.copyto(from_start, parity == 1, where=inconsistent)
-        np.copyto(from_end, parity != odd, where=inconsistent)
-        del parity
+        # even-odd rule does not care about winding, so it decides those rays - only those, which are few.
+        _even_odd(h, shape, inconsistent, from_start, from_end)
     votes = from_start.view(np.uint8)
     votes += from_end
     return votes
+
+
+def _even_odd(h: _Hits, shape, rays: np.ndarray, from_start: np.ndarray, from_end: np.ndarray) -> None:
+    """Overwrite the two ends' answers on the rays along h.axis with flat indices `rays` (into the grid
+    with that axis dropped) by the parity of their crossings."""
+    axis, n = h.axis, shape[h.axis]
+    across = tuple(d for a, d in enumerate(shape) if a != axis)
+    where = np.unravel_index(h.key, shape)
+    position = where[axis] + 1  # the parity flips from the first voxel centre past the crossing
+    ray = np.ravel_multi_index(tuple(w for a, w in enumerate(where) if a != axis), across)
+    row = np.searchsorted(rays, ray)
+    mine = (row < len(rays)) & (rays[np.minimum(row, len(rays) - 1)] == ray) & (position < n)
+    parity = np.zeros((len(rays), n), dtype=np.uint8)
+    np.bitwise_xor.at(parity, (row[mine], position[mine]), 1)
+    np.bitwise_xor.accumulate(parity, axis=1, out=parity)
+    lines = np.unravel_index(rays, across)
+    np.moveaxis(from_start, axis, -1)[lines] = parity == 1
+    np.moveaxis(from_end, axis, -1)[lines] = parity != parity[:, -1:]
 
 
 def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
