@@ -1,6 +1,6 @@
 """The whole Weather Stone operator vs Blender's own Geometry Nodes opening (issue 4). Prints ratios; not a test.
 
-    .venv-bpy50/bin/python benchmarks/bench_operator.py           # N = 120 (best of 2) and 230 (once)
+    .venv-bpy50/bin/python benchmarks/bench_operator.py           # N = 120 and 230: best of 2 node runs, 3 operator runs
     .venv-bpy50/bin/python benchmarks/bench_operator.py --quick   # N = 120 only, once each
 
 Scene: factory startup, the cube deleted, Suzanne with a Subdivision Surface modifier (levels 2) applied,
@@ -231,7 +231,8 @@ def main(argv=None):
     parser.add_argument("--band", type=int, default=BAND, help=f"band width of the baseline in voxels ({BAND})")
     args = parser.parse_args(argv)
 
-    sizes = [(120, 1)] if args.quick else [(120, 2), (230, 1)]
+    # (N, node-setup runs, operator runs): both sides take their best run; the operator is cheap to repeat.
+    sizes = [(120, 1, 1)] if args.quick else [(120, 2, 3), (230, 2, 3)]
     try:
         head = subprocess.run(["git", "-C", ROOT, "log", "-1", "--format=%h"], capture_output=True,
                               text=True).stdout.strip()
@@ -272,11 +273,12 @@ def main(argv=None):
           "the first call in a session: lazy imports of scipy.ndimage, scikit-image, edt)")
 
     rows = []
-    for n, repeats in sizes:
+    for n, repeats, op_repeats in sizes:
         h = extent / n
         r_world = RADIUS_VOXELS * h
         group, description = opening_group(h, r_world, band)
-        print(f"\n[N = {n}] voxel size {h:.5f}, r = {RADIUS_VOXELS} voxels = {r_world:.4f}; best of {repeats}"
+        print(f"\n[N = {n}] voxel size {h:.5f}, r = {RADIUS_VOXELS} voxels = {r_world:.4f}; best of {repeats} "
+              f"node runs and {op_repeats} operator runs"
               f"; load {load()}")
         print(f"    baseline: {description}")
         gn = []
@@ -294,7 +296,7 @@ def main(argv=None):
             print(f"    (info) GN, band {BAND_INFO}: {wide[0].wall:7.2f} s wall, {wide[0].cpu:7.2f} s CPU; "
                   f"{wide[1]:7d} faces, volume {wide[2]:.4f}")
         op = []
-        for k in range(repeats):
+        for k in range(op_repeats):
             clock, faces, vol, call = run_operator(suzanne, n, operator_module)
             op.append((clock, faces, vol, call))
             print(f"    operator run {k + 1}: {clock.wall:7.2f} s wall, {clock.cpu:7.2f} s CPU; {faces:7d} faces, "

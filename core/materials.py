@@ -210,18 +210,34 @@ def _grains_flat(c: np.ndarray, f: np.ndarray, seed: int) -> np.ndarray:
     lo = c.min(axis=0) - 1
     dims = c.max(axis=0) + 2 - lo
     if int(np.prod(dims, dtype=np.float64)) <= max(8 * n, 1 << 16):
-        # Features of every cell in the bounding block, gathered by linear index.
+        # Features of every cell in the bounding block, gathered by linear index. The same float32
+        # operations as _candidate_d2 in the same order (so bit-identical to the tensor path), written
+        # into reused buffers, and only the winning offset is kept per point until the end.
         axes = [np.arange(lo[a], lo[a] + dims[a], dtype=np.int64) for a in range(3)]
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
         tx, ty, tz, tv = (t.ravel() for t in _cell_features(gx, gy, gz, seed))
+        shifted = [{o: np.float32(o) + t for o in (-1, 0, 1)} for t in (tx, ty, tz)]
         rel = c - lo
         lin = (rel[:, 0] * dims[1] + rel[:, 1]) * dims[2] + rel[:, 2]
-        for o in _OFFSETS27:
-            idx = lin + ((o[0] * dims[1] + o[1]) * dims[2] + o[2])
-            d2 = _candidate_d2(o, tx.take(idx), ty.take(idx), tz.take(idx), f)
-            better = d2 < best
-            np.copyto(best, d2, where=better)
-            np.copyto(value, tv.take(idx), where=better)
+        fs = [np.ascontiguousarray(f[:, a]) for a in range(3)]
+        idx = np.empty_like(lin)
+        ax, ay, az = (np.empty(n, dtype=np.float32) for _ in range(3))
+        better = np.empty(n, dtype=bool)
+        winner = np.zeros(n, dtype=np.uint8)
+        deltas = [int((o[0] * dims[1] + o[1]) * dims[2] + o[2]) for o in _OFFSETS27]
+        for k, o in enumerate(_OFFSETS27):
+            np.add(lin, deltas[k], out=idx)
+            for buf, table, fa, oa in ((ax, shifted[0], fs[0], o[0]), (ay, shifted[1], fs[1], o[1]),
+                                       (az, shifted[2], fs[2], o[2])):
+                table[oa].take(idx, out=buf, mode="clip")
+                buf -= fa
+                buf *= buf
+            ax += ay
+            ax += az
+            np.less(ax, best, out=better)
+            np.minimum(best, ax, out=best)
+            np.copyto(winner, np.uint8(k), where=better)
+        value = tv.take(lin + np.array(deltas, dtype=np.int64)[winner])
     else:
         # Sparse points over a wide region: hash the candidate cells directly.
         for o in _OFFSETS27:
