@@ -32,8 +32,9 @@ from .voxelise import SDF_BAND
 _ZERO_NUDGE = 1e-3
 
 
-def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0):
-    """Watertight, outward-wound mesh of a bool volume: (vertices (V, 3) float64 world, faces (F, 3) int32).
+def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0, normals: bool = False):
+    """Watertight, outward-wound mesh of a bool volume: (vertices (V, 3) float64 world, faces (F, 3) int32),
+    and with ``normals`` also (V, 3) float32 outward unit normals (the field's gradient at each vertex).
 
     original_sdf: ``Voxels.sdf`` of the unweathered shape on the same grid; where the volume was not
     changed the surface follows it exactly. smoothing: Gaussian sigma in voxels for weathered surfaces
@@ -63,10 +64,14 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         shift -= 1
     # scikit-image's 'descent' winding (its default) is the one whose normals leave a solid that is
     # negative inside, checked by the signed-volume tests.
-    verts, faces, _, _ = marching_cubes(field, level=0.0, gradient_direction="descent", allow_degenerate=True,
-                                        mask=_surface_cells(field < 0))
+    verts, faces, inward, _ = marching_cubes(field, level=0.0, gradient_direction="descent",
+                                             allow_degenerate=True, mask=_surface_cells(field < 0))
     vertices = (verts.astype(np.float64) + shift) * grid.voxel_size + np.asarray(grid.origin)
-    return vertices, faces.astype(np.int32, copy=False)
+    faces = faces.astype(np.int32, copy=False)
+    if normals:
+        # with 'descent' scikit-image's normals point into the solid
+        return vertices, faces, np.negative(inward, out=inward)
+    return vertices, faces
 
 
 def _check_volume(volume, grid: Grid, name: str) -> np.ndarray:
@@ -171,11 +176,11 @@ def _surface_cells(inside: np.ndarray) -> np.ndarray:
     a cell's mask at its far corner (index + 1); the mask is set at both corners of every such cell so it
     holds whichever corner a version reads (a test checks the result equals the unmasked one).
     """
-    n0, n1, n2 = (n - 1 for n in inside.shape)
-    near = inside[:-1, :-1, :-1]
-    mixed = np.zeros(near.shape, dtype=bool)
-    for d in ((0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)):
-        mixed |= near != inside[d[0]:n0 + d[0], d[1]:n1 + d[1], d[2]:n2 + d[2]]
+    # Some corner inside and not every corner inside, reduced over the cell's 2x2x2 corners axis by axis.
+    some, every = inside[:-1] | inside[1:], inside[:-1] & inside[1:]
+    some, every = some[:, :-1] | some[:, 1:], every[:, :-1] & every[:, 1:]
+    mixed = some[:, :, :-1] | some[:, :, 1:]
+    mixed &= ~(every[:, :, :-1] & every[:, :, 1:])
     mask = np.zeros(inside.shape, dtype=bool)
     mask[:-1, :-1, :-1] = mixed
     mask[1:, 1:, 1:] |= mixed
@@ -191,7 +196,7 @@ def _touches_border(field: np.ndarray) -> bool:
 
 
 def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, original_sdf, *, faces=None,
-                       distance=None):
+                       normals=None, distance=None):
     """Per-vertex (mineral_index (V,) int32, depth (V,) float32 world units).
 
     material: the material volume on ``grid``, or a function from (N, 3) voxel indices to their material
@@ -201,8 +206,9 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
 
     mineral_index: the mineral whose interval [lower, upper) holds the material value at the vertex (the
     topmost interval includes its upper bound; values outside every interval take the nearest one).
-    With ``faces`` the material is read one voxel inwards along the vertex normal, so the reported
-    grain is the exposed stone rather than the air in front of it; without, at the nearest voxel.
+    With ``normals`` (outward, unit; as ``mesh_volume(normals=True)`` gives) or ``faces`` (normals from
+    the faces) the material is read one voxel inwards along the vertex normal, so the reported grain is
+    the exposed stone rather than the air in front of it; without either, at the nearest voxel.
     depth: how far the surface receded from the original, 0 on untouched surface, positive in hollows.
     """
     v = np.asarray(vertices, dtype=np.float64)
@@ -220,10 +226,15 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
 
     idx = grid.voxel_index(v)
     probe = idx
-    if faces is not None:
+    if normals is None and faces is not None:
+        normals = _vertex_normals(v, faces)
+    if normals is not None:
+        normals = np.asarray(normals)
+        if normals.shape != v.shape:
+            raise WeatheringError(f"normals must be one per vertex, shape {v.shape}, got {normals.shape}")
         # One voxel in, the nearest centre (at most sqrt(3)/2 away) is inside a locally flat surface,
         # and smoothed pits, whose surface floats up to half a voxel into the air, still read stone.
-        probe = idx - _vertex_normals(v, faces)
+        probe = idx - normals
     cell = np.clip(np.rint(probe).astype(np.int64), 0, np.asarray(grid.shape) - 1)
     # Neighbouring vertices share probe voxels: each is looked up once.
     lin, back = np.unique(np.ravel_multi_index(tuple(cell.T), grid.shape), return_inverse=True)

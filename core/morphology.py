@@ -130,7 +130,9 @@ def dilate_ball(volume: np.ndarray, r2: int) -> np.ndarray:
 
 def bounding_box(volume: np.ndarray, margin: int = 0):
     """Slices of the smallest box holding every True voxel, grown by `margin` and clipped; None if empty."""
-    any_ = [np.flatnonzero(volume.any(axis=tuple(a for a in range(3) if a != ax))) for ax in range(3)]
+    plane = volume.any(axis=0)  # two passes over the volume instead of one per axis
+    any_ = [np.flatnonzero(volume.any(axis=(1, 2))), np.flatnonzero(plane.any(axis=1)),
+            np.flatnonzero(plane.any(axis=0))]
     if any(len(x) == 0 for x in any_):
         return None
     return tuple(

@@ -283,13 +283,14 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         raise WeatheringError("weathering removed the whole object; lower the radius or the iterations, "
                               "or raise the resolution")
 
-    verts, faces = meshing.mesh_volume(shape, grid, original_sdf=sdf, smoothing=float(settings.smoothing))
+    verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, smoothing=float(settings.smoothing),
+                                                normals=True)
     step("mesh", 0.9)
 
     def material_at(cells):
         return materials.material_at(grid, settings.material, cells, seed=int(settings.seed), image_box=image_box)
 
-    index, depth = meshing.surface_attributes(verts, grid, material_at, minerals, sdf, faces=faces,
+    index, depth = meshing.surface_attributes(verts, grid, material_at, minerals, sdf, normals=normals,
                                               distance=distance)
     colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
     step("attributes", 1.0)

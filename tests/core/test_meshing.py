@@ -345,6 +345,14 @@ def test_the_exposed_grain_is_reported_not_the_air_in_front(sphere_voxels):
     v, f = mesh_volume(eroded, g, original_sdf=vox.sdf)
     index, _ = surface_attributes(v, g, material, TWO_MINERALS, vox.sdf, faces=f)
     assert np.mean(index == 0) > 0.99
+    # the marching-cubes normals the pipeline passes instead: outward and unit, so the same probe
+    v2, f2, n2 = mesh_volume(eroded, g, original_sdf=vox.sdf, normals=True)
+    np.testing.assert_array_equal(v2, v)
+    assert n2.shape == v.shape and np.allclose(np.linalg.norm(n2, axis=1), 1.0, atol=1e-5)
+    from core.meshing import _vertex_normals
+    assert np.mean(np.sum(n2 * _vertex_normals(v, f), axis=1) > 0.9) > 0.99
+    index2, _ = surface_attributes(v, g, material, TWO_MINERALS, vox.sdf, normals=n2)
+    assert np.mean(index2 == 0) > 0.99
     # without faces the nearest voxel is read, which is as often air as stone
     index_nearest, _ = surface_attributes(v, g, material, TWO_MINERALS, vox.sdf)
     assert np.mean(index_nearest == 0) < 0.9
