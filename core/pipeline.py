@@ -251,7 +251,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
 
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        sdf = pool.submit(signed_distance)
+        sdf = pool.submit(signed_distance, False)
         # One distance transform serves the weathering's first erosion, where it reads the material, and
         # the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)

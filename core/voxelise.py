@@ -70,7 +70,7 @@ def voxelise(vertices, triangles, *, resolution=None, voxel_size=None, padding=0
 def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     """:func:`voxelise` in two steps: (occupancy, grid, signed_distance), where ``signed_distance()``
     computes ``Voxels.sdf``; a caller may run it on another thread while it works with the occupancy
-    (which it must not modify)."""
+    (which it must not modify), and then pass ``threads=False`` so it takes one core, not all."""
     tri = _clean_triangles(vertices, triangles)
     lower = tri.reshape(-1, 3).min(axis=0)
     upper = tri.reshape(-1, 3).max(axis=0)
@@ -99,8 +99,8 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
             f"voxel of {h:.4g}); raise the resolution or give the mesh thickness (Solidify)")
     core = tuple(slice(padding, padding + n) for n in inner.shape)
 
-    def signed_distance():
-        dist = _signed_distance(occ, hits)
+    def signed_distance(threads: bool = True):
+        dist = _signed_distance(occ, hits, threads)
         if padding == 0:
             return dist
         sdf = np.full(grid.shape, SDF_BAND, dtype=np.float32)
@@ -350,7 +350,7 @@ def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
     return idx
 
 
-def _signed_distance(occupancy: np.ndarray, hits) -> np.ndarray:
+def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.ndarray:
     shape = occupancy.shape
     strides = (shape[1] * shape[2], shape[2], 1)
     # Crossings are looked for well beyond the band: a grazing axis whose crossing lies outside the search
@@ -396,7 +396,7 @@ def _signed_distance(occupancy: np.ndarray, hits) -> np.ndarray:
             np.maximum.at(flat, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
         return target
 
-    parts = map_threads(axis_inv2, hits)
+    parts = map_threads(axis_inv2, hits) if threads else [axis_inv2(h) for h in hits]
     inv2 = parts[0]
     for part in parts[1:]:
         inv2 += part
