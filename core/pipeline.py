@@ -252,22 +252,23 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
         sdf = pool.submit(signed_distance, False)
-        # One distance transform serves the weathering's first erosion, where it reads the material, and
-        # the depth of deep hollows.
+        # One distance transform serves the weathering's first erosion and the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)
         image_box = (v.min(axis=0), v.max(axis=0))  # an image stack spans the object's bounds, as the paper's slices
-        material = None
         if weathers:
-            # Only the band where a mineral decides whether a voxel goes is evaluated (a tenth of the stone).
-            material = materials.material_volume(grid, settings.material, seed=int(settings.seed),
-                                                 mask=weathering.material_mask(distance, minerals, iterations),
-                                                 image_box=image_box,
-                                                 on_slab=lambda f: report(0.15 + 0.15 * f, "material"))
-        step("material", 0.3)
+            done = [0]
 
-        if weathers:
+            def material(mask):
+                # Only the band where a mineral decides whether a voxel goes (a tenth of the stone).
+                def on_slab(f):
+                    report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations, "material")
+
+                return materials.material_volume(grid, settings.material, seed=int(settings.seed), mask=mask,
+                                                 image_box=image_box, on_slab=on_slab)
+
             def on_iteration(k):
-                report(0.3 + 0.45 * k / iterations, f"weathering {k}/{iterations}")
+                done[0] = k
+                report(0.15 + 0.6 * k / iterations, f"weathering {k}/{iterations}")
 
             shape = weathering.weather(
                 occupancy, material, minerals, float(settings.radius), seed=int(settings.seed),
@@ -276,7 +277,6 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
             shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
-        del material
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():

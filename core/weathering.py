@@ -135,27 +135,27 @@ def weather(
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
-    shape: 3-D bool volume A. material: float volume M of the same shape. minerals: the transfer-function
+    shape: 3-D bool volume A. material: float volume M of the same shape, or a function that makes one:
+    given the bool mask of the voxels this iteration reads (the band r_lo < d ≤ r_hi of distances to the
+    background, between the smallest and largest W(m) ± s(m)), it returns a volume with their values
+    (elsewhere anything the table covers), so a caller evaluates only those; it runs while the plain
+    opening's distance transform does. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.
     seed: picks ε; the same seed gives the same voxels. correlation_length: size in voxels of the regions
     over which ε varies smoothly; 0 (or anything under half a voxel) draws ε independently per voxel. lattice_origin: global lattice index
     of voxel (0, 0, 0), so a volume cut from a larger one (or a neighbouring object on the same world
     lattice) sees the same ε. distance: ``squared_distance_to_background(shape)`` if the caller already
-    has it (it saves one distance transform). The material is read only at the voxels
-    :func:`material_mask` names; elsewhere it may hold anything the table covers.
+    has it (it saves one distance transform).
 
     Guarantees: result ⊂ opening(A, E) ⊂ A; with every spread 0 the result is exactly
     dilation(erosion_p(A), E) ∩ opening(A, E); minerals all with radius = `radius` and spread 0 give the
     opening. The inputs are never modified.
     """
     a = _as_volume(shape)
-    m = np.asarray(material)
-    if m.shape != a.shape:
-        raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {a.shape}")
-    if not np.issubdtype(m.dtype, np.number):
-        raise WeatheringError(f"the material volume must hold numbers, got dtype {m.dtype}")
     table = _Table(minerals)
-    table.check_covers(m)
+    lazy = callable(material)
+    if not lazy:
+        m = _check_material(material, a.shape, table)
     r2 = radius_squared(radius)
     if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
         raise WeatheringError(f"iterations must be a whole number ≥ 0, got {iterations!r}")
@@ -174,57 +174,62 @@ def weather(
         sub = result[box]
         offset = origin + np.array([s.start for s in box])
         d2 = np.asarray(distance, dtype=np.float32)[box] if it == 0 and distance is not None else None
-        result[box] = _weather_once(sub, m[box], table, r2, seed, it, correlation_length, offset, d2)
+        if lazy:
+            def fetch(band, box=box):
+                mask = np.zeros(a.shape, dtype=bool)
+                mask[box] = band
+                return _check_material(material(mask), a.shape, table)[box]
+        else:
+            def fetch(band, box=box):
+                return m[box]
+        result[box] = _weather_once(sub, fetch, table, r2, seed, it, correlation_length, offset, d2)
         if on_iteration is not None:
             on_iteration(it + 1)
     return result
+
+
+def _check_material(material, shape, table: "_Table") -> np.ndarray:
+    m = np.asarray(material)
+    if m.shape != shape:
+        raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {shape}")
+    if not np.issubdtype(m.dtype, np.number):
+        raise WeatheringError(f"the material volume must hold numbers, got dtype {m.dtype}")
+    table.check_covers(m)
+    return m
 
 
 def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, iteration: int = 0,
               correlation_length: float = 8.0, lattice_origin=(0, 0, 0)) -> np.ndarray:
     """Eq. (1): voxels x whose ball of radius W(m(x)) + ε(x) lies inside A (the stochastic erosion alone)."""
     a = _as_volume(shape)
-    m = np.asarray(material)
-    if m.shape != a.shape:
-        raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {a.shape}")
     table = _Table(minerals)
-    table.check_covers(m)
+    m = _check_material(material, a.shape, table)
     d2 = squared_distance_to_background(a)
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
 
 
-def material_mask(distance, minerals: Sequence[Mineral], iterations: int = 1) -> np.ndarray:
-    """The voxels whose material :func:`weather` reads, from ``squared_distance_to_background(A)``.
-
-    ε and the mineral decide a voxel only in the band r_lo < d ≤ r_hi (the smallest and largest
-    W(m) ± s(m)); deeper voxels are kept and shallower ones removed whatever sits there. Later
-    iterations erode a smaller shape, whose distances are no larger, so their bands lie at d > r_lo.
-    """
-    r_lo, r_hi = _Table(minerals).reach()
-    d2 = np.asarray(distance)
-    reads = d2 > r_lo * r_lo
-    if int(iterations) <= 1:
-        reads &= d2 <= r_hi * r_hi
-    return reads
-
-
-def _weather_once(a, m, table, r2, seed, iteration, corr, offset, d2=None):
+def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
     if d2 is None:
         d2 = squared_distance_to_background(a)
-    # The plain opening does not depend on the material: its distance transform runs beside erosion_p.
+    r_lo, r_hi = table.reach()
+    # The plain opening does not depend on the material: its distance transform runs while the material
+    # of the band is evaluated and erosion_p decides there.
     with ThreadPoolExecutor(max_workers=1) as pool:
         opened = pool.submit(dilate_ball, d2 > r2, r2)
-        eroded_p = _erosion_p(d2, m, table, seed, iteration, corr, offset)
-        del d2
+        kept = d2 > r_hi * r_hi
+        band = (d2 > r_lo * r_lo) & ~kept
+        eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
+        del d2, kept, band
         opened = opened.result()
     return dilate_ball(eroded_p, r2) & opened
 
 
-def _erosion_p(d2, m, table, seed, iteration, corr, offset):
+def _erosion_p(d2, m, table, seed, iteration, corr, offset, kept=None, band=None):
     """Keep x iff d²(x) > R(x)² with R = max(0, W(m) + ε); ε is evaluated only where the answer depends on it."""
-    r_lo, r_hi = table.reach()
-    kept = d2 > r_hi * r_hi
-    band = (d2 > r_lo * r_lo) & ~kept
+    if kept is None:
+        r_lo, r_hi = table.reach()
+        kept = d2 > r_hi * r_hi
+        band = (d2 > r_lo * r_lo) & ~kept
     # Slabs along axis 0 bound the memory of the index arrays and of the smooth-noise block.
     step = max(1, _SLAB_VOXELS // max(1, d2.shape[1] * d2.shape[2]))
     for start in range(0, d2.shape[0], step):

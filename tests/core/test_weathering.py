@@ -223,3 +223,26 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
     assert np.array_equal(drop_fragments(weathered, original, 0.0), weathered)
     with pytest.raises(WeatheringError, match="fraction"):
         drop_fragments(weathered, original, 2.0)
+
+
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_a_material_function_is_asked_only_for_the_band(small_bell, iterations):
+    """The pipeline passes a function so only the band a mineral decides gets evaluated: asked once per
+    iteration for a thin mask, with garbage elsewhere, it must give the voxels the full volume gives."""
+    m = blocky_material(small_bell.shape, 6)
+    asked = []
+
+    def material(mask):
+        asked.append(mask.copy())
+        return np.where(mask, m, np.float32(0.99))  # covered by the table, but the wrong mineral
+
+    kwargs = dict(seed=4, iterations=iterations, correlation_length=5)
+    expected = weather(small_bell, m, THREE, 4, **kwargs)
+    np.testing.assert_array_equal(weather(small_bell, material, THREE, 4, **kwargs), expected)
+    assert len(asked) == iterations
+    # THREE draws radii from 2 to 7: exactly the voxels 2 < d <= 7 from the background are asked for
+    d2 = mo.squared_distance_to_background(small_bell)
+    np.testing.assert_array_equal(asked[0], (d2 > 4) & (d2 <= 49))
+    assert asked[0].sum() < 0.6 * small_bell.sum()
+    with pytest.raises(WeatheringError, match="shape"):
+        weather(small_bell, lambda mask: m[:-1], THREE, 4)
