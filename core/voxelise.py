@@ -359,7 +359,7 @@ def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.nd
     reach = _AXIS_REACH
     # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
     # nearby), summed over the axes.
-    def axis_inv2(h):
+    def axis_inv2(h, target=None):
         axis = h.axis
         stride = strides[axis]
         below = _changes(occupancy, axis)
@@ -384,23 +384,35 @@ def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.nd
                 frac[pos[match]] = fr[match]
                 matched[pos[match]] = True
         coord = (below // stride) % shape[axis]
-        target = np.zeros(shape, dtype=np.float32)
+        if target is None:
+            target = np.zeros(shape, dtype=np.float32)
         flat = target.reshape(-1)
         # a centre exactly on the surface gets a tiny finite distance rather than 1/0
         down = np.maximum(frac, 1e-4)
         up = np.maximum(1 - frac, 1e-4)
+        # `below` holds distinct voxels, so each scatter's targets are distinct too and a gather-max-scatter
+        # does what np.maximum.at would, several times faster.
         for o in range(reach):
-            ok = coord - o >= 0
-            np.maximum.at(flat, below[ok] - o * stride, 1 / (down[ok] + o) ** 2)
-            ok = coord + 1 + o < shape[axis]
-            np.maximum.at(flat, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
+            for ok, target_index, value in ((coord - o >= 0, below - o * stride, 1 / (down + o) ** 2),
+                                            (coord + 1 + o < shape[axis], below + (1 + o) * stride, 1 / (up + o) ** 2)):
+                where = target_index[ok]
+                flat[where] = np.maximum(flat[where], value[ok])
         return target
 
-    parts = map_threads(axis_inv2, hits) if threads else [axis_inv2(h) for h in hits]
-    inv2 = parts[0]
-    for part in parts[1:]:
-        inv2 += part
-    del parts
+    if threads:
+        parts = map_threads(axis_inv2, hits)
+        inv2 = parts[0]
+        for part in parts[1:]:
+            inv2 += part
+        del parts
+    else:
+        # one scratch volume reused, rather than a fresh one per axis
+        inv2 = axis_inv2(hits[0])
+        scratch = np.empty_like(inv2)
+        for h in hits[1:]:
+            scratch.fill(0)
+            inv2 += axis_inv2(h, scratch)
+        del scratch
     # No crossing within reach on any axis (inv2 == 0) ends up at the band like everything beyond it.
     np.maximum(inv2, np.float32(1 / SDF_BAND**2), out=inv2)
     np.sqrt(inv2, out=inv2)
