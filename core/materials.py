@@ -668,6 +668,8 @@ def _evaluators(grid: Grid, source, seed: int, image_box):
 # A voxel evaluated on its own costs a few times one in a dense block (gathers instead of separable
 # passes); a slab takes the point path when its masked voxels are fewer than its rectangle / this.
 _POINT_COST = 3
+# Voxels evaluated one by one per task: enough for long array operations, few enough to bound memory.
+_POINT_BATCH = 1 << 17
 
 
 def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_000_000, mask=None,
@@ -707,29 +709,52 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
     # Several slabs per thread even on small grids, so both the threads and the mask rectangles fit well.
     step = max(1, min(chunk // (ny * nz), -(-nx // (4 * _THREADS))))
 
-    def slab(start: int, stop: int) -> None:
-        if mask is None:
-            out[start:stop] = on_axes(*_axes(grid, start, stop))
-            return
-        m = mask[start:stop]
-        rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
-        if rows.size == 0:
-            return
-        # Only the rectangle the mask covers in this slab: the values are functions of position alone.
-        j0, j1, k0, k1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-        m = m[:, j0:j1, k0:k1]
-        where = np.nonzero(m)
-        if _POINT_COST * where[0].size < m.size:
-            where = (where[0] + start, where[1] + j0, where[2] + k0)
-            out[where] = at_points(_index_points(grid, where))
-            return
+    def dense(start: int, stop: int, rect=None) -> None:
         xs, ys, zs = _axes(grid, start, stop)
+        if rect is None:
+            out[start:stop] = on_axes(xs, ys, zs)
+            return
+        j0, j1, k0, k1 = rect
+        m = mask[start:stop, j0:j1, k0:k1]
         out[start:stop, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
 
+    def sparse(slabs) -> None:
+        where = []
+        for start, stop, (j0, j1, k0, k1) in slabs:
+            i, j, k = np.nonzero(mask[start:stop, j0:j1, k0:k1])
+            where.append((i + start, j + j0, k + k0))
+        where = tuple(np.concatenate(w) for w in zip(*where))
+        out[where] = at_points(_index_points(grid, where))
+
+    # Plan: the rectangle the mask covers in each slab (the values are functions of position alone), filled
+    # densely, or - where the mask is thin there - voxel by voxel. Thin slabs are batched so each task's
+    # array operations are long enough to run outside the GIL.
+    tasks, batch, batched = [], [], 0
+    for s0 in range(0, nx, step):
+        s1 = min(nx, s0 + step)
+        if mask is None:
+            tasks.append((dense, s0, s1))
+            continue
+        m = mask[s0:s1]
+        rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
+        if rows.size == 0:
+            continue
+        rect = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+        count = int(np.count_nonzero(m[:, rect[0]:rect[1], rect[2]:rect[3]]))
+        if _POINT_COST * count >= (s1 - s0) * (rect[1] - rect[0]) * (rect[3] - rect[2]):
+            tasks.append((dense, s0, s1, rect))
+            continue
+        batch.append((s0, s1, rect))
+        batched += count
+        if batched >= _POINT_BATCH:
+            tasks.append((sparse, batch))
+            batch, batched = [], 0
+    if batch:
+        tasks.append((sparse, batch))
+
     # Slabs are independent and numpy releases the GIL in their array work, so threads use every core.
-    starts = range(0, nx, step)
-    with ThreadPoolExecutor(max_workers=max(1, min(_THREADS, len(starts)))) as pool:
-        pending = [pool.submit(slab, s0, min(nx, s0 + step)) for s0 in starts]
+    with ThreadPoolExecutor(max_workers=max(1, min(_THREADS, len(tasks)))) as pool:
+        pending = [pool.submit(*task) for task in tasks]
         try:
             for done, future in enumerate(as_completed(pending), 1):
                 future.result()
