@@ -24,6 +24,7 @@ import numpy as np
 from .errors import WeatheringError
 from .morphology import _as_volume, bounding_box, dilate_ball, label_pieces, radius_squared, squared_distance_to_background
 from .noise import hash_uniform, value_noise_grid
+from .parallel import THREADS, map_threads
 
 # Value noise has a peaked distribution (std ≈ 0.37 on [-1, 1]); this gain brings its spread close to a
 # uniform's so that `spread` means what it says, and the clip keeps |ε| ≤ s exactly.
@@ -230,17 +231,22 @@ def _erosion_p(d2, m, table, seed, iteration, corr, offset, kept=None, band=None
         r_lo, r_hi = table.reach()
         kept = d2 > r_hi * r_hi
         band = (d2 > r_lo * r_lo) & ~kept
-    # Slabs along axis 0 bound the memory of the index arrays and of the smooth-noise block.
-    step = max(1, _SLAB_VOXELS // max(1, d2.shape[1] * d2.shape[2]))
-    for start in range(0, d2.shape[0], step):
-        rows = slice(start, min(start + step, d2.shape[0]))
+    # Slabs along axis 0 bound the memory of the index arrays and of the smooth-noise block, and run on
+    # every thread (each writes only its own rows).
+    n = d2.shape[0]
+    step = max(1, min(_SLAB_VOXELS // max(1, d2.shape[1] * d2.shape[2]), -(-n // THREADS)))
+
+    def slab(start):
+        rows = slice(start, min(start + step, n))
         where = np.nonzero(band[rows])
         if where[0].size == 0:
-            continue
+            return
         pos = table.positions(m[rows][where])
         eps = _epsilon(where, (rows.start, rows.stop), d2.shape, seed, iteration, corr, offset)
         radius = table.radius[pos] + table.spread[pos] * eps
         kept[rows][where] = d2[rows][where] > np.square(np.maximum(radius, 0.0))
+
+    map_threads(slab, range(0, n, step))
     return kept
 
 
