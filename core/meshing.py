@@ -56,7 +56,7 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         field = _blended_field(vol[box], orig[box], sigma, was[box])
     del was
 
-    field[np.abs(field) < _ZERO_NUDGE] = _ZERO_NUDGE
+    np.copyto(field, np.float32(_ZERO_NUDGE), where=(field < _ZERO_NUDGE) & (field > -_ZERO_NUDGE))
     # A closed surface needs background all around; pad only when a caller's volume reaches the border.
     shift = np.array([b.start for b in box], dtype=np.float64)
     if _touches_border(field):
@@ -146,22 +146,24 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
 
 
 def _blur(volume: np.ndarray, sigma: float, mode: str) -> np.ndarray:
-    """Gaussian blur (truncated at 3 sigma) in slabs along axis 0 on every thread, bit-identical to one
-    call: each slab carries its neighbours' voxels within the kernel's reach, and the passes along the
-    other axes never mix slabs."""
+    """Gaussian blur (truncated at 3 sigma) of `volume` in place, in slabs along axis 0 on every thread,
+    bit-identical to one call: each slab carries its neighbours' voxels within the kernel's reach, and
+    the passes along the other axes never mix slabs."""
     reach = int(3.0 * sigma + 0.5)  # scipy's kernel radius for truncate=3
     n = volume.shape[0]
     cuts = np.linspace(0, n, min(THREADS, max(1, n // (4 * reach + 1))) + 1).astype(int)
-    out = np.empty_like(volume)
 
     def slab(k):
         a, b = cuts[k], cuts[k + 1]
         lo, hi = max(0, a - reach), min(n, b + reach)
         # The border rule applies at the array's own ends, which are the slabs' ends there too.
-        out[a:b] = ndimage.gaussian_filter(volume[lo:hi], sigma, mode=mode, truncate=3.0)[a - lo:b - lo]
+        return ndimage.gaussian_filter(volume[lo:hi], sigma, mode=mode, truncate=3.0)[a - lo:b - lo]
 
-    map_threads(slab, range(len(cuts) - 1))
-    return out
+    pieces = map_threads(slab, range(len(cuts) - 1))
+    # every slab has read its halo by now, so the blurred slabs can go back into the input
+    for k, piece in enumerate(pieces):
+        volume[cuts[k]:cuts[k + 1]] = piece
+    return volume
 
 
 def _distance_to(mask: np.ndarray) -> np.ndarray:

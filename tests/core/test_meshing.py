@@ -432,4 +432,4 @@ def test_blur_on_threads_is_one_gaussian_filter(sigma, mode, n0, monkeypatch):
     monkeypatch.setattr(meshing, "THREADS", 3)  # more slabs than this machine may have cores
     v = np.random.default_rng(n0).random((n0, 11, 9)).astype(np.float32)
     expected = ndimage.gaussian_filter(v, sigma, mode=mode, truncate=3.0)
-    np.testing.assert_array_equal(meshing._blur(v, sigma, mode), expected)
+    np.testing.assert_array_equal(meshing._blur(v.copy(), sigma, mode), expected)
