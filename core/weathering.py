@@ -91,6 +91,8 @@ class _Table:
         return np.where(ok, pos, -1)
 
     def check_covers(self, material: np.ndarray) -> None:
+        if material.size == 0:
+            return
         if np.isnan(material).any():
             raise WeatheringError("the material volume contains NaN values; every voxel needs a material value")
         lo, hi = float(material.min()), float(material.max())
@@ -139,8 +141,7 @@ def weather(
     shape: 3-D bool volume A. material: float volume M of the same shape, or a function that makes one:
     given the bool mask of the voxels this iteration reads (the band r_lo < d ≤ r_hi of distances to the
     background, between the smallest and largest W(m) ± s(m)), it returns a volume with their values
-    (elsewhere anything the table covers), so a caller evaluates only those; it runs while the plain
-    opening's distance transform does. minerals: the transfer-function
+    (elsewhere anything: those voxels are never read), so a caller evaluates only those. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.
     seed: picks ε; the same seed gives the same voxels. correlation_length: size in voxels of the regions
     over which ε varies smoothly; 0 (or anything under half a voxel) draws ε independently per voxel. lattice_origin: global lattice index
@@ -179,7 +180,8 @@ def weather(
             def fetch(band, box=box):
                 mask = np.zeros(a.shape, dtype=bool)
                 mask[box] = band
-                return _check_material(material(mask), a.shape, table)[box]
+                volume = _check_material(material(mask), a.shape, table, where=mask)
+                return volume[box]
         else:
             def fetch(band, box=box):
                 return m[box]
@@ -189,13 +191,14 @@ def weather(
     return result
 
 
-def _check_material(material, shape, table: "_Table") -> np.ndarray:
+def _check_material(material, shape, table: "_Table", where=None) -> np.ndarray:
+    """The material as an array, refused unless the table covers it (at `where` only, if given)."""
     m = np.asarray(material)
     if m.shape != shape:
         raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {shape}")
     if not np.issubdtype(m.dtype, np.number):
         raise WeatheringError(f"the material volume must hold numbers, got dtype {m.dtype}")
-    table.check_covers(m)
+    table.check_covers(m if where is None else m[where])
     return m
 
 

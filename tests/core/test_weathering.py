@@ -228,13 +228,13 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
 @pytest.mark.parametrize("iterations", [1, 3])
 def test_a_material_function_is_asked_only_for_the_band(small_bell, iterations):
     """The pipeline passes a function so only the band a mineral decides gets evaluated: asked once per
-    iteration for a thin mask, with garbage elsewhere, it must give the voxels the full volume gives."""
+    iteration for a thin mask, with NaN elsewhere, it must give the voxels the full volume gives."""
     m = blocky_material(small_bell.shape, 6)
     asked = []
 
     def material(mask):
         asked.append(mask.copy())
-        return np.where(mask, m, np.float32(0.99))  # covered by the table, but the wrong mineral
+        return np.where(mask, m, np.float32(np.nan))  # what lies outside the mask is never read
 
     kwargs = dict(seed=4, iterations=iterations, correlation_length=5)
     expected = weather(small_bell, m, THREE, 4, **kwargs)
@@ -246,3 +246,9 @@ def test_a_material_function_is_asked_only_for_the_band(small_bell, iterations):
     assert asked[0].sum() < 0.6 * small_bell.sum()
     with pytest.raises(WeatheringError, match="shape"):
         weather(small_bell, lambda mask: m[:-1], THREE, 4)
+    with pytest.raises(WeatheringError, match="NaN"):
+        weather(small_bell, lambda mask: np.where(mask, np.nan, m), THREE, 4)
+    # a shape too thin for any band: nothing is asked for that needs a value
+    sliver = np.zeros((9, 9, 9), bool)
+    sliver[4, 2:7, 2:7] = True
+    assert not weather(sliver, lambda mask: np.zeros(mask.shape, np.float32), THREE, 4).any()
