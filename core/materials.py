@@ -729,7 +729,7 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
     # Plan: the rectangle the mask covers in each slab (the values are functions of position alone), filled
     # densely, or - where the mask is thin there - voxel by voxel. Thin slabs are batched so each task's
     # array operations are long enough to run outside the GIL.
-    tasks, batch, batched = [], [], 0
+    tasks, thin = [], []
     for s0 in range(0, nx, step):
         s1 = min(nx, s0 + step)
         if mask is None:
@@ -743,16 +743,20 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
         count = int(np.count_nonzero(m[:, rect[0]:rect[1], rect[2]:rect[3]]))
         if _POINT_COST * count >= (s1 - s0) * (rect[1] - rect[0]) * (rect[3] - rect[2]):
             tasks.append((dense, s0, s1, rect))
-            continue
+        else:
+            thin.append((s0, s1, rect, count))
+    # one batch per thread at least, none above _POINT_BATCH voxels
+    size = min(_POINT_BATCH, -(-sum(c for *_, c in thin) // _THREADS)) if thin else 0
+    batch, batched = [], 0
+    for s0, s1, rect, count in thin:
         batch.append((s0, s1, rect))
         batched += count
-        if batched >= _POINT_BATCH:
+        if batched >= size:
             tasks.append((sparse, batch))
             batch, batched = [], 0
     if batch:
         tasks.append((sparse, batch))
 
-    # Slabs are independent and numpy releases the GIL in their array work, so threads use every core.
     with ThreadPoolExecutor(max_workers=max(1, min(_THREADS, len(tasks)))) as pool:
         pending = [pool.submit(*task) for task in tasks]
         try:
