@@ -71,7 +71,7 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     """:func:`voxelise` in two steps: (occupancy, grid, signed_distance), where ``signed_distance()``
     computes ``Voxels.sdf``; a caller may run it on another thread while it works with the occupancy
     (which it must not modify), and then pass ``threads=False`` so it takes one core, not all."""
-    tri = _clean_triangles(vertices, triangles)
+    tri, corner = _clean_triangles(vertices, triangles)
     lower = tri.reshape(-1, 3).min(axis=0)
     upper = tri.reshape(-1, 3).max(axis=0)
     extent = float((upper - lower).max())
@@ -84,7 +84,7 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
             f"the grid would have {grid.shape[0]} x {grid.shape[1]} x {grid.shape[2]} voxels, more than "
             f"{MAX_VOXELS:,}; lower the resolution or raise the voxel size")
 
-    tri = _orient_parts(tri)
+    tri = _orient_parts(tri, corner)
     # The work happens on the grid without the caller's padding (the same lattice, `padding` voxels in
     # from every side): the padding is background at the band distance and costs only its allocation.
     inner = grid_for(lower, upper, h, 0)
@@ -121,8 +121,9 @@ def grid_for(lower, upper, voxel_size: float, padding: int) -> Grid:
     return Grid.around(lower, upper, voxel_size, padding=padding + 3)
 
 
-def _clean_triangles(vertices, triangles) -> np.ndarray:
-    """(T, 3, 3) float64 corner positions of the triangles with area; loose vertices never enter."""
+def _clean_triangles(vertices, triangles):
+    """(T, 3, 3) float64 corner positions of the triangles with area, and (T, 3) ids of their corners'
+    positions (equal ids = equal positions); loose vertices never enter."""
     try:
         v = np.asarray(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -145,39 +146,47 @@ def _clean_triangles(vertices, triangles) -> np.ndarray:
     if not np.isfinite(tri).all():
         raise WeatheringError("some face vertices are not finite (NaN or inf); fix or delete them")
     extent = float((tri.reshape(-1, 3).max(axis=0) - tri.reshape(-1, 3).min(axis=0)).max())
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area2 = np.sqrt(np.square(_cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).sum(axis=1))
     # Relative threshold: collapsed and collinear faces from modelling carry no inside/outside information.
     keep = area2 > 1e-12 * extent * extent
     if not keep.any():
         raise WeatheringError(f"all {len(t)} faces have zero area; the mesh has no surface to voxelise")
-    return tri[keep]
+    # Corners are welded by position, not index, so meshes with unwelded corners (STL-style) still form
+    # parts; welding the vertex array (rather than every corner) is the cheaper way for indexed meshes.
+    order = np.lexsort(v.T[::-1])
+    ranked = v[order]
+    ids = np.empty(len(v), dtype=np.int64)
+    ids[order] = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
+    return tri[keep], ids[t[keep]]
 
 
-def _orient_parts(tri: np.ndarray) -> np.ndarray:
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross is several times slower on many short rows)."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+
+
+def _orient_parts(tri: np.ndarray, vertex: np.ndarray) -> np.ndarray:
     """Turn every connected part whose faces enclose a negative volume outside in.
 
     An inside-out part (a mirrored object, an import with flipped normals) has winding number -1, which
     the nonzero rule accepts on its own but which cancels a correctly wound part where the two overlap.
-    Parts are found on positions rather than indices, so meshes with unwelded corners (STL-style) still
-    form parts.
+    vertex: (T, 3) position ids of the corners, which define the parts.
     """
     corners = tri.reshape(-1, 3)
-    order = np.lexsort(corners.T[::-1])
-    ranked = corners[order]
-    ids = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
-    vertex = np.empty(len(corners), dtype=np.int64)
-    vertex[order] = ids
-    vertex = vertex.reshape(-1, 3)
-    n = int(ids[-1]) + 1
+    n = int(vertex.max()) + 1
     edges = sparse.coo_matrix(
         (np.ones(2 * len(vertex), dtype=np.int8), (vertex[:, :2].ravel(), vertex[:, 1:].ravel())), shape=(n, n))
     count, label = csgraph.connected_components(edges, directed=False)
     part = label[vertex[:, 0]]
     # each part's volume about its own centre, which makes the sign meaningful for a part with holes
     centre = np.stack([np.bincount(part, corners[0::3, a], minlength=count) for a in range(3)], axis=1)
-    centre /= np.bincount(part, minlength=count)[:, None]
+    # (loose and dropped vertices form parts without faces; they are never looked up)
+    faces = np.bincount(part, minlength=count)[:, None]
+    np.divide(centre, faces, out=centre, where=faces > 0)
     rel = tri - centre[part][:, None, :]
-    signed = np.einsum("ij,ij->i", rel[:, 0], np.cross(rel[:, 1], rel[:, 2]))
+    signed = np.einsum("ij,ij->i", rel[:, 0], _cross(rel[:, 1], rel[:, 2]))
     inverted = np.bincount(part, signed, minlength=count) < 0
     if not inverted.any():
         return tri
