@@ -113,15 +113,15 @@ class WeatheredMesh:
     stats: dict
 
 
-# Peak memory of a job: bytes per voxel of the padded grid (occupancy, sub-voxel distance, material, the
-# weathering working set, the meshing field) plus a fixed part, measured with ru_maxrss on boxes and
-# spheres from 151³ to 279³ grids (34-45 B/voxel, the interpreter's own baseline excluded); rounded up
-# so the refusal errs on the safe side.
+# Peak memory of a job: bytes per voxel of the grid (occupancy, sub-voxel distance, the distance transform,
+# the weathering working set, the meshing field) plus a fixed part. Measured with VmHWM on Suzanne from 127
+# to 407 voxels along its length, 1 and 3 iterations: 26-32 B/voxel; 48 keeps the refusal on the safe side.
 BYTES_PER_VOXEL = 48
 FIXED_BYTES = 64 * 2**20
-# Seconds per voxel on the reference 2-core machine: voxelise, material and meshing once, then per iteration.
-SECONDS_PER_VOXEL = 4e-7
-SECONDS_PER_VOXEL_ITERATION = 2.5e-7
+# Seconds per voxel on the reference 2-core machine: voxelise, material and meshing once, then per
+# iteration (the same runs: 0.7 s for 6 M voxels and one iteration, 9 s for 30 M voxels and three).
+SECONDS_PER_VOXEL = 1.2e-7
+SECONDS_PER_VOXEL_ITERATION = 7e-8
 MAX_RESOLUTION = 2048
 
 
