@@ -399,13 +399,11 @@ def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.nd
         # a centre exactly on the surface gets a tiny finite distance rather than 1/0
         down = np.maximum(frac, 1e-4)
         up = np.maximum(1 - frac, 1e-4)
-        # `below` holds distinct voxels, so each scatter's targets are distinct too and a gather-max-scatter
-        # does what np.maximum.at would, several times faster.
         for o in range(reach):
-            for ok, target_index, value in ((coord - o >= 0, below - o * stride, 1 / (down + o) ** 2),
-                                            (coord + 1 + o < shape[axis], below + (1 + o) * stride, 1 / (up + o) ** 2)):
-                where = target_index[ok]
-                flat[where] = np.maximum(flat[where], value[ok])
+            ok = coord - o >= 0
+            np.maximum.at(flat, below[ok] - o * stride, 1 / (down[ok] + o) ** 2)
+            ok = coord + 1 + o < shape[axis]
+            np.maximum.at(flat, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
         return target
 
     if threads:
