@@ -216,8 +216,9 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
     if d2 is None:
         d2 = squared_distance_to_background(a)
     r_lo, r_hi = table.reach()
-    # The plain opening does not depend on the material: its distance transform runs while the material
-    # of the band is evaluated and erosion_p decides there.
+    # The plain opening does not depend on the material: its distance transform is started first, on a
+    # thread, and the band's material and erosion_p fill whatever it leaves idle (edt holds the GIL while
+    # it runs, so the overlap is partial, but never a loss).
     with ThreadPoolExecutor(max_workers=1) as pool:
         opened = pool.submit(dilate_ball, d2 > r2, r2)
         kept = d2 > r_hi * r_hi
