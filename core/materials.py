@@ -43,6 +43,7 @@ from .parallel import THREADS as _THREADS
 
 __all__ = [
     "grains", "grain_features", "strata", "bricks", "fbm", "image_stack", "material_volume", "material_at",
+    "MaterialField",
     "MORTAR_MAX", "KINDS",
 ]
 
@@ -672,6 +673,110 @@ _POINT_COST = 3
 _POINT_BATCH = 1 << 17
 
 
+class MaterialField:
+    """A material source made ready for one grid: validated, an image stack loaded (and permuted) once,
+    so the weathering's bands and the surface attributes read the same field without redoing that.
+
+    ``volume(mask=None, chunk_voxels=..., on_slab=None)`` is :func:`material_volume`; ``at(index)`` is
+    :func:`material_at`.
+    """
+
+    def __init__(self, grid: Grid, source, *, seed: int = 0, image_box=None):
+        if not isinstance(grid, Grid):
+            raise WeatheringError("a material field needs a core.grid.Grid")
+        self.grid = grid
+        self._on_axes, self._at_points = _evaluators(grid, source, _seed(seed), image_box)
+
+    def at(self, index) -> np.ndarray:
+        idx = np.asarray(index)
+        if idx.ndim != 2 or idx.shape[1] != 3 or not np.issubdtype(idx.dtype, np.integer):
+            raise WeatheringError(f"voxel indices must be an (N, 3) integer array, got {idx.dtype} {idx.shape}")
+        if len(idx) == 0:
+            return np.zeros(0, dtype=np.float32)
+        return self._at_points(_index_points(self.grid, idx.T)).astype(np.float32, copy=False)
+
+    def volume(self, *, mask=None, chunk_voxels: int = 2_000_000, on_slab=None) -> np.ndarray:
+        grid, on_axes, at_points = self.grid, self._on_axes, self._at_points
+        try:
+            chunk = int(chunk_voxels)
+        except (TypeError, ValueError):
+            raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}") from None
+        if chunk < 1:
+            raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != tuple(grid.shape):
+                raise WeatheringError(f"mask shape {mask.shape} does not match the grid shape {tuple(grid.shape)}")
+            mask = mask.astype(bool, copy=False)
+        nx, ny, nz = grid.shape
+        out = np.zeros(grid.shape, dtype=np.float32)
+        # Several slabs per thread even on small grids, so both the threads and the mask rectangles fit well.
+        step = max(1, min(chunk // (ny * nz), -(-nx // (4 * _THREADS))))
+
+        def dense(start: int, stop: int, rect=None) -> None:
+            xs, ys, zs = _axes(grid, start, stop)
+            if rect is None:
+                out[start:stop] = on_axes(xs, ys, zs)
+                return
+            j0, j1, k0, k1 = rect
+            m = mask[start:stop, j0:j1, k0:k1]
+            out[start:stop, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
+
+        def sparse(slabs) -> None:
+            where = []
+            for start, stop, (j0, j1, k0, k1) in slabs:
+                i, j, k = np.nonzero(mask[start:stop, j0:j1, k0:k1])
+                where.append((i + start, j + j0, k + k0))
+            where = tuple(np.concatenate(w) for w in zip(*where))
+            out[where] = at_points(_index_points(grid, where))
+
+        # Plan: the rectangle the mask covers in each slab (the values are functions of position alone),
+        # filled densely, or - where the mask is thin there - voxel by voxel. Thin slabs are batched so each
+        # task's array operations are long enough to run outside the GIL.
+        tasks, thin = [], []
+        for s0 in range(0, nx, step):
+            s1 = min(nx, s0 + step)
+            if mask is None:
+                tasks.append((dense, s0, s1))
+                continue
+            m = mask[s0:s1]
+            rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
+            if rows.size == 0:
+                continue
+            rect = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
+            count = int(np.count_nonzero(m[:, rect[0]:rect[1], rect[2]:rect[3]]))
+            if _POINT_COST * count >= (s1 - s0) * (rect[1] - rect[0]) * (rect[3] - rect[2]):
+                tasks.append((dense, s0, s1, rect))
+            else:
+                thin.append((s0, s1, rect, count))
+        # one batch per thread at least, none above _POINT_BATCH voxels
+        size = min(_POINT_BATCH, -(-sum(c for *_, c in thin) // _THREADS)) if thin else 0
+        batch, batched = [], 0
+        for s0, s1, rect, count in thin:
+            batch.append((s0, s1, rect))
+            batched += count
+            if batched >= size:
+                tasks.append((sparse, batch))
+                batch, batched = [], 0
+        if batch:
+            tasks.append((sparse, batch))
+
+        with ThreadPoolExecutor(max_workers=max(1, min(_THREADS, len(tasks)))) as pool:
+            pending = [pool.submit(*task) for task in tasks]
+            try:
+                for done, future in enumerate(as_completed(pending), 1):
+                    future.result()
+                    if on_slab is not None:
+                        on_slab(done / len(pending))
+            except BaseException:
+                for future in pending:
+                    future.cancel()
+                raise
+        return out
+
+
+
+
 def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_000_000, mask=None,
                     image_box=None, on_slab=None) -> np.ndarray:
     """Evaluate a material source (``core.pipeline.MaterialSource`` or any object with its fields) on
@@ -689,86 +794,8 @@ def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_
     """
     if not isinstance(grid, Grid):
         raise WeatheringError("material_volume needs a core.grid.Grid")
-    seed = _seed(seed)
-    try:
-        chunk = int(chunk_voxels)
-    except (TypeError, ValueError):
-        raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}") from None
-    if chunk < 1:
-        raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}")
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.shape != tuple(grid.shape):
-            raise WeatheringError(f"mask shape {mask.shape} does not match the grid shape {tuple(grid.shape)}")
-        mask = mask.astype(bool, copy=False)
-    # Validate everything before any work.
-    on_axes, at_points = _evaluators(grid, source, seed, image_box)
-
-    nx, ny, nz = grid.shape
-    out = np.zeros(grid.shape, dtype=np.float32)
-    # Several slabs per thread even on small grids, so both the threads and the mask rectangles fit well.
-    step = max(1, min(chunk // (ny * nz), -(-nx // (4 * _THREADS))))
-
-    def dense(start: int, stop: int, rect=None) -> None:
-        xs, ys, zs = _axes(grid, start, stop)
-        if rect is None:
-            out[start:stop] = on_axes(xs, ys, zs)
-            return
-        j0, j1, k0, k1 = rect
-        m = mask[start:stop, j0:j1, k0:k1]
-        out[start:stop, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
-
-    def sparse(slabs) -> None:
-        where = []
-        for start, stop, (j0, j1, k0, k1) in slabs:
-            i, j, k = np.nonzero(mask[start:stop, j0:j1, k0:k1])
-            where.append((i + start, j + j0, k + k0))
-        where = tuple(np.concatenate(w) for w in zip(*where))
-        out[where] = at_points(_index_points(grid, where))
-
-    # Plan: the rectangle the mask covers in each slab (the values are functions of position alone), filled
-    # densely, or - where the mask is thin there - voxel by voxel. Thin slabs are batched so each task's
-    # array operations are long enough to run outside the GIL.
-    tasks, thin = [], []
-    for s0 in range(0, nx, step):
-        s1 = min(nx, s0 + step)
-        if mask is None:
-            tasks.append((dense, s0, s1))
-            continue
-        m = mask[s0:s1]
-        rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
-        if rows.size == 0:
-            continue
-        rect = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
-        count = int(np.count_nonzero(m[:, rect[0]:rect[1], rect[2]:rect[3]]))
-        if _POINT_COST * count >= (s1 - s0) * (rect[1] - rect[0]) * (rect[3] - rect[2]):
-            tasks.append((dense, s0, s1, rect))
-        else:
-            thin.append((s0, s1, rect, count))
-    # one batch per thread at least, none above _POINT_BATCH voxels
-    size = min(_POINT_BATCH, -(-sum(c for *_, c in thin) // _THREADS)) if thin else 0
-    batch, batched = [], 0
-    for s0, s1, rect, count in thin:
-        batch.append((s0, s1, rect))
-        batched += count
-        if batched >= size:
-            tasks.append((sparse, batch))
-            batch, batched = [], 0
-    if batch:
-        tasks.append((sparse, batch))
-
-    with ThreadPoolExecutor(max_workers=max(1, min(_THREADS, len(tasks)))) as pool:
-        pending = [pool.submit(*task) for task in tasks]
-        try:
-            for done, future in enumerate(as_completed(pending), 1):
-                future.result()
-                if on_slab is not None:
-                    on_slab(done / len(pending))
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
-    return out
+    field = MaterialField(grid, source, seed=seed, image_box=image_box)
+    return field.volume(mask=mask, chunk_voxels=chunk_voxels, on_slab=on_slab)
 
 
 def material_at(grid: Grid, source, index, *, seed: int = 0, image_box=None) -> np.ndarray:
@@ -776,10 +803,4 @@ def material_at(grid: Grid, source, index, *, seed: int = 0, image_box=None) -> 
     ``grid``, without building the volume (the surface attributes need a few thousand of them)."""
     if not isinstance(grid, Grid):
         raise WeatheringError("material_at needs a core.grid.Grid")
-    idx = np.asarray(index)
-    if idx.ndim != 2 or idx.shape[1] != 3 or not np.issubdtype(idx.dtype, np.integer):
-        raise WeatheringError(f"voxel indices must be an (N, 3) integer array, got {idx.dtype} {idx.shape}")
-    _, at_points = _evaluators(grid, source, _seed(seed), image_box)
-    if len(idx) == 0:
-        return np.zeros(0, dtype=np.float32)
-    return at_points(_index_points(grid, idx.T)).astype(np.float32, copy=False)
+    return MaterialField(grid, source, seed=seed, image_box=image_box).at(index)

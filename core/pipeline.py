@@ -254,7 +254,9 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         sdf = pool.submit(signed_distance, False)
         # One distance transform serves the weathering's first erosion and the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)
-        image_box = (v.min(axis=0), v.max(axis=0))  # an image stack spans the object's bounds, as the paper's slices
+        # An image stack spans the object's bounds, as the paper stacks its slices.
+        field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
+                                        image_box=(v.min(axis=0), v.max(axis=0)))
         if weathers:
             done = [0]
 
@@ -263,8 +265,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                 def on_slab(f):
                     report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations, "material")
 
-                return materials.material_volume(grid, settings.material, seed=int(settings.seed), mask=mask,
-                                                 image_box=image_box, on_slab=on_slab)
+                return field.volume(mask=mask, on_slab=on_slab)
 
             def on_iteration(k):
                 done[0] = k
@@ -287,10 +288,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                                                 normals=True)
     step("mesh", 0.9)
 
-    def material_at(cells):
-        return materials.material_at(grid, settings.material, cells, seed=int(settings.seed), image_box=image_box)
-
-    index, depth = meshing.surface_attributes(verts, grid, material_at, minerals, sdf, normals=normals,
+    index, depth = meshing.surface_attributes(verts, grid, field.at, minerals, sdf, normals=normals,
                                               distance=distance)
     colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
     step("attributes", 1.0)

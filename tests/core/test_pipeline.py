@@ -109,3 +109,21 @@ def test_whole_object_eroded_away_is_refused(box):
 def test_empty_mesh_is_refused():
     with pytest.raises(WeatheringError):
         weather_mesh(np.zeros((0, 3)), np.zeros((0, 3), int), WeatherSettings())
+
+
+def test_an_image_stack_is_prepared_once_per_job(box, monkeypatch):
+    """The weathering asks for the material once per iteration and the attributes once more; a permuted
+    image stack (a sort per slice) must be loaded once for all of them."""
+    from core import materials
+
+    calls = []
+    real = materials._prepare_stack
+    monkeypatch.setattr(materials, "_prepare_stack", lambda *a: calls.append(1) or real(*a))
+    images = list(np.random.default_rng(2).random((5, 12, 16)).astype(np.float32))
+    s = WeatherSettings(resolution=40, radius=3, iterations=3, seed=1,
+                        material=MaterialSource("image_stack", images=images, permute=True))
+    v, f = box
+    out = weather_mesh(v, f, s)
+    assert len(calls) == 1
+    assert out.stats["voxels_after"] < out.stats["voxels_before"]
+    assert set(np.unique(out.mineral_index)) <= {0, 1, 2}
