@@ -36,7 +36,7 @@ import numpy as np
 
 from .errors import WeatheringError
 from .errors import finite_number as _finite, positive_number as _positive
-from .grid import Grid
+from .grid import Grid, point_bounds
 from .noise import hash_u64, value_noise, value_noise_grid
 from .parallel import THREADS as _THREADS
 
@@ -208,8 +208,9 @@ def _grains_flat(c: np.ndarray, f: np.ndarray, seed: int) -> np.ndarray:
     value = np.zeros(n, dtype=np.float32)
     if n == 0:
         return value
-    lo = c.min(axis=0) - 1
-    dims = c.max(axis=0) + 2 - lo
+    low, high = point_bounds(c)
+    lo = low - 1
+    dims = high + 2 - lo
     if int(np.prod(dims, dtype=np.float64)) <= max(8 * n, 1 << 16):
         # Features of every cell in the bounding block, gathered by linear index. The same float32
         # operations as _candidate_d2 in the same order (so bit-identical to the tensor path), written

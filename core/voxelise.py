@@ -27,7 +27,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from .errors import WeatheringError, positive_number
-from .grid import Grid
+from .grid import Grid, point_bounds
 from .parallel import map_threads
 
 #: |sdf| is clamped to this many voxels; marching cubes and the meshing blend only read the first couple.
@@ -72,8 +72,7 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     computes ``Voxels.sdf``; a caller may run it on another thread while it works with the occupancy
     (which it must not modify), and then pass ``threads=False`` so it takes one core, not all."""
     tri, corner = _clean_triangles(vertices, triangles)
-    lower = tri.reshape(-1, 3).min(axis=0)
-    upper = tri.reshape(-1, 3).max(axis=0)
+    lower, upper = point_bounds(tri.reshape(-1, 3))
     extent = float((upper - lower).max())
     h = _voxel_size(extent, resolution, voxel_size)
     if isinstance(padding, bool) or not isinstance(padding, (int, np.integer)) or padding < 0:
@@ -145,7 +144,8 @@ def _clean_triangles(vertices, triangles):
     tri = v[t]
     if not np.isfinite(tri).all():
         raise WeatheringError("some face vertices are not finite (NaN or inf); fix or delete them")
-    extent = float((tri.reshape(-1, 3).max(axis=0) - tri.reshape(-1, 3).min(axis=0)).max())
+    lower, upper = point_bounds(tri.reshape(-1, 3))
+    extent = float((upper - lower).max())
     area2 = np.sqrt(np.square(_cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).sum(axis=1))
     # Relative threshold: collapsed and collinear faces from modelling carry no inside/outside information.
     keep = area2 > 1e-12 * extent * extent
@@ -233,8 +233,11 @@ def _axis_hits(p: np.ndarray, axis: int, shape) -> _Hits:
     # Sign of the edge function for a ray nudged by (eps, eps^2) in (b, c): decides rays exactly on edges.
     tie = np.where(dw != 0, -np.sign(dw), np.sign(du)).astype(np.int8)
 
-    b0, b1 = np.ceil(u.min(axis=1)).astype(np.int64), np.floor(u.max(axis=1)).astype(np.int64)
-    c0, c1 = np.ceil(w.min(axis=1)).astype(np.int64), np.floor(w.max(axis=1)).astype(np.int64)
+    # (three corners: pairwise minima beat a reduction along a length-3 axis by far)
+    b0 = np.ceil(np.minimum(np.minimum(u[:, 0], u[:, 1]), u[:, 2])).astype(np.int64)
+    b1 = np.floor(np.maximum(np.maximum(u[:, 0], u[:, 1]), u[:, 2])).astype(np.int64)
+    c0 = np.ceil(np.minimum(np.minimum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
+    c1 = np.floor(np.maximum(np.maximum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
     nb = np.maximum(b1 - b0 + 1, 0)
     nc = np.maximum(c1 - c0 + 1, 0)
     count = nb * nc
