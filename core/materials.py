@@ -741,7 +741,8 @@ class MaterialField:
                 tasks.append((dense, s0, s1))
                 continue
             m = mask[s0:s1]
-            rows, cols = np.flatnonzero(m.any(axis=(0, 2))), np.flatnonzero(m.any(axis=(0, 1)))
+            plane = m.any(axis=0)  # one pass over the slab; the rest is on the small plane
+            rows, cols = np.flatnonzero(plane.any(axis=1)), np.flatnonzero(plane.any(axis=0))
             if rows.size == 0:
                 continue
             rect = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
