@@ -1,6 +1,6 @@
 """The whole Weather Stone operator vs Blender's own Geometry Nodes opening (issue 4). Prints ratios; not a test.
 
-    .venv-bpy50/bin/python benchmarks/bench_operator.py           # N = 120 and 230: best of 2 node runs, 3 operator runs
+    .venv-bpy50/bin/python benchmarks/bench_operator.py           # N = 120 and 230: best of 2 node runs, 5 operator runs
     .venv-bpy50/bin/python benchmarks/bench_operator.py --quick   # N = 120 only, once each
 
 Scene: factory startup, the cube deleted, Suzanne with a Subdivision Surface modifier (levels 2) applied,
@@ -231,8 +231,10 @@ def main(argv=None):
     parser.add_argument("--band", type=int, default=BAND, help=f"band width of the baseline in voxels ({BAND})")
     args = parser.parse_args(argv)
 
-    # (N, node-setup runs, operator runs): both sides take their best run; the operator is cheap to repeat.
-    sizes = [(120, 1, 1)] if args.quick else [(120, 2, 3), (230, 2, 3)]
+    # (N, node-setup runs, operator runs): both sides take their best run (the minimum, as timeit does:
+    # the least disturbed by other work on the machine). An operator run is a tenth of a node run, so it
+    # gets more of them; the node runs last seconds and average the machine's noise out themselves.
+    sizes = [(120, 1, 1)] if args.quick else [(120, 2, 5), (230, 2, 5)]
     try:
         head = subprocess.run(["git", "-C", ROOT, "log", "-1", "--format=%h"], capture_output=True,
                               text=True).stdout.strip()
@@ -307,6 +309,9 @@ def main(argv=None):
         verdict = "PASS" if ratio >= T_SPEEDUP else "MISS"
         print(f"    best: GN {g[0].wall:.2f} s, operator {o[0].wall:.2f} s: "
               f"{ratio:.1f}x (target >= {T_SPEEDUP:.0f}x) {verdict}; CPU-time ratio {cpu_ratio:.1f}x")
+        walls = sorted(x[0].wall for x in op)
+        median = walls[len(walls) // 2]
+        print(f"    (info) operator median {median:.2f} s: {g[0].wall / median:.1f}x the best node run")
         if n in ISSUE_GN:
             lo, hi = ISSUE_GN[n]
             quoted = f"{lo:g} s" if lo == hi else f"{lo:g}-{hi:g} s"

@@ -125,19 +125,19 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
     field *= np.float32(0.5)
     if was is None:
         was = orig < 0
-    removed = was & ~vol
-    added = vol & ~was
-    del was
-    if not (removed.any() or added.any()):
-        return field
-    changed = removed | added
+    changed = vol != was
     radius = int(np.ceil(3 * sigma))  # the blur's reach (truncate=3 below)
     box = bounding_box(changed, radius)
-    delta = removed[box].astype(np.float32)
-    delta -= added[box]
+    if box is None:
+        return field
+    added = changed & vol  # a weathered volume has none, but a caller's may
+    any_added = bool(added.any())
+    delta = (changed & was)[box].astype(np.float32)
+    if any_added:
+        delta -= added[box]
     if sigma > 0:
         delta = _blur(delta, sigma, "constant")
-    floor = field[box].copy() if added.any() else None
+    floor = field[box].copy() if any_added else None
     field[box] += delta
     if floor is not None:
         # never outside the original, even where a caller's volume grew

@@ -124,7 +124,7 @@ def dilate_ball(volume: np.ndarray, r2: int) -> np.ndarray:
         out[box] = b[box]
         return out
     # Distance from every voxel to the nearest voxel of B: the EDT of B's complement, no border seeds.
-    out[box] = edt_squared(~b[box], black_border=False) <= r2
+    np.less_equal(edt_squared(~b[box], black_border=False), r2, out=out[box])
     return out
 
 
