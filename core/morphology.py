@@ -94,8 +94,22 @@ def erosion(volume, se) -> np.ndarray:
 
 
 def opening(volume, se) -> np.ndarray:
-    """dilation(erosion(A, E), E): rounds corners, removes protrusions and parts thinner than E."""
-    return dilation(erosion(volume, se), se)
+    """dilation(erosion(A, E), E): rounds corners, removes protrusions and parts thinner than E.
+
+    The sets are unbounded, as in the paper: when E lacks the origin, erosion(A, E) may hold voxels
+    outside the array whose dilation lands inside it, so the erosion is taken on an array grown by E's
+    reach. An SE holding the origin (every ball) erodes A into itself and needs no margin.
+    """
+    a = _as_volume(volume)
+    offsets = _as_se(se)
+    if len(offsets) == 0 or np.any(np.all(offsets == 0, axis=1)):
+        return dilation(erosion(a, offsets), offsets)
+    # x ∈ erosion(A, E) needs x + e ∈ A, so x lies within [−max e, n − 1 − min e] along each axis.
+    before = np.maximum(offsets.max(axis=0), 0)
+    after = np.maximum(-offsets.min(axis=0), 0)
+    grown = np.pad(a, tuple(zip(before, after)), constant_values=False)
+    opened = dilation(erosion(grown, offsets), offsets)
+    return opened[tuple(slice(b, b + n) for b, n in zip(before, a.shape))]
 
 
 def squared_distance_to_background(volume: np.ndarray) -> np.ndarray:

@@ -37,6 +37,19 @@ def inside(points, shape):
     return {p for p in points if all(0 <= c < n for c, n in zip(p, shape))}
 
 
+def brute_opening(volume, se):
+    """The paper's opening on unbounded sets, seen through the array: the erosion is taken over every
+    voxel of Z³ (only translates A − e can hold it, so those are the candidates), the dilation of that
+    set is then cut to the array."""
+    a = as_set(volume)
+    candidates = set().union(*(trans(a, -np.asarray(e)) for e in se)) if len(se) else set()
+    eroded = {x for x in candidates if all((x[0] + e[0], x[1] + e[1], x[2] + e[2]) in a for e in se)}
+    opened = set()
+    for e in se:
+        opened |= trans(eroded, e)
+    return inside(opened, volume.shape)
+
+
 def brute_ball(radius):
     r = int(np.ceil(radius))
     return {v for v in itertools.product(range(-r, r + 1), repeat=3) if np.sqrt(sum(c * c for c in v)) <= radius + 1e-12}
@@ -79,9 +92,23 @@ def test_generic_se_matches_set_definitions(volume, se):
     se = np.array(se)
     assert as_set(mo.dilation(volume, se)) == inside(brute_dilation(volume, se), volume.shape)
     assert as_set(mo.erosion(volume, se)) == brute_erosion(volume, se)
-    opened = mo.opening(volume, se)
-    assert as_set(opened) == inside(brute_dilation(np.isin(np.arange(volume.size).reshape(volume.shape),
-                                                           [np.ravel_multi_index(p, volume.shape) for p in brute_erosion(volume, se)]), se), volume.shape)
+    assert as_set(mo.opening(volume, se)) == brute_opening(volume, se)
+
+
+def test_opening_with_an_se_without_the_origin_keeps_voxels_whose_erosion_lies_outside_the_array():
+    # erosion(A, {(1,0,0)}) of the voxel (0,1,1) is (-1,1,1), outside the array; the paper's sets are
+    # unbounded, so the dilation brings the voxel back.
+    a = np.zeros((3, 3, 3), bool)
+    a[0, 1, 1] = True
+    se = np.array([[1, 0, 0]])
+    assert as_set(mo.opening(a, se)) == {(0, 1, 1)} == brute_opening(a, se)
+    # The same along every axis and sign, with SEs reaching several voxels.
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        volume = rng.random((5, 4, 6)) < 0.6
+        se = rng.integers(-3, 4, size=(3, 3))
+        se = se[np.any(se != 0, axis=1)]
+        assert as_set(mo.opening(volume, se)) == brute_opening(volume, se)
 
 
 @settings(max_examples=60, deadline=None)
