@@ -10,13 +10,14 @@ valid tag list comes from the same place.
 
 Steps:
 1. Read the pins in requirements-wheels.txt and the platforms in blender_manifest.toml.
-2. For each platform, reuse the wheels already in wheels/ (checked against the sha256 hashes in
-   requirements-wheels.txt) or fetch them with
-   `pip download --only-binary=:all: --no-deps --python-version 3.11 --platform <tag>`.
+2. For each platform and each Python line in PYTHON_VERSIONS, reuse the wheels already in wheels/
+   (checked against the sha256 hashes in requirements-wheels.txt) or fetch them with
+   `pip download --only-binary=:all: --no-deps --python-version <3.11|3.13> --platform <tag>`.
 3. Check that the manifest's `wheels = [...]` list is exactly that set of files
    (`--lock` rewrites the list and the hashes instead).
 4. `blender_ext.py build --split-platforms`, then `blender_ext.py validate` on every zip, then
-   our own check of each zip's file list (no tests/docs/dev files, exactly that platform's wheels).
+   our own check of each zip's file list (no tests/docs/dev files, exactly that platform's wheels,
+   for every Python line).
 """
 from __future__ import annotations
 
@@ -44,13 +45,20 @@ REQUIREMENTS = ROOT / "requirements-wheels.txt"
 WHEELS_DIR = ROOT / "wheels"
 DIST_DIR = ROOT / "dist"
 
-PYTHON_VERSION = "3.11"  # Blender 4.2 ... 5.0 all embed CPython 3.11.
+# Every CPython that a supported Blender runs (blender_version_min 4.2.0, no maximum): 4.2 to 5.0
+# embed 3.11; 5.1, 5.2 LTS and 5.3 embed 3.13, and so does Debian 13's blender 4.3 (the system Python).
+# Each platform's zip carries the wheels of every line: Blender unpacks only those whose tag matches the
+# running interpreter (bl_pkg/bl_extension_ops.py, _extensions_wheel_filter_for_this_system), and accepts
+# the extension when its version is among those of all the listed wheels (python_versions_from_wheels).
+PYTHON_VERSIONS = ("3.11", "3.13")
 
 # pip `--platform` tags per Blender platform, most preferred first. pip also accepts older tags
 # of the same family (lower glibc / lower macOS), so each entry is the *newest* OS we allow:
 # - linux: glibc 2.28 is Blender 4.2's own floor.
-# - macos-arm64: macOS 12 (scipy has no cp311 arm64 wheel for macOS 11).
-# - macos-x64: macOS 11, Blender 4.2's floor (Blender 5.0 has no Intel build at all).
+# - macos-arm64: macOS 12 (scipy has no cp311 or cp313 arm64 wheel for macOS 11).
+# - macos-x64: macOS 11, Blender 4.2's floor. Blender 5.0 and later have no Intel build, so its cp313
+#   wheels serve only a Blender built from source on 3.13; they are shipped anyway so that every
+#   platform in the manifest has both lines.
 PIP_PLATFORMS: dict[str, tuple[str, ...]] = {
     "windows-x64": ("win_amd64",),
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"),
@@ -172,6 +180,34 @@ class WheelName:
         platforms = self.blender_platforms()
         return platforms is None or platform in platforms
 
+    @property
+    def is_pure(self) -> bool:
+        return self.platform_tag == "any"
+
+    def serves_python(self, version: str) -> bool:
+        """Whether Blender running CPython `version` ("3.13") unpacks this wheel.
+
+        The same rule as Blender's own filter (bl_extension_ops._extensions_wheel_filter_for_this_system,
+        unchanged from 4.2 to 5.3): `pyN` matches the major version, `cpNM`/`pyNM` only that exact
+        version, unless the ABI is stable (`abi3`), which also serves every later minor version.
+        """
+        current = tuple(int(part) for part in version.split(".")[:2])
+        stable = any(tag.startswith("abi") and tag[3:].isdigit() and int(tag[3:]) == current[0]
+                     for tag in self.abi_tag.split("."))
+        for tag in self.python_tag.split("."):
+            m = re.fullmatch(r"(?:cp|py)(\d)(\d*)", tag)
+            if m is None:
+                continue
+            major = int(m.group(1))
+            if not m.group(2):
+                if major == current[0]:
+                    return True
+                continue
+            tagged = (major, int(m.group(2)))
+            if tagged == current or (stable and tagged[0] == current[0] and tagged <= current):
+                return True
+        return False
+
 
 def sha256(path: Path) -> str:
     digest = hashlib.sha256()
@@ -212,16 +248,22 @@ def write_manifest_wheels(filenames: list[str], path: Path = MANIFEST) -> None:
 # ----------------------------------------------------------------------------------------------
 # Wheels
 
+def wheel_serves(name: str, req: Requirement, platform: str, python: str) -> bool:
+    wheel = WheelName.parse(name)
+    return wheel.matches(req) and wheel.serves(platform) and wheel.serves_python(python)
+
+
 def wheels_for_platform_from_cache(
-    requirements: list[Requirement], platform: str, candidates: list[str], check_hashes: bool,
+    requirements: list[Requirement], platform: str, python: str, candidates: list[str],
+    check_hashes: bool,
 ) -> list[str] | None:
-    """The cached wheel for every requirement on `platform`, or None if any is missing."""
+    """The cached wheel for every requirement on `platform` and CPython `python`, or None if any is
+    missing."""
     chosen = []
     for req in requirements:
         hits = [
             name for name in candidates
-            if (WHEELS_DIR / name).is_file()
-            and WheelName.parse(name).matches(req) and WheelName.parse(name).serves(platform)
+            if (WHEELS_DIR / name).is_file() and wheel_serves(name, req, platform, python)
         ]
         if len(hits) != 1:
             return None
@@ -232,13 +274,15 @@ def wheels_for_platform_from_cache(
     return chosen
 
 
-def pip_download(requirements: list[Requirement], platform: str, use_hashes: bool) -> list[str]:
-    """Download the wheels for one platform into wheels/; return their file names."""
+def pip_download(
+    requirements: list[Requirement], platform: str, python: str, use_hashes: bool,
+) -> list[str]:
+    """Download the wheels for one platform and Python line into wheels/; return their file names."""
     tags = PIP_PLATFORMS.get(platform)
     if tags is None:
         raise BuildError(f"no pip platform tags known for Blender platform {platform!r}")
     WHEELS_DIR.mkdir(exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"wheels-{platform}-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"wheels-{platform}-py{python}-") as tmp:
         req_file = Path(tmp) / "requirements.txt"
         lines = []
         for req in requirements:
@@ -250,27 +294,30 @@ def pip_download(requirements: list[Requirement], platform: str, use_hashes: boo
             sys.executable, "-m", "pip", "download",
             "--disable-pip-version-check", "--no-input", "--quiet",
             "--only-binary=:all:", "--no-deps",
-            "--python-version", PYTHON_VERSION, "--implementation", "cp",
+            "--python-version", python, "--implementation", "cp",
             *[arg for tag in tags for arg in ("--platform", tag)],
             "--dest", str(out), "-r", str(req_file),
         ]
         if use_hashes and all(req.hashes for req in requirements):
             cmd.append("--require-hashes")
-        print(f"  pip download for {platform} ({', '.join(tags)})")
+        print(f"  pip download for {platform}, Python {python} ({', '.join(tags)})")
         result = subprocess.run(cmd, capture_output=True, text=True)
         if result.returncode != 0:
             hint = "(Needs access to the package index; with wheels/ already filled use --offline.)"
             if "DO NOT MATCH THE HASHES" in result.stderr:
                 hint = ("(The hashes in requirements-wheels.txt are for other files: after changing a pin "
                         "run `python scripts/build_extension.py --lock`.)")
-            raise BuildError(f"pip download failed for {platform}:\n{result.stdout}{result.stderr}\n{hint}")
+            raise BuildError(
+                f"pip download failed for {platform}, Python {python}:\n{result.stdout}{result.stderr}\n{hint}")
         names = sorted(p.name for p in out.glob("*.whl"))
         for name in names:
             shutil.copy2(out / name, WHEELS_DIR / name)
-    got = {WheelName.parse(n).project for n in names}
-    missing = [r.spec for r in requirements if normalise(r.name) not in got]
+    # pip may have taken a wheel Blender would not unpack on this line (a tag it does not parse):
+    # a zip that installs but lacks a module is worse than a failed build.
+    missing = [r.spec for r in requirements
+               if not any(wheel_serves(n, r, platform, python) for n in names)]
     if missing:
-        raise BuildError(f"pip downloaded no wheel for {missing} on {platform}")
+        raise BuildError(f"pip downloaded no usable wheel for {missing} on {platform}, Python {python}: {names}")
     return names
 
 
@@ -278,23 +325,29 @@ def collect_wheels(
     requirements: list[Requirement], platforms: list[str], manifest_wheels: list[str], *,
     offline: bool, lock: bool,
 ) -> dict[str, list[str]]:
-    """platform -> wheel file names in wheels/ for that platform."""
+    """platform -> wheel file names in wheels/ for that platform, every Python line (pure-Python
+    wheels, which serve both, once)."""
     per_platform = {}
     cached = sorted(p.name for p in WHEELS_DIR.glob("*.whl")) if WHEELS_DIR.is_dir() else []
     for platform in platforms:
-        # Prefer what the manifest already names, so the build is reproducible and offline-able.
-        chosen = None if lock else wheels_for_platform_from_cache(
-            requirements, platform, manifest_wheels, check_hashes=True)
-        if chosen is None and offline:
-            chosen = wheels_for_platform_from_cache(requirements, platform, cached, check_hashes=True)
+        names: set[str] = set()
+        for python in PYTHON_VERSIONS:
+            # Prefer what the manifest already names, so the build is reproducible and offline-able.
+            chosen = None if lock else wheels_for_platform_from_cache(
+                requirements, platform, python, manifest_wheels, check_hashes=True)
+            if chosen is None and offline:
+                chosen = wheels_for_platform_from_cache(
+                    requirements, platform, python, cached, check_hashes=True)
+                if chosen is None:
+                    raise BuildError(
+                        f"--offline: wheels/ lacks (or has corrupt) wheels for {platform}, Python {python}; "
+                        "run once with network")
             if chosen is None:
-                raise BuildError(
-                    f"--offline: wheels/ lacks (or has corrupt) wheels for {platform}; run once with network")
-        if chosen is None:
-            chosen = pip_download(requirements, platform, use_hashes=not lock)
-        else:
-            print(f"  {platform}: using cached wheels")
-        per_platform[platform] = chosen
+                chosen = pip_download(requirements, platform, python, use_hashes=not lock)
+            else:
+                print(f"  {platform}, Python {python}: using cached wheels")
+            names.update(chosen)
+        per_platform[platform] = sorted(names)
     return per_platform
 
 
