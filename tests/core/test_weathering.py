@@ -1,10 +1,13 @@
 """The weathering operator (§3.2, §4.2): its guarantees, reproducibility and refusals."""
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 from scipy import ndimage
 
 from core import morphology as mo
+from core import weathering as W
 from core.errors import WeatheringError
 from core.noise import hash_uniform
 from core.shapes import bell
@@ -60,6 +63,66 @@ def test_erosion_p_matches_equation_1():
     m = blocky_material(a.shape, 3)
     minerals = [Mineral("a", 0, 0.5, 1.5, 0.0), Mineral("b", 0.5, 1.0, 2.6, 0.0)]
     assert np.array_equal(erosion_p(a, m, minerals), brute_erosion_p(a, m, minerals, np.zeros(a.shape)))
+
+
+def reference_epsilon(shape, offset, seed, iteration, corr):
+    """ε / s as the weathering builds it (§5: hashed, not drawn): a hash of (seed, world lattice index,
+    iteration) per voxel, or with a correlation length value noise of those hashes (smoothstep blend of
+    the lattice values every `corr` voxels), scaled by the gain and clipped to [-1, 1]."""
+    stream = W._EPSILON_STREAM + iteration
+    g = [np.arange(n)[tuple(slice(None) if a == b else None for b in range(3))] + o
+         for a, (n, o) in enumerate(zip(shape, offset))]
+    if corr < 0.5:
+        return np.broadcast_to(2.0 * hash_uniform(*g, seed=seed, stream=stream) - 1.0, shape)
+    p = [x / corr for x in g]
+    base = [np.floor(x).astype(np.int64) for x in p]
+    w = [(x - b) ** 2 * (3 - 2 * (x - b)) for x, b in zip(p, base)]
+    noise = np.zeros(shape)
+    for corner in itertools.product((0, 1), repeat=3):
+        weight = np.ones(shape)
+        for a, c in enumerate(corner):
+            weight = weight * (w[a] if c else 1 - w[a])
+        lattice = 2.0 * hash_uniform(*(b + c for b, c in zip(base, corner)), seed=seed, stream=stream) - 1.0
+        noise += weight * lattice
+    return np.clip(W._NOISE_GAIN * noise, -1.0, 1.0)
+
+
+@pytest.mark.parametrize("corr", [0, 3.5])
+def test_erosion_p_with_spread_matches_equation_1(corr):
+    rng = np.random.default_rng(4)
+    a = ndimage.binary_closing(rng.random((18, 17, 16)) < 0.8, iterations=2)
+    m = blocky_material(a.shape, 3)
+    minerals = [Mineral("a", 0, 0.5, 1.6, 0.9), Mineral("b", 0.5, 1.0, 2.4, 1.3)]
+    offset, seed, iteration = (5, -3, 11), 9, 1
+    eps = reference_epsilon(a.shape, offset, seed, iteration, corr)
+    got = erosion_p(a, m, minerals, seed=seed, iteration=iteration, correlation_length=corr, lattice_origin=offset)
+    expect = brute_erosion_p(a, m, minerals, eps)
+    # float32 noise against the float64 reference: only a radius² within rounding of a whole number could
+    # tell them apart, so such voxels (none are expected) are left out.
+    idx = mineral_index(m, minerals)
+    r2 = np.square(np.maximum(0, np.array([x.radius for x in minerals])[idx]
+                              + np.array([x.spread for x in minerals])[idx] * eps))
+    tie = np.abs(r2 - np.rint(r2)) < 1e-4
+    assert tie.sum() <= 2
+    assert np.array_equal(got[~tie], expect[~tie])
+    # ε decides voxels: without it, or with another seed's, Eq. 1 keeps other voxels.
+    assert (brute_erosion_p(a, m, minerals, np.zeros(a.shape)) != expect).sum() > 20
+    other = reference_epsilon(a.shape, offset, seed + 1, iteration, corr)
+    assert (brute_erosion_p(a, m, minerals, other) != expect).sum() > 20
+
+
+@pytest.mark.parametrize("corr", [0, 3, 8])
+def test_epsilon_stays_within_the_spread_and_uses_most_of_it(corr):
+    shape, offset = (96, 96, 40), np.array([5, -3, 11])
+    where = np.nonzero(np.ones(shape, bool))
+    unit = W._epsilon(where, (0, shape[0]), shape, 9, 0, corr, offset).reshape(shape)  # ε / s
+    np.testing.assert_allclose(unit, reference_epsilon(shape, offset, 9, 0, corr), rtol=0, atol=1e-6)
+    assert np.abs(unit).max() <= 1.0  # |ε| ≤ s(m), Eq. 1
+    # A good part of [-s, s]: spread like a uniform's (std 0.58), both ends reached, little piled on the clip.
+    assert unit.std() > 0.45
+    assert np.quantile(unit, 0.05) < -0.75 and np.quantile(unit, 0.95) > 0.75
+    assert np.mean(np.abs(unit) > 0.5) > 0.3
+    assert np.mean(np.abs(unit) == 1.0) < 0.2
 
 
 def test_spread_zero_is_dilation_of_erosion_p_and_opening(small_bell):
