@@ -143,7 +143,10 @@ def weather(
     background, between the smallest and largest W(m) ± s(m)), it returns a volume with their values
     (elsewhere anything: those voxels are never read), so a caller evaluates only those. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.
-    seed: picks ε; the same seed gives the same voxels. correlation_length: size in voxels of the regions
+    seed: picks ε; the same seed gives the same voxels. ε is keyed on (seed, lattice position, iteration
+    index), so two calls with the same seed, the second on the first's result, both use iteration 0's ε
+    and are not ``iterations=2`` (whose second pass draws a fresh ε); give the second call another seed,
+    or ask for the iterations at once. correlation_length: size in voxels of the regions
     over which ε varies smoothly; 0 (or anything under half a voxel) draws ε independently per voxel. lattice_origin: global lattice index
     of voxel (0, 0, 0), so a volume cut from a larger one (or a neighbouring object on the same world
     lattice) sees the same ε. distance: ``squared_distance_to_background(shape)`` if the caller already

@@ -178,6 +178,20 @@ def test_opening_is_idempotent_but_weathering_is_not(small_bell):
     assert not np.array_equal(weather(w1, m, THREE, 3, seed=4), w1)
 
 
+def test_weathering_again_with_the_same_seed_reuses_epsilon_unlike_two_iterations(small_bell):
+    # What weather's docstring and the README promise: ε is keyed on the iteration index, which restarts
+    # at 0 in every call.
+    m = blocky_material(small_bell.shape, 6)
+    e = mo.ball(3)
+    w1 = weather(small_bell, m, THREE, 3, seed=4)
+    again = weather(w1, m, THREE, 3, seed=4)
+    twice = weather(small_bell, m, THREE, 3, seed=4, iterations=2)
+    opened = mo.opening(w1, e)
+    assert np.array_equal(again, mo.dilation(erosion_p(w1, m, THREE, seed=4, iteration=0), e) & opened)
+    assert np.array_equal(twice, mo.dilation(erosion_p(w1, m, THREE, seed=4, iteration=1), e) & opened)
+    assert not np.array_equal(again, twice)
+
+
 def test_correlated_perturbation_departs_from_the_opening_where_independent_does_not(cube):
     # The design finding: independent per-voxel ε is papered over by the dilation.
     m = np.zeros(cube.shape, np.float32)
