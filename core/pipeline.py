@@ -91,6 +91,18 @@ class WeatherSettings:
     target_faces: int = 0
 
 
+def settings_from_dict(data: dict) -> WeatherSettings:
+    """The inverse of ``dataclasses.asdict(settings)``: settings rebuilt from plain data (e.g. in another
+    process)."""
+    data = dict(data)
+    data["minerals"] = tuple(MineralSpec(**{**m, "colour": tuple(m["colour"])}) for m in data["minerals"])
+    material = dict(data["material"])
+    material["normal"] = tuple(material["normal"])
+    material["brick_size"] = tuple(material["brick_size"])
+    data["material"] = MaterialSource(**material)
+    return WeatherSettings(**data)
+
+
 @dataclass(frozen=True)
 class Estimate:
     grid_shape: tuple[int, int, int]

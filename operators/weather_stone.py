@@ -7,16 +7,16 @@ cancelled or failed job leaves the scene exactly as it was, and the worker threa
 from __future__ import annotations
 
 import dataclasses
-import threading
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
 from ..core import pipeline
-from ..core.errors import Cancelled, WeatheringError
+from ..core.errors import WeatheringError
+from ..core.jobs import WeatherJob
 from . import image_stack, memory, mesh_io
 from .properties import MATERIAL_FIELDS, WeatherProperties, copy_settings, preferences
 
@@ -172,90 +172,6 @@ def prepare_job(context, props, on_progress=None) -> WeatherJob:
         images = image_stack.load_images(props.image_folder)
         settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))
     return WeatherJob(inputs, settings, on_progress)
-
-
-# ---------------------------------------------------------------------------------------------------------
-# The work itself (any thread; no bpy here)
-
-class WeatherJob:
-    """Weathers every input in turn. ``run()`` works synchronously; ``start()`` runs it on a thread that the
-    main thread polls (``done``, ``fraction``, ``message``) and may ``cancel()``."""
-
-    def __init__(self, inputs: list[ObjectInput], settings: pipeline.WeatherSettings,
-                 on_progress: Optional[Callable[[float, str], None]] = None):
-        self.inputs = inputs
-        self.settings = settings
-        self.results: list[Optional[pipeline.WeatheredMesh]] = [None] * len(inputs)
-        self.error: Optional[BaseException] = None
-        self.cancelled = False
-        self.on_progress = on_progress
-        self._cancel = threading.Event()
-        self._lock = threading.Lock()
-        self._fraction = 0.0
-        self._message = "starting"
-        self._thread: Optional[threading.Thread] = None
-
-    @property
-    def fraction(self) -> float:
-        with self._lock:
-            return self._fraction
-
-    @property
-    def message(self) -> str:
-        with self._lock:
-            return self._message
-
-    @property
-    def done(self) -> bool:
-        return self._thread is None or not self._thread.is_alive()
-
-    def run(self) -> None:
-        """Weather every input; raises WeatheringError or Cancelled."""
-        for index, item in enumerate(self.inputs):
-            if self._cancel.is_set():
-                raise Cancelled("cancelled")
-            self.results[index] = pipeline.weather_mesh(
-                item.vertices, item.triangles, self.settings, progress=self._progress_for(index))
-            self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run_captured, name="stone-weathering", daemon=True)
-        self._thread.start()
-
-    def cancel(self) -> None:
-        self._cancel.set()
-
-    def wait(self, timeout: Optional[float] = None) -> bool:
-        if self._thread is not None:
-            self._thread.join(timeout)
-        return self.done
-
-    def _run_captured(self) -> None:
-        try:
-            self.run()
-        except Cancelled:
-            self.cancelled = True
-        except Exception as e:  # noqa: BLE001 — carried to the main thread, which reports or re-raises it
-            self.error = e
-
-    def _progress_for(self, index: int):
-        count = len(self.inputs)
-        name = self.inputs[index].name
-
-        def progress(fraction: float, message: str) -> None:
-            if self._cancel.is_set():
-                raise Cancelled("cancelled")
-            fraction = min(max(float(fraction), 0.0), 1.0)
-            self._set_progress((index + fraction) / count, f"{name}: {message}")
-
-        return progress
-
-    def _set_progress(self, fraction: float, message: str) -> None:
-        with self._lock:
-            self._fraction = fraction
-            self._message = message
-        if self.on_progress is not None:
-            self.on_progress(fraction, message)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -416,6 +332,9 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if running_job() is not None:
+            cls.poll_message_set("A weathering job is running; wait for it or press Esc to cancel it")
+            return False
         if context.mode != 'OBJECT':
             cls.poll_message_set("Switch to Object Mode to weather stones")
             return False
@@ -458,6 +377,8 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         self._cancelling = False
+        global _RUNNING
+        _RUNNING = self._job
         self._job.start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
@@ -470,11 +391,14 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         job = self._job
         action = modal_action(job, event.type, event.value, self._cancelling)
         if action == 'CANCEL':
-            # The worker stops at its next progress report; keep the UI alive until it has.
+            # A child process is killed at once; work in this process stops at its next progress report,
+            # and the UI stays alive until it has.
             job.cancel()
             self._cancelling = True
-            self._status(context)
-            return {'RUNNING_MODAL'}
+            if not job.done:
+                self._status(context)
+                return {'RUNNING_MODAL'}
+            action = 'FINISH'
         if action == 'PASS':
             return {'PASS_THROUGH'}
         if action == 'IGNORE':
@@ -483,6 +407,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             context.window_manager.progress_update(int(job.fraction * 100))
             self._status(context)
             return {'RUNNING_MODAL'}
+        # FINISH
         self._stop(context)
         if job.cancelled or self._cancelling:
             self.report({'INFO'}, "Weathering cancelled; nothing was changed")
@@ -518,8 +443,13 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             text = f"Weathering {int(job.fraction * 100)}% — {job.message}   (Esc to cancel)"
         if context.workspace is not None:
             context.workspace.status_text_set(text)
+        _redraw_panels(context)
 
     def _stop(self, context):
+        global _RUNNING
+        if _RUNNING is self._job:
+            _RUNNING = None
+        _redraw_panels(context)
         wm = context.window_manager
         if getattr(self, "_timer", None) is not None:
             wm.event_timer_remove(self._timer)
@@ -538,6 +468,21 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             layout.prop(self, name)
         for name in ("smoothing", "drop_fragments", "target_faces", "keep_original"):
             layout.prop(self, name)
+
+
+# The job the interactive operator is running, for the panel's progress bar and the poll; None when idle.
+_RUNNING: Optional[WeatherJob] = None
+
+
+def running_job() -> Optional[WeatherJob]:
+    return _RUNNING
+
+
+def _redraw_panels(context):
+    screen = context.screen
+    for area in (screen.areas if screen is not None else ()):
+        if area.type == 'VIEW_3D':
+            area.tag_redraw()
 
 
 def _printer():

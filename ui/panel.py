@@ -7,7 +7,7 @@ from ..core.errors import WeatheringError
 from ..operators import memory
 from ..operators.presets import PRESET_MENU
 from ..operators.properties import MATERIAL_FIELDS
-from ..operators.weather_stone import OBJECT_OT_weather_stone, active_estimate, selected_meshes
+from ..operators.weather_stone import OBJECT_OT_weather_stone, active_estimate, running_job, selected_meshes
 from .lists import STONE_WEATHERING_UL_minerals
 
 
@@ -60,6 +60,10 @@ class VIEW3D_PT_stone_weathering(bpy.types.Panel):
             sub.prop(settings, "correlation_length")
 
         layout.separator()
+        job = running_job()
+        if job is not None:
+            # Busy: the button is greyed out by its poll, and the bar says how far the job is.
+            layout.progress(factor=job.fraction, type='BAR', text=f"Weathering {int(job.fraction * 100)}% (Esc cancels)")
         count = len(selected_meshes(context))
         label = "Weather Stone" if count < 2 else f"Weather {count} Stones"
         layout.operator(OBJECT_OT_weather_stone.bl_idname, text=label, icon='MOD_REMESH')

@@ -571,3 +571,14 @@ def test_values_from_an_earlier_call_do_not_override_the_scene_settings(settings
     bpy.ops.object.weather_stone('INVOKE_DEFAULT')  # as the panel button calls it
     record = bpy.context.active_object.stone_weathering
     assert (record.seed, record.resolution) == (settings.seed, settings.resolution) == (0, 24)
+
+
+def test_while_a_job_runs_the_button_is_disabled_and_says_why(ext, settings, monkeypatch):
+    ws = ext.operators.weather_stone
+    assert bpy.ops.object.weather_stone.poll()
+    job = ws.prepare_job(bpy.context, settings)
+    monkeypatch.setattr(ws, "_RUNNING", job)
+    assert ws.running_job() is job
+    assert not bpy.ops.object.weather_stone.poll()
+    with pytest.raises(RuntimeError, match="job is running"):
+        bpy.ops.object.weather_stone()

@@ -1,0 +1,112 @@
+"""core.jobs: a job in a child process gives what the same job gives in this process, and stops at once."""
+from __future__ import annotations
+
+import dataclasses
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from core import jobs, pipeline
+from core.errors import WeatheringError
+
+
+def box_mesh(lower, upper):
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    t = np.array([tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))])
+    return v, t
+
+
+def item(name, lower=(-1, -1, -1), upper=(1, 1, 1)):
+    v, t = box_mesh(lower, upper)
+    return SimpleNamespace(name=name, vertices=v, triangles=t)
+
+
+SMALL = pipeline.WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
+
+
+def test_a_child_process_job_gives_exactly_the_in_process_result():
+    inputs = [item("a"), item("b", (0, 0, 0), (1, 2, 1))]
+    seen = []
+    job = jobs.WeatherJob(inputs, SMALL, on_progress=lambda f, m: seen.append((f, m)))
+    assert jobs.python_executable() is not None
+    job.start()
+    assert job.wait(timeout=120) and job.error is None and not job.cancelled
+    for got, src in zip(job.results, inputs):
+        want = pipeline.weather_mesh(src.vertices, src.triangles, SMALL)
+        np.testing.assert_array_equal(got.vertices, want.vertices)
+        np.testing.assert_array_equal(got.faces, want.faces)
+        np.testing.assert_array_equal(got.mineral_index, want.mineral_index)
+        np.testing.assert_array_equal(got.depth, want.depth)
+        assert got.mineral_names == want.mineral_names
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert any(m.startswith("b: ") for _, m in seen)
+
+
+def test_cancel_stops_a_long_job_at_once_and_leaves_no_process():
+    big = dataclasses.replace(SMALL, resolution=400, iterations=4)
+    started = []
+    job = jobs.WeatherJob([item("big")], big, on_progress=lambda f, m: started.append(time.perf_counter()))
+    job.start()
+    deadline = time.perf_counter() + 60
+    while not started and time.perf_counter() < deadline:  # the child is working
+        time.sleep(0.01)
+    assert started, "the child never reported progress"
+    time.sleep(0.5)
+    assert not job.done
+    t0 = time.perf_counter()
+    job.cancel()
+    assert job.done and job.cancelled  # at once, whatever the child was doing
+    print(f"cancel answered after {1000 * (time.perf_counter() - t0):.1f} ms")
+    assert job.wait(timeout=30)
+    assert job._process.poll() is not None  # killed, not left running in the background
+    assert job.results == [None] and job.error is None
+
+
+def test_cancel_before_start_does_no_work():
+    job = jobs.WeatherJob([item("a")], SMALL)
+    job.cancel()
+    job.start()
+    assert job.wait(timeout=30)
+    assert job.cancelled and job.results == [None]
+    assert job._process is None or job._process.poll() is not None
+
+
+def test_a_refusal_in_the_child_comes_back_as_the_same_error():
+    broken = SimpleNamespace(name="flat", vertices=np.zeros((3, 3)), triangles=np.array([[0, 1, 2]]))
+    job = jobs.WeatherJob([item("a"), broken], SMALL)
+    job.start()
+    assert job.wait(timeout=120)
+    assert isinstance(job.error, WeatheringError)
+    with pytest.raises(WeatheringError) as direct:
+        pipeline.weather_mesh(broken.vertices, broken.triangles, SMALL)
+    assert str(job.error) == str(direct.value)
+    assert job.results[0] is not None and job.results[1] is None
+
+
+def test_a_child_killed_from_outside_is_reported_as_out_of_memory():
+    big = dataclasses.replace(SMALL, resolution=300, iterations=4)
+    job = jobs.WeatherJob([item("big")], big, on_progress=lambda f, m: job._process.kill())
+    job.start()
+    assert job.wait(timeout=60)
+    assert not job.cancelled and isinstance(job.error, MemoryError)
+
+
+def test_settings_survive_the_trip_to_the_child():
+    images = [np.linspace(0, 1, 12).reshape(3, 4), np.ones((3, 4))]
+    settings = pipeline.WeatherSettings(
+        resolution=40, radius=2.5, iterations=3, seed=7, correlation_length=3.0, smoothing=0.25,
+        drop_fragments=0.0, minerals=pipeline.DEFAULT_MINERALS[:1] + (
+            pipeline.MineralSpec("soft", 0.45, 1.0, 1.4, 0.1, (0.1, 0.2, 0.3)),),
+        material=pipeline.MaterialSource(kind="image_stack", images=images, permute=True, normal=(1, 0, 0)))
+    back = pipeline.settings_from_dict(dataclasses.asdict(settings))
+    assert dataclasses.replace(back, material=None) == dataclasses.replace(settings, material=None)
+    assert dataclasses.replace(back.material, images=None) == dataclasses.replace(settings.material, images=None)
+    for a, b in zip(back.material.images, images):
+        np.testing.assert_array_equal(a, b)
+    plain = pipeline.WeatherSettings()
+    assert pipeline.settings_from_dict(dataclasses.asdict(plain)) == plain
