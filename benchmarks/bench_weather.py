@@ -241,7 +241,7 @@ def main():
     print(f"\n[inputs] bell {n}³: {int(bell.sum())} voxels, occupied box {box_shape} "
           f"({np.prod(box_shape) / bell.size:.0%} of the grid), built in {t_bell:.2f} s")
     print(f"         material: {mat_desc}, {mat.dtype}, built in {t_mat:.2f} s (not counted below)")
-    print(f"         minerals: " + ", ".join(f"{m.name} [{m.lower:g},{m.upper:g}) W={m.radius:g} s={m.spread:g}"
+    print("         minerals: " + ", ".join(f"{m.name} [{m.lower:g},{m.upper:g}) W={m.radius:g} s={m.spread:g}"
                                              for m in minerals()) + f"; averaged SE radius {BASE_RADIUS:g}")
 
     # ---------------------------------------------------------------- 1. weather vs scipy opening
@@ -308,7 +308,7 @@ def main():
     same = de is not None and bool(np.array_equal(de, ds))
     print(f"    one squared EDT of the box: edt.edtsq {t_e:.3f} s, scipy distance_transform_edt {t_s:.3f} s "
           f"({t_s / t_e:.1f}x), identical: {same}")
-    del de, ds, m
+    de = ds = m = None  # freed before the next phase (a del would leave the lambdas above unbound)
 
     # ---------------------------------------------------------------- 2. fast path vs generic definition
     rng = np.random.default_rng(3)
@@ -357,7 +357,7 @@ def main():
               f"kept {int(out.sum())} of {int(solid.sum())}")
     results["radius_solid"] = stimes[12.0] / stimes[3.0]
     print(f"    solid ball t12 / t3 = {results['radius_solid']:.2f}")
-    del solid, out
+    solid = out = None
 
     # ---------------------------------------------------------------- 4. peak memory
     voxels = bell.size
@@ -395,7 +395,7 @@ def main():
             results["fallback_memory"] = tmf / voxels
         results["fallback_speedup"] = t_sp / t_f
         del wf
-    del bell, mat, w6, op6, ref, ref_in
+    bell = mat = w6 = op6 = ref = ref_in = None
     gc.collect()
 
     # ---------------------------------------------------------------- 6. 512³

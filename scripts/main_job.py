@@ -22,7 +22,6 @@ as ``step <name> <seconds> s`` lines). ``--quick`` is a small-grid, tiny-render 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from dataclasses import dataclass

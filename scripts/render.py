@@ -369,7 +369,7 @@ def contact_sheet(images: Sequence, captions: Sequence[str], path, *, columns: O
 
     images: paths or PIL images. Pure PIL/numpy so it also runs without bpy.
     """
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
 
     if len(images) != len(captions):
         raise ValueError("one caption per image")

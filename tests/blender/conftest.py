@@ -21,6 +21,8 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="stone_w
 try:
     import bpy
 except ImportError:
+    if os.environ.get("STONE_WEATHERING_STRICT") == "1" or os.environ.get("CI", "").lower() == "true":
+        raise  # a Blender venv whose bpy does not import must fail the run, not pass on core alone
     collect_ignore_glob = ["test_*.py"]
     bpy = None
 

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-trimesh = pytest.importorskip("trimesh")
+import trimesh  # a development requirement: the independent reader of what Blender wrote
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "weather_file.py"
