@@ -307,8 +307,8 @@ def pip_download(
             if "DO NOT MATCH THE HASHES" in result.stderr:
                 hint = ("(The hashes in requirements-wheels.txt are for other files: after changing a pin "
                         "run `python scripts/build_extension.py --lock`.)")
-            raise BuildError(
-                f"pip download failed for {platform}, Python {python}:\n{result.stdout}{result.stderr}\n{hint}")
+            raise BuildError(f"pip download failed for {platform}, Python {python}:\n"
+                             f"{result.stdout}{result.stderr}\n{hint}")
         names = sorted(p.name for p in out.glob("*.whl"))
         for name in names:
             shutil.copy2(out / name, WHEELS_DIR / name)
@@ -317,7 +317,8 @@ def pip_download(
     missing = [r.spec for r in requirements
                if not any(wheel_serves(n, r, platform, python) for n in names)]
     if missing:
-        raise BuildError(f"pip downloaded no usable wheel for {missing} on {platform}, Python {python}: {names}")
+        raise BuildError(
+            f"pip downloaded no usable wheel for {missing} on {platform}, Python {python}: {names}")
     return names
 
 
