@@ -37,7 +37,7 @@ import numpy as np
 from .errors import WeatheringError
 from .errors import finite_number as _finite, positive_number as _positive
 from .grid import Grid, point_bounds
-from .noise import hash_u64, value_noise, value_noise_grid
+from .noise import hash_u64, permute_index, value_noise, value_noise_grid
 from .parallel import THREADS as _THREADS
 
 
@@ -494,7 +494,7 @@ def _grey_slice(index: int, img) -> np.ndarray:
     return g
 
 
-def _prepare_stack(images, permute: bool, seed: int) -> np.ndarray:
+def _prepare_stack(images) -> np.ndarray:
     """(S, H, W) float32 grey stack with row 0 at the *bottom* (y grows upward)."""
     if images is None:
         raise WeatheringError("the image stack is empty: give at least one image slice")
@@ -511,10 +511,6 @@ def _prepare_stack(images, permute: bool, seed: int) -> np.ndarray:
             raise WeatheringError(
                 f"image slice {s} is {g.shape[0]}x{g.shape[1]} pixels (H x W) but slice 0 is "
                 f"{slices[0].shape[0]}x{slices[0].shape[1]}; all slices must have the same size")
-        if permute:
-            flat = g.ravel()
-            keys = hash_u64(np.int64(s), np.arange(flat.size, dtype=np.int64), seed=seed, stream=_S_PERMUTE)
-            g = flat[np.argsort(keys, kind="stable")].reshape(g.shape)
         slices.append(g)
     return np.stack(slices)[:, ::-1, :].astype(np.float32)
 
@@ -535,39 +531,95 @@ def _pixel_index(coords: np.ndarray, lo: float, hi: float, n: int) -> np.ndarray
     return np.clip(i, 0, n - 1)
 
 
-def _sample_stack(stack, lower, upper, xs, ys, zs) -> np.ndarray:
-    S, H, W = stack.shape
-    ci = _pixel_index(xs, lower[0], upper[0], W)
-    ri = _pixel_index(ys, lower[1], upper[1], H)
-    si = _pixel_index(zs, lower[2], upper[2], S)
-    sub = stack[si][:, ri][:, :, ci]  # (nz, ny, nx)
-    return np.ascontiguousarray(sub.transpose(2, 1, 0))
+class _StackSampler:
+    """Reads an image stack placed over a world box at voxel centres, densely or voxel by voxel, with the
+    same values either way.
+
+    Along z each voxel layer takes the nearest slice, or with ``interpolate`` a linear blend of the two
+    slices whose centres bracket it (clamped beyond the outermost ones). With ``permute`` the pixels are
+    shuffled per voxel layer - keyed on (seed, world lattice z index), not on the image - so a stack of
+    fewer images than layers still piles up a freshly permuted slice in every layer, as the paper's
+    material volume does, and the same layer gets the same permutation however the grid is cropped.
+    """
+
+    def __init__(self, stack: np.ndarray, lower, upper, voxel_size: float, *, permute: bool,
+                 interpolate: bool, seed: int):
+        self.stack = stack
+        self.flat = stack.reshape(stack.shape[0], -1)
+        self.lower, self.upper = lower, upper
+        self.h = float(voxel_size)
+        self.permute, self.interpolate, self.seed = permute, interpolate, seed
+
+    def _along_z(self, zs):
+        """Slice indices (s0, s1) and blend weight t (float32) of each z; t is None for the nearest slice."""
+        S = self.stack.shape[0]
+        if not self.interpolate:
+            s0 = _pixel_index(zs, self.lower[2], self.upper[2], S)
+            return s0, s0, None
+        # Slice s is centred at (s + 0.5) slice thicknesses above the box's bottom.
+        u = (zs - self.lower[2]) / (self.upper[2] - self.lower[2]) * S - 0.5
+        s0 = np.clip(np.floor(u), 0, S - 1).astype(np.int64)
+        t = np.clip(u - s0, 0.0, 1.0).astype(np.float32)
+        return s0, np.minimum(s0 + 1, S - 1), t
+
+    def _values(self, pixel, zs):
+        """Values at flat pixel indices ``pixel`` of the layers at heights ``zs`` (broadcast together)."""
+        s0, s1, t = self._along_z(zs)
+        if self.permute:
+            layer = np.rint(zs / self.h).astype(np.int64)
+            pixel = permute_index(pixel, self.flat.shape[1], layer, seed=self.seed, stream=_S_PERMUTE)
+        a = self.flat[s0, pixel]
+        if t is None:
+            return a
+        b = self.flat[s1, pixel]
+        # The blend of two values in [0, 1] may round a hair outside; the mineral table reads [0, 1].
+        return np.clip(a + t * (b - a), np.float32(0.0), np.float32(1.0))
+
+    def on_axes(self, xs, ys, zs) -> np.ndarray:
+        S, H, W = self.stack.shape
+        ci = _pixel_index(xs, self.lower[0], self.upper[0], W)
+        ri = _pixel_index(ys, self.lower[1], self.upper[1], H)
+        if not self.permute and not self.interpolate:
+            si = _pixel_index(zs, self.lower[2], self.upper[2], S)
+            sub = self.stack[si][:, ri][:, :, ci]  # (nz, ny, nx)
+            return np.ascontiguousarray(sub.transpose(2, 1, 0))
+        pixel = ri[None, :, None] * W + ci[:, None, None]
+        return self._values(pixel, np.asarray(zs)[None, None, :])
+
+    def at_points(self, p: np.ndarray) -> np.ndarray:
+        S, H, W = self.stack.shape
+        pixel = (_pixel_index(p[:, 1], self.lower[1], self.upper[1], H) * W
+                 + _pixel_index(p[:, 0], self.lower[0], self.upper[0], W))
+        return self._values(pixel, p[:, 2])
 
 
 def image_stack(images, grid: Grid, *, box_lower=None, box_upper=None, permute: bool = False,
-                seed: int = 0) -> np.ndarray:
+                interpolate: bool = False, seed: int = 0) -> np.ndarray:
     """A material volume of ``grid.shape`` from a stack of cross-section images (the paper's Fig. 7(b)).
 
     ``images``: 2-D arrays (H, W) grey or (H, W, 3|4) RGB(A); uint8 (/255), uint16 (/65535), bool or float
     (clipped to [0, 1]); colour becomes Rec. 709 luminance. All slices must be the same size (a mismatch
     is an error, not resampled). The stack fills the world box [box_lower, box_upper] (default: the grid's
     full extent, voxel faces included): slice s along z, rows along y, columns along x. Image row 0 is the
-    *top* of a picture, so rows are flipped: the last row sits at box_lower.y. Each voxel centre takes the
-    nearest pixel (the pixel cell containing it), clamped to the box. ``permute`` shuffles each slice's
-    pixels with a permutation hashed from (seed, slice index), as the paper does, keeping each slice's
-    histogram.
+    *top* of a picture, so rows are flipped: the last row sits at box_lower.y. Within a slice each voxel
+    centre takes the nearest pixel (the pixel cell containing it), clamped to the box. Along z a voxel
+    layer takes the nearest slice, as a CT stack is read, or with ``interpolate`` the linear blend of the
+    two slices whose centres bracket it. ``permute`` shuffles the pixels of every voxel layer with a
+    permutation hashed from (seed, world lattice z index), as the paper piles up randomly permuted
+    slices: each layer keeps the histogram of its slice, layers sharing one image are still permuted
+    afresh, and a voxel's value does not depend on how the grid is cropped.
     """
     if not isinstance(grid, Grid):
         raise WeatheringError("image_stack needs a core.grid.Grid to sample onto")
     seed = _seed(seed)
-    stack = _prepare_stack(images, bool(permute), seed)
     lower, upper = _grid_box(grid, box_lower, box_upper)
+    sampler = _StackSampler(_prepare_stack(images), lower, upper, grid.voxel_size, permute=bool(permute),
+                            interpolate=bool(interpolate), seed=seed)
     out = np.empty(grid.shape, dtype=np.float32)
     step = max(1, 2_000_000 // (grid.shape[1] * grid.shape[2]))
     for s in range(0, grid.shape[0], step):
         e = min(grid.shape[0], s + step)
-        xs, ys, zs = _axes(grid, s, e)
-        out[s:e] = _sample_stack(stack, lower, upper, xs, ys, zs)
+        out[s:e] = sampler.on_axes(*_axes(grid, s, e))
     return out
 
 
@@ -649,7 +701,7 @@ def _evaluators(grid: Grid, source, seed: int, image_box):
                     lambda s, sd, st: value_noise_grid(xs, ys, zs, s, seed=sd, stream=st), sc, octv, seed),
                 lambda p: _fbm_from(lambda s, sd, st: value_noise(p, s, seed=sd, stream=st), sc, octv, seed))
     # image_stack
-    stack = _prepare_stack(_attr(source, "images"), bool(_attr(source, "permute")), seed)
+    stack = _prepare_stack(_attr(source, "images"))
     if image_box is None:
         lower, upper = _grid_box(grid, None, None)
     else:
@@ -658,13 +710,10 @@ def _evaluators(grid: Grid, source, seed: int, image_box):
         except (TypeError, ValueError):
             raise WeatheringError("image_box must be a pair (lower corner, upper corner)") from None
         lower, upper = _grid_box(grid, bl, bu)
-
-    def stack_points(p):
-        S, H, W = stack.shape
-        return stack[_pixel_index(p[:, 2], lower[2], upper[2], S), _pixel_index(p[:, 1], lower[1], upper[1], H),
-                     _pixel_index(p[:, 0], lower[0], upper[0], W)]
-
-    return (lambda xs, ys, zs: _sample_stack(stack, lower, upper, xs, ys, zs)), stack_points
+    # Optional, so a source object written before the option existed reads the nearest slice as it did.
+    sampler = _StackSampler(stack, lower, upper, grid.voxel_size, permute=bool(_attr(source, "permute")),
+                            interpolate=bool(getattr(source, "interpolate", False)), seed=seed)
+    return sampler.on_axes, sampler.at_points
 
 
 # A voxel evaluated on its own costs a few times one in a dense block (gathers instead of separable
@@ -675,7 +724,7 @@ _POINT_BATCH = 1 << 17
 
 
 class MaterialField:
-    """A material source made ready for one grid: validated, an image stack loaded (and permuted) once,
+    """A material source made ready for one grid: validated, an image stack loaded once,
     so the weathering's bands and the surface attributes read the same field without redoing that.
 
     ``volume(mask=None, chunk_voxels=..., on_slab=None)`` is :func:`material_volume`; ``at(index)`` is

@@ -38,6 +38,54 @@ def hash_uniform(*keys, seed: int = 0, stream: int = 0) -> np.ndarray:
     return (hash_u64(*keys, seed=seed, stream=stream) >> np.uint64(11)).astype(np.float64) * (1.0 / 2**53)
 
 
+_PERMUTE_ROUNDS = 4  # Luby-Rackoff: four Feistel rounds of a pseudo-random function make a pseudo-random permutation
+
+
+def permute_index(index, n: int, key, *, seed: int = 0, stream: int = 0) -> np.ndarray:
+    """π_key(index): a hashed random permutation of [0, n), one per integer ``key``, evaluated pointwise.
+
+    ``index`` (ints in [0, n)) and ``key`` broadcast together. A whole permutation never has to be built
+    or sorted, so a caller reads only the entries it needs, and ``π_key`` depends on nothing but
+    (seed, stream, key, n) however the reads are ordered or split up. Built as a Feistel network on the
+    smallest power of two ≥ n (a bijection for any round function), restricted to [0, n) by cycle walking:
+    an image that lands at n or beyond is mapped again until it falls inside, which stays a bijection.
+    """
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"a permutation needs n ≥ 1 elements, got {n}")
+    index, key = np.asarray(index, dtype=np.int64), np.asarray(key, dtype=np.int64)
+    shape = np.broadcast_shapes(index.shape, key.shape)
+    if n == 1:
+        return np.zeros(shape, dtype=np.int64)
+    bits = (n - 1).bit_length()
+    # Round keys hashed before broadcasting: callers pass one key per voxel layer, far fewer than indices.
+    round_keys = [np.broadcast_to(hash_u64(key, seed=seed, stream=stream + r), shape).ravel()
+                  for r in range(_PERMUTE_ROUNDS)]
+    x = _feistel(np.broadcast_to(index, shape).astype(np.uint64).ravel(), round_keys, bits)
+    walk = np.flatnonzero(x >= np.uint64(n))
+    while walk.size:  # fewer than half of them each time, as 2**bits < 2n
+        y = _feistel(x[walk], [rk[walk] for rk in round_keys], bits)
+        x[walk] = y
+        walk = walk[y >= np.uint64(n)]
+    return x.astype(np.int64).reshape(shape)
+
+
+def _feistel(x: np.ndarray, round_keys, bits: int) -> np.ndarray:
+    """A bijection of [0, 2**bits): unbalanced Feistel rounds, the two halves' widths swapping each round."""
+    hi_bits, lo_bits = bits // 2, bits - bits // 2
+    with np.errstate(over="ignore"):
+        for rk in round_keys:
+            lo = x & np.uint64((1 << lo_bits) - 1)
+            f = _mix(lo ^ rk)
+            f &= np.uint64((1 << hi_bits) - 1)
+            x >>= np.uint64(lo_bits)
+            x ^= f
+            lo <<= np.uint64(hi_bits)
+            x |= lo
+            hi_bits, lo_bits = lo_bits, hi_bits
+    return x
+
+
 def value_noise(points: np.ndarray, scale: float, *, seed: int = 0, stream: int = 0) -> np.ndarray:
     """Smooth noise in [-1, 1] with features about `scale` across, at points (..., 3) in lattice units.
 

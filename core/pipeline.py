@@ -56,6 +56,7 @@ class MaterialSource:
     octaves: int = 4
     images: Optional[Sequence[np.ndarray]] = None
     permute: bool = False
+    interpolate: bool = False  # blend the two nearest slices along z instead of taking the nearest
 
 
 DEFAULT_MINERALS = (

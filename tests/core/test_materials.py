@@ -114,16 +114,24 @@ def test_chunking_and_mask_do_not_change_values(kind):
     assert np.all(vm[~mask] == 0)
 
 
-def _stack_source():
+def _stack_source(**options):
     imgs = np.random.default_rng(8).random((6, 9, 7)).astype(np.float32)
-    return MaterialSource(kind="image_stack", images=list(imgs), permute=True)
+    return MaterialSource(kind="image_stack", images=list(imgs), **options)
 
 
-@pytest.mark.parametrize("kind", sorted(SOURCES) + ["image_stack"])
+STACKS = {
+    "image_stack": dict(permute=True),
+    "image_stack nearest": dict(),
+    "image_stack interpolated": dict(interpolate=True),
+    "image_stack interpolated permuted": dict(interpolate=True, permute=True),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(SOURCES) + sorted(STACKS))
 def test_thin_masks_and_material_at_give_the_dense_values(kind):
     """A shell mask (what the weathering reads) takes the voxel-by-voxel path; material_at serves the
     surface attributes. Both must give exactly the dense volume's values, or minerals would shift."""
-    source = _stack_source() if kind == "image_stack" else SOURCES[kind]
+    source = _stack_source(**STACKS[kind]) if kind in STACKS else SOURCES[kind]
     grid = Grid((-0.4, 0.1, 0.0), 0.04, (30, 26, 28))
     box = ((-0.3, 0.2, 0.1), (0.7, 0.9, 1.0))
     dense = M.material_volume(grid, source, seed=6, image_box=box)
@@ -455,6 +463,91 @@ def test_image_stack_permutation_keeps_histogram_and_changes_arrangement():
     assert np.mean(perm != M.image_stack(imgs, grid, permute=True, seed=5)) > 0.8
     src = MaterialSource(kind="image_stack", images=imgs, permute=True)
     np.testing.assert_array_equal(perm, M.material_volume(grid, src, seed=4))
+
+
+def neighbour_equality(volume, axis):
+    a = np.moveaxis(volume, axis, 0)
+    return float(np.mean(a[1:] == a[:-1]))
+
+
+def test_a_permuted_stack_of_fewer_images_than_layers_piles_up_fresh_permutations():
+    # The paper piles one permuted slice per layer: 4 images over 32 layers must not repeat a slice's
+    # permutation over its 8 layers (needles along z: equal z-neighbours where x-neighbours differ).
+    rng = np.random.default_rng(11)
+    imgs = [rng.integers(0, 16, size=(32, 32), dtype=np.uint8) * 17 for _ in range(4)]
+    grid = matching_grid(32, 32, 32)
+    vol = M.image_stack(imgs, grid, permute=True, seed=2)
+    along_x, along_z = neighbour_equality(vol, 0), neighbour_equality(vol, 2)
+    assert along_x > 0.03  # 16 grey levels: about 1/16 of neighbours are equal by chance
+    assert along_z <= 2 * along_x
+    # Each layer is a permutation of its nearest slice (the grid reads every pixel once per layer), and
+    # layers sharing a slice differ.
+    stack = np.stack(imgs)[:, ::-1, :].astype(np.float32) / np.float32(255.0)
+    for k in range(32):
+        np.testing.assert_array_equal(np.sort(vol[:, :, k], axis=None), np.sort(stack[k // 8], axis=None))
+    assert np.mean(vol[:, :, 0] != vol[:, :, 1]) > 0.8
+    # Without permute, the nearest slice repeats, as a CT stack is read.
+    plain = M.image_stack(imgs, grid)
+    np.testing.assert_array_equal(plain[:, :, 8:16], np.repeat(plain[:, :, 8:9], 8, axis=2))
+
+
+def test_permuted_layers_do_not_depend_on_the_cropping():
+    # The permutation is keyed on the world lattice layer: a grid cut from a larger one on the same
+    # lattice, with the stack over the same world box, reads the same values; another seed does not.
+    rng = np.random.default_rng(12)
+    imgs = [rng.random((12, 10)) for _ in range(3)]
+    h = 0.1
+    big = Grid((0.0, 0.0, 0.0), h, (10, 12, 20))
+    box = ((-0.05, -0.05, -0.05), (0.95, 1.15, 1.95))
+    src = MaterialSource(kind="image_stack", images=imgs, permute=True)
+    full = M.material_volume(big, src, seed=7, image_box=box)
+    crop = Grid((0.3, 0.2, 0.7), h, (5, 6, 9))
+    np.testing.assert_array_equal(M.material_volume(crop, src, seed=7, image_box=box), full[3:8, 2:8, 7:16])
+    np.testing.assert_array_equal(M.material_volume(big, src, seed=7, image_box=box), full)
+    assert np.mean(M.material_volume(big, src, seed=8, image_box=box) != full) > 0.8
+
+
+def test_interpolated_stack_blends_the_slices_that_bracket_each_layer():
+    # Reference: np.interp along z through the slice centres, per pixel (clamped beyond the outer ones).
+    rng = np.random.default_rng(13)
+    imgs = [rng.random((5, 4)) for _ in range(3)]
+    grid = Grid((0.0, 0.0, 0.0), 0.1, (4, 5, 12))  # 4 layers per slice
+    vol = M.image_stack(imgs, grid, interpolate=True)
+    stack = np.stack(imgs)[:, ::-1, :]  # (S, H, W), row 0 at the bottom
+    lower, upper = -0.05, 1.15
+    centres = lower + (np.arange(3) + 0.5) * (upper - lower) / 3
+    z = np.arange(12) * 0.1
+    for i in range(4):
+        for j in range(5):
+            np.testing.assert_allclose(vol[i, j], np.interp(z, centres, stack[:, j, i]), rtol=0, atol=1e-6)
+    # Between slices it is neither: the nearest-slice volume is a different thing.
+    assert np.abs(vol - M.image_stack(imgs, grid)).max() > 0.05
+    assert vol.min() >= 0.0 and vol.max() <= 1.0
+    # Interpolated then permuted per layer: each layer keeps the histogram of its blended slice.
+    perm = M.image_stack(imgs, grid, interpolate=True, permute=True, seed=3)
+    for k in range(12):
+        np.testing.assert_array_equal(np.sort(perm[:, :, k], axis=None), np.sort(vol[:, :, k], axis=None))
+    src = MaterialSource(kind="image_stack", images=imgs, interpolate=True)
+    np.testing.assert_array_equal(M.material_volume(grid, src), vol)
+
+
+def test_a_png_top_row_lands_at_plus_y(tmp_path):
+    # The orientation contract with image files: a picture as pillow reads it (row 0 = top) spans the
+    # object's box with its top row at the box's +y side, its first column at -x.
+    from PIL import Image
+
+    pixels = np.zeros((6, 4), np.uint8)
+    pixels[:3] = 255  # top half white
+    pixels[:, 0] = 100  # first column grey
+    Image.fromarray(pixels).save(tmp_path / "s.png")
+    with Image.open(tmp_path / "s.png") as image:
+        read = np.asarray(image)
+    grid = Grid((1.0, -2.0, 0.0), 0.5, (4, 6, 2))
+    box = ((0.75, -2.25, -0.25), (2.75, 0.75, 0.75))
+    vol = M.material_volume(grid, MaterialSource(kind="image_stack", images=[read, read]), image_box=box)
+    y = grid.origin[1] + np.arange(6) * grid.voxel_size
+    assert np.all(vol[1:, y > -0.75] == 1.0) and np.all(vol[1:, y < -0.75] == 0.0)
+    assert np.all(vol[0] == np.float32(100 / 255))
 
 
 def test_image_stack_errors():

@@ -1,7 +1,7 @@
 """Hash-based randomness: reproducible, order-independent, in range, and smooth where asked."""
 import numpy as np
 
-from core.noise import hash_uniform, value_noise, value_noise_grid
+from core.noise import hash_uniform, permute_index, value_noise, value_noise_grid
 
 
 def test_hash_is_a_function_of_its_keys_only():
@@ -45,3 +45,37 @@ def test_dense_sparse_and_grid_evaluations_agree():
     # bit-identical: material_volume evaluates a slab densely or point by point and must not tell
     np.testing.assert_array_equal(grid, dense)
     np.testing.assert_array_equal(sparse, dense)
+
+
+def test_permute_index_is_a_keyed_bijection_read_pointwise():
+    for n in (1, 2, 3, 7, 8, 9, 100, 1024, 1025, 4097):
+        for key in (0, -5, 2**40):
+            q = permute_index(np.arange(n), n, key, seed=3, stream=1)
+            assert q.dtype == np.int64
+            np.testing.assert_array_equal(np.sort(q), np.arange(n))  # every index once: a permutation
+    n = 1000
+    full = permute_index(np.arange(n), n, 4, seed=3)
+    # Pointwise: any subset, in any order and shape, reads the same entries.
+    pick = np.random.default_rng(0).permutation(n)[:300]
+    np.testing.assert_array_equal(permute_index(pick, n, 4, seed=3), full[pick])
+    np.testing.assert_array_equal(permute_index(pick.reshape(10, 30), n, np.full((10, 1), 4), seed=3),
+                                  full[pick].reshape(10, 30))
+    # Keys, seeds and streams choose different permutations.
+    for other in (permute_index(np.arange(n), n, 5, seed=3), permute_index(np.arange(n), n, 4, seed=4),
+                  permute_index(np.arange(n), n, 4, seed=3, stream=1)):
+        assert np.mean(other != full) > 0.95
+
+
+def test_permute_index_looks_random():
+    # Over many keys an index lands anywhere alike, neighbours land independently, and a permutation has
+    # about one fixed point (a random permutation's expectation).
+    n, keys = 97, np.arange(20_000)
+    first = permute_index(0, n, keys, seed=1)
+    counts = np.bincount(first, minlength=n)
+    expected = len(keys) / n
+    assert counts.min() > 0.6 * expected and counts.max() < 1.4 * expected
+    second = permute_index(1, n, keys, seed=1)
+    assert abs(np.mean(first < second) - 0.5) < 0.02
+    assert abs(np.corrcoef(first, second)[0, 1]) < 0.03
+    table = permute_index(np.arange(n)[:, None], n, keys[None, :2000], seed=1)
+    assert 0.8 < np.mean(np.sum(table == np.arange(n)[:, None], axis=0)) < 1.2

@@ -112,8 +112,8 @@ def test_empty_mesh_is_refused():
 
 
 def test_an_image_stack_is_prepared_once_per_job(box, monkeypatch):
-    """The weathering asks for the material once per iteration and the attributes once more; a permuted
-    image stack (a sort per slice) must be loaded once for all of them."""
+    """The weathering asks for the material once per iteration and the attributes once more; an image
+    stack must be loaded (converted to grey and checked) once for all of them."""
     from core import materials
 
     calls = []
