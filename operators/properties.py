@@ -143,6 +143,11 @@ class WeatherProperties:
         description="Randomly permute each slice's pixels (the paper's way to avoid repeating slices)",
         default=False,
     )
+    interpolate: BoolProperty(
+        name="Interpolate Slices",
+        description="Blend the two nearest slices along Z instead of taking the nearest one",
+        default=False,
+    )
     minerals: CollectionProperty(
         type=STONE_WEATHERING_PG_mineral,
         name="Minerals",
@@ -182,7 +187,7 @@ MATERIAL_FIELDS = {
     'STRATA': ("scale", "normal", "jitter"),
     'BRICKS': ("brick_size", "mortar", "bond_offset"),
     'NOISE': ("scale", "octaves"),
-    'IMAGE_STACK': ("image_folder", "permute"),
+    'IMAGE_STACK': ("image_folder", "permute", "interpolate"),
 }
 
 # Everything the operator may take from the scene when the caller did not set it, in a stable order.

@@ -61,6 +61,7 @@ def weather_settings(props, images=None) -> pipeline.WeatherSettings:
         octaves=int(props.octaves),
         images=images,
         permute=bool(props.permute),
+        interpolate=bool(props.interpolate),
     )
     return pipeline.WeatherSettings(
         resolution=int(props.resolution),

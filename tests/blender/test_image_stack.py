@@ -87,3 +87,29 @@ def test_natural_order_compares_numbers_as_numbers(ext, tmp_path, names, expecte
         write_png(tmp_path / name, np.zeros((2, 2, 3), np.uint8))
     got = [os.path.basename(p) for p in ext.operators.image_stack.image_files(str(tmp_path))]
     assert got == expected
+
+
+def test_interpolate_slices_reaches_the_material_and_the_panel(ext, settings, tmp_path):
+    ops = ext.operators
+    assert ops.weather_stone.weather_settings(settings).material.interpolate is False
+    settings.interpolate = True
+    assert ops.weather_stone.weather_settings(settings).material.interpolate is True
+    assert "interpolate" in ops.properties.MATERIAL_FIELDS['IMAGE_STACK']
+    # Two slices over the cube, one black, one white: interpolated, the middle height reads grey.
+    write_png(tmp_path / "s1.png", np.zeros((4, 4, 3), np.uint8))
+    write_png(tmp_path / "s2.png", np.full((4, 4, 3), 255, np.uint8))
+    settings.material_source = 'IMAGE_STACK'
+    settings.image_folder = str(tmp_path)
+    settings.radius = 0.0
+    settings.minerals.clear()
+    for name, lower, upper in (("black", 0.0, 0.1), ("grey", 0.1, 0.9), ("white", 0.9, 1.0)):
+        item = settings.minerals.add()
+        item.name, item.lower, item.upper = name, lower, upper
+    assert bpy.ops.object.weather_stone() == {'FINISHED'}
+    mesh = bpy.data.objects["Cube_weathered"].data
+    index = ops.mesh_io.read_attribute(mesh, "mineral_index")
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    z = co.reshape(-1, 3)[:, 2] + bpy.data.objects["Cube_weathered"].matrix_world.translation.z
+    middle = np.abs(z) < 0.3
+    assert middle.sum() > 50 and np.all(index[middle] == 1)
