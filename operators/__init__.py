@@ -1,15 +1,26 @@
 """Blender operators: thin adapters that read Blender data, call core.pipeline and write results."""
-from . import minerals, presets, properties, record, weather_stone
+import bpy
+
+from . import command_line, minerals, presets, properties, record, weather_stone
 
 # Property groups first: the operators' annotations refer to them.
 classes = properties.classes + minerals.classes + presets.classes + record.classes + weather_stone.classes
 
 
+_command = None
+
+
 def register():
+    global _command
     properties.register()
     presets.register()
+    # `blender -c stone_weathering IN OUT …`: the file command for an installed extension.
+    _command = bpy.utils.register_cli_command(command_line.COMMAND, command_line.execute)
 
 
 def unregister():
+    global _command
+    bpy.utils.unregister_cli_command(_command)
+    _command = None
     presets.unregister()
     properties.unregister()

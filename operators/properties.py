@@ -5,6 +5,8 @@ record kept on every result object, and the operator itself, so the three can ne
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import bpy
 from bpy.props import (
     BoolProperty,
@@ -235,6 +237,21 @@ def copy_settings(source, target, names=SETTING_NAMES, *, only_unset=False):
             copy_minerals(source.minerals, target.minerals)
         else:
             setattr(target, name, getattr(source, name))
+
+
+def settings_holder(base, **overrides):
+    """A plain copy of the settings a WeatherProperties holder (e.g. the scene's) has, with `overrides`
+    (operator property names; minerals as dicts of MINERAL_FIELDS) on top, for scripts that weather
+    without changing the scene's settings."""
+    unknown = sorted(set(overrides) - set(SETTING_NAMES))
+    if unknown:
+        raise TypeError(f"unknown weathering settings {unknown}; known: {', '.join(SETTING_NAMES)}")
+    values = {name: plain_value(getattr(base, name)) for name in SETTING_NAMES if name != "minerals"}
+    values["minerals"] = [SimpleNamespace(**{f: plain_value(getattr(m, f)) for f in MINERAL_FIELDS})
+                          for m in base.minerals]
+    for name, value in overrides.items():
+        values[name] = [SimpleNamespace(**row) for row in value] if name == "minerals" else value
+    return SimpleNamespace(**values)
 
 
 def copy_minerals(source, target):

@@ -18,7 +18,7 @@ from ..core import pipeline
 from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob
 from . import image_stack, memory, mesh_io
-from .properties import MATERIAL_FIELDS, WeatherProperties, copy_settings, preferences
+from .properties import MATERIAL_FIELDS, WeatherProperties, copy_settings, preferences, settings_holder
 
 MATERIAL_NAME = "StoneWeathering"
 # The estimate refuses jobs that cannot fit, but other programs may take memory while one runs.
@@ -151,12 +151,13 @@ def active_estimate(context):
     return pipeline.estimate(bounds[0], bounds[1], settings), memory_budget(context)
 
 
-def prepare_job(context, props, on_progress=None) -> WeatherJob:
-    """Read everything a job needs from Blender (selection, meshes, images) and refuse what cannot work.
+def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
+    """Read everything a job needs from Blender (meshes, images) and refuse what cannot work.
 
-    props: any holder of WeatherProperties. Raises WeatheringError before anything big is allocated.
+    props: any holder of WeatherProperties. objects: the meshes to weather (default: the selected ones).
+    Raises WeatheringError before anything big is allocated.
     """
-    objects = selected_meshes(context)
+    objects = selected_meshes(context) if objects is None else [o for o in objects if o.type == 'MESH']
     if not objects:
         raise WeatheringError("Select one or more mesh objects to weather")
     if not props.keep_original:
@@ -173,6 +174,19 @@ def prepare_job(context, props, on_progress=None) -> WeatherJob:
         images = image_stack.load_images(props.image_folder)
         settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))
     return WeatherJob(inputs, settings, on_progress)
+
+
+def weather_objects(context, objects, **overrides) -> list:
+    """Weather `objects` now, in this process, with the scene's Weathering settings and `overrides`
+    (operator property names) on top; returns the objects that hold the results.
+
+    The plain function scripts call (the file command, the main job). Raises WeatheringError; unlike the
+    operator it pushes no undo step and leaves the scene's settings as they were.
+    """
+    props = settings_holder(context.scene.stone_weathering, **overrides)
+    job = prepare_job(context, props, objects=objects)
+    job.run()
+    return write_results(context, job, props)
 
 
 # ---------------------------------------------------------------------------------------------------------

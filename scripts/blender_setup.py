@@ -41,3 +41,13 @@ def extension_module():
     import importlib
 
     return importlib.import_module(enable_extension())
+
+
+def script_argv(argv: list[str]) -> list[str]:
+    """A script's own arguments: those after ``--`` when Blender runs it (``blender --python S -- ...``),
+    none when Blender was given only its own, and all but the script's name under the bpy module."""
+    if "--" in argv:
+        return argv[argv.index("--") + 1:]
+    if any(a in argv for a in ("--python", "-P", "--background", "-b")):
+        return []
+    return argv[1:]

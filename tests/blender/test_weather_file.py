@@ -135,7 +135,7 @@ def test_unreadable_files_fail_clearly(bad_files, tmp_path, name):
     out = tmp_path / "out.obj"
     code, stdout, stderr = run(bad_files / name, out, *FAST)
     assert code == 3, (code, stdout[-1500:], stderr[-1500:])
-    assert "weather_file: error:" in stderr and name in stderr
+    assert "weather_file.py: error:" in stderr and name in stderr
     assert not out.exists()
 
 
@@ -156,7 +156,7 @@ def test_bad_paths_fail_clearly(inputs, tmp_path):
     for (src, dst), message in cases:
         code, stdout, stderr = run(src, dst, *FAST, timeout=60)
         assert code == 2, (src, dst, code, stderr)
-        assert "weather_file: error:" in stderr and message in stderr, (src, dst, stderr)
+        assert "weather_file.py: error:" in stderr and message in stderr, (src, dst, stderr)
 
 
 def test_bad_options_fail_with_usage(inputs, tmp_path):
@@ -173,5 +173,18 @@ def test_weathering_refusal_is_reported(inputs, tmp_path):
     out = tmp_path / "o.obj"
     code, stdout, stderr = run(inputs["obj"], out, *FAST, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
     assert code == 4, (code, stdout[-1500:], stderr[-1500:])
-    assert "weather_file: error:" in stderr and "weathering" in stderr
+    assert "weather_file.py: error:" in stderr and "gap between 'a' and 'b'" in stderr
     assert not out.exists()
+
+
+def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys):
+    """`blender -c stone_weathering` calls command_line.execute with its arguments; here it is called directly
+    (the bpy module has no -c), in this process, on the enabled extension."""
+    out = tmp_path / "cube.ply"
+    assert ext.operators.command_line.execute([str(inputs["stl"]), str(out), *FAST]) == 0
+    written = trimesh.load(out, force="mesh")
+    assert written.is_watertight and len(written.faces) > 100
+    assert ext.operators.command_line.execute(["--help"]) == 0
+    shown = capsys.readouterr().out
+    assert "usage: stone_weathering" in shown and "--preset" in shown and "--resolution" in shown
+    assert ext.operators.command_line.execute([str(inputs["stl"]), str(tmp_path / "x.txt")]) == 2
