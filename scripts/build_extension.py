@@ -56,9 +56,9 @@ PYTHON_VERSIONS = ("3.11", "3.13")
 # of the same family (lower glibc / lower macOS), so each entry is the *newest* OS we allow:
 # - linux: glibc 2.28 is Blender 4.2's own floor.
 # - macos-arm64: macOS 12 (scipy has no cp311 or cp313 arm64 wheel for macOS 11).
-# - macos-x64: macOS 11, Blender 4.2's floor. Blender 5.0 and later have no Intel build, so its cp313
-#   wheels serve only a Blender built from source on 3.13; they are shipped anyway so that every
-#   platform in the manifest has both lines.
+# - macos-x64: macOS 11, Blender 4.2's floor. Blender 5.0 and later have no Intel build, so the cp313
+#   wheels of this zip serve only a Blender built from source on 3.13; they are shipped anyway so that
+#   every platform in the manifest has both lines.
 PIP_PLATFORMS: dict[str, tuple[str, ...]] = {
     "windows-x64": ("win_amd64",),
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"),
