@@ -60,6 +60,11 @@ def test_permute_index_is_a_keyed_bijection_read_pointwise():
     np.testing.assert_array_equal(permute_index(pick, n, 4, seed=3), full[pick])
     np.testing.assert_array_equal(permute_index(pick.reshape(10, 30), n, np.full((10, 1), 4), seed=3),
                                   full[pick].reshape(10, 30))
+    # Keys far apart (hashed per element, not from a table of the key range) give each key's own values.
+    wide = permute_index(pick[:, None], n, np.array([[4, 2**40, -(2**40)]]), seed=3)
+    np.testing.assert_array_equal(wide[:, 0], full[pick])
+    np.testing.assert_array_equal(wide[:, 1], permute_index(pick, n, 2**40, seed=3))
+    np.testing.assert_array_equal(wide[:, 2], permute_index(pick, n, -(2**40), seed=3))
     # Keys, seeds and streams choose different permutations.
     for other in (permute_index(np.arange(n), n, 5, seed=3), permute_index(np.arange(n), n, 4, seed=4),
                   permute_index(np.arange(n), n, 4, seed=3, stream=1)):
