@@ -210,6 +210,25 @@ class WeatherJob:
                 return
 
 
+# Events that still reach Blender while a job runs, so the artist can look around but not edit the scene
+# the job was started from.
+NAVIGATION_EVENTS = {
+    'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'WHEELINMOUSE', 'WHEELOUTMOUSE',
+    'TRACKPADPAN', 'TRACKPADZOOM', 'MOUSEROTATE', 'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE',
+    'NDOF_MOTION', 'WINDOW_DEACTIVATE',
+}
+
+
+def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancelling: bool) -> str:
+    """What the modal loop does with one event: 'CANCEL' the job, 'PASS' it to Blender (navigation),
+    'IGNORE' it (editing the scene mid-job), show 'PROGRESS', or 'FINISH' once the worker has stopped."""
+    if event_type in {'ESC', 'RIGHTMOUSE'} and event_value == 'PRESS' and not cancelling:
+        return 'CANCEL'
+    if event_type != 'TIMER':
+        return 'PASS' if event_type in NAVIGATION_EVENTS else 'IGNORE'
+    return 'FINISH' if job.done else 'PROGRESS'
+
+
 def _send(stream, obj) -> None:
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(struct.pack("<Q", len(data)))

@@ -225,6 +225,44 @@ class STONE_WEATHERING_preferences(bpy.types.AddonPreferences):
         self.layout.prop(self, "memory_limit")
 
 
+def mineral_specs(minerals) -> tuple[pipeline.MineralSpec, ...]:
+    specs = tuple(
+        pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
+                             float(m.spread_scale), tuple(float(c) for c in m.colour))
+        for m in minerals
+    )
+    return specs or pipeline.DEFAULT_MINERALS
+
+
+def weather_settings(props, images=None) -> pipeline.WeatherSettings:
+    """The core settings a holder of WeatherProperties (operator, scene or object record) describes."""
+    material = pipeline.MaterialSource(
+        kind=props.material_source.lower(),
+        scale=float(props.scale),
+        normal=tuple(float(v) for v in props.normal),
+        jitter=float(props.jitter),
+        brick_size=tuple(float(v) for v in props.brick_size),
+        mortar=float(props.mortar),
+        bond_offset=float(props.bond_offset),
+        octaves=int(props.octaves),
+        images=images,
+        permute=bool(props.permute),
+        interpolate=bool(props.interpolate),
+    )
+    return pipeline.WeatherSettings(
+        resolution=int(props.resolution),
+        radius=float(props.radius),
+        iterations=int(props.iterations),
+        seed=int(props.seed),
+        minerals=mineral_specs(props.minerals),
+        material=material,
+        correlation_length=None if props.auto_correlation else float(props.correlation_length),
+        smoothing=float(props.smoothing),
+        drop_fragments=float(props.drop_fragments),
+        target_faces=int(props.target_faces),
+    )
+
+
 def copy_settings(source, target, names=SETTING_NAMES, *, only_unset=False):
     """Copy settings between any two holders of WeatherProperties (scene, object record, operator).
 

@@ -5,9 +5,10 @@ import bpy
 
 from ..core.errors import WeatheringError
 from ..operators import memory
+from ..operators.inputs import active_estimate, selected_meshes
 from ..operators.presets import PRESET_MENU
 from ..operators.properties import MATERIAL_FIELDS
-from ..operators.weather_stone import OBJECT_OT_weather_stone, active_estimate, running_job, selected_meshes
+from ..operators.weather_stone import OBJECT_OT_weather_stone, running_job
 from .lists import STONE_WEATHERING_UL_minerals
 
 

@@ -91,9 +91,9 @@ def test_natural_order_compares_numbers_as_numbers(ext, tmp_path, names, expecte
 
 def test_interpolate_slices_reaches_the_material_and_the_panel(ext, settings, tmp_path):
     ops = ext.operators
-    assert ops.weather_stone.weather_settings(settings).material.interpolate is False
+    assert ops.properties.weather_settings(settings).material.interpolate is False
     settings.interpolate = True
-    assert ops.weather_stone.weather_settings(settings).material.interpolate is True
+    assert ops.properties.weather_settings(settings).material.interpolate is True
     assert "interpolate" in ops.properties.MATERIAL_FIELDS['IMAGE_STACK']
     # Two slices over the cube, one black, one white: interpolated, the middle height reads grey.
     write_png(tmp_path / "s1.png", np.zeros((4, 4, 3), np.uint8))

@@ -232,12 +232,12 @@ def test_objects_weathered_together_share_one_voxel_size(ext, settings, select):
     big = bpy.context.active_object
     select(bpy.data.objects["Cube"], big)
     scene = bpy.context.scene.stone_weathering
-    job = ext.operators.weather_stone.prepare_job(bpy.context, scene)
+    job = ext.operators.inputs.prepare_job(bpy.context, scene)
     assert job.settings.voxel_size == pytest.approx(6.0 / scene.resolution)
     small = next(i for i in job.inputs if i.name == "Cube")
     assert small.estimate.voxel_size == pytest.approx(6.0 / scene.resolution)
     select(bpy.data.objects["Cube"])
-    alone = ext.operators.weather_stone.prepare_job(bpy.context, scene)
+    alone = ext.operators.inputs.prepare_job(bpy.context, scene)
     assert alone.settings.voxel_size is None and alone.inputs[0].estimate.voxel_size == pytest.approx(2.0 / scene.resolution)
 
 
@@ -334,8 +334,8 @@ def test_image_stack_loader_returns_rgba_slices_in_name_order(ext, tmp_path, sta
 # --- the worker: modal progress and cancel --------------------------------------------------------------
 
 def test_job_on_a_thread_reports_progress_and_finishes(ext, settings, state):
-    ws = ext.operators.weather_stone
-    job = ws.prepare_job(bpy.context, settings)
+    ws = ext.operators.weather_stone  # noqa: F841
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     seen = []
     job.on_progress = lambda fraction, message: seen.append(fraction)
     before = state()
@@ -344,16 +344,16 @@ def test_job_on_a_thread_reports_progress_and_finishes(ext, settings, state):
     assert job.error is None and not job.cancelled
     assert state() == before  # nothing is written until the main thread asks
     assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
-    written = ws.write_results(bpy.context, job, settings)
+    written = ext.operators.results.write_results(bpy.context, job, settings)
     assert [o.name for o in written] == ["Cube_weathered"]
 
 
 def test_cancel_mid_job_leaves_the_scene_as_it_was(ext, settings, state, select):
     bpy.ops.mesh.primitive_uv_sphere_add(location=(4, 0, 0))
     select(bpy.data.objects["Cube"], bpy.data.objects["Sphere"])
-    ws = ext.operators.weather_stone
+    ws = ext.operators.weather_stone  # noqa: F841
     before = state()
-    job = ws.prepare_job(bpy.context, settings)
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     # Cancel the moment the worker reports its first stage, as ESC would from the modal loop.
     job.on_progress = lambda fraction, message: job.cancel()
     job.start()
@@ -364,7 +364,7 @@ def test_cancel_mid_job_leaves_the_scene_as_it_was(ext, settings, state, select)
 
 
 def test_cancel_before_start_does_no_work(ext, settings):
-    job = ext.operators.weather_stone.prepare_job(bpy.context, settings)
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     job.cancel()
     job.start()
     job.wait()
@@ -372,8 +372,8 @@ def test_cancel_before_start_does_no_work(ext, settings):
 
 
 def test_weathering_errors_on_the_worker_reach_the_main_thread(ext, settings):
-    ws = ext.operators.weather_stone
-    job = ws.prepare_job(bpy.context, settings)
+    ws = ext.operators.weather_stone  # noqa: F841
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     job.inputs[0].vertices = job.inputs[0].vertices[:0]  # a broken mesh only core notices
     job.start()
     job.wait()
@@ -502,9 +502,9 @@ def test_background_script_prints_progress_and_weathers(tmp_path):
 
 
 def test_modal_loop_cancels_on_escape_and_only_finishes_once_the_worker_stopped(ext, settings, state):
-    ws = ext.operators.weather_stone
+    ws = ext.operators.weather_stone  # noqa: F841
     before = state()
-    job = ws.prepare_job(bpy.context, settings)
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     release = threading.Event()
 
     def hold(fraction, message):
@@ -512,15 +512,15 @@ def test_modal_loop_cancels_on_escape_and_only_finishes_once_the_worker_stopped(
 
     job.on_progress = hold
     job.start()
-    assert ws.modal_action(job, 'TIMER', 'NOTHING', False) == 'PROGRESS'
-    assert ws.modal_action(job, 'LEFTMOUSE', 'PRESS', False) == 'IGNORE'  # no editing mid-job
-    assert ws.modal_action(job, 'WHEELUPMOUSE', 'PRESS', False) == 'PASS'  # but the view still moves
-    assert ws.modal_action(job, 'ESC', 'PRESS', False) == 'CANCEL'
+    assert ext.core.jobs.modal_action(job, 'TIMER', 'NOTHING', False) == 'PROGRESS'
+    assert ext.core.jobs.modal_action(job, 'LEFTMOUSE', 'PRESS', False) == 'IGNORE'  # no editing mid-job
+    assert ext.core.jobs.modal_action(job, 'WHEELUPMOUSE', 'PRESS', False) == 'PASS'  # but the view still moves
+    assert ext.core.jobs.modal_action(job, 'ESC', 'PRESS', False) == 'CANCEL'
     job.cancel()
-    assert ws.modal_action(job, 'ESC', 'PRESS', True) != 'CANCEL'
+    assert ext.core.jobs.modal_action(job, 'ESC', 'PRESS', True) != 'CANCEL'
     release.set()
     job.wait(120)
-    assert ws.modal_action(job, 'TIMER', 'NOTHING', True) == 'FINISH'
+    assert ext.core.jobs.modal_action(job, 'TIMER', 'NOTHING', True) == 'FINISH'
     assert job.cancelled
     assert state() == before
 
@@ -574,9 +574,9 @@ def test_values_from_an_earlier_call_do_not_override_the_scene_settings(settings
 
 
 def test_while_a_job_runs_the_button_is_disabled_and_says_why(ext, settings, monkeypatch):
-    ws = ext.operators.weather_stone
+    ws = ext.operators.weather_stone  # noqa: F841
     assert bpy.ops.object.weather_stone.poll()
-    job = ws.prepare_job(bpy.context, settings)
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
     monkeypatch.setattr(ws, "_RUNNING", job)
     assert ws.running_job() is job
     assert not bpy.ops.object.weather_stone.poll()

@@ -105,7 +105,7 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
     core = ext.core
     apply_preset(preset_file(name))
     settings.resolution = 128
-    s = ext.operators.weather_stone.weather_settings(settings)
+    s = ext.operators.properties.weather_settings(settings)
     v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-0.6, 0.6)])
     t = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
@@ -124,7 +124,7 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
 
 def test_brick_wall_preset_gives_the_joints_to_the_mortar(ext, settings):
     apply_preset(preset_file("brick_wall"))
-    s = ext.operators.weather_stone.weather_settings(settings)
+    s = ext.operators.properties.weather_settings(settings)
     joint, brick = ext.core.materials.MORTAR_MAX / 2, 0.6
     names = [m.name for m in s.minerals]
     index = ext.core.weathering.mineral_index(np.array([joint, brick]), ext.core.pipeline.core_minerals(s))
@@ -203,11 +203,11 @@ def test_edited_tables_stay_valid_for_the_operator(settings):
 # --- the panel's estimate -------------------------------------------------------------------------------
 
 def test_panel_estimate_follows_the_active_object_and_settings(ext, settings):
-    estimate, budget = ext.operators.weather_stone.active_estimate(bpy.context)
+    estimate, budget = ext.operators.inputs.active_estimate(bpy.context)
     assert max(estimate.grid_shape) >= settings.resolution
     assert estimate.peak_bytes > 0 and estimate.seconds > 0
     settings.resolution = 48
-    bigger, _ = ext.operators.weather_stone.active_estimate(bpy.context)
+    bigger, _ = ext.operators.inputs.active_estimate(bpy.context)
     assert bigger.peak_bytes > estimate.peak_bytes
     voxels = [a * b * c for a, b, c in (estimate.grid_shape, bigger.grid_shape)]
     assert voxels[1] > 4 * voxels[0]
@@ -215,13 +215,13 @@ def test_panel_estimate_follows_the_active_object_and_settings(ext, settings):
 
 def test_panel_estimate_flags_a_job_over_the_memory_limit(ext, settings, monkeypatch):
     monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", "1000")
-    estimate, budget = ext.operators.weather_stone.active_estimate(bpy.context)
+    estimate, budget = ext.operators.inputs.active_estimate(bpy.context)
     assert budget == 1000 and estimate.peak_bytes > budget
 
 
 def test_panel_estimate_is_empty_without_an_active_mesh(ext):
     bpy.context.view_layer.objects.active = bpy.data.objects["Camera"]
-    assert ext.operators.weather_stone.active_estimate(bpy.context) is None
+    assert ext.operators.inputs.active_estimate(bpy.context) is None
 
 
 def test_memory_helper_reports_available_memory(ext):

@@ -1,0 +1,120 @@
+"""Reading what a job needs from Blender (main thread): the meshes, their bounds and the memory budget.
+
+Everything is read before any work starts, so a refused or cancelled job has changed nothing.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ..core import pipeline
+from ..core.errors import WeatheringError
+from ..core.jobs import WeatherJob
+from . import image_stack, memory, mesh_io
+from .properties import preferences, weather_settings
+
+
+def selected_meshes(context) -> list:
+    return [obj for obj in context.selected_objects if obj.type == 'MESH']
+
+
+@dataclass
+class ObjectInput:
+    name: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    matrix: np.ndarray  # world matrix when read; results go back into this object's local space
+    estimate: pipeline.Estimate
+
+
+def read_objects(context, objects, settings) -> list[ObjectInput]:
+    depsgraph = context.evaluated_depsgraph_get()
+    inputs = []
+    for obj in objects:
+        vertices, triangles = mesh_io.world_mesh(obj, depsgraph)
+        if len(triangles) == 0:
+            raise WeatheringError(f"'{obj.name}' has no faces to weather")
+        matrix = mesh_io.matrix_to_numpy(obj.evaluated_get(depsgraph).matrix_world)
+        if abs(np.linalg.det(matrix[:3, :3])) < 1e-12:
+            raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
+        lower, upper = mesh_io.vertex_bounds(vertices)
+        inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
+                                  pipeline.estimate(lower, upper, settings)))
+    return inputs
+
+
+def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSettings) -> pipeline.WeatherSettings:
+    """Several objects share the voxel size that `resolution` gives the largest of them.
+
+    A set of assets weathered together then erodes by the same depth in world units, and every object
+    sits on one world lattice, so the random perturbation agrees where they touch.
+    """
+    if len(inputs) < 2 or settings.voxel_size is not None:
+        return settings
+    size = max(pipeline.voxel_size_for(*mesh_io.vertex_bounds(i.vertices), settings) for i in inputs)
+    settings = dataclasses.replace(settings, voxel_size=size)
+    for item in inputs:
+        item.estimate = pipeline.estimate(*mesh_io.vertex_bounds(item.vertices), settings)
+    return settings
+
+
+def check_memory(inputs: list[ObjectInput], limit: Optional[int]) -> None:
+    """Refuse before allocating: objects run one after another, so the biggest one sets the peak."""
+    if limit is None or not inputs:
+        return
+    worst = max(inputs, key=lambda i: i.estimate.peak_bytes)
+    if worst.estimate.peak_bytes > limit:
+        shape = "×".join(str(n) for n in worst.estimate.grid_shape)
+        raise WeatheringError(
+            f"'{worst.name}' would need about {memory.format_bytes(worst.estimate.peak_bytes)} "
+            f"(grid {shape}) but only {memory.format_bytes(limit)} is available; lower the resolution"
+        )
+
+
+def memory_budget(context) -> Optional[int]:
+    prefs = preferences(context)
+    return memory.memory_limit(prefs.memory_limit if prefs else 0.0)
+
+
+def active_estimate(context):
+    """(Estimate, budget) for the panel, from the active object's bounds and the scene settings.
+
+    Returns None when there is nothing to estimate; raises WeatheringError when the settings are invalid.
+    """
+    obj = context.active_object
+    if obj is None or obj.type != 'MESH':
+        return None
+    # The view layer's depsgraph is already evaluated; asking for a fresh one could evaluate during draw.
+    bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
+    if bounds is None:
+        return None
+    settings = weather_settings(context.scene.stone_weathering)
+    return pipeline.estimate(bounds[0], bounds[1], settings), memory_budget(context)
+
+
+def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
+    """Read everything a job needs from Blender (meshes, images) and refuse what cannot work.
+
+    props: any holder of WeatherProperties. objects: the meshes to weather (default: the selected ones).
+    Raises WeatheringError before anything big is allocated.
+    """
+    objects = selected_meshes(context) if objects is None else [o for o in objects if o.type == 'MESH']
+    if not objects:
+        raise WeatheringError("Select one or more mesh objects to weather")
+    if not props.keep_original:
+        linked = next((obj for obj in objects if obj.library is not None), None)
+        if linked is not None:
+            raise WeatheringError(f"'{linked.name}' is linked from another file and cannot be replaced; "
+                                  "turn Keep Original on")
+    settings = weather_settings(props)
+    pipeline.check_settings(settings)
+    inputs = read_objects(context, objects, settings)
+    settings = shared_voxel_size(inputs, settings)
+    check_memory(inputs, memory_budget(context))
+    if props.material_source == 'IMAGE_STACK':
+        images = image_stack.load_images(props.image_folder)
+        settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))
+    return WeatherJob(inputs, settings, on_progress)
