@@ -7,6 +7,7 @@ job eight times bigger or points it at someone else's folder.
 from __future__ import annotations
 
 import os
+import struct
 
 import bpy
 from bl_operators.presets import AddPresetBase
@@ -22,6 +23,20 @@ NOT_IN_PRESETS = {"resolution", "seed", "keep_original", "image_folder", "target
 PRESET_NAMES = tuple(n for n in SETTING_NAMES if n not in NOT_IN_PRESETS and n != "minerals")
 
 
+def _literal(value) -> str:
+    """Python source for a setting's value; floats as the shortest text that gives back the same
+    single-precision value Blender stores, so a saved preset reads 0.08 rather than 0.07999999821186066."""
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_literal(v) for v in value) + ("," if len(value) == 1 else "") + ")"
+    if isinstance(value, float):
+        single = struct.pack("<f", value)
+        for digits in range(1, 18):
+            text = repr(float(f"{value:.{digits}g}"))
+            if struct.pack("<f", float(text)) == single:
+                return text
+    return repr(value)
+
+
 def preset_text(settings) -> str:
     """The preset file that recreates `settings` (a holder of WeatherProperties) on the active scene."""
     lines = [
@@ -29,11 +44,11 @@ def preset_text(settings) -> str:
         "settings = bpy.context.scene.stone_weathering",
         "",
     ]
-    lines += [f"settings.{name} = {plain_value(getattr(settings, name))!r}" for name in PRESET_NAMES]
+    lines += [f"settings.{name} = {_literal(plain_value(getattr(settings, name)))}" for name in PRESET_NAMES]
     lines += ["", "settings.minerals.clear()"]
     for mineral in settings.minerals:
         lines.append("mineral = settings.minerals.add()")
-        lines += [f"mineral.{f} = {plain_value(getattr(mineral, f))!r}" for f in MINERAL_FIELDS]
+        lines += [f"mineral.{f} = {_literal(plain_value(getattr(mineral, f)))}" for f in MINERAL_FIELDS]
     lines += ["settings.active_mineral_index = 0", ""]
     return "\n".join(lines)
 

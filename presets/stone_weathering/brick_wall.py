@@ -1,6 +1,8 @@
 import bpy
 settings = bpy.context.scene.stone_weathering
 
+settings.radius = 3.0
+settings.iterations = 2
 settings.material_source = 'BRICKS'
 settings.scale = 0.08
 settings.normal = (0.0, 0.0, 1.0)
@@ -10,11 +12,11 @@ settings.mortar = 0.01
 settings.bond_offset = 0.5
 settings.octaves = 4
 settings.permute = False
+settings.interpolate = False
 settings.auto_correlation = True
 settings.correlation_length = 2.0
 settings.smoothing = 0.8
-settings.radius = 3.0
-settings.iterations = 2
+settings.drop_fragments = 0.01
 
 settings.minerals.clear()
 mineral = settings.minerals.add()

@@ -1,6 +1,8 @@
 import bpy
 settings = bpy.context.scene.stone_weathering
 
+settings.radius = 4.0
+settings.iterations = 2
 settings.material_source = 'NOISE'
 settings.scale = 0.3
 settings.normal = (0.0, 0.0, 1.0)
@@ -10,11 +12,11 @@ settings.mortar = 0.03
 settings.bond_offset = 0.5
 settings.octaves = 5
 settings.permute = False
+settings.interpolate = False
 settings.auto_correlation = True
 settings.correlation_length = 2.0
 settings.smoothing = 1.5
-settings.radius = 4.0
-settings.iterations = 2
+settings.drop_fragments = 0.01
 
 settings.minerals.clear()
 mineral = settings.minerals.add()

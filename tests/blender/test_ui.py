@@ -154,6 +154,77 @@ def test_a_saved_preset_restores_the_settings_and_can_be_removed(settings):
     assert preset_file("My_Stone") is None
 
 
+def odd_settings(ext, settings, variant):
+    """Set every setting to an unusual value, a different one for each variant (0 or 1)."""
+    for name in ext.operators.properties.SETTING_NAMES:
+        if name == "minerals":
+            continue
+        prop = settings.bl_rna.properties[name]
+        if prop.type == 'BOOLEAN':
+            value = bool(variant)
+        elif prop.type == 'ENUM':
+            value = [item.identifier for item in prop.enum_items][-1 - variant]
+        elif prop.type == 'STRING':
+            value = f"/odd{variant}/"
+        else:
+            lo, hi = max(prop.soft_min, prop.hard_min), min(prop.soft_max, prop.hard_max)
+            value = lo + (0.137, 0.731)[variant] * (hi - lo)
+            value = round(value) if prop.type == 'INT' else value
+            value = (value,) * prop.array_length if prop.array_length else value
+        setattr(settings, name, value)
+    settings.minerals.clear()
+    for n in range(1 + 3 * variant):
+        mineral = settings.minerals.add()
+        mineral.name, mineral.lower, mineral.upper = f"odd {n}", n / 4, (n + 1) / 4
+        mineral.radius_scale, mineral.colour = 3.3 + variant, (0.1, 0.9, 0.1 * variant)
+    settings.active_mineral_index = len(settings.minerals) - 1
+
+
+def snapshot(ext, settings, names):
+    plain = ext.operators.properties.plain_value
+    values = {name: plain(getattr(settings, name)) for name in names if name != "minerals"}
+    values["minerals"] = [tuple(plain(getattr(m, f)) for f in ext.operators.properties.MINERAL_FIELDS)
+                          for m in settings.minerals]
+    values["active_mineral_index"] = settings.active_mineral_index
+    return values
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED) + ["saved"])
+def test_a_preset_sets_every_stone_setting_whatever_was_set_before(ext, name, settings):
+    # Choosing a preset must give the same stone whatever the panel showed before; only the job's own
+    # settings (resolution, seed, ...) stay as they were.
+    presets = ext.operators.presets
+    if name == "saved":
+        settings.drop_fragments, settings.interpolate, settings.octaves = 0.2, True, 9
+        assert bpy.ops.stone_weathering.preset_add(name="Saved Stone") == {'FINISHED'}
+        path = preset_file("Saved_Stone")
+    else:
+        path = preset_file(name)
+    written = [n for n in ext.operators.properties.SETTING_NAMES if n not in presets.NOT_IN_PRESETS]
+    results = []
+    for variant in (0, 1):
+        odd_settings(ext, settings, variant)
+        before = snapshot(ext, settings, presets.NOT_IN_PRESETS)
+        assert apply_preset(path) == {'FINISHED'}
+        results.append(snapshot(ext, settings, written))
+        kept = snapshot(ext, settings, presets.NOT_IN_PRESETS)
+        assert {k: kept[k] for k in presets.NOT_IN_PRESETS} == {k: before[k] for k in presets.NOT_IN_PRESETS}
+    survivors = sorted(k for k in results[0] if results[0][k] != results[1][k])
+    assert survivors == []
+    if name == "saved":
+        assert (results[0]["drop_fragments"], results[0]["interpolate"], results[0]["octaves"]) == (
+            pytest.approx(0.2), True, 9)
+
+
+def test_shipped_presets_are_what_make_presets_writes():
+    from scripts import make_presets
+
+    assert set(make_presets.PRESETS) == set(SHIPPED)
+    for name, text in make_presets.preset_texts().items():
+        assert open(preset_file(name), encoding="utf-8").read() == text, (
+            f"{name}.py is out of date: run scripts/make_presets.py")
+
+
 def test_shipped_presets_cannot_be_overwritten(settings):
     original = open(preset_file("granite"), encoding="utf-8").read()
     settings.radius = 9.0

@@ -1,0 +1,114 @@
+"""Write the shipped presets (presets/stone_weathering/*.py) from one table, with Add Preset's own writer.
+
+    .venv-bpy53/bin/python scripts/make_presets.py [--check]
+    blender --background --python scripts/make_presets.py -- [--check]
+
+Each preset starts from the settings' defaults, takes its row of PRESETS on top and is written by
+``operators.presets.preset_text``, so a shipped preset sets exactly what a saved one does (a setting added
+later is written too, instead of keeping whatever the artist had before). ``--check`` writes nothing and
+exits 1 when a shipped file differs from what the table gives.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+for p in (str(HERE), str(ROOT)):
+    if p not in sys.path:
+        sys.path.insert(0, p)
+
+import blender_setup  # noqa: E402
+
+PRESET_DIR = ROOT / "presets" / "stone_weathering"
+
+# Per preset: the settings that differ from the defaults, and the mineral table as
+# (name, lower, upper, radius ×, spread ×, colour).
+PRESETS = {
+    "sandstone": dict(
+        material_source='STRATA', jitter=0.45, smoothing=1.2, radius=5.0, iterations=2,
+        minerals=[
+            ("quartz", 0.0, 0.35, 0.9, 0.3, (0.76, 0.62, 0.42)),
+            ("cemented sand", 0.35, 0.75, 1.0, 0.4, (0.7, 0.52, 0.33)),
+            ("clay band", 0.75, 1.0, 1.8, 0.5, (0.58, 0.38, 0.22)),
+        ]),
+    "granite": dict(
+        material_source='GRAINS', smoothing=0.8, radius=3.0, iterations=1,
+        minerals=[
+            ("quartz", 0.0, 0.4, 1.0, 0.2, (0.8, 0.78, 0.75)),
+            ("feldspar", 0.4, 0.8, 1.15, 0.33, (0.72, 0.55, 0.5)),
+            ("mica", 0.8, 1.0, 1.7, 0.4, (0.08, 0.08, 0.09)),
+        ]),
+    "marble": dict(
+        material_source='NOISE', scale=0.3, octaves=5, smoothing=1.5, radius=4.0, iterations=2,
+        minerals=[
+            ("calcite", 0.0, 0.6, 0.9, 0.25, (0.88, 0.87, 0.84)),
+            ("grey vein", 0.6, 0.85, 1.2, 0.3, (0.55, 0.56, 0.58)),
+            ("dark vein", 0.85, 1.0, 1.6, 0.35, (0.22, 0.23, 0.25)),
+        ]),
+    "limestone": dict(
+        material_source='STRATA', scale=0.12, jitter=0.25, smoothing=1.0, radius=6.0, iterations=3,
+        minerals=[
+            ("micrite", 0.0, 0.5, 0.8, 0.33, (0.8, 0.77, 0.68)),
+            ("shelly bed", 0.5, 0.85, 1.1, 0.4, (0.72, 0.68, 0.58)),
+            ("marl parting", 0.85, 1.0, 2.0, 0.5, (0.55, 0.52, 0.45)),
+        ]),
+    "brick_wall": dict(
+        material_source='BRICKS', brick_size=(0.22, 0.105, 0.065), mortar=0.01, smoothing=0.8, radius=3.0,
+        iterations=2,
+        minerals=[
+            ("mortar", 0.0, 0.2, 2.5, 0.5, (0.62, 0.6, 0.55)),
+            ("hard brick", 0.2, 0.7, 0.9, 0.25, (0.45, 0.16, 0.1)),
+            ("soft brick", 0.7, 1.0, 1.3, 0.4, (0.55, 0.24, 0.14)),
+        ]),
+}
+
+
+def preset_texts() -> dict[str, str]:
+    """Each shipped preset's file text, written from PRESETS on a scratch scene (the open scenes keep
+    their settings)."""
+    import bpy
+
+    ext = blender_setup.extension_module()
+    presets = ext.operators.presets
+    scene = bpy.data.scenes.new("make_presets scratch")
+    try:
+        settings = scene.stone_weathering
+        texts = {}
+        for name, row in PRESETS.items():
+            for setting in presets.PRESET_NAMES:
+                settings.property_unset(setting)
+            settings.minerals.clear()
+            for setting, value in row.items():
+                if setting != "minerals":
+                    setattr(settings, setting, value)
+            for fields in row["minerals"]:
+                mineral = settings.minerals.add()
+                for field, value in zip(ext.operators.properties.MINERAL_FIELDS, fields):
+                    setattr(mineral, field, value)
+            texts[name] = presets.preset_text(settings)
+        return texts
+    finally:
+        bpy.data.scenes.remove(scene)
+
+
+def main(argv: list[str]) -> int:
+    check = "--check" in argv
+    stale = []
+    for name, text in preset_texts().items():
+        path = PRESET_DIR / f"{name}.py"
+        if path.is_file() and path.read_text(encoding="utf-8") == text:
+            continue
+        stale.append(path.name)
+        if not check:
+            path.write_text(text, encoding="utf-8")
+    if check and stale:
+        print(f"make_presets: out of date: {', '.join(stale)} (run scripts/make_presets.py)", file=sys.stderr)
+        return 1
+    print(f"make_presets: {'wrote ' + ', '.join(stale) if stale and not check else 'up to date'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(blender_setup.script_argv(sys.argv)))
