@@ -130,3 +130,10 @@ def local_vertices(mesh) -> np.ndarray:
     co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
     mesh.vertices.foreach_get("co", co)
     return co.reshape(-1, 3).astype(np.float64)
+
+
+def surface_area(mesh) -> float:
+    """Total polygon area in the mesh's local units."""
+    areas = np.empty(len(mesh.polygons), dtype=np.float32)
+    mesh.polygons.foreach_get("area", areas)
+    return float(areas.sum(dtype=np.float64))

@@ -22,6 +22,7 @@ as ``step <name> <seconds> s`` lines). ``--quick`` is a small-grid, tiny-render 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from dataclasses import dataclass
@@ -114,54 +115,33 @@ class Timer:
 
 # ------------------------------------------------------------------------------------------- meshes
 
-def mesh_object(name: str, vertices, faces, collection=None):
-    """A Blender mesh object from numpy vertices (n, 3) and triangles (m, 3)."""
-    import bpy
-    import numpy as np
+def ext(name: str):
+    """A module of the enabled extension, e.g. ``core.shapes``, imported under the package path Blender
+    gives an installed extension (so the job runs the code users run)."""
+    return importlib.import_module(f"{blender_setup.enable_extension()}.{name}")
 
-    vertices = np.ascontiguousarray(vertices, dtype=np.float32)
-    faces = np.ascontiguousarray(faces, dtype=np.int32)
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(len(vertices))
-    mesh.vertices.foreach_set("co", vertices.ravel())
-    mesh.loops.add(faces.size)
-    mesh.loops.foreach_set("vertex_index", faces.ravel())
-    mesh.polygons.add(len(faces))
-    mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
-    mesh.update()
-    mesh.validate()
-    obj = bpy.data.objects.new(name, mesh)
-    (collection or bpy.context.scene.collection).objects.link(obj)
+
+def mesh_object(name: str, vertices, faces, collection):
+    import bpy
+
+    obj = bpy.data.objects.new(name, ext("operators.mesh_io").build_mesh(name, vertices, faces))
+    collection.objects.link(obj)
     return obj
 
 
-def bell_object(core, n: int, collection):
+def bell_object(n: int, collection):
     """The paper's CSG bell voxelised at n³ (core.shapes.bell), meshed into a 1-unit-tall-ish object.
 
-    The volume is the same one the core tests use; it is meshed with the engine's own marching cubes
-    (core.meshing.mesh_volume) when available, else scikit-image's, and lightly smoothed so the operator
-    re-voxelises a clean CSG surface rather than voxel steps.
+    The volume is the same one the core tests use, meshed with the engine's own marching cubes and
+    lightly smoothed so the operator re-voxelises a clean CSG surface rather than voxel steps.
     """
-    import numpy as np
-
-    volume = core.shapes.bell(n)
-    h = 1.0 / PAPER_RESOLUTION * (PAPER_RESOLUTION / n)  # the bell grid spans 1 world unit
+    volume = ext("core.shapes").bell(n)
+    h = 1.0 / n  # the bell grid spans 1 world unit
     centre = (n - 1) / 2.0
-    try:
-        from_grid = core.grid.Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
-        vertices, faces = core.meshing.mesh_volume(volume, from_grid, smoothing=1.0)
-    except Exception as exc:  # meshing not available or a different signature: plain marching cubes
-        print(f"main_job: core.meshing.mesh_volume unavailable ({exc}); using scikit-image's marching cubes")
-        from scipy.ndimage import gaussian_filter
-        from skimage.measure import marching_cubes
-
-        field = gaussian_filter(np.pad(volume, 2).astype(np.float32), 1.0)
-        vertices, faces, _n, _v = marching_cubes(field, 0.5)
-        vertices = (vertices - 2 - np.array([centre, centre, 0.0])) * h
-        faces = faces[:, ::-1]  # outward normals
+    from_grid = ext("core.grid").Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
+    vertices, faces = ext("core.meshing").mesh_volume(volume, from_grid, smoothing=1.0)
     obj = mesh_object("Bell", vertices, faces, collection)
-    lo = vertices.min(axis=0)
-    obj.location.z -= float(lo[2])  # stand on the ground
+    obj.location.z -= float(vertices[:, 2].min())  # stand on the ground
     return obj
 
 
@@ -235,23 +215,12 @@ def minerals_arg(rows, colours, spread_scale: float):
 
 
 def run_operator(source, name: str, collection, **props):
-    """Run bpy.ops.object.weather_stone on ``source`` alone; return the new object, renamed ``name``."""
+    """Weather ``source`` alone with the operator's plain function (``weather_objects``: the scene's
+    settings with ``props`` on top); return the result, renamed ``name`` and moved into ``collection``."""
     import bpy
 
-    for obj in bpy.context.view_layer.objects:
-        obj.select_set(False)
-    source.hide_set(False)
-    source.hide_viewport = False
-    source.select_set(True)
-    bpy.context.view_layer.objects.active = source
-    before = set(bpy.data.objects.keys())
     props.setdefault("keep_original", True)
-    result = bpy.ops.object.weather_stone(**props)
-    if "FINISHED" not in result:
-        raise RuntimeError(f"weather_stone on {source.name!r} returned {result}")
-    created = [bpy.data.objects[n] for n in bpy.data.objects.keys() if n not in before]
-    created = [o for o in created if o.type == "MESH"] or [bpy.context.view_layer.objects.active]
-    obj = created[0]
+    (obj,) = ext("operators.weather_stone").weather_objects(bpy.context, [source], **props)
     obj.name = name
     for col in list(obj.users_collection):
         col.objects.unlink(obj)
@@ -260,31 +229,20 @@ def run_operator(source, name: str, collection, **props):
 
 
 def stats_line(obj) -> str:
-    import numpy as np
-
+    mesh_io = ext("operators.mesh_io")
     mesh = obj.data
-    n = len(mesh.vertices)
-    co = np.empty(n * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    areas = np.empty(len(mesh.polygons), dtype=np.float32)
-    mesh.polygons.foreach_get("area", areas)
-    area = float(areas.sum())
     depth = ""
-    attr = mesh.attributes.get(R.DEPTH_ATTRIBUTE)
-    if attr is not None and attr.data_type == "FLOAT" and len(attr.data):
-        d = np.empty(len(attr.data), dtype=np.float32)
-        attr.data.foreach_get("value", d)
-        depth = f", depth mean {d.mean():.4f} max {d.max():.4f}"
-    return f"{obj.name}: {n} vertices, {len(mesh.polygons)} faces, area {area:.4f}{depth}"
+    if mesh_io.DEPTH_ATTRIBUTE in mesh.attributes:
+        d = mesh_io.read_attribute(mesh, mesh_io.DEPTH_ATTRIBUTE)
+        if len(d):
+            depth = f", depth mean {d.mean():.4f} max {d.max():.4f}"
+    return (f"{obj.name}: {len(mesh.vertices)} vertices, {len(mesh.polygons)} faces, "
+            f"area {mesh_io.surface_area(mesh):.4f}{depth}")
 
 
 # ------------------------------------------------------------------------------------------ the job
 
 def parse_args(argv):
-    if "--" in argv:
-        argv = argv[argv.index("--") + 1:]
-    elif any(a in argv for a in ("--python", "-P", "--background", "-b")):
-        argv = []  # run by the blender binary without "--": none of these arguments are ours
     parser = argparse.ArgumentParser(
         prog="main_job.py",
         description="Reproduce the paper's §4 experiments (bell, opening vs weathering, iterations, castle) "
@@ -304,7 +262,7 @@ SCENES = ("bell", "fig8", "fig10", "castle")
 
 
 def main(argv=None) -> int:
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    args = parse_args(blender_setup.script_argv(sys.argv) if argv is None else argv)
     plan = Plan.quick() if args.quick else Plan()
     if args.size:
         plan.size = args.size
@@ -333,15 +291,7 @@ def main(argv=None) -> int:
 
     with timer.step("setup"):
         scene = R.reset_scene()
-        module = blender_setup.enable_extension()
-        import importlib
-
-        core = type("core", (), {})()
-        for sub in ("shapes", "grid", "meshing"):
-            try:
-                setattr(core, sub, importlib.import_module(f"{module}.core.{sub}"))
-            except ImportError as exc:  # meshing may be missing; bell_object falls back
-                notes.append(f"core.{sub} unavailable: {exc}")
+        blender_setup.enable_extension()
         info = R.setup_cycles(scene, size=plan.size, samples=plan.samples)
         R.build_stage(scene)
         notes.append(f"render: Cycles CPU {info['size']}x{info['size']} px, {info['samples']} samples, "
@@ -365,7 +315,7 @@ def main(argv=None) -> int:
 
     if {"bell", "fig8", "fig10"} & set(scenes):
         with timer.step(f"bell: CSG volume {plan.resolution}^3 meshed"):
-            bell = bell_object(core, plan.resolution, cols["input"])
+            bell = bell_object(plan.resolution, cols["input"])
             inputs.append(bell)
         with timer.step(f"bell: voxelised with three minerals (radius 0, resolution {plan.resolution})"):
             results["bell"] = run_operator(
