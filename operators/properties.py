@@ -192,6 +192,48 @@ MATERIAL_FIELDS = {
     'IMAGE_STACK': ("image_folder", "permute", "interpolate"),
 }
 
+# The sidebar (ui/) and the operator's redo panel both draw the settings. The drawing lives here, beside the
+# annotations, because dependencies point ui → operators: the panel may import from operators, the operator
+# must not import from ui. One function keeps the two panels from drifting apart.
+JOB_SETTINGS = ("resolution", "radius", "iterations", "seed")
+OUTPUT_SETTINGS = ("keep_original", "smoothing", "drop_fragments", "target_faces")
+
+
+def draw_settings(layout, holder, *, after_job=None, minerals=None):
+    """Draw a WeatherProperties holder's settings (draw only). `after_job(layout)` and `minerals(layout)`
+    add what only the sidebar has: the estimate under the job settings and the mineral table."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    for name in JOB_SETTINGS:
+        col.prop(holder, name)
+    if after_job is not None:
+        after_job(layout)
+
+    header, body = layout.panel("stone_weathering_material", default_closed=False)
+    header.label(text="Material")
+    if body:
+        body.prop(holder, "material_source")
+        for name in MATERIAL_FIELDS[holder.material_source]:
+            body.prop(holder, name)
+
+    if minerals is not None:
+        header, body = layout.panel("stone_weathering_minerals", default_closed=False)
+        header.label(text="Minerals")
+        if body:
+            minerals(body)
+
+    header, body = layout.panel("stone_weathering_output", default_closed=True)
+    header.label(text="Output")
+    if body:
+        for name in OUTPUT_SETTINGS:
+            body.prop(holder, name)
+        body.prop(holder, "auto_correlation")
+        sub = body.row()
+        sub.active = not holder.auto_correlation
+        sub.prop(holder, "correlation_length")
+
+
 # Everything the operator may take from the scene when the caller did not set it, in a stable order.
 SETTING_NAMES = tuple(WeatherProperties.__annotations__)
 MINERAL_FIELDS = ("name", "lower", "upper", "radius_scale", "spread_scale", "colour")

@@ -15,7 +15,7 @@ import bpy
 from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
-from .properties import MATERIAL_FIELDS, WeatherProperties, copy_settings, settings_holder
+from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
 
 # The estimate refuses jobs that cannot fit, but other programs may take memory while one runs.
@@ -172,15 +172,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def draw(self, _context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        for name in ("resolution", "radius", "iterations", "seed", "material_source"):
-            layout.prop(self, name)
-        for name in MATERIAL_FIELDS[self.material_source]:
-            layout.prop(self, name)
-        for name in ("smoothing", "drop_fragments", "target_faces", "keep_original"):
-            layout.prop(self, name)
+        draw_settings(self.layout, self)
 
 
 # The job the interactive operator is running, for the panel's progress bar and the poll; None when idle.

@@ -7,7 +7,7 @@ from ..core.errors import WeatheringError
 from ..operators import memory
 from ..operators.inputs import active_estimate, selected_meshes
 from ..operators.presets import PRESET_MENU
-from ..operators.properties import MATERIAL_FIELDS
+from ..operators.properties import draw_settings
 from ..operators.weather_stone import OBJECT_OT_weather_stone, running_job
 from .lists import STONE_WEATHERING_UL_minerals
 
@@ -21,44 +21,13 @@ class VIEW3D_PT_stone_weathering(bpy.types.Panel):
     def draw(self, context):
         settings = context.scene.stone_weathering
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-
         row = layout.row(align=True)
         row.menu(PRESET_MENU, text=getattr(bpy.types, PRESET_MENU).bl_label)
         row.operator("stone_weathering.preset_add", text="", icon='ADD')
         row.operator("stone_weathering.preset_add", text="", icon='REMOVE').remove_active = True
 
-        col = layout.column()
-        col.prop(settings, "resolution")
-        col.prop(settings, "radius")
-        col.prop(settings, "iterations")
-        col.prop(settings, "seed")
-        draw_estimate(layout, context)
-
-        header, body = layout.panel("stone_weathering_material", default_closed=False)
-        header.label(text="Material")
-        if body:
-            body.prop(settings, "material_source")
-            for name in MATERIAL_FIELDS[settings.material_source]:
-                body.prop(settings, name)
-
-        header, body = layout.panel("stone_weathering_minerals", default_closed=False)
-        header.label(text="Minerals")
-        if body:
-            draw_minerals(body, settings)
-
-        header, body = layout.panel("stone_weathering_output", default_closed=True)
-        header.label(text="Output")
-        if body:
-            body.prop(settings, "keep_original")
-            body.prop(settings, "smoothing")
-            body.prop(settings, "drop_fragments")
-            body.prop(settings, "target_faces")
-            body.prop(settings, "auto_correlation")
-            sub = body.row()
-            sub.active = not settings.auto_correlation
-            sub.prop(settings, "correlation_length")
+        draw_settings(layout, settings, after_job=lambda l: draw_estimate(l, context),
+                      minerals=lambda l: draw_minerals(l, settings))
 
         layout.separator()
         job = running_job()

@@ -342,3 +342,43 @@ def test_a_results_recorded_settings_can_be_loaded_back_into_the_panel(settings)
 def test_loading_recorded_settings_explains_itself_on_an_ordinary_object():
     with pytest.raises(RuntimeError, match="not made by Weather Stone"):
         bpy.ops.stone_weathering.use_recorded_settings()
+
+
+# --- what the panels draw -------------------------------------------------------------------------------
+
+class RecordingLayout:
+    """Stands in for a UILayout (there is no window to draw in): records which settings are drawn, with
+    every collapsible section open."""
+
+    def __init__(self, drawn=None):
+        self.drawn = [] if drawn is None else drawn
+
+    def prop(self, holder, name, **_kw):
+        self.drawn.append((holder, name))
+
+    def panel(self, *_args, **_kw):
+        return self, self
+
+    def __getattr__(self, _name):  # row, column, box, label, operator, template_list, ...
+        return lambda *_a, **_kw: RecordingLayout(self.drawn)
+
+
+def drawn_settings(draw, holder):
+    layout = RecordingLayout()
+    draw(layout)
+    return {name for owner, name in layout.drawn if owner == holder}
+
+
+@pytest.mark.parametrize("kind", ['GRAINS', 'STRATA', 'BRICKS', 'NOISE', 'IMAGE_STACK'])
+def test_the_redo_panel_offers_every_setting_the_sidebar_does(ext, kind, settings):
+    settings.material_source = kind
+    sidebar = drawn_settings(
+        lambda layout: bpy.types.VIEW3D_PT_stone_weathering.draw(type("Panel", (), {"layout": layout})(),
+                                                                  bpy.context), settings)
+    operator = type("Operator", (), vars(ext.operators.properties.settings_holder(settings)))()
+    redo = drawn_settings(
+        lambda layout: bpy.types.OBJECT_OT_weather_stone.draw(setattr(operator, "layout", layout) or operator,
+                                                               bpy.context), operator)
+    assert {"radius", "material_source", "auto_correlation", "correlation_length", "drop_fragments"} <= sidebar
+    assert set(ext.operators.properties.MATERIAL_FIELDS[kind]) <= sidebar
+    assert redo == sidebar
