@@ -1,0 +1,807 @@
+"""Check the extension in a real Blender binary (Debian 13's blender 4.3), headless and in a window.
+
+    python scripts/real_blender.py [--zip PATH] [--keep-root] [--only a,b,c,d,e]   (as root)
+
+See docs/real_blender.md. Builds (once) a Debian 13 root with debootstrap outside the checkout, then
+runs Blender inside it with chroot and prints one "PASS ..."/"FAIL ..." line per check.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import glob
+import json
+import os
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from urllib.parse import urlparse
+
+CHECKOUT = Path(__file__).resolve().parent.parent
+ROOT_ENV = "STONE_WEATHERING_DEBIAN13_ROOT"
+DEFAULT_ROOT = Path.home() / ".cache" / "stone_weathering" / "debian13-root"
+SUITE = "trixie"
+# Debian's blender depends on neither numpy (every Blender build from blender.org bundles it, and the
+# extension relies on that) nor Mesa's GL drivers; without fonts the screenshots' text is unreadable.
+PACKAGES = ["blender", "python3-numpy", "xvfb", "xdotool", "imagemagick", "libgl1-mesa-dri",
+            "fonts-dejavu-core"]
+STAMP = ".stone-weathering-root-complete"
+CHECKS = ("a", "b", "c", "d", "e")
+# Where the checkout and the run's scratch space appear inside the root.
+IN_CHECKOUT = "/mnt/checkout"
+IN_WORK = "/mnt/work"
+
+
+def log(msg: str) -> None:
+    print(f"[real_blender {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# The Debian root
+
+def debian_mirror() -> str:
+    """The Debian archive this machine's apt already uses (never hard-coded: it differs per site)."""
+    candidates: list[str] = []
+    files = sorted(glob.glob("/etc/apt/sources.list.d/*.sources"))
+    for path in files:
+        for stanza in re.split(r"\n\s*\n", Path(path).read_text(encoding="utf-8", errors="replace")):
+            fields = {}
+            for line in stanza.splitlines():
+                if line.startswith("#") or ":" not in line:
+                    continue
+                key, _, value = line.partition(":")
+                fields[key.strip().lower()] = value.strip()
+            if "deb" not in fields.get("types", "").split():
+                continue
+            candidates.extend(fields.get("uris", "").split())
+    one_line = sorted(glob.glob("/etc/apt/sources.list.d/*.list")) + ["/etc/apt/sources.list"]
+    for path in one_line:
+        if not os.path.isfile(path):
+            continue
+        for line in Path(path).read_text(encoding="utf-8", errors="replace").splitlines():
+            m = re.match(r"\s*deb\s+(?:\[[^]]*\]\s+)?(\S+)", line)
+            if m:
+                candidates.append(m.group(1))
+    # The main archive is the URI whose path ends in /debian (not debian-security, not vendor repos).
+    for uri in candidates:
+        if urlparse(uri).path.rstrip("/").endswith("/debian"):
+            return uri
+    raise SystemExit("real_blender: no Debian archive (a URI ending in /debian) in /etc/apt sources")
+
+
+def run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, check=True, **kw)
+
+
+def ensure_host_tool(tool: str, package: str) -> None:
+    if shutil.which(tool):
+        return
+    log(f"installing {package} on the host")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    run(["apt-get", "update", "-q"], env=env, stdout=subprocess.DEVNULL)
+    run(["apt-get", "install", "-y", "-q", package], env=env, stdout=subprocess.DEVNULL)
+
+
+def mounts_under(root: Path) -> list[str]:
+    prefix = str(root.resolve())
+    found = []
+    with open("/proc/self/mounts", encoding="utf-8") as f:
+        for line in f:
+            target = line.split()[1].encode().decode("unicode_escape")
+            if target == prefix or target.startswith(prefix + "/"):
+                found.append(target)
+    return found
+
+
+def unmount_all(root: Path) -> None:
+    # Deepest first; lazy as a last resort so a busy mount never keeps the host's /dev inside a
+    # directory we are about to delete.
+    for target in sorted(mounts_under(root), key=len, reverse=True):
+        if subprocess.run(["umount", target], stderr=subprocess.DEVNULL).returncode != 0:
+            subprocess.run(["umount", "-l", target], stderr=subprocess.DEVNULL)
+    left = mounts_under(root)
+    if left:
+        raise SystemExit(f"real_blender: could not unmount {left}")
+
+
+@contextlib.contextmanager
+def chroot_mounts(root: Path, binds: dict[str, Path] | None = None):
+    """/proc, /sys, /dev (+pts, shm) and extra bind mounts for the chroot; all undone on exit."""
+    try:
+        for sub, cmd in (
+            ("proc", ["mount", "-t", "proc", "proc"]),
+            ("sys", ["mount", "-t", "sysfs", "sysfs"]),
+            ("dev", ["mount", "--bind", "/dev"]),
+            ("dev/pts", ["mount", "--bind", "/dev/pts"]),
+            ("dev/shm", ["mount", "-t", "tmpfs", "-o", "mode=1777", "shm"]),
+        ):
+            target = root / sub
+            target.mkdir(parents=True, exist_ok=True)
+            run(cmd + [str(target)])
+        for inside, outside in (binds or {}).items():
+            target = root / inside.lstrip("/")
+            target.mkdir(parents=True, exist_ok=True)
+            run(["mount", "--bind", str(outside), str(target)])
+        yield
+    finally:
+        unmount_all(root)
+
+
+def chroot_env(**extra: str) -> dict[str, str]:
+    env = {
+        "PATH": "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin",
+        "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "DEBIAN_FRONTEND": "noninteractive",
+        "PYTHONDONTWRITEBYTECODE": "1", "HOME": "/root",
+    }
+    env.update(extra)
+    return env
+
+
+def in_root(root: Path, cmd: list[str], env: dict[str, str] | None = None, **kw):
+    return subprocess.run(["chroot", str(root)] + cmd, env=env or chroot_env(), **kw)
+
+
+def install_packages(root: Path) -> str:
+    """apt-get install PACKAGES in the root; returns blender's Debian version."""
+    shutil.copy("/etc/resolv.conf", root / "etc" / "resolv.conf")
+    with chroot_mounts(root):
+        in_root(root, ["apt-get", "update", "-q"], check=True, stdout=subprocess.DEVNULL)
+        in_root(root, ["apt-get", "install", "-y", "-q", "--no-install-recommends"] + PACKAGES,
+                check=True, stdout=subprocess.DEVNULL)
+        in_root(root, ["apt-get", "clean"], check=True)
+        return in_root(root, ["dpkg-query", "-W", "-f", "${Version}", "blender"],
+                       check=True, capture_output=True, text=True).stdout
+
+
+def write_stamp(root: Path, version: str) -> None:
+    (root / STAMP).write_text(json.dumps({"blender": version, "packages": PACKAGES,
+                                          "built": time.ctime()}) + "\n", encoding="utf-8")
+
+
+def build_root(root: Path) -> None:
+    """Debootstrap Debian 13 into <root>.partial, install the packages, then move it into place.
+
+    Only a root with the stamp file counts as finished, so a build interrupted anywhere starts again
+    from scratch; a finished root whose package list is older than PACKAGES only gets the new ones.
+    """
+    stamp = root / STAMP
+    if stamp.is_file():
+        try:
+            listed = json.loads(stamp.read_text(encoding="utf-8")).get("packages", [])
+        except ValueError:
+            listed = []
+        if set(PACKAGES) <= set(listed):
+            return
+        log("the cached root lacks packages added since it was built; installing them")
+        stamp.unlink()
+        write_stamp(root, install_packages(root))
+        return
+    t0 = time.monotonic()
+    ensure_host_tool("debootstrap", "debootstrap")
+    mirror = debian_mirror()
+    partial = root.with_name(root.name + ".partial")
+    for stale in (partial, root):
+        if stale.exists():
+            log(f"removing unfinished root {stale}")
+            unmount_all(stale)
+            shutil.rmtree(stale)
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    # Debian 12's debootstrap knows trixie; fall back on sid's script (all Debian suites share it).
+    script = [] if (Path("/usr/share/debootstrap/scripts") / SUITE).exists() else \
+        ["/usr/share/debootstrap/scripts/sid"]
+    log(f"debootstrap {SUITE} from {mirror} into {partial}")
+    run(["debootstrap", "--variant=minbase", "--arch=amd64",
+         "--keyring=/usr/share/keyrings/debian-archive-keyring.gpg",
+         SUITE, str(partial), mirror] + script, stdout=subprocess.DEVNULL)
+    # Blender warns "could not get a list of mounted file-systems" without it.
+    mtab = partial / "etc" / "mtab"
+    if not mtab.exists() and not mtab.is_symlink():
+        mtab.symlink_to("/proc/self/mounts")
+    log(f"debootstrap done in {time.monotonic() - t0:.0f} s; apt-get install {' '.join(PACKAGES)}")
+    version = install_packages(partial)
+    write_stamp(partial, version)
+    partial.rename(root)
+    log(f"Debian 13 root ready in {time.monotonic() - t0:.0f} s (blender {version})")
+
+
+# ----------------------------------------------------------------------------------------------
+# Inputs
+
+def write_sphere_stl(path: Path, segments: int = 48, rings: int = 24, radius: float = 1.0) -> int:
+    """A UV sphere as binary STL, made here so the check needs nothing but Blender in the root."""
+    import math
+
+    def point(i: int, j: int) -> tuple[float, float, float]:
+        theta, phi = math.pi * i / rings, 2 * math.pi * j / segments
+        return (radius * math.sin(theta) * math.cos(phi), radius * math.sin(theta) * math.sin(phi),
+                radius * math.cos(theta))
+
+    triangles = []
+    for i in range(rings):
+        for j in range(segments):
+            a, b, c, d = point(i, j), point(i + 1, j), point(i + 1, j + 1), point(i, j + 1)
+            if i > 0:
+                triangles.append((a, b, d))
+            if i < rings - 1:
+                triangles.append((b, c, d))
+    with open(path, "wb") as f:
+        f.write(b"stone weathering real_blender sphere".ljust(80, b" "))
+        f.write(struct.pack("<I", len(triangles)))
+        for tri in triangles:
+            f.write(struct.pack("<3f", 0.0, 0.0, 0.0))
+            for v in tri:
+                f.write(struct.pack("<3f", *v))
+            f.write(b"\0\0")
+    return len(triangles)
+
+
+def ply_faces(path: Path) -> int:
+    """Face count from a PLY header (ascii or binary: the header is text either way)."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    m = re.search(rb"element face (\d+)", head.split(b"end_header")[0])
+    return int(m.group(1)) if m else 0
+
+
+def build_zip(dest: Path) -> Path:
+    pythons = [CHECKOUT / ".venv-bpy53" / "bin" / "python", CHECKOUT / ".venv-bpy50" / "bin" / "python"]
+    python = next((p for p in pythons if p.exists()), None)
+    if python is None:
+        raise RuntimeError("no .venv-bpy53 (or .venv-bpy50) to build the zip with; run "
+                           "`python3.11 scripts/dev.py test` once, or pass --zip")
+    log(f"building the extension zip with {python.relative_to(CHECKOUT)}")
+    out = subprocess.run([str(python), str(CHECKOUT / "scripts" / "build_extension.py"), "--output-dir",
+                          str(dest)], capture_output=True, text=True, cwd=CHECKOUT)
+    zips = sorted(dest.glob("*linux_x64.zip")) + sorted(dest.glob("*linux-x64.zip"))
+    if out.returncode != 0 or not zips:
+        raise RuntimeError("build_extension.py failed:\n" + (out.stdout + out.stderr)[-3000:])
+    return zips[0]
+
+
+def panel_category() -> str:
+    m = re.search(r'bl_category\s*=\s*["\']([^"\']+)', (CHECKOUT / "ui" / "panel.py").read_text(encoding="utf-8"))
+    return m.group(1) if m else "Weathering"
+
+
+# ----------------------------------------------------------------------------------------------
+# The script Blender runs in the window. It talks to the harness through two JSON files: it writes
+# its state (phase, times, scene snapshots, status texts) to cfg["state"], and waits for commands
+# in cfg["command"].
+
+DRIVER = r'''
+import array, hashlib, json, os, sys, time
+import bpy
+
+cfg = json.load(open(sys.argv[sys.argv.index("--") + 1]))
+state = {"phase": "loading", "status": [], "ticks_max_gap": 0.0}
+
+
+def save():
+    tmp = cfg["state"] + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(state, f)
+    os.replace(tmp, cfg["state"])
+
+
+def command():
+    try:
+        with open(cfg["command"]) as f:
+            return json.load(f).get("do")
+    except (OSError, ValueError):
+        return None
+
+
+# Spy on the status bar: the operator's progress text is what the artist sees.
+_status_text_set = bpy.types.WorkSpace.status_text_set
+
+
+def status_text_set(self, text):
+    if not state["status"] or state["status"][-1][1] != text:
+        state["status"].append([time.time(), text])
+    return _status_text_set(self, text)
+
+
+bpy.types.WorkSpace.status_text_set = status_text_set
+
+
+def snapshot():
+    cube = bpy.data.objects.get("Cube")
+    out = {"objects": sorted(o.name for o in bpy.data.objects),
+           "meshes": sorted(m.name for m in bpy.data.meshes),
+           "materials": sorted(m.name for m in bpy.data.materials)}
+    if cube is not None and cube.type == "MESH":
+        co = array.array("f", [0.0]) * (3 * len(cube.data.vertices))
+        cube.data.vertices.foreach_get("co", co)
+        out["cube_vertices"] = len(cube.data.vertices)
+        out["cube_hash"] = hashlib.sha256(co.tobytes()).hexdigest()
+    return out
+
+
+def view3d():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    return win, area, region
+
+
+def running(win):
+    return any(op.bl_idname in ("OBJECT_OT_weather_stone", "object.weather_stone")
+               for op in win.modal_operators)
+
+
+t_loaded = time.time()
+
+
+def wait_ready():
+    wm = bpy.context.window_manager
+    if not wm.windows or time.time() - t_loaded < 2.0:
+        return 0.1
+    win, area, region = view3d()
+    prefs = bpy.context.preferences
+    prefs.view.use_save_prompt = False
+    state.update(phase="ready", window_height=win.height,
+                 view3d_centre=[area.x + area.width // 2, win.height - (area.y + area.height // 2)])
+    save()
+    bpy.app.timers.register(wait_go, first_interval=0.02)
+    return None
+
+
+def wait_go():
+    if command() != "go":
+        return 0.02
+    win, area, region = view3d()
+    scene = bpy.context.scene
+    cube = bpy.data.objects["Cube"]
+    settings = scene.stone_weathering
+    settings.resolution = cfg["resolution"]
+    settings.iterations = cfg["iterations"]
+    state["before"] = snapshot()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.object.select_all(action="DESELECT")
+        cube.select_set(True)
+        bpy.context.view_layer.objects.active = cube
+        state["t_start"] = time.time()
+        state["invoke"] = sorted(bpy.ops.object.weather_stone("INVOKE_DEFAULT"))
+    state["running_after_invoke"] = running(win)
+    state["phase"] = "running"
+    state["t_last_tick"] = time.time()
+    save()
+    bpy.app.timers.register(poll, first_interval=0.02)
+    return None
+
+
+def poll():
+    win, area, region = view3d()
+    now = time.time()
+    state["ticks_max_gap"] = max(state["ticks_max_gap"], now - state["t_last_tick"])
+    state["t_last_tick"] = now
+    if running(win):
+        if now - state.get("t_saved", 0) > 0.1:
+            state["t_saved"] = now
+            save()
+        return 0.02
+    state["t_left"] = now
+    state["at_leave"] = snapshot()
+    state["phase"] = "left"
+    save()
+    bpy.app.timers.register(after, first_interval=1.0)
+    return None
+
+
+def after():
+    state["after"] = snapshot()
+    if cfg["mode"] == "finish":
+        show_result()
+        state["phase"] = "shot"
+        save()
+        bpy.app.timers.register(wait_quit, first_interval=1.5)
+    else:
+        state["phase"] = "done"
+        save()
+        bpy.app.timers.register(wait_quit, first_interval=0.1)
+    return None
+
+
+def show_result():
+    win, area, region = view3d()
+    result = bpy.data.objects.get("Cube_weathered")
+    if result is None:
+        return
+    bpy.data.objects["Cube"].hide_set(True)
+    space = area.spaces.active
+    space.shading.type = "SOLID"
+    space.shading.color_type = "ATTRIBUTE"
+    space.shading.show_cavity = True
+    space.show_region_ui = True
+    ui = next(r for r in area.regions if r.type == "UI")
+    ui.active_panel_category = cfg["category"]
+    state["panel_category"] = ui.active_panel_category
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.object.select_all(action="DESELECT")
+        result.select_set(True)
+        bpy.context.view_layer.objects.active = result
+        bpy.ops.view3d.view_selected()
+    state["ui_region"] = [ui.x, win.height - ui.y - ui.height, ui.width, ui.height]
+    state["result_faces"] = len(result.data.polygons)
+    area.tag_redraw()
+
+
+def wait_quit():
+    if command() != "quit":
+        return 0.05
+    win, area, region = view3d()
+    with bpy.context.temp_override(window=win):
+        bpy.ops.wm.quit_blender()
+    return None
+
+
+bpy.app.timers.register(wait_ready, first_interval=0.5)
+'''
+
+
+# ----------------------------------------------------------------------------------------------
+# The checks
+
+class Session:
+    """One run: the root's mounts, a scratch dir at IN_WORK, the X server, and the PASS/FAIL lines."""
+
+    def __init__(self, root: Path, work: Path, shots: Path):
+        self.root, self.work, self.shots = root, work, shots
+        self.results: list[tuple[str, bool, str]] = []
+        self.display: str | None = None
+        self.xvfb: subprocess.Popen | None = None
+        self.env = chroot_env(HOME=f"{IN_WORK}/home", BLENDER_USER_RESOURCES=f"{IN_WORK}/blender-user",
+                              TMPDIR=f"{IN_WORK}/tmp")
+        for sub in ("home", "blender-user", "tmp", "window"):
+            (work / sub).mkdir(parents=True, exist_ok=True)
+
+    def report(self, name: str, ok: bool, text: str) -> None:
+        self.results.append((name, ok, text))
+        print(f"{'PASS' if ok else 'FAIL'} {name} {text}", flush=True)
+
+    def inside(self, path: Path) -> str:
+        """The path, under the work dir or the checkout, as the chroot sees it."""
+        path = path.resolve()
+        if path.is_relative_to(self.work.resolve()):
+            return IN_WORK + "/" + str(path.relative_to(self.work.resolve()))
+        return IN_CHECKOUT + "/" + str(path.relative_to(CHECKOUT))
+
+    def blender(self, args: list[str], log_name: str, timeout: float = 900) -> tuple[int, str, float]:
+        t0 = time.monotonic()
+        try:
+            out = in_root(self.root, ["blender"] + args, env=self.env, capture_output=True, text=True,
+                          timeout=timeout, cwd="/")
+            code, text = out.returncode, out.stdout + out.stderr
+        except subprocess.TimeoutExpired as e:
+            code, text = -1, f"timed out after {timeout} s\n" + str(e.stdout or "") + str(e.stderr or "")
+        (self.work / f"{log_name}.log").write_text(text, encoding="utf-8")
+        return code, text, time.monotonic() - t0
+
+    # -- X --------------------------------------------------------------------------------------
+    def start_x(self) -> None:
+        if self.xvfb is not None:
+            return
+        read, write = os.pipe()
+        # -displayfd: the server picks a free display itself; other jobs on this machine may hold :0.. .
+        self.xvfb = subprocess.Popen(
+            ["chroot", str(self.root), "Xvfb", "-displayfd", str(write), "-screen", "0", "1920x1080x24",
+             "-nolisten", "tcp"], env=self.env, pass_fds=(write,), stdout=subprocess.DEVNULL,
+            stderr=open(self.work / "xvfb.log", "w"))
+        os.close(write)
+        with os.fdopen(read) as f:
+            number = f.readline().strip()
+        if not number:
+            raise RuntimeError("Xvfb did not start: " + (self.work / "xvfb.log").read_text())
+        self.display = f":{number}"
+        self.env["DISPLAY"] = self.display
+
+    def stop_x(self) -> None:
+        if self.xvfb is not None:
+            self.xvfb.terminate()
+            try:
+                self.xvfb.wait(10)
+            except subprocess.TimeoutExpired:
+                self.xvfb.kill()
+            self.xvfb = None
+
+    def x(self, cmd: list[str], timeout: float = 20) -> subprocess.CompletedProcess:
+        return in_root(self.root, cmd, env=self.env, capture_output=True, text=True, timeout=timeout)
+
+    def screenshot(self, name: str, background: bool = False):
+        target = self.shots / f"{name}.png"
+        cmd = ["chroot", str(self.root), "import", "-window", "root", self.inside(target)]
+        proc = subprocess.Popen(cmd, env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if background:
+            return proc
+        proc.wait(60)
+        return target
+
+    # -- a ----------------------------------------------------------------------------------------
+    def install(self, zip_path: Path) -> bool:
+        staged = self.work / zip_path.name
+        shutil.copy(zip_path, staged)
+        code, text, took = self.blender(["--command", "extension", "install-file", "-r", "user_default",
+                                         "-e", self.inside(staged)], "a_install")
+        installed = self.work / "blender-user" / "extensions" / "user_default" / "stone_weathering"
+        if code != 0 or re.search(r"^Error", text, re.M) or not (installed / "blender_manifest.toml").is_file():
+            self.report("a", False, f"install-file {zip_path.name} exited {code}: " + last_lines(text))
+            return False
+        # Also: no splash (it would take the Esc meant for the job), no save prompt on quit.
+        probe = ("import bpy, sys, scipy, numpy; p = bpy.context.preferences; "
+                 "p.view.show_splash = False; p.view.use_save_prompt = False; bpy.ops.wm.save_userpref(); "
+                 "print('PROBE', bpy.app.version_string, sys.version.split()[0], numpy.__version__, "
+                 "scipy.__version__, 'bl_ext.user_default.stone_weathering' in p.addons, "
+                 "hasattr(bpy.ops.object, 'weather_stone'))")
+        code, text, _ = self.blender(["--background", "--python-expr", probe], "a_probe")
+        m = re.search(r"^PROBE (\S+) (\S+) (\S+) (\S+) (\S+) (\S+)$", text, re.M)
+        if code != 0 or m is None or m.group(5) != "True" or m.group(6) != "True":
+            self.report("a", False, "installed, but not enabled or its modules do not import: " + last_lines(text))
+            return False
+        self.report("a", True, f"installed {zip_path.name} in {took:.1f} s; enabled in Blender {m.group(1)} "
+                               f"(Python {m.group(2)}, numpy {m.group(3)}, scipy {m.group(4)} from the zip's wheels)")
+        return True
+
+    # -- b, e -------------------------------------------------------------------------------------
+    def weather_file(self, name: str, args: list[str], output: Path) -> None:
+        output.unlink(missing_ok=True)
+        code, text, took = self.blender(args, name)
+        faces = ply_faces(output) if output.is_file() else 0
+        ok = code == 0 and faces >= 1000
+        what = " ".join(a if not a.startswith(IN_WORK) else Path(a).name for a in args)
+        detail = f"{output.name}: {faces} faces" if output.is_file() else f"no {output.name}"
+        self.report(name, ok, f"`blender {what}` exited {code} in {took:.1f} s, {detail}"
+                    + ("" if ok else ": " + last_lines(text)))
+
+    # -- c, d -------------------------------------------------------------------------------------
+    def window_job(self, tag: str, mode: str, resolution: int, iterations: int, esc_after: float | None,
+                   shots: list[tuple[float, str]]) -> dict:
+        """Run one job in a real window; returns the driver's state with the harness's times added."""
+        self.start_x()
+        run_dir = self.work / "window" / tag
+        shutil.rmtree(run_dir, ignore_errors=True)
+        run_dir.mkdir(parents=True)
+        driver = self.work / "window" / "driver.py"
+        driver.write_text(DRIVER, encoding="utf-8")
+        state_file, command_file = run_dir / "state.json", run_dir / "command.json"
+        cfg = {"state": self.inside(state_file), "command": self.inside(command_file), "mode": mode,
+               "resolution": resolution, "iterations": iterations, "category": panel_category()}
+        (run_dir / "config.json").write_text(json.dumps(cfg), encoding="utf-8")
+        log_file = open(run_dir / "blender.log", "w")
+        proc = subprocess.Popen(["chroot", str(self.root), "blender", "--python", self.inside(driver), "--",
+                                 self.inside(run_dir / "config.json")], env=self.env, stdout=log_file,
+                                stderr=subprocess.STDOUT, cwd="/")
+
+        def read_state() -> dict:
+            try:
+                return json.loads(state_file.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                return {}
+
+        def wait_for(pred, timeout: float) -> dict:
+            end = time.time() + timeout
+            while time.time() < end:
+                st = read_state()
+                if pred(st):
+                    return st
+                if proc.poll() is not None:
+                    raise RuntimeError(f"Blender exited ({proc.returncode}): " + last_lines(
+                        (run_dir / "blender.log").read_text(encoding="utf-8", errors="replace")))
+                time.sleep(0.01)
+            raise RuntimeError(f"timed out after {timeout:.0f} s waiting for Blender (state {st.get('phase')})")
+
+        def send(what: str) -> None:
+            tmp = command_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"do": what}), encoding="utf-8")
+            os.replace(tmp, command_file)
+
+        extra: dict = {"shots": []}
+        try:
+            st = wait_for(lambda s: s.get("phase") == "ready", 90)
+            # Keyboard focus: no window manager here, so X sends keys to the window under the pointer.
+            x, y = st["view3d_centre"]
+            self.x(["xdotool", "mousemove", str(x), str(y)])
+            self.x(["xdotool", "search", "--name", "Blender", "windowfocus"])
+            send("go")
+            st = wait_for(lambda s: "t_start" in s, 30)
+            t_start = st["t_start"]
+            pending = []
+            for at, name in sorted(shots):
+                if at < 0 or (esc_after is not None and at >= esc_after):
+                    continue
+                time.sleep(max(0.0, t_start + at - time.time()))
+                pending.append(self.screenshot(name, background=True))
+                extra["shots"].append(name)
+            if esc_after is not None:
+                time.sleep(max(0.0, t_start + esc_after - time.time()))
+                extra["t_key_before"] = time.time()
+                extra["still_running_at_key"] = read_state().get("phase") == "running"
+                self.x(["xdotool", "key", "Escape"])
+                extra["t_key"] = time.time()
+            st = wait_for(lambda s: s.get("phase") in ("done", "shot"), 600)
+            for p in pending:
+                p.wait(60)
+            if st.get("phase") == "shot":
+                time.sleep(1.0)  # the redraw after the sidebar opened
+                for at, name in shots:
+                    if at < 0:
+                        self.screenshot(name)
+                        extra["shots"].append(name)
+            send("quit")
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            log_file.close()
+        st = read_state()
+        st.update(extra)
+        return st
+
+    def check_cancel(self, name: str, esc_after: float, resolution: int, iterations: int) -> None:
+        tag = f"esc_{esc_after:g}s"
+        try:
+            st = self.window_job(tag, "cancel", resolution, iterations, esc_after,
+                                 [(max(0.3, esc_after - 0.7), f"c_progress_{tag}")])
+        except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
+            self.report(name, False, f"Esc at {esc_after:g} s: {e}")
+            return
+        problems = []
+        progress = [t for _, t in st.get("status", []) if t and re.match(r"Weathering \d+%", t)]
+        if not progress:
+            problems.append("the status bar never showed 'Weathering NN% …'")
+        if "RUNNING_MODAL" not in st.get("invoke", []) or not st.get("running_after_invoke"):
+            problems.append(f"the operator did not go modal (invoke returned {st.get('invoke')})")
+        if not st.get("still_running_at_key"):
+            problems.append("the job had already ended when Esc was pressed; make it bigger")
+        latency = st.get("t_left", float("inf")) - st.get("t_key", 0.0)
+        if latency > 2.0:
+            problems.append(f"it took {latency:.2f} s from Esc to leaving modal_operators (limit 2 s)")
+        before = st.get("before")
+        for when in ("at_leave", "after"):
+            if st.get(when) != before:
+                problems.append(f"scene changed ({when}): {diff(before, st.get(when))}")
+        seen = [t for _, t in st.get("status", []) if t]
+        text = (f"Esc {esc_after:g} s after the start of a {resolution}-voxel {iterations}-iteration job: left "
+                f"modal_operators {latency:.2f} s after the keypress (xdotool took "
+                f"{st.get('t_key', 0) - st.get('t_key_before', 0):.2f} s); longest UI stall "
+                f"{st.get('ticks_max_gap', 0):.2f} s; last progress {progress[-1] if progress else None!r}; "
+                f"status texts {len(seen)}, last {seen[-1] if seen else None!r}")
+        if problems:
+            text += "; " + "; ".join(problems)
+        else:
+            text += "; scene unchanged"
+        self.report(name, not problems, text)
+
+    def check_finish(self, resolution: int, iterations: int) -> None:
+        try:
+            st = self.window_job("finish", "finish", resolution, iterations, None,
+                                 [(1.0, "d_progress"), (-1, "d_result_and_panel")])
+        except Exception as e:  # noqa: BLE001
+            self.report("d", False, f"job to the end in the window: {e}")
+            return
+        problems = []
+        after = st.get("after") or {}
+        if "Cube_weathered" not in after.get("objects", []):
+            problems.append(f"no Cube_weathered (objects {after.get('objects')})")
+        if st.get("panel_category") != panel_category():
+            problems.append(f"sidebar tab is {st.get('panel_category')!r}, not {panel_category()!r}")
+        shot = self.shots / "d_result_and_panel.png"
+        if shot.is_file() and st.get("ui_region"):
+            x, y, w, h = st["ui_region"]
+            in_root(self.root, ["convert", self.inside(shot), "-crop", f"{w}x{h}+{x}+{y}", "+repage",
+                                self.inside(self.shots / "d_panel.png")], env=self.env)
+        took = st.get("t_left", 0) - st.get("t_start", 0)
+        text = (f"{resolution}-voxel {iterations}-iteration job in the window ran to the end in {took:.1f} s: "
+                f"Cube_weathered with {st.get('result_faces')} faces; screenshots d_progress, "
+                f"d_result_and_panel, d_panel")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report("d", not problems, text)
+
+
+def diff(a, b) -> str:
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return f"{a} -> {b}"
+    return ", ".join(f"{k}: {a.get(k)} -> {b.get(k)}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k))
+
+
+def last_lines(text: str, n: int = 3) -> str:
+    lines = [l.strip() for l in text.strip().splitlines() if l.strip()]
+    return " | ".join(lines[-n:])
+
+
+# ----------------------------------------------------------------------------------------------
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--zip", type=Path, help="the linux-x64 zip (default: build one with .venv-bpy53)")
+    parser.add_argument("--keep-root", action="store_true",
+                        help="keep this run's scratch space (throwaway HOME with the installed extension, "
+                             "inputs, outputs, logs) inside the cached root and print where it is")
+    parser.add_argument("--only", default=",".join(CHECKS), help="checks to run, e.g. a,c (default: all)")
+    parser.add_argument("--resolution", type=int, default=int(os.environ.get("STONE_WEATHERING_ESC_RESOLUTION", 420)),
+                        help="voxels of the job that Esc cancels (default 420)")
+    args = parser.parse_args(argv)
+    only = {c.strip() for c in args.only.split(",") if c.strip()}
+    if not only <= set(CHECKS):
+        parser.error(f"--only takes some of {','.join(CHECKS)}")
+    if os.geteuid() != 0:
+        parser.error("needs root (debootstrap, chroot, mount)")
+    t0 = time.monotonic()
+    root = Path(os.environ.get(ROOT_ENV) or DEFAULT_ROOT).expanduser()
+    if root.resolve().is_relative_to(CHECKOUT):
+        parser.error(f"{ROOT_ENV} must be outside the checkout")
+
+    # The root build is the slow part; the zip builds meanwhile.
+    zip_result: dict = {}
+
+    def make_zip() -> None:
+        try:
+            zip_result["zip"] = args.zip.resolve() if args.zip else build_zip(Path(tempfile.mkdtemp(prefix="sw_zip_")))
+        except Exception as e:  # noqa: BLE001
+            zip_result["error"] = e
+
+    zipper = threading.Thread(target=make_zip)
+    zipper.start()
+    build_root(root)
+    zipper.join()
+    t_root = time.monotonic() - t0
+
+    shots = CHECKOUT / "out" / "real_blender"
+    shutil.rmtree(shots, ignore_errors=True)
+    shots.mkdir(parents=True)
+    work_inside = root / "mnt" / "runs" / f"run-{os.getpid()}"
+    work_inside.mkdir(parents=True, exist_ok=True)
+    session = None
+    try:
+        with chroot_mounts(root, {IN_CHECKOUT: CHECKOUT, IN_WORK: work_inside}):
+            session = Session(root, work_inside, shots)
+            if "error" in zip_result:
+                session.report("a", False, f"no zip: {zip_result['error']}")
+                return 1
+            installed = session.install(zip_result["zip"])
+            if not installed and "a" not in only:
+                print("FAIL a (the other checks need the extension installed)")
+            if installed:
+                stl = work_inside / "in.stl"
+                write_sphere_stl(stl)
+                if "b" in only:
+                    session.weather_file("b", ["--background", "--python", f"{IN_CHECKOUT}/scripts/weather_file.py",
+                                               "--", session.inside(stl), session.inside(work_inside / "out.ply")],
+                                         work_inside / "out.ply")
+                try:
+                    if "c" in only:
+                        session.check_cancel("c@1.5s", 1.5, args.resolution, 3)
+                        session.check_cancel("c@4s", 4.0, args.resolution, 3)
+                    if "d" in only:
+                        session.check_finish(96, 2)
+                finally:
+                    session.stop_x()
+                if "e" in only:
+                    session.weather_file("e", ["-c", "stone_weathering", session.inside(stl),
+                                               session.inside(work_inside / "out2.ply")], work_inside / "out2.ply")
+    finally:
+        if args.keep_root:
+            print(f"kept the run's files in {work_inside} (inside the root: {IN_WORK} while mounted)")
+        else:
+            shutil.rmtree(work_inside, ignore_errors=True)
+    results = session.results if session else []
+    failed = [name for name, ok, _ in results if not ok]
+    took = time.monotonic() - t0
+    print(f"real_blender: {len(results) - len(failed)} passed, {len(failed)} failed in {took:.0f} s "
+          f"(root ready after {t_root:.0f} s); screenshots in {shots.relative_to(CHECKOUT)}/")
+    return 1 if failed or not results else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
