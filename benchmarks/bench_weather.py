@@ -65,37 +65,13 @@ def minerals(radius: float = BASE_RADIUS):
 
 
 def material(shape, seed: int = SEED):
-    """(float32 volume in [0, 1], description). Voronoi grains from core.materials when available."""
-    shape = tuple(int(n) for n in shape)
-    try:
-        from core import materials
-    except ImportError:
-        materials = None
-    if materials is not None and hasattr(materials, "material_volume"):
-        try:
-            from core.grid import Grid
-            m = materials.material_volume(Grid((0.0, 0.0, 0.0), 1.0, shape),
-                                          SimpleNamespace(kind="grains", scale=GRAIN), seed=seed)
-            return np.asarray(m, dtype=np.float32), f"core.materials grains (material_volume), grain {GRAIN:g}"
-        except Exception as exc:  # noqa: BLE001 - fall through to the next source, and say so
-            print(f"  (material_volume failed: {exc!r}; trying grains())")
-    if materials is not None and hasattr(materials, "grains"):
-        try:
-            out = np.empty(shape, dtype=np.float32)
-            j, k = np.meshgrid(np.arange(shape[1]), np.arange(shape[2]), indexing="ij")
-            for i in range(shape[0]):
-                pts = np.stack([np.full(j.shape, i), j, k], axis=-1).astype(np.float64)
-                out[i] = materials.grains(pts, GRAIN, seed=seed)
-            return out, f"core.materials.grains on grid points, grain {GRAIN:g}"
-        except Exception as exc:  # noqa: BLE001
-            print(f"  (grains() failed: {exc!r}; using blocky hashed material)")
-    from core.noise import hash_uniform
-    g = int(GRAIN)
-    cells = [np.arange((n + g - 1) // g) for n in shape]
-    lattice = hash_uniform(cells[0][:, None, None], cells[1][None, :, None], cells[2][None, None, :],
-                           seed=seed, stream=7).astype(np.float32)
-    idx = [np.arange(n) // g for n in shape]
-    return lattice[np.ix_(*idx)], f"blocky hash_uniform(index // {g})"
+    """(float32 volume in [0, 1], description): core.materials' Voronoi grains."""
+    from core.grid import Grid
+    from core.materials import MaterialField
+
+    grid = Grid((0.0, 0.0, 0.0), 1.0, tuple(int(n) for n in shape))
+    m = MaterialField(grid, SimpleNamespace(kind="grains", scale=GRAIN), seed=seed).volume()
+    return m, f"core.materials grains (MaterialField), grain {GRAIN:g}"
 
 
 def ball_kernel(radius: float) -> np.ndarray:

@@ -21,7 +21,7 @@ belongs to the mineral whose interval holds its value. The fields are built so t
 ``grains``, ``strata``, ``bricks`` and ``fbm`` return values in [0, 1); image stacks may reach 1.0.
 
 Point functions take world points ``(..., 3)`` float64 and return ``(...)`` float32.
-:func:`material_volume` evaluates a ``MaterialSource`` on a :class:`core.grid.Grid` slab by slab. It takes
+:class:`MaterialField` evaluates a ``MaterialSource`` on a :class:`core.grid.Grid`, slab by slab. It takes
 voxel centres as ``(global lattice index) * voxel_size`` when the grid origin lies on the lattice (as
 :meth:`Grid.around` guarantees), so the same world voxel gets bit-identical coordinates - and values -
 in every grid that contains it, however the grids are cropped or shifted.
@@ -42,8 +42,7 @@ from .parallel import THREADS as _THREADS
 
 
 __all__ = [
-    "grains", "grain_features", "strata", "bricks", "fbm", "image_stack", "material_volume", "material_at",
-    "MaterialField",
+    "grains", "grain_features", "strata", "bricks", "fbm", "image_stack", "MaterialField",
     "MORTAR_MAX", "KINDS",
 ]
 
@@ -724,11 +723,21 @@ _POINT_BATCH = 1 << 17
 
 
 class MaterialField:
-    """A material source made ready for one grid: validated, an image stack loaded once,
-    so the weathering's bands and the surface attributes read the same field without redoing that.
+    """A material source (``core.pipeline.MaterialSource`` or any object with its fields) made ready for one
+    grid: validated, an image stack loaded once, so the weathering's bands and the surface attributes read
+    the same field without redoing that.
 
-    ``volume(mask=None, chunk_voxels=..., on_slab=None)`` is :func:`material_volume`; ``at(index)`` is
-    :func:`material_at`.
+    kind 'grains' (grain size ``scale``), 'strata' (thickness ``scale``, ``normal``, ``jitter``), 'bricks'
+    (``brick_size``, ``mortar``, ``bond_offset``), 'noise' (fBm, feature size ``scale``, ``octaves``) or
+    'image_stack' (``images``, ``permute``, ``interpolate``; placed over ``image_box = (lower, upper)`` in
+    world units, default the grid's extent). For 'noise', octaves whose feature size falls below half a
+    voxel are left out (they would only alias).
+
+    ``volume(mask=None, box=None, chunk_voxels=..., on_slab=None)``: float32 values on the grid (or a box
+    of it), in slabs of at most ``chunk_voxels`` along axis 0; a thin ``mask`` (the band of a shell the
+    weathering reads) is evaluated voxel by voxel, with the same values. ``on_slab(fraction)`` is called
+    after each slab. ``at(index)``: the values ``volume`` gives the voxels at integer ``index`` (N, 3),
+    without building a volume (the surface attributes need a few thousand of them).
     """
 
     def __init__(self, grid: Grid, source, *, seed: int = 0, image_box=None):
@@ -745,7 +754,9 @@ class MaterialField:
             return np.zeros(0, dtype=np.float32)
         return self._at_points(_index_points(self.grid, idx.T)).astype(np.float32, copy=False)
 
-    def volume(self, *, mask=None, chunk_voxels: int = 2_000_000, on_slab=None) -> np.ndarray:
+    def volume(self, *, mask=None, box=None, chunk_voxels: int = 2_000_000, on_slab=None) -> np.ndarray:
+        """The values on the grid, or on ``box`` (three slices of it) only; ``mask`` (the box's shape)
+        limits the work further to its True voxels, the others get 0."""
         grid, on_axes, at_points = self.grid, self._on_axes, self._at_points
         try:
             chunk = int(chunk_voxels)
@@ -753,32 +764,36 @@ class MaterialField:
             raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}") from None
         if chunk < 1:
             raise WeatheringError(f"chunk_voxels must be a positive whole number, got {chunk_voxels!r}")
+        box = tuple(slice(0, n) for n in grid.shape) if box is None else tuple(box)
+        start = np.array([b.indices(n)[0] for b, n in zip(box, grid.shape)])
+        shape = tuple(len(range(*b.indices(n))) for b, n in zip(box, grid.shape))
         if mask is not None:
             mask = np.asarray(mask)
-            if mask.shape != tuple(grid.shape):
-                raise WeatheringError(f"mask shape {mask.shape} does not match the grid shape {tuple(grid.shape)}")
+            if mask.shape != shape:
+                raise WeatheringError(f"mask shape {mask.shape} does not match the grid shape {shape}")
             mask = mask.astype(bool, copy=False)
-        nx, ny, nz = grid.shape
-        out = np.zeros(grid.shape, dtype=np.float32)
+        nx, ny, nz = shape
+        out = np.zeros(shape, dtype=np.float32)
         # Several slabs per thread even on small grids, so both the threads and the mask rectangles fit well.
-        step = max(1, min(chunk // (ny * nz), -(-nx // (4 * _THREADS))))
+        step = max(1, min(chunk // max(1, ny * nz), -(-nx // (4 * _THREADS))))
 
-        def dense(start: int, stop: int, rect=None) -> None:
-            xs, ys, zs = _axes(grid, start, stop)
+        def dense(s0: int, s1: int, rect=None) -> None:
+            xs, ys, zs = _axes(grid, start[0] + s0, start[0] + s1)
+            ys, zs = ys[start[1]:start[1] + ny], zs[start[2]:start[2] + nz]
             if rect is None:
-                out[start:stop] = on_axes(xs, ys, zs)
+                out[s0:s1] = on_axes(xs, ys, zs)
                 return
             j0, j1, k0, k1 = rect
-            m = mask[start:stop, j0:j1, k0:k1]
-            out[start:stop, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
+            m = mask[s0:s1, j0:j1, k0:k1]
+            out[s0:s1, j0:j1, k0:k1] = np.where(m, on_axes(xs, ys[j0:j1], zs[k0:k1]), np.float32(0.0))
 
         def sparse(slabs) -> None:
             where = []
-            for start, stop, (j0, j1, k0, k1) in slabs:
-                i, j, k = np.nonzero(mask[start:stop, j0:j1, k0:k1])
-                where.append((i + start, j + j0, k + k0))
+            for s0, s1, (j0, j1, k0, k1) in slabs:
+                i, j, k = np.nonzero(mask[s0:s1, j0:j1, k0:k1])
+                where.append((i + s0, j + j0, k + k0))
             where = tuple(np.concatenate(w) for w in zip(*where))
-            out[where] = at_points(_index_points(grid, where))
+            out[where] = at_points(_index_points(grid, tuple(w + o for w, o in zip(where, start))))
 
         # Plan: the rectangle the mask covers in each slab (the values are functions of position alone),
         # filled densely, or - where the mask is thin there - voxel by voxel. Thin slabs are batched so each
@@ -824,34 +839,3 @@ class MaterialField:
                     future.cancel()
                 raise
         return out
-
-
-
-
-def material_volume(grid: Grid, source, *, seed: int = 0, chunk_voxels: int = 2_000_000, mask=None,
-                    image_box=None, on_slab=None) -> np.ndarray:
-    """Evaluate a material source (``core.pipeline.MaterialSource`` or any object with its fields) on
-    ``grid``: a float32 array of ``grid.shape``.
-
-    kind 'grains' (grain size ``scale``), 'strata' (thickness ``scale``, ``normal``, ``jitter``), 'bricks'
-    (``brick_size``, ``mortar``, ``bond_offset``), 'noise' (fBm, feature size ``scale``, ``octaves``) or
-    'image_stack' (``images``, ``permute``; placed over ``image_box = (lower, upper)`` in world units,
-    default the grid's extent). Work proceeds in slabs of at most ``chunk_voxels`` voxels along axis 0.
-    ``mask`` (bool, grid.shape) limits the work to voxels where it is True; others get 0. A thin mask
-    (the band of a shell the weathering reads) is evaluated voxel by voxel, with the same values.
-    ``on_slab(fraction)`` is called after each slab (so a long job can report progress or be cancelled).
-    For 'noise', octaves whose feature size falls below half a voxel are left out (they would only
-    alias); the remaining octaves are normalised as :func:`fbm` with that many octaves.
-    """
-    if not isinstance(grid, Grid):
-        raise WeatheringError("material_volume needs a core.grid.Grid")
-    field = MaterialField(grid, source, seed=seed, image_box=image_box)
-    return field.volume(mask=mask, chunk_voxels=chunk_voxels, on_slab=on_slab)
-
-
-def material_at(grid: Grid, source, index, *, seed: int = 0, image_box=None) -> np.ndarray:
-    """The material values :func:`material_volume` gives the voxels at integer ``index`` (N, 3) of
-    ``grid``, without building the volume (the surface attributes need a few thousand of them)."""
-    if not isinstance(grid, Grid):
-        raise WeatheringError("material_at needs a core.grid.Grid")
-    return MaterialField(grid, source, seed=seed, image_box=image_box).at(index)

@@ -24,6 +24,7 @@ from .grid import Grid
 from .morphology import edt_squared, bounding_box
 from .parallel import THREADS, map_threads
 from .voxelise import SDF_BAND
+from .weathering import mineral_index
 
 
 # Marching cubes treats exact zeros at corners as surface points shared by several edges; the resulting
@@ -201,8 +202,8 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
                        normals=None, distance=None):
     """Per-vertex (mineral_index (V,) int32, depth (V,) float32 world units).
 
-    material: the material volume on ``grid``, or a function from (N, 3) voxel indices to their material
-    values (``core.materials.material_at``), which spares building the volume for a surface. distance:
+    material: the material volume on ``grid``, or a ``core.materials.MaterialField`` on it, whose ``at`` reads
+    only the voxels the surface needs. minerals: the ``core.weathering.Mineral`` table. distance:
     ``squared_distance_to_background`` of the original solid (``original_sdf < 0``) if the caller has it,
     for depths beyond the stored band; otherwise it is computed here.
 
@@ -216,16 +217,18 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise WeatheringError(f"vertices must have shape (V, 3), got {v.shape}")
-    if not callable(material):
+    if hasattr(material, "at"):
+        at = material.at
+    else:
         mat = np.asarray(material)
         if mat.shape != tuple(grid.shape):
             raise WeatheringError(f"material has shape {mat.shape} but the grid is {tuple(grid.shape)}")
-        material = lambda cells: mat[cells[:, 0], cells[:, 1], cells[:, 2]]  # noqa: E731
+
+        def at(cells):
+            return mat[cells[:, 0], cells[:, 1], cells[:, 2]]
     if distance is not None and np.shape(distance) != tuple(grid.shape):
         raise WeatheringError(f"distance has shape {np.shape(distance)} but the grid is {tuple(grid.shape)}")
     orig = _check_sdf(original_sdf, grid)
-    bounds = _mineral_bounds(minerals)
-
     idx = grid.voxel_index(v)
     probe = idx
     if normals is None and faces is not None:
@@ -241,7 +244,7 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
     # Neighbouring vertices share probe voxels: each is looked up once.
     lin, back = np.unique(np.ravel_multi_index(tuple(cell.T), grid.shape), return_inverse=True)
     cells = np.stack(np.unravel_index(lin, grid.shape), axis=1)
-    index = _mineral_index(np.asarray(material(cells))[back], bounds)
+    index = mineral_index(np.asarray(at(cells))[back], minerals, nearest=True)
 
     depth = -ndimage.map_coordinates(orig, idx.T, order=1, mode="nearest")
     deep = depth > SDF_BAND - 0.5
@@ -297,33 +300,6 @@ def mineral_colours(mineral_index, colours) -> np.ndarray:
     if table.shape[1] == 3:
         table = np.concatenate([table, np.ones((len(table), 1), np.float32)], axis=1)
     return table[idx]
-
-
-def _mineral_bounds(minerals) -> np.ndarray:
-    try:
-        bounds = np.array([(float(m.lower), float(m.upper)) for m in minerals], dtype=np.float64)
-    except (AttributeError, TypeError, ValueError):
-        raise WeatheringError("minerals must be objects with numeric .lower and .upper") from None
-    if len(bounds) == 0:
-        raise WeatheringError("give at least one mineral")
-    if np.any(bounds[:, 1] < bounds[:, 0]):
-        raise WeatheringError("every mineral needs lower <= upper")
-    return bounds
-
-
-def _mineral_index(values, minerals) -> np.ndarray:
-    """Index of the mineral whose [lower, upper) interval holds each value (int32, same shape)."""
-    bounds = minerals if isinstance(minerals, np.ndarray) else _mineral_bounds(minerals)
-    vals = np.asarray(values, dtype=np.float64)
-    lo, hi = bounds[:, 0], bounds[:, 1]
-    top = int(np.argmax(hi))
-    # A value inside an interval scores -1 and wins; one outside every interval goes to the nearest
-    # (the first of equals). A boundary shared by two intervals belongs to the one that starts there.
-    gap = np.maximum(lo - vals[..., None], 0.0) + np.maximum(vals[..., None] - hi, 0.0)
-    inside = (vals[..., None] >= lo) & (vals[..., None] < hi)
-    inside[..., top] |= vals == hi[top]
-    gap = np.where(inside, -1.0, gap)
-    return np.argmin(gap, axis=-1).astype(np.int32)
 
 
 def _vertex_normals(vertices: np.ndarray, faces) -> np.ndarray:

@@ -268,24 +268,14 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         # One distance transform serves the weathering's first erosion and the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
-        field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
+        material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
                                         image_box=(v.min(axis=0), v.max(axis=0)))
         if weathers:
-            done = [0]
-
-            def material(mask):
-                # Only the band where a mineral decides whether a voxel goes (a tenth of the stone).
-                def on_slab(f):
-                    report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations, "material")
-
-                return field.volume(mask=mask, on_slab=on_slab)
-
             def on_iteration(k):
-                done[0] = k
                 report(0.15 + 0.6 * k / iterations, f"weathering {k}/{iterations}")
 
             shape = weathering.weather(
-                occupancy, material, minerals, float(settings.radius), seed=int(settings.seed),
+                occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance)
             shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
@@ -301,7 +291,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                                                 normals=True)
     step("mesh", 0.9)
 
-    index, depth = meshing.surface_attributes(verts, grid, field.at, minerals, sdf, normals=normals,
+    index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
                                               distance=distance)
     colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
     step("attributes", 1.0)

@@ -81,14 +81,23 @@ class _Table:
         self.spread = np.array([m.spread for m in s])
         self.contiguous = bool(np.all(self.lower[1:] == self.upper[:-1]))
 
-    def positions(self, values: np.ndarray) -> np.ndarray:
-        """Index into the sorted table for each value, −1 where no interval covers it."""
+    def positions(self, values: np.ndarray, nearest: bool = False) -> np.ndarray:
+        """Index into the sorted table for each value, −1 where no interval covers it (with `nearest`,
+        the interval nearest to it instead, the lower of two at equal distance)."""
         v = np.asarray(values)
         pos = np.searchsorted(self.lower, v, side="right") - 1
         safe = np.clip(pos, 0, None)
         top = len(self.lower) - 1
         ok = (pos >= 0) & ((v < self.upper[safe]) | ((safe == top) & (v == self.upper[top])))
-        return np.where(ok, pos, -1)
+        if not nearest:
+            return np.where(ok, pos, -1)
+        outside = np.flatnonzero(~ok)
+        found = pos.copy().reshape(-1)
+        if outside.size:
+            w = v.reshape(-1)[outside, None]
+            gap = np.maximum(self.lower - w, 0.0) + np.maximum(w - self.upper, 0.0)
+            found[outside] = np.argmin(gap, axis=1)
+        return found.reshape(pos.shape)
 
     def check_covers(self, material: np.ndarray) -> None:
         if material.size == 0:
@@ -116,10 +125,11 @@ class _Table:
         return ", ".join(f"{m.name} [{m.lower:g}, {m.upper:g})" for m in self.sorted)
 
 
-def mineral_index(values, minerals: Sequence[Mineral]) -> np.ndarray:
-    """Index into `minerals` (as given) of the mineral each material value belongs to; −1 if none."""
+def mineral_index(values, minerals: Sequence[Mineral], *, nearest: bool = False) -> np.ndarray:
+    """Index into `minerals` (as given) of the mineral each material value belongs to; −1 if none, or
+    with `nearest` the mineral whose interval is nearest (so every surface vertex gets a colour)."""
     table = _Table(minerals)
-    pos = table.positions(values)
+    pos = table.positions(values, nearest)
     return np.where(pos >= 0, table.order[np.clip(pos, 0, None)], -1)
 
 
@@ -138,10 +148,9 @@ def weather(
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
-    shape: 3-D bool volume A. material: float volume M of the same shape, or a function that makes one:
-    given the bool mask of the voxels this iteration reads (the band r_lo < d ≤ r_hi of distances to the
-    background, between the smallest and largest W(m) ± s(m)), it returns a volume with their values
-    (elsewhere anything: those voxels are never read), so a caller evaluates only those. minerals: the transfer-function
+    shape: 3-D bool volume A. material: float volume M of the same shape, or a ``core.materials.MaterialField``
+    on A's grid, which is evaluated only where an iteration reads it: in the band r_lo < d ≤ r_hi of distances to
+    the background, between the smallest and largest W(m) ± s(m), within the stone's bounding box. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.
     seed: picks ε; the same seed gives the same voxels. ε is keyed on (seed, lattice position, iteration
     index), so two calls with the same seed, the second on the first's result, both use iteration 0's ε
@@ -158,8 +167,12 @@ def weather(
     """
     a = _as_volume(shape)
     table = _Table(minerals)
-    lazy = callable(material)
-    if not lazy:
+    field = hasattr(material, "volume")
+    if field:
+        if tuple(material.grid.shape) != a.shape:
+            raise WeatheringError(f"the material field's grid {tuple(material.grid.shape)} differs from the shape "
+                                  f"volume's {a.shape}")
+    else:
         m = _check_material(material, a.shape, table)
     r2 = radius_squared(radius)
     if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
@@ -179,12 +192,11 @@ def weather(
         sub = result[box]
         offset = origin + np.array([s.start for s in box])
         d2 = np.asarray(distance, dtype=np.float32)[box] if it == 0 and distance is not None else None
-        if lazy:
+        if field:
             def fetch(band, box=box):
-                mask = np.zeros(a.shape, dtype=bool)
-                mask[box] = band
-                volume = _check_material(material(mask), a.shape, table, where=mask)
-                return volume[box]
+                values = material.volume(mask=band, box=box)
+                table.check_covers(values[band])
+                return values
         else:
             def fetch(band, box=box):
                 return m[box]
@@ -194,14 +206,14 @@ def weather(
     return result
 
 
-def _check_material(material, shape, table: "_Table", where=None) -> np.ndarray:
-    """The material as an array, refused unless the table covers it (at `where` only, if given)."""
+def _check_material(material, shape, table: "_Table") -> np.ndarray:
+    """The material as an array, refused unless the table covers it."""
     m = np.asarray(material)
     if m.shape != shape:
         raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {shape}")
     if not np.issubdtype(m.dtype, np.number):
         raise WeatheringError(f"the material volume must hold numbers, got dtype {m.dtype}")
-    table.check_covers(m if where is None else m[where])
+    table.check_covers(m)
     return m
 
 

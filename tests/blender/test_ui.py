@@ -111,7 +111,7 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     h = core.pipeline.voxel_size_for(v.min(0), v.max(0), s)
     vox = core.voxelise.voxelise(v, t, voxel_size=h)
-    material = core.materials.material_volume(vox.grid, s.material)
+    material = core.materials.MaterialField(vox.grid, s.material).volume()
     weathered = core.weathering.weather(
         vox.occupancy, material, core.pipeline.core_minerals(s), s.radius, iterations=s.iterations,
         correlation_length=core.pipeline.correlation_voxels(s, h), lattice_origin=vox.grid.lattice_origin)

@@ -20,6 +20,14 @@ SOURCES = {
 }
 
 
+def material_volume(grid, source, *, seed=0, image_box=None, **volume_options):
+    return M.MaterialField(grid, source, seed=seed, image_box=image_box).volume(**volume_options)
+
+
+def material_at(grid, source, index, *, seed=0, image_box=None):
+    return M.MaterialField(grid, source, seed=seed, image_box=image_box).at(index)
+
+
 def lattice_points(grid: Grid) -> np.ndarray:
     """Voxel centres as (global lattice index) * voxel size, the convention material_volume documents."""
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), axis=-1)
@@ -69,7 +77,7 @@ def test_value_range(name):
 @pytest.mark.parametrize("kind", sorted(SOURCES))
 def test_material_volume_range_and_dtype(kind):
     grid = Grid((-1.0, -0.5, 0.0), 0.05, (24, 20, 22))
-    v = M.material_volume(grid, SOURCES[kind], seed=3)
+    v = material_volume(grid, SOURCES[kind], seed=3)
     assert v.shape == grid.shape and v.dtype == np.float32
     assert v.min() >= 0.0 and v.max() < 1.0
     assert len(np.unique(v)) > 5
@@ -79,11 +87,11 @@ def test_material_volume_range_and_dtype(kind):
 def test_world_coherence_overlapping_subgrids(kind):
     h = 0.05
     full = Grid((-1.0, -0.5, 0.25), h, (30, 26, 28))
-    vol = M.material_volume(full, SOURCES[kind], seed=11)
+    vol = material_volume(full, SOURCES[kind], seed=11)
     a = full.crop((0, 0, 0), (20, 18, 28))
     b = full.crop((10, 5, 3), (30, 26, 28))
-    va = M.material_volume(a, SOURCES[kind], seed=11)
-    vb = M.material_volume(b, SOURCES[kind], seed=11)
+    va = material_volume(a, SOURCES[kind], seed=11)
+    vb = material_volume(b, SOURCES[kind], seed=11)
     np.testing.assert_array_equal(va, vol[0:20, 0:18, 0:28])
     np.testing.assert_array_equal(vb, vol[10:30, 5:26, 3:28])
     # Their overlap agrees exactly.
@@ -95,8 +103,8 @@ def test_world_coherence_shifted_origin(kind):
     h = 0.04
     base = Grid((-0.4, 0.2, -0.8), h, (25, 21, 23))
     shifted = Grid((-0.4 + 3 * h, 0.2 - 2 * h, -0.8 + 5 * h), h, (25, 21, 23))
-    v0 = M.material_volume(base, SOURCES[kind], seed=2)
-    v1 = M.material_volume(shifted, SOURCES[kind], seed=2)
+    v0 = material_volume(base, SOURCES[kind], seed=2)
+    v1 = material_volume(shifted, SOURCES[kind], seed=2)
     # voxel (i, j, k) of the shifted grid is voxel (i + 3, j - 2, k + 5) of the base grid
     np.testing.assert_array_equal(v1[0:22, 2:21, 0:18], v0[3:25, 0:19, 5:23])
 
@@ -104,12 +112,12 @@ def test_world_coherence_shifted_origin(kind):
 @pytest.mark.parametrize("kind", sorted(SOURCES))
 def test_chunking_and_mask_do_not_change_values(kind):
     grid = Grid((0.0, 0.0, 0.0), 0.05, (17, 13, 11))
-    v = M.material_volume(grid, SOURCES[kind], seed=5)
-    np.testing.assert_array_equal(v, M.material_volume(grid, SOURCES[kind], seed=5, chunk_voxels=1))
-    np.testing.assert_array_equal(v, M.material_volume(grid, SOURCES[kind], seed=5, chunk_voxels=300))
+    v = material_volume(grid, SOURCES[kind], seed=5)
+    np.testing.assert_array_equal(v, material_volume(grid, SOURCES[kind], seed=5, chunk_voxels=1))
+    np.testing.assert_array_equal(v, material_volume(grid, SOURCES[kind], seed=5, chunk_voxels=300))
     mask = np.zeros(grid.shape, bool)
     mask[3:9, 2:10, 1:7] = True
-    vm = M.material_volume(grid, SOURCES[kind], seed=5, mask=mask, chunk_voxels=200)
+    vm = material_volume(grid, SOURCES[kind], seed=5, mask=mask, chunk_voxels=200)
     np.testing.assert_array_equal(vm[mask], v[mask])
     assert np.all(vm[~mask] == 0)
 
@@ -134,31 +142,31 @@ def test_thin_masks_and_material_at_give_the_dense_values(kind):
     source = _stack_source(**STACKS[kind]) if kind in STACKS else SOURCES[kind]
     grid = Grid((-0.4, 0.1, 0.0), 0.04, (30, 26, 28))
     box = ((-0.3, 0.2, 0.1), (0.7, 0.9, 1.0))
-    dense = M.material_volume(grid, source, seed=6, image_box=box)
+    dense = material_volume(grid, source, seed=6, image_box=box)
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), axis=-1)
     r = np.linalg.norm(idx - np.array(grid.shape) / 2.0, axis=-1)
     shell = (r > 10) & (r <= 11)
     assert M._POINT_COST * shell.sum() < shell[:, 2:-2, 2:-2].size  # the point path is the one taken
-    thin = M.material_volume(grid, source, seed=6, mask=shell, image_box=box)
+    thin = material_volume(grid, source, seed=6, mask=shell, image_box=box)
     np.testing.assert_array_equal(thin[shell], dense[shell])
     assert np.all(thin[~shell] == 0)
     picked = np.argwhere(shell)[::7]
-    np.testing.assert_array_equal(M.material_at(grid, source, picked, seed=6, image_box=box),
+    np.testing.assert_array_equal(material_at(grid, source, picked, seed=6, image_box=box),
                                   dense[tuple(picked.T)])
 
 
 def test_material_at_refuses_what_is_not_voxel_indices():
     grid = Grid((0, 0, 0), 0.1, (4, 4, 4))
     with pytest.raises(WeatheringError, match="integer"):
-        M.material_at(grid, MaterialSource(), np.zeros((3, 3)))
+        material_at(grid, MaterialSource(), np.zeros((3, 3)))
     with pytest.raises(WeatheringError, match=r"\(N, 3\)"):
-        M.material_at(grid, MaterialSource(), np.zeros((3, 2), int))
+        material_at(grid, MaterialSource(), np.zeros((3, 2), int))
 
 
 @pytest.mark.parametrize("kind", ["grains", "bricks"])
 def test_material_volume_matches_point_function_exactly(kind):
     grid = Grid((-0.6, 0.3, 1.2), 0.03, (21, 19, 23))
-    vol = M.material_volume(grid, SOURCES[kind], seed=9)
+    vol = material_volume(grid, SOURCES[kind], seed=9)
     pts = lattice_points(grid)
     ref = POINT_FUNCS[kind](pts, 9)
     np.testing.assert_array_equal(vol, ref)
@@ -168,18 +176,18 @@ def test_material_volume_strata_matches_point_function():
     grid = Grid((-0.6, 0.3, 1.2), 0.03, (21, 19, 23))
     pts = lattice_points(grid)
     src0 = MaterialSource(kind="strata", scale=0.25, normal=(0.3, -0.2, 1.0), jitter=0.0)
-    np.testing.assert_array_equal(M.material_volume(grid, src0, seed=4),
+    np.testing.assert_array_equal(material_volume(grid, src0, seed=4),
                                   M.strata(pts, 0.25, normal=(0.3, -0.2, 1.0), jitter=0.0, seed=4))
     # With jitter the volume uses a separable evaluation of the same value noise: equal up to rounding,
     # which can only matter for a voxel lying within ~1e-12 of a layer boundary.
-    vol = M.material_volume(grid, SOURCES["strata"], seed=4)
+    vol = material_volume(grid, SOURCES["strata"], seed=4)
     ref = POINT_FUNCS["strata"](pts, 4)
     assert np.mean(vol == ref) > 0.9999
 
 
 def test_material_volume_noise_matches_fbm_of_core_value_noise():
     grid = Grid((-0.6, 0.3, 1.2), 0.03, (21, 19, 23))
-    vol = M.material_volume(grid, SOURCES["noise"], seed=4)
+    vol = material_volume(grid, SOURCES["noise"], seed=4)
     ref = POINT_FUNCS["fbm"](lattice_points(grid), 4)
     np.testing.assert_allclose(vol, ref, rtol=0, atol=1e-6)
 
@@ -187,8 +195,8 @@ def test_material_volume_noise_matches_fbm_of_core_value_noise():
 def test_material_volume_accepts_any_object_with_the_fields():
     grid = Grid((0.0, 0.0, 0.0), 0.05, (8, 8, 8))
     duck = SimpleNamespace(kind="grains", scale=0.3)
-    np.testing.assert_array_equal(M.material_volume(grid, duck, seed=1),
-                                  M.material_volume(grid, SOURCES["grains"], seed=1))
+    np.testing.assert_array_equal(material_volume(grid, duck, seed=1),
+                                  material_volume(grid, SOURCES["grains"], seed=1))
 
 
 # ------------------------------------------------------------------------------------------------ grains
@@ -216,7 +224,7 @@ def test_grain_features_are_one_jittered_point_per_cell():
 def test_grains_equal_brute_force_nearest_feature_on_small_grid(seed):
     grid = Grid((-0.35, 0.1, 0.5), 0.05, (24, 22, 20))
     g = 0.17
-    vol = M.material_volume(grid, MaterialSource(kind="grains", scale=g), seed=seed)
+    vol = material_volume(grid, MaterialSource(kind="grains", scale=g), seed=seed)
     pts = lattice_points(grid).reshape(-1, 3)
     ref, d, _ = brute_force_grains(pts, g, seed)
     # Exclude only genuine near-ties (float32 distances in the implementation).
@@ -244,14 +252,14 @@ def test_grains_exact_where_nearest_feature_is_beyond_the_27_cells():
 def test_grain_count_follows_grain_size():
     grid = Grid((0.0, 0.0, 0.0), 0.02, (60, 60, 60))  # a 1.2-wide box
     for g in (0.1, 0.2):
-        vol = M.material_volume(grid, MaterialSource(kind="grains", scale=g), seed=1)
+        vol = material_volume(grid, MaterialSource(kind="grains", scale=g), seed=1)
         expected = (1.2 / g + 1) ** 3  # one grain per cell, plus the cells the box cuts at its faces
         assert 0.85 * expected < len(np.unique(vol)) < 1.3 * expected
 
 
 def test_grains_mineral_shares_equal_interval_widths():
     grid = Grid((0.0, 0.0, 0.0), 0.25, (160, 160, 160))  # ~4 voxels per grain, ~64k grains
-    vol = M.material_volume(grid, MaterialSource(kind="grains", scale=1.0), seed=2)
+    vol = material_volume(grid, MaterialSource(kind="grains", scale=1.0), seed=2)
     table = [(0.0, 0.45), (0.45, 0.8), (0.8, 1.0)]
     grain_values = np.unique(vol)
     assert grain_values.size > 50_000
@@ -366,7 +374,7 @@ def test_bricks_running_bond_shifts_alternate_courses():
 def test_bricks_castle_size_on_voxel_grid():
     # The paper's castle: bricks of 8x8x6 voxels. With 1-voxel mortar the joint fraction is analytic.
     grid = Grid((0.0, 0.0, 0.0), 1.0, (64, 64, 60))
-    vol = M.material_volume(grid, MaterialSource(kind="bricks", brick_size=(8, 8, 6), mortar=1.0), seed=0)
+    vol = material_volume(grid, MaterialSource(kind="bricks", brick_size=(8, 8, 6), mortar=1.0), seed=0)
     # voxel centres at integers: joints (|u| < 0.5 about each boundary) hold exactly one voxel per period
     expected = 1 - (7 / 8) * (7 / 8) * (5 / 6)
     assert abs(np.mean(vol < 0.2) - expected) < 1e-9
@@ -413,7 +421,7 @@ def test_image_stack_through_material_volume_and_box():
     imgs = [rng.random((4, 3)) for _ in range(2)]
     grid = Grid((0.0, 0.0, 0.0), 0.1, (6, 8, 4))  # twice the resolution of the stack
     src = MaterialSource(kind="image_stack", images=imgs)
-    vol = M.material_volume(grid, src, seed=0)
+    vol = material_volume(grid, src, seed=0)
     np.testing.assert_array_equal(vol, M.image_stack(imgs, grid))
     expect = np.repeat(np.repeat(np.repeat(np.stack(imgs)[:, ::-1, :], 2, 0), 2, 1), 2, 2).transpose(2, 1, 0)
     np.testing.assert_array_equal(vol, expect.astype(np.float32))
@@ -422,7 +430,7 @@ def test_image_stack_through_material_volume_and_box():
     vb = M.image_stack(imgs, grid, box_lower=lo, box_upper=hi)
     np.testing.assert_array_equal(vb[0:3], expect[0::2].astype(np.float32))
     np.testing.assert_array_equal(vb[3:], np.repeat(vb[2:3], 3, axis=0))
-    np.testing.assert_array_equal(vb, M.material_volume(grid, src, image_box=(lo, hi)))
+    np.testing.assert_array_equal(vb, material_volume(grid, src, image_box=(lo, hi)))
 
 
 def test_image_stack_rgb_luminance_and_normalisation():
@@ -462,7 +470,7 @@ def test_image_stack_permutation_keeps_histogram_and_changes_arrangement():
     np.testing.assert_array_equal(perm, M.image_stack(imgs, grid, permute=True, seed=4))
     assert np.mean(perm != M.image_stack(imgs, grid, permute=True, seed=5)) > 0.8
     src = MaterialSource(kind="image_stack", images=imgs, permute=True)
-    np.testing.assert_array_equal(perm, M.material_volume(grid, src, seed=4))
+    np.testing.assert_array_equal(perm, material_volume(grid, src, seed=4))
 
 
 def neighbour_equality(volume, axis):
@@ -500,11 +508,11 @@ def test_permuted_layers_do_not_depend_on_the_cropping():
     big = Grid((0.0, 0.0, 0.0), h, (10, 12, 20))
     box = ((-0.05, -0.05, -0.05), (0.95, 1.15, 1.95))
     src = MaterialSource(kind="image_stack", images=imgs, permute=True)
-    full = M.material_volume(big, src, seed=7, image_box=box)
+    full = material_volume(big, src, seed=7, image_box=box)
     crop = Grid((0.3, 0.2, 0.7), h, (5, 6, 9))
-    np.testing.assert_array_equal(M.material_volume(crop, src, seed=7, image_box=box), full[3:8, 2:8, 7:16])
-    np.testing.assert_array_equal(M.material_volume(big, src, seed=7, image_box=box), full)
-    assert np.mean(M.material_volume(big, src, seed=8, image_box=box) != full) > 0.8
+    np.testing.assert_array_equal(material_volume(crop, src, seed=7, image_box=box), full[3:8, 2:8, 7:16])
+    np.testing.assert_array_equal(material_volume(big, src, seed=7, image_box=box), full)
+    assert np.mean(material_volume(big, src, seed=8, image_box=box) != full) > 0.8
 
 
 def test_interpolated_stack_blends_the_slices_that_bracket_each_layer():
@@ -528,7 +536,7 @@ def test_interpolated_stack_blends_the_slices_that_bracket_each_layer():
     for k in range(12):
         np.testing.assert_array_equal(np.sort(perm[:, :, k], axis=None), np.sort(vol[:, :, k], axis=None))
     src = MaterialSource(kind="image_stack", images=imgs, interpolate=True)
-    np.testing.assert_array_equal(M.material_volume(grid, src), vol)
+    np.testing.assert_array_equal(material_volume(grid, src), vol)
 
 
 def test_a_png_top_row_lands_at_plus_y(tmp_path):
@@ -544,7 +552,7 @@ def test_a_png_top_row_lands_at_plus_y(tmp_path):
         read = np.asarray(image)
     grid = Grid((1.0, -2.0, 0.0), 0.5, (4, 6, 2))
     box = ((0.75, -2.25, -0.25), (2.75, 0.75, 0.75))
-    vol = M.material_volume(grid, MaterialSource(kind="image_stack", images=[read, read]), image_box=box)
+    vol = material_volume(grid, MaterialSource(kind="image_stack", images=[read, read]), image_box=box)
     y = grid.origin[1] + np.arange(6) * grid.voxel_size
     assert np.all(vol[1:, y > -0.75] == 1.0) and np.all(vol[1:, y < -0.75] == 0.0)
     assert np.all(vol[0] == np.float32(100 / 255))
@@ -556,7 +564,7 @@ def test_image_stack_errors():
     with pytest.raises(WeatheringError, match="empty"):
         M.image_stack([], grid)
     with pytest.raises(WeatheringError, match="empty"):
-        M.material_volume(grid, MaterialSource(kind="image_stack", images=None))
+        material_volume(grid, MaterialSource(kind="image_stack", images=None))
     with pytest.raises(WeatheringError, match=r"slice 2 is 5x4 .* slice 0 is 4x4"):
         M.image_stack([good, good, np.zeros((5, 4), np.uint8)], grid)
     with pytest.raises(WeatheringError, match="slice 1 has shape"):
@@ -591,7 +599,7 @@ def test_image_stack_errors():
 ])
 def test_material_volume_bad_parameters(source, message):
     with pytest.raises(WeatheringError, match=message):
-        M.material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), source)
+        material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), source)
 
 
 def test_bad_arguments_of_point_functions():
@@ -601,24 +609,24 @@ def test_bad_arguments_of_point_functions():
     with pytest.raises(WeatheringError, match="seed"):
         M.fbm(p, 1.0, seed=1.5)
     with pytest.raises(WeatheringError, match="mask shape"):
-        M.material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), MaterialSource(), mask=np.ones((4, 4, 3), bool))
+        material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), MaterialSource(), mask=np.ones((4, 4, 3), bool))
     with pytest.raises(WeatheringError, match="chunk_voxels"):
-        M.material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), MaterialSource(), chunk_voxels=0)
+        material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), MaterialSource(), chunk_voxels=0)
 
 
 def test_grains_smaller_than_a_voxel_stay_bounded_and_consistent():
     grid = Grid((0.0, 0.0, 0.0), 0.1, (6, 5, 4))
-    vol = M.material_volume(grid, MaterialSource(kind="grains", scale=0.004), seed=2)
+    vol = material_volume(grid, MaterialSource(kind="grains", scale=0.004), seed=2)
     np.testing.assert_array_equal(vol, M.grains(lattice_points(grid), 0.004, seed=2))
 
 
 def test_noise_octaves_finer_than_half_a_voxel_are_left_out():
     grid = Grid((0.0, 0.0, 0.0), 0.1, (12, 10, 8))
     # feature sizes 0.7, 0.35, 0.175, 0.0875, then 0.04375 < half a voxel: four octaves resolvable
-    vol = M.material_volume(grid, MaterialSource(kind="noise", scale=0.7, octaves=6), seed=2)
+    vol = material_volume(grid, MaterialSource(kind="noise", scale=0.7, octaves=6), seed=2)
     ref = M.fbm(lattice_points(grid), 0.7, octaves=4, seed=2)
     np.testing.assert_allclose(vol, ref, atol=1e-6)
     with pytest.raises(WeatheringError, match="below half a voxel"):
-        M.material_volume(grid, MaterialSource(kind="noise", scale=0.01), seed=2)
+        material_volume(grid, MaterialSource(kind="noise", scale=0.01), seed=2)
     with pytest.raises(WeatheringError, match="strata thickness"):
-        M.material_volume(grid, MaterialSource(kind="strata", scale=0.001, jitter=0.3), seed=2)
+        material_volume(grid, MaterialSource(kind="strata", scale=0.001, jitter=0.3), seed=2)

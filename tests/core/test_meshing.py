@@ -1,5 +1,6 @@
 """Round trips mesh -> voxels -> mesh against analytic shapes, weathered features through the smoothing,
 and the per-vertex stone: mineral, colour and weathering depth."""
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,6 +11,7 @@ from core.errors import WeatheringError
 from core.grid import Grid
 from core.meshing import mesh_volume, mineral_colours, surface_attributes
 from core.voxelise import SDF_BAND, voxelise
+from core.weathering import Mineral
 
 
 def centres(grid):
@@ -306,13 +308,7 @@ def test_bad_input_is_refused_with_a_reason(make, words):
 # --- surface attributes ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Interval:
-    lower: float
-    upper: float
-
-
-TWO_MINERALS = (Interval(0.0, 0.5), Interval(0.5, 1.0))
+TWO_MINERALS = (Mineral("a", 0.0, 0.5, 1.0), Mineral("b", 0.5, 1.0, 1.0))
 
 
 def test_two_minerals_are_carried_to_their_vertices(sphere_voxels):
@@ -387,8 +383,8 @@ def test_depth_is_how_far_the_surface_receded(weathered_slab, recession):
     from core.morphology import squared_distance_to_background
     d2 = squared_distance_to_background(s.vox.occupancy)
     asked = []
-    index2, depth2 = surface_attributes(v, g, lambda cells: asked.append(cells) or material[tuple(cells.T)],
-                                        TWO_MINERALS, s.vox.sdf, faces=f, distance=d2)
+    field = types.SimpleNamespace(at=lambda cells: asked.append(cells) or material[tuple(cells.T)])
+    index2, depth2 = surface_attributes(v, g, field, TWO_MINERALS, s.vox.sdf, faces=f, distance=d2)
     np.testing.assert_array_equal(index2, index)
     np.testing.assert_allclose(depth2, depth, atol=1e-6 * h)
     assert len(asked) == 1 and len(np.unique(asked[0], axis=0)) == len(asked[0]) < len(v)
@@ -412,7 +408,7 @@ def test_attribute_refusals(sphere_voxels):
         surface_attributes(v, g, np.zeros((2, 2, 2)), TWO_MINERALS, vox.sdf)
     with pytest.raises(WeatheringError, match="mineral"):
         surface_attributes(v, g, np.zeros(g.shape), (), vox.sdf)
-    with pytest.raises(WeatheringError, match="lower"):
+    with pytest.raises(WeatheringError, match="Mineral"):
         surface_attributes(v, g, np.zeros(g.shape), ("granite",), vox.sdf)
     with pytest.raises(WeatheringError, match="colours"):
         mineral_colours(np.array([0, 1, 2]), [(1, 0, 0), (0, 1, 0)])

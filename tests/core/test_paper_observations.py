@@ -45,7 +45,7 @@ def _grains(shape, feature_voxels=12.0 * S, seed=0):
 
     grid = Grid((0.0, 0.0, 0.0), 1.0, shape)
     source = pipeline.MaterialSource(kind="grains", scale=feature_voxels)
-    m = np.asarray(materials.material_volume(grid, source), dtype=np.float32)
+    m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
     assert m.shape == tuple(shape)
     return m
 
@@ -204,7 +204,7 @@ def _castle(brick=(8, 8, 6), mortar=2.0):
     grid = Grid((0.0, 0.0, 0.0), 1.0, a.shape)
     source = pipeline.MaterialSource(kind="bricks", brick_size=tuple(float(b) for b in brick),
                                      mortar=float(mortar), bond_offset=0.5)
-    m = np.asarray(materials.material_volume(grid, source), dtype=np.float32)
+    m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
     return a, m, window
 
 

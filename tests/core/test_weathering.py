@@ -1,5 +1,6 @@
 """The weathering operator (§3.2, §4.2): its guarantees, reproducibility and refusals."""
 import itertools
+import types
 
 import numpy as np
 import pytest
@@ -9,6 +10,9 @@ from scipy import ndimage
 from core import morphology as mo
 from core import weathering as W
 from core.errors import WeatheringError
+from core.grid import Grid
+from core.materials import MaterialField
+from core.pipeline import MaterialSource
 from core.noise import hash_uniform
 from core.shapes import bell
 from core.weathering import Mineral, erosion_p, mineral_index, weather
@@ -272,11 +276,10 @@ def test_default_settings_depart_visibly_from_the_opening_on_the_bell(small_bell
     # §4.1 with the product's defaults: the pipeline's mineral table and grains a few voxels wide.
     # At 230³ with radius 6 the same check gives 18,039 of 113,728 surface voxels (15.9 %).
     from core.grid import Grid
-    from core.materials import material_volume
     from core.pipeline import MaterialSource, WeatherSettings, core_minerals
 
     radius = 2.5  # 6 voxels at 230³, scaled to 96³
-    material = material_volume(Grid((0.0, 0.0, 0.0), 1.0, small_bell.shape), MaterialSource("grains", scale=4.0))
+    material = MaterialField(Grid((0.0, 0.0, 0.0), 1.0, small_bell.shape), MaterialSource("grains", scale=4.0)).volume()
     w = weather(small_bell, material, core_minerals(WeatherSettings(radius=radius)), radius, correlation_length=4.0)
     o = mo.opening(small_bell, mo.ball(radius))
     surface = o & ~mo.erosion(o, mo.ball(1))
@@ -302,30 +305,47 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
         drop_fragments(weathered, original, 2.0)
 
 
+class RecordingField:
+    """A material field that records what it is asked for and leaves NaN where it was not asked."""
+
+    def __init__(self, m, fill=np.nan):
+        self.m, self.fill, self.asked = m, fill, []
+        self.grid = types.SimpleNamespace(shape=m.shape)
+
+    def volume(self, *, mask, box):
+        full = np.zeros(self.m.shape, bool)
+        full[box] = mask
+        self.asked.append(full)
+        return np.where(mask, self.m[box], np.float32(self.fill))
+
+
 @pytest.mark.parametrize("iterations", [1, 3])
-def test_a_material_function_is_asked_only_for_the_band(small_bell, iterations):
-    """The pipeline passes a function so only the band a mineral decides gets evaluated: asked once per
+def test_a_material_field_is_asked_only_for_the_band(small_bell, iterations):
+    """The pipeline passes a MaterialField so only the band a mineral decides gets evaluated: asked once per
     iteration for a thin mask, with NaN elsewhere, it must give the voxels the full volume gives."""
     m = blocky_material(small_bell.shape, 6)
-    asked = []
-
-    def material(mask):
-        asked.append(mask.copy())
-        return np.where(mask, m, np.float32(np.nan))  # what lies outside the mask is never read
-
+    field = RecordingField(m)
     kwargs = dict(seed=4, iterations=iterations, correlation_length=5)
     expected = weather(small_bell, m, THREE, 4, **kwargs)
-    np.testing.assert_array_equal(weather(small_bell, material, THREE, 4, **kwargs), expected)
-    assert len(asked) == iterations
+    np.testing.assert_array_equal(weather(small_bell, field, THREE, 4, **kwargs), expected)
+    assert len(field.asked) == iterations
     # THREE draws radii from 2 to 7: exactly the voxels 2 < d <= 7 from the background are asked for
     d2 = mo.squared_distance_to_background(small_bell)
-    np.testing.assert_array_equal(asked[0], (d2 > 4) & (d2 <= 49))
-    assert asked[0].sum() < 0.6 * small_bell.sum()
-    with pytest.raises(WeatheringError, match="shape"):
-        weather(small_bell, lambda mask: m[:-1], THREE, 4)
+    np.testing.assert_array_equal(field.asked[0], (d2 > 4) & (d2 <= 49))
+    assert field.asked[0].sum() < 0.6 * small_bell.sum()
+    with pytest.raises(WeatheringError, match="grid"):
+        weather(small_bell, RecordingField(m[:-1]), THREE, 4)
     with pytest.raises(WeatheringError, match="NaN"):
-        weather(small_bell, lambda mask: np.where(mask, np.nan, m), THREE, 4)
+        weather(small_bell, RecordingField(np.full_like(m, np.nan)), THREE, 4)
     # a shape too thin for any band: nothing is asked for that needs a value
     sliver = np.zeros((9, 9, 9), bool)
     sliver[4, 2:7, 2:7] = True
-    assert not weather(sliver, lambda mask: np.zeros(mask.shape, np.float32), THREE, 4).any()
+    assert not weather(sliver, RecordingField(np.zeros(sliver.shape, np.float32)), THREE, 4).any()
+
+
+def test_a_real_material_field_weathers_like_its_dense_volume(small_bell):
+    grid = Grid((0.1, -0.2, 0.3), 0.05, small_bell.shape)
+    field = MaterialField(grid, MaterialSource(kind="grains", scale=0.3), seed=3)
+    kwargs = dict(seed=2, iterations=2, correlation_length=4)
+    np.testing.assert_array_equal(weather(small_bell, field, THREE, 4, **kwargs),
+                                  weather(small_bell, field.volume(), THREE, 4, **kwargs))
