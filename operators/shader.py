@@ -1,4 +1,8 @@
-"""The shader of weathered results: the "StoneWeathering" material and its nodes."""
+"""The shader of weathered results: the "StoneWeathering" material and its nodes.
+
+One builder, :func:`build_stone_nodes`, makes the stone shader for the operator's results and for the
+main job's renders (scripts/render.py), so what an artist gets with one click is what the pictures show.
+"""
 from __future__ import annotations
 
 import bpy
@@ -6,59 +10,144 @@ import bpy
 from . import mesh_io
 
 MATERIAL_NAME = "StoneWeathering"
+# The nodes an artist rewires to use the attributes differently (their names are also their labels).
+COLOUR_NODE = "Mineral colour"
+DEPTH_NODE = "Weathering depth (world units)"
+FALLBACK_COLOUR = (0.45, 0.41, 0.36)
 
 
-def result_material(depth_scale: float) -> bpy.types.Material:
-    """The shared "StoneWeathering" material: mineral colours, darkened in weathered hollows.
+def result_material(depth_scale: float, feature_size: float | None = None) -> bpy.types.Material:
+    """The shared "StoneWeathering" material: mineral colours with crystal speckle and mottling, dirt in
+    the weathered hollows and a faint bump.
 
+    depth_scale: the weathering depth (world units) at which hollows are darkest, about the erosion radius.
+    feature_size: world size of one crystal; by default a quarter of depth_scale (a voxel at the default
+    radius), so the speckle stays finer than the relief the weathering carved.
     Reused when it exists so an artist who rewired it keeps their shader for every later result.
     """
     material = bpy.data.materials.get(MATERIAL_NAME)
     if material is not None and material.library is None and material.node_tree is not None:
         return material
     material = bpy.data.materials.new(MATERIAL_NAME)
+    build_stone_nodes(material, depth_scale=depth_scale,
+                      feature_size=depth_scale / 4.0 if feature_size is None else feature_size)
+    return material
+
+
+def _input(node, identifier):
+    # By identifier: names changed across versions (Fac → Factor in 5.x) and the Mix node has several
+    # inputs called "A" (one per data type).
+    return next(s for s in node.inputs if s.identifier == identifier)
+
+
+def _output(node, identifier):
+    return next(s for s in node.outputs if s.identifier == identifier)
+
+
+def _node(nodes, kind, location, label="", **inputs):
+    node = nodes.new(kind)
+    node.location = location
+    if label:
+        node.name = node.label = label
+    for identifier, value in inputs.items():
+        _input(node, identifier).default_value = value
+    return node
+
+
+def _map_range(nodes, location, label, source, target):
+    node = _node(nodes, "ShaderNodeMapRange", location, label)
+    node.clamp = True
+    for name, value in zip(("From Min", "From Max", "To Min", "To Max"), (*source, *target)):
+        _input(node, name).default_value = value
+    return node
+
+
+def _math(nodes, location, label, operation):
+    node = _node(nodes, "ShaderNodeMath", location, label)
+    node.operation = operation
+    return node
+
+
+def _mix_colour(nodes, location, label, blend="MIX"):
+    node = _node(nodes, "ShaderNodeMix", location, label)
+    node.data_type = 'RGBA'
+    node.blend_type = blend
+    return node
+
+
+def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
+                      fallback_colour=FALLBACK_COLOUR, roughness: float = 0.85) -> None:
+    """Replace `material`'s nodes with the stone shader: a rough Principled BSDF whose colour is the
+    ``mineral_colour`` attribute times a per-crystal speckle and a softer mottling (so mineral zones read
+    as granular stone, not flat paint), darkened by ``weathering_depth`` (dirt in the pits), with a faint
+    bump from the crystals (the geometry carries the real relief).
+
+    Objects without the colour attribute get `fallback_colour`: Cycles gives black for a missing one.
+    """
     if bpy.app.version < (5, 0, 0):  # always on, and deprecated, from 5.0
         material.use_nodes = True
-    nodes = material.node_tree.nodes
-    links = material.node_tree.links
+    nodes, links = material.node_tree.nodes, material.node_tree.links
     nodes.clear()
+    link = links.new
+    crystal = 1.0 / max(feature_size, 1e-6)
 
-    output = nodes.new("ShaderNodeOutputMaterial")
-    output.location = (600, 0)
-    bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.location = (300, 0)
-    bsdf.inputs["Roughness"].default_value = 0.85
-    links.new(bsdf.outputs["BSDF"], output.inputs["Surface"])
+    output = _node(nodes, "ShaderNodeOutputMaterial", (900, 0))
+    bsdf = _node(nodes, "ShaderNodeBsdfPrincipled", (600, 0), Roughness=roughness)
+    _input(bsdf, "Specular IOR Level").default_value = 0.25  # dull stone, not wet
+    link(_output(bsdf, "BSDF"), _input(output, "Surface"))
 
-    colour = nodes.new("ShaderNodeAttribute")
-    colour.name = colour.label = "Mineral colour"
+    colour = _node(nodes, "ShaderNodeAttribute", (-600, 250), COLOUR_NODE)
     colour.attribute_type = 'GEOMETRY'
     colour.attribute_name = mesh_io.COLOUR_ATTRIBUTE
-    colour.location = (-500, 150)
-
-    depth = nodes.new("ShaderNodeAttribute")
-    depth.name = depth.label = "Weathering depth (world units)"
+    depth = _node(nodes, "ShaderNodeAttribute", (-600, -100), DEPTH_NODE)
     depth.attribute_type = 'GEOMETRY'
     depth.attribute_name = mesh_io.DEPTH_ATTRIBUTE
-    depth.location = (-500, -150)
 
-    darken = nodes.new("ShaderNodeMapRange")
-    darken.name = darken.label = "Darken hollows (depth → brightness)"
-    darken.location = (-250, -150)
-    darken.clamp = True
-    darken.inputs["From Min"].default_value = 0.0
-    darken.inputs["From Max"].default_value = max(depth_scale, 1e-6)
-    darken.inputs["To Min"].default_value = 1.0
-    darken.inputs["To Max"].default_value = 0.6
-    links.new(depth.outputs["Fac"], darken.inputs["Value"])
+    has_colour = _math(nodes, (-380, 400), "Has the colour attribute", 'GREATER_THAN')
+    _input(has_colour, "Value_001").default_value = 0.0
+    link(_output(colour, "Fac"), _input(has_colour, "Value"))
+    base = _mix_colour(nodes, (-180, 300), "Mineral colour or fallback")
+    _input(base, "A_Color").default_value = (*fallback_colour, 1.0)
+    link(_output(has_colour, "Value"), _input(base, "Factor_Float"))
+    link(_output(colour, "Color"), _input(base, "B_Color"))
 
-    shade = nodes.new("ShaderNodeHueSaturation")
-    shade.name = shade.label = "Weathered colour"
-    shade.location = (0, 100)
-    links.new(colour.outputs["Color"], shade.inputs["Color"])
-    links.new(darken.outputs["Result"], shade.inputs["Value"])
-    links.new(shade.outputs["Color"], bsdf.inputs["Base Color"])
+    # A random brightness per crystal (a Voronoi cell about feature_size across), times a mottling a few
+    # crystals across.
+    coords = _node(nodes, "ShaderNodeTexCoord", (-1200, -450))
+    crystals = _node(nodes, "ShaderNodeTexVoronoi", (-980, -600), "Crystals", Scale=crystal)
+    link(_output(coords, "Object"), _input(crystals, "Vector"))
+    crystal_value = _node(nodes, "ShaderNodeSeparateColor", (-780, -650))
+    link(_output(crystals, "Color"), _input(crystal_value, "Color"))
+    speckle = _map_range(nodes, (-580, -600), "Crystal speckle", (0.0, 1.0), (0.7, 1.2))
+    link(_output(crystal_value, "Red"), _input(speckle, "Value"))
+    noise = _node(nodes, "ShaderNodeTexNoise", (-980, -300), "Mottling noise", Scale=0.25 * crystal,
+                  Detail=4.0, Roughness=0.6)
+    link(_output(coords, "Object"), _input(noise, "Vector"))
+    mottle = _map_range(nodes, (-580, -350), "Mottling", (0.3, 0.7), (0.85, 1.1))
+    link(_output(noise, "Fac"), _input(mottle, "Value"))
+    grain = _math(nodes, (-380, -450), "Grain", 'MULTIPLY')
+    link(_output(speckle, "Result"), _input(grain, "Value"))
+    link(_output(mottle, "Result"), _input(grain, "Value_001"))
 
-    material.diffuse_color = (0.45, 0.41, 0.36, 1.0)
-    material.roughness = 0.85
-    return material
+    dirt = _map_range(nodes, (-380, -150), "Dirt in hollows (depth → brightness)",
+                      (0.0, max(depth_scale, 1e-6)), (1.0, 0.72))
+    link(_output(depth, "Fac"), _input(dirt, "Value"))
+    shade = _math(nodes, (-180, -300), "Grain × dirt", 'MULTIPLY')
+    link(_output(grain, "Value"), _input(shade, "Value"))
+    link(_output(dirt, "Result"), _input(shade, "Value_001"))
+    grey = _node(nodes, "ShaderNodeCombineColor", (0, -300))
+    for channel in ("Red", "Green", "Blue"):
+        link(_output(shade, "Value"), _input(grey, channel))
+    stone = _mix_colour(nodes, (200, 150), "Weathered colour", blend='MULTIPLY')
+    _input(stone, "Factor_Float").default_value = 1.0
+    link(_output(base, "Result_Color"), _input(stone, "A_Color"))
+    link(_output(grey, "Color"), _input(stone, "B_Color"))
+    link(_output(stone, "Result_Color"), _input(bsdf, "Base Color"))
+
+    bump = _node(nodes, "ShaderNodeBump", (380, -350), "Crystal bump", Strength=0.3,
+                 Distance=0.5 * feature_size)
+    link(_output(crystals, "Distance"), _input(bump, "Height"))
+    link(_output(bump, "Normal"), _input(bsdf, "Normal"))
+
+    material.diffuse_color = (*fallback_colour, 1.0)  # the viewport's solid mode
+    material.roughness = roughness

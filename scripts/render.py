@@ -99,113 +99,26 @@ def setup_cycles(scene, *, size: int = 480, samples: int = 24, denoise: bool = T
 
 # ----------------------------------------------------------------------------------------- materials
 
-def _node(nodes, kind: str, location, **inputs):
-    node = nodes.new(kind)
-    node.location = location
-    for name, value in inputs.items():
-        node.inputs[name].default_value = value
-    return node
-
-
-def _map_range(nodes, location, source, target):
-    """A Map Range node taking [source[0], source[1]] to [target[0], target[1]]."""
-    node = _node(nodes, "ShaderNodeMapRange", location)
-    for name, value in zip(("From Min", "From Max", "To Min", "To Max"), (*source, *target)):
-        node.inputs[name].default_value = value
-    return node
-
-
 def stone_material(name: str = "Stone (render)", *, feature_size: float = 0.02,
                    depth_scale: float = 0.05, fallback_colour=(0.45, 0.41, 0.36)):
-    """A rough stone Principled BSDF coloured by the colour attribute ``mineral_colour``.
+    """The extension's own stone shader (``operators.shader.build_stone_nodes``, the one a weathered result
+    gets) in a material called ``name``, rebuilt on every call.
 
-    feature_size: world size of the fine grain / bump (about a voxel or two).
+    feature_size: world size of one crystal of the speckle and bump (about a voxel or two).
     depth_scale: the weathering depth (world units) at which the surface is darkest (dirt in pits).
-    Objects without the attribute render in ``fallback_colour`` (Cycles gives black for a missing
-    attribute, so a tiny mix keeps them stone-grey).
+    Objects without the colour attribute ``mineral_colour`` render in ``fallback_colour``.
     """
     import bpy
 
+    try:
+        import blender_setup
+    except ImportError:  # imported as scripts.render (the tests), not run from scripts/
+        from scripts import blender_setup
+
+    shader = blender_setup.extension_module().operators.shader
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
-    mat.use_nodes = True
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    nodes.clear()
-    out = _node(nodes, "ShaderNodeOutputMaterial", (900, 0))
-    bsdf = _node(nodes, "ShaderNodeBsdfPrincipled", (600, 0))
-    bsdf.inputs["Roughness"].default_value = 0.88
-    for spec in ("Specular IOR Level", "Specular"):  # 4.0+ name, then the 3.x name
-        if spec in bsdf.inputs:
-            bsdf.inputs[spec].default_value = 0.25
-            break
-    links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-
-    colour = nodes.new("ShaderNodeAttribute")
-    colour.attribute_name = COLOUR_ATTRIBUTE
-    colour.location = (-600, 200)
-    depth = nodes.new("ShaderNodeAttribute")
-    depth.attribute_name = DEPTH_ATTRIBUTE
-    depth.location = (-600, -150)
-
-    # Missing attribute → fac 0 → the fallback colour; present → its colour.
-    has_colour = _node(nodes, "ShaderNodeMath", (-380, 350))
-    has_colour.operation = "GREATER_THAN"
-    has_colour.inputs[1].default_value = 0.0
-    links.new(colour.outputs["Fac"], has_colour.inputs[0])
-    base = _node(nodes, "ShaderNodeMix", (-180, 250))
-    base.data_type = "RGBA"
-    base.inputs[6].default_value = (*fallback_colour, 1.0)
-    links.new(has_colour.outputs[0], base.inputs["Factor"])
-    links.new(colour.outputs["Color"], base.inputs[7])
-
-    # Fine crystals: a random brightness per small Voronoi cell (about a voxel), times a softer mottling
-    # a few voxels across, so the mineral zones read as granular stone rather than flat paint.
-    coords = nodes.new("ShaderNodeTexCoord")
-    coords.location = (-1000, -450)
-    crystals = nodes.new("ShaderNodeTexVoronoi")
-    crystals.location = (-780, -600)
-    crystals.inputs["Scale"].default_value = 1.0 / max(feature_size, 1e-6)
-    links.new(coords.outputs["Object"], crystals.inputs["Vector"])
-    speckle = _map_range(nodes, (-560, -600), (0.0, 1.0), (0.7, 1.2))
-    crystal_value = _node(nodes, "ShaderNodeSeparateColor", (-600, -760))
-    links.new(crystals.outputs["Color"], crystal_value.inputs[0])
-    links.new(crystal_value.outputs[0], speckle.inputs["Value"])
-    grain = _node(nodes, "ShaderNodeTexNoise", (-780, -350))
-    grain.inputs["Scale"].default_value = 0.25 / max(feature_size, 1e-6)
-    grain.inputs["Detail"].default_value = 4.0
-    grain.inputs["Roughness"].default_value = 0.6
-    links.new(coords.outputs["Object"], grain.inputs["Vector"])
-    mottle = _map_range(nodes, (-560, -400), (0.3, 0.7), (0.85, 1.1))
-    links.new(grain.outputs["Fac"], mottle.inputs["Value"])
-    grain_ramp = _node(nodes, "ShaderNodeMath", (-360, -450))
-    grain_ramp.operation = "MULTIPLY"
-    links.new(speckle.outputs["Result"], grain_ramp.inputs[0])
-    links.new(mottle.outputs["Result"], grain_ramp.inputs[1])
-
-    # Weathering depth → a darker, dirtier stone in deep pits.
-    dirt = _map_range(nodes, (-360, -150), (0.0, max(depth_scale, 1e-6)), (1.0, 0.72))
-    links.new(depth.outputs["Fac"], dirt.inputs["Value"])
-
-    shade = _node(nodes, "ShaderNodeMath", (-160, -300))
-    shade.operation = "MULTIPLY"
-    links.new(grain_ramp.outputs[0], shade.inputs[0])
-    links.new(dirt.outputs["Result"], shade.inputs[1])
-    tint = _node(nodes, "ShaderNodeMix", (120, 100))
-    tint.data_type = "RGBA"
-    tint.blend_type = "MULTIPLY"
-    tint.inputs["Factor"].default_value = 1.0
-    links.new(base.outputs[2], tint.inputs[6])
-    combine = _node(nodes, "ShaderNodeCombineColor", (-20, -300))
-    for i in range(3):
-        links.new(shade.outputs[0], combine.inputs[i])
-    links.new(combine.outputs[0], tint.inputs[7])
-    links.new(tint.outputs[2], bsdf.inputs["Base Color"])
-
-    # Bump from the same grain, subtle: the geometry carries the real relief.
-    bump = _node(nodes, "ShaderNodeBump", (350, -350))
-    bump.inputs["Strength"].default_value = 0.3
-    bump.inputs["Distance"].default_value = feature_size * 0.5
-    links.new(crystals.outputs["Distance"], bump.inputs["Height"])
-    links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    shader.build_stone_nodes(mat, feature_size=feature_size, depth_scale=depth_scale,
+                             fallback_colour=fallback_colour)
     return mat
 
 
