@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fcntl
 import glob
 import json
 import os
 import re
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -310,6 +312,21 @@ def status_text_set(self, text):
 bpy.types.WorkSpace.status_text_set = status_text_set
 
 
+def reported(fn):
+    """A timer that fails records why, so the harness stops waiting at once and says what broke."""
+    def timer():
+        try:
+            return fn()
+        except Exception:
+            import traceback
+            state.update(phase="error", error=traceback.format_exc())
+            save()
+            bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+            return None
+    timer.__name__ = fn.__name__
+    return timer
+
+
 def snapshot():
     cube = bpy.data.objects.get("Cube")
     out = {"objects": sorted(o.name for o in bpy.data.objects),
@@ -348,7 +365,7 @@ def wait_ready():
     state.update(phase="ready", window_height=win.height,
                  view3d_centre=[area.x + area.width // 2, win.height - (area.y + area.height // 2)])
     save()
-    bpy.app.timers.register(wait_go, first_interval=0.02)
+    bpy.app.timers.register(reported(wait_go), first_interval=0.02)
     return None
 
 
@@ -363,6 +380,10 @@ def wait_go():
     settings.iterations = cfg["iterations"]
     state["before"] = snapshot()
     with bpy.context.temp_override(window=win, area=area, region=region):
+        # What one redraw of the 3D view costs here (software GL): the floor of any UI stall.
+        t = time.perf_counter()
+        bpy.ops.wm.redraw_timer(type="DRAW", iterations=5)
+        state["view3d_redraw_s"] = (time.perf_counter() - t) / 5
         bpy.ops.object.select_all(action="DESELECT")
         cube.select_set(True)
         bpy.context.view_layer.objects.active = cube
@@ -372,14 +393,17 @@ def wait_go():
     state["phase"] = "running"
     state["t_last_tick"] = time.time()
     save()
-    bpy.app.timers.register(poll, first_interval=0.02)
+    bpy.app.timers.register(reported(poll), first_interval=0.02)
     return None
 
 
 def poll():
     win, area, region = view3d()
     now = time.time()
-    state["ticks_max_gap"] = max(state["ticks_max_gap"], now - state["t_last_tick"])
+    gap = now - state["t_last_tick"]
+    state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
+    if gap > 0.25:  # the interface froze: when, and for how long
+        state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
     state["t_last_tick"] = now
     if running(win):
         if now - state.get("t_saved", 0) > 0.1:
@@ -390,7 +414,7 @@ def poll():
     state["at_leave"] = snapshot()
     state["phase"] = "left"
     save()
-    bpy.app.timers.register(after, first_interval=1.0)
+    bpy.app.timers.register(reported(after), first_interval=1.0)
     return None
 
 
@@ -398,13 +422,11 @@ def after():
     state["after"] = snapshot()
     if cfg["mode"] == "finish":
         show_result()
-        state["phase"] = "shot"
-        save()
-        bpy.app.timers.register(wait_quit, first_interval=1.5)
+        bpy.app.timers.register(reported(open_tab), first_interval=0.3)
     else:
         state["phase"] = "done"
         save()
-        bpy.app.timers.register(wait_quit, first_interval=0.1)
+        bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
     return None
 
 
@@ -416,20 +438,38 @@ def show_result():
     bpy.data.objects["Cube"].hide_set(True)
     space = area.spaces.active
     space.shading.type = "SOLID"
-    space.shading.color_type = "ATTRIBUTE"
+    space.shading.color_type = "VERTEX"  # "Attribute" in the UI: the mineral colours
     space.shading.show_cavity = True
     space.show_region_ui = True
-    ui = next(r for r in area.regions if r.type == "UI")
-    ui.active_panel_category = cfg["category"]
-    state["panel_category"] = ui.active_panel_category
     with bpy.context.temp_override(window=win, area=area, region=region):
         bpy.ops.object.select_all(action="DESELECT")
         result.select_set(True)
         bpy.context.view_layer.objects.active = result
         bpy.ops.view3d.view_selected()
-    state["ui_region"] = [ui.x, win.height - ui.y - ui.height, ui.width, ui.height]
+    space.region_3d.view_distance *= 1.5  # view_selected fills the view edge to edge
     state["result_faces"] = len(result.data.polygons)
     area.tag_redraw()
+
+
+def open_tab():
+    # The sidebar's tabs exist only once it has been drawn; until then the category cannot be set.
+    win, area, region = view3d()
+    ui = next(r for r in area.regions if r.type == "UI")
+    try:
+        ui.active_panel_category = cfg["category"]
+    except AttributeError:
+        state["tab_tries"] = state.get("tab_tries", 0) + 1
+        if state["tab_tries"] < 50:
+            area.tag_redraw()
+            return 0.1
+        raise
+    state["panel_category"] = ui.active_panel_category
+    state["ui_region"] = [ui.x, win.height - ui.y - ui.height, ui.width, ui.height]
+    area.tag_redraw()
+    state["phase"] = "shot"
+    save()
+    bpy.app.timers.register(reported(wait_quit), first_interval=1.0)
+    return None
 
 
 def wait_quit():
@@ -441,7 +481,7 @@ def wait_quit():
     return None
 
 
-bpy.app.timers.register(wait_ready, first_interval=0.5)
+bpy.app.timers.register(reported(wait_ready), first_interval=0.5)
 '''
 
 
@@ -453,6 +493,8 @@ class Session:
 
     def __init__(self, root: Path, work: Path, shots: Path):
         self.root, self.work, self.shots = root, work, shots
+        self.logs = shots / "logs"
+        self.logs.mkdir(parents=True, exist_ok=True)
         self.results: list[tuple[str, bool, str]] = []
         self.display: str | None = None
         self.xvfb: subprocess.Popen | None = None
@@ -480,7 +522,7 @@ class Session:
             code, text = out.returncode, out.stdout + out.stderr
         except subprocess.TimeoutExpired as e:
             code, text = -1, f"timed out after {timeout} s\n" + str(e.stdout or "") + str(e.stderr or "")
-        (self.work / f"{log_name}.log").write_text(text, encoding="utf-8")
+        (self.logs / f"{log_name}.log").write_text(text, encoding="utf-8")
         return code, text, time.monotonic() - t0
 
     # -- X --------------------------------------------------------------------------------------
@@ -492,12 +534,12 @@ class Session:
         self.xvfb = subprocess.Popen(
             ["chroot", str(self.root), "Xvfb", "-displayfd", str(write), "-screen", "0", "1920x1080x24",
              "-nolisten", "tcp"], env=self.env, pass_fds=(write,), stdout=subprocess.DEVNULL,
-            stderr=open(self.work / "xvfb.log", "w"))
+            stderr=open(self.logs / "xvfb.log", "w"))
         os.close(write)
         with os.fdopen(read) as f:
             number = f.readline().strip()
         if not number:
-            raise RuntimeError("Xvfb did not start: " + (self.work / "xvfb.log").read_text())
+            raise RuntimeError("Xvfb did not start: " + (self.logs / "xvfb.log").read_text())
         self.display = f":{number}"
         self.env["DISPLAY"] = self.display
 
@@ -572,7 +614,8 @@ class Session:
         cfg = {"state": self.inside(state_file), "command": self.inside(command_file), "mode": mode,
                "resolution": resolution, "iterations": iterations, "category": panel_category()}
         (run_dir / "config.json").write_text(json.dumps(cfg), encoding="utf-8")
-        log_file = open(run_dir / "blender.log", "w")
+        log_path = self.logs / f"window_{tag}.log"
+        log_file = open(log_path, "w")
         proc = subprocess.Popen(["chroot", str(self.root), "blender", "--python", self.inside(driver), "--",
                                  self.inside(run_dir / "config.json")], env=self.env, stdout=log_file,
                                 stderr=subprocess.STDOUT, cwd="/")
@@ -587,11 +630,13 @@ class Session:
             end = time.time() + timeout
             while time.time() < end:
                 st = read_state()
+                if st.get("phase") == "error":
+                    raise RuntimeError("the driver script failed: " + last_lines(st.get("error", ""), 4))
                 if pred(st):
                     return st
                 if proc.poll() is not None:
                     raise RuntimeError(f"Blender exited ({proc.returncode}): " + last_lines(
-                        (run_dir / "blender.log").read_text(encoding="utf-8", errors="replace")))
+                        log_path.read_text(encoding="utf-8", errors="replace")))
                 time.sleep(0.01)
             raise RuntimeError(f"timed out after {timeout:.0f} s waiting for Blender (state {st.get('phase')})")
 
@@ -623,7 +668,7 @@ class Session:
                 extra["still_running_at_key"] = read_state().get("phase") == "running"
                 self.x(["xdotool", "key", "Escape"])
                 extra["t_key"] = time.time()
-            st = wait_for(lambda s: s.get("phase") in ("done", "shot"), 600)
+            st = wait_for(lambda s: s.get("phase") in ("done", "shot"), 600 if esc_after is None else 120)
             for p in pending:
                 p.wait(60)
             if st.get("phase") == "shot":
@@ -674,7 +719,7 @@ class Session:
         text = (f"Esc {esc_after:g} s after the start of a {resolution}-voxel {iterations}-iteration job: left "
                 f"modal_operators {latency:.2f} s after the keypress (xdotool took "
                 f"{st.get('t_key', 0) - st.get('t_key_before', 0):.2f} s); longest UI stall "
-                f"{st.get('ticks_max_gap', 0):.2f} s; last progress {progress[-1] if progress else None!r}; "
+                f"{st.get('ticks_max_gap', 0):.2f} s (one 3D-view redraw {st.get('view3d_redraw_s', 0):.2f} s); last progress {progress[-1] if progress else None!r}; "
                 f"status texts {len(seen)}, last {seen[-1] if seen else None!r}")
         if problems:
             text += "; " + "; ".join(problems)
@@ -703,7 +748,8 @@ class Session:
         took = st.get("t_left", 0) - st.get("t_start", 0)
         text = (f"{resolution}-voxel {iterations}-iteration job in the window ran to the end in {took:.1f} s: "
                 f"Cube_weathered with {st.get('result_faces')} faces; screenshots d_progress, "
-                f"d_result_and_panel, d_panel")
+                f"d_result_and_panel, d_panel; longest UI stall {st.get('ticks_max_gap', 0):.2f} s "
+                f"(one 3D-view redraw {st.get('view3d_redraw_s', 0):.2f} s)")
         if problems:
             text += "; " + "; ".join(problems)
         self.report("d", not problems, text)
@@ -741,6 +787,17 @@ def main(argv: list[str] | None = None) -> int:
     root = Path(os.environ.get(ROOT_ENV) or DEFAULT_ROOT).expanduser()
     if root.resolve().is_relative_to(CHECKOUT):
         parser.error(f"{ROOT_ENV} must be outside the checkout")
+
+    # A kill must still reach the finally blocks that unmount the host's /dev and /proc from the root.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    # One run at a time per root: a second run's unmounting would pull /dev from under the first.
+    root.parent.mkdir(parents=True, exist_ok=True)
+    lock = open(root.parent / f".{root.name}.lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        log(f"another real_blender run holds {root}; waiting for it")
+        fcntl.flock(lock, fcntl.LOCK_EX)
 
     # The root build is the slow part; the zip builds meanwhile.
     zip_result: dict = {}
