@@ -20,8 +20,21 @@ def finite_number(name: str, value, *, minimum=None) -> float:
     if not math.isfinite(v):
         raise WeatheringError(f"{name} must be a finite number, got {value!r}")
     if minimum is not None and v < minimum:
-        raise WeatheringError(f"{name} must be at least {minimum}, got {value!r}")
+        raise WeatheringError(f"{name} must be ≥ {minimum:g}, got {value!r}")
     return v
+
+
+def whole_number(name: str, value, *, minimum: int = 0) -> int:
+    """`value` as an int, or a WeatheringError naming `name` when it is not a whole number ≥ minimum."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(value, "__index__"):
+        raise WeatheringError(f"{name} must be a whole number ≥ {minimum}, got {value!r}")
+    try:
+        whole = int(value)
+    except (TypeError, ValueError, OverflowError):
+        raise WeatheringError(f"{name} must be a whole number ≥ {minimum}, got {value!r}") from None
+    if whole != value or whole < minimum:
+        raise WeatheringError(f"{name} must be a whole number ≥ {minimum}, got {value!r}")
+    return whole
 
 
 def positive_number(name: str, value) -> float:

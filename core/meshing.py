@@ -19,7 +19,7 @@ import numpy as np
 from scipy import ndimage
 from skimage.measure import marching_cubes
 
-from .errors import WeatheringError
+from .errors import WeatheringError, finite_number
 from .grid import Grid
 from .morphology import edt_squared, bounding_box
 from .parallel import THREADS, map_threads
@@ -42,7 +42,7 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
     (0 = raw voxel faces).
     """
     vol = _check_volume(volume, grid, "volume")
-    sigma = _check_smoothing(smoothing)
+    sigma = check_smoothing(smoothing)
     if not vol.any():
         raise WeatheringError("the volume is empty: nothing is left to mesh (weathering removed everything; "
                               "lower the radius or the number of iterations)")
@@ -94,14 +94,9 @@ def _check_sdf(sdf, grid: Grid) -> np.ndarray:
     return arr.astype(np.float32, copy=False)
 
 
-def _check_smoothing(smoothing) -> float:
-    try:
-        sigma = float(smoothing)
-    except (TypeError, ValueError):
-        raise WeatheringError(f"smoothing must be a number of voxels >= 0, got {smoothing!r}") from None
-    if not (np.isfinite(sigma) and sigma >= 0):
-        raise WeatheringError(f"smoothing must be a number of voxels >= 0, got {smoothing!r}")
-    return sigma
+def check_smoothing(smoothing) -> float:
+    """The Gaussian sigma in voxels, refused unless a finite number ≥ 0."""
+    return finite_number("smoothing (voxels)", smoothing, minimum=0)
 
 
 def _smoothed_indicator(vol: np.ndarray, sigma: float) -> np.ndarray:

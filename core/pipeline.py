@@ -13,7 +13,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import Cancelled, WeatheringError, positive_number  # noqa: F401  (Cancelled re-exported for adapters)
+from .errors import WeatheringError, finite_number, whole_number
 
 ProgressFn = Callable[[float, str], None]
 
@@ -76,7 +76,6 @@ class WeatherSettings:
     smoothing: Gaussian sigma in voxels applied to weathered surfaces when meshing; 0 keeps the voxels.
     drop_fragments: pieces that broke off with less than this fraction of their part's voxels are removed
     (0 keeps every piece, as the paper's operator does).
-    target_faces: reduce the result to about this many faces (0 = keep all); done by the adapter.
     """
 
     resolution: int = 128
@@ -89,7 +88,6 @@ class WeatherSettings:
     correlation_length: Optional[float] = None
     smoothing: float = 1.0
     drop_fragments: float = 0.01
-    target_faces: int = 0
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -139,26 +137,28 @@ MAX_RESOLUTION = 2048
 
 
 def check_settings(settings: WeatherSettings) -> None:
-    """Refuse settings that cannot work, before any voxel is allocated (the adapters call this first)."""
+    """Refuse settings that cannot work, before any voxel is allocated (the adapters call this first).
+
+    Each value goes through the check the engine makes when it uses it; only the resolution's range, the
+    minerals' relative radii and the table's coverage of 0–1 are the pipeline's own.
+    """
+    from . import meshing, voxelise, weathering
+
     if settings.voxel_size is None:
-        if int(settings.resolution) != settings.resolution or not 8 <= settings.resolution <= MAX_RESOLUTION:
+        resolution = whole_number("resolution", settings.resolution, minimum=8)
+        if resolution > MAX_RESOLUTION:
             raise WeatheringError(f"resolution must be a whole number from 8 to {MAX_RESOLUTION} voxels, "
                                   f"got {settings.resolution!r}")
     else:
-        positive_number("voxel size", settings.voxel_size)
-    if not (np.isfinite(settings.radius) and settings.radius >= 0):
-        raise WeatheringError(f"radius must be ≥ 0 voxels, got {settings.radius!r}")
-    if int(settings.iterations) != settings.iterations or settings.iterations < 0:
-        raise WeatheringError(f"iterations must be a whole number ≥ 0, got {settings.iterations!r}")
-    if not (np.isfinite(settings.smoothing) and settings.smoothing >= 0):
-        raise WeatheringError(f"smoothing must be ≥ 0 voxels, got {settings.smoothing!r}")
-    if not 0.0 <= settings.drop_fragments <= 1.0:
-        raise WeatheringError(f"drop fragments is a fraction from 0 to 1, got {settings.drop_fragments!r}")
+        voxelise.check_voxel_size(settings.voxel_size)
+    weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
+    meshing.check_smoothing(settings.smoothing)
+    weathering.check_fragment_fraction(settings.drop_fragments)
     if not settings.minerals:
         raise WeatheringError("the mineral table is empty; add at least one mineral")
-    for m in settings.minerals:
-        if m.radius_scale < 0 or m.spread_scale < 0:
-            raise WeatheringError(f"mineral {m.name!r}: radius and spread factors must be ≥ 0")
+    for m in settings.minerals:  # relative to the averaged radius: the pipeline's own values
+        finite_number(f"mineral {m.name!r}: radius ×", m.radius_scale, minimum=0)
+        finite_number(f"mineral {m.name!r}: spread ×", m.spread_scale, minimum=0)
     check_mineral_table(settings.minerals)
 
 

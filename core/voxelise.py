@@ -26,7 +26,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-from .errors import WeatheringError, positive_number
+from .errors import WeatheringError, positive_number, whole_number
 from .grid import Grid, point_bounds
 from .parallel import map_threads
 
@@ -75,9 +75,7 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     lower, upper = point_bounds(tri.reshape(-1, 3))
     extent = float((upper - lower).max())
     h = _voxel_size(extent, resolution, voxel_size)
-    if isinstance(padding, bool) or not isinstance(padding, (int, np.integer)) or padding < 0:
-        raise WeatheringError(f"padding must be a whole number of voxels >= 0, got {padding!r}")
-    grid = grid_for(lower, upper, h, int(padding))
+    grid = grid_for(lower, upper, h, whole_number("padding (voxels)", padding))
     if grid.voxel_count > MAX_VOXELS:
         raise WeatheringError(
             f"the grid would have {grid.shape[0]} x {grid.shape[1]} x {grid.shape[2]} voxels, more than "
@@ -196,14 +194,17 @@ def _orient_parts(tri: np.ndarray, vertex: np.ndarray) -> np.ndarray:
     return out
 
 
+def check_voxel_size(voxel_size) -> float:
+    """The edge of a voxel in world units, refused unless a finite number > 0."""
+    return positive_number("voxel size", voxel_size)
+
+
 def _voxel_size(extent: float, resolution, voxel_size) -> float:
     if (resolution is None) == (voxel_size is None):
         raise WeatheringError("give exactly one of resolution (voxels along the longest axis) or voxel_size")
     if voxel_size is not None:
-        return positive_number("voxel_size", voxel_size)
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
-        raise WeatheringError(f"resolution must be a whole number of voxels >= 1, got {resolution!r}")
-    return extent / int(resolution)
+        return check_voxel_size(voxel_size)
+    return extent / whole_number("resolution (voxels)", resolution, minimum=1)
 
 
 @dataclass

@@ -21,7 +21,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import WeatheringError
+from .errors import WeatheringError, finite_number, whole_number
 from .morphology import _as_volume, bounding_box, dilate_ball, label_pieces, radius_squared, squared_distance_to_background
 from .noise import hash_uniform, value_noise_grid
 from .parallel import THREADS, map_threads
@@ -174,18 +174,13 @@ def weather(
                                   f"volume's {a.shape}")
     else:
         m = _check_material(material, a.shape, table)
-    r2 = radius_squared(radius)
-    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
-        raise WeatheringError(f"iterations must be a whole number ≥ 0, got {iterations!r}")
-    correlation_length = float(correlation_length)
-    if not np.isfinite(correlation_length) or correlation_length < 0:
-        raise WeatheringError(f"correlation length must be ≥ 0 voxels, got {correlation_length!r}")
+    r2, iterations, correlation_length = check_parameters(radius, iterations, correlation_length)
     origin = np.asarray(lattice_origin, dtype=np.int64).reshape(3)
 
     if distance is not None and np.shape(distance) != a.shape:
         raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     result = a.copy()
-    for it in range(int(iterations)):
+    for it in range(iterations):
         box = bounding_box(result)
         if box is None:
             break
@@ -204,6 +199,22 @@ def weather(
         if on_iteration is not None:
             on_iteration(it + 1)
     return result
+
+
+def check_parameters(radius, iterations, correlation_length):
+    """(r², iterations, correlation length) of a `weather` call, refused with a WeatheringError unless the
+    radius and correlation length are finite numbers ≥ 0 voxels and the iterations a whole number ≥ 0."""
+    r2 = radius_squared(radius)
+    iterations = whole_number("iterations", iterations)
+    return r2, iterations, finite_number("correlation length (voxels)", correlation_length, minimum=0)
+
+
+def check_fragment_fraction(min_fraction) -> float:
+    """The fragment threshold of `drop_fragments`, refused unless a fraction from 0 to 1."""
+    value = finite_number("drop fragments (a fraction of the stone)", min_fraction, minimum=0)
+    if value > 1.0:
+        raise WeatheringError(f"drop fragments is a fraction from 0 to 1, got {min_fraction!r}")
+    return value
 
 
 def _check_material(material, shape, table: "_Table") -> np.ndarray:
@@ -295,9 +306,7 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     o = _as_volume(original)
     if o.shape != a.shape:
         raise WeatheringError(f"the original volume's shape {o.shape} differs from the weathered one's {a.shape}")
-    min_fraction = float(min_fraction)
-    if not (0.0 <= min_fraction <= 1.0):
-        raise WeatheringError(f"the fragment threshold is a fraction from 0 to 1, got {min_fraction!r}")
+    min_fraction = check_fragment_fraction(min_fraction)
     if min_fraction == 0.0 or not a.any():
         return a.copy()
     pieces, count = label_pieces(a)

@@ -74,10 +74,10 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
     mesh.vertices.add(len(vertices))
     mesh.loops.add(count * corners)
     mesh.polygons.add(count)
-    # The generic attributes behind vertices and loops take a buffer in one copy, tens of times faster
-    # than the MeshVertex / MeshLoop wrappers (4.2 to 5.0 all have them; the wrappers are the fallback).
-    _set(mesh, "position", "vector", mesh.vertices, "co", vertices.astype(np.float32).ravel())
-    _set(mesh, ".corner_vert", "value", mesh.loops, "vertex_index", faces.astype(np.int32).ravel())
+    # The generic attributes behind vertices and loops (every Blender from 4.2 on has them) take a buffer
+    # in one copy, tens of times faster than the MeshVertex / MeshLoop wrappers.
+    mesh.attributes["position"].data.foreach_set("vector", vertices.astype(np.float32).ravel())
+    mesh.attributes[".corner_vert"].data.foreach_set("value", faces.astype(np.int32).ravel())
     mesh.polygons.foreach_set("loop_start", (np.arange(count, dtype=np.int32) * corners))
     mesh.update(calc_edges=True)
     # Marching-cubes triangles are tiny; flat shading would show every one of them.
@@ -98,14 +98,6 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
         attribute = mesh.attributes.new(DEPTH_ATTRIBUTE, 'FLOAT', 'POINT')
         attribute.data.foreach_set("value", np.asarray(depth, dtype=np.float32).ravel())
     return mesh
-
-
-def _set(mesh, attribute: str, field: str, fallback, fallback_field: str, values: np.ndarray) -> None:
-    target = mesh.attributes.get(attribute)
-    if target is not None:
-        target.data.foreach_set(field, values)
-    else:
-        fallback.foreach_set(fallback_field, values)
 
 
 def read_attribute(mesh, name: str) -> np.ndarray:

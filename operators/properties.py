@@ -3,8 +3,6 @@
 One set of annotations (``WeatherProperties``) is shared by the scene settings that drive the panel, the
 record kept on every result object, and the operator itself, so the three can never drift apart.
 """
-from __future__ import annotations
-
 from types import SimpleNamespace
 
 import bpy
@@ -301,7 +299,6 @@ def weather_settings(props, images=None) -> pipeline.WeatherSettings:
         correlation_length=None if props.auto_correlation else float(props.correlation_length),
         smoothing=float(props.smoothing),
         drop_fragments=float(props.drop_fragments),
-        target_faces=int(props.target_faces),
     )
 
 

@@ -6,8 +6,6 @@ All Blender data is read on the main thread before any work starts and all resul
 main thread after every object has finished, so a cancelled or failed job leaves the scene exactly as it
 was.
 """
-from __future__ import annotations
-
 from typing import Optional
 
 import bpy
