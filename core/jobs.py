@@ -181,6 +181,10 @@ class WeatherJob:
         finally:
             if process.poll() is None and self._cancel.is_set():
                 process.kill()
+            try:  # a request cut off by a kill leaves unsent bytes that must not be flushed later
+                process.stdin.close()
+            except OSError:
+                pass
             code = process.wait()
             drain.join(timeout=5)
         if self._cancel.is_set():

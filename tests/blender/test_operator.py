@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import bpy
@@ -582,3 +583,55 @@ def test_while_a_job_runs_the_button_is_disabled_and_says_why(ext, settings, mon
     assert not bpy.ops.object.weather_stone.poll()
     with pytest.raises(RuntimeError, match="job is running"):
         bpy.ops.object.weather_stone()
+
+
+def _driven_operator(ext, job):
+    """The real operator's modal methods on a stand-in for the instance Blender would make in a window
+    (the bpy module has none): the job, the report log and the state the methods keep."""
+    from types import MethodType, SimpleNamespace
+
+    cls = ext.operators.weather_stone.OBJECT_OT_weather_stone
+    reports = []
+    op = ext.operators.properties.settings_holder(bpy.context.scene.stone_weathering)
+    op.__dict__.update(_job=job, _cancelling=False, _timer=None,
+                       report=lambda kind, message: reports.append((set(kind), message)))
+    for name in ("_status", "_stop", "_finished"):
+        setattr(op, name, MethodType(getattr(cls, name), op))
+    return (lambda event_type, value='NOTHING': cls.modal(op, bpy.context, SimpleNamespace(type=event_type, value=value))), reports
+
+
+def test_escape_in_the_modal_loop_while_the_worker_runs_writes_nothing(ext, settings, state, monkeypatch):
+    settings.resolution = 160
+    settings.iterations = 3
+    ws = ext.operators.weather_stone
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
+    monkeypatch.setattr(ws, "_RUNNING", job)
+    before = state()
+    job.start()
+    deadline = time.monotonic() + 60
+    while job.fraction == 0.0 and time.monotonic() < deadline:  # the child is at work
+        time.sleep(0.01)
+    modal, reports = _driven_operator(ext, job)
+    assert modal('TIMER') == {'RUNNING_MODAL'} and not job.done
+    assert modal('LEFTMOUSE', 'PRESS') == {'RUNNING_MODAL'}  # no editing mid-job
+    assert modal('ESC', 'PRESS') == {'CANCELLED'}  # at once: the child process is killed
+    assert job.cancelled and ws.running_job() is None
+    assert reports == [({'INFO'}, "Weathering cancelled; nothing was changed")]
+    assert job.wait(30)
+    assert state() == before
+
+
+def test_the_modal_loop_writes_the_result_once_the_worker_is_done(ext, settings, state, monkeypatch):
+    ws = ext.operators.weather_stone
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
+    monkeypatch.setattr(ws, "_RUNNING", job)
+    job.start()
+    modal, reports = _driven_operator(ext, job)
+    deadline = time.monotonic() + 120
+    outcome = modal('TIMER')
+    while outcome == {'RUNNING_MODAL'} and time.monotonic() < deadline:
+        time.sleep(0.05)
+        outcome = modal('TIMER')
+    assert outcome == {'FINISHED'}
+    assert "Cube_weathered" in bpy.data.objects and ws.running_job() is None
+    assert reports and reports[-1][0] == {'INFO'} and "Cube_weathered" in reports[-1][1]
