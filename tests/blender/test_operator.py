@@ -242,6 +242,32 @@ def test_objects_weathered_together_share_one_voxel_size(ext, settings, select):
     assert alone.settings.voxel_size is None and alone.inputs[0].estimate.voxel_size == pytest.approx(2.0 / scene.resolution)
 
 
+def test_objects_that_touch_weather_on_one_world_lattice(ext, settings, select):
+    """Weathered together, a cube and the bigger block it touches each come out exactly as they do alone at
+    the shared voxel size: ε and the material are keyed on one world lattice, so where the stones meet
+    nothing depends on which job or which neighbour produced them."""
+    core = ext.core
+    bpy.ops.mesh.primitive_cube_add(size=4.0, location=(3, 0, 0))  # its face x = 1 touches the cube's
+    block = bpy.context.active_object
+    cube = bpy.data.objects["Cube"]
+    select(cube, block)
+    scene = bpy.context.scene.stone_weathering
+    job = ext.operators.inputs.prepare_job(bpy.context, scene)
+    h = job.settings.voxel_size
+    assert h == pytest.approx(4.0 / scene.resolution)
+    grids = [core.voxelise.grid_for(*ext.operators.mesh_io.vertex_bounds(i.vertices), h, 0) for i in job.inputs]
+    for grid in grids:  # both grids sit on the world lattice of spacing h
+        np.testing.assert_allclose(np.asarray(grid.origin), grid.lattice_origin * h, atol=1e-9)
+    job.run()
+    for item, together in zip(job.inputs, job.results):
+        alone = core.pipeline.weather_mesh(item.vertices, item.triangles, job.settings)
+        np.testing.assert_array_equal(together.vertices, alone.vertices)
+        np.testing.assert_array_equal(together.mineral_index, alone.mineral_index)
+    # and both results have surface at the plane where they touch
+    near = [np.abs(r.vertices[:, 0] - 1.0) < 2 * h for r in job.results]
+    assert all(n.any() for n in near)
+
+
 def test_keep_original_off_replaces_the_original_mesh_only(ext, settings, state):
     cube = bpy.data.objects["Cube"]
     cube.modifiers.new("Bevel", 'BEVEL')

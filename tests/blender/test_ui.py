@@ -1,6 +1,7 @@
 """What the artist sees: sidebar panel, Object menu, tooltips, presets, the mineral list, registration."""
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -102,6 +103,8 @@ def test_each_shipped_preset_applies_and_weathers(name, settings):
 def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, settings):
     # A preset must look like its stone on the default cube at the default resolution: its minerals and
     # grain size have to dig pits the plain opening does not (a preset that only rounds is a bug).
+    from scipy.spatial import cKDTree
+
     core = ext.core
     apply_preset(preset_file(name))
     settings.resolution = 128
@@ -109,17 +112,14 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
     v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-0.6, 0.6)])
     t = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    h = core.pipeline.voxel_size_for(v.min(0), v.max(0), s)
-    vox = core.voxelise.voxelise(v, t, voxel_size=h)
-    material = core.materials.MaterialField(vox.grid, s.material).volume()
-    weathered = core.weathering.weather(
-        vox.occupancy, material, core.pipeline.core_minerals(s), s.radius, iterations=s.iterations,
-        correlation_length=core.pipeline.correlation_voxels(s, h), lattice_origin=vox.grid.lattice_origin)
-    opened = vox.occupancy
-    for _ in range(s.iterations):
-        opened = core.morphology.opening(opened, core.morphology.ball(s.radius))
-    surface = opened & ~core.morphology.erosion(opened, core.morphology.ball(1))
-    assert (surface & ~weathered).sum() > 0.05 * surface.sum()
+    weathered = core.pipeline.weather_mesh(v, t, s)
+    # One mineral at the averaged radius with no spread: the engine's guarantee makes that the opening.
+    opening = core.pipeline.weather_mesh(v, t, dataclasses.replace(
+        s, minerals=(core.pipeline.MineralSpec("all", 0.0, 1.0, 1.0, 0.0),)))
+    h = weathered.stats["voxel_size"]
+    away, _ = cKDTree(opening.vertices).query(weathered.vertices)
+    print(f"{name}: {np.mean(away > 0.5 * h):.1%} of the surface departs from the opening")
+    assert np.mean(away > 0.5 * h) > 0.05
 
 
 def test_brick_wall_preset_gives_the_joints_to_the_mortar(ext, settings):

@@ -102,12 +102,16 @@ def test_preset(inputs, tmp_path):
     assert code == 0
     presets = [line.strip() for line in stdout.splitlines() if line.strip() and " " not in line.strip()]
     names = [p for p in presets if p.isidentifier()]
-    if not names:
-        pytest.skip("no presets shipped")
-    out = tmp_path / "preset.ply"
+    assert "granite" in names, presets
+    names = ["granite"]
+    out, plain = tmp_path / "preset.ply", tmp_path / "plain.ply"
     code, stdout, stderr = run(inputs["ply"], out, "--preset", names[0], *FAST)
     assert code == 0, stdout[-2000:] + stderr[-2000:]
-    assert out.stat().st_size > 0
+    assert run(inputs["ply"], plain, *FAST)[0] == 0
+    # the preset's material and minerals reach the result: it is not the stone the defaults make
+    with_preset, without = _load(out), _load(plain)
+    assert (len(with_preset.vertices) != len(without.vertices)
+            or not np.allclose(with_preset.vertices, without.vertices))
     code, _, stderr = run(inputs["ply"], tmp_path / "x.ply", "--preset", "no_such_stone", *FAST)
     assert code == 2 and "no_such_stone" in stderr and "available" in stderr
 
