@@ -62,7 +62,7 @@ build_extension = _load_build_module()
 def dist(tmp_path_factory) -> Path:
     """A fresh build of all platform zips (from the working tree) in a temp dir."""
     if not (ROOT / "__init__.py").is_file():
-        pytest.skip("no add-on __init__.py yet")
+        pytest.fail("no add-on __init__.py at the checkout root: there is nothing to package")
     out = tmp_path_factory.mktemp("dist")
     cmd = [sys.executable, str(BUILD_SCRIPT), "--output-dir", str(out)]
     if os.environ.get("STONE_WEATHERING_OFFLINE"):
@@ -431,8 +431,7 @@ def test_wheel_modules_load_from_the_extension_site_packages(installed):
 
 def test_operator_runs_from_the_installed_package(installed):
     _no_errors(installed)
-    if not installed["operator_expected"]:
-        pytest.skip("operators/weather_stone.py is not in the build yet")
+    assert installed["operator_expected"], "the zip lacks operators/weather_stone.py"
     assert installed["has_operator"]
     assert installed["operator_module"].startswith(f"bl_ext.{REPO_MODULE}.{EXTENSION_ID}"), installed
     assert installed["operator_result"] == ["FINISHED"], installed["output"]
