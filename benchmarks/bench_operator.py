@@ -40,7 +40,7 @@ if ROOT not in sys.path:
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
-from scripts.blender_setup import enable_extension  # noqa: E402
+from scripts.blender_setup import enable_extension, extension_module  # noqa: E402
 
 RADIUS_VOXELS = 6
 T_SPEEDUP = 10.0
@@ -81,18 +81,9 @@ def build_scene():
     return suzanne
 
 
-def mesh_arrays(mesh):
-    mesh.calc_loop_triangles()
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    return co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3)
-
-
 def volume(mesh) -> float:
     """Enclosed volume (divergence theorem over the triangles); object space, objects here are untransformed."""
-    v, t = mesh_arrays(mesh)
+    v, t = extension_module().operators.mesh_io.mesh_arrays(mesh)
     if len(t) == 0:
         return 0.0
     a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
@@ -182,10 +173,10 @@ def run_gn(source, group):
 # --------------------------------------------------------------------------------------------- operator
 
 class Capture:
-    """Wraps the operator module's pipeline.weather_mesh to keep its inputs, result and inner time."""
+    """Wraps pipeline.weather_mesh (as the operator's job calls it) to keep its inputs, result and inner time."""
 
     def __init__(self, operator_module):
-        self.module = operator_module.pipeline
+        self.module = operator_module
         self.original = self.module.weather_mesh
         self.calls = []
 
@@ -251,11 +242,11 @@ def main(argv=None):
     suzanne = build_scene()
     import importlib
     ext = importlib.import_module(enable_extension())
-    operator_module = importlib.import_module(ext.__name__ + ".operators.weather_stone")
     pipeline = importlib.import_module(ext.__name__ + ".core.pipeline")
+    operator_module = pipeline  # the job calls pipeline.weather_mesh in this process when run headless
 
     bpy.context.view_layer.update()
-    src_v, _ = mesh_arrays(suzanne.data)
+    src_v, _ = extension_module().operators.mesh_io.mesh_arrays(suzanne.data)
     extent = float((src_v.max(axis=0) - src_v.min(axis=0)).max())
     src_faces, src_volume = len(suzanne.data.polygons), volume(suzanne.data)
     print(f"input: Suzanne, Subdivision Surface levels 2 applied: {len(src_v)} vertices, {src_faces} faces, "

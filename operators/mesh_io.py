@@ -18,22 +18,26 @@ def matrix_to_numpy(matrix) -> np.ndarray:
     return np.array([tuple(row) for row in matrix], dtype=np.float64)
 
 
+def mesh_arrays(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64 in the mesh's own space, triangles (T, 3) int64) of a mesh."""
+    mesh.calc_loop_triangles()
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3).astype(np.int64)
+
+
 def world_mesh(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
     """(vertices (V, 3) float64 in world space, triangles (T, 3) int64) of the evaluated object."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        mesh.calc_loop_triangles()
-        count = len(mesh.vertices)
-        co = np.empty(count * 3, dtype=np.float32)
-        mesh.vertices.foreach_get("co", co)
-        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("vertices", tris)
+        vertices, triangles = mesh_arrays(mesh)
     finally:
         evaluated.to_mesh_clear()
     matrix = matrix_to_numpy(evaluated.matrix_world)
-    vertices = co.reshape(-1, 3).astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
-    return vertices, tris.reshape(-1, 3).astype(np.int64)
+    return vertices @ matrix[:3, :3].T + matrix[:3, 3], triangles
 
 
 def world_bounds(obj, depsgraph) -> tuple[np.ndarray, np.ndarray] | None:
