@@ -12,10 +12,16 @@ Scenes (built by code):
                     spread 0) and the weathering with the same averaged radius, three minerals with their own
                     radii and a 2-voxel perturbation (spread 2/6 of the radius).
 3. ``iteration_1`` … ``iteration_5`` — Fig. 10: the bell weathered k = 1…5 times with radius 4.
-4. ``castle`` / ``castle_weathered`` — Fig. 12: a crenellated wall with a window, material BRICKS with
+4. ``doll`` / ``doll_weathered`` — Fig. 11: the ancient doll, a bust built by code (Suzanne's head on a neck,
+                    shoulders and a round socle) voxelised 240 tall (≈ the paper's 168 × 240 × 168) in
+                    sandstone grains and worn until only a vestige of the face remains.
+5. ``castle`` / ``castle_weathered`` — Fig. 12: a crenellated wall with a window, material BRICKS with
                     8×8×6-voxel bricks and softer mortar (larger SE) than the bricks.
+6. ``defaults`` — the one-click look: Suzanne weathered with the operator's defaults, in the material the
+                    operator gives it (``StoneWeathering``), so every run shows what a user first sees.
 
-Everything runs through the real operator ``bpy.ops.object.weather_stone``. Output (default ``out/paper``):
+Everything runs through the operator's own function, ``operators.weather_stone.weather_objects`` (what
+``bpy.ops.object.weather_stone`` runs, synchronously). Output (default ``out/paper``):
 one PNG per scene/step, contact sheets, ``paper.blend`` with every result, and ``timings.txt`` (also printed
 as ``step <name> <seconds> s`` lines). ``--quick`` is a small-grid, tiny-render version used by the tests.
 """
@@ -54,6 +60,17 @@ BELL_MINERALS = (
     ("mica", 0.75, 1.0, 1.4),
 )
 CASTLE_COLOURS = {"brick": (0.45, 0.30, 0.21), "mortar": (0.58, 0.56, 0.52)}
+# The doll's sandstone: hard quartz, the cemented sand and soft clay pockets that erode with 1.4 times the
+# radius, so the face wears unevenly rather than shrinking evenly. A softer clay (the sandstone preset's
+# 1.8) turns the bust into a sponge of grain-sized pits; colours close together read as one sandstone.
+DOLL_MINERALS = [
+    {"name": "quartz", "lower": 0.0, "upper": 0.35, "radius_scale": 0.9, "spread_scale": 0.3,
+     "colour": (0.72, 0.60, 0.45)},
+    {"name": "cemented sand", "lower": 0.35, "upper": 0.8, "radius_scale": 1.0, "spread_scale": 0.35,
+     "colour": (0.66, 0.52, 0.37)},
+    {"name": "clay", "lower": 0.8, "upper": 1.0, "radius_scale": 1.4, "spread_scale": 0.4,
+     "colour": (0.55, 0.42, 0.30)},
+]
 
 
 @dataclass
@@ -73,12 +90,17 @@ class Plan:
     brick_voxels: tuple = (8.0, 8.0, 6.0)
     mortar_voxels: float = 1.5
     smoothing: float = 1.0
+    doll_resolution: int = 240  # the paper's doll volume is 168 × 240 × 168: 240 is its height
+    doll_radius: float = 4.0  # with 3 iterations: eyes, brow and nose worn to a vestige, ears to stubs
+    doll_iterations: int = 3
+    doll_grain_voxels: float = 6.0
 
     @classmethod
     def quick(cls) -> "Plan":
         return cls(resolution=48, castle_resolution=64, opening_radius=2.0, iteration_radius=1.5,
                    iterations=2, spread=0.7, size=96, samples=4, castle_radius=1.0, castle_iterations=1,
-                   brick_voxels=(4.0, 4.0, 3.0), mortar_voxels=1.0, smoothing=0.5)
+                   brick_voxels=(4.0, 4.0, 3.0), mortar_voxels=1.0, smoothing=0.5, doll_resolution=64,
+                   doll_radius=1.5, doll_iterations=2, doll_grain_voxels=3.0)
 
 
 class Timer:
@@ -207,6 +229,99 @@ def castle_object(plan: Plan, collection):
     return wall, h
 
 
+def torso(bm, *, centre, half, top, bottom):
+    """A bust's torso, a superellipsoid: shoulders falling gently from the neck and rounding off into the
+    arms above, straight sides cut flat below (where it stands on the socle); ``top``/``bottom`` are its
+    heights above and below ``centre``, ``half`` its half width and depth."""
+    import bmesh
+
+    geom = bmesh.ops.create_uvsphere(bm, u_segments=96, v_segments=64, radius=1.0)
+    for v in geom["verts"]:
+        x, y, z = v.co
+        ring = max(0.0, 1.0 - z * z) ** 0.5
+        lift = 0.55 if z > 0 else 0.3  # the superellipsoid's vertical exponent
+        around = (x * x + y * y) ** 0.5 or 1.0
+        cos_w, sin_w = x / around, y / around
+        r = ring ** lift
+        across = r * _signed_power(cos_w, 0.8)
+        # The trapezius: the shoulders fall from the neck towards the arms.
+        fall = 0.35 * top * abs(across) * max(z, 0.0) ** 0.5
+        v.co = (centre[0] + half[0] * across,
+                centre[1] + half[1] * r * _signed_power(sin_w, 0.8),
+                centre[2] + (top if z > 0 else bottom) * _signed_power(z, lift) - fall)
+
+
+def _signed_power(value: float, exponent: float) -> float:
+    return (1.0 if value >= 0 else -1.0) * abs(value) ** exponent
+
+
+def doll_object(collection):
+    """The ancient doll of Fig. 11: a bust 1 unit tall, Suzanne's head on a neck, shoulders and a round
+    socle, upright and facing -y (the cameras' side). Overlapping closed parts in one mesh: the voxeliser's
+    winding-number vote makes their union solid (and closes Suzanne's open eye rims).
+
+    Proportions give the paper's 168 × 240 × 168 at 240 voxels tall: the shoulders and the socle's round
+    plate are 0.7 of the height across.
+    """
+    import bmesh
+    import bpy
+    import numpy as np
+    from mathutils import Matrix
+
+    mesh_io = ext("operators.mesh_io")
+    # Suzanne's own units: her ears reach x ±1.367. The shoulders are a little wider than the ears and set
+    # the width, 0.7 of the height.
+    half_width = 1.05 * 1.367
+    height = 2.0 * half_width / 0.7
+
+    head_mesh = bpy.data.meshes.new("Doll head")
+    bm = bmesh.new()
+    bmesh.ops.create_monkey(bm)
+    bm.to_mesh(head_mesh)
+    bm.free()
+    head = bpy.data.objects.new("Doll head", head_mesh)
+    collection.objects.link(head)
+    subsurf = head.modifiers.new("Subdivision", "SUBSURF")
+    subsurf.levels = subsurf.render_levels = 2
+    parts = [head]
+    # The subdivided head is lower than Suzanne's cage: measure it, so the doll is exactly `height` tall.
+    top = mesh_io.world_mesh(head, bpy.context.evaluated_depsgraph_get())[0][:, 2].max()
+    bottom = top - height
+
+    body_mesh = bpy.data.meshes.new("Doll body")
+    bm = bmesh.new()
+
+    def cylinder(radius, z0, z1, y=0.0):
+        bmesh.ops.create_cone(bm, cap_ends=True, segments=96, radius1=radius, radius2=radius, depth=z1 - z0,
+                              matrix=Matrix.Translation((0.0, y, 0.5 * (z0 + z1))))
+
+    cylinder(half_width, bottom, bottom + 0.25)  # socle: a plate and a moulding
+    cylinder(0.92 * half_width, bottom + 0.23, bottom + 0.38)
+    waist = -1.85
+    torso(bm, centre=(0.0, 0.05, waist), half=(half_width, 0.75), top=0.9, bottom=waist - (bottom + 0.36))
+    cylinder(0.4, -1.6, -0.3, y=0.02)  # the neck rises behind the chin into the cranium
+    bmesh.ops.triangulate(bm, faces=bm.faces)
+    bm.to_mesh(body_mesh)
+    bm.free()
+    body = bpy.data.objects.new("Doll body", body_mesh)
+    collection.objects.link(body)
+    parts.append(body)
+
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    vertices, faces, offset = [], [], 0
+    for part in parts:
+        v, t = mesh_io.world_mesh(part, depsgraph)
+        vertices.append(v)
+        faces.append(t + offset)
+        offset += len(v)
+    for part in parts:
+        data = part.data
+        bpy.data.objects.remove(part)
+        bpy.data.meshes.remove(data)
+    vertices = (np.concatenate(vertices) - (0.0, 0.0, bottom)) / height  # 1 unit tall, standing at z = 0
+    return mesh_object("Doll", vertices, np.concatenate(faces), collection)
+
+
 # ------------------------------------------------------------------------------------------ weather
 
 def minerals_arg(rows, colours, spread_scale: float):
@@ -242,6 +357,9 @@ def stats_line(obj) -> str:
 
 # ------------------------------------------------------------------------------------------ the job
 
+SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle")
+
+
 def parse_args(argv):
     parser = argparse.ArgumentParser(
         prog="main_job.py",
@@ -253,12 +371,11 @@ def parse_args(argv):
     parser.add_argument("--samples", type=int, help="Cycles samples (default 24; quick 4)")
     parser.add_argument("--resolution", type=int, help="bell resolution (default 230, the paper's)")
     parser.add_argument("--no-render", action="store_true", help="skip the renders and contact sheets")
-    parser.add_argument("--scenes", default="bell,fig8,fig10,castle",
-                        help="comma-separated subset of bell,fig8,fig10,castle (default: all)")
+    parser.add_argument("--scenes", default=",".join(SCENES),
+                        help=f"comma-separated subset of {','.join(SCENES)} (default: all)")
     return parser.parse_args(argv)
 
 
-SCENES = ("bell", "fig8", "fig10", "castle")
 
 
 def main(argv=None) -> int:
@@ -300,7 +417,8 @@ def main(argv=None) -> int:
         cols = {}
         for key, label in (("input", "Inputs (CSG)"), ("bell", "1 Bell (Fig. 7)"),
                            ("fig8", "2 Opening vs weathering (Fig. 8)"),
-                           ("fig10", "3 Iterative weathering (Fig. 10)"), ("castle", "4 Castle wall (Fig. 12)")):
+                           ("fig10", "3 Iterative weathering (Fig. 10)"), ("doll", "4 Ancient doll (Fig. 11)"),
+                           ("castle", "5 Castle wall (Fig. 12)"), ("defaults", "6 One-click defaults")):
             cols[key] = bpy.data.collections.new(label)
             scene.collection.children.link(cols[key])
 
@@ -312,6 +430,22 @@ def main(argv=None) -> int:
     weathering_minerals = minerals_arg(BELL_MINERALS, BELL_COLOURS, plan.spread / plan.opening_radius)
     results = {}
     inputs = []
+
+    if "defaults" in scenes:
+        # First, so the operator makes its StoneWeathering material for this result as it would in a
+        # fresh file; later results reuse that material (and get the render material below).
+        with timer.step("defaults: Suzanne, the operator's defaults (no overrides)"):
+            bpy.ops.mesh.primitive_monkey_add()
+            suzanne = bpy.context.active_object
+            for col in list(suzanne.users_collection):
+                col.objects.unlink(suzanne)
+            cols["input"].objects.link(suzanne)
+            suzanne.modifiers.new("Subdivision", "SUBSURF").levels = 2
+            inputs.append(suzanne)
+            (results["defaults"],) = ext("operators.weather_stone").weather_objects(bpy.context, [suzanne])
+            for col in list(results["defaults"].users_collection):
+                col.objects.unlink(results["defaults"])
+            cols["defaults"].objects.link(results["defaults"])
 
     if {"bell", "fig8", "fig10"} & set(scenes):
         with timer.step(f"bell: CSG volume {plan.resolution}^3 meshed"):
@@ -337,6 +471,24 @@ def main(argv=None) -> int:
                 results[f"iteration_{k}"] = run_operator(
                     bell, f"Bell weathered {k}x (r {plan.iteration_radius:g})", cols["fig10"],
                     radius=plan.iteration_radius, iterations=k, minerals=weathering_minerals, **grains, **common)
+
+    if "doll" in scenes:
+        with timer.step("doll: Suzanne on neck, shoulders and socle"):
+            doll = doll_object(cols["input"])
+            inputs.append(doll)
+        doll_voxel = 1.0 / plan.doll_resolution  # the doll is 1 unit tall
+        lo, hi = R.bounds([doll])
+        notes.append("doll: " + " x ".join(f"{(b - a) / doll_voxel:.0f}" for a, b in zip(lo, hi))
+                     + " voxels (x, y, z) inside the operator's grid")
+        doll_settings = dict(common, resolution=plan.doll_resolution, minerals=DOLL_MINERALS,
+                             material_source="GRAINS", scale=plan.doll_grain_voxels * doll_voxel)
+        with timer.step(f"doll: voxelised sandstone (radius 0, resolution {plan.doll_resolution})"):
+            results["doll"] = run_operator(doll, "Doll (voxelised, sandstone)", cols["doll"], radius=0.0,
+                                           iterations=1, **doll_settings)
+        with timer.step(f"doll: weathered {plan.doll_iterations}x (radius {plan.doll_radius:g})"):
+            results["doll_weathered"] = run_operator(
+                doll, "Doll weathered", cols["doll"], radius=plan.doll_radius, iterations=plan.doll_iterations,
+                **doll_settings)
 
     if "castle" in scenes:
         with timer.step("castle: wall with window and crenels (CSG)"):
@@ -364,23 +516,28 @@ def main(argv=None) -> int:
                 iterations=plan.castle_iterations, minerals=castle_minerals, **bricks, **castle_common)
 
     # Lay the results out in rows in the .blend (each render frames its object alone).
-    rows = [["bell", "opening", "weathering"], [f"iteration_{k}" for k in range(1, plan.iterations + 1)],
-            ["castle", "castle_weathered"]]
-    for r, row in enumerate(rows):
+    rows = [(1.3, ["bell", "opening", "weathering"]), (1.3, [f"iteration_{k}" for k in range(1, plan.iterations + 1)]),
+            (1.3, ["doll", "doll_weathered"]), (2.4, ["castle", "castle_weathered"]), (3.2, ["defaults"])]
+    for r, (step, row) in enumerate(rows):
         for c, key in enumerate(row):
             if key in results:
-                results[key].location.x += (1.3 if r < 2 else 2.4) * c
+                results[key].location.x += step * c
                 results[key].location.y += 1.6 * r
     for n, obj in enumerate(inputs):
         obj.location.y -= 1.6
-        obj.location.x += 2.0 * n
+        obj.location.x += 3.0 * n
         obj.hide_render = True
     stone = R.stone_material(feature_size=1.0 * voxel, depth_scale=3.0 * voxel * plan.opening_radius / 6)
     castle_voxel = 2.0 / plan.castle_resolution
     masonry = R.stone_material("Masonry (render)", feature_size=0.7 * castle_voxel,
                                depth_scale=2.0 * castle_voxel * plan.castle_radius)
+    doll_voxel = 1.0 / plan.doll_resolution
+    sandstone = R.stone_material("Sandstone (render)", feature_size=1.0 * doll_voxel,
+                                 depth_scale=2.0 * doll_voxel * plan.doll_radius)
     for key, obj in results.items():
-        R.assign_material(obj, masonry if key.startswith("castle") else stone)
+        if key != "defaults":  # the one-click result is shown in the material the operator gave it
+            R.assign_material(obj, masonry if key.startswith("castle") else sandstone if key.startswith("doll")
+                              else stone)
         R.shade_smooth(obj)
         notes.append(stats_line(obj))
 
@@ -406,9 +563,12 @@ def main(argv=None) -> int:
 
 def render_all(scene, plan: Plan, results: dict, renders: Path, out: Path, timer: Timer) -> None:
     """One PNG per result (castle also as a close-up of its window and top), then the contact sheets."""
+    cameras = {"castle": dict(azimuth=-28.0, elevation=16.0, margin=1.0),
+               "doll": dict(azimuth=-18.0, elevation=12.0),  # the faces, lit from the left
+               "defaults": dict(azimuth=-25.0, elevation=14.0)}
     pictures = {}
     for key, obj in results.items():
-        camera = dict(azimuth=-28.0, elevation=16.0, margin=1.0) if key.startswith("castle") else {}
+        camera = cameras.get(key.split("_")[0], {})
         with timer.step(f"render {key}"):
             pictures[key] = R.render_objects(scene, [obj], renders / f"{key}.png", **camera)
     for key in ("castle", "castle_weathered"):
@@ -444,8 +604,14 @@ def render_all(scene, plan: Plan, results: dict, renders: Path, out: Path, timer
                       "castle_detail": "before (window, top)", "castle_weathered_detail": "after (window, top)"}
             R.contact_sheet([pictures[k] for k in castle], [labels[k] for k in castle], out / "sheet_castle.png",
                             columns=2, title="Castle wall: 8x8x6-voxel bricks, softer mortar (§4.3, Fig. 12)")
+        doll = [k for k in ("doll", "doll_weathered") if k in pictures]
+        if doll:
+            labels = {"doll": "original", "doll_weathered": f"weathered {plan.doll_iterations}x r={plan.doll_radius:g}"}
+            R.contact_sheet([pictures[k] for k in doll], [labels[k] for k in doll], out / "sheet_doll.png",
+                            title="Ancient doll: a slight vestige of the face (§4.3, Fig. 11)")
         every = [k for k in pictures if not k.endswith("_detail")]
-        R.contact_sheet([pictures[k] for k in every], every, out / "sheet_all.png", columns=min(5, len(every)),
+        captions = ["one-click defaults" if k == "defaults" else k for k in every]
+        R.contact_sheet([pictures[k] for k in every], captions, out / "sheet_all.png", columns=min(5, len(every)),
                         tile=240, title="Stone Weathering: the paper's §4 reproduced")
 
 

@@ -1,5 +1,6 @@
 """scripts/main_job.py --quick: every scene runs through the operator, renders and sheets are valid PNGs,
-paper.blend holds every result, timings.txt has a line per step.
+paper.blend holds every result, timings.txt has a line per step; the doll is worn but keeps its face, and
+the one-click result keeps the operator's defaults and material.
 
 The job runs in a subprocess with this interpreter (the bpy module's Python), as the README's command does.
 No pixel-exact checks: renders are only required to be real, non-blank pictures.
@@ -18,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "main_job.py"
 
 RENDERS = ["bell", "opening", "weathering", "iteration_1", "iteration_2", "castle", "castle_weathered",
-           "castle_detail", "castle_weathered_detail"]
-SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_all"]
+           "castle_detail", "castle_weathered_detail", "doll", "doll_weathered", "defaults"]
+SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_doll", "sheet_all"]
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +73,68 @@ def test_timings(job):
     assert "step opening" in stdout and "step render bell" in stdout
 
 
+@pytest.fixture
+def paper(job):
+    """paper.blend opened (the scene fixture opens a fresh file again for the next test)."""
+    import bpy
+
+    out, _ = job
+    bpy.ops.wm.open_mainfile(filepath=str(out / "paper.blend"))
+    return bpy.data
+
+
+def _triangles(obj):
+    """(V, 3) local vertices and (T, 3) triangles of a mesh object."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3)
+
+
+def _volume_above(vertices, triangles, z0):
+    """Volume of the closed mesh above the plane z = z0: the divergence theorem with F = (0, 0, z - z0),
+    whose flux through the cut is zero, summed over the triangles above the plane."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    area_z = 0.5 * np.cross(b - a, c - a)[:, 2]
+    height = (a[:, 2] + b[:, 2] + c[:, 2]) / 3.0 - z0
+    above = height > 0
+    return float((height[above] * area_z[above]).sum())
+
+
+def test_doll_is_worn_but_keeps_its_face(paper):
+    # Both results were made from the same Doll, so their meshes share its local space (the layout in
+    # the .blend only moved the objects).
+    original = paper.objects["Doll (voxelised, sandstone)"]
+    weathered = paper.objects["Doll weathered"]
+    v0, t0 = _triangles(original)
+    v1, t1 = _triangles(weathered)
+    lower, upper = v0.min(axis=0), v0.max(axis=0)
+    voxel = (upper - lower).max() / weathered.stone_weathering.resolution
+    # Weathering never grows the stone (the smoothed surface may move by part of a voxel).
+    assert np.all(v1.min(axis=0) >= lower - voxel) and np.all(v1.max(axis=0) <= upper + voxel)
+    below = lower[2] - 1.0  # a plane under the whole doll: the volume above it is all of it
+    volume, worn = _volume_above(v0, t0, below), _volume_above(v1, t1, below)
+    assert 0.6 * volume < worn < 0.99 * volume, (worn, volume)
+    # The head (the top 40 % of the height) is worn, not erased.
+    head = lower[2] + 0.6 * (upper[2] - lower[2])
+    assert _volume_above(v1, t1, head) > 0.5 * _volume_above(v0, t0, head)
+
+
+def test_one_click_result_has_the_defaults_and_the_operators_material(paper):
+    (result,) = [o for o in paper.objects if o.type == "MESH" and o.stone_weathering.source == "Suzanne"]
+    assert [m.name for m in result.data.materials] == ["StoneWeathering"]
+    record = result.stone_weathering
+    for name in ("resolution", "radius", "iterations", "seed", "material_source", "scale", "smoothing",
+                 "drop_fragments", "target_faces"):
+        default = record.bl_rna.properties[name].default
+        expected = pytest.approx(default) if isinstance(default, float) else default
+        assert getattr(record, name) == expected, name
+    assert len(result.data.polygons) > 1000
+
+
 def test_blend_holds_every_result(job):
     out, _ = job
     blend = out / "paper.blend"
@@ -83,15 +146,15 @@ def test_blend_holds_every_result(job):
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     try:
         names = set(bpy.data.objects.keys())
-        for expected in ("Bell", "Castle", "Bell (voxelised, solid texture)", "Bell weathered 2x (r 1.5)",
-                         "Castle weathered"):
+        for expected in ("Bell", "Castle", "Doll", "Bell (voxelised, solid texture)", "Bell weathered 2x (r 1.5)",
+                         "Castle weathered", "Doll weathered", "Suzanne_weathered"):
             assert expected in names, sorted(names)
         opened = [n for n in names if n.startswith("Bell opened")]
         weathered = [n for n in names if n.startswith("Bell weathered (")]
         assert opened and weathered, sorted(names)
         for name in names:
             obj = bpy.data.objects[name]
-            if obj.type == "MESH" and name not in ("Bell", "Castle", "Ground"):
+            if obj.type == "MESH" and name not in ("Bell", "Castle", "Doll", "Suzanne", "Ground"):
                 assert len(obj.data.polygons) > 100, name
                 assert "mineral_colour" in obj.data.attributes, name
                 assert "weathering_depth" in obj.data.attributes, name
