@@ -463,9 +463,31 @@ def open_tab():
             area.tag_redraw()
             return 0.1
         raise
-    state["panel_category"] = ui.active_panel_category
+    state["t_tab"] = time.time()
     state["ui_region"] = [ui.x, win.height - ui.y - ui.height, ui.width, ui.height]
+    for kind in ("UI", "WINDOW"):
+        handles.append((bpy.types.SpaceView3D.draw_handler_add(drawn, (kind,), kind, "POST_PIXEL"), kind))
     area.tag_redraw()
+    bpy.app.timers.register(reported(wait_drawn), first_interval=0.1)
+    return None
+
+
+handles = []
+
+
+def drawn(kind):
+    state["drawn_" + kind] = time.time()
+    if kind == "UI":
+        state["panel_category"] = bpy.context.region.active_panel_category
+
+
+def wait_drawn():
+    # A big result takes seconds to draw in software GL; the screenshot must wait for the new frame.
+    if min(state.get("drawn_UI", 0), state.get("drawn_WINDOW", 0)) < state["t_tab"]:
+        if time.time() - state["t_tab"] < 60:
+            return 0.1
+    for handle, kind in handles:
+        bpy.types.SpaceView3D.draw_handler_remove(handle, kind)
     state["phase"] = "shot"
     save()
     bpy.app.timers.register(reported(wait_quit), first_interval=1.0)
@@ -841,7 +863,7 @@ def main(argv: list[str] | None = None) -> int:
                         session.check_cancel("c@1.5s", 1.5, args.resolution, 3)
                         session.check_cancel("c@4s", 4.0, args.resolution, 3)
                     if "d" in only:
-                        session.check_finish(96, 2)
+                        session.check_finish(160, 2)
                 finally:
                     session.stop_x()
                 if "e" in only:
@@ -856,7 +878,7 @@ def main(argv: list[str] | None = None) -> int:
     failed = [name for name, ok, _ in results if not ok]
     took = time.monotonic() - t0
     print(f"real_blender: {len(results) - len(failed)} passed, {len(failed)} failed in {took:.0f} s "
-          f"(root ready after {t_root:.0f} s); screenshots in {shots.relative_to(CHECKOUT)}/")
+          f"(root and zip ready after {t_root:.0f} s); screenshots in {shots.relative_to(CHECKOUT)}/")
     return 1 if failed or not results else 0
 
 
