@@ -83,17 +83,6 @@ def paper(job):
     return bpy.data
 
 
-def _triangles(obj):
-    """(V, 3) local vertices and (T, 3) triangles of a mesh object."""
-    mesh = obj.data
-    mesh.calc_loop_triangles()
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    return co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3)
-
-
 def _volume_above(vertices, triangles, z0):
     """Volume of the closed mesh above the plane z = z0: the divergence theorem with F = (0, 0, z - z0),
     whose flux through the cut is zero, summed over the triangles above the plane."""
@@ -104,13 +93,13 @@ def _volume_above(vertices, triangles, z0):
     return float((height[above] * area_z[above]).sum())
 
 
-def test_doll_is_worn_but_keeps_its_face(paper):
+def test_doll_is_worn_but_keeps_its_face(paper, ext):
     # Both results were made from the same Doll, so their meshes share its local space (the layout in
     # the .blend only moved the objects).
     original = paper.objects["Doll (voxelised, sandstone)"]
     weathered = paper.objects["Doll weathered"]
-    v0, t0 = _triangles(original)
-    v1, t1 = _triangles(weathered)
+    v0, t0 = ext.operators.mesh_io.mesh_arrays(original.data)
+    v1, t1 = ext.operators.mesh_io.mesh_arrays(weathered.data)
     lower, upper = v0.min(axis=0), v0.max(axis=0)
     voxel = (upper - lower).max() / weathered.stone_weathering.resolution
     # Weathering never grows the stone (the smoothed surface may move by part of a voxel).
