@@ -198,9 +198,12 @@ def build_root(root: Path) -> None:
     script = [] if (Path("/usr/share/debootstrap/scripts") / SUITE).exists() else \
         ["/usr/share/debootstrap/scripts/sid"]
     log(f"debootstrap {SUITE} from {mirror} into {partial}")
-    run(["debootstrap", "--variant=minbase", "--arch=amd64",
-         "--keyring=/usr/share/keyrings/debian-archive-keyring.gpg",
-         SUITE, str(partial), mirror] + script, stdout=subprocess.DEVNULL)
+    try:
+        run(["debootstrap", "--variant=minbase", "--arch=amd64",
+             "--keyring=/usr/share/keyrings/debian-archive-keyring.gpg",
+             SUITE, str(partial), mirror] + script, stdout=subprocess.DEVNULL)
+    finally:
+        unmount_all(partial)  # debootstrap's own /proc and /sys, if it was stopped halfway
     # Blender warns "could not get a list of mounted file-systems" without it.
     mtab = partial / "etc" / "mtab"
     if not mtab.exists() and not mtab.is_symlink():
@@ -718,7 +721,7 @@ class Session:
         tag = f"esc_{esc_after:g}s"
         try:
             st = self.window_job(tag, "cancel", resolution, iterations, esc_after,
-                                 [(max(0.3, esc_after - 0.7), f"c_progress_{tag}")])
+                                 [(max(0.3, esc_after - 0.3), f"c_progress_{tag}")])
         except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
             self.report(name, False, f"Esc at {esc_after:g} s: {e}")
             return
