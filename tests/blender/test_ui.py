@@ -271,6 +271,23 @@ def test_edited_tables_stay_valid_for_the_operator(settings):
     assert bpy.ops.object.weather_stone() == {'FINISHED'}
 
 
+def test_the_mineral_list_shows_each_interval_and_radius_in_a_few_characters(ext, settings):
+    # The default sidebar leaves a list row about 100 px for the numbers; "0.00–0.45 ×1.00" did not fit.
+    lists = ext.ui.lists
+    for name in [None] + sorted(SHIPPED):
+        if name:
+            apply_preset(preset_file(name))
+        for mineral in settings.minerals:
+            text = lists.mineral_summary(mineral)
+            interval, radius = text.split(" ×")
+            lower, upper = interval.split("–")
+            assert float(lower) == pytest.approx(mineral.lower, abs=0.005)
+            assert float(upper) == pytest.approx(mineral.upper, abs=0.005)
+            assert float(radius) == pytest.approx(mineral.radius_scale, abs=0.005)
+            assert len(text) <= 14, text
+        assert lists.summary_units(settings.minerals) <= 4.5
+
+
 # --- the panel's estimate -------------------------------------------------------------------------------
 
 def test_panel_estimate_follows_the_active_object_and_settings(ext, settings):
