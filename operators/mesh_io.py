@@ -37,6 +37,10 @@ def world_mesh(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
     finally:
         evaluated.to_mesh_clear()
     matrix = matrix_to_numpy(evaluated.matrix_world)
+    if np.linalg.det(matrix[:3, :3]) < 0:
+        # A mirroring transform turns the winding over; Blender shows the mirrored object's faces the
+        # way its local winding says, so the world triangles must be reversed to face the same way.
+        triangles = triangles[:, ::-1]
     return vertices @ matrix[:3, :3].T + matrix[:3, 3], triangles
 
 
@@ -72,6 +76,10 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
     if inverse_matrix is not None:
         inverse_matrix = np.asarray(inverse_matrix, dtype=np.float64)
         vertices = vertices @ inverse_matrix[:3, :3].T + inverse_matrix[:3, 3]
+        if np.linalg.det(inverse_matrix[:3, :3]) < 0:
+            # Into a mirrored object's space: its transform turns the winding over again on display
+            # and export, so the local faces are wound the other way to come out facing outward.
+            faces = faces[:, ::-1]
 
     mesh = bpy.data.meshes.new(name)
     count, corners = faces.shape

@@ -69,8 +69,13 @@ def write_results(context, job: WeatherJob, props) -> list:
         else:
             # Modifiers are already baked into the result; keeping them would apply them twice.
             original.modifiers.clear()
+            replaced = original.data
             original.data = obj.data
             bpy.data.objects.remove(obj)
+            # Nothing else uses the old mesh: leaving it would only keep an orphan in the file (undo
+            # brings it back). A mesh shared with other objects, or kept on purpose, stays.
+            if replaced.users == 0 and not replaced.use_fake_user:
+                bpy.data.meshes.remove(replaced)
             original.data.name = original.name
             target = original
         copy_settings(props, target.stone_weathering)

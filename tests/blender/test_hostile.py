@@ -1,0 +1,150 @@
+"""Hostile input: what a careless or malicious user can hand the operator and the file command.
+
+Every case ends one of two ways, and each test says which:
+
+* a result: closed (trimesh's is_watertight), facing outward as Blender shows it (the divergence theorem on
+  Blender's own world-space face normals gives a positive volume) and inside the original's bounds;
+* a refusal: one line, a ``WeatheringError`` report that names the object and says what to change.
+
+Either way the original is unchanged and nothing else is left in ``bpy.data``. Add new cases here.
+"""
+from __future__ import annotations
+
+import math
+import re
+
+import bpy
+import numpy as np
+import pytest
+import trimesh
+
+CUBE_SIZE = 2.0  # the default cube
+
+
+# --- helpers --------------------------------------------------------------------------------------------
+
+def add_mesh(name, vertices, faces, select=True):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(map(float, v)) for v in vertices], [], [tuple(f) for f in faces])
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    if select:
+        for other in bpy.context.scene.objects:
+            other.select_set(False)
+        obj.select_set(True)
+        bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def box(lower, upper):
+    """Corners and outward-wound quads of an axis-aligned box."""
+    (x0, y0, z0), (x1, y1, z1) = lower, upper
+    corners = [(x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
+               (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]
+    quads = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    return corners, quads
+
+
+def world_surface(obj):
+    """(world vertices, triangles, world unit normals of the triangles as Blender shades them).
+
+    The normals are Blender's own (from the local winding), carried to world space by the normal matrix,
+    which is how the viewport, the renderers and the exporters see a transformed (even mirrored) object.
+    """
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    local_normals = np.empty(len(mesh.loop_triangles) * 3)
+    mesh.loop_triangles.foreach_get("normal", local_normals)
+    m = np.array([tuple(r) for r in obj.matrix_world])
+    world = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    normals = local_normals.reshape(-1, 3) @ np.linalg.inv(m[:3, :3])  # (M^-T n) as rows
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    return world, tris.reshape(-1, 3), normals
+
+
+def outward_volume(obj):
+    """The divergence theorem with Blender's world normals: V = 1/3 Σ area · (n · centroid).
+
+    Positive when the faces point out of the solid they enclose; negative for an inside-out result.
+    """
+    world, tris, normals = world_surface(obj)
+    a, b, c = world[tris[:, 0]], world[tris[:, 1]], world[tris[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    centroid = (a + b + c) / 3
+    return float(np.sum(area * np.einsum("ij,ij->i", normals, centroid)) / 3)
+
+
+def assert_good_result(obj, lower, upper, voxel):
+    """Closed, facing outward, with positive volume, and inside [lower, upper] up to a voxel."""
+    world, tris, _ = world_surface(obj)
+    assert len(tris) >= 4
+    assert trimesh.Trimesh(world, tris, process=True).is_watertight, f"{obj.name} is not closed"
+    volume = outward_volume(obj)
+    assert volume > 0, f"{obj.name} is inside-out (volume {volume:.4g} by its world normals)"
+    assert np.all(world.min(axis=0) >= np.asarray(lower) - voxel), (world.min(axis=0), lower)
+    assert np.all(world.max(axis=0) <= np.asarray(upper) + voxel), (world.max(axis=0), upper)
+    return volume
+
+
+def data_names():
+    return {kind: sorted(block.name for block in getattr(bpy.data, kind))
+            for kind in ("objects", "meshes", "materials", "images", "node_groups", "textures")}
+
+
+def weathered(state, **props):
+    """Run the operator on the selection and check that it finished and that the only change to bpy.data
+    is the results: a new object and mesh each (or, replacing, the original's mesh swapped for the
+    result's) and the shared material; every other object is as it was."""
+    originals = [o.name for o in bpy.context.selected_objects]
+    old_meshes = {bpy.data.objects[n].data.name for n in originals}
+    before, names = state(), data_names()
+    assert bpy.ops.object.weather_stone(**props) == {'FINISHED'}
+    after, now = state(), data_names()
+    keep = props.get("keep_original", True)
+    results = [bpy.data.objects[f"{n}_weathered" if keep else n] for n in originals]
+    result_meshes = {r.data.name for r in results}
+    assert now["objects"] == sorted(names["objects"] + ([f"{n}_weathered" for n in originals] if keep else []))
+    expected = set(names["meshes"]) | result_meshes if keep else (set(names["meshes"]) - old_meshes) | result_meshes
+    assert set(now["meshes"]) == expected and len(result_meshes) == len(originals), (now["meshes"], expected)
+    assert set(now["materials"]) - set(names["materials"]) <= {"StoneWeathering"}
+    for kind in ("images", "node_groups", "textures"):
+        assert now[kind] == names[kind], kind
+    for name, state_before in before["states"].items():
+        if keep or name not in originals:
+            assert after["states"][name] == state_before, f"{name} changed"
+    return results
+
+
+def refused(state, match, **props):
+    """The operator refuses with one line that matches `match`, and changes nothing at all."""
+    before, names = state(), data_names()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(**props)
+    message = str(caught.value).strip()
+    # bpy prefixes the report with "Error: "; what the user reads is the rest, on one line.
+    assert message.startswith("Error: ") and "\n" not in message, message
+    assert "Traceback" not in message
+    assert re.search(match, message), message
+    assert state() == before and data_names() == names
+    return message.removeprefix("Error: ")
+
+
+# --- 1. mirrored objects ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scale", [(-1, 1, 1), (-1, -1, -1), (1, -2, 0.5)])
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_mirrored_object_comes_out_facing_outward(settings, state, scale, keep):
+    cube = bpy.data.objects["Cube"]
+    cube.scale = scale
+    bpy.context.view_layer.update()
+    half = np.abs(scale) * CUBE_SIZE / 2
+    (result,) = weathered(state, resolution=24, radius=1.0, keep_original=keep)
+    volume = assert_good_result(result, -half, half, CUBE_SIZE * max(np.abs(scale)) / 24)
+    assert volume > 0.8 * np.prod(2 * half)  # the cube, a little worn: not a sliver, not inside out
+    # the result keeps the mirrored transform (it is not baked away to hide the problem)
+    assert np.linalg.det(np.array([tuple(r) for r in result.matrix_world])[:3, :3]) == pytest.approx(np.prod(scale))
