@@ -1,6 +1,7 @@
 """How much memory a job may use, so a job that would not fit is refused before anything is allocated."""
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -57,7 +58,7 @@ def _windows_available() -> int | None:
 
 
 def memory_limit(preference_mib: float = 0.0, available: int | None = ...) -> int | None:
-    """The byte budget for one job.
+    """The byte budget for one job, or None for no limit.
 
     The environment variable wins outright (it may knowingly allow swapping); the preference can only
     lower the budget below what is available, never promise memory the machine does not have.
@@ -65,12 +66,16 @@ def memory_limit(preference_mib: float = 0.0, available: int | None = ...) -> in
     override = os.environ.get(LIMIT_ENV, "").strip()
     if override:
         try:
-            return int(float(override))
+            value = float(override)
         except ValueError:
-            pass
+            value = math.nan
+        if value == math.inf:
+            return None  # "as much as you like": no job is refused for its size
+        if math.isfinite(value):
+            return int(value)
     if available is ...:
         available = available_bytes()
-    if preference_mib > 0:
+    if 0 < preference_mib < math.inf:  # an infinite preference caps nothing below what is available
         preferred = int(preference_mib * MIB)
         return preferred if available is None else min(preferred, available)
     return available

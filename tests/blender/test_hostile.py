@@ -148,3 +148,21 @@ def test_a_mirrored_object_comes_out_facing_outward(settings, state, scale, keep
     assert volume > 0.8 * np.prod(2 * half)  # the cube, a little worn: not a sliver, not inside out
     # the result keeps the mirrored transform (it is not baked away to hide the problem)
     assert np.linalg.det(np.array([tuple(r) for r in result.matrix_world])[:3, :3]) == pytest.approx(np.prod(scale))
+
+
+# --- 3. an infinite memory limit ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("limit", ["inf", "Infinity", "+inf"])
+def test_an_infinite_memory_limit_means_no_limit(ext, settings, state, monkeypatch, limit):
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", limit)
+    assert ext.operators.memory.memory_limit() is None
+    estimate, budget = ext.operators.inputs.active_estimate(bpy.context)  # the panel's path
+    assert budget is None and estimate.peak_bytes > 0
+    (result,) = weathered(state, resolution=24, radius=1.0)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+
+
+def test_an_infinite_memory_preference_caps_nothing(ext):
+    # Blender's property stores a huge finite number; a script calling the helper may pass infinity.
+    assert ext.operators.memory.memory_limit(math.inf, available=123456) == 123456
+    assert ext.operators.memory.memory_limit(math.inf, available=None) is None
