@@ -373,6 +373,11 @@ def wait_ready():
 
 
 def wait_go():
+    # Also the interface's stalls with nothing running, to tell the job's own from this machine's.
+    now = time.time()
+    if "t_idle_tick" in state:
+        state["idle_max_gap"] = max(state.get("idle_max_gap", 0.0), now - state["t_idle_tick"])
+    state["t_idle_tick"] = now
     if command() != "go":
         return 0.02
     win, area, region = view3d()
@@ -677,6 +682,7 @@ class Session:
             x, y = st["view3d_centre"]
             self.x(["xdotool", "mousemove", str(x), str(y)])
             self.x(["xdotool", "search", "--name", "Blender", "windowfocus"])
+            time.sleep(2.0)  # the driver measures the idle interface meanwhile
             send("go")
             st = wait_for(lambda s: "t_start" in s, 30)
             t_start = st["t_start"]
@@ -719,9 +725,11 @@ class Session:
 
     def check_cancel(self, name: str, esc_after: float, resolution: int, iterations: int) -> None:
         tag = f"esc_{esc_after:g}s"
+        # A screenshot takes X server and CPU time that would add to the latency, so it comes 1 s before
+        # the key; the 1.5 s run takes none (at 0.5 s the status bar has not been drawn yet).
+        shots = [(esc_after - 1.0, f"c_progress_{tag}")] if esc_after >= 2.0 else []
         try:
-            st = self.window_job(tag, "cancel", resolution, iterations, esc_after,
-                                 [(max(0.3, esc_after - 0.3), f"c_progress_{tag}")])
+            st = self.window_job(tag, "cancel", resolution, iterations, esc_after, shots)
         except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
             self.report(name, False, f"Esc at {esc_after:g} s: {e}")
             return
@@ -744,7 +752,8 @@ class Session:
         text = (f"Esc {esc_after:g} s after the start of a {resolution}-voxel {iterations}-iteration job: left "
                 f"modal_operators {latency:.2f} s after the keypress (xdotool took "
                 f"{st.get('t_key', 0) - st.get('t_key_before', 0):.2f} s); longest UI stall "
-                f"{st.get('ticks_max_gap', 0):.2f} s (one 3D-view redraw {st.get('view3d_redraw_s', 0):.2f} s); last progress {progress[-1] if progress else None!r}; "
+                f"{st.get('ticks_max_gap', 0):.2f} s (idle {st.get('idle_max_gap', 0):.2f} s, one 3D-view redraw "
+                f"{st.get('view3d_redraw_s', 0):.2f} s); last progress {progress[-1] if progress else None!r}; "
                 f"status texts {len(seen)}, last {seen[-1] if seen else None!r}")
         if problems:
             text += "; " + "; ".join(problems)
@@ -755,7 +764,7 @@ class Session:
     def check_finish(self, resolution: int, iterations: int) -> None:
         try:
             st = self.window_job("finish", "finish", resolution, iterations, None,
-                                 [(1.0, "d_progress"), (-1, "d_result_and_panel")])
+                                 [(3.0, "d_progress"), (-1, "d_result_and_panel")])
         except Exception as e:  # noqa: BLE001
             self.report("d", False, f"job to the end in the window: {e}")
             return
@@ -823,6 +832,8 @@ def main(argv: list[str] | None = None) -> int:
     except BlockingIOError:
         log(f"another real_blender run holds {root}; waiting for it")
         fcntl.flock(lock, fcntl.LOCK_EX)
+        log(f"waited {time.monotonic() - t0:.0f} s for the other run")
+        t0 = time.monotonic()
 
     # The root build is the slow part; the zip builds meanwhile.
     zip_result: dict = {}
