@@ -1,13 +1,13 @@
 """Scene, light, camera and Cycles helpers for the main job, plus the contact sheet.
 
-Works in the bpy module and in ``blender --background`` on Blender 4.2 and 5.0. Nothing here knows about
-weathering: it takes objects and makes well-lit stone pictures of them.
+Works in the bpy module and in ``blender --background`` on Blender 4.2 to 5.3. It takes objects and makes
+well-lit stone pictures of them; the stone shader itself is the extension's (``operators.shader``).
 
 - :func:`reset_scene` empties the file (factory settings, no startup cube).
 - :func:`setup_cycles` configures Cycles on the CPU with few samples and OpenImageDenoise when the build has
   it (falls back to no denoising, and says so).
-- :func:`stone_material` is a Principled BSDF driven by the weathering result's colour attribute
-  (``mineral_colour``) with a fine grain, a bump and darkening by the ``weathering_depth`` attribute.
+- :func:`stone_material` is the extension's stone shader (``operators.shader.build_stone_nodes``) under a
+  render material of its own name and feature size.
 - :func:`build_stage` adds a neutral ground, a sun, an area fill light and a soft grey world.
 - :func:`frame_camera` points a camera at objects so they fill the frame.
 - :func:`render_objects` shows only the given objects, frames them and writes a PNG.
@@ -19,8 +19,6 @@ import math
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
-COLOUR_ATTRIBUTE = "mineral_colour"
-DEPTH_ATTRIBUTE = "weathering_depth"
 STAGE_COLLECTION = "Stage"
 
 
