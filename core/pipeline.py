@@ -185,11 +185,43 @@ def _gap(before, after, lower, upper):
         "mineral; make the intervals meet so they cover 0 to 1")
 
 
+def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) world bounds of the vertices the faces use.
+
+    Loose vertices (construction points, strays left by modelling, importers' extras) are never voxelised,
+    so they must not size the grid either: one far away would make every voxel too coarse.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise WeatheringError("the mesh has no vertices")
+    if t.size == 0:
+        raise WeatheringError("the mesh has no faces; give a mesh with triangles enclosing a volume")
+    if not np.issubdtype(t.dtype, np.integer):
+        if not (np.issubdtype(t.dtype, np.floating) and np.all(t == np.round(t))):
+            raise WeatheringError(f"triangles must hold integer vertex indices, got dtype {t.dtype}")
+        t = t.astype(np.int64)
+    if t.min() < 0 or t.max() >= len(v):
+        raise WeatheringError(
+            f"triangle vertex indices must lie in 0..{len(v) - 1}, found {int(t.min())}..{int(t.max())}")
+    used = np.zeros(len(v), dtype=bool)
+    used[t.ravel()] = True
+    points = v[used]
+    bad = int(np.count_nonzero(~np.isfinite(points).all(axis=1)))
+    if bad:
+        raise WeatheringError(
+            f"the mesh has non-finite vertex coordinates (NaN or infinity) at {bad} of the {len(points)} "
+            "vertices its faces use; delete or fix them, or the modifier or transform that made them")
+    return points.min(axis=0), points.max(axis=0)
+
+
 def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
     if settings.voxel_size is not None:
         return float(settings.voxel_size)
     extent = float(np.max(np.asarray(upper, float) - np.asarray(lower, float)))
-    if not np.isfinite(extent) or extent <= 0:
+    if not np.isfinite(extent):
+        raise WeatheringError("the mesh is too large: its size is not a finite number; scale it down")
+    if extent <= 0:
         raise WeatheringError("the mesh has no size: its bounding box is a point")
     return extent / int(settings.resolution)
 
@@ -248,9 +280,8 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
 
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-        raise WeatheringError("the mesh has no vertices")
-    h = voxel_size_for(v.min(axis=0), v.max(axis=0), settings)
+    lower, upper = face_bounds(v, t)
+    h = voxel_size_for(lower, upper, settings)
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and
     # the weathering never grows the stone, so extra background would only cost work.
@@ -269,7 +300,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         distance = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
-                                        image_box=(v.min(axis=0), v.max(axis=0)))
+                                        image_box=(lower, upper))
         if weathers:
             def on_iteration(k):
                 report(0.15 + 0.6 * k / iterations, f"weathering {k}/{iterations}")

@@ -28,6 +28,7 @@ class ObjectInput:
     triangles: np.ndarray
     matrix: np.ndarray  # world matrix when read; results go back into this object's local space
     estimate: pipeline.Estimate
+    bounds: tuple  # (lower, upper) world bounds of the vertices its faces use
 
 
 def read_objects(context, objects, settings) -> list[ObjectInput]:
@@ -38,12 +39,23 @@ def read_objects(context, objects, settings) -> list[ObjectInput]:
         if len(triangles) == 0:
             raise WeatheringError(f"'{obj.name}' has no faces to weather")
         matrix = mesh_io.matrix_to_numpy(obj.evaluated_get(depsgraph).matrix_world)
+        if not np.isfinite(matrix).all():
+            raise WeatheringError(f"'{obj.name}' has a transform that is not finite (NaN or infinity in its "
+                                  "location, rotation or scale); fix its transform first")
         if abs(np.linalg.det(matrix[:3, :3])) < 1e-12:
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
-        lower, upper = mesh_io.vertex_bounds(vertices)
+        bounds = named(obj.name, pipeline.face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
-                                  pipeline.estimate(lower, upper, settings)))
+                                  named(obj.name, pipeline.estimate, *bounds, settings), bounds))
     return inputs
+
+
+def named(name: str, check, *args):
+    """check(*args), with a refusal's message saying which object it is about."""
+    try:
+        return check(*args)
+    except WeatheringError as e:
+        raise WeatheringError(f"'{name}': {e}") from None
 
 
 def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSettings) -> pipeline.WeatherSettings:
@@ -54,10 +66,10 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSetti
     """
     if len(inputs) < 2 or settings.voxel_size is not None:
         return settings
-    size = max(pipeline.voxel_size_for(*mesh_io.vertex_bounds(i.vertices), settings) for i in inputs)
+    size = max(pipeline.voxel_size_for(*i.bounds, settings) for i in inputs)
     settings = dataclasses.replace(settings, voxel_size=size)
     for item in inputs:
-        item.estimate = pipeline.estimate(*mesh_io.vertex_bounds(item.vertices), settings)
+        item.estimate = pipeline.estimate(*item.bounds, settings)
     return settings
 
 
@@ -82,15 +94,14 @@ def memory_budget(context) -> Optional[int]:
 def active_estimate(context):
     """(Estimate, budget) for the panel, from the active object's bounds and the scene settings.
 
-    Returns None when there is nothing to estimate; raises WeatheringError when the settings are invalid.
+    Returns None when there is nothing to estimate; raises WeatheringError when the settings are invalid
+    or the mesh cannot be weathered (no faces, non-finite vertices).
     """
     obj = context.active_object
     if obj is None or obj.type != 'MESH':
         return None
     # The view layer's depsgraph is already evaluated; asking for a fresh one could evaluate during draw.
     bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
-    if bounds is None:
-        return None
     settings = weather_settings(context.scene.stone_weathering)
     return pipeline.estimate(bounds[0], bounds[1], settings), memory_budget(context)
 

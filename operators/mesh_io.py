@@ -9,6 +9,9 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..core import pipeline
+from ..core.errors import WeatheringError
+
 COLOUR_ATTRIBUTE = "mineral_colour"
 INDEX_ATTRIBUTE = "mineral_index"
 DEPTH_ATTRIBUTE = "weathering_depth"
@@ -44,22 +47,42 @@ def world_mesh(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
     return vertices @ matrix[:3, :3].T + matrix[:3, 3], triangles
 
 
-def world_bounds(obj, depsgraph) -> tuple[np.ndarray, np.ndarray] | None:
-    """Cheap world bounds (from the evaluated bounding box, so a rotated object gets a slightly larger box).
+# The panel asks on every redraw; the faces' bounds of the active object's evaluated mesh are read once.
+_face_bounds_cache: dict = {}
 
-    Good enough for the panel's estimate, which runs on every redraw; the operator uses exact bounds.
+
+def world_bounds(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
+    """World bounds of the evaluated object's faces, for the panel's estimate.
+
+    Loose vertices are left out, as the operator leaves them out (Blender's bounding box counts them).
+    The local bounds' eight corners are carried to world space, so a rotated object gets a slightly
+    larger box than the operator's exact one; that is good enough for an estimate and lets a transform
+    change reuse what was read. Raises WeatheringError for a mesh without faces or with non-finite ones.
     """
     evaluated = obj.evaluated_get(depsgraph)
-    corners = np.array([tuple(c) for c in evaluated.bound_box], dtype=np.float64)
-    if corners.size == 0:
-        return None
+    mesh = evaluated.data
+    key = (mesh.as_pointer(), len(mesh.vertices), len(mesh.loops), tuple(tuple(c) for c in evaluated.bound_box))
+    cached = _face_bounds_cache.get(obj.name)
+    if cached is None or cached[0] != key:
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.attributes["position"].data.foreach_get("vector", co)
+        corners = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.attributes[".corner_vert"].data.foreach_get("value", corners)
+        try:
+            found = pipeline.face_bounds(co.reshape(-1, 3), corners.reshape(-1, 1))
+        except WeatheringError as e:
+            found = WeatheringError(f"'{obj.name}': {e}")
+        _face_bounds_cache.clear()
+        _face_bounds_cache[obj.name] = cached = (key, found)
+    found = cached[1]
+    if isinstance(found, WeatheringError):
+        raise found
+    lower, upper = found
+    box = np.array([[x, y, z] for x in (lower[0], upper[0]) for y in (lower[1], upper[1])
+                    for z in (lower[2], upper[2])])
     matrix = matrix_to_numpy(evaluated.matrix_world)
-    world = corners @ matrix[:3, :3].T + matrix[:3, 3]
+    world = box @ matrix[:3, :3].T + matrix[:3, 3]
     return world.min(axis=0), world.max(axis=0)
-
-
-def vertex_bounds(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return vertices.min(axis=0), vertices.max(axis=0)
 
 
 def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, depth=None,

@@ -130,7 +130,8 @@ def refused(state, match, **props):
     assert message.startswith("Error: ") and "\n" not in message, message
     assert "Traceback" not in message
     assert re.search(match, message), message
-    assert state() == before and data_names() == names
+    # (repr: a NaN the case put in compares equal to itself there)
+    assert repr(state()) == repr(before) and data_names() == names
     return message.removeprefix("Error: ")
 
 
@@ -166,3 +167,68 @@ def test_an_infinite_memory_preference_caps_nothing(ext):
     # Blender's property stores a huge finite number; a script calling the helper may pass infinity.
     assert ext.operators.memory.memory_limit(math.inf, available=123456) == 123456
     assert ext.operators.memory.memory_limit(math.inf, available=None) is None
+
+
+# --- 4. loose vertices --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("loose, resolution", [([(100, 0, 0)], 64), ([(5, 5, 5), (6, 6, 6)], 32)])
+def test_loose_vertices_do_not_set_the_voxel_size(ext, settings, state, select, loose, resolution):
+    """A cube with stray vertices weathers exactly as the same cube without them: loose vertices are never
+    voxelised, so they must not size the grid (the operator's inputs, its estimate, the panel's, core)."""
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    settings.resolution = resolution  # the panel's estimate reads the scene's settings
+    plain = add_mesh("Plain", corners, quads, select=False)
+    stray = add_mesh("Stray", corners + loose, quads)
+    (result,) = weathered(state, radius=1.0, seed=3)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / resolution)
+
+    bpy.context.view_layer.objects.active = plain
+    panel_plain = ext.operators.inputs.active_estimate(bpy.context)[0]
+    bpy.context.view_layer.objects.active = stray
+    panel_stray = ext.operators.inputs.active_estimate(bpy.context)[0]
+    assert panel_stray.grid_shape == panel_plain.grid_shape
+    assert panel_stray.voxel_size == pytest.approx(CUBE_SIZE / resolution)
+
+    select(plain)
+    (reference,) = weathered(state, radius=1.0, seed=3)
+    np.testing.assert_array_equal(world_surface(result)[0], world_surface(reference)[0])
+
+
+def test_core_ignores_loose_vertices_too(ext):
+    pipeline = ext.core.pipeline
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    triangles = [(q[0], q[1], q[2]) for q in quads] + [(q[0], q[2], q[3]) for q in quads]
+    settings = pipeline.WeatherSettings(resolution=16, radius=0.0)
+    plain = pipeline.weather_mesh(np.array(corners), np.array(triangles), settings)
+    stray = pipeline.weather_mesh(np.array(corners + [(100, 0, 0), (np.nan, 0, 0)]), np.array(triangles), settings)
+    np.testing.assert_array_equal(plain.vertices, stray.vertices)
+    assert stray.stats["voxel_size"] == pytest.approx(CUBE_SIZE / 16)
+
+
+# --- 6. NaN and infinite coordinates ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bad", [(math.nan, 0, 0), (0, math.inf, 0), (-math.inf, math.nan, 1)])
+def test_non_finite_vertices_are_refused_by_name_with_their_count(ext, settings, state, bad):
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    corners[0] = bad
+    corners[6] = bad
+    add_mesh("Broken", corners, quads)
+    message = refused(state, "non-finite", resolution=24, radius=1.0)
+    assert message.startswith("'Broken': ") and "at 2 of the 8 vertices" in message
+    assert "delete or fix them" in message
+    with pytest.raises(ext.core.errors.WeatheringError, match="'Broken': .*at 2 of the 8"):
+        ext.operators.inputs.active_estimate(bpy.context)  # the panel says the same
+
+
+def test_a_loose_non_finite_vertex_is_ignored_like_any_loose_vertex(settings, state):
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    add_mesh("Stray", corners + [(math.nan, 0, 0)], quads)
+    (result,) = weathered(state, resolution=24, radius=1.0)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+
+
+def test_a_non_finite_transform_is_refused_by_name(settings, state):
+    bpy.data.objects["Cube"].location = (math.nan, 0, 0)
+    bpy.context.view_layer.update()
+    message = refused(state, "transform that is not finite", resolution=24, radius=1.0)
+    assert message.startswith("'Cube' ") and "fix its transform" in message

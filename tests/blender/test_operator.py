@@ -255,7 +255,7 @@ def test_objects_that_touch_weather_on_one_world_lattice(ext, settings, select):
     job = ext.operators.inputs.prepare_job(bpy.context, scene)
     h = job.settings.voxel_size
     assert h == pytest.approx(4.0 / scene.resolution)
-    grids = [core.voxelise.grid_for(*ext.operators.mesh_io.vertex_bounds(i.vertices), h, 0) for i in job.inputs]
+    grids = [core.voxelise.grid_for(*i.bounds, h, 0) for i in job.inputs]
     for grid in grids:  # both grids sit on the world lattice of spacing h
         np.testing.assert_allclose(np.asarray(grid.origin), grid.lattice_origin * h, atol=1e-9)
     job.run()
