@@ -12,18 +12,65 @@ from .properties import copy_settings
 from .shader import result_material
 
 
-def decimate(context, obj, target_faces: int) -> None:
-    """Collapse-decimate obj's mesh to about target_faces, keeping its attributes."""
+# A closed triangle mesh needs at least a tetrahedron's four faces.
+MIN_FACES = 4
+
+
+def decimate(context, obj, target_faces: int, bounds=None, voxel_size: float = 0.0) -> bool:
+    """Collapse-decimate obj's mesh to about target_faces, keeping its attributes; True when it had to
+    keep more faces than that.
+
+    Far below what the shape needs, collapsing folds the stone into a sheet or pushes corners out of it.
+    The target is then doubled until the result is closed, encloses volume and stays inside `bounds`
+    (the original's world box) within a voxel, which is the accuracy the grid promises anyway.
+    """
     faces = len(obj.data.polygons)
     if target_faces <= 0 or faces <= target_faces:
-        return
+        return False
+    target = max(int(target_faces), MIN_FACES)
+    while target < faces:
+        reduced = _collapsed(context, obj, target / faces)
+        if bounds is None or _keeps_the_stone(reduced, obj.matrix_world, bounds, voxel_size):
+            _swap_mesh(obj, reduced)
+            return target > target_faces
+        bpy.data.meshes.remove(reduced)
+        target *= 2
+    return True
+
+
+def _collapsed(context, obj, ratio: float):
     modifier = obj.modifiers.new("Weathering Decimate", 'DECIMATE')
     modifier.decimate_type = 'COLLAPSE'
-    modifier.ratio = target_faces / faces
+    modifier.ratio = ratio
     depsgraph = context.evaluated_depsgraph_get()
     reduced = bpy.data.meshes.new_from_object(obj.evaluated_get(depsgraph), preserve_all_data_layers=True,
                                               depsgraph=depsgraph)
     obj.modifiers.remove(modifier)
+    return reduced
+
+
+def _keeps_the_stone(mesh, matrix_world, bounds, voxel_size: float) -> bool:
+    """Closed (every edge between exactly two faces, each way once), enclosing a positive volume, and
+    inside the box `bounds` widened by a voxel, in world space."""
+    vertices, triangles = mesh_io.mesh_arrays(mesh)
+    if len(triangles) < MIN_FACES:
+        return False
+    directed = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    forward = np.unique(directed, axis=0)
+    backward = np.unique(directed[:, ::-1], axis=0)
+    if len(forward) != len(directed) or not np.array_equal(forward, backward):
+        return False
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    # build_mesh winds the local faces outward whatever the transform, so the local volume's sign counts.
+    if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() <= 0:
+        return False
+    m = mesh_io.matrix_to_numpy(matrix_world)
+    world = vertices @ m[:3, :3].T + m[:3, 3]
+    lower, upper = (np.asarray(x, dtype=np.float64) for x in bounds)
+    return bool(np.all(world >= lower - voxel_size) and np.all(world <= upper + voxel_size))
+
+
+def _swap_mesh(obj, reduced) -> None:
     full = obj.data
     name = full.name
     materials = list(full.materials)
@@ -35,8 +82,13 @@ def decimate(context, obj, target_faces: int) -> None:
         reduced.materials.append(material)
 
 
-def write_results(context, job: WeatherJob, props) -> list:
-    """Turn finished results into objects; returns the objects that now hold weathered meshes."""
+def write_results(context, job: WeatherJob, props, notes: list | None = None) -> list:
+    """Turn finished results into objects; returns the objects that now hold weathered meshes.
+
+    notes: if given, gets one line for each thing done other than asked (an object weathered at its own
+    voxel size, a face target raised to keep the stone closed), for the caller's report.
+    """
+    notes = [] if notes is None else notes
     # Every check before the first write, so a refusal never leaves half the selection weathered.
     for item, result in zip(job.inputs, job.results):
         if result is not None and len(result.faces) == 0:
@@ -62,7 +114,12 @@ def write_results(context, job: WeatherJob, props) -> list:
         collection = next((c for c in original.users_collection if c.library is None and c in in_scene),
                           context.scene.collection)
         collection.objects.link(obj)
-        decimate(context, obj, int(props.target_faces))
+        if getattr(item, "note", ""):
+            notes.append(item.note)
+        target_faces = int(props.target_faces)
+        if decimate(context, obj, target_faces, getattr(item, "bounds", None), voxel):
+            notes.append(f"'{item.name}': Target Faces {target_faces} is too few to keep it closed and inside "
+                         f"the original; it has {len(obj.data.polygons)} faces instead")
 
         if props.keep_original:
             target = obj

@@ -20,17 +20,18 @@ from .results import write_results
 OUT_OF_MEMORY = "Ran out of memory while weathering; nothing was changed. Lower the resolution or close other programs"
 
 
-def weather_objects(context, objects, **overrides) -> list:
+def weather_objects(context, objects, *, notes: Optional[list] = None, **overrides) -> list:
     """Weather `objects` now, in this process, with the scene's Weathering settings and `overrides`
     (operator property names) on top; returns the objects that hold the results.
 
     The plain function scripts call (the file command, the main job). Raises WeatheringError; unlike the
-    operator it pushes no undo step and leaves the scene's settings as they were.
+    operator it pushes no undo step and leaves the scene's settings as they were. notes: a list that gets
+    a line for each thing done other than asked (what the operator's report adds).
     """
     props = settings_holder(context.scene.stone_weathering, **overrides)
     job = prepare_job(context, props, objects=objects)
     job.run()
-    return write_results(context, job, props)
+    return write_results(context, job, props, notes)
 
 
 
@@ -67,7 +68,8 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         try:
             job = self.prepare(context, on_progress=show)
             job.run()
-            written = write_results(context, job, self)
+            notes = []
+            written = write_results(context, job, self, notes)
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
@@ -77,7 +79,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         finally:
             if not bpy.app.background:
                 wm.progress_end()
-        return self._finished(written)
+        return self._finished(written, notes)
 
     def invoke(self, context, _event):
         if bpy.app.background or context.window is None:
@@ -128,12 +130,13 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             return {'CANCELLED'}
         if job.error is not None:
             raise job.error
+        notes = []
         try:
-            written = write_results(context, job, self)
+            written = write_results(context, job, self, notes)
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        return self._finished(written)
+        return self._finished(written, notes)
 
     def cancel(self, context):
         # Blender calls this when the window closes or another file loads mid-job.
@@ -141,9 +144,11 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         self._job.wait()
         self._stop(context)
 
-    def _finished(self, written):
+    def _finished(self, written, notes=()):
         names = ", ".join(obj.name for obj in written)
-        self.report({'INFO'}, f"Weathered {len(written)} object(s): {names}")
+        # One report, so the status bar shows what was done other than asked along with the result.
+        self.report({'WARNING'} if notes else {'INFO'},
+                    "; ".join([f"Weathered {len(written)} object(s): {names}", *notes]))
         return {'FINISHED'}
 
     def _status(self, context):

@@ -169,6 +169,29 @@ def test_an_infinite_memory_preference_caps_nothing(ext):
     assert ext.operators.memory.memory_limit(math.inf, available=None) is None
 
 
+# --- 7. a face target far below what the shape needs --------------------------------------------------------
+
+@pytest.mark.parametrize("target", [1, 4])
+def test_a_face_target_too_low_is_raised_until_the_stone_stays_closed_and_inside(settings, state, capfd, target):
+    capfd.readouterr()
+    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=target)
+    volume = assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+    faces = len(result.data.polygons)
+    assert target < faces < 200  # raised as far as needed, not to the full mesh
+    assert volume > 0.1 * CUBE_SIZE ** 3  # a solid, not the sheet collapsing gave
+    assert not result.modifiers and {"mineral_colour"} <= set(result.data.color_attributes.keys())
+    report = capfd.readouterr().out
+    assert f"'Cube': Target Faces {target} is too few to keep it closed and inside the original; it has {faces} faces" in report
+
+
+def test_a_reachable_face_target_is_kept_and_says_nothing(settings, state, capfd):
+    capfd.readouterr()
+    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=400)
+    assert 300 <= len(result.data.polygons) <= 420
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+    assert "Target Faces" not in capfd.readouterr().out
+
+
 # --- 4. loose vertices --------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("loose, resolution", [([(100, 0, 0)], 64), ([(5, 5, 5), (6, 6, 6)], 32)])
