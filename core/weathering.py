@@ -22,7 +22,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .errors import WeatheringError, finite_number, whole_number
-from .morphology import _as_volume, bounding_box, dilate_ball, label_pieces, radius_squared, squared_distance_to_background
+from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, label_pieces, radius_squared,
+                         squared_distance_to_background)
 from .noise import hash_uniform, value_noise_grid
 from .parallel import THREADS, map_threads
 
@@ -145,6 +146,7 @@ def weather(
     lattice_origin=(0, 0, 0),
     on_iteration: Optional[Callable[[int], None]] = None,
     distance=None,
+    intensity=None,
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
@@ -164,6 +166,34 @@ def weather(
     Guarantees: result ⊂ opening(A, E) ⊂ A; with every spread 0 the result is exactly
     dilation(erosion_p(A), E) ∩ opening(A, E); minerals all with radius = `radius` and spread 0 give the
     opening. The inputs are never modified.
+
+    intensity: a float volume in [0, 1] of A's shape that directs the weathering (painted, or
+    ``core.exposure.directional_exposure``); None weathers everywhere, exactly as without it. The masked
+    operator is a per-voxel blend between A and the unmasked result W (all iterations), ordered by depth:
+
+        t(x) = (d_A(x) − ½) / (d_A(x) − ½ + d_W(x))         x ∈ A \\ W
+        x is removed  ⇔  I(s(x)) = 1, or I(s(x)) > 0 and t(x) ≤ I(s(x))
+
+    d_A is the distance to the air (the first distance transform, reused), d_W the distance to W read off
+    the last iteration's own dilation distances (max of the distances to dilation(erosion_p) and to the
+    opening, less the radius: a lower bound on the distance to their intersection, exact where one of them
+    binds; no extra transform). Both measure to the surfaces between voxels (d_A is taken between voxel
+    centres, hence the half; d_W already ends on the dilation's surface), so in a layer k voxels deep
+    over a flat stretch of W the j-th voxel goes once I ≥ (j − ½)/k. t runs from 0 at A's surface to 1 at
+    W's: as I goes from 0 to 1 the opening's rounding and the pits deepen together from nothing to W's,
+    which scaling the radii would not do (the plain opening's rounding would stay at full size). Where W
+    is bumpy its nearest bump sets d_W, so mid intensities eat somewhat less than that share of the
+    column's depth. s(x) is where x's nearest surface is: the stone voxel nearest the air around the
+    point one voxel short of x's nearest air voxel along the gradient of d_A, so a voxel deep in the
+    eaten layer follows the intensity of the surface above it (an exposure is only meaningful there) and
+    no cavity opens under a surface the mask spares.
+
+    With m = max(radius, largest W(m) + s(m)) and n = iterations, every x ∈ A \\ W has d_A(x) ≤ n·m (each
+    pass removes only voxels within m of its air), and s(x) lies within d_A(x) + ¾ of x.
+    Hence: I = 0 everywhere gives exactly A and I = 1 everywhere exactly W; voxels farther than n·m + 1
+    from every voxel with I > 0 are untouched; where I = 1 on every voxel within n·m + 1, the result
+    equals W; W ⊂ result ⊂ A always; and results nest: I ≤ I' everywhere gives result(I') ⊂ result(I),
+    so the depth eaten grows with the intensity.
     """
     a = _as_volume(shape)
     table = _Table(minerals)
@@ -179,6 +209,11 @@ def weather(
 
     if distance is not None and np.shape(distance) != a.shape:
         raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
+    if intensity is not None:
+        intensity, lowest, highest = _check_intensity(intensity, a.shape)
+        if lowest < 1:
+            return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
+                                   seed, iterations, correlation_length, origin, on_iteration, distance)
     result = a.copy()
     for it in range(iterations):
         box = bounding_box(result)
@@ -199,6 +234,130 @@ def weather(
         if on_iteration is not None:
             on_iteration(it + 1)
     return result
+
+
+def _check_intensity(intensity, shape):
+    """(the intensity as an array, its smallest and largest value), refused unless numbers in [0, 1] of `shape`."""
+    v = np.asarray(intensity)
+    if v.shape != shape:
+        raise WeatheringError(f"the intensity volume's shape {v.shape} differs from the shape volume's {shape}; "
+                              "give one value from 0 to 1 per voxel")
+    if v.dtype == bool:
+        v = v.view(np.uint8)
+    if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+        raise WeatheringError(f"the intensity volume must hold numbers from 0 to 1, got dtype {v.dtype}")
+    if v.size == 0:
+        return v, 1.0, 1.0
+    lo, hi = v.min(), v.max()  # NaN propagates through both
+    if not (lo >= 0 and hi <= 1):
+        bad = "NaN" if np.isnan(lo) or np.isnan(hi) else f"values from {float(lo):g} to {float(hi):g}"
+        raise WeatheringError(f"the intensity volume holds {bad}; every voxel needs a value from 0 "
+                              "(untouched) to 1 (fully weathered)")
+    return v, float(lo), float(hi)
+
+
+def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed, iterations, corr, origin,
+                    on_iteration, distance):
+    """`weather` with an intensity that is not 1 everywhere (the blend of its docstring)."""
+    full = bounding_box(a)
+    if iterations == 0 or full is None or not anywhere:
+        for it in range(iterations if on_iteration is not None else 0):
+            on_iteration(it + 1)
+        return a.copy()
+    stone = a[full]
+    d2a = (np.asarray(distance, dtype=np.float32)[full] if distance is not None
+           else squared_distance_to_background(stone))
+    base = origin + np.array([s.start for s in full])
+    whole = tuple(slice(0, n) for n in stone.shape)
+    sub = stone.copy()
+    for it in range(iterations):
+        last = it == iterations - 1
+        # The last pass runs on A's whole box (the same voxels as on the result's smaller box) so that its
+        # distances cover every voxel an earlier pass removed.
+        box = whole if last else bounding_box(sub)
+        if box is None:
+            sub[...] = False
+            box = whole
+        offset = base + np.array([s.start for s in box])
+        if field:
+            def fetch(band, box=box):
+                values = material.volume(mask=band, box=tuple(slice(f.start + b.start, f.start + b.stop)
+                                                                for f, b in zip(full, box)))
+                table.check_covers(values[band])
+                return values
+        else:
+            def fetch(band, box=box):
+                return m[full][box]
+        out = _weather_once(sub[box], fetch, table, r2, seed, it, corr, offset, d2a[box] if it == 0 else None,
+                            keep_distances=last)
+        if last:
+            w, to_eroded_p, to_eroded = out
+        else:
+            sub[box] = out
+        if on_iteration is not None:
+            on_iteration(it + 1)
+    result = np.zeros_like(a)
+    result[full] = _blend(stone, w, d2a, to_eroded_p, to_eroded, r2, np.asarray(intensity)[full])
+    return result
+
+
+def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
+    """W plus the voxels of A \\ W that the intensity spares (see `weather`)."""
+    gone = a & ~w
+    flat = np.flatnonzero(gone)  # one index array instead of three: a third of np.nonzero's time
+    del gone
+    out = w.copy()
+    if flat.size == 0:
+        return out
+    where = np.unravel_index(flat, a.shape)
+    d_air = np.sqrt(d2a[where])
+    level = intensity[_surface_voxel(a, d2a, where, d_air)].astype(np.float32)
+    depth = d_air - np.float32(0.5)
+    # > 0: a voxel outside a dilation lies beyond its radius
+    to_w = np.maximum(_beyond(to_eroded_p, r2, where), _beyond(to_eroded, r2, where))
+    with np.errstate(invalid="ignore", over="ignore"):
+        removed = (level >= 1) | ((level > 0) & (depth <= level * (depth + to_w)))
+    keep = tuple(x[~removed] for x in where)
+    out[keep] = True
+    return out
+
+
+def _surface_voxel(a, d2a, where, d_air):
+    """Index of the stone voxel one short of each voxel's nearest air voxel, along the gradient of d_A; the
+    voxel itself where that gradient vanishes. Within d_A(x) + 1 of x (d_A − 1 along the gradient, then
+    at most √3 to a corner of that voxel cell)."""
+    shape = np.array(a.shape)
+    pos = np.stack(where, axis=1)
+    grad = np.zeros(pos.shape, np.float32)
+    for axis in range(3):
+        for sign in (1, -1):
+            q = pos.copy()
+            q[:, axis] += sign
+            inside = (q[:, axis] >= 0) & (q[:, axis] < shape[axis])
+            q[~inside, axis] = 0
+            d = np.sqrt(d2a[q[:, 0], q[:, 1], q[:, 2]])
+            grad[:, axis] += sign * np.where(inside, d, 0.0) * 0.5
+    norm = np.sqrt(np.einsum("ij,ij->i", grad, grad))
+    ok = norm > 1e-6
+    unit = np.zeros_like(grad)
+    unit[ok] = grad[ok] / norm[ok, None]
+    # One voxel short of the nearest air voxel. Of the eight voxels around that point the stone one nearest
+    # the air wins (ties: nearest the point), so a voxel on the ridge of an edge, where the gradient runs
+    # along the bisector, still reads the face rather than a voxel under it.
+    point = pos - unit * np.maximum(d_air - 1.0, 0.0)[:, None]
+    base = np.floor(point).astype(np.int64)
+    target = pos.copy()
+    best = np.full(len(pos), np.inf)
+    for corner in np.ndindex(2, 2, 2):
+        c = base + corner
+        inside = np.all((c >= 0) & (c < shape), axis=1)
+        c[~inside] = pos[~inside]
+        idx = (c[:, 0], c[:, 1], c[:, 2])
+        key = np.where(a[idx], d2a[idx] + 0.25 * np.sum((c - point) ** 2, axis=1), np.inf)
+        better = inside & (key < best)
+        target[better] = c[better]
+        best[better] = key[better]
+    return target[:, 0], target[:, 1], target[:, 2]
 
 
 def check_parameters(radius, iterations, correlation_length):
@@ -238,7 +397,11 @@ def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, it
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
 
 
-def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
+def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, keep_distances=False):
+    """One pass of the operator on a cropped volume; with `keep_distances` also the squared distances to
+    erosion_p and to the plain erosion (float32, the masked blend's d_W) that the dilations threshold."""
+    if keep_distances:
+        return _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2)
     if d2 is None:
         d2 = squared_distance_to_background(a)
     r_lo, r_hi = table.reach()
@@ -253,6 +416,59 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
         del d2, kept, band
         opened = opened.result()
     return dilate_ball(eroded_p, r2) & opened
+
+
+def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
+    if d2 is None:
+        d2 = squared_distance_to_background(a)
+    r_lo, r_hi = table.reach()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        eroded = d2 > r2
+        to_eroded = pool.submit(_distance_to, eroded, r2)
+        kept = d2 > r_hi * r_hi
+        band = (d2 > r_lo * r_lo) & ~kept
+        eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
+        del d2, kept, band, eroded
+        to_eroded_p = _distance_to(eroded_p, r2)
+        to_eroded = to_eroded.result()
+    w = np.zeros(a.shape, bool)
+    # The same voxels as dilate_ball(eroded_p, r2) & dilate_ball(eroded, r2).
+    (f1, box1), (f2, box2) = to_eroded_p, to_eroded
+    if box1 is not None and box2 is not None:
+        both = tuple(slice(max(p.start, q.start), min(p.stop, q.stop)) for p, q in zip(box1, box2))
+        inner1 = tuple(slice(b.start - p.start, b.stop - p.start) for b, p in zip(both, box1))
+        inner2 = tuple(slice(b.start - q.start, b.stop - q.start) for b, q in zip(both, box2))
+        w[both] = (f1[inner1] <= r2) & (f2[inner2] <= r2)
+    return w, to_eroded_p, to_eroded
+
+
+def _distance_to(b, r2):
+    """(squared distances to b's voxels, the box they cover): b's box grown by the radius, which holds its
+    whole dilation, as `dilate_ball` computes them."""
+    box = bounding_box(b, margin=int(np.floor(np.sqrt(r2))))
+    if box is None:
+        return None, None
+    return edt_squared(~b[box], black_border=False), box
+
+
+def _beyond(distances, r2, where):
+    """Distance from each voxel `where` to the dilation of a set by the ball of r2, from the set's squared
+    distances on their box; outside the box, the distance to the box (the dilation lies inside it)."""
+    field, box = distances
+    if field is None:
+        return np.full(where[0].shape, np.inf, np.float32)
+    pos = [w - b.start for w, b in zip(where, box)]
+    outside = np.zeros(where[0].shape, np.float32)
+    inside = np.ones(where[0].shape, bool)
+    for p, b in zip(pos, box):
+        n = b.stop - b.start
+        excess = np.maximum(-p, p - (n - 1)).astype(np.float32)
+        outside += np.square(np.maximum(excess, 0))
+        inside &= excess <= 0
+    out = np.sqrt(outside)
+    sel = tuple(p[inside] for p in pos)
+    out[inside] = np.sqrt(field[sel]) - np.float32(np.sqrt(r2))
+    return out
 
 
 def _erosion_p(d2, m, table, seed, iteration, corr, offset, kept=None, band=None):
