@@ -60,7 +60,9 @@ def python_executable() -> Optional[str]:
 
 
 class WeatherJob:
-    """Weathers every input (anything with ``name``, ``vertices``, ``triangles``) in turn.
+    """Weathers every input (anything with ``name``, ``vertices``, ``triangles``; optionally
+    ``voxel_size``, world units, to use instead of the settings' for that input, and ``hint``, a sentence
+    added to a refusal about it) in turn.
 
     After it ends, ``results`` holds one ``WeatheredMesh`` per input, or ``error`` the exception that
     stopped it (a ``WeatheringError`` or ``MemoryError`` for the user; anything else is a bug), or
@@ -101,8 +103,9 @@ class WeatherJob:
         for index, item in enumerate(self.inputs):
             if self._cancel.is_set():
                 raise Cancelled("cancelled")
-            self.results[index] = pipeline.weather_mesh(
-                item.vertices, item.triangles, self.settings, progress=self._progress_for(index))
+            self.results[index] = weather_input(item.name, item.vertices, item.triangles,
+                                                self._settings_for(item), self._progress_for(index),
+                                                getattr(item, "hint", ""))
             self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
 
     def start(self) -> None:
@@ -133,6 +136,10 @@ class WeatherJob:
             self.cancelled = True
         except Exception as e:  # noqa: BLE001 — carried to the main thread, which reports or re-raises it
             self.error = e
+
+    def _settings_for(self, item) -> pipeline.WeatherSettings:
+        size = getattr(item, "voxel_size", None)
+        return self.settings if size is None else dataclasses.replace(self.settings, voxel_size=size)
 
     def _progress_for(self, index: int) -> ProgressFn:
         count = len(self.inputs)
@@ -233,6 +240,16 @@ def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancellin
     return 'FINISH' if job.done else 'PROGRESS'
 
 
+def weather_input(name: str, vertices, triangles, settings: pipeline.WeatherSettings,
+                  progress: Optional[ProgressFn] = None, hint: str = "") -> pipeline.WeatheredMesh:
+    """``pipeline.weather_mesh`` for one input of a job; a refusal's message says which input it is about
+    (the engine sees only arrays), and ends with the input's `hint` if it has one."""
+    try:
+        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress)
+    except WeatheringError as e:
+        raise WeatheringError(f"'{name}': {e}" + (f"; {hint}" if hint else "")) from None
+
+
 def _send(stream, obj) -> None:
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(struct.pack("<Q", len(data)))
@@ -256,7 +273,8 @@ def _send_request(stream, inputs, settings) -> None:
     pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)}, stream)
     _send(stream, {
         "settings": dataclasses.asdict(settings),
-        "inputs": [(item.name, item.vertices, item.triangles) for item in inputs],
+        "inputs": [(item.name, item.vertices, item.triangles, getattr(item, "voxel_size", None),
+                    getattr(item, "hint", "")) for item in inputs],
     })
     stream.close()
 
@@ -267,12 +285,13 @@ def child_main(stdin, out) -> None:
     settings = pipeline.settings_from_dict(request["settings"])
     inputs = request["inputs"]
     try:
-        for index, (name, vertices, triangles) in enumerate(inputs):
+        for index, (name, vertices, triangles, voxel_size, hint) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)
                 _send(out, ("progress", (index + fraction) / len(inputs), f"{name}: {message}"))
 
-            result = pipeline.weather_mesh(vertices, triangles, settings, progress=progress)
+            own = settings if voxel_size is None else dataclasses.replace(settings, voxel_size=voxel_size)
+            result = weather_input(name, vertices, triangles, own, progress, hint)
             _send(out, ("result", index, {f.name: getattr(result, f.name) for f in dataclasses.fields(result)}))
             _send(out, ("progress", (index + 1) / len(inputs), f"{name}: done"))
         _send(out, ("done",))

@@ -58,15 +58,27 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
     del was
 
     np.copyto(field, np.float32(_ZERO_NUDGE), where=(field < _ZERO_NUDGE) & (field > -_ZERO_NUDGE))
+    inside = field < 0
+    if not inside.any():
+        # Every solid voxel sat on the surface (a slab about a voxel thick lying on a plane of voxel
+        # centres), or the blur spread what weathering left thinner than zero: no level set to mesh.
+        unchanged = orig is not None and np.array_equal(vol[box], orig[box] < 0)
+        raise WeatheringError(
+            "nothing is left to mesh: " + (
+                "the stone is nowhere thicker than about a voxel, and its surface runs through the voxel "
+                "centres it holds; raise the resolution, or give it thickness (Solidify)" if unchanged else
+                "what is left is thinner than a voxel everywhere and the smoothing blurs it away; lower the "
+                "smoothing (or the radius and iterations that wore it thin), or raise the resolution"))
     # A closed surface needs background all around; pad only when a caller's volume reaches the border.
     shift = np.array([b.start for b in box], dtype=np.float64)
     if _touches_border(field):
         field = np.pad(field, 1, mode="constant", constant_values=1.0)
+        inside = np.pad(inside, 1, mode="constant", constant_values=False)
         shift -= 1
     # scikit-image's 'descent' winding (its default) is the one whose normals leave a solid that is
     # negative inside, checked by the signed-volume tests.
     verts, faces, inward, _ = marching_cubes(field, level=0.0, gradient_direction="descent",
-                                             allow_degenerate=True, mask=_surface_cells(field < 0))
+                                             allow_degenerate=True, mask=_surface_cells(inside))
     vertices = (verts.astype(np.float64) + shift) * grid.voxel_size + np.asarray(grid.origin)
     faces = faces.astype(np.int32, copy=False)
     if normals:

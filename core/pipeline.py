@@ -133,6 +133,7 @@ FIXED_BYTES = 64 * 2**20
 # iteration (the same runs: 0.7 s for 6 M voxels and one iteration, 9 s for 30 M voxels and three).
 SECONDS_PER_VOXEL = 1.2e-7
 SECONDS_PER_VOXEL_ITERATION = 7e-8
+MIN_RESOLUTION = 8
 MAX_RESOLUTION = 2048
 
 
@@ -145,10 +146,10 @@ def check_settings(settings: WeatherSettings) -> None:
     from . import meshing, voxelise, weathering
 
     if settings.voxel_size is None:
-        resolution = whole_number("resolution", settings.resolution, minimum=8)
+        resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
         if resolution > MAX_RESOLUTION:
-            raise WeatheringError(f"resolution must be a whole number from 8 to {MAX_RESOLUTION} voxels, "
-                                  f"got {settings.resolution!r}")
+            raise WeatheringError(f"resolution must be a whole number from {MIN_RESOLUTION} to "
+                                  f"{MAX_RESOLUTION} voxels, got {settings.resolution!r}")
     else:
         voxelise.check_voxel_size(settings.voxel_size)
     weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
@@ -239,6 +240,35 @@ def estimate(lower, upper, settings: WeatherSettings) -> Estimate:
     return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES), float(seconds))
 
 
+def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
+    """Why weathering removed everything, and what to change.
+
+    An opening removes every part thinner than its ball. When the whole stone is that thin, fewer
+    iterations cannot help, and for a stone under a voxel thick no radius that erodes at all can: the
+    resolution is the limit, and the message says by how much it must at least grow.
+    """
+    from .voxelise import SDF_BAND
+
+    deepest = float(-sdf.min())  # depth of the deepest voxel centre, exact within the band
+    if deepest >= SDF_BAND - 0.5:
+        deepest = float(np.sqrt(distance.max())) - 0.5
+    radius = float(settings.radius)
+    if deepest >= radius:
+        return ("weathering removed the whole object; lower the radius or the iterations, "
+                "or raise the resolution")
+    # The surface may lie up to half a voxel beyond the deepest centre (a slab whose faces lie on voxel
+    # centres reads 0 deep), so half the thickness is at most deepest + 0.5: the factor is a lower bound.
+    half = deepest + 0.5
+    factor = max(2, int(np.floor(radius / half)) + 1)
+    advice = f"raise the resolution at least {factor}×"
+    if settings.resolution * factor > MAX_RESOLUTION:
+        advice = f"even the highest resolution ({MAX_RESOLUTION}) is too coarse; give it thickness (Solidify)"
+    if deepest >= 1.0:
+        advice += f", or lower the radius below {deepest:.2g}"
+    return (f"weathering removed the whole object: it is at most about {2 * half:.2g} voxels thick, and an "
+            f"erosion radius of {radius:g} voxels wears away anything thinner than {2 * radius:g}; {advice}")
+
+
 def core_minerals(settings: WeatherSettings):
     """The artist's relative mineral table as the engine's transfer functions, in voxels."""
     from .weathering import Mineral
@@ -315,8 +345,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():
-        raise WeatheringError("weathering removed the whole object; lower the radius or the iterations, "
-                              "or raise the resolution")
+        raise WeatheringError(_worn_away(settings, sdf, distance))
 
     verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, smoothing=float(settings.smoothing),
                                                 normals=True)

@@ -29,6 +29,9 @@ class ObjectInput:
     matrix: np.ndarray  # world matrix when read; results go back into this object's local space
     estimate: pipeline.Estimate
     bounds: tuple  # (lower, upper) world bounds of the vertices its faces use
+    voxel_size: Optional[float] = None  # its own, when the shared one is too coarse for it
+    note: str = ""  # for the report: what was done with it other than asked
+    hint: str = ""  # for a refusal about it: a fix that is not in the engine's message
 
 
 def read_objects(context, objects, settings) -> list[ObjectInput]:
@@ -62,15 +65,30 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSetti
     """Several objects share the voxel size that `resolution` gives the largest of them.
 
     A set of assets weathered together then erodes by the same depth in world units, and every object
-    sits on one world lattice, so the random perturbation agrees where they touch.
+    sits on one world lattice, so the random perturbation agrees where they touch. An object that would be
+    fewer voxels across than any resolution allows (a pebble beside a cliff) cannot be represented at that
+    size, and the only fix would be to weather it on its own: it gets its own voxel size, as it would alone,
+    and the report says so.
     """
     if len(inputs) < 2 or settings.voxel_size is not None:
         return settings
-    size = max(pipeline.voxel_size_for(*i.bounds, settings) for i in inputs)
-    settings = dataclasses.replace(settings, voxel_size=size)
+    largest = max(inputs, key=lambda i: pipeline.voxel_size_for(*i.bounds, settings))
+    size = pipeline.voxel_size_for(*largest.bounds, settings)
+    shared = dataclasses.replace(settings, voxel_size=size)
     for item in inputs:
-        item.estimate = pipeline.estimate(*item.bounds, settings)
-    return settings
+        across = float(np.max(item.bounds[1] - item.bounds[0])) / size
+        if across < pipeline.MIN_RESOLUTION:
+            item.voxel_size = pipeline.voxel_size_for(*item.bounds, settings)
+            item.estimate = pipeline.estimate(*item.bounds, settings)
+            item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
+                         f"one it would share with '{largest.name}' ({size:.3g}) it would be only "
+                         f"{across:.2g} voxels across")
+        else:
+            item.estimate = pipeline.estimate(*item.bounds, shared)
+            if item is not largest:
+                item.hint = (f"it shares the voxel size of '{largest.name}' ({size:.3g}); weathered on its own "
+                             "it gets a finer one")
+    return shared
 
 
 def check_memory(inputs: list[ObjectInput], limit: Optional[int]) -> None:

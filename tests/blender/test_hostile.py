@@ -255,3 +255,90 @@ def test_a_non_finite_transform_is_refused_by_name(settings, state):
     bpy.context.view_layer.update()
     message = refused(state, "transform that is not finite", resolution=24, radius=1.0)
     assert message.startswith("'Cube' ") and "fix its transform" in message
+
+
+# --- 2. a slab about a voxel thick on a plane of voxel centres ----------------------------------------------
+
+SLAB_VOXEL = 1 / 32  # the unit square at resolution 32
+
+
+@pytest.mark.parametrize("voxels", [0.3, 0.6, 1.0])
+def test_a_slab_on_voxel_centres_is_refused_with_the_resolution_as_the_fix(settings, state, voxels):
+    """From z = 0 (a plane of voxel centres) up to under a voxel: the voxels it holds all sit on its
+    surface, so there is no solid to mesh at this resolution. One line, not scikit-image's traceback."""
+    add_mesh("Slab", *box((0, 0, 0), (1, 1, voxels * SLAB_VOXEL)))
+    message = refused(state, "nothing is left to mesh", resolution=32, radius=0.0)
+    assert message.startswith("'Slab': ") and "nowhere thicker than about a voxel" in message
+    assert "raise the resolution" in message
+
+
+def test_the_same_slab_weathers_at_a_resolution_that_holds_it(settings, state):
+    add_mesh("Slab", *box((0, 0, 0), (1, 1, 0.6 * SLAB_VOXEL)))
+    (result,) = weathered(state, resolution=128, radius=0.0)
+    volume = assert_good_result(result, (0, 0, 0), (1, 1, 0.6 * SLAB_VOXEL), 1 / 128)
+    assert volume == pytest.approx(0.6 * SLAB_VOXEL, rel=0.2)
+
+
+def test_a_slab_straddling_voxel_centres_keeps_its_thickness(settings, state):
+    add_mesh("Slab", *box((0, 0, -0.3 * SLAB_VOXEL), (1, 1, 0.3 * SLAB_VOXEL)))
+    (result,) = weathered(state, resolution=32, radius=0.0)
+    volume = assert_good_result(result, (0, 0, -0.3 * SLAB_VOXEL), (1, 1, 0.3 * SLAB_VOXEL), SLAB_VOXEL)
+    assert volume == pytest.approx(0.6 * SLAB_VOXEL, rel=0.2)
+
+
+def test_a_sub_voxel_slab_worn_away_is_told_the_resolution_is_the_limit(settings, state):
+    add_mesh("Slab", *box((0, 0, -0.3 * SLAB_VOXEL), (1, 1, 0.3 * SLAB_VOXEL)))
+    message = refused(state, "weathering removed the whole object", resolution=32, radius=2.0)
+    assert message.startswith("'Slab': ") and "it is at most about 1.6 voxels thick" in message
+    assert "raise the resolution at least 3×" in message and "lower the radius" not in message
+    refused(state, "weathering removed the whole object", resolution=64, radius=2.0)  # 2× is not enough
+
+
+def test_a_slab_no_resolution_can_hold_is_told_to_get_thickness(settings, state):
+    # 0.6 voxel thick at resolution 1024, on voxel centres; a radius of 4 needs more than 8× that
+    add_mesh("Slab", *box((0, 0, 0), (1, 0.01, 0.6 / 1024)))
+    message = refused(state, "weathering removed the whole object", resolution=1024, radius=4.0)
+    assert "even the highest resolution (2048) is too coarse; give it thickness (Solidify)" in message
+
+
+def test_a_thin_plate_worn_away_may_also_lower_the_radius(settings, state):
+    add_mesh("Plate", *box((0, 0, -1.5 * SLAB_VOXEL), (1, 1, 1.5 * SLAB_VOXEL)))  # three voxels thick
+    message = refused(state, "weathering removed the whole object", resolution=32, radius=3.0)
+    assert "at most about 4 voxels thick" in message and "at least 2×" in message
+    assert "lower the radius below 1.5" in message
+
+
+# --- 5. objects of very different sizes weathered together --------------------------------------------------
+
+def test_an_object_too_small_for_the_shared_voxel_size_gets_its_own(ext, settings, state, capfd):
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    big = add_mesh("Big", *box((0, 0, 0), (100, 100, 100)))
+    add_mesh("Small", *box((200, 0, 0), (200.01, 0.01, 0.01)))
+    big.select_set(True)
+    capfd.readouterr()
+    big_result, small_result = sorted(weathered(state, resolution=32, radius=1.0), key=lambda o: o.name)
+    assert_good_result(big_result, (0, 0, 0), (100, 100, 100), 100 / 32)
+    assert_good_result(small_result, (200, 0, 0), (200.01, 0.01, 0.01), 0.01 / 32)
+    report = capfd.readouterr().out
+    assert ("'Small' was weathered at its own voxel size (0.000312): at the one it would share with 'Big' "
+            "(3.12) it would be only 0.0032 voxels across") in report
+    assert "'Big' was weathered at its own" not in report
+
+
+def test_objects_a_resolution_can_hold_together_still_share_one_voxel_size(ext, settings, select):
+    bpy.ops.mesh.primitive_cube_add(size=2.0 * 24 / 8, location=(10, 0, 0))  # the cube is 8 voxels across
+    select(bpy.data.objects["Cube"], bpy.context.active_object)
+    job = ext.operators.inputs.prepare_job(bpy.context, bpy.context.scene.stone_weathering)
+    assert all(item.voxel_size is None and not item.note for item in job.inputs)
+    assert {round(item.estimate.voxel_size, 12) for item in job.inputs} == {round(6.0 / 24, 12)}
+
+
+def test_a_refusal_caused_by_the_shared_voxel_size_says_to_weather_it_alone(settings, state):
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    big = add_mesh("Big", *box((0, 0, 0), (10, 10, 10)))
+    # 12.8 voxels across and 0.03 thick at the shared size, between two planes of voxel centres
+    add_mesh("Plate", *box((20, 0, 0.05), (24, 4, 0.06)))
+    big.select_set(True)
+    message = refused(state, "encloses no voxel centre", resolution=32, radius=1.0)
+    assert message.startswith("'Plate': ") and "raise the resolution" in message
+    assert message.endswith("it shares the voxel size of 'Big' (0.312); weathered on its own it gets a finer one")

@@ -84,7 +84,8 @@ def test_a_refusal_in_the_child_comes_back_as_the_same_error():
     assert isinstance(job.error, WeatheringError)
     with pytest.raises(WeatheringError) as direct:
         pipeline.weather_mesh(broken.vertices, broken.triangles, SMALL)
-    assert str(job.error) == str(direct.value)
+    # the same message, saying which input it is about
+    assert str(job.error) == f"'flat': {direct.value}"
     assert job.results[0] is not None and job.results[1] is None
 
 
@@ -110,3 +111,21 @@ def test_settings_survive_the_trip_to_the_child():
         np.testing.assert_array_equal(a, b)
     plain = pipeline.WeatherSettings()
     assert pipeline.settings_from_dict(dataclasses.asdict(plain)) == plain
+
+
+@pytest.mark.parametrize("where", ["child", "here"])
+def test_an_inputs_own_voxel_size_and_hint_are_used_in_either_process(where):
+    tiny = SimpleNamespace(**vars(item("tiny", (0, 0, 0), (0.01, 0.01, 0.01))), voxel_size=0.01 / 16, hint="")
+    flat = SimpleNamespace(name="flat", vertices=np.zeros((3, 3)), triangles=np.array([[0, 1, 2]]),
+                           hint="weather it on its own")
+    shared = dataclasses.replace(SMALL, radius=0.0, voxel_size=0.5)
+    job = jobs.WeatherJob([tiny], shared)
+    job.start() if where == "child" else job._run_here()
+    assert job.wait(timeout=120) and job.error is None
+    want = pipeline.weather_mesh(tiny.vertices, tiny.triangles, dataclasses.replace(shared, voxel_size=0.01 / 16))
+    np.testing.assert_array_equal(job.results[0].vertices, want.vertices)
+    assert job.results[0].stats["voxel_size"] == pytest.approx(0.01 / 16)
+    job = jobs.WeatherJob([flat], shared)
+    job.start() if where == "child" else job._run_here()
+    assert job.wait(timeout=120)
+    assert str(job.error).startswith("'flat': ") and str(job.error).endswith("; weather it on its own")

@@ -429,3 +429,14 @@ def test_blur_on_threads_is_one_gaussian_filter(sigma, mode, n0, monkeypatch):
     v = np.random.default_rng(n0).random((n0, 11, 9)).astype(np.float32)
     expected = ndimage.gaussian_filter(v, sigma, mode=mode, truncate=3.0)
     np.testing.assert_array_equal(meshing._blur(v.copy(), sigma, mode), expected)
+
+
+def test_a_solid_whose_voxels_all_lie_on_its_surface_is_refused_not_a_scikit_image_error():
+    # A slab from a plane of voxel centres up 0.6 voxel: the voxels it holds are on its surface.
+    h = 1 / 32
+    box = trimesh.creation.box((1.0, 1.0, 0.6 * h))
+    box.apply_translation((0.5, 0.5, 0.3 * h))
+    vox = voxelise(box.vertices, box.faces, voxel_size=h)
+    assert vox.occupancy.any()
+    with pytest.raises(WeatheringError, match="nothing is left to mesh: .*raise the resolution"):
+        mesh_volume(vox.occupancy, vox.grid, original_sdf=vox.sdf)
