@@ -13,6 +13,7 @@ Exit codes: 0 done; 2 bad command line, missing input, unknown extension or unwr
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import WeatheringError
+from .properties import STONE_WEATHERING_PG_mineral, STONE_WEATHERING_PG_settings
 from .weather_stone import OUT_OF_MEMORY, weather_objects
 
 COMMAND = "stone_weathering"
@@ -59,8 +61,15 @@ def _mineral(text: str) -> dict:
     return row
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        # Every error is one line (docs/main_job.md); argparse's own would print the whole usage first.
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}; usage: {self.prog} INPUT OUTPUT [options] "
+                              "(--help lists them)\n")
+
+
 def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog=prog,
         description="Weather every mesh of an OBJ/PLY/STL/glTF file with the Stone Weathering operator "
                     "and write the weathered meshes to a new file. Unset options take the operator's "
@@ -129,6 +138,43 @@ def operator_properties(args) -> dict:
         props["correlation_length"] = args.correlation_length
     props["keep_original"] = True
     return props
+
+
+def check_ranges(props: dict) -> None:
+    """Refuse values outside the range the operator's property allows, naming the option.
+
+    In Blender a property clamps what it is given without a word; the command builds its settings without
+    one, so `--resolution 1` must be refused here rather than become some other number.
+    """
+    settings = STONE_WEATHERING_PG_settings.bl_rna.properties
+    for name, value in props.items():
+        if name in settings and settings[name].type in {'INT', 'FLOAT'}:
+            _check_range(f"--{name.replace('_', '-')}", settings[name], value)
+    mineral = STONE_WEATHERING_PG_mineral.bl_rna.properties
+    for row in props.get("minerals", ()):
+        for field, shown in (("lower", "LOWER"), ("upper", "UPPER"), ("radius_scale", "RADIUS_SCALE"),
+                             ("spread_scale", "SPREAD_SCALE"), ("colour", "R,G,B")):
+            _check_range(f"--mineral {row['name']}: {shown}", mineral[field], row[field])
+
+
+# Blender gives an unbounded float property a hard limit of FLT_MAX and an int one of INT_MAX.
+_UNBOUNDED = 1e30
+
+
+def _check_range(option: str, prop, value) -> None:
+    values = tuple(value) if isinstance(value, (tuple, list)) else (value,)
+    low, high = prop.hard_min, prop.hard_max
+    if all(math.isfinite(v) and low <= v <= high for v in values):
+        return
+    whole = prop.type == 'INT'
+    if high >= (2**31 - 1 if whole else _UNBOUNDED):
+        allowed = f"≥ {low:g}"
+    else:
+        allowed = f"from {low:g} to {high:g}"
+    noun = ("whole number" if whole else "number") if len(values) == 1 else \
+        f"{len(values)} {'whole numbers' if whole else 'numbers'}"
+    article = "a " if len(values) == 1 else ""
+    raise Failure(EXIT_USAGE, f"{option} must be {article}{noun} {allowed}, got {' '.join(f'{v:g}' for v in values)}")
 
 
 def check_paths(args) -> tuple[Path, Path]:
@@ -259,14 +305,18 @@ def list_presets() -> list[str]:
     return sorted(names)
 
 
-def weather(objects, props: dict) -> list:
+def weather(objects, props: dict, notes: list | None = None) -> list:
     """Each object on its own, so --resolution counts along each one's longest axis."""
     results = []
     for obj in objects:
         try:
-            results += weather_objects(bpy.context, [obj], **props)
+            results += weather_objects(bpy.context, [obj], notes=notes, **props)
         except WeatheringError as exc:
-            raise Failure(EXIT_WEATHER, f"weathering '{obj.name}' failed: {exc}") from None
+            text = str(exc)
+            named = f"'{obj.name}': "
+            if text.startswith(named):  # the operator's refusals say which object; once is enough
+                text = text[len(named):]
+            raise Failure(EXIT_WEATHER, f"weathering '{obj.name}' failed: {text}") from None
         except MemoryError:
             raise Failure(EXIT_WEATHER, f"weathering '{obj.name}' failed: {OUT_OF_MEMORY}") from None
     if not results:
@@ -294,8 +344,9 @@ def run(argv, prog: str = COMMAND) -> int:
         if args.list_presets:
             print("\n".join(list_presets()))
             return 0
-        src, dst = check_paths(args)
         props = operator_properties(args)
+        check_ranges(props)
+        src, dst = check_paths(args)
         if args.preset:
             preset = find_preset(args.preset)
             apply_preset(preset)
@@ -303,9 +354,12 @@ def run(argv, prog: str = COMMAND) -> int:
         say(f"reading {src}")
         objects = import_file(src)
         say(f"weathering {len(objects)} mesh(es): {', '.join(o.name for o in objects)}")
-        results = weather(objects, props)
+        notes = []
+        results = weather(objects, props, notes)
         for obj in results:
             say(f"  {obj.name}: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces")
+        for note in notes:
+            say(f"note: {note}")
         export_file(dst, results)
         say(f"wrote {dst}")
         return 0

@@ -11,13 +11,18 @@ Either way the original is unchanged and nothing else is left in ``bpy.data``. A
 from __future__ import annotations
 
 import math
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 import trimesh
 
+ROOT = Path(__file__).resolve().parents[2]
 CUBE_SIZE = 2.0  # the default cube
 
 
@@ -331,6 +336,78 @@ def test_objects_a_resolution_can_hold_together_still_share_one_voxel_size(ext, 
     job = ext.operators.inputs.prepare_job(bpy.context, bpy.context.scene.stone_weathering)
     assert all(item.voxel_size is None and not item.note for item in job.inputs)
     assert {round(item.estimate.voxel_size, 12) for item in job.inputs} == {round(6.0 / 24, 12)}
+
+
+# --- the file command ----------------------------------------------------------------------------------------
+
+def weather_file(*args, timeout=180):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "weather_file.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=str(ROOT), env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def one_error_line(stdout, stderr):
+    """The command's own error: exactly one line on stderr, and no traceback anywhere."""
+    assert "Traceback" not in stdout + stderr, stdout[-2000:] + stderr[-2000:]
+    ours = [line for line in stderr.splitlines() if line.startswith("weather_file.py:")]
+    assert len(ours) == 1 and "weather_file.py: error: " in ours[0], stderr
+    return ours[0].removeprefix("weather_file.py: error: ")
+
+
+@pytest.fixture(scope="module")
+def cube_stl(tmp_path_factory):
+    path = tmp_path_factory.mktemp("hostile") / "cube.stl"
+    trimesh.creation.box((2.0, 2.0, 2.0)).export(path)
+    return path
+
+
+def test_the_file_command_refuses_the_slab_in_one_line(tmp_path):
+    slab = trimesh.creation.box((1.0, 1.0, 0.6 * SLAB_VOXEL))
+    slab.apply_translation((0.5, 0.5, 0.3 * SLAB_VOXEL))
+    slab.export(tmp_path / "slab.stl")
+    out = tmp_path / "out.stl"
+    code, stdout, stderr = weather_file(tmp_path / "slab.stl", out, "--resolution", 32, "--radius", 0, "--quiet")
+    assert code == 4 and not out.exists()
+    message = one_error_line(stdout, stderr)
+    assert message.startswith("weathering 'slab' failed: nothing is left to mesh") and "raise the resolution" in message
+    assert message.count("'slab'") == 1
+
+
+@pytest.mark.parametrize("option, value, expected", [
+    ("--resolution", "1", "--resolution must be a whole number from 8 to 2048, got 1"),
+    ("--resolution", "-5", "--resolution must be a whole number from 8 to 2048, got -5"),
+    ("--resolution", "4096", "--resolution must be a whole number from 8 to 2048, got 4096"),
+    ("--radius", "nan", "--radius must be a number from 0 to 512, got nan"),
+    ("--radius", "-1", "--radius must be a number from 0 to 512, got -1"),
+    ("--iterations", "0", "--iterations must be a whole number from 1 to 64, got 0"),
+    ("--target-faces", "-3", "--target-faces must be a whole number ≥ 0, got -3"),
+    ("--seed", "-1", "--seed must be a whole number ≥ 0, got -1"),
+    ("--scale", "inf", "--scale must be a number ≥ 1e-06, got inf"),
+    ("--smoothing", "99", "--smoothing must be a number from 0 to 32, got 99"),
+    ("--drop-fragments", "2", "--drop-fragments must be a number from 0 to 1, got 2"),
+    ("--mineral", "a:0:2:1", "--mineral a: UPPER must be a number from 0 to 1, got 2"),
+    ("--mineral", "a:0:1:1:0.3:2,0,0", "--mineral a: R,G,B must be 3 numbers from 0 to 1, got 2 0 0"),
+])
+def test_out_of_range_options_are_refused_by_name_in_one_line(cube_stl, tmp_path, option, value, expected):
+    out = tmp_path / "out.stl"
+    code, stdout, stderr = weather_file(cube_stl, out, option, value, timeout=60)
+    assert code == 2 and not out.exists()
+    assert one_error_line(stdout, stderr) == expected
+
+
+@pytest.mark.parametrize("args, expected", [
+    ((), "INPUT and OUTPUT are required"),
+    (("in.stl", "out.stl", "--radius", "lots"), "argument --radius: invalid float value: 'lots'"),
+    (("in.stl", "out.stl", "--no-such-option"), "unrecognized arguments: --no-such-option"),
+    (("in.stl", "out.stl", "--mineral", "a:b"), "NAME:LOWER:UPPER:RADIUS_SCALE"),
+])
+def test_usage_errors_are_one_line(args, expected):
+    code, stdout, stderr = weather_file(*args, timeout=60)
+    assert code == 2
+    message = one_error_line(stdout, stderr)
+    assert expected in message and "usage: weather_file.py INPUT OUTPUT" in message
 
 
 def test_a_refusal_caused_by_the_shared_voxel_size_says_to_weather_it_alone(settings, state):
