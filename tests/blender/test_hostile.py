@@ -410,6 +410,21 @@ def test_usage_errors_are_one_line(args, expected):
     assert expected in message and "usage: weather_file.py INPUT OUTPUT" in message
 
 
+# --- 8. smaller ones ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("gap", [1e-7, 1e-4, 0.1])
+def test_a_mineral_gap_is_shown_with_digits_that_tell_its_ends_apart(settings, state, gap):
+    rows = [{"name": "a", "lower": 0.0, "upper": 0.5, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)},
+            {"name": "b", "lower": 0.5 + gap, "upper": 1.0, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)}]
+    message = refused(state, "gap between 'a' and 'b'", resolution=24, radius=1.0, minerals=rows)
+    low, high = re.search(r"material values from (\S+) to (\S+) belong", message).groups()
+    stored = np.float32(0.5 + gap)  # what Blender's float property holds
+    assert float(low) == 0.5 and float(high) != 0.5
+    assert np.float32(float(high)) == stored  # the very value the table shows, not a rounded neighbour
+
+
 def test_a_refusal_caused_by_the_shared_voxel_size_says_to_weather_it_alone(settings, state):
     bpy.data.objects.remove(bpy.data.objects["Cube"])
     big = add_mesh("Big", *box((0, 0, 0), (10, 10, 10)))
