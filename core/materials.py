@@ -745,6 +745,8 @@ class MaterialField:
             raise WeatheringError("a material field needs a core.grid.Grid")
         self.grid = grid
         self._on_axes, self._at_points = _evaluators(grid, source, _seed(seed), image_box)
+        # Called after each slab of every `volume` call that passes none of its own (a job's progress).
+        self.on_slab = None
 
     def at(self, index) -> np.ndarray:
         idx = np.asarray(index)
@@ -758,6 +760,7 @@ class MaterialField:
         """The values on the grid, or on ``box`` (three slices of it) only; ``mask`` (the box's shape)
         limits the work further to its True voxels, the others get 0."""
         grid, on_axes, at_points = self.grid, self._on_axes, self._at_points
+        on_slab = on_slab or self.on_slab
         try:
             chunk = int(chunk_voxels)
         except (TypeError, ValueError):

@@ -342,8 +342,15 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
                                         image_box=(lower, upper))
         if weathers:
+            done = [0]
+
             def on_iteration(k):
-                report(0.15 + 0.6 * k / iterations, f"weathering {k}/{iterations}")
+                done[0] = k
+                report(0.15 + 0.6 * k / iterations, f"weathering {min(k + 1, iterations)}/{iterations}")
+
+            # The band's material is the slow part of an iteration: its slabs move the bar on big grids.
+            material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
+                                                      f"weathering {done[0] + 1}/{iterations}: material")
 
             shape = weathering.weather(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
