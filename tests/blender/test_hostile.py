@@ -4,7 +4,8 @@ Every case ends one of two ways, and each test says which:
 
 * a result: closed (trimesh's is_watertight), facing outward as Blender shows it (the divergence theorem on
   Blender's own world-space face normals gives a positive volume) and inside the original's bounds;
-* a refusal: one line, a ``WeatheringError`` report that names the object and says what to change.
+* a refusal: one line, a ``WeatheringError`` report that names the object (or the setting) it is about
+  and says what to change.
 
 Either way the original is unchanged and nothing else is left in ``bpy.data``. Add new cases here.
 """
@@ -156,112 +157,6 @@ def test_a_mirrored_object_comes_out_facing_outward(settings, state, scale, keep
     assert np.linalg.det(np.array([tuple(r) for r in result.matrix_world])[:3, :3]) == pytest.approx(np.prod(scale))
 
 
-# --- 3. an infinite memory limit ----------------------------------------------------------------------------
-
-@pytest.mark.parametrize("limit", ["inf", "Infinity", "+inf"])
-def test_an_infinite_memory_limit_means_no_limit(ext, settings, state, monkeypatch, limit):
-    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", limit)
-    assert ext.operators.memory.memory_limit() is None
-    estimate, budget = ext.operators.inputs.active_estimate(bpy.context)  # the panel's path
-    assert budget is None and estimate.peak_bytes > 0
-    (result,) = weathered(state, resolution=24, radius=1.0)
-    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
-
-
-def test_an_infinite_memory_preference_caps_nothing(ext):
-    # Blender's property stores a huge finite number; a script calling the helper may pass infinity.
-    assert ext.operators.memory.memory_limit(math.inf, available=123456) == 123456
-    assert ext.operators.memory.memory_limit(math.inf, available=None) is None
-
-
-# --- 7. a face target far below what the shape needs --------------------------------------------------------
-
-@pytest.mark.parametrize("target", [1, 4])
-def test_a_face_target_too_low_is_raised_until_the_stone_stays_closed_and_inside(settings, state, capfd, target):
-    capfd.readouterr()
-    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=target)
-    volume = assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
-    faces = len(result.data.polygons)
-    assert target < faces < 200  # raised as far as needed, not to the full mesh
-    assert volume > 0.1 * CUBE_SIZE ** 3  # a solid, not the sheet collapsing gave
-    assert not result.modifiers and {"mineral_colour"} <= set(result.data.color_attributes.keys())
-    report = capfd.readouterr().out
-    assert f"'Cube': Target Faces {target} is too few to keep it closed and inside the original; it has {faces} faces" in report
-
-
-def test_a_reachable_face_target_is_kept_and_says_nothing(settings, state, capfd):
-    capfd.readouterr()
-    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=400)
-    assert 300 <= len(result.data.polygons) <= 420
-    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
-    assert "Target Faces" not in capfd.readouterr().out
-
-
-# --- 4. loose vertices --------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("loose, resolution", [([(100, 0, 0)], 64), ([(5, 5, 5), (6, 6, 6)], 32)])
-def test_loose_vertices_do_not_set_the_voxel_size(ext, settings, state, select, loose, resolution):
-    """A cube with stray vertices weathers exactly as the same cube without them: loose vertices are never
-    voxelised, so they must not size the grid (the operator's inputs, its estimate, the panel's, core)."""
-    corners, quads = box((-1, -1, -1), (1, 1, 1))
-    settings.resolution = resolution  # the panel's estimate reads the scene's settings
-    plain = add_mesh("Plain", corners, quads, select=False)
-    stray = add_mesh("Stray", corners + loose, quads)
-    (result,) = weathered(state, radius=1.0, seed=3)
-    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / resolution)
-
-    bpy.context.view_layer.objects.active = plain
-    panel_plain = ext.operators.inputs.active_estimate(bpy.context)[0]
-    bpy.context.view_layer.objects.active = stray
-    panel_stray = ext.operators.inputs.active_estimate(bpy.context)[0]
-    assert panel_stray.grid_shape == panel_plain.grid_shape
-    assert panel_stray.voxel_size == pytest.approx(CUBE_SIZE / resolution)
-
-    select(plain)
-    (reference,) = weathered(state, radius=1.0, seed=3)
-    np.testing.assert_array_equal(world_surface(result)[0], world_surface(reference)[0])
-
-
-def test_core_ignores_loose_vertices_too(ext):
-    pipeline = ext.core.pipeline
-    corners, quads = box((-1, -1, -1), (1, 1, 1))
-    triangles = [(q[0], q[1], q[2]) for q in quads] + [(q[0], q[2], q[3]) for q in quads]
-    settings = pipeline.WeatherSettings(resolution=16, radius=0.0)
-    plain = pipeline.weather_mesh(np.array(corners), np.array(triangles), settings)
-    stray = pipeline.weather_mesh(np.array(corners + [(100, 0, 0), (np.nan, 0, 0)]), np.array(triangles), settings)
-    np.testing.assert_array_equal(plain.vertices, stray.vertices)
-    assert stray.stats["voxel_size"] == pytest.approx(CUBE_SIZE / 16)
-
-
-# --- 6. NaN and infinite coordinates ------------------------------------------------------------------------
-
-@pytest.mark.parametrize("bad", [(math.nan, 0, 0), (0, math.inf, 0), (-math.inf, math.nan, 1)])
-def test_non_finite_vertices_are_refused_by_name_with_their_count(ext, settings, state, bad):
-    corners, quads = box((-1, -1, -1), (1, 1, 1))
-    corners[0] = bad
-    corners[6] = bad
-    add_mesh("Broken", corners, quads)
-    message = refused(state, "non-finite", resolution=24, radius=1.0)
-    assert message.startswith("'Broken': ") and "at 2 of the 8 vertices" in message
-    assert "delete or fix them" in message
-    with pytest.raises(ext.core.errors.WeatheringError, match="'Broken': .*at 2 of the 8"):
-        ext.operators.inputs.active_estimate(bpy.context)  # the panel says the same
-
-
-def test_a_loose_non_finite_vertex_is_ignored_like_any_loose_vertex(settings, state):
-    corners, quads = box((-1, -1, -1), (1, 1, 1))
-    add_mesh("Stray", corners + [(math.nan, 0, 0)], quads)
-    (result,) = weathered(state, resolution=24, radius=1.0)
-    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
-
-
-def test_a_non_finite_transform_is_refused_by_name(settings, state):
-    bpy.data.objects["Cube"].location = (math.nan, 0, 0)
-    bpy.context.view_layer.update()
-    message = refused(state, "transform that is not finite", resolution=24, radius=1.0)
-    assert message.startswith("'Cube' ") and "fix its transform" in message
-
-
 # --- 2. a slab about a voxel thick on a plane of voxel centres ----------------------------------------------
 
 SLAB_VOXEL = 1 / 32  # the unit square at resolution 32
@@ -313,6 +208,60 @@ def test_a_thin_plate_worn_away_may_also_lower_the_radius(settings, state):
     assert "lower the radius below 1.5" in message
 
 
+# --- 3. an infinite memory limit ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("limit", ["inf", "Infinity", "+inf"])
+def test_an_infinite_memory_limit_means_no_limit(ext, settings, state, monkeypatch, limit):
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", limit)
+    assert ext.operators.memory.memory_limit() is None
+    estimate, budget = ext.operators.inputs.active_estimate(bpy.context)  # the panel's path
+    assert budget is None and estimate.peak_bytes > 0
+    (result,) = weathered(state, resolution=24, radius=1.0)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+
+
+def test_an_infinite_memory_preference_caps_nothing(ext):
+    # Blender's property stores a huge finite number; a script calling the helper may pass infinity.
+    assert ext.operators.memory.memory_limit(math.inf, available=123456) == 123456
+    assert ext.operators.memory.memory_limit(math.inf, available=None) is None
+
+
+# --- 4. loose vertices --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("loose, resolution", [([(100, 0, 0)], 64), ([(5, 5, 5), (6, 6, 6)], 32)])
+def test_loose_vertices_do_not_set_the_voxel_size(ext, settings, state, select, loose, resolution):
+    """A cube with stray vertices weathers exactly as the same cube without them: loose vertices are never
+    voxelised, so they must not size the grid (the operator's inputs, its estimate, the panel's, core)."""
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    settings.resolution = resolution  # the panel's estimate reads the scene's settings
+    plain = add_mesh("Plain", corners, quads, select=False)
+    stray = add_mesh("Stray", corners + loose, quads)
+    (result,) = weathered(state, radius=1.0, seed=3)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / resolution)
+
+    bpy.context.view_layer.objects.active = plain
+    panel_plain = ext.operators.inputs.active_estimate(bpy.context)[0]
+    bpy.context.view_layer.objects.active = stray
+    panel_stray = ext.operators.inputs.active_estimate(bpy.context)[0]
+    assert panel_stray.grid_shape == panel_plain.grid_shape
+    assert panel_stray.voxel_size == pytest.approx(CUBE_SIZE / resolution)
+
+    select(plain)
+    (reference,) = weathered(state, radius=1.0, seed=3)
+    np.testing.assert_array_equal(world_surface(result)[0], world_surface(reference)[0])
+
+
+def test_core_ignores_loose_vertices_too(ext):
+    pipeline = ext.core.pipeline
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    triangles = [(q[0], q[1], q[2]) for q in quads] + [(q[0], q[2], q[3]) for q in quads]
+    settings = pipeline.WeatherSettings(resolution=16, radius=0.0)
+    plain = pipeline.weather_mesh(np.array(corners), np.array(triangles), settings)
+    stray = pipeline.weather_mesh(np.array(corners + [(100, 0, 0), (np.nan, 0, 0)]), np.array(triangles), settings)
+    np.testing.assert_array_equal(plain.vertices, stray.vertices)
+    assert stray.stats["voxel_size"] == pytest.approx(CUBE_SIZE / 16)
+
+
 # --- 5. objects of very different sizes weathered together --------------------------------------------------
 
 def test_an_object_too_small_for_the_shared_voxel_size_gets_its_own(ext, settings, state, capfd):
@@ -336,6 +285,84 @@ def test_objects_a_resolution_can_hold_together_still_share_one_voxel_size(ext, 
     job = ext.operators.inputs.prepare_job(bpy.context, bpy.context.scene.stone_weathering)
     assert all(item.voxel_size is None and not item.note for item in job.inputs)
     assert {round(item.estimate.voxel_size, 12) for item in job.inputs} == {round(6.0 / 24, 12)}
+
+
+def test_a_refusal_caused_by_the_shared_voxel_size_says_to_weather_it_alone(settings, state):
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    big = add_mesh("Big", *box((0, 0, 0), (10, 10, 10)))
+    # 12.8 voxels across and 0.03 thick at the shared size, between two planes of voxel centres
+    add_mesh("Plate", *box((20, 0, 0.05), (24, 4, 0.06)))
+    big.select_set(True)
+    message = refused(state, "encloses no voxel centre", resolution=32, radius=1.0)
+    assert message.startswith("'Plate': ") and "raise the resolution" in message
+    assert message.endswith("it shares the voxel size of 'Big' (0.312); weathered on its own it gets a finer one")
+
+
+# --- 6. NaN and infinite coordinates ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bad", [(math.nan, 0, 0), (0, math.inf, 0), (-math.inf, math.nan, 1)])
+def test_non_finite_vertices_are_refused_by_name_with_their_count(ext, settings, state, bad):
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    corners[0] = bad
+    corners[6] = bad
+    add_mesh("Broken", corners, quads)
+    message = refused(state, "non-finite", resolution=24, radius=1.0)
+    assert message.startswith("'Broken': ") and "at 2 of the 8 vertices" in message
+    assert "delete or fix them" in message
+    with pytest.raises(ext.core.errors.WeatheringError, match="'Broken': .*at 2 of the 8"):
+        ext.operators.inputs.active_estimate(bpy.context)  # the panel says the same
+
+
+def test_a_loose_non_finite_vertex_is_ignored_like_any_loose_vertex(settings, state):
+    corners, quads = box((-1, -1, -1), (1, 1, 1))
+    add_mesh("Stray", corners + [(math.nan, 0, 0)], quads)
+    (result,) = weathered(state, resolution=24, radius=1.0)
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+
+
+def test_a_non_finite_transform_is_refused_by_name(settings, state):
+    bpy.data.objects["Cube"].location = (math.nan, 0, 0)
+    bpy.context.view_layer.update()
+    message = refused(state, "transform that is not finite", resolution=24, radius=1.0)
+    assert message.startswith("'Cube' ") and "fix its transform" in message
+
+
+# --- 7. a face target far below what the shape needs --------------------------------------------------------
+
+@pytest.mark.parametrize("target", [1, 4])
+def test_a_face_target_too_low_is_raised_until_the_stone_stays_closed_and_inside(settings, state, capfd, target):
+    capfd.readouterr()
+    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=target)
+    volume = assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+    faces = len(result.data.polygons)
+    assert target < faces < 200  # raised as far as needed, not to the full mesh
+    assert volume > 0.1 * CUBE_SIZE ** 3  # a solid, not the sheet collapsing gave
+    assert not result.modifiers and {"mineral_colour"} <= set(result.data.color_attributes.keys())
+    report = capfd.readouterr().out
+    assert f"'Cube': Target Faces {target} is too few to keep it closed and inside the original; it has {faces} faces" in report
+
+
+def test_a_reachable_face_target_is_kept_and_says_nothing(settings, state, capfd):
+    capfd.readouterr()
+    (result,) = weathered(state, resolution=24, radius=1.0, target_faces=400)
+    assert 300 <= len(result.data.polygons) <= 420
+    assert_good_result(result, (-1, -1, -1), (1, 1, 1), CUBE_SIZE / 24)
+    assert "Target Faces" not in capfd.readouterr().out
+
+
+# --- 8. smaller ones ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("gap", [1e-7, 1e-4, 0.1])
+def test_a_mineral_gap_is_shown_with_digits_that_tell_its_ends_apart(settings, state, gap):
+    rows = [{"name": "a", "lower": 0.0, "upper": 0.5, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)},
+            {"name": "b", "lower": 0.5 + gap, "upper": 1.0, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)}]
+    message = refused(state, "gap between 'a' and 'b'", resolution=24, radius=1.0, minerals=rows)
+    low, high = re.search(r"material values from (\S+) to (\S+) belong", message).groups()
+    stored = np.float32(0.5 + gap)  # what Blender's float property holds
+    assert float(low) == 0.5 and float(high) != 0.5
+    assert np.float32(float(high)) == stored  # the very value the table shows, not a rounded neighbour
 
 
 # --- the file command ----------------------------------------------------------------------------------------
@@ -408,29 +435,3 @@ def test_usage_errors_are_one_line(args, expected):
     assert code == 2
     message = one_error_line(stdout, stderr)
     assert expected in message and "usage: weather_file.py INPUT OUTPUT" in message
-
-
-# --- 8. smaller ones ------------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("gap", [1e-7, 1e-4, 0.1])
-def test_a_mineral_gap_is_shown_with_digits_that_tell_its_ends_apart(settings, state, gap):
-    rows = [{"name": "a", "lower": 0.0, "upper": 0.5, "radius_scale": 1.0, "spread_scale": 0.3,
-             "colour": (0.5, 0.5, 0.5)},
-            {"name": "b", "lower": 0.5 + gap, "upper": 1.0, "radius_scale": 1.0, "spread_scale": 0.3,
-             "colour": (0.5, 0.5, 0.5)}]
-    message = refused(state, "gap between 'a' and 'b'", resolution=24, radius=1.0, minerals=rows)
-    low, high = re.search(r"material values from (\S+) to (\S+) belong", message).groups()
-    stored = np.float32(0.5 + gap)  # what Blender's float property holds
-    assert float(low) == 0.5 and float(high) != 0.5
-    assert np.float32(float(high)) == stored  # the very value the table shows, not a rounded neighbour
-
-
-def test_a_refusal_caused_by_the_shared_voxel_size_says_to_weather_it_alone(settings, state):
-    bpy.data.objects.remove(bpy.data.objects["Cube"])
-    big = add_mesh("Big", *box((0, 0, 0), (10, 10, 10)))
-    # 12.8 voxels across and 0.03 thick at the shared size, between two planes of voxel centres
-    add_mesh("Plate", *box((20, 0, 0.05), (24, 4, 0.06)))
-    big.select_set(True)
-    message = refused(state, "encloses no voxel centre", resolution=32, radius=1.0)
-    assert message.startswith("'Plate': ") and "raise the resolution" in message
-    assert message.endswith("it shares the voxel size of 'Big' (0.312); weathered on its own it gets a finer one")
