@@ -46,3 +46,13 @@ def positive_number(name: str, value) -> float:
     if not (math.isfinite(v) and v > 0):
         raise WeatheringError(f"{name} must be a positive number, got {value!r}")
     return v
+
+
+def distinct(a, b) -> tuple[str, str]:
+    """a and b as text with as few significant digits as tell them apart, for messages about two numbers
+    that differ (a gap of 1e-7 must not read "from 0.5 to 0.5")."""
+    for digits in range(6, 18):
+        shown = f"{a:.{digits}g}", f"{b:.{digits}g}"
+        if shown[0] != shown[1]:
+            return shown
+    return repr(float(a)), repr(float(b))

@@ -13,7 +13,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import WeatheringError, finite_number, whole_number
+from .errors import WeatheringError, distinct, finite_number, whole_number
 
 ProgressFn = Callable[[float, str], None]
 
@@ -181,19 +181,10 @@ def check_mineral_table(minerals: Sequence[MineralSpec]) -> None:
 def _gap(before, after, lower, upper):
     where = (f"between {before.name!r} and {after.name!r}" if before and after
              else f"below {after.name!r}" if after else f"above {before.name!r}")
-    low, high = _distinct(lower, upper)
+    low, high = distinct(lower, upper)
     raise WeatheringError(
         f"the mineral table has a gap {where}: material values from {low} to {high} belong to no "
         "mineral; make the intervals meet so they cover 0 to 1")
-
-
-def _distinct(a: float, b: float) -> tuple[str, str]:
-    """a and b with as few significant digits as tell them apart (a gap of 1e-7 is not "0.5 to 0.5")."""
-    for digits in range(6, 18):
-        shown = f"{a:.{digits}g}", f"{b:.{digits}g}"
-        if shown[0] != shown[1]:
-            return shown
-    return repr(float(a)), repr(float(b))
 
 
 def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import WeatheringError, finite_number, whole_number
+from .errors import WeatheringError, distinct, finite_number, whole_number
 from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, label_pieces, radius_squared,
                          squared_distance_to_background)
 from .noise import hash_uniform, value_noise_grid
@@ -72,8 +72,9 @@ class _Table:
         s = [minerals[i] for i in self.order]
         for a, b in zip(s, s[1:]):
             if b.lower < a.upper:
+                b_lower, a_upper = distinct(b.lower, a.upper)
                 raise WeatheringError(
-                    f"minerals {a.name!r} [{a.lower:g}, {a.upper:g}) and {b.name!r} [{b.lower:g}, {b.upper:g}) overlap; "
+                    f"minerals {a.name!r} [{a.lower:g}, {a_upper}) and {b.name!r} [{b_lower}, {b.upper:g}) overlap; "
                     "each material value must belong to one mineral")
         self.sorted = s
         self.lower = np.array([m.lower for m in s])

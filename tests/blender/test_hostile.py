@@ -365,6 +365,15 @@ def test_a_mineral_gap_is_shown_with_digits_that_tell_its_ends_apart(settings, s
     assert np.float32(float(high)) == stored  # the very value the table shows, not a rounded neighbour
 
 
+def test_a_mineral_overlap_is_shown_with_digits_that_tell_its_ends_apart(settings, state):
+    rows = [{"name": "a", "lower": 0.0, "upper": 0.5 + 1e-7, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)},
+            {"name": "b", "lower": 0.5, "upper": 1.0, "radius_scale": 1.0, "spread_scale": 0.3,
+             "colour": (0.5, 0.5, 0.5)}]
+    message = refused(state, "overlap", resolution=24, radius=1.0, minerals=rows)
+    assert "'a' [0, 0.5000001) and 'b' [0.5, 1) overlap" in message
+
+
 # --- the file command ----------------------------------------------------------------------------------------
 
 def weather_file(*args, timeout=180):
