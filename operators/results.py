@@ -102,7 +102,7 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         if original is None or result is None:
             continue
         voxel = item.estimate.voxel_size
-        material = result_material(depth_scale=max(props.radius, 1.0) * voxel)
+        material = result_material(depth_scale=max(props.radius, 1.0) * voxel, feature_size=voxel)
         name = f"{item.name}_weathered"
         mesh = mesh_io.build_mesh(
             name, result.vertices, result.faces, colours=result.colours, mineral_index=result.mineral_index,
