@@ -304,6 +304,8 @@ def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed,
 
 def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
     """W plus the voxels of A \\ W that the intensity spares (see `weather`)."""
+    a = np.ascontiguousarray(a)
+    d2a = np.ascontiguousarray(d2a)
     gone = a & ~w
     flat = np.flatnonzero(gone)  # one index array instead of three: a third of np.nonzero's time
     del gone
@@ -311,54 +313,59 @@ def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
     if flat.size == 0:
         return out
     where = np.unravel_index(flat, a.shape)
-    d_air = np.sqrt(d2a[where])
+    d_air = np.sqrt(d2a.reshape(-1)[flat])
     level = intensity[_surface_voxel(a, d2a, where, d_air)].astype(np.float32)
     depth = d_air - np.float32(0.5)
     # > 0: a voxel outside a dilation lies beyond its radius
     to_w = np.maximum(_beyond(to_eroded_p, r2, where), _beyond(to_eroded, r2, where))
     with np.errstate(invalid="ignore", over="ignore"):
         removed = (level >= 1) | ((level > 0) & (depth <= level * (depth + to_w)))
-    keep = tuple(x[~removed] for x in where)
-    out[keep] = True
+    out.reshape(-1)[flat[~removed]] = True
     return out
 
 
 def _surface_voxel(a, d2a, where, d_air):
     """Index of the stone voxel one short of each voxel's nearest air voxel, along the gradient of d_A; the
-    voxel itself where that gradient vanishes. Within d_A(x) + 1 of x (d_A − 1 along the gradient, then
-    at most √3 to a corner of that voxel cell)."""
-    shape = np.array(a.shape)
-    pos = np.stack(where, axis=1)
-    grad = np.zeros(pos.shape, np.float32)
+    voxel itself where that gradient vanishes. Within d_A(x) + ¾ of x (d_A − 1 along the gradient, then
+    at most √3 to a corner of that voxel cell, clipped to the box, which only brings it nearer). `a` and
+    `d2a` are C-contiguous, read through flat indices (several times faster than index tuples)."""
+    top = [n - 1 for n in a.shape]
+    stride = (a.shape[1] * a.shape[2], a.shape[2], 1)
+    flat_a, flat_d = a.reshape(-1), d2a.reshape(-1)
+    pos = [w.astype(np.int64) for w in where]
+    here = pos[0] * stride[0] + pos[1] * stride[1] + pos[2]
+    grad = []
     for axis in range(3):
-        for sign in (1, -1):
-            q = pos.copy()
-            q[:, axis] += sign
-            inside = (q[:, axis] >= 0) & (q[:, axis] < shape[axis])
-            q[~inside, axis] = 0
-            d = np.sqrt(d2a[q[:, 0], q[:, 1], q[:, 2]])
-            grad[:, axis] += sign * np.where(inside, d, 0.0) * 0.5
-    norm = np.sqrt(np.einsum("ij,ij->i", grad, grad))
-    ok = norm > 1e-6
-    unit = np.zeros_like(grad)
-    unit[ok] = grad[ok] / norm[ok, None]
-    # One voxel short of the nearest air voxel. Of the eight voxels around that point the stone one nearest
-    # the air wins (ties: nearest the point), so a voxel on the ridge of an edge, where the gradient runs
-    # along the bisector, still reads the face rather than a voxel under it.
-    point = pos - unit * np.maximum(d_air - 1.0, 0.0)[:, None]
-    base = np.floor(point).astype(np.int64)
-    target = pos.copy()
-    best = np.full(len(pos), np.inf)
-    for corner in np.ndindex(2, 2, 2):
-        c = base + corner
-        inside = np.all((c >= 0) & (c < shape), axis=1)
-        c[~inside] = pos[~inside]
-        idx = (c[:, 0], c[:, 1], c[:, 2])
-        key = np.where(a[idx], d2a[idx] + 0.25 * np.sum((c - point) ** 2, axis=1), np.inf)
-        better = inside & (key < best)
-        target[better] = c[better]
-        best[better] = key[better]
-    return target[:, 0], target[:, 1], target[:, 2]
+        # beyond the box is air, at distance 0
+        d_up = np.where(pos[axis] < top[axis], np.sqrt(flat_d.take(np.minimum(here + stride[axis], flat_d.size - 1))), 0)
+        d_down = np.where(pos[axis] > 0, np.sqrt(flat_d.take(np.maximum(here - stride[axis], 0))), 0)
+        grad.append((d_up - d_down) * np.float32(0.5))
+    norm = np.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(norm > 1e-6, np.maximum(d_air - 1, 0) / norm, 0).astype(np.float32)
+    point = [p - g * scale for p, g in zip(pos, grad)]
+    # The voxel at that point, if it is stone next to the air; elsewhere, of the eight voxels around the
+    # point the stone one nearest the air (ties: nearest the point), so a voxel on the ridge of an edge,
+    # where the gradient runs along the bisector, still reads the face rather than a voxel under it.
+    near = [np.clip(np.rint(p).astype(np.int64), 0, t) for p, t in zip(point, top)]
+    target = near[0] * stride[0] + near[1] * stride[1] + near[2]
+    todo = np.flatnonzero(~(flat_a.take(target) & (flat_d.take(target) == 1)))
+    if todo.size:
+        point = [p[todo] for p in point]
+        base = [np.floor(p).astype(np.int64) for p in point]
+        choice = here[todo]
+        best = np.full(todo.shape, np.inf, np.float32)
+        for corner in np.ndindex(2, 2, 2):
+            c = [np.clip(b + o, 0, t) for b, o, t in zip(base, corner, top)]
+            index = c[0] * stride[0] + c[1] * stride[1] + c[2]
+            off = [ci - p for ci, p in zip(c, point)]
+            key = np.where(flat_a.take(index), flat_d.take(index)
+                           + np.float32(0.25) * (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]), np.float32(np.inf))
+            better = key < best
+            choice[better] = index[better]
+            best = np.minimum(best, key)
+        target[todo] = choice
+    return np.unravel_index(target, a.shape)
 
 
 def check_parameters(radius, iterations, correlation_length):
