@@ -188,24 +188,15 @@ def _gap(before, after, lower, upper):
 
 
 def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) world bounds of the vertices the faces use.
+    """(lower, upper) world bounds of the vertices the faces use (`triangles`: their corner indices, in
+    any shape).
 
     Loose vertices (construction points, strays left by modelling, importers' extras) are never voxelised,
     so they must not size the grid either: one far away would make every voxel too coarse.
     """
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
-        raise WeatheringError("the mesh has no vertices")
-    if t.size == 0:
-        raise WeatheringError("the mesh has no faces; give a mesh with triangles enclosing a volume")
-    if not np.issubdtype(t.dtype, np.integer):
-        if not (np.issubdtype(t.dtype, np.floating) and np.all(t == np.round(t))):
-            raise WeatheringError(f"triangles must hold integer vertex indices, got dtype {t.dtype}")
-        t = t.astype(np.int64)
-    if t.min() < 0 or t.max() >= len(v):
-        raise WeatheringError(
-            f"triangle vertex indices must lie in 0..{len(v) - 1}, found {int(t.min())}..{int(t.max())}")
+    from .voxelise import check_indexed
+
+    v, t = check_indexed(vertices, triangles)
     used = np.zeros(len(v), dtype=bool)
     used[t.ravel()] = True
     points = v[used]

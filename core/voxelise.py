@@ -118,27 +118,43 @@ def grid_for(lower, upper, voxel_size: float, padding: int) -> Grid:
     return Grid.around(lower, upper, voxel_size, padding=padding + 3)
 
 
-def _clean_triangles(vertices, triangles):
-    """(T, 3, 3) float64 corner positions of the triangles with area, and (T, 3) ids of their corners'
-    positions (equal ids = equal positions); loose vertices never enter."""
+def check_mesh(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64, triangles (T, 3) int64), refused unless they are a triangle mesh: numbers
+    of the right shapes, at least one face, integer indices into the vertices."""
+    t = np.asarray(triangles)
+    if t.size and (t.ndim != 2 or t.shape[1] != 3):
+        raise WeatheringError(f"triangles must have shape (T, 3) of vertex indices, got {t.shape}")
+    return check_indexed(vertices, t)
+
+
+def check_indexed(vertices, indices) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64, indices int64 of any shape): `check_mesh` for the faces' corner indices
+    however they are grouped (the panel reads a mesh's corners without its faces)."""
     try:
         v = np.asarray(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise WeatheringError(f"vertices must be numbers of shape (V, 3): {exc}") from None
     if v.ndim != 2 or v.shape[1] != 3:
         raise WeatheringError(f"vertices must have shape (V, 3), got {v.shape}")
-    t = np.asarray(triangles)
+    t = np.asarray(indices)
     if t.size == 0:
         raise WeatheringError("the mesh has no faces; give a mesh with triangles enclosing a volume")
-    if t.ndim != 2 or t.shape[1] != 3:
-        raise WeatheringError(f"triangles must have shape (T, 3) of vertex indices, got {t.shape}")
+    if len(v) == 0:
+        raise WeatheringError("the mesh has no vertices")
     if not np.issubdtype(t.dtype, np.integer):
         if not (np.issubdtype(t.dtype, np.floating) and np.all(t == np.round(t))):
             raise WeatheringError(f"triangles must hold integer vertex indices, got dtype {t.dtype}")
-        t = t.astype(np.int64)
+    t = t.astype(np.int64, copy=False)
     if t.min() < 0 or t.max() >= len(v):
         raise WeatheringError(
             f"triangle vertex indices must lie in 0..{len(v) - 1}, found {int(t.min())}..{int(t.max())}")
+    return v, t
+
+
+def _clean_triangles(vertices, triangles):
+    """(T, 3, 3) float64 corner positions of the triangles with area, and (T, 3) ids of their corners'
+    positions (equal ids = equal positions); loose vertices never enter."""
+    v, t = check_mesh(vertices, triangles)
     tri = v[t]
     if not np.isfinite(tri).all():
         raise WeatheringError("some face vertices are not finite (NaN or inf); fix or delete them")
