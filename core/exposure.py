@@ -38,6 +38,8 @@ the max-ball radius of the air's opening restricted to the balls that touch the 
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy import ndimage
 
@@ -81,24 +83,28 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
 
     occ = _block_mean(region, f)  # coarse stone fraction
     del region
-    smooth = ndimage.gaussian_filter(occ, sigma, mode="constant", truncate=3.0)
-    grad = np.gradient(smooth)
-    del smooth
-    toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
-    where = np.nonzero(toward > 0)  # faces turned away get nothing
     exposure = np.zeros(occ.shape, np.float32)
-    if where[0].size:
+    # The shadow scan (many small slices) runs beside the blur and the normals (a few large arrays).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        shadow = pool.submit(_shadow, occ, d, float(f), shelter)
+        smooth = ndimage.gaussian_filter(occ, sigma, mode="constant", truncate=3.0)
+        grad = np.gradient(smooth)
+        del smooth
+        toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
+        where = np.nonzero(toward > 0)  # faces turned away get nothing
         g = [x[where] for x in grad]
         del grad
         norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
         # A flat face's gradient peaks at 1 / (σ √(2π)); half of it bounds the band where a normal is sound.
         strength = np.minimum(norm * np.float32(2.0 * sigma * np.sqrt(2.0 * np.pi)), 1.0)
         facing = np.minimum(toward[where] / norm, 1.0) * strength
-        shade = _shadow(occ, d, float(f), shelter)
+        del toward
+        shade = shadow.result()
+    if where[0].size:
         lift = np.float32(_LIFT) / norm
         points = [w - lift * x for w, x in zip(where, g)]
         exposure[where] = facing * (1 - ndimage.map_coordinates(shade, points, order=1, mode="nearest"))
-    del toward
+    del shade
     lit = bounding_box(exposure > 0, margin=1)  # interpolation reaches one coarse voxel; the rest stays 0
     if lit is None:
         return out
