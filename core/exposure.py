@@ -38,8 +38,6 @@ the max-ball radius of the air's opening restricted to the balls that touch the 
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 from scipy import ndimage
 
@@ -75,7 +73,7 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
         return out
     f = int(min(_MAX_FACTOR, max(1, np.floor(smoothing))))
     sigma = smoothing / f
-    margin = int(np.ceil(3 * sigma)) + 2  # coarse voxels of air around the stone: the blur's reach
+    margin = int(np.ceil(2 * sigma)) + 2  # coarse voxels of air around the stone: the blur's reach (2σ), the lift
     lo = [b.start - margin * f for b in box]
     hi = [b.stop + margin * f for b in box]
     hi = [h + (-(h - lo_) % f) for lo_, h in zip(lo, hi)]
@@ -84,27 +82,24 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
     occ = _block_mean(region, f)  # coarse stone fraction
     del region
     exposure = np.zeros(occ.shape, np.float32)
-    # The shadow scan (many small slices) runs beside the blur and the normals (a few large arrays).
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        shadow = pool.submit(_shadow, occ, d, float(f), shelter)
-        smooth = ndimage.gaussian_filter(occ, sigma, mode="constant", truncate=3.0)
-        grad = np.gradient(smooth)
-        del smooth
-        toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
-        where = np.nonzero(toward > 0)  # faces turned away get nothing
-        g = [x[where] for x in grad]
+    smooth = ndimage.gaussian_filter(occ, sigma, mode="constant", truncate=2.0)
+    grad = np.gradient(smooth)
+    del smooth
+    toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
+    where = np.flatnonzero(toward > 0)  # faces turned away get nothing
+    if where.size:
+        g = [x.reshape(-1).take(where) for x in grad]
         del grad
-        norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
+        norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
         # A flat face's gradient peaks at 1 / (σ √(2π)); half of it bounds the band where a normal is sound.
         strength = np.minimum(norm * np.float32(2.0 * sigma * np.sqrt(2.0 * np.pi)), 1.0)
-        facing = np.minimum(toward[where] / norm, 1.0) * strength
+        facing = np.minimum(toward.reshape(-1).take(where) / norm, 1.0) * strength
         del toward
-        shade = shadow.result()
-    if where[0].size:
+        shade = _shadow(occ, d, float(f), shelter)
         lift = np.float32(_LIFT) / norm
-        points = [w - lift * x for w, x in zip(where, g)]
-        exposure[where] = facing * (1 - ndimage.map_coordinates(shade, points, order=1, mode="nearest"))
-    del shade
+        points = [w - lift * x for w, x in zip(np.unravel_index(where, occ.shape), g)]
+        light = 1 - ndimage.map_coordinates(shade, points, order=1, mode="nearest")
+        exposure.reshape(-1)[where] = facing * light
     lit = bounding_box(exposure > 0, margin=1)  # interpolation reaches one coarse voxel; the rest stays 0
     if lit is None:
         return out

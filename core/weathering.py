@@ -304,7 +304,6 @@ def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed,
 
 def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
     """W plus the voxels of A \\ W that the intensity spares (see `weather`)."""
-    a = np.ascontiguousarray(a)
     d2a = np.ascontiguousarray(d2a)
     gone = a & ~w
     flat = np.flatnonzero(gone)  # one index array instead of three: a third of np.nonzero's time
@@ -314,7 +313,7 @@ def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
         return out
     where = np.unravel_index(flat, a.shape)
     d_air = np.sqrt(d2a.reshape(-1)[flat])
-    level = intensity[_surface_voxel(a, d2a, where, d_air)].astype(np.float32)
+    level = intensity[_surface_voxel(d2a, where, d_air)].astype(np.float32)
     depth = d_air - np.float32(0.5)
     # > 0: a voxel outside a dilation lies beyond its radius
     to_w = np.maximum(_beyond(to_eroded_p, r2, where), _beyond(to_eroded, r2, where))
@@ -324,14 +323,15 @@ def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
     return out
 
 
-def _surface_voxel(a, d2a, where, d_air):
+def _surface_voxel(d2a, where, d_air):
     """Index of the stone voxel one short of each voxel's nearest air voxel, along the gradient of d_A; the
     voxel itself where that gradient vanishes. Within d_A(x) + ¾ of x (d_A − 1 along the gradient, then
-    at most √3 to a corner of that voxel cell, clipped to the box, which only brings it nearer). `a` and
-    `d2a` are C-contiguous, read through flat indices (several times faster than index tuples)."""
-    top = [n - 1 for n in a.shape]
-    stride = (a.shape[1] * a.shape[2], a.shape[2], 1)
-    flat_a, flat_d = a.reshape(-1), d2a.reshape(-1)
+    at most √3 to a corner of that voxel cell, clipped to the box, which only brings it nearer). d2a is
+    C-contiguous, read through flat indices (several times faster than index tuples); it is > 0 exactly
+    on the stone."""
+    top = [n - 1 for n in d2a.shape]
+    stride = (d2a.shape[1] * d2a.shape[2], d2a.shape[2], 1)
+    flat_d = d2a.reshape(-1)
     pos = [w.astype(np.int64) for w in where]
     here = pos[0] * stride[0] + pos[1] * stride[1] + pos[2]
     grad = []
@@ -349,7 +349,7 @@ def _surface_voxel(a, d2a, where, d_air):
     # where the gradient runs along the bisector, still reads the face rather than a voxel under it.
     near = [np.clip(np.rint(p).astype(np.int64), 0, t) for p, t in zip(point, top)]
     target = near[0] * stride[0] + near[1] * stride[1] + near[2]
-    todo = np.flatnonzero(~(flat_a.take(target) & (flat_d.take(target) == 1)))
+    todo = np.flatnonzero(flat_d.take(target) != 1)
     if todo.size:
         point = [p[todo] for p in point]
         base = [np.floor(p).astype(np.int64) for p in point]
@@ -359,13 +359,14 @@ def _surface_voxel(a, d2a, where, d_air):
             c = [np.clip(b + o, 0, t) for b, o, t in zip(base, corner, top)]
             index = c[0] * stride[0] + c[1] * stride[1] + c[2]
             off = [ci - p for ci, p in zip(c, point)]
-            key = np.where(flat_a.take(index), flat_d.take(index)
-                           + np.float32(0.25) * (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]), np.float32(np.inf))
+            d2 = flat_d.take(index)
+            key = np.where(d2 > 0, d2 + np.float32(0.25) * (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]),
+                           np.float32(np.inf))
             better = key < best
             choice[better] = index[better]
             best = np.minimum(best, key)
         target[todo] = choice
-    return np.unravel_index(target, a.shape)
+    return np.unravel_index(target, d2a.shape)
 
 
 def check_parameters(radius, iterations, correlation_length):

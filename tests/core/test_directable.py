@@ -154,6 +154,16 @@ def test_a_material_field_and_its_volume_agree_with_an_intensity(cube):
                                   weather(cube, field.volume(), THREE, RADIUS, **kw))
 
 
+def test_a_distance_given_by_the_caller_gives_the_same_voxels(cube, material):
+    from core.morphology import squared_distance_to_background
+
+    intensity = smooth_field(cube.shape, 4, 7)
+    kw = dict(seed=5, iterations=2, intensity=intensity)
+    np.testing.assert_array_equal(
+        weather(cube, material, THREE, RADIUS, distance=squared_distance_to_background(cube), **kw),
+        weather(cube, material, THREE, RADIUS, **kw))
+
+
 def test_progress_is_reported_and_inputs_are_left_alone(cube, material):
     intensity = smooth_field(cube.shape, 4, 6)
     i0, a0 = intensity.copy(), cube.copy()

@@ -101,6 +101,8 @@ def test_the_exposure_turns_with_the_shape():
     e = directional_exposure(t, d)
     swapped = directional_exposure(t.transpose(1, 0, 2), d[[1, 0, 2]])
     np.testing.assert_allclose(swapped.transpose(1, 0, 2), e, atol=1e-5)
+    lying = directional_exposure(t.transpose(2, 0, 1), d[[2, 0, 1]])  # the scan now runs along axis 0
+    np.testing.assert_allclose(lying.transpose(1, 2, 0), e, atol=1e-5)
     mirrored = directional_exposure(t[::-1], d * (-1, 1, 1))
     np.testing.assert_allclose(mirrored[::-1], e, atol=1e-5)
 
