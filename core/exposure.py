@@ -105,15 +105,12 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
         return out
     # facing and light both lie in [0, 1], and interpolation keeps them there
     lo = [l_ + s.start * f for l_, s in zip(lo, lit)]
-    hi = [l_ + (s.stop - s.start) * f for l_, s in zip(lo, lit)]
-    dst = tuple(slice(max(0, l_), min(n, h)) for l_, h, n in zip(lo, hi, a.shape))
     if f == 1:
+        hi = [l_ + (s.stop - s.start) for l_, s in zip(lo, lit)]
+        dst = tuple(slice(max(0, l_), min(n, h)) for l_, h, n in zip(lo, hi, a.shape))
         out[dst] = exposure[lit][tuple(slice(s.start - l_, s.stop - l_) for s, l_ in zip(dst, lo))]
-    elif all(s.start == l_ and s.stop == h for s, l_, h in zip(dst, lo, hi)):
-        _upsample(exposure[lit], f, into=out[dst])
-    else:  # the stone reaches the array's edge: interpolate the whole block, keep what lies inside
-        fine = _upsample(exposure[lit], f)
-        out[dst] = fine[tuple(slice(s.start - l_, s.stop - l_) for s, l_ in zip(dst, lo))]
+    else:
+        _upsample_into(exposure[lit], f, lo, out)
     return out
 
 
@@ -202,22 +199,67 @@ def _resample(x, s, axis):
     return out
 
 
-def _upsample(c, f, into=None):
+def _upsample(c, f):
     """Trilinear interpolation of a coarse volume onto the grid f times finer (voxel centres aligned, the
-    edge values held), one axis at a time, the innermost first so that the last and largest pass writes
-    whole planes; that pass runs in slabs on every thread, into `into` if given (of the fine shape)."""
+    edge values held)."""
+    out = np.zeros([n * f for n in c.shape], np.float32)
+    _upsample_into(c, f, (0, 0, 0), out)
+    return out
+
+
+def _upsample_into(c, f, lo, out):
+    """out[lo + j] = the trilinear upsampling of `c` at fine index j, wherever lo + j lies in `out`. One axis
+    at a time, the innermost first so that the last and largest pass writes whole planes straight into
+    `out`, in slabs on every thread; only the window inside `out` is computed."""
+    window = [(max(0, -l_), min(n * f, size - l_)) for l_, n, size in zip(lo, c.shape, out.shape)]
+    if any(j0 >= j1 for j0, j1 in window):
+        return
     x = c
-    for axis in (2, 1, 0):
-        shape = list(x.shape)
-        shape[axis] *= f
-        out = into if axis == 0 and into is not None else np.empty(shape, np.float32)
-        if axis:
-            _upsample_axis(x, f, axis, out)
-        else:
-            cols = [c_ for c_ in np.array_split(np.arange(x.shape[1]), THREADS) if c_.size]
-            map_threads(lambda c_: _upsample_axis(x[:, c_[0]:c_[-1] + 1], f, 0, out[:, c_[0]:c_[-1] + 1]), cols)
-        x = out
-    return x
+    for axis in (2, 1):
+        x = _upsample_window(x, f, axis, *window[axis])
+    (j0, j1), (k0, k1), (m0, m1) = window
+    dst = out[lo[0] + j0:lo[0] + j1, lo[1] + k0:lo[1] + k1, lo[2] + m0:lo[2] + m1]
+    cols = [c_ for c_ in np.array_split(np.arange(x.shape[1]), THREADS) if c_.size]
+    map_threads(lambda c_: _upsample_rows(x[:, c_[0]:c_[-1] + 1], f, j0, j1, dst[:, c_[0]:c_[-1] + 1]), cols)
+
+
+def _upsample_window(x, f, axis, j0, j1):
+    """Fine indices j0 ≤ j < j1 of the upsampling of x along `axis` (a new array)."""
+    n = x.shape[axis]
+    i0, i1 = j0 // f, (j1 - 1) // f  # the coarse voxels whose blocks hold the window
+    a0, a1 = max(i0 - 1, 0), min(i1 + 2, n)  # and their neighbours, which the interpolation reads
+    index = [slice(None)] * 3
+    index[axis] = slice(a0, a1)
+    part = x[tuple(index)]
+    shape = list(part.shape)
+    shape[axis] *= f
+    fine = np.empty(shape, np.float32)
+    _upsample_axis(part, f, axis, fine)
+    index[axis] = slice(j0 - a0 * f, j1 - a0 * f)
+    return fine[tuple(index)]
+
+
+def _upsample_rows(x, f, j0, j1, dst):
+    """dst[j − j0] = the upsampling of x along axis 0 at fine row j, for j0 ≤ j < j1."""
+    n = x.shape[0]
+    for r in range(f):
+        u = (r + 0.5) / f - 0.5  # where fine row r of each block sits, in coarse voxels from the centre
+        w = np.float32(abs(u))
+        first, last = -(-(j0 - r) // f), (j1 - 1 - r) // f  # coarse rows whose phase-r fine row is wanted
+        if first > last:
+            continue
+        rows = dst[first * f + r - j0:last * f + r - j0 + 1:f]
+        np.multiply(x[first:last + 1], np.float32(1) - w, out=rows)
+        if not w:
+            continue
+        step = -1 if u < 0 else 1  # the neighbour it leans towards; the edge rows hold their value
+        lo_, hi_ = max(first, -step), min(last, n - 1 - step)
+        if lo_ <= hi_:
+            rows[lo_ - first:hi_ - first + 1] += w * x[lo_ + step:hi_ + step + 1]
+        for i in {first, last}:
+            if lo_ <= i <= hi_:
+                continue
+            rows[i - first] += w * x[i]
 
 
 def _upsample_axis(x, f, axis, out):

@@ -107,6 +107,16 @@ def test_the_exposure_turns_with_the_shape():
     np.testing.assert_allclose(mirrored[::-1], e, atol=1e-5)
 
 
+def test_a_stone_at_the_array_s_edge_is_exposed_as_with_room_around_it():
+    # beyond the array is open air: cropping the air away changes nothing
+    t = table()
+    roomy = np.pad(t, 12)
+    d = (0.3, 0.5, 1.0)
+    tight = directional_exposure(t[6:58, 6:58, 4:44], d)
+    np.testing.assert_allclose(tight, directional_exposure(roomy, d)[18:70, 18:70, 16:56], atol=1e-6)
+    assert tight[..., -1].max() > 0.9  # the slab's top, in the last slice
+
+
 @pytest.mark.parametrize("kwargs, message", [
     (dict(direction=(0, 0, 0)), "0, 0, 0"),
     (dict(direction=(0, 1)), "three"),
