@@ -82,24 +82,21 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
     occ = _block_mean(region, f)  # coarse stone fraction
     del region
     exposure = np.zeros(occ.shape, np.float32)
-    smooth = ndimage.gaussian_filter(occ, sigma, mode="constant", truncate=2.0)
-    grad = np.gradient(smooth)
-    del smooth
-    toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
-    where = np.flatnonzero(toward > 0)  # faces turned away get nothing
+    # Slabs along axis 0 on every thread (scipy's filters and numpy's large operations release the GIL);
+    # each reads a halo wide enough for the blur and the central differences, so the voxels are the same.
+    halo = int(2.0 * sigma + 0.5) + 2
+    rows = [r for r in np.array_split(np.arange(occ.shape[0]), THREADS) if r.size]
+    parts = map_threads(lambda r: _facing(occ, r[0], r[-1] + 1, halo, sigma, d), rows)
+    where = np.concatenate([p[0] for p in parts])
     if where.size:
-        g = [x.reshape(-1).take(where) for x in grad]
-        del grad
-        norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-        # A flat face's gradient peaks at 1 / (σ √(2π)); half of it bounds the band where a normal is sound.
-        strength = np.minimum(norm * np.float32(2.0 * sigma * np.sqrt(2.0 * np.pi)), 1.0)
-        facing = np.minimum(toward.reshape(-1).take(where) / norm, 1.0) * strength
-        del toward
+        facing = np.concatenate([p[1] for p in parts])
+        points = [np.concatenate([p[2][axis] for p in parts]) for axis in range(3)]
+        del parts
         shade = _shadow(occ, d, float(f), shelter)
-        lift = np.float32(_LIFT) / norm
-        points = [w - lift * x for w, x in zip(np.unravel_index(where, occ.shape), g)]
-        light = 1 - ndimage.map_coordinates(shade, points, order=1, mode="nearest")
-        exposure.reshape(-1)[where] = facing * light
+        chunks = [c for c in np.array_split(np.arange(where.size), THREADS) if c.size]
+        light = map_threads(lambda c: ndimage.map_coordinates(shade, [p[c[0]:c[-1] + 1] for p in points], order=1,
+                                                              mode="nearest"), chunks)
+        exposure.reshape(-1)[where] = facing * (1 - np.concatenate(light))
     lit = bounding_box(exposure > 0, margin=1)  # interpolation reaches one coarse voxel; the rest stays 0
     if lit is None:
         return out
@@ -112,6 +109,27 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
     else:
         _upsample_into(exposure[lit], f, lo, out)
     return out
+
+
+def _facing(occ, start, stop, halo, sigma, d):
+    """For the coarse rows start ≤ i < stop: (flat indices of the voxels whose smoothed normal faces d,
+    clip(n·d) there faded where the gradient is weaker than half a flat face's, and the points _LIFT out
+    along n where the shadow is read)."""
+    a0, a1 = max(0, start - halo), min(occ.shape[0], stop + halo)
+    smooth = ndimage.gaussian_filter(occ[a0:a1], sigma, mode="constant", truncate=2.0)
+    grad = [x[start - a0:stop - a0] for x in np.gradient(smooth)]
+    del smooth
+    toward = -(grad[0] * np.float32(d[0]) + grad[1] * np.float32(d[1]) + grad[2] * np.float32(d[2]))
+    where = np.flatnonzero(toward > 0)  # faces turned away get nothing
+    g = [x.reshape(-1).take(where) for x in grad]
+    norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+    # A flat face's gradient peaks at 1 / (σ √(2π)); half of it bounds the band where a normal is sound.
+    strength = np.minimum(norm * np.float32(2.0 * sigma * np.sqrt(2.0 * np.pi)), 1.0)
+    facing = np.minimum(toward.reshape(-1).take(where) / norm, 1.0) * strength
+    lift = np.float32(_LIFT) / norm
+    index = np.unravel_index(where, toward.shape)
+    points = [w + (start if axis == 0 else 0) - lift * x for axis, (w, x) in enumerate(zip(index, g))]
+    return where + start * occ.shape[1] * occ.shape[2], facing, points
 
 
 def check_direction(direction) -> np.ndarray:
@@ -199,16 +217,9 @@ def _resample(x, s, axis):
     return out
 
 
-def _upsample(c, f):
-    """Trilinear interpolation of a coarse volume onto the grid f times finer (voxel centres aligned, the
-    edge values held)."""
-    out = np.zeros([n * f for n in c.shape], np.float32)
-    _upsample_into(c, f, (0, 0, 0), out)
-    return out
-
-
 def _upsample_into(c, f, lo, out):
-    """out[lo + j] = the trilinear upsampling of `c` at fine index j, wherever lo + j lies in `out`. One axis
+    """out[lo + j] = the trilinear interpolation of `c` onto the grid f times finer (voxel centres aligned,
+    edge values held) at fine index j, wherever lo + j lies in `out`. One axis
     at a time, the innermost first so that the last and largest pass writes whole planes straight into
     `out`, in slabs on every thread; only the window inside `out` is computed."""
     window = [(max(0, -l_), min(n * f, size - l_)) for l_, n, size in zip(lo, c.shape, out.shape)]
@@ -216,15 +227,21 @@ def _upsample_into(c, f, lo, out):
         return
     x = c
     for axis in (2, 1):
-        x = _upsample_window(x, f, axis, *window[axis])
+        fine = list(x.shape)
+        fine[axis] = window[axis][1] - window[axis][0]
+        y = np.empty(fine, np.float32)
+        rows = [r for r in np.array_split(np.arange(x.shape[0]), THREADS) if r.size]
+        map_threads(lambda r: _upsample_window(x[r[0]:r[-1] + 1], f, axis, *window[axis], out=y[r[0]:r[-1] + 1]),
+                    rows)
+        x = y
     (j0, j1), (k0, k1), (m0, m1) = window
     dst = out[lo[0] + j0:lo[0] + j1, lo[1] + k0:lo[1] + k1, lo[2] + m0:lo[2] + m1]
     cols = [c_ for c_ in np.array_split(np.arange(x.shape[1]), THREADS) if c_.size]
     map_threads(lambda c_: _upsample_rows(x[:, c_[0]:c_[-1] + 1], f, j0, j1, dst[:, c_[0]:c_[-1] + 1]), cols)
 
 
-def _upsample_window(x, f, axis, j0, j1):
-    """Fine indices j0 ≤ j < j1 of the upsampling of x along `axis` (a new array)."""
+def _upsample_window(x, f, axis, j0, j1, out):
+    """Fine indices j0 ≤ j < j1 of the upsampling of x along `axis` (1 or 2), into `out`."""
     n = x.shape[axis]
     i0, i1 = j0 // f, (j1 - 1) // f  # the coarse voxels whose blocks hold the window
     a0, a1 = max(i0 - 1, 0), min(i1 + 2, n)  # and their neighbours, which the interpolation reads
@@ -236,7 +253,7 @@ def _upsample_window(x, f, axis, j0, j1):
     fine = np.empty(shape, np.float32)
     _upsample_axis(part, f, axis, fine)
     index[axis] = slice(j0 - a0 * f, j1 - a0 * f)
-    return fine[tuple(index)]
+    out[...] = fine[tuple(index)]
 
 
 def _upsample_rows(x, f, j0, j1, dst):
