@@ -1,0 +1,160 @@
+"""Cost of carrying a source's surface data onto its weathered result (issue 12), against the job itself.
+
+    .venv-bpy53/bin/python benchmarks/bench_transfer.py [--resolution 256] [--repeat 3]
+
+For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
+(radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
+calls it: the index over the source (``SurfaceIndex``), the nearest-point query (``map_surface``: the
+vertices, then the centres of the faces whose corners disagree), the UV islands and corner UVs of one UV
+map, one point attribute (a colour) and the faces' material indices. The ratio transfer / job is the
+figure the issue asks to stay at or under 0.20. Sources:
+
+1. ``cube``: Blender's default cube (12 triangles, the cross UV layout), the issue's own example;
+2. ``column``: a game asset's low-poly column, 64 sides (long slivers), UV-mapped round the shaft with one
+   seam and a planar island per cap;
+3. ``sculpt``: a dense sphere of 81,920 triangles (a sculpt's density: its triangles are about two voxels
+   across at 256), UV-mapped by longitude and latitude with a seam.
+
+It also checks the quick query (the triangles of the 2 nearest samples) against the exact one
+(``exact=True``) on the same points: how many vertices get the same distance, and the largest error (never
+more than the index's ``cover``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from core.pipeline import WeatherSettings, weather_mesh  # noqa: E402
+from core.transfer import SurfaceIndex, map_surface, uv_islands  # noqa: E402
+
+SPACING_VOXELS = 2.0  # what operators/transfer.py gives SurfaceIndex
+
+
+def column(sections: int = 64):
+    """A cylinder 2 tall, radius 0.4: vertices, triangles and UVs per triangle corner."""
+    import trimesh
+
+    m = trimesh.creation.cylinder(radius=0.4, height=2.0, sections=sections)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    p = v[f]  # (T, 3, 3)
+    normal = np.asarray(m.face_normals)
+    uv = np.empty(p.shape[:2] + (2,))
+    side = np.abs(normal[:, 2]) < 0.5
+    u = (np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi)) % 1.0
+    # A side triangle across the seam gets u past 1 on its far corners, so it does not span the texture.
+    wrap = side[:, None] & (u < 0.25) & (u.max(axis=1, keepdims=True) > 0.75)
+    uv[..., 0] = np.where(wrap, u + 1.0, u) * 0.75
+    uv[..., 1] = (p[..., 2] + 1.0) / 2.0
+    caps = ~side
+    top = caps & (normal[:, 2] > 0)
+    uv[caps, :, 0] = 0.875 + p[caps, :, 0] / 0.4 * 0.1
+    uv[caps, :, 1] = np.where(top[caps, None], 0.75, 0.25) + p[caps, :, 1] / 0.4 * 0.1
+    return v, f, uv
+
+
+def cube():
+    """Blender's default cube: 2 units, 12 triangles, six UV squares in a cross (one island, seams on seven
+    of its twelve edges)."""
+    import trimesh
+
+    m = trimesh.creation.box(extents=(2, 2, 2))
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    layout = {(0, 0, 1): ((0.375, 0.5), 0, 1), (0, 0, -1): ((0.375, 0.0), 0, 1), (0, -1, 0): ((0.375, 0.25), 0, 2),
+              (0, 1, 0): ((0.375, 0.75), 0, 2), (1, 0, 0): ((0.625, 0.5), 1, 2), (-1, 0, 0): ((0.125, 0.5), 1, 2)}
+    uv = np.empty((len(f), 3, 2))
+    for i, (tri, n) in enumerate(zip(f, m.face_normals)):
+        origin, ax_u, ax_v = layout[tuple(np.round(n).astype(int))]
+        uv[i, :, 0] = origin[0] + (v[tri, ax_u] + 1) / 8
+        uv[i, :, 1] = origin[1] + (v[tri, ax_v] + 1) / 8
+    return v, f, uv
+
+
+def sculpt():
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=6, radius=1.0)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    p = v[f]
+    u = (np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi)) % 1.0
+    wrap = (u < 0.25) & (u.max(axis=1, keepdims=True) > 0.75)
+    uv = np.stack([np.where(wrap, u + 1.0, u), np.arccos(np.clip(p[..., 2], -1, 1)) / np.pi], axis=-1)
+    return v, f, uv
+
+
+def carry(v, f, uv, result, colours, materials, spacing):
+    """Everything the operator computes for one result, timed per step."""
+    times = {}
+    t = time.perf_counter()
+    index = SurfaceIndex(v, f, spacing=spacing * result.stats["voxel_size"])
+    times["index"] = time.perf_counter() - t
+    faces = np.asarray(result.faces)
+    t = time.perf_counter()
+    m = map_surface(index, result.vertices, faces.ravel(), np.repeat(np.arange(len(faces)), faces.shape[1]),
+                    len(faces))
+    times["query"] = time.perf_counter() - t
+    t = time.perf_counter()
+    islands = uv_islands(f, uv)
+    corner, straddling = m.corner_uvs(uv, islands)
+    times["uv"] = time.perf_counter() - t
+    t = time.perf_counter()
+    m.point_values(colours)
+    m.face_values(materials)
+    times["attributes"] = time.perf_counter() - t
+    return times, m, index, straddling
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--resolution", type=int, default=256)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--spacing", type=float, default=SPACING_VOXELS,
+                        help="sample spacing in voxels (default: the operator's)")
+    args = parser.parse_args()
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"numpy {np.__version__}, cpus {os.cpu_count()}; best of {args.repeat} wall-clock runs")
+    rng = np.random.default_rng(0)
+    summary = []
+    for name, build in (("cube", cube), ("column", column), ("sculpt", sculpt)):
+        v, f, uv = build()
+        colours = rng.random((len(v), 4))
+        materials = (v[f].mean(axis=1)[:, 2] > 0).astype(np.int32)
+        settings = WeatherSettings(resolution=args.resolution)
+        job = np.inf
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            result = weather_mesh(v, f, settings)
+            job = min(job, time.perf_counter() - t)
+        best = None
+        for _ in range(args.repeat):
+            times, m, index, straddling = carry(v, f, uv, result, colours, materials, args.spacing)
+            if best is None or sum(times.values()) < sum(best.values()):
+                best = times
+        total = sum(best.values())
+        exact = index.nearest(result.vertices, exact=True)
+        error = m.vertex.distance - exact.distance
+        print(f"\n[{name}] {len(f)} source triangles, {len(index.samples)} samples (spacing {args.spacing:g} "
+              f"voxels, {index.spacing:.4g}; cover {index.cover:.4g})")
+        print(f"    job (weather_mesh, resolution {args.resolution}): {job:.3f} s, grid "
+              f"{'×'.join(map(str, result.stats['grid_shape']))}, result {len(result.vertices)} vertices, "
+              f"{len(result.faces)} faces")
+        print("    transfer: " + ", ".join(f"{k} {s:.3f} s" for k, s in best.items()) + f"; total {total:.3f} s")
+        print(f"    ratio transfer / job: {total / job:.3f} (target <= 0.20)")
+        print(f"    faces straddling a UV seam: {straddling}")
+        print(f"    nearest points against the exact search: same distance for {np.mean(np.abs(error) <= 1e-9):.4%}"
+              f" of the vertices, largest error {error.max():.3g} ({error.max() / result.stats['voxel_size']:.3g}"
+              f" voxel; the bound is the cover, {index.cover / result.stats['voxel_size']:.3g} voxel)")
+        summary.append((name, total / job))
+    print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("\nSummary")
+    for name, ratio in summary:
+        print(f"  {name:8s} transfer / job {ratio:.3f}  {'PASS' if ratio <= 0.20 else 'MISS'} (<= 0.20)")
+
+
+if __name__ == "__main__":
+    main()
