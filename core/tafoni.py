@@ -2,7 +2,7 @@
 Curvature Estimation"), on voxels.
 
 Each step, every surface voxel x (a stone voxel with an air 6-neighbour) measures c(x), the fraction of
-air in the ball of ``bubble_radius`` around it: high on convex places (an edge ≈ 0.6, a corner ≈ 0.7 for
+air in the ball of ``bubble_radius`` around it: high on convex places (an edge ≈ 0.65, a corner ≈ 0.79 for
 radius 4), about 0.4 on a flat face (the ball's middle plane is stone), low in hollows. It is the voxel-
 count curvature estimate (Garboczi's local curvature counting): one convolution of the solid with the
 ball per step, by FFT. Each stone voxel carries an erosion budget that starts at 1; a surface voxel spends
