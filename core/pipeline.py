@@ -88,6 +88,9 @@ class WeatherSettings:
     correlation_length: Optional[float] = None
     smoothing: float = 1.0
     drop_fragments: float = 0.01
+    # Also hand back the stone after each of iterations 1 … n − 1 (WeatheredMesh.steps), each exactly what
+    # that many iterations give, from the one weathering pass (the aging sequence).
+    keep_steps: bool = False
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -122,6 +125,7 @@ class WeatheredMesh:
     depth: np.ndarray
     mineral_names: tuple[str, ...]
     stats: dict
+    steps: tuple = ()  # with settings.keep_steps: the results of 1 … iterations − 1 iterations
 
 
 # Peak memory of a job: bytes per voxel of the grid (occupancy, sub-voxel distance, the distance transform,
@@ -229,7 +233,9 @@ def estimate(lower, upper, settings: WeatherSettings) -> Estimate:
     n = grid.voxel_count
     work = int(settings.iterations) if settings.radius > 0 else 0
     seconds = n * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
-    return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES), float(seconds))
+    # Each kept step holds its stone as bits until it is meshed.
+    kept = n * (int(settings.iterations) - 1) // 8 if settings.keep_steps else 0
+    return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES + kept), float(seconds))
 
 
 def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
@@ -323,6 +329,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
                                         image_box=(lower, upper))
+        kept = {}
         if weathers:
             done = [0]
 
@@ -337,7 +344,9 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
             shape = weathering.weather(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
-                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance)
+                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
+                each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
+                if settings.keep_steps else None)
             shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
@@ -346,19 +355,37 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     if not shape.any():
         raise WeatheringError(_worn_away(settings, sdf, distance))
 
-    verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, smoothing=float(settings.smoothing),
-                                                normals=True)
-    step("mesh", 0.9)
+    def finish(shape, fraction):
+        # Each step is meshed on its own, so its surface is exactly what a run with that many iterations makes.
+        start = 0.75 + 0.25 * fraction[0]
+        span = 0.25 * (fraction[1] - fraction[0])
+        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf,
+                                                    smoothing=float(settings.smoothing), normals=True)
+        step("mesh", start + 0.6 * span)
+        index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
+                                                  distance=distance)
+        colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
+        step("attributes", start + span)
+        stats = {
+            "grid_shape": grid.shape,
+            "voxel_size": h,
+            "voxels_before": int(occupancy.sum()),
+            "voxels_after": int(shape.sum()),
+            "timings": dict(timings),
+        }
+        return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats)
 
-    index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
-                                              distance=distance)
-    colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
-    step("attributes", 1.0)
-    stats = {
-        "grid_shape": grid.shape,
-        "voxel_size": h,
-        "voxels_before": int(occupancy.sum()),
-        "voxels_after": int(shape.sum()),
-        "timings": timings,
-    }
-    return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats)
+    earlier = []
+    if settings.keep_steps and iterations > 1:
+        for k in range(1, iterations):
+            if not weathers:
+                break
+            # Every step is a superset of the last, which is not empty: none of them is.
+            stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
+            stone = weathering.drop_fragments(stone, occupancy, float(settings.drop_fragments))
+            earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
+    result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
+    if settings.keep_steps and iterations > 1 and not weathers:
+        earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
+    result.steps = tuple(earlier)
+    return result

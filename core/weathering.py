@@ -148,6 +148,7 @@ def weather(
     on_iteration: Optional[Callable[[int], None]] = None,
     distance=None,
     intensity=None,
+    each_step: Optional[Callable[[int, np.ndarray], None]] = None,
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
@@ -195,6 +196,10 @@ def weather(
     from every voxel with I > 0 are untouched; where I = 1 on every voxel within n·m + 1, the result
     equals W; W ⊂ result ⊂ A always; and results nest: I ≤ I' everywhere gives result(I') ⊂ result(I),
     so the depth eaten grows with the intensity.
+
+    each_step(k, volume): called after iteration k with the stone so far, which is what ``iterations=k``
+    returns (the working array: copy what you keep). Not with an intensity, whose blend needs the last
+    iteration's distances.
     """
     a = _as_volume(shape)
     table = _Table(minerals)
@@ -212,6 +217,9 @@ def weather(
         raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     if intensity is not None:
         intensity, lowest, highest = _check_intensity(intensity, a.shape)
+        if lowest < 1 and each_step is not None:
+            raise WeatheringError("every iteration's stone cannot be handed back with an intensity: weather once "
+                                  "per number of iterations instead")
         if lowest < 1:
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
                                    seed, iterations, correlation_length, origin, on_iteration, distance)
@@ -234,6 +242,8 @@ def weather(
         result[box] = _weather_once(sub, fetch, table, r2, seed, it, correlation_length, offset, d2)
         if on_iteration is not None:
             on_iteration(it + 1)
+        if each_step is not None:
+            each_step(it + 1, result)
     return result
 
 

@@ -1,0 +1,90 @@
+"""The aging sequence's core: one weathering pass hands back every step, each what that many iterations give."""
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from core import jobs, pipeline
+from core.errors import WeatheringError
+from core.weathering import Mineral, weather
+
+SETTINGS = pipeline.WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
+                                    material=pipeline.MaterialSource("grains", scale=0.25))
+
+
+@pytest.fixture(scope="module")
+def box():
+    m = trimesh.creation.box(extents=(2.0, 1.5, 1.0))
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def same(a, b):
+    for name in ("vertices", "faces", "mineral_index", "colours", "depth"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_each_step_equals_a_run_with_that_many_iterations(box):
+    v, f = box
+    seen = []
+    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, keep_steps=True),
+                                progress=lambda fraction, message: seen.append(fraction))
+    assert len(out.steps) == 2 and all(s.steps == () for s in out.steps)
+    for k, step in enumerate((*out.steps, out), start=1):
+        same(step, pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=k)))
+    # The stone only loses voxels from step to step, and the steps differ.
+    after = [s.stats["voxels_after"] for s in (*out.steps, out)]
+    assert after[0] > after[1] > after[2]
+    assert seen == sorted(seen) and seen[-1] == 1.0
+
+
+def test_no_steps_unless_asked_and_none_for_one_iteration(box):
+    v, f = box
+    assert pipeline.weather_mesh(v, f, SETTINGS).steps == ()
+    assert pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=1, keep_steps=True)).steps == ()
+
+
+def test_without_erosion_every_step_is_the_remeshed_original(box):
+    v, f = box
+    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0, keep_steps=True))
+    assert len(out.steps) == 2
+    for step in out.steps:
+        same(step, out)
+
+
+def test_steps_come_back_from_a_child_process(box):
+    v, f = box
+    settings = dataclasses.replace(SETTINGS, iterations=2, keep_steps=True)
+    job = jobs.WeatherJob([SimpleNamespace(name="box", vertices=v, triangles=f)], settings)
+    job.start()
+    assert job.wait(timeout=120) and job.error is None
+    (result,) = job.results
+    want = pipeline.weather_mesh(v, f, settings)
+    same(result, want)
+    same(result.steps[0], want.steps[0])
+
+
+def test_the_estimate_counts_the_kept_steps():
+    lower, upper = np.zeros(3), np.ones(3)
+    plain = pipeline.estimate(lower, upper, SETTINGS)
+    kept = pipeline.estimate(lower, upper, dataclasses.replace(SETTINGS, keep_steps=True))
+    n = np.prod(plain.grid_shape)
+    assert kept.peak_bytes - plain.peak_bytes == n * (SETTINGS.iterations - 1) // 8
+
+
+def test_every_step_of_weather_is_what_fewer_iterations_give():
+    rng = np.random.default_rng(0)
+    shape = np.zeros((30, 30, 30), dtype=bool)
+    shape[4:26, 4:26, 4:26] = True
+    material = rng.random(shape.shape).astype(np.float32)
+    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.8), Mineral("b", 0.5, 1.0, 3.0, 0.8)]
+    steps = {}
+    weather(shape, material, minerals, 2.5, seed=1, iterations=3, each_step=lambda k, s: steps.__setitem__(k, s.copy()))
+    for k in (1, 2, 3):
+        np.testing.assert_array_equal(steps[k], weather(shape, material, minerals, 2.5, seed=1, iterations=k))
+    with pytest.raises(WeatheringError, match="intensity"):
+        weather(shape, material, minerals, 2.5, iterations=2, intensity=np.full(shape.shape, 0.5),
+                each_step=lambda k, s: None)
