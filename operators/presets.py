@@ -19,7 +19,8 @@ PRESET_MENU = "STONE_WEATHERING_MT_presets"
 # Blender looks for "<path>/presets/<subdir>"; the shipped presets live next to the package's __init__.
 PRESET_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-NOT_IN_PRESETS = {"resolution", "seed", "keep_original", "image_folder", "target_faces"}
+NOT_IN_PRESETS = {"resolution", "seed", "keep_original", "image_folder", "target_faces", "materials",
+                  "sequence"}
 PRESET_NAMES = tuple(n for n in SETTING_NAMES if n not in NOT_IN_PRESETS and n != "minerals")
 
 

@@ -179,6 +179,22 @@ class WeatherProperties:
         description="Reduce the result to about this many faces (Decimate, collapse); 0 keeps every face",
         default=0, min=0,
     )
+    materials: EnumProperty(
+        name="Materials",
+        description="The result's materials. Its UV maps and point attributes always come from the source",
+        items=(
+            ('SOURCE', "Source", "Keep the source's material slots, each face taking the material of the "
+                                 "nearest source face (StoneWeathering when the source has no material)"),
+            ('MINERALS', "Minerals", "The StoneWeathering material, coloured by mineral"),
+        ),
+        default='SOURCE',
+    )
+    sequence: BoolProperty(
+        name="Aging Sequence",
+        description="Make every iteration a separate object in a collection \"<name>_aging\", each visible "
+                    "only on its own frame, so scrubbing the timeline ages the stone (one weathering pass)",
+        default=False,
+    )
 
 
 # The fields each material kind uses, for the panel and the redo panel.
@@ -194,7 +210,7 @@ MATERIAL_FIELDS = {
 # annotations, because dependencies point ui → operators: the panel may import from operators, the operator
 # must not import from ui. One function keeps the two panels from drifting apart.
 JOB_SETTINGS = ("resolution", "radius", "iterations", "seed")
-OUTPUT_SETTINGS = ("keep_original", "smoothing", "drop_fragments", "target_faces")
+OUTPUT_SETTINGS = ("keep_original", "materials", "sequence", "smoothing", "drop_fragments", "target_faces")
 
 
 def draw_settings(layout, holder, *, after_job=None, minerals=None):

@@ -15,6 +15,8 @@ from ..core.jobs import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
 from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
+from .sequence import sequence_settings, write_sequence
+from .transfer import carry_over_results, read_sources
 
 # The estimate refuses jobs that cannot fit, but other programs may take memory while one runs.
 OUT_OF_MEMORY = "Ran out of memory while weathering; nothing was changed. Lower the resolution or close other programs"
@@ -26,12 +28,30 @@ def weather_objects(context, objects, *, notes: Optional[list] = None, **overrid
 
     The plain function scripts call (the file command, the main job). Raises WeatheringError; unlike the
     operator it pushes no undo step and leaves the scene's settings as they were. notes: a list that gets
-    a line for each thing done other than asked (what the operator's report adds).
+    a line for each thing done other than asked (what the operator's report adds). With ``sequence=True``
+    every step 1 … iterations is an object (operators.sequence), returned in that order.
     """
     props = settings_holder(context.scene.stone_weathering, **overrides)
     job = prepare_job(context, props, objects=objects)
+    if props.sequence:
+        job.settings = sequence_settings(job.settings)
+    surfaces = read_sources(context, job.inputs)
     job.run()
-    return write_results(context, job, props, notes)
+    return write_all(context, job, props, surfaces, notes)
+
+
+def write_all(context, job, props, surfaces, notes: Optional[list] = None, info: Optional[list] = None) -> list:
+    """The finished job into the scene: the results (or every step of them), then what each takes from its
+    source (UV maps, materials, attributes). info: gets the lines saying what was carried over."""
+    notes = [] if notes is None else notes
+    sequence = props.sequence
+    if sequence and not props.keep_original:
+        notes.append("The aging sequence adds its steps beside the original; Keep Original off was ignored")
+    written = (write_sequence if sequence else write_results)(context, job, props, notes)
+    lines = carry_over_results(written, surfaces, job.inputs, props.materials)
+    if info is not None:
+        info.extend(lines)
+    return written
 
 
 
@@ -58,7 +78,12 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
     def prepare(self, context, on_progress=None) -> WeatherJob:
         # What the caller left unset comes from the panel's settings, so a bare call does what the panel shows.
         copy_settings(context.scene.stone_weathering, self, only_unset=True)
-        return prepare_job(context, self, on_progress)
+        job = prepare_job(context, self, on_progress)
+        if self.sequence:
+            job.settings = sequence_settings(job.settings)
+        # The source's surface data is read now, as the meshes are: the scene may change while a job runs.
+        self._surfaces = read_sources(context, job.inputs)
+        return job
 
     def execute(self, context):
         wm = context.window_manager
@@ -68,8 +93,8 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         try:
             job = self.prepare(context, on_progress=show)
             job.run()
-            notes = []
-            written = write_results(context, job, self, notes)
+            notes, info = [], []
+            written = write_all(context, job, self, self._surfaces, notes, info)
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
@@ -79,7 +104,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         finally:
             if not bpy.app.background:
                 wm.progress_end()
-        return self._finished(written, notes)
+        return self._finished(written, notes, info)
 
     def invoke(self, context, _event):
         if bpy.app.background or context.window is None:
@@ -130,13 +155,13 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             return {'CANCELLED'}
         if job.error is not None:
             raise job.error
-        notes = []
+        notes, info = [], []
         try:
-            written = write_results(context, job, self, notes)
+            written = write_all(context, job, self, self._surfaces, notes, info)
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        return self._finished(written, notes)
+        return self._finished(written, notes, info)
 
     def cancel(self, context):
         # Blender calls this when the window closes or another file loads mid-job.
@@ -144,11 +169,12 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         self._job.wait()
         self._stop(context)
 
-    def _finished(self, written, notes=()):
+    def _finished(self, written, notes=(), info=()):
         names = ", ".join(obj.name for obj in written)
-        # One report, so the status bar shows what was done other than asked along with the result.
+        # One report, so the status bar shows what was done other than asked along with the result; what
+        # came from the source is said too, but is no warning.
         self.report({'WARNING'} if notes else {'INFO'},
-                    "; ".join([f"Weathered {len(written)} object(s): {names}", *notes]))
+                    "; ".join([f"Weathered {len(written)} object(s): {names}", *notes, *info]))
         return {'FINISHED'}
 
     def _status(self, context):

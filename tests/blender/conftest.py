@@ -54,6 +54,9 @@ def settings(scene):
     s.resolution = 24
     s.radius = 1.5
     s.smoothing = 0.5
+    # The default cube has a material of its own, which a result keeps by default (Materials: Source);
+    # these tests look at the operator's own mineral material.
+    s.materials = 'MINERALS'
     return s
 
 

@@ -619,7 +619,7 @@ def _driven_operator(ext, job):
     cls = ext.operators.weather_stone.OBJECT_OT_weather_stone
     reports = []
     op = ext.operators.properties.settings_holder(bpy.context.scene.stone_weathering)
-    op.__dict__.update(_job=job, _cancelling=False, _timer=None,
+    op.__dict__.update(_job=job, _surfaces={}, _cancelling=False, _timer=None,
                        report=lambda kind, message: reports.append((set(kind), message)))
     for name in ("_status", "_stop", "_finished"):
         setattr(op, name, MethodType(getattr(cls, name), op))
