@@ -1,10 +1,11 @@
 """Blender operators: thin adapters that read Blender data, call core.pipeline and write results."""
 import bpy
 
-from . import command_line, minerals, presets, properties, record, weather_stone
+from . import bake, command_line, minerals, presets, properties, record, weather_stone
 
 # Property groups first: the operators' annotations refer to them.
-classes = properties.classes + minerals.classes + presets.classes + record.classes + weather_stone.classes
+classes = (properties.classes + minerals.classes + presets.classes + record.classes + weather_stone.classes
+           + bake.classes)
 
 
 _command = None

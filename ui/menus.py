@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..operators.bake import OBJECT_OT_weather_stone_bake
 from ..operators.presets import PRESET_MENU, PRESET_SUBDIR
 from ..operators.weather_stone import OBJECT_OT_weather_stone
 
@@ -21,6 +22,7 @@ class STONE_WEATHERING_MT_presets(bpy.types.Menu):
 def draw_object_menu(self, _context):
     self.layout.separator()
     self.layout.operator(OBJECT_OT_weather_stone.bl_idname, icon='MOD_REMESH')
+    self.layout.operator(OBJECT_OT_weather_stone_bake.bl_idname, icon='RENDER_STILL')
 
 
 classes = (STONE_WEATHERING_MT_presets,)

@@ -103,6 +103,7 @@ def draw_record(layout, obj):
             col.prop(record, name)
         col.label(text=", ".join(m.name for m in record.minerals))
         body.operator("stone_weathering.use_recorded_settings", icon='IMPORT')
+        body.operator("object.weather_stone_bake", icon='RENDER_STILL')
 
 
 classes = (VIEW3D_PT_stone_weathering,)

@@ -1,0 +1,174 @@
+"""bpy.ops.object.weather_stone_bake (issue 12): a weathered result baked onto a copy of its source with
+Cycles, in the real bpy module. Bakes are stochastic: the checks are shares of texels, not values."""
+from __future__ import annotations
+
+import os
+
+import bpy
+import numpy as np
+import pytest
+from PIL import Image, ImageDraw
+
+SIZE = 128
+
+
+def weathered_cube(select, **props):
+    cube = bpy.data.objects["Cube"]
+    select(cube)
+    props.setdefault("resolution", 64)
+    assert bpy.ops.object.weather_stone(**props) == {'FINISHED'}
+    return cube, bpy.context.active_object
+
+
+def pixels(path):
+    """A written map as floats in [0, 1], row 0 at the top (as the file stores it)."""
+    with Image.open(path) as im:
+        a = np.asarray(im)
+    return a.astype(np.float64) / (65535.0 if a.dtype == np.uint16 else 255.0)
+
+
+def load16(path):
+    """A 16-bit PNG through Blender (Pillow reads 16-bit RGB as 8 bits): floats, row 0 at the top."""
+    image = bpy.data.images.load(path)
+    image.colorspace_settings.name = 'Non-Color'
+    w, h = image.size
+    values = np.empty(w * h * 4, np.float32)
+    image.pixels.foreach_get(values)
+    bpy.data.images.remove(image)
+    return values.reshape(h, w, 4)[::-1, :, :3].astype(np.float64)
+
+
+def island_mask(obj, size=SIZE, shrink=2):
+    """Texels inside the source's UV faces (drawn independently with Pillow), eroded by `shrink` texels
+    so the filtered border between an island and the background does not count."""
+    mask = Image.new("L", (size, size), 0)
+    draw = ImageDraw.Draw(mask)
+    uv = obj.data.uv_layers.active.uv
+    for poly in obj.data.polygons:
+        draw.polygon([(uv[i].vector.x * size, (1 - uv[i].vector.y) * size) for i in poly.loop_indices], fill=255)
+    inside = np.asarray(mask) > 0
+    from scipy import ndimage
+
+    return ndimage.binary_erosion(inside, iterations=shrink)
+
+
+def test_the_bake_writes_four_maps_and_a_wired_copy_of_the_source(select, state, tmp_path):
+    cube, result = weathered_cube(select)
+    before = state()["states"]["Cube"]
+    before_result = state()["states"][result.name]
+    engine = bpy.context.scene.render.engine
+    assert bpy.ops.object.weather_stone_bake(size=SIZE, directory=str(tmp_path)) == {'FINISHED'}
+    names = {f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth")}
+    assert names <= set(os.listdir(tmp_path))
+    for name in names:
+        with Image.open(tmp_path / name) as im:
+            assert im.size == (SIZE, SIZE)
+        head = (tmp_path / name).read_bytes()[:26]
+        assert head[24] == (8 if "colour" in name else 16)  # PNG bit depth: data maps in 16 bits
+
+    # The normal map: tangent space, so untouched faces read (0, 0, 1); weathering bent it.
+    normal = load16(str(tmp_path / "Cube_normal.png")) * 2 - 1
+    inside = island_mask(cube)
+    angle = np.degrees(np.arccos(np.clip(normal[..., 2] / np.linalg.norm(normal, axis=-1), -1, 1)))
+    assert (angle[inside] > 5).mean() >= 0.02
+    # Flat where the depth map says the stone is untouched, bent where it was eaten.
+    depth = load16(str(tmp_path / "Cube_depth.png"))[..., 0]
+    untouched = inside & (depth < 0.01)
+    eaten = inside & (depth > 0.25)
+    assert untouched.sum() > 0.2 * inside.sum() and eaten.sum() > 0.02 * inside.sum()
+    assert (angle[untouched] < 5).mean() > 0.95
+    assert np.median(angle[eaten]) > 10
+
+    # The copy: the source's topology and UVs, a material wired to the four maps; source and result as
+    # they were; the scene renders with the engine it had.
+    baked = bpy.data.objects["Cube_baked"]
+    assert bpy.context.active_object == baked
+    src, out = cube.data, baked.data
+    assert (len(out.vertices), len(out.polygons), len(out.loops)) == (len(src.vertices), len(src.polygons),
+                                                                       len(src.loops))
+    a, b = (np.empty(len(m.loops), np.int32) for m in (src, out))
+    src.loops.foreach_get("vertex_index", a)
+    out.loops.foreach_get("vertex_index", b)
+    np.testing.assert_array_equal(a, b)
+    assert [layer.name for layer in out.uv_layers] == [layer.name for layer in src.uv_layers]
+    assert tuple(baked.matrix_world) == tuple(cube.matrix_world)
+    assert state()["states"]["Cube"] == before and state()["states"][result.name] == before_result
+    assert bpy.context.scene.render.engine == engine
+    (material,) = out.materials
+    nodes = material.node_tree.nodes
+    files = {os.path.basename(bpy.path.abspath(n.image.filepath)) for n in nodes if n.bl_idname == "ShaderNodeTexImage"}
+    assert files == names
+    bsdf = next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    normal_map = bsdf.inputs["Normal"].links[0].from_node
+    assert normal_map.bl_idname == "ShaderNodeNormalMap" and normal_map.space == 'TANGENT'
+    assert normal_map.inputs["Color"].links[0].from_node.image.name == "Cube_normal"
+    mix = bsdf.inputs["Base Color"].links[0].from_node
+    assert mix.blend_type == 'MULTIPLY'
+    fed = {link.from_node.image.name for s in mix.inputs for link in s.links}
+    assert fed == {"Cube_colour", "Cube_occlusion"}
+    assert any(n.bl_idname == "ShaderNodeMapRange" and n.inputs["Value"].links for n in nodes)  # depth, for masks
+
+
+def test_the_colour_map_holds_the_mineral_colours(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=48)
+    assert bpy.ops.object.weather_stone_bake(size=SIZE, directory=str(tmp_path)) == {'FINISHED'}
+    colour = pixels(tmp_path / "Cube_colour.png")[..., :3]
+    inside = island_mask(cube)
+    # The minerals' colours (sRGB in the file). Texels blend the colours of the vertices around them, so
+    # each lies within the range the minerals span, and on average they are the stone's average colour.
+    minerals = np.array([tuple(m.colour) for m in result.stone_weathering.minerals])
+    srgb = np.where(minerals <= 0.0031308, 12.92 * minerals, 1.055 * minerals ** (1 / 2.4) - 0.055)
+    texels = colour[inside]
+    assert np.all(texels >= srgb.min(axis=0) - 0.03) and np.all(texels <= srgb.max(axis=0) + 0.03)
+    vertex = result.data.attributes["mineral_colour"]
+    values = np.empty(len(vertex.data) * 4, np.float32)
+    vertex.data.foreach_get("color", values)
+    mean = values.reshape(-1, 4)[:, :3].mean(axis=0)
+    mean_srgb = np.where(mean <= 0.0031308, 12.92 * mean, 1.055 * mean ** (1 / 2.4) - 0.055)
+    np.testing.assert_allclose(texels.mean(axis=0), mean_srgb, atol=0.05)
+    assert np.ptp(texels, axis=0).max() > 0.05  # the grains show, not one flat colour
+
+
+def test_a_source_without_uvs_is_refused_unless_smart_uv_project_is_asked_for(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    cube.data.uv_layers.remove(cube.data.uv_layers[0])
+    select(result)
+    with pytest.raises(RuntimeError, match="no UV map.*Smart UV Project"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+    assert "Cube_baked" not in bpy.data.objects and not os.listdir(tmp_path)
+    assert bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path), smart_uv=True) == {'FINISHED'}
+    assert len(bpy.data.objects["Cube_baked"].data.uv_layers) == 1
+    assert len(cube.data.uv_layers) == 0  # the source stays as it was
+
+
+def test_a_deleted_or_replaced_source_and_a_result_without_a_record_are_refused(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    bpy.data.objects.remove(cube)
+    bpy.context.view_layer.update()
+    select(result)
+    with pytest.raises(RuntimeError, match="'Cube', the source of 'Cube_weathered', is gone"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+    # Something else now has the source's name: not a mesh.
+    bpy.data.objects.new("Cube", bpy.data.curves.new("Cube", 'CURVE'))
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+    # An object the operator did not make: the poll says why.
+    bpy.ops.mesh.primitive_plane_add()
+    assert not bpy.ops.object.weather_stone_bake.poll()
+    with pytest.raises(RuntimeError, match="weathered result"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+
+
+def test_a_result_that_replaced_its_source_has_nothing_to_bake_onto(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32, keep_original=False)
+    assert result == cube
+    with pytest.raises(RuntimeError, match="Keep Original"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+
+
+def test_an_unsaved_file_bakes_relative_folders_into_the_working_directory(select, tmp_path, monkeypatch):
+    weathered_cube(select, resolution=32)
+    monkeypatch.chdir(tmp_path)
+    assert not bpy.data.filepath
+    assert bpy.ops.object.weather_stone_bake(size=32) == {'FINISHED'}  # the default, //textures/
+    assert (tmp_path / "textures" / "Cube_normal.png").is_file()
