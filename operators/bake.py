@@ -183,8 +183,28 @@ def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
     depth.location = (-250, -650)
     _socket(depth.inputs, "To Max").default_value = float(max_depth)
     links.new(_socket(textures["depth"].outputs, "Color"), _socket(depth.inputs, "Value"))
+    # glTF keeps occlusion as a map of its own (the exporter reads a "glTF Material Output" group's
+    # Occlusion input), so an exported asset shades colour × occlusion as the material here does.
+    gltf = nodes.new("ShaderNodeGroup")
+    gltf.node_tree = _gltf_output_group()
+    gltf.location = (400, -500)
+    split = nodes.new("ShaderNodeSeparateColor")
+    split.location = (100, -500)
+    links.new(_socket(textures["occlusion"].outputs, "Color"), _socket(split.inputs, "Color"))
+    links.new(_socket(split.outputs, "Red"), gltf.inputs["Occlusion"])
     material["weathering_depth_max"] = float(max_depth)  # for scripts that read the depth map
     return material
+
+
+def _gltf_output_group():
+    """The node group Blender's glTF exporter looks for by name to find the occlusion map."""
+    name = "glTF Material Output"
+    group = bpy.data.node_groups.get(name)
+    if group is None:
+        group = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    if "Occlusion" not in group.interface.items_tree:
+        group.interface.new_socket("Occlusion", in_out='INPUT', socket_type='NodeSocketFloat')
+    return group
 
 
 def _emission_material(name: str, attribute: str, scale: float = 1.0):
@@ -237,6 +257,7 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
 
     scene = context.scene
     saved = {"engine": scene.render.engine, "hidden": {o.name: o.hide_render for o in scene.objects},
+             "result": (result.hide_viewport, result.hide_get()),
              "selected": [o.name for o in context.selected_objects],
              "active": context.view_layer.objects.active.name if context.view_layer.objects.active else None}
     copy = baked_copy(context, source, smart_uv)
@@ -269,6 +290,11 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
         result.hide_render = copy.hide_render = False
         for obj in context.selected_objects:
             obj.select_set(False)
+        # A hidden object cannot be selected, and the bake takes only what is selected (an aging step is
+        # hidden on every frame but its own).
+        for obj in (result, copy):
+            obj.hide_viewport = False
+            obj.hide_set(False)
         result.select_set(True)
         copy.select_set(True)
         context.view_layer.objects.active = copy
@@ -282,10 +308,14 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
             for slot in result.material_slots:
                 slot.material = stand_ins[stand_in]
             target.node_tree.nodes.active = target.node_tree.nodes[key]
-            outcome = bpy.ops.object.bake(
-                type=kind, use_selected_to_active=True, cage_extrusion=extrusion, max_ray_distance=reach,
-                margin=int(margin), margin_type='EXTEND', normal_space='TANGENT', target='IMAGE_TEXTURES',
-                use_clear=True, uv_layer=uv_map, use_cage=False)
+            try:
+                outcome = bpy.ops.object.bake(
+                    type=kind, use_selected_to_active=True, cage_extrusion=extrusion, max_ray_distance=reach,
+                    margin=int(margin), margin_type='EXTEND', normal_space='TANGENT', target='IMAGE_TEXTURES',
+                    use_clear=True, uv_layer=uv_map, use_cage=False)
+            except RuntimeError as e:
+                text = str(e).replace("Error: ", "").strip().splitlines()
+                raise WeatheringError(f"Blender's bake of the {key} map failed: {text[0] if text else e}") from None
             if 'FINISHED' not in outcome:
                 raise WeatheringError(f"Blender's bake of the {key} map gave up ({', '.join(outcome)})")
             path = os.path.join(folder, f"{source.name}_{key}.png")
@@ -317,6 +347,8 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
             obj = bpy.data.objects.get(name)
             if obj is not None:
                 obj.hide_render = hidden
+        result.hide_viewport = saved["result"][0]
+        result.hide_set(saved["result"][1])
     if bpy.data.filepath:
         for image in images.values():
             image.filepath = bpy.path.relpath(image.filepath_raw)

@@ -7,6 +7,11 @@ the options on top, and only the weathered objects are written with Blender's ex
 ``mineral_colour`` attribute) go into formats that carry vertex colours (OBJ, PLY, glTF); STL keeps only the
 shape.
 
+``--sequence`` writes every iteration 1 … N to its own file (OUTPUT's name with _1 … _N). ``--bake SIZE``
+bakes each result onto a copy of its imported source (``operators.bake``) and writes that low-poly mesh with
+its maps instead (OBJ with its .mtl, glTF/GLB with normal, occlusion and colour textures); the four PNGs go
+into ``<OUTPUT name>_maps/`` beside OUTPUT.
+
 Exit codes: 0 done; 2 bad command line, missing input, unknown extension or unwritable output;
 3 the input could not be read or holds no mesh; 4 weathering failed; 5 the output could not be written.
 """
@@ -21,11 +26,13 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import WeatheringError
+from .bake import bake_results
 from .properties import STONE_WEATHERING_PG_mineral, STONE_WEATHERING_PG_settings
 from .weather_stone import OUT_OF_MEMORY, weather_objects
 
 COMMAND = "stone_weathering"
 FORMATS = (".obj", ".ply", ".stl", ".gltf", ".glb")
+TEXTURED = (".obj", ".gltf", ".glb")
 MATERIALS = ("grains", "strata", "bricks", "noise", "image_stack")
 
 EXIT_USAGE, EXIT_READ, EXIT_WEATHER, EXIT_WRITE = 2, 3, 4, 5
@@ -103,6 +110,12 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
     p.add_argument("--drop-fragments", type=float,
                    help="remove broken-off pieces under this fraction of their stone (0 keeps all)")
     p.add_argument("--target-faces", type=int, help="reduce each result to about this many faces (0 keeps all)")
+    p.add_argument("--sequence", action="store_true",
+                   help="write every iteration 1 … N, each to OUTPUT's name with _1 … _N (one weathering pass)")
+    p.add_argument("--bake", type=int, metavar="SIZE",
+                   help="bake each result onto a copy of its source (normal, occlusion, colour and depth maps "
+                        "SIZE px square, in OUTPUT's folder under <name>_maps/) and write that low-poly with its "
+                        "maps instead (.obj .gltf .glb)")
     p.add_argument("--quiet", action="store_true", help="only print errors")
     return p
 
@@ -136,6 +149,8 @@ def operator_properties(args) -> dict:
     if args.correlation_length is not None:
         props["auto_correlation"] = False
         props["correlation_length"] = args.correlation_length
+    if args.sequence:
+        props["sequence"] = True
     props["keep_original"] = True
     return props
 
@@ -239,7 +254,7 @@ def import_file(path: Path) -> list:
     return meshes
 
 
-def export_file(path: Path, objects) -> None:
+def export_file(path: Path, objects, textured: bool = False) -> None:
     for obj in bpy.context.view_layer.objects:
         obj.select_set(obj in objects)
     bpy.context.view_layer.objects.active = objects[0]
@@ -247,8 +262,8 @@ def export_file(path: Path, objects) -> None:
     try:
         if ext == ".obj":
             result = _call(bpy.ops.wm.obj_export, filepath=str(path), export_selected_objects=True,
-                           export_colors=True, export_materials=False, export_uv=False,
-                           apply_modifiers=True)
+                           export_colors=True, export_materials=textured, export_uv=textured,
+                           path_mode="RELATIVE", apply_modifiers=True)
         elif ext == ".ply":
             result = _call(bpy.ops.wm.ply_export, filepath=str(path), export_selected_objects=True,
                            export_colors="SRGB", export_attributes=True, export_uv=False, ascii_format=False,
@@ -324,6 +339,46 @@ def weather(objects, props: dict, notes: list | None = None) -> list:
     return results
 
 
+def check_bake_option(args, dst: Path) -> None:
+    if args.bake is None:
+        return
+    if args.bake < 8 or args.bake > 16384:
+        raise Failure(EXIT_USAGE, f"--bake {args.bake}: the map size must be from 8 to 16384 pixels")
+    if dst.suffix.lower() not in TEXTURED:
+        raise Failure(EXIT_USAGE, f"output {dst}: --bake writes maps, which {dst.suffix} cannot carry; "
+                                  f"write {' '.join(TEXTURED)}")
+
+
+def bake_outputs(results, dst: Path, size: int, quiet: bool) -> list:
+    """Each result baked onto a copy of its imported source; the copies, in the results' order. Each
+    step of a sequence gets its own folder of maps."""
+    baked = []
+    for obj in results:
+        step = f"_{obj.stone_weathering.iterations}" if obj.stone_weathering.sequence else ""
+        folder = dst.parent / f"{dst.stem}{step}_maps"
+        try:
+            (done,) = bake_results(bpy.context, [obj], size, str(folder), quiet=quiet)
+        except WeatheringError as exc:
+            raise Failure(EXIT_WEATHER, f"baking '{obj.name}' failed: {exc}") from None
+        done["object"].stone_weathering.iterations = obj.stone_weathering.iterations
+        baked.append(done["object"])
+    return baked
+
+
+def outputs(dst: Path, objects, sequence: bool) -> list:
+    """(path, objects) to write: all to OUTPUT, or with --sequence step k's to OUTPUT_k."""
+    if not sequence:
+        return [(dst, objects)]
+    steps = {}
+    for obj in objects:
+        # Each step goes to a file of its own: the keyframes that show one step per frame would hide the
+        # others from the exporter.
+        obj.animation_data_clear()
+        obj.hide_viewport = obj.hide_render = False
+        steps.setdefault(obj.stone_weathering.iterations, []).append(obj)
+    return [(dst.with_name(f"{dst.stem}_{k}{dst.suffix}"), group) for k, group in sorted(steps.items())]
+
+
 def _first_line(exc) -> str:
     text = str(exc).strip()
     for prefix in ("Error: ", "RuntimeError: "):
@@ -347,6 +402,7 @@ def run(argv, prog: str = COMMAND) -> int:
         props = operator_properties(args)
         check_ranges(props)
         src, dst = check_paths(args)
+        check_bake_option(args, dst)
         if args.preset:
             preset = find_preset(args.preset)
             apply_preset(preset)
@@ -360,8 +416,11 @@ def run(argv, prog: str = COMMAND) -> int:
             say(f"  {obj.name}: {len(obj.data.vertices)} vertices, {len(obj.data.polygons)} faces")
         for note in notes:
             say(f"note: {note}")
-        export_file(dst, results)
-        say(f"wrote {dst}")
+        if args.bake is not None:
+            results = bake_outputs(results, dst, args.bake, args.quiet)
+        for path, group in outputs(dst, results, args.sequence):
+            export_file(path, group, textured=args.bake is not None)
+            say(f"wrote {path}")
         return 0
     except Failure as failure:
         print(f"{prog}: error: {failure}", file=sys.stderr, flush=True)

@@ -1,0 +1,84 @@
+"""scripts/weather_file.py --bake and --sequence (issue 12): the low-poly with its maps, one file per step.
+
+The script runs in a subprocess with this interpreter, as a pipeline runs it; its glTF output is read back
+with trimesh (an independent reader) and the JSON of the glTF itself.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import bpy
+import pytest
+import trimesh
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scripts" / "weather_file.py"
+FAST = ["--resolution", "28", "--radius", "1.5", "--smoothing", "0.5"]
+
+
+def run(*args, timeout=300):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    proc = subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=str(ROOT), env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+@pytest.fixture
+def cube_obj(tmp_path):
+    """Blender's default cube with its UV map, as an OBJ file (its object is called Cube)."""
+    path = tmp_path / "cube.obj"
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj.name == "Cube")
+    assert bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True, export_uv=True,
+                                 export_materials=False) == {'FINISHED'}
+    return path
+
+
+def test_bake_writes_the_low_poly_with_its_maps_as_gltf(cube_obj, tmp_path):
+    out = tmp_path / "stone.gltf"
+    code, stdout, stderr = run(cube_obj, out, *FAST, "--bake", "64")
+    assert code == 0, stdout + stderr
+    maps = tmp_path / "stone_maps"
+    assert sorted(os.listdir(maps)) == sorted(f"Cube_{k}.png" for k in ("colour", "depth", "normal", "occlusion"))
+    gltf = json.loads(out.read_text())
+    (material,) = gltf["materials"]
+    assert {"normalTexture", "occlusionTexture"} <= set(material)
+    assert "baseColorTexture" in material["pbrMetallicRoughness"]
+    assert {image["uri"] for image in gltf["images"]} >= {"Cube_normal.png", "Cube_colour.png"}
+    mesh = trimesh.load(out, force="mesh")
+    assert len(mesh.faces) == 12  # the source's six quads, not the weathered high-poly
+    assert mesh.visual.uv is not None
+
+
+def test_sequence_writes_one_file_per_step(cube_obj, tmp_path):
+    out = tmp_path / "aged.obj"
+    code, stdout, stderr = run(cube_obj, out, *FAST, "--iterations", "2", "--sequence")
+    assert code == 0, stdout + stderr
+    assert not out.exists()
+    steps = [trimesh.load(tmp_path / f"aged_{k}.obj", force="mesh") for k in (1, 2)]
+    assert all(len(m.faces) > 100 for m in steps)
+    assert steps[1].volume < steps[0].volume  # the second step is worn further
+
+
+def test_sequence_and_bake_give_each_step_its_maps(cube_obj, tmp_path):
+    out = tmp_path / "aged.glb"
+    code, stdout, stderr = run(cube_obj, out, *FAST, "--iterations", "2", "--sequence", "--bake", "32")
+    assert code == 0, stdout + stderr
+    for k in (1, 2):
+        assert (tmp_path / f"aged_{k}.glb").stat().st_size > 0
+        assert (tmp_path / f"aged_{k}_maps" / "Cube_normal.png").is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--bake", "64"], "cannot carry"),
+    (["--bake", "4"], "from 8 to 16384"),
+])
+def test_bad_bake_options_are_refused_before_the_work(cube_obj, tmp_path, args, message):
+    out = tmp_path / ("stone.ply" if message == "cannot carry" else "stone.glb")
+    code, stdout, stderr = run(cube_obj, out, *FAST, *args)
+    assert code == 2 and message in stderr and not out.exists()
