@@ -19,6 +19,10 @@ Scenes (built by code):
                     8×8×6-voxel bricks and softer mortar (larger SE) than the bricks.
 6. ``defaults`` — the one-click look: Suzanne weathered with the operator's defaults, in the material the
                     operator gives it (``StoneWeathering``), so every run shows what a user first sees.
+7. ``asset``      — the game asset (``scripts/game_asset.py``): a UV-mapped, textured low-poly column weathered
+                    (keeping its material and UVs), baked back onto its low-poly, the high-poly and the baked
+                    low-poly rendered with one camera and their mean absolute difference recorded; the aging
+                    sequence as a strip of one render per frame.
 
 Everything runs through the operator's own function, ``operators.weather_stone.weather_objects`` (what
 ``bpy.ops.object.weather_stone`` runs, synchronously). Output (default ``out/paper``):
@@ -41,6 +45,7 @@ for p in (str(HERE), str(ROOT)):
         sys.path.insert(0, p)
 
 import blender_setup  # noqa: E402
+import game_asset  # noqa: E402
 import render as R  # noqa: E402
 
 PAPER_RESOLUTION = 230
@@ -94,13 +99,19 @@ class Plan:
     doll_radius: float = 4.0  # with 3 iterations: eyes, brow and nose worn to a vestige, ears to stubs
     doll_iterations: int = 3
     doll_grain_voxels: float = 6.0
+    asset_resolution: int = 160  # the game-asset column, 2 units tall
+    asset_radius: float = 3.0
+    asset_iterations: int = 2
+    asset_bake: int = 1024
+    asset_steps: int = 4
 
     @classmethod
     def quick(cls) -> "Plan":
         return cls(resolution=48, castle_resolution=64, opening_radius=2.0, iteration_radius=1.5,
                    iterations=2, spread=0.7, size=96, samples=4, castle_radius=1.0, castle_iterations=1,
                    brick_voxels=(4.0, 4.0, 3.0), mortar_voxels=1.0, smoothing=0.5, doll_resolution=64,
-                   doll_radius=1.5, doll_iterations=2, doll_grain_voxels=3.0)
+                   doll_radius=1.5, doll_iterations=2, doll_grain_voxels=3.0, asset_resolution=40,
+                   asset_radius=1.5, asset_iterations=1, asset_bake=64, asset_steps=2)
 
 
 class Timer:
@@ -357,7 +368,7 @@ def stats_line(obj) -> str:
 
 # ------------------------------------------------------------------------------------------ the job
 
-SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle")
+SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle", "asset")
 
 
 def parse_args(argv):
@@ -418,7 +429,8 @@ def main(argv=None) -> int:
         for key, label in (("input", "Inputs (CSG)"), ("bell", "1 Bell (Fig. 7)"),
                            ("fig8", "2 Opening vs weathering (Fig. 8)"),
                            ("fig10", "3 Iterative weathering (Fig. 10)"), ("doll", "4 Ancient doll (Fig. 11)"),
-                           ("castle", "5 Castle wall (Fig. 12)"), ("defaults", "6 One-click defaults")):
+                           ("castle", "5 Castle wall (Fig. 12)"), ("defaults", "6 One-click defaults"),
+                           ("asset", "7 Game asset (baked, aging)")):
             cols[key] = bpy.data.collections.new(label)
             scene.collection.children.link(cols[key])
 
@@ -515,6 +527,12 @@ def main(argv=None) -> int:
                 castle, "Castle weathered", cols["castle"], radius=plan.castle_radius,
                 iterations=plan.castle_iterations, minerals=castle_minerals, **bricks, **castle_common)
 
+    asset_pictures = {}
+    if "asset" in scenes:
+        asset_pictures = game_asset.run(ext, R, scene, plan, cols["asset"], renders, out, timer, notes,
+                                        render=not args.no_render)
+        inputs.append(bpy.data.objects["Column"])
+
     # Lay the results out in rows in the .blend (each render frames its object alone).
     rows = [(1.3, ["bell", "opening", "weathering"]), (1.3, [f"iteration_{k}" for k in range(1, plan.iterations + 1)]),
             (1.3, ["doll", "doll_weathered"]), (2.4, ["castle", "castle_weathered"]), (3.2, ["defaults"])]
@@ -542,7 +560,7 @@ def main(argv=None) -> int:
         notes.append(stats_line(obj))
 
     if not args.no_render:
-        render_all(scene, plan, results, renders, out, timer)
+        render_all(scene, plan, results, renders, out, timer, extra=asset_pictures)
 
     with timer.step("save paper.blend"):
         for obj in scene.objects:
@@ -561,8 +579,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def render_all(scene, plan: Plan, results: dict, renders: Path, out: Path, timer: Timer) -> None:
-    """One PNG per result (castle also as a close-up of its window and top), then the contact sheets."""
+def render_all(scene, plan: Plan, results: dict, renders: Path, out: Path, timer: Timer, extra=None) -> None:
+    """One PNG per result (castle also as a close-up of its window and top), then the contact sheets
+    (`extra`: pictures rendered already, for the sheet of everything)."""
     cameras = {"castle": dict(azimuth=-28.0, elevation=16.0, margin=1.0),
                "doll": dict(azimuth=-18.0, elevation=12.0),  # the faces, lit from the left
                "defaults": dict(azimuth=-25.0, elevation=14.0)}
@@ -582,6 +601,7 @@ def render_all(scene, plan: Plan, results: dict, renders: Path, out: Path, timer
                     scene, [results[key]], renders / f"{key}_detail.png", box=box,
                     azimuth=-24.0, elevation=14.0, margin=0.95)
 
+    pictures.update(extra or {})
     with timer.step("contact sheets"):
         r, sp, ri = plan.opening_radius, plan.spread, plan.iteration_radius
         fig8 = [k for k in ("bell", "opening", "weathering") if k in pictures]

@@ -19,8 +19,10 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "main_job.py"
 
 RENDERS = ["bell", "opening", "weathering", "iteration_1", "iteration_2", "castle", "castle_weathered",
-           "castle_detail", "castle_weathered_detail", "doll", "doll_weathered", "defaults"]
-SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_doll", "sheet_all"]
+           "castle_detail", "castle_weathered_detail", "doll", "doll_weathered", "defaults",
+           "asset_source", "asset_high_textured", "asset_high", "asset_low", "aging_1", "aging_2"]
+SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_doll", "sheet_asset",
+          "sheet_all"]
 
 
 @pytest.fixture(scope="module")
@@ -143,9 +145,26 @@ def test_blend_holds_every_result(job):
         assert opened and weathered, sorted(names)
         for name in names:
             obj = bpy.data.objects[name]
-            if obj.type == "MESH" and name not in ("Bell", "Castle", "Doll", "Suzanne", "Ground"):
+            # The inputs, the ground and the game asset's low-poly columns (the source and its baked copy).
+            if obj.type == "MESH" and name not in ("Bell", "Castle", "Doll", "Suzanne", "Ground", "Column",
+                                                   "Column_baked"):
                 assert len(obj.data.polygons) > 100, name
                 assert "mineral_colour" in obj.data.attributes, name
                 assert "weathering_depth" in obj.data.attributes, name
     finally:
         bpy.ops.wm.read_homefile(app_template="")
+
+
+def test_game_asset_is_baked_onto_its_low_poly_and_ages_along_the_timeline(job, paper):
+    out, _ = job
+    for key in ("normal", "occlusion", "colour", "depth"):
+        assert (out / "textures" / f"Column_{key}.png").is_file(), key
+    text = (out / "timings.txt").read_text()
+    difference = [line for line in text.splitlines() if "mean absolute difference" in line]
+    assert len(difference) == 1, text
+    high = paper.objects["Column_weathered"]
+    assert "UVMap" in high.data.uv_layers and [m.name for m in high.data.materials] == ["Column limestone"]
+    low = paper.objects["Column_baked"]
+    assert len(low.data.polygons) == len(paper.objects["Column"].data.polygons)
+    steps = sorted(o.name for o in paper.collections["Column_aging"].objects)
+    assert steps == ["Column_aging_1", "Column_aging_2"]
