@@ -7,8 +7,9 @@ low-poly, and aged along the timeline.
 2. ``Column_weathered``: the operator with Materials: Source, so the high-poly keeps the column's material
    and UV map: the texture sits on the worn stone as on the original.
 3. ``Column_baked``: ``bpy.ops.object.weather_stone_bake``'s copy of the column with its four maps.
-4. ``Column_aging``: the aging sequence, steps 1 … N, one per frame; each step is rendered on its own frame,
-   so the keyframed visibility itself picks what the camera sees.
+4. ``Column_aging``: the aging sequence, steps 1 … N, one per frame, made after the other pictures (one step
+   is visible on every frame) and set beside the column; each step is rendered on its own frame, so the
+   keyframed visibility itself picks what the camera sees.
 
 The high-poly, in a plain material of its mineral colours, and the low-poly with its maps are rendered with
 the same camera and lights; the mean absolute difference of the two pictures (0–255 per channel) goes into
@@ -185,16 +186,27 @@ def run(ext, R, scene, plan, collection, renders: Path, out: Path, timer, notes:
                  f"{Path(done['paths']['normal']).parent}")
     normal = _normal_stats(done["paths"]["normal"])
     notes.append(f"asset: normal map texels bent more than 5 degrees: {normal:.1%}")
+    R.shade_smooth(high)
+    pictures, stone = {}, None
+    if render:
+        pictures, stone = compare(R, scene, column, high, low, renders, timer, notes)
     with timer.step(f"asset: aging sequence, {plan.asset_steps} steps in one pass"):
         steps = weather_objects(bpy.context, [column], notes=notes, sequence=True,
                                 **dict(settings, iterations=plan.asset_steps))
-    for obj in (high, *steps):
+    # Beside the column rather than on it: one step is always visible, whatever the frame.
+    for obj in steps:
         R.shade_smooth(obj)
-    pictures = {}
-    if not render:
-        return pictures
+        obj.location.x += 1.5
+    if render:
+        pictures.update(aging_strip(R, scene, steps, renders, out, timer, pictures, stone))
+    return pictures
 
-    # Same camera and lights for every picture of the column: framed once on the low-poly.
+
+def compare(R, scene, column, high, low, renders: Path, timer, notes: list) -> tuple[dict, float]:
+    """The column, its weathered high-poly (textured, then in mineral colours) and the baked low-poly, one
+    camera and one set of lights for all: framed once on the low-poly. Returns (pictures, the mean absolute
+    difference over the stone)."""
+    pictures = {}
     R.frame_camera(scene, [low], azimuth=-30.0, elevation=12.0, margin=0.9)
     with timer.step("render asset_source"):
         pictures["asset_source"] = render_alone(scene, column, renders / "asset_source.png")
@@ -213,7 +225,13 @@ def run(ext, R, scene, plan, collection, renders: Path, out: Path, timer, notes:
     whole, stone = difference(pictures["asset_high"], pictures["asset_low"])
     notes.append(f"asset: mean absolute difference, high-poly (mineral colours) vs low-poly with its maps, same "
                  f"camera and lights: {whole:.2f} of 255 over the picture, {stone:.2f} over the stone")
+    return pictures, stone
 
+
+def aging_strip(R, scene, steps, renders: Path, out: Path, timer, pictures: dict, stone: float) -> dict:
+    """One small render per step on its own frame, and the asset's contact sheet (with `pictures`)."""
+    R.frame_camera(scene, [steps[0]], azimuth=-30.0, elevation=12.0, margin=0.9)
+    pictures = dict(pictures)
     size = scene.render.resolution_x
     scene.render.resolution_x = scene.render.resolution_y = max(64, size // 2)
     try:
@@ -237,7 +255,8 @@ def run(ext, R, scene, plan, collection, renders: Path, out: Path, timer, notes:
 
 
 def _normal_stats(path: str) -> float:
-    """Share of a normal map's texels inside its islands bent more than 5 degrees from the surface normal."""
+    """Share of a normal map's texels bent more than 5 degrees from the surface normal (the background
+    between islands reads straight up, so it counts as flat)."""
     import bpy
 
     image = bpy.data.images.load(path)

@@ -172,3 +172,32 @@ def test_an_unsaved_file_bakes_relative_folders_into_the_working_directory(selec
     assert not bpy.data.filepath
     assert bpy.ops.object.weather_stone_bake(size=32) == {'FINISHED'}  # the default, //textures/
     assert (tmp_path / "textures" / "Cube_normal.png").is_file()
+
+
+def test_an_aging_step_bakes_like_the_single_run_it_equals(select, settings, tmp_path):
+    # Steps share one place and show one per frame; baking step 2 on frame 1 (step 1 showing) must not let
+    # the other steps shade it.
+    settings.iterations, settings.resolution, settings.radius = 2, 32, 2.0
+    cube = bpy.data.objects["Cube"]
+    select(cube)
+    assert bpy.ops.object.weather_stone(sequence=True) == {'FINISHED'}
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start)
+    step = bpy.data.objects["Cube_aging_2"]
+    select(step)
+    assert bpy.ops.object.weather_stone_bake(size=64, directory=str(tmp_path / "step")) == {'FINISHED'}
+    for name in ("Cube_aging_1", "Cube_aging_2"):  # the keyframes still rule
+        assert bpy.data.objects[name].animation_data.action is not None
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start)
+    assert bpy.data.objects["Cube_aging_2"].hide_render and not bpy.data.objects["Cube_aging_1"].hide_render
+    for obj in list(bpy.data.objects):
+        if obj.name.startswith("Cube_aging") or obj.name.startswith("Cube_baked"):
+            bpy.data.objects.remove(obj)
+    bpy.context.view_layer.update()
+    select(cube)
+    assert bpy.ops.object.weather_stone(sequence=False) == {'FINISHED'}
+    assert bpy.ops.object.weather_stone_bake(size=64, directory=str(tmp_path / "single")) == {'FINISHED'}
+    inside = island_mask(cube, size=64)
+    a, b = (load16(str(tmp_path / d / "Cube_occlusion.png"))[..., 0] for d in ("step", "single"))
+    assert np.mean(np.abs(a - b)[inside] < 0.1) > 0.95
+    n1, n2 = (load16(str(tmp_path / d / "Cube_normal.png")) for d in ("step", "single"))
+    assert np.mean(np.abs(n1 - n2).max(axis=-1)[inside] < 0.05) > 0.95
