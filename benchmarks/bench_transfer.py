@@ -1,6 +1,6 @@
 """Cost of carrying a source's surface data onto its weathered result (issue 12), against the job itself.
 
-    .venv-bpy53/bin/python benchmarks/bench_transfer.py [--resolution 256] [--repeat 3]
+    .venv-bpy53/bin/python benchmarks/bench_transfer.py [--resolution 256] [--repeat 3] [--blender]
 
 For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
 (radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
@@ -14,6 +14,9 @@ figure the issue asks to stay at or under 0.20. Sources:
    seam and a planar island per cap;
 3. ``sculpt``: a dense sphere of 81,920 triangles (a sculpt's density: its triangles are about two voxels
    across at 256), UV-mapped by longitude and latitude with a seam.
+
+With ``--blender`` (the bpy module's Python) it also times ``bpy.ops.object.weather_stone`` on Blender's
+default cube, against the part of it spent in ``operators.transfer.carry_over``: the ratio an artist sees.
 
 It also checks the quick query (the triangles of the 2 nearest samples) against the exact one
 (``exact=True``) on the same points: how many vertices get the same distance, and the largest error (never
@@ -33,7 +36,6 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from core.pipeline import WeatherSettings, weather_mesh  # noqa: E402
 from core.transfer import SurfaceIndex, map_surface, uv_islands  # noqa: E402
 
-SPACING_VOXELS = 2.0  # what operators/transfer.py gives SurfaceIndex
 
 
 def column(sections: int = 64):
@@ -91,7 +93,8 @@ def carry(v, f, uv, result, colours, materials, spacing):
     """Everything the operator computes for one result, timed per step."""
     times = {}
     t = time.perf_counter()
-    index = SurfaceIndex(v, f, spacing=spacing * result.stats["voxel_size"])
+    h = result.stats["voxel_size"]
+    index = SurfaceIndex(v, f, spacing=spacing * h) if spacing else SurfaceIndex.for_voxels(v, f, h)
     times["index"] = time.perf_counter() - t
     faces = np.asarray(result.faces)
     t = time.perf_counter()
@@ -109,12 +112,53 @@ def carry(v, f, uv, result, colours, materials, spacing):
     return times, m, index, straddling
 
 
+def operator_ratio(resolution: int, repeat: int) -> float:
+    """The operator as an artist runs it on Blender's default cube (UV map, one material), synchronously:
+    the whole call against the part spent carrying the cube's surface over (operators.transfer)."""
+    import bpy
+
+    from scripts import blender_setup
+
+    ext = blender_setup.extension_module()
+    transfer = ext.operators.transfer
+    best = None
+    for _ in range(repeat):
+        bpy.ops.wm.read_homefile(app_template="")
+        blender_setup.enable_extension()
+        spent = [0.0]
+        original = transfer.carry_over
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[0] += time.perf_counter() - t
+
+        transfer.carry_over = timed
+        try:
+            t = time.perf_counter()
+            bpy.ops.object.weather_stone(resolution=resolution)
+            total = time.perf_counter() - t
+        finally:
+            transfer.carry_over = original
+        if best is None or total < best[0]:
+            best = (total, spent[0], len(bpy.context.active_object.data.vertices))
+    total, spent, vertices = best
+    print(f"\n[operator] bpy.ops.object.weather_stone(resolution={resolution}) on the default cube: {total:.3f} s, "
+          f"of which carrying its UV map and material over {spent:.3f} s ({vertices} vertices)")
+    print(f"    ratio transfer / the rest of the operator: {spent / (total - spent):.3f} (target <= 0.20)")
+    return spent / (total - spent)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--resolution", type=int, default=256)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--spacing", type=float, default=SPACING_VOXELS,
-                        help="sample spacing in voxels (default: the operator's)")
+    parser.add_argument("--blender", action="store_true",
+                        help="also time bpy.ops.object.weather_stone on the default cube (needs the bpy module)")
+    parser.add_argument("--spacing", type=float, default=None,
+                        help="sample spacing in voxels (default: the operator's, SurfaceIndex.for_voxels)")
     args = parser.parse_args()
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"numpy {np.__version__}, cpus {os.cpu_count()}; best of {args.repeat} wall-clock runs")
@@ -138,8 +182,9 @@ def main() -> None:
         total = sum(best.values())
         exact = index.nearest(result.vertices, exact=True)
         error = m.vertex.distance - exact.distance
-        print(f"\n[{name}] {len(f)} source triangles, {len(index.samples)} samples (spacing {args.spacing:g} "
-              f"voxels, {index.spacing:.4g}; cover {index.cover:.4g})")
+        h = result.stats["voxel_size"]
+        print(f"\n[{name}] {len(f)} source triangles, {len(index.samples)} samples (spacing "
+              f"{index.spacing / h:.3g} voxels; cover {index.cover / h:.3g} voxels)")
         print(f"    job (weather_mesh, resolution {args.resolution}): {job:.3f} s, grid "
               f"{'×'.join(map(str, result.stats['grid_shape']))}, result {len(result.vertices)} vertices, "
               f"{len(result.faces)} faces")
@@ -150,6 +195,8 @@ def main() -> None:
               f" of the vertices, largest error {error.max():.3g} ({error.max() / result.stats['voxel_size']:.3g}"
               f" voxel; the bound is the cover, {index.cover / result.stats['voxel_size']:.3g} voxel)")
         summary.append((name, total / job))
+    if args.blender:
+        summary.append(("operator", operator_ratio(args.resolution, args.repeat)))
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("\nSummary")
     for name, ratio in summary:

@@ -148,6 +148,23 @@ class SurfaceIndex:
 
         self.tree = cKDTree(self.samples)
 
+    @classmethod
+    def for_voxels(cls, vertices, triangles, voxel_size: float) -> "SurfaceIndex":
+        """The index a result made at `voxel_size` is mapped with: samples two voxels apart, or, when every
+        triangle is smaller than four voxels anyway, just far enough apart that each is one sample at its
+        centre (fewer samples, a smaller cover)."""
+        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+        spacing = 2.0 * float(voxel_size)
+        if len(t) and t.min() >= 0 and t.max() < len(v):
+            a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+            longest = np.sqrt(np.maximum.reduce([np.einsum("ij,ij->i", x - y, x - y)
+                                                 for x, y in ((a, b), (b, c), (c, a))]))
+            largest = float(longest.max())
+            if np.isfinite(largest) and spacing < largest <= 2.0 * spacing:
+                spacing = largest
+        return cls(v, t, spacing=spacing)
+
     def _sample(self, edges, spacing):
         """(sample points, their triangles, cover): every point of a triangle lies within `cover` of one of
         its own samples."""
@@ -204,14 +221,18 @@ class SurfaceIndex:
         found, index = self.tree.query(p, k=k, workers=-1)
         found, index = found.reshape(n, k), index.reshape(n, k)
         tri = self.sample_triangle[index]
-        rows = np.repeat(np.arange(n), k)
-        closest, weights = closest_on_triangles(p[rows], self.a[tri.ravel()], self.b[tri.ravel()],
-                                                self.c[tri.ravel()])
-        d2 = np.einsum("ij,ij->i", closest - p[rows], closest - p[rows]).reshape(n, k)
-        pick = np.argmin(d2, axis=1)
-        flat = np.arange(n) * k + pick
-        triangle, point, weights = tri[np.arange(n), pick], closest[flat], weights[flat]
-        best = d2[np.arange(n), pick]
+        triangle = tri[:, 0].copy()
+        point, weights = closest_on_triangles(p, self.a[triangle], self.b[triangle], self.c[triangle])
+        best = np.einsum("ij,ij->i", point - p, point - p)
+        for j in range(1, k):
+            # Neighbouring samples mostly lie on the same triangle: project only onto new ones.
+            rows = np.flatnonzero((tri[:, j, None] != tri[:, :j]).all(axis=1))
+            t = tri[rows, j]
+            q, w = closest_on_triangles(p[rows], self.a[t], self.b[t], self.c[t])
+            d2 = np.einsum("ij,ij->i", q - p[rows], q - p[rows])
+            better = d2 < best[rows]
+            rows, t = rows[better], t[better]
+            triangle[rows], point[rows], weights[rows], best[rows] = t, q[better], w[better], d2[better]
         certified = (found[:, -1] >= np.sqrt(best) + self.cover) | (k >= len(self.samples))
         if exact and not certified.all():
             self._search(p, np.flatnonzero(~certified), 4 * k, triangle, best)
@@ -334,8 +355,9 @@ class SurfaceMap:
         """Per-vertex source values (V_source, ...) interpolated at each result vertex."""
         values = np.asarray(values)
         at = values[self.source.triangles[self.vertex.triangle]]  # (V, 3, ...)
-        w = self.vertex.weights.reshape(self.vertex.weights.shape + (1,) * (values.ndim - 1))
-        return (w * at).sum(axis=1)
+        if values.ndim == 1:
+            return np.einsum("vk,vk->v", self.vertex.weights, at)
+        return np.einsum("vk,vk...->v...", self.vertex.weights, at)
 
     def face_values(self, values) -> np.ndarray:
         """Per-triangle source values, taken by each result face from its nearest source triangle."""

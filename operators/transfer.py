@@ -22,9 +22,6 @@ OWN_ATTRIBUTES = {mesh_io.COLOUR_ATTRIBUTE, mesh_io.INDEX_ATTRIBUTE, mesh_io.DEP
 # Point attributes that carry over, with the foreach key and width of their values.
 CARRIED_TYPES = {'FLOAT': ("value", 1), 'FLOAT2': ("vector", 2), 'FLOAT_VECTOR': ("vector", 3),
                  'FLOAT_COLOR': ("color", 4), 'BYTE_COLOR': ("color", 4)}
-# Samples of the source surface this many voxels apart: near-exact nearest points at a fraction of the
-# job's time (benchmarks/bench_transfer.py).
-SPACING_VOXELS = 2.0
 
 @dataclass
 class SourceSurface:
@@ -118,7 +115,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     """
     mesh = obj.data
     if index is None:
-        index = transfer.SurfaceIndex(surface.vertices, surface.triangles, spacing=SPACING_VOXELS * voxel_size)
+        index = transfer.SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
     count = len(mesh.vertices)
     local = _read(mesh.attributes["position"].data, "vector", np.float32, count * 3).reshape(-1, 3)
     matrix = mesh_io.matrix_to_numpy(obj.matrix_world)
@@ -158,7 +155,9 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
             mesh.materials.append(material)
         slots = max(len(surface.materials), 1)
         face_material = surface.polygon_materials[surface.triangle_polygons[surface_map.face_triangle]]
-        mesh.polygons.foreach_set("material_index", np.clip(face_material, 0, slots - 1).astype(np.int32))
+        # The generic attribute takes the buffer in one copy; MeshPolygon's wrapper is a few hundred times slower.
+        index = mesh.attributes.get("material_index") or mesh.attributes.new("material_index", 'INT', 'FACE')
+        index.data.foreach_set("value", np.clip(face_material, 0, slots - 1).astype(np.int32))
         done["materials"] = True
         # The source's shaders read its colours by name or, unnamed, the render colour: point them at the
         # source's again.
