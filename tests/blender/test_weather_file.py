@@ -7,26 +7,12 @@ pipeline would. Inputs are written by trimesh, an independent writer, and output
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-ROOT = Path(__file__).resolve().parents[2]
-SCRIPT = ROOT / "scripts" / "weather_file.py"
-FAST = ["--resolution", "28", "--radius", "1.5", "--smoothing", "0.5"]
-
-
-def run(*args, timeout=240):
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    proc = subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=str(ROOT), env=env)
-    return proc.returncode, proc.stdout, proc.stderr
+from tests.blender.file_command import FAST, run
 
 
 @pytest.fixture(scope="module")
