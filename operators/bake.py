@@ -21,6 +21,7 @@ from bpy.props import BoolProperty, IntProperty, StringProperty
 
 from ..core.errors import WeatheringError
 from . import mesh_io
+from .weather_stone import progress_printer
 
 MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
@@ -395,7 +396,7 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        show = _printer() if bpy.app.background else None
+        show = progress_printer("Stone Weathering bake") if bpy.app.background else None
         wm = context.window_manager
         if not bpy.app.background:
             wm.progress_begin(0, 100)
@@ -426,18 +427,12 @@ def summary(done: dict) -> str:
             f"into {folder}")
 
 
-def _printer():
-    def show(fraction: float, message: str) -> None:
-        print(f"Stone Weathering bake: {fraction * 100:5.1f}% {message}", flush=True)
-
-    return show
-
-
 classes = (OBJECT_OT_weather_stone_bake,)
 
 
 def bake_results(context, results, size: int, directory: str, quiet: bool = False, **options) -> list:
     """bake() for each of `results` (the file command's); returns what each bake returned."""
-    return [bake(context, obj, size=size, directory=directory, progress=None if quiet else _printer(), **options)
+    return [bake(context, obj, size=size, directory=directory,
+                 progress=None if quiet else progress_printer("Stone Weathering bake"), **options)
             for obj in results]
 

@@ -87,7 +87,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
 
     def execute(self, context):
         wm = context.window_manager
-        show = _printer() if bpy.app.background else (lambda fraction, _message: wm.progress_update(fraction * 100))
+        show = progress_printer() if bpy.app.background else (lambda fraction, _message: wm.progress_update(fraction * 100))
         if not bpy.app.background:
             wm.progress_begin(0, 100)
         try:
@@ -219,14 +219,14 @@ def _redraw_panels(context):
             area.tag_redraw()
 
 
-def _printer():
+def progress_printer(prefix: str = "Stone Weathering"):
     """Progress lines for background runs: one per stage, not one per callback."""
     last = {"message": None}
 
     def show(fraction: float, message: str) -> None:
         if message != last["message"]:
             last["message"] = message
-            print(f"Stone Weathering: {fraction * 100:5.1f}% {message}", flush=True)
+            print(f"{prefix}: {fraction * 100:5.1f}% {message}", flush=True)
 
     return show
 
