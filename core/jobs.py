@@ -105,7 +105,7 @@ class WeatherJob:
                 raise Cancelled("cancelled")
             self.results[index] = weather_input(item.name, item.vertices, item.triangles,
                                                 self._settings_for(item), self._progress_for(index),
-                                                getattr(item, "hint", ""))
+                                                getattr(item, "hint", ""), getattr(item, "point_mask", None))
             self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
 
     def start(self) -> None:
@@ -241,11 +241,11 @@ def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancellin
 
 
 def weather_input(name: str, vertices, triangles, settings: pipeline.WeatherSettings,
-                  progress: Optional[ProgressFn] = None, hint: str = "") -> pipeline.WeatheredMesh:
+                  progress: Optional[ProgressFn] = None, hint: str = "", point_mask=None) -> pipeline.WeatheredMesh:
     """``pipeline.weather_mesh`` for one input of a job; a refusal's message says which input it is about
     (the engine sees only arrays), and ends with the input's `hint` if it has one."""
     try:
-        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress)
+        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress, point_mask=point_mask)
     except WeatheringError as e:
         raise WeatheringError(f"'{name}': {e}" + (f"; {hint}" if hint else "")) from None
 
@@ -274,7 +274,7 @@ def _send_request(stream, inputs, settings) -> None:
     _send(stream, {
         "settings": dataclasses.asdict(settings),
         "inputs": [(item.name, item.vertices, item.triangles, getattr(item, "voxel_size", None),
-                    getattr(item, "hint", "")) for item in inputs],
+                    getattr(item, "hint", ""), getattr(item, "point_mask", None)) for item in inputs],
     })
     stream.close()
 
@@ -285,13 +285,13 @@ def child_main(stdin, out) -> None:
     settings = pipeline.settings_from_dict(request["settings"])
     inputs = request["inputs"]
     try:
-        for index, (name, vertices, triangles, voxel_size, hint) in enumerate(inputs):
+        for index, (name, vertices, triangles, voxel_size, hint, point_mask) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)
                 _send(out, ("progress", (index + fraction) / len(inputs), f"{name}: {message}"))
 
             own = settings if voxel_size is None else dataclasses.replace(settings, voxel_size=voxel_size)
-            result = weather_input(name, vertices, triangles, own, progress, hint)
+            result = weather_input(name, vertices, triangles, own, progress, hint, point_mask)
             _send(out, ("result", index, {f.name: getattr(result, f.name) for f in dataclasses.fields(result)}))
             _send(out, ("progress", (index + 1) / len(inputs), f"{name}: done"))
         _send(out, ("done",))

@@ -7,6 +7,7 @@ character when the artist turns the overall radius up or down.
 """
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
@@ -91,6 +92,21 @@ class WeatherSettings:
     # Also hand back the stone after each of iterations 1 … n − 1 (WeatheredMesh.steps), each exactly what
     # that many iterations give, from the one weathering pass (the aging sequence).
     keep_steps: bool = False
+    # How the stone wears: the paper's operator ('morphological'), or Jones et al.'s curvature-driven
+    # 'spheroidal' (rounding) and 'cavernous' (tafoni) weathering, `steps` steps with a ball of
+    # `bubble_radius` voxels; those two use the mineral table as durability, not radius and iterations.
+    mode: str = "morphological"
+    steps: int = 30
+    bubble_radius: float = 4.0
+    # Rain and wind from `exposure_direction` (world; (0, 0, 1) is from above): 0 weathers every surface
+    # alike, 1 weathers each as much as it is exposed (core.exposure.directional_exposure).
+    exposure_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    exposure_strength: float = 0.0
+    # weather_mesh's point_mask read the other way round: 1 − mask.
+    invert_mask: bool = False
+    # Per result vertex, the radius (world units) of the largest air ball touching the surface there
+    # (WeatheredMesh.accessibility; the paper's §4.3: moss and dirt in what rain cannot reach).
+    accessibility: bool = False
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -102,6 +118,8 @@ def settings_from_dict(data: dict) -> WeatherSettings:
     material["normal"] = tuple(material["normal"])
     material["brick_size"] = tuple(material["brick_size"])
     data["material"] = MaterialSource(**material)
+    if "exposure_direction" in data:
+        data["exposure_direction"] = tuple(data["exposure_direction"])
     return WeatherSettings(**data)
 
 
@@ -126,6 +144,7 @@ class WeatheredMesh:
     mineral_names: tuple[str, ...]
     stats: dict
     steps: tuple = ()  # with settings.keep_steps: the results of 1 … iterations − 1 iterations
+    accessibility: Optional[np.ndarray] = None  # with settings.accessibility: (V,) float32, world units
 
 
 # Peak memory of a job: bytes per voxel of the grid (occupancy, sub-voxel distance, the distance transform,
@@ -137,8 +156,14 @@ FIXED_BYTES = 64 * 2**20
 # iteration (the same runs: 0.7 s for 6 M voxels and one iteration, 9 s for 30 M voxels and three).
 SECONDS_PER_VOXEL = 1.2e-7
 SECONDS_PER_VOXEL_ITERATION = 7e-8
+# A spheroidal or cavernous step is one FFT convolution of the stone's box (bench_tafoni: 30 steps on
+# 128³ in 0.6-0.9 s).
+SECONDS_PER_VOXEL_STEP = 2e-8
 MIN_RESOLUTION = 8
 MAX_RESOLUTION = 2048
+MODES = ("morphological", "spheroidal", "cavernous")
+# Accessibility is measured up to this radius in voxels: a face more open than that reads as open.
+ACCESSIBILITY_VOXELS = 16.0
 
 
 def check_settings(settings: WeatherSettings) -> None:
@@ -147,8 +172,20 @@ def check_settings(settings: WeatherSettings) -> None:
     Each value goes through the check the engine makes when it uses it; only the resolution's range, the
     minerals' relative radii and the table's coverage of 0–1 are the pipeline's own.
     """
-    from . import meshing, voxelise, weathering
+    from . import exposure, meshing, tafoni, voxelise, weathering
 
+    if settings.mode not in MODES:
+        raise WeatheringError(f"mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
+    if settings.mode != "morphological":
+        tafoni.check_parameters(settings.mode, settings.steps, settings.bubble_radius)
+        if settings.keep_steps:
+            raise WeatheringError(f"the aging sequence follows iterations, which {settings.mode} weathering does "
+                                  "not use (it runs its steps); turn Aging Sequence off or use Morphological")
+    strength = finite_number("exposure strength", settings.exposure_strength, minimum=0)
+    if strength > 1:
+        raise WeatheringError(f"exposure strength must be a number from 0 to 1, got {strength:g}")
+    if strength > 0:
+        exposure.check_direction(settings.exposure_direction)
     if settings.voxel_size is None:
         resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
         if resolution > MAX_RESOLUTION:
@@ -231,8 +268,11 @@ def estimate(lower, upper, settings: WeatherSettings) -> Estimate:
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
     n = grid.voxel_count
-    work = int(settings.iterations) if settings.radius > 0 else 0
-    seconds = n * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
+    if settings.mode == "morphological":
+        work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
+    else:
+        work = SECONDS_PER_VOXEL_STEP * int(settings.steps)
+    seconds = n * (SECONDS_PER_VOXEL + work)
     # Each kept step holds its stone as bits until it is meshed.
     kept = n * (int(settings.iterations) - 1) // 8 if settings.keep_steps else 0
     return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES + kept), float(seconds))
@@ -289,8 +329,72 @@ def correlation_voxels(settings: WeatherSettings, voxel_size: float) -> float:
     return max(feature, float(settings.radius), 1.0)
 
 
-def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None) -> WeatheredMesh:
-    """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth."""
+def check_point_mask(point_mask, vertex_count: int) -> Optional[np.ndarray]:
+    """The per-vertex mask as float32 in [0, 1] (values outside are clipped: a painted attribute may
+    overshoot), or None for "everywhere"; refused when it does not match the vertices or is not finite."""
+    if point_mask is None:
+        return None
+    mask = np.asarray(point_mask)
+    if mask.dtype == bool:
+        mask = mask.astype(np.float32)
+    if mask.shape != (vertex_count,) or not np.issubdtype(mask.dtype, np.number):
+        raise WeatheringError(f"the mask needs one number per vertex ({vertex_count}), got an array of shape "
+                              f"{mask.shape}")
+    mask = mask.astype(np.float32)
+    if not np.isfinite(mask).all():
+        raise WeatheringError("the mask holds NaN or infinite values; repaint or recompute it")
+    return np.clip(mask, 0.0, 1.0)
+
+
+# The surface voxels the directed operators read the intensity at (weathering._surface_voxel's choice: a
+# stone voxel next to the air, the nearest of a cell's corners where the gradient leaves none) lie within
+# this squared distance of the air.
+_SURFACE_D2 = 4
+
+
+def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, settings: WeatherSettings):
+    """The [0, 1] intensity volume the mask and the exposure give, on the stone's surface voxels (the only
+    ones the directed operators read), or None when nothing directs the weathering.
+
+    intensity = mask · (1 − strength + strength · exposure): the painted mask says where, the exposure how
+    much. The mask is carried to each surface voxel's centre from the nearest point of the mesh.
+    """
+    strength = float(settings.exposure_strength)
+    if mask is not None and settings.invert_mask:
+        mask = 1.0 - mask
+    if mask is not None and mask.min() >= 1.0:
+        mask = None  # everywhere: the same as no mask, without the surface query
+    if mask is None and strength <= 0:
+        return None
+    surface = np.flatnonzero(occupancy.reshape(-1) & (distance.reshape(-1) <= _SURFACE_D2))
+    level = np.ones(surface.size, np.float32)
+    if mask is not None and mask.max() <= 0:
+        level[:] = 0.0
+    elif mask is not None:
+        from .transfer import SurfaceIndex
+
+        index = np.stack(np.unravel_index(surface, occupancy.shape), axis=1)
+        centres = np.asarray(grid.origin, np.float64) + index * float(grid.voxel_size)
+        found = SurfaceIndex.for_voxels(vertices, triangles, grid.voxel_size).nearest(centres)
+        level = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]]).astype(np.float32)
+    if strength > 0 and level.max() > 0:
+        from .exposure import directional_exposure
+
+        exposed = directional_exposure(occupancy, settings.exposure_direction).reshape(-1)[surface]
+        level *= np.float32(1.0 - strength) + np.float32(strength) * exposed
+    intensity = np.zeros(occupancy.shape, np.float32)
+    intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)
+    return intensity
+
+
+def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
+                 point_mask=None) -> WeatheredMesh:
+    """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
+
+    point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
+    may weather: each surface voxel takes the value at its nearest point of the mesh; None weathers
+    everywhere. With ``settings.invert_mask`` it is read as 1 − mask.
+    """
     import time
 
     from . import materials, meshing, voxelise, weathering
@@ -309,6 +413,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
     lower, upper = face_bounds(v, t)
+    mask = check_point_mask(point_mask, len(v))
     h = voxel_size_for(lower, upper, settings)
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and
@@ -318,7 +423,8 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
 
     minerals = core_minerals(settings)
     iterations = int(settings.iterations)
-    weathers = settings.radius > 0 and iterations > 0
+    morphological = settings.mode == "morphological"
+    weathers = settings.radius > 0 and iterations > 0 if morphological else int(settings.steps) > 0
     from .morphology import squared_distance_to_background
 
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
@@ -330,7 +436,11 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
                                         image_box=(lower, upper))
         kept = {}
-        if weathers:
+        intensity = directing_intensity(occupancy, distance, grid, v, t, mask, settings) if weathers else None
+        if weathers and not morphological:
+            shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
+            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
+        elif weathers:
             done = [0]
 
             def on_iteration(k):
@@ -345,11 +455,12 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
-                each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
+                intensity=intensity, each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None)
             shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
+        del intensity
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():
@@ -365,6 +476,11 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
                                                   distance=distance)
         colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
+        reach = None
+        if settings.accessibility:
+            from .exposure import accessibility, accessibility_at
+
+            reach = accessibility_at(verts, accessibility(shape, max_radius=ACCESSIBILITY_VOXELS), grid)
         step("attributes", start + span)
         stats = {
             "grid_shape": grid.shape,
@@ -373,7 +489,8 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
             "voxels_after": int(shape.sum()),
             "timings": dict(timings),
         }
-        return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats)
+        return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
+                             accessibility=reach)
 
     earlier = []
     if settings.keep_steps and iterations > 1:
@@ -389,3 +506,21 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
     result.steps = tuple(earlier)
     return result
+
+
+def _tafoni(occupancy, distance, grid, material_field, intensity, settings: WeatherSettings, report):
+    """Spheroidal or cavernous weathering of the voxelised stone, its durability from the mineral table."""
+    from .tafoni import durability_from_minerals, tafoni
+
+    steps = int(settings.steps)
+    # A step removes at most the surface layer, so only voxels within `steps` of the air can go: only their
+    # material is evaluated. The radii are relative (durability is the table's mean radius over each
+    # mineral's), so radius 0 does not make the stone everlasting.
+    reach = occupancy & (distance <= (steps + 1) ** 2)
+    unit = [dataclasses.replace(m, radius=float(spec.radius_scale))
+            for m, spec in zip(core_minerals(settings), settings.minerals)]
+    durability = durability_from_minerals(material_field.volume(mask=reach), unit)
+    del reach
+    return tafoni(occupancy, durability, mode=settings.mode, steps=steps, bubble_radius=float(settings.bubble_radius),
+                  seed=int(settings.seed), lattice_origin=grid.lattice_origin, intensity=intensity, distance=distance,
+                  each_step=lambda k, _stone: report(0.15 + 0.6 * k / steps, f"{settings.mode} step {k}/{steps}"))

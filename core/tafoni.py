@@ -37,8 +37,16 @@ MODES = ("spheroidal", "cavernous")
 _JITTER_STREAM = 0x7AF0
 
 
+def check_parameters(mode: str, steps, bubble_radius) -> tuple[str, int, float]:
+    """(mode, steps, bubble radius) checked, or a WeatheringError naming the one that cannot work."""
+    if mode not in MODES:
+        raise WeatheringError(f"tafoni mode must be one of {', '.join(MODES)}, got {mode!r}")
+    return mode, whole_number("steps", steps), finite_number("bubble radius (voxels)", bubble_radius, minimum=1)
+
+
 def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, seed: int = 0,
-           flat_rate: float = 0.05, jitter: float = 0.2, lattice_origin=(0, 0, 0)) -> np.ndarray:
+           flat_rate: float = 0.05, jitter: float = 0.2, lattice_origin=(0, 0, 0), intensity=None,
+           distance=None, each_step=None) -> np.ndarray:
     """`steps` steps of spheroidal or cavernous weathering (see the module's docstring); bool volume ⊂ shape.
 
     durability: a positive number, or a volume of them on the shape's grid (``inf`` never erodes), e.g.
@@ -47,12 +55,18 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     sees. flat_rate: what a flat face spends per step, relative to the most exposed place (0 leaves flat
     faces alone). jitter: the scatter of the rate from voxel to voxel (0 to 1), keyed on seed and
     `lattice_origin` (the lattice index of voxel (0, 0, 0)) so crops and neighbours agree.
+
+    intensity: a [0, 1] volume on the shape's grid that directs it (a painted mask, exposure), read, as
+    ``weathering.weather`` reads it, at each voxel's nearest place on the original surface: a voxel spends
+    its rate times that value, so 0 leaves the stone untouched there and 1 changes nothing. distance:
+    ``squared_distance_to_background(shape)`` if the caller has it. each_step(k, volume): hears the stone
+    after step k (what ``steps=k`` returns; the working array of the stone's box placed in a full volume
+    on request, so copy what you keep).
     """
+    from .weathering import _check_intensity, _surface_voxel
+
     a = _as_volume(shape)
-    if mode not in MODES:
-        raise WeatheringError(f"tafoni mode must be one of {', '.join(MODES)}, got {mode!r}")
-    steps = whole_number("steps", steps)
-    bubble_radius = finite_number("bubble radius (voxels)", bubble_radius, minimum=1)
+    mode, steps, bubble_radius = check_parameters(mode, steps, bubble_radius)
     flat_rate = finite_number("flat rate", flat_rate, minimum=0)
     jitter = finite_number("jitter", jitter, minimum=0)
     if flat_rate > 1 or jitter > 1:
@@ -70,7 +84,17 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     kernel = _BallCounter(solid.shape, bubble_radius)
     u_flat = kernel.flat_air if mode == "spheroidal" else 1.0 - kernel.flat_air
     budget = np.ones(solid.shape, np.float32)
-    for _ in range(steps):
+    level = d2a = None
+    if intensity is not None:
+        level = np.ascontiguousarray(_check_intensity(intensity, a.shape)[0][box], dtype=np.float32)
+        if distance is None:
+            from .morphology import squared_distance_to_background
+
+            d2a = squared_distance_to_background(a[box])
+        else:
+            d2a = np.asarray(distance, np.float32)[box]
+        d2a = np.ascontiguousarray(d2a)
+    for step in range(steps):
         surface = np.flatnonzero(_surface(solid))
         if surface.size == 0:
             break
@@ -82,9 +106,14 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
             xi = 2.0 * hash_uniform(*(w + o for w, o in zip(where, offset)), seed=seed, stream=_JITTER_STREAM) - 1.0
             spend = spend * (1.0 + jitter * xi)
         spend = spend * (inverse[where] if np.ndim(inverse) else inverse)
+        if level is not None:
+            spend = spend * level[_surface_voxel(d2a, where, np.sqrt(d2a.reshape(-1)[surface]))]
         left = budget.reshape(-1)[surface] - spend.astype(np.float32)
         budget.reshape(-1)[surface] = left
         solid.reshape(-1)[surface[left <= 0]] = False
+        if each_step is not None:
+            result[box] = solid
+            each_step(step + 1, result)
     result[box] = solid
     return result
 

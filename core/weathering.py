@@ -198,8 +198,8 @@ def weather(
     so the depth eaten grows with the intensity.
 
     each_step(k, volume): called after iteration k with the stone so far, which is what ``iterations=k``
-    returns (the working array: copy what you keep). Not with an intensity, whose blend needs the last
-    iteration's distances.
+    returns (the working array: copy what you keep). With an intensity every pass then keeps its distances
+    and is blended on its own, which costs one blend per iteration instead of one.
     """
     a = _as_volume(shape)
     table = _Table(minerals)
@@ -217,12 +217,9 @@ def weather(
         raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     if intensity is not None:
         intensity, lowest, highest = _check_intensity(intensity, a.shape)
-        if lowest < 1 and each_step is not None:
-            raise WeatheringError("every iteration's stone cannot be handed back with an intensity: weather once "
-                                  "per number of iterations instead")
         if lowest < 1:
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
-                                   seed, iterations, correlation_length, origin, on_iteration, distance)
+                                   seed, iterations, correlation_length, origin, on_iteration, distance, each_step)
     result = a.copy()
     for it in range(iterations):
         box = bounding_box(result)
@@ -268,23 +265,30 @@ def _check_intensity(intensity, shape):
 
 
 def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed, iterations, corr, origin,
-                    on_iteration, distance):
+                    on_iteration, distance, each_step=None):
     """`weather` with an intensity that is not 1 everywhere (the blend of its docstring)."""
     full = bounding_box(a)
     if iterations == 0 or full is None or not anywhere:
-        for it in range(iterations if on_iteration is not None else 0):
-            on_iteration(it + 1)
-        return a.copy()
+        result = a.copy()
+        for it in range(iterations):
+            if on_iteration is not None:
+                on_iteration(it + 1)
+            if each_step is not None:
+                each_step(it + 1, result)
+        return result
     stone = a[full]
     d2a = (np.asarray(distance, dtype=np.float32)[full] if distance is not None
            else squared_distance_to_background(stone))
     base = origin + np.array([s.start for s in full])
     whole = tuple(slice(0, n) for n in stone.shape)
     sub = stone.copy()
+    level = np.asarray(intensity)[full]
+    result = np.zeros_like(a)
     for it in range(iterations):
-        last = it == iterations - 1
-        # The last pass runs on A's whole box (the same voxels as on the result's smaller box) so that its
-        # distances cover every voxel an earlier pass removed.
+        # A pass whose stone is handed back (the last, or each one for each_step) is blended, so it runs on
+        # A's whole box (the same voxels as on the result's smaller box): its distances must cover every
+        # voxel an earlier pass removed.
+        last = it == iterations - 1 or each_step is not None
         box = whole if last else bounding_box(sub)
         if box is None:
             sub[...] = False
@@ -303,12 +307,15 @@ def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed,
                             keep_distances=last)
         if last:
             w, to_eroded_p, to_eroded = out
+            sub = w
+            result[full] = _blend(stone, w, d2a, to_eroded_p, to_eroded, r2, level)
+            del to_eroded_p, to_eroded
         else:
             sub[box] = out
         if on_iteration is not None:
             on_iteration(it + 1)
-    result = np.zeros_like(a)
-    result[full] = _blend(stone, w, d2a, to_eroded_p, to_eroded, r2, np.asarray(intensity)[full])
+        if each_step is not None:
+            each_step(it + 1, result)
     return result
 
 

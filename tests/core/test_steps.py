@@ -9,7 +9,6 @@ import pytest
 import trimesh
 
 from core import jobs, pipeline
-from core.errors import WeatheringError
 from core.weathering import Mineral, weather
 
 SETTINGS = pipeline.WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
@@ -85,6 +84,21 @@ def test_every_step_of_weather_is_what_fewer_iterations_give():
     weather(shape, material, minerals, 2.5, seed=1, iterations=3, each_step=lambda k, s: steps.__setitem__(k, s.copy()))
     for k in (1, 2, 3):
         np.testing.assert_array_equal(steps[k], weather(shape, material, minerals, 2.5, seed=1, iterations=k))
-    with pytest.raises(WeatheringError, match="intensity"):
-        weather(shape, material, minerals, 2.5, iterations=2, intensity=np.full(shape.shape, 0.5),
-                each_step=lambda k, s: None)
+
+
+def test_every_step_of_a_directed_weather_is_what_fewer_iterations_give():
+    rng = np.random.default_rng(1)
+    shape = np.zeros((30, 30, 30), dtype=bool)
+    shape[4:26, 4:26, 4:26] = True
+    material = rng.random(shape.shape).astype(np.float32)
+    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.8), Mineral("b", 0.5, 1.0, 3.0, 0.8)]
+    # a ramp along x: none, part and full weathering on one stone
+    intensity = np.broadcast_to(np.clip(np.linspace(-0.3, 1.3, 30), 0, 1)[:, None, None], shape.shape)
+    steps = {}
+    weather(shape, material, minerals, 2.5, seed=2, iterations=3, intensity=intensity,
+            each_step=lambda k, s: steps.__setitem__(k, s.copy()))
+    assert sorted(steps) == [1, 2, 3]
+    for k in (1, 2, 3):
+        np.testing.assert_array_equal(steps[k], weather(shape, material, minerals, 2.5, seed=2, iterations=k,
+                                                        intensity=intensity))
+    assert steps[1].sum() > steps[2].sum() > steps[3].sum()
