@@ -9,19 +9,33 @@ give). The copy gets a material wired to the maps; the source and the result are
 
 Rays start outside the low-poly by the largest weathering depth plus a margin (cage extrusion) and reach
 as far again (max ray distance), so the deepest pit is found from wherever the original surface was.
-The four bakes run one after another in this process: Blender offers no way to stop a bake started from a
-script, so this operator cannot be cancelled once it runs (it prints a line per map, and shows progress).
+
+Two ways to run the same steps (``BakeRun``): ``execute`` (scripts, ``blender --background``, the file
+command's ``--bake``) bakes the four maps one after another in this process and returns when they are
+written. ``invoke`` (the menu, the panel's button) is modal: each map is Blender's own bake job
+(``bpy.ops.object.bake('INVOKE_DEFAULT')``), which shows its progress in the status bar and stops on Esc;
+a timer polls ``bpy.app.is_job_running('OBJECT_BAKE')``, saves the map and starts the next. Esc (or the
+job stopped from the status bar) leaves the scene as it was before the operator: no copy, no images or
+materials of the run, the high-poly's materials, the selection and the active object restored.
+
+Files: each map is written under a hidden name beside its own,
+``.<source>_<key>.stone-weathering-partial.png``, and the four are renamed to ``<source>_<key>.png`` only
+when all have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as
+it found it, maps of an earlier run included (a folder it had to make is removed again when empty).
 """
 from __future__ import annotations
 
+import contextlib
 import os
+
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
 from ..core.errors import WeatheringError
+from ..core.jobs import NAVIGATION_EVENTS
 from . import mesh_io
-from .weather_stone import progress_printer
+from .weather_stone import _redraw_panels, progress_printer
 
 MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
@@ -197,12 +211,14 @@ def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
     return material
 
 
+_GLTF_GROUP = "glTF Material Output"
+
+
 def _gltf_output_group():
     """The node group Blender's glTF exporter looks for by name to find the occlusion map."""
-    name = "glTF Material Output"
-    group = bpy.data.node_groups.get(name)
+    group = bpy.data.node_groups.get(_GLTF_GROUP)
     if group is None:
-        group = bpy.data.node_groups.new(name, "ShaderNodeTree")
+        group = bpy.data.node_groups.new(_GLTF_GROUP, "ShaderNodeTree")
     if "Occlusion" not in group.interface.items_tree:
         group.interface.new_socket("Occlusion", in_out='INPUT', socket_type='NodeSocketFloat')
     return group
@@ -235,56 +251,100 @@ def _emission_material(name: str, attribute: str, scale: float = 1.0):
     return material
 
 
-def bake(context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
-         margin: int = 16, smart_uv: bool = False, progress=None) -> dict:
-    """Bake `result` onto a copy of its source; returns {"object", "paths", "cage_extrusion",
-    "max_ray_distance", "max_depth", "uv_map"}. Raises WeatheringError before changing anything when it
-    cannot bake. progress(fraction, message) hears about each map."""
-    report = progress or (lambda fraction, message: None)
-    source = check_bake(result, smart_uv)
-    if int(size) < 8:
-        raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
-    folder = output_directory(directory)
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as e:
-        raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
-    if not os.access(folder, os.W_OK):
-        raise WeatheringError(f"the folder {folder} is not writable; choose another")
-    depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
-    max_depth = float(depth.max()) if len(depth) else 0.0
-    voxel = _voxel_size(result, source)
-    extrusion, reach = bake_reach(max_depth, voxel)
+# How each map is baked: Blender's bake type and the stand-in material the high-poly shows meanwhile.
+KINDS = {"normal": ('NORMAL', "plain"), "occlusion": ('AO', "plain"), "colour": ('EMIT', "colour"),
+         "depth": ('EMIT', "depth")}
 
-    scene = context.scene
-    saved = {"engine": scene.render.engine, "hidden": {o.name: o.hide_render for o in scene.objects},
-             "result": (result.hide_viewport, result.hide_get()),
-             "selected": [o.name for o in context.selected_objects],
-             "active": context.view_layer.objects.active.name if context.view_layer.objects.active else None}
-    copy = baked_copy(context, source, smart_uv)
-    uv_map = copy.data.uv_layers.active.name
-    images = {key: _new_image(f"{source.name}_{key}", int(size), key == "colour") for key in MAPS}
-    material = baked_material(f"{source.name}_baked", images, uv_map, max_depth)
-    # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
-    # which Blender would call a circular dependency while they are being written.
-    target = bpy.data.materials.new("Stone Weathering bake: target")
-    nodes, _ = _nodes(target)
-    for key in MAPS:
-        node = nodes.new("ShaderNodeTexImage")
-        node.name = key
-        node.image = images[key]
-    copy.data.materials.append(target)
-    copy.data.polygons.foreach_set("material_index", np.zeros(len(copy.data.polygons), dtype=np.int32))
-    stand_ins = {"plain": _emission_material("Stone Weathering bake: geometry", ""),
-                 "colour": _emission_material("Stone Weathering bake: colour", mesh_io.COLOUR_ATTRIBUTE),
-                 "depth": _emission_material("Stone Weathering bake: depth", mesh_io.DEPTH_ATTRIBUTE,
-                                             1.0 / max_depth if max_depth > 0 else 0.0)}
-    slots = [slot.material for slot in result.material_slots]
-    cycles_samples = scene.cycles.samples
-    paths = {}
-    try:
+
+def partial_path(folder: str, source_name: str, key: str) -> str:
+    """Where a map is written while the run lasts: hidden, beside its final name, so the rename at the end
+    is atomic and a map an earlier run left under the final name survives a cancelled or failed run."""
+    return os.path.join(folder, f".{source_name}_{key}.stone-weathering-partial.png")
+
+
+class BakeRun:
+    """One bake of a weathered result onto a copy of its source, as steps both callers drive: ``bake()``
+    runs them one after another (scripts, background), the modal operator one map per Blender bake job.
+
+    The constructor only checks (check_bake, the size, the folder) and changes nothing but creating the
+    folder. ``begin()`` makes the copy, the images and the materials and sets the scene up;
+    ``start_map(key)`` shows the map's stand-in material and returns the options for
+    ``bpy.ops.object.bake``; ``save_map(key)`` writes the baked image to its partial file;
+    ``finish()`` renames the four partial files to their names, wires the copy's material and restores the
+    scene; ``abort()`` instead removes everything ``begin()`` made, deletes this run's partial files and
+    restores the scene, selection and active object as they were.
+    """
+
+    def __init__(self, context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
+                 margin: int = 16, smart_uv: bool = False):
+        self.source = check_bake(result, smart_uv)
+        if int(size) < 8:
+            raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
+        self.folder = folder = output_directory(directory)
+        # The folders this run makes, deepest last, so a cancelled run can take them away again if empty.
+        self.made_folders = []
+        parent = folder
+        while parent and not os.path.isdir(parent):
+            self.made_folders.insert(0, parent)
+            if os.path.dirname(parent) == parent:
+                break
+            parent = os.path.dirname(parent)
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
+        if not os.access(folder, os.W_OK):
+            raise WeatheringError(f"the folder {folder} is not writable; choose another")
+        self.context, self.result = context, result
+        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
+        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
+        self.max_depth = float(depth.max()) if len(depth) else 0.0
+        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        self.copy = self.material = self.target = self.uv_map = None
+        self.images, self.stand_ins, self.partials, self.paths = {}, {}, {}, {}
+        self.saved = None
+
+    def begin(self) -> None:
+        context, result = self.context, self.result
+        scene = context.scene
+        active = context.view_layer.objects.active
+        self.saved = {"engine": scene.render.engine, "samples": scene.cycles.samples,
+                      "hidden": {o.name: o.hide_render for o in scene.objects},
+                      "result": (result.hide_viewport, result.hide_get()),
+                      "selected": [o.name for o in context.selected_objects],
+                      "active": active.name if active else None,
+                      "slots": [slot.material for slot in result.material_slots],
+                      "gltf_group": _GLTF_GROUP in bpy.data.node_groups}
+        try:
+            self._make()
+        except Exception:
+            self.abort()
+            raise
+
+    def _make(self) -> None:
+        context, result, source = self.context, self.result, self.source
+        scene = context.scene
+        self.copy = copy = baked_copy(context, source, self.smart_uv)
+        self.uv_map = copy.data.uv_layers.active.name
+        self.images = {key: _new_image(f"{source.name}_{key}", self.size, key == "colour") for key in MAPS}
+        self.material = baked_material(f"{source.name}_baked", self.images, self.uv_map, self.max_depth)
+        # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
+        # which Blender would call a circular dependency while they are being written.
+        self.target = target = bpy.data.materials.new("Stone Weathering bake: target")
+        nodes, _ = _nodes(target)
+        for key in MAPS:
+            node = nodes.new("ShaderNodeTexImage")
+            node.name = key
+            node.image = self.images[key]
+        copy.data.materials.append(target)
+        copy.data.polygons.foreach_set("material_index", np.zeros(len(copy.data.polygons), dtype=np.int32))
+        max_depth = self.max_depth
+        self.stand_ins = {"plain": _emission_material("Stone Weathering bake: geometry", ""),
+                          "colour": _emission_material("Stone Weathering bake: colour", mesh_io.COLOUR_ATTRIBUTE),
+                          "depth": _emission_material("Stone Weathering bake: depth", mesh_io.DEPTH_ATTRIBUTE,
+                                                      1.0 / max_depth if max_depth > 0 else 0.0)}
         scene.render.engine = 'CYCLES'
-        scene.cycles.samples = int(samples)
+        scene.cycles.samples = self.samples
         # Only the stone: the rest of the scene (ground, other objects, the source) must not shade it.
         for obj in scene.objects:
             obj.hide_render = obj not in (result, copy)
@@ -301,64 +361,253 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
         context.view_layer.objects.active = copy
         if not result.material_slots:
             result.data.materials.append(None)
-        kinds = {"normal": ('NORMAL', "plain"), "occlusion": ('AO', "plain"), "colour": ('EMIT', "colour"),
-                 "depth": ('EMIT', "depth")}
-        for n, key in enumerate(MAPS):
-            kind, stand_in = kinds[key]
-            report(n / len(MAPS), f"baking {key}")
-            for slot in result.material_slots:
-                slot.material = stand_ins[stand_in]
-            target.node_tree.nodes.active = target.node_tree.nodes[key]
-            try:
-                outcome = bpy.ops.object.bake(
-                    type=kind, use_selected_to_active=True, cage_extrusion=extrusion, max_ray_distance=reach,
-                    margin=int(margin), margin_type='EXTEND', normal_space='TANGENT', target='IMAGE_TEXTURES',
-                    use_clear=True, uv_layer=uv_map, use_cage=False)
-            except RuntimeError as e:
-                text = str(e).replace("Error: ", "").strip().splitlines()
-                raise WeatheringError(f"Blender's bake of the {key} map failed: {text[0] if text else e}") from None
-            if 'FINISHED' not in outcome:
-                raise WeatheringError(f"Blender's bake of the {key} map gave up ({', '.join(outcome)})")
-            path = os.path.join(folder, f"{source.name}_{key}.png")
-            image = images[key]
-            image.filepath_raw = path
-            image.file_format = 'PNG'
+
+    def start_map(self, key: str) -> dict:
+        """Shows `key`'s stand-in on the high-poly and makes its image the bake target; the options for
+        ``bpy.ops.object.bake``."""
+        kind, stand_in = KINDS[key]
+        for slot in self.result.material_slots:
+            slot.material = self.stand_ins[stand_in]
+        self.target.node_tree.nodes.active = self.target.node_tree.nodes[key]
+        return dict(type=kind, use_selected_to_active=True, cage_extrusion=self.extrusion,
+                    max_ray_distance=self.reach, margin=self.margin, margin_type='EXTEND', normal_space='TANGENT',
+                    target='IMAGE_TEXTURES', use_clear=True, uv_layer=self.uv_map, use_cage=False)
+
+    def save_map(self, key: str, *, check: bool = False) -> str:
+        """Writes `key`'s image to its partial file; returns the map's final path. check: refuse an image
+        the bake never wrote into (a bake job that ended without baking, its reason in Blender's report)."""
+        image = self.images[key]
+        if check and not image.is_dirty:
+            raise WeatheringError(f"Blender's bake of the {key} map ended without baking it (its reason is in "
+                                  "the Info editor); nothing was changed")
+        partial = partial_path(self.folder, self.source.name, key)
+        image.filepath_raw = partial
+        image.file_format = 'PNG'
+        self.partials[key] = partial
+        try:
             image.save()
-            paths[key] = path
-            report((n + 1) / len(MAPS), f"wrote {path}")
-    except Exception:
-        bpy.data.objects.remove(copy)
-        bpy.data.materials.remove(material)
-        for image in images.values():
+        except RuntimeError as e:
+            raise WeatheringError(f"cannot write the {key} map to {self.folder}: {str(e).strip()}") from None
+        self.paths[key] = path = os.path.join(self.folder, f"{self.source.name}_{key}.png")
+        return path
+
+    def finish(self) -> dict:
+        """The finished bake: the maps under their names, the copy wired to them and active; returns
+        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map"}."""
+        try:
+            for key in MAPS:
+                os.replace(self.partials[key], self.paths[key])
+                del self.partials[key]
+        except OSError as e:
+            self.abort()
+            raise WeatheringError(f"cannot rename the maps in {self.folder}: {e.strerror}; nothing was changed") from None
+        # A map the bake replaced on disk: the new image is read from its final name from now on.
+        for key in MAPS:
+            self.images[key].filepath_raw = self.paths[key]
+        copy = self.copy
+        self._restore()
+        copy.data.materials[0] = self.material
+        bpy.data.materials.remove(self.target)
+        self.target = None
+        if bpy.data.filepath:
+            for image in self.images.values():
+                image.filepath = bpy.path.relpath(image.filepath_raw)
+        context = self.context
+        for obj in context.selected_objects:
+            obj.select_set(False)
+        copy.select_set(True)
+        context.view_layer.objects.active = copy
+        return {"object": copy, "paths": dict(self.paths), "cage_extrusion": self.extrusion,
+                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map}
+
+    def abort(self) -> None:
+        """Everything as it was before ``begin()``: no copy, images, materials or partial files of this run."""
+        copy = self.copy
+        if copy is not None:
+            mesh = copy.data
+            bpy.data.objects.remove(copy)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+            self.copy = None
+        self._restore()
+        for material in (self.material, self.target):
+            if material is not None:
+                bpy.data.materials.remove(material)
+        self.material = self.target = None
+        for image in self.images.values():
             bpy.data.images.remove(image)
-        raise
-    finally:
+        self.images = {}
+        if self.saved is not None and not self.saved["gltf_group"]:
+            group = bpy.data.node_groups.get(_GLTF_GROUP)
+            if group is not None and group.users == 0:
+                bpy.data.node_groups.remove(group)
+        for partial in self.partials.values():
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(partial)
+        self.partials, self.paths = {}, {}
+        for folder in reversed(self.made_folders):
+            with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
+                os.rmdir(folder)
+        if self.saved is not None:
+            context = self.context
+            for obj in context.selected_objects:
+                obj.select_set(False)
+            for name in self.saved["selected"]:
+                obj = bpy.data.objects.get(name)
+                if obj is not None:
+                    obj.select_set(True)
+            active = self.saved["active"]
+            context.view_layer.objects.active = bpy.data.objects.get(active) if active else None
+
+    def _restore(self) -> None:
+        """The scene's render settings and the high-poly as they were; the stand-ins gone. Runs once."""
+        saved, result = self.saved, self.result
+        if saved is None or saved.get("restored"):
+            return
+        saved["restored"] = True
+        slots = saved["slots"]
         for slot, original in zip(result.material_slots, slots):
             slot.material = original
         if not slots:
             result.data.materials.clear()
-        for stand_in in stand_ins.values():
+        for stand_in in self.stand_ins.values():
             bpy.data.materials.remove(stand_in)
-        if copy.name in bpy.data.objects:
-            copy.data.materials[0] = material
-        bpy.data.materials.remove(target)
+        self.stand_ins = {}
+        scene = self.context.scene
         scene.render.engine = saved["engine"]
-        scene.cycles.samples = cycles_samples
+        scene.cycles.samples = saved["samples"]
         for name, hidden in saved["hidden"].items():
             obj = bpy.data.objects.get(name)
             if obj is not None:
                 obj.hide_render = hidden
         result.hide_viewport = saved["result"][0]
         result.hide_set(saved["result"][1])
-    if bpy.data.filepath:
-        for image in images.values():
-            image.filepath = bpy.path.relpath(image.filepath_raw)
-    for obj in context.selected_objects:
-        obj.select_set(False)
-    copy.select_set(True)
-    context.view_layer.objects.active = copy
-    return {"object": copy, "paths": paths, "cage_extrusion": extrusion, "max_ray_distance": reach,
-            "max_depth": max_depth, "uv_map": uv_map}
+
+
+def bake(context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
+         margin: int = 16, smart_uv: bool = False, progress=None) -> dict:
+    """Bake `result` onto a copy of its source, now, in this process; returns {"object", "paths",
+    "cage_extrusion", "max_ray_distance", "max_depth", "uv_map"}. Raises WeatheringError before changing
+    anything when it cannot bake, and leaves the scene and the folder as they were when a bake fails.
+    progress(fraction, message) hears about each map."""
+    report = progress or (lambda fraction, message: None)
+    run = BakeRun(context, result, size=size, directory=directory, samples=samples, margin=margin,
+                  smart_uv=smart_uv)
+    run.begin()
+    try:
+        for n, key in enumerate(MAPS):
+            report(n / len(MAPS), f"baking {key}")
+            options = run.start_map(key)
+            try:
+                outcome = bpy.ops.object.bake(**options)
+            except RuntimeError as e:
+                text = str(e).replace("Error: ", "").strip().splitlines()
+                raise WeatheringError(f"Blender's bake of the {key} map failed: {text[0] if text else e}") from None
+            if 'FINISHED' not in outcome:
+                raise WeatheringError(f"Blender's bake of the {key} map gave up ({', '.join(outcome)})")
+            run.save_map(key)
+            report((n + 1) / len(MAPS), f"baked {key}")
+    except Exception:
+        run.abort()
+        raise
+    done = run.finish()
+    report(1.0, f"wrote {len(done['paths'])} maps into {run.folder}")
+    return done
+
+
+def _launch(options: dict) -> None:
+    """One map as Blender's own bake job (status-bar progress, Esc stops it); refused as a WeatheringError."""
+    try:
+        outcome = bpy.ops.object.bake('INVOKE_DEFAULT', **options)
+    except RuntimeError as e:
+        text = str(e).replace("Error: ", "").strip().splitlines()
+        raise WeatheringError(f"Blender's bake of the {options['type'].lower()} pass failed: "
+                              f"{text[0] if text else e}") from None
+    # RUNNING_MODAL: the job runs; FINISHED: Blender baked at once (no window to run a job in).
+    if not outcome & {'RUNNING_MODAL', 'FINISHED'}:
+        raise WeatheringError("Blender would not start the bake (is another bake running?); nothing was changed")
+
+
+def _bake_job_running() -> bool:
+    return bpy.app.is_job_running('OBJECT_BAKE')
+
+
+class ModalBake:
+    """The operator's UI path without the operator: a BakeRun driven one map per Blender bake job.
+
+    ``step()`` is called on every timer event: while a map's job runs it waits; when the job has ended it
+    saves the map and starts the next one (``launch``), or after the last calls ``BakeRun.finish``. A job
+    the artist stopped (Esc is Blender's own bake's: it stops the job; the status bar's cancel button
+    too), seen through ``bpy.app.handlers.object_bake_cancel``, or ``cancel()`` (Esc or right-click that
+    reached the operator between two maps) aborts the run once no job runs. Returns 'RUNNING', 'FINISHED'
+    or 'CANCELLED'; raises WeatheringError (the run aborted) when a bake fails.
+    """
+
+    def __init__(self, run: BakeRun, launch=_launch, job_running=_bake_job_running):
+        self.run, self.launch, self.job_running = run, launch, job_running
+        self.index = 0          # maps saved
+        self.baking = None      # the map whose job was started and has not been saved
+        self.stopped = False    # Blender said the job was cancelled
+        self.cancelling = False
+        self.done = None        # what finish() returned
+
+    @property
+    def fraction(self) -> float:
+        return self.index / len(MAPS)
+
+    @property
+    def message(self) -> str:
+        if self.cancelling or self.stopped:
+            return "cancelling…"
+        key = self.baking or MAPS[min(self.index, len(MAPS) - 1)]
+        return f"{key} map ({min(self.index + 1, len(MAPS))} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
+
+    def on_cancel(self, *_args) -> None:
+        """bpy.app.handlers.object_bake_cancel: Blender's job was stopped before it finished its map."""
+        if self.baking is not None:
+            self.stopped = True
+
+    def cancel(self) -> None:
+        self.cancelling = True
+
+    def step(self) -> str:
+        try:
+            return self._step()
+        except Exception:
+            self.run.abort()
+            raise
+
+    def _step(self) -> str:
+        if self.baking is not None:
+            if self.job_running():
+                return 'RUNNING'
+            key, self.baking = self.baking, None
+            if self.stopped or self.cancelling:
+                self.run.abort()
+                return 'CANCELLED'
+            self.run.save_map(key, check=True)
+            self.index += 1
+        if self.cancelling:
+            self.run.abort()
+            return 'CANCELLED'
+        if self.index == len(MAPS):
+            self.done = self.run.finish()
+            return 'FINISHED'
+        key = MAPS[self.index]
+        options = self.run.start_map(key)
+        self.stopped = False
+        self.baking = key
+        self.launch(options)
+        return 'RUNNING'
+
+
+# The bake the interactive operator is running, for the panel's progress bar and the polls; None when idle.
+_RUNNING = None
+
+
+def running_bake():
+    """The ModalBake the operator is running (``fraction``, ``message``), or None."""
+    return _RUNNING
 
 
 class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
@@ -386,6 +635,12 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        if running_bake() is not None:
+            cls.poll_message_set("A bake onto the original is running; wait for it or press Esc to cancel it")
+            return False
+        if bpy.app.is_job_running('OBJECT_BAKE'):
+            cls.poll_message_set("Blender is baking; wait for that bake to finish")
+            return False
         if context.mode != 'OBJECT':
             cls.poll_message_set("Switch to Object Mode to bake")
             return False
@@ -395,6 +650,10 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
             return False
         return True
 
+    def _options(self) -> dict:
+        return dict(size=self.size, directory=self.directory, samples=self.samples, margin=self.margin,
+                    smart_uv=self.smart_uv)
+
     def execute(self, context):
         show = progress_printer("Stone Weathering bake") if bpy.app.background else None
         wm = context.window_manager
@@ -402,8 +661,7 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
             wm.progress_begin(0, 100)
             show = (lambda fraction, _message: wm.progress_update(fraction * 100))
         try:
-            done = bake(context, context.active_object, size=self.size, directory=self.directory,
-                        samples=self.samples, margin=self.margin, smart_uv=self.smart_uv, progress=show)
+            done = bake(context, context.active_object, progress=show, **self._options())
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
@@ -412,6 +670,83 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
                 wm.progress_end()
         self.report({'INFO'}, summary(done))
         return {'FINISHED'}
+
+    def invoke(self, context, _event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            run = BakeRun(context, context.active_object, **self._options())
+            run.begin()
+        except WeatheringError as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        global _RUNNING
+        self._bake = _RUNNING = ModalBake(run)
+        bpy.app.handlers.object_bake_cancel.append(self._bake.on_cancel)
+        wm = context.window_manager
+        # Our handler goes first, so each map's bake, started from modal(), sits above it and gets Esc.
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 100)
+        self._status(context)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        modal_bake = self._bake
+        if event.type in {'ESC', 'RIGHTMOUSE'} and event.value == 'PRESS':
+            modal_bake.cancel()
+        elif event.type != 'TIMER':
+            # The scene must not change under the bake; the view may.
+            return {'PASS_THROUGH'} if event.type in NAVIGATION_EVENTS else {'RUNNING_MODAL'}
+        try:
+            state = modal_bake.step()
+        except WeatheringError as e:
+            self._stop(context)
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        except Exception:
+            self._stop(context)
+            raise
+        if state == 'RUNNING':
+            context.window_manager.progress_update(int(modal_bake.fraction * 100))
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        self._stop(context)
+        if state == 'CANCELLED':
+            self.report({'INFO'}, "Bake cancelled; nothing was changed")
+            return {'CANCELLED'}
+        self.report({'INFO'}, summary(modal_bake.done))
+        return {'FINISHED'}
+
+    def cancel(self, context):
+        # Blender calls this when the window closes or another file loads mid-bake (its jobs stopped).
+        with contextlib.suppress(ReferenceError):  # a new file: the run's data went with the old one
+            self._bake.run.abort()
+        self._stop(context)
+
+    def _status(self, context):
+        modal_bake = self._bake
+        text = f"Baking {modal_bake.message}   (Esc to cancel)"
+        if modal_bake.cancelling or modal_bake.stopped:
+            text = "Baking: cancelling…"
+        if context.workspace is not None:
+            context.workspace.status_text_set(text)
+        _redraw_panels(context)
+
+    def _stop(self, context):
+        global _RUNNING
+        if _RUNNING is self._bake:
+            _RUNNING = None
+        with contextlib.suppress(ValueError):
+            bpy.app.handlers.object_bake_cancel.remove(self._bake.on_cancel)
+        _redraw_panels(context)
+        wm = context.window_manager
+        if getattr(self, "_timer", None) is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
     def draw(self, _context):
         layout = self.layout
@@ -435,4 +770,3 @@ def bake_results(context, results, size: int, directory: str, quiet: bool = Fals
     return [bake(context, obj, size=size, directory=directory,
                  progress=None if quiet else progress_printer("Stone Weathering bake"), **options)
             for obj in results]
-

@@ -5,6 +5,7 @@ import bpy
 
 from ..core.errors import WeatheringError
 from ..operators import memory
+from ..operators.bake import running_bake
 from ..operators.inputs import active_estimate, selected_meshes
 from ..operators.presets import PRESET_MENU
 from ..operators.properties import draw_settings
@@ -30,15 +31,24 @@ class VIEW3D_PT_stone_weathering(bpy.types.Panel):
                       minerals=lambda l: draw_minerals(l, settings))
 
         layout.separator()
-        job = running_job()
-        if job is not None:
-            # Busy: the button is greyed out by its poll, and the bar says how far the job is.
-            layout.progress(factor=job.fraction, type='BAR', text=f"Weathering {int(job.fraction * 100)}% (Esc cancels)")
+        draw_progress(layout)
         count = len(selected_meshes(context))
         label = "Weather Stone" if count < 2 else f"Weather {count} Stones"
         layout.operator(OBJECT_OT_weather_stone.bl_idname, text=label, icon='MOD_REMESH')
 
         draw_record(layout, context.active_object)
+
+
+def draw_progress(layout):
+    """A bar for the weathering job and one for the bake while they run; their buttons are greyed out by
+    their polls meanwhile."""
+    job = running_job()
+    if job is not None:
+        layout.progress(factor=job.fraction, type='BAR', text=f"Weathering {int(job.fraction * 100)}% (Esc cancels)")
+    bake = running_bake()
+    if bake is not None:
+        # The bake's own progress within a map is Blender's, in the status bar; this counts the maps.
+        layout.progress(factor=bake.fraction, type='BAR', text=f"Baking {bake.message} (Esc cancels)")
 
 
 def draw_estimate(layout, context):

@@ -201,3 +201,155 @@ def test_an_aging_step_bakes_like_the_single_run_it_equals(select, settings, tmp
     assert np.mean(np.abs(a - b)[inside] < 0.1) > 0.95
     n1, n2 = (load16(str(tmp_path / d / "Cube_normal.png")) for d in ("step", "single"))
     assert np.mean(np.abs(n1 - n2).max(axis=-1)[inside] < 0.05) > 0.95
+
+
+# The UI path (invoke) is modal, one map per Blender bake job. In the bpy module there is no window, so the
+# operator's invoke runs execute; these tests drive the same steps (bake.ModalBake over a bake.BakeRun)
+# with Blender's INVOKE_DEFAULT bake, which without a window bakes at once, or with a stand-in job.
+
+def bake_module(ext):
+    return ext.operators.bake
+
+
+def folder_state(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())} if folder.exists() else None
+
+
+def everything(state):
+    """scene_state plus the node groups (the glTF output group a run may add) and the render settings."""
+    scene = bpy.context.scene
+    return {**state(), "node_groups": sorted(g.name for g in bpy.data.node_groups),
+            "render": (scene.render.engine, scene.cycles.samples, sorted(o.name for o in scene.objects if o.hide_render))}
+
+
+def modal_run(ext, result, folder, size=32, **kw):
+    bake = bake_module(ext)
+    run = bake.BakeRun(bpy.context, result, size=size, directory=str(folder))
+    run.begin()
+    return bake.ModalBake(run, **kw)
+
+
+def test_the_modal_steps_write_the_four_maps_as_execute_does(ext, select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    modal = modal_run(ext, result, tmp_path)
+    states, fractions = [], []
+    for _ in range(10):
+        states.append(modal.step())
+        fractions.append(modal.fraction)
+        if states[-1] != 'RUNNING':
+            break
+    assert states == ['RUNNING'] * 4 + ['FINISHED']
+    assert fractions == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
+    baked = bpy.data.objects["Cube_baked"]
+    assert modal.done["object"] == baked and bpy.context.active_object == baked
+    assert baked.data.materials[0].name == "Cube_baked"
+    assert not [m for m in bpy.data.materials if m.name.startswith("Stone Weathering bake")]
+
+
+@pytest.mark.parametrize("maps_done", [0, 2, 3])
+def test_esc_between_maps_leaves_the_scene_and_the_folder_as_they_were(ext, select, state, tmp_path, maps_done):
+    cube, result = weathered_cube(select, resolution=32)
+    (tmp_path / "Cube_normal.png").write_bytes(b"an earlier run's map")  # must survive a cancelled run
+    (tmp_path / "notes.txt").write_text("the artist's")
+    before, files = everything(state), folder_state(tmp_path)
+    modal = modal_run(ext, result, tmp_path)
+    for _ in range(maps_done + 1):
+        assert modal.step() == 'RUNNING'
+    partial = [name for name in os.listdir(tmp_path) if name.endswith("partial.png")]
+    assert len(partial) == maps_done  # the map baked by the last step is saved by the next
+    assert bpy.context.active_object.name == "Cube_baked"
+    modal.cancel()
+    assert modal.message == "cancelling…"
+    assert modal.step() == 'CANCELLED'
+    assert everything(state) == before
+    assert folder_state(tmp_path) == files
+
+
+def test_a_bake_job_the_artist_stopped_cancels_the_run(ext, select, state, tmp_path):
+    # Esc goes to Blender's own bake, which stops its job; object_bake_cancel says so, and the run ends
+    # once the job is gone. A folder the run made goes too.
+    cube, result = weathered_cube(select, resolution=32)
+    before = everything(state)
+    running = {"job": False}
+
+    def launch(options):
+        running["job"] = True
+
+    folder = tmp_path / "new" / "maps"
+    modal = modal_run(ext, result, folder, launch=launch, job_running=lambda: running["job"])
+    assert folder.is_dir()
+    assert modal.step() == 'RUNNING' and modal.baking == "normal"
+    assert modal.step() == 'RUNNING'  # the job still runs
+    modal.on_cancel(result)
+    assert modal.step() == 'RUNNING'  # stopped, but Blender has not let go of it yet
+    running["job"] = False
+    assert modal.step() == 'CANCELLED'
+    assert everything(state) == before
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_bake_job_that_ended_without_baking_is_an_error_and_changes_nothing(ext, select, state, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    before = everything(state)
+    modal = modal_run(ext, result, tmp_path, launch=lambda options: None, job_running=lambda: False)
+    assert modal.step() == 'RUNNING'
+    with pytest.raises(Exception, match="ended without baking it"):
+        modal.step()
+    assert everything(state) == before and not os.listdir(tmp_path)
+
+
+def test_a_failed_bake_in_execute_leaves_no_file_and_restores_the_selection(ext, select, state, tmp_path, monkeypatch):
+    cube, result = weathered_cube(select, resolution=32)
+    bpy.data.objects["Light"].select_set(True)  # selection beside the active result
+    before = everything(state)
+    bake = bake_module(ext)
+    calls = []
+    real = bake.BakeRun.save_map
+
+    def save_map(self, key, **kw):
+        calls.append(key)
+        if len(calls) == 3:
+            raise bake.WeatheringError("disk full")
+        return real(self, key, **kw)
+
+    monkeypatch.setattr(bake.BakeRun, "save_map", save_map)
+    with pytest.raises(RuntimeError, match="disk full"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+    assert everything(state) == before and not os.listdir(tmp_path)
+
+
+def test_the_bake_replaces_an_earlier_runs_maps_only_at_the_end(select, tmp_path):
+    weathered_cube(select, resolution=32)
+    (tmp_path / "Cube_normal.png").write_bytes(b"old")
+    assert bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path)) == {'FINISHED'}
+    assert (tmp_path / "Cube_normal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
+    image = bpy.data.images["Cube_normal"]
+    assert bpy.path.abspath(image.filepath) == str(tmp_path / "Cube_normal.png")
+
+
+def test_while_a_bake_runs_the_button_says_why_it_is_greyed_out_and_the_panel_shows_it(ext, select, tmp_path,
+                                                                                         monkeypatch):
+    from unittest import mock
+
+    cube, result = weathered_cube(select, resolution=32)
+    modal = modal_run(ext, result, tmp_path)
+    modal.step()
+    bake = bake_module(ext)
+    monkeypatch.setattr(bake, "_RUNNING", modal)
+    select(result)
+    assert not bpy.ops.object.weather_stone_bake.poll()
+    with pytest.raises(RuntimeError, match="bake onto the original is running.*Esc"):
+        bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
+    layout = mock.MagicMock()
+    ext.ui.panel.draw_progress(layout)
+    (call,) = layout.progress.call_args_list
+    assert call.kwargs["factor"] == 0.0
+    assert call.kwargs["text"] == "Baking normal map (1 of 4) onto 'Cube_baked' (Esc cancels)"
+    monkeypatch.setattr(bake, "_RUNNING", None)
+    layout = mock.MagicMock()
+    ext.ui.panel.draw_progress(layout)
+    assert not layout.progress.called
+    modal.cancel()
+    modal.step()
