@@ -1,24 +1,41 @@
 """Weather a mesh file into a new file, from a checkout: the extension's own command line.
 
-    python scripts/weather_file.py INPUT OUTPUT [options]                       (the bpy module)
+    python scripts/weather_file.py INPUT OUTPUT [options]                       (bpy module, or none)
     blender --background --python scripts/weather_file.py -- INPUT OUTPUT [options]
 
-The same command as ``blender -c stone_weathering INPUT OUTPUT [options]`` on an installed extension
-(``operators/command_line.py``); this wrapper loads the checkout as the extension first. ``--help`` lists
-the options; exit codes: 0 done, 2 usage or paths, 3 unreadable or empty input, 4 weathering failed,
-5 output not written.
+With Blender (the bpy module importable, or run by Blender) it is the same command as
+``blender -c stone_weathering INPUT OUTPUT [options]`` on an installed extension
+(``operators/command_line.py``); this wrapper loads the checkout as the extension first.
+
+Without Blender it reads and writes OBJ/PLY/STL/glTF/GLB with trimesh and needs only numpy, scipy,
+scikit-image, trimesh (and, optionally, edt and cc3d): the mesh a cluster worker weathers. The options,
+presets and defaults are the same (``core.options``), every mesh goes through the same
+``core.pipeline.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
+glTF importers turn those Y-up files to Z-up and back on export, and Blender keeps positions in single
+precision, so this path does both too. Colours go to PLY and OBJ as sRGB (Blender's exporters' choice) and
+to glTF as linear (the format's). ``--bake``, ``--target-faces`` and the image-stack material need Blender
+and are refused (exit 2).
+
+``--help`` lists the options; exit codes: 0 done, 2 usage or paths, 3 unreadable or empty input,
+4 weathering failed, 5 output not written. Outputs are written under a temporary name and renamed when
+complete, so an OUTPUT that exists is whole (scripts/weather_batch.py relies on it).
 """
 from __future__ import annotations
 
+import inspect
 import os
 import sys
+import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 import blender_setup  # noqa: E402  (needs the folder on sys.path)
+
+PROG = "weather_file.py"
 
 
 def main() -> None:
@@ -26,11 +43,12 @@ def main() -> None:
     try:
         import bpy
     except ImportError:
-        print("weather_file.py: error: needs Blender: run it with the bpy module's Python or "
-              "`blender --background --python scripts/weather_file.py -- ...`", file=sys.stderr)
-        sys.exit(2)
+        code = run_without_blender(argv)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        sys.exit(code)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    code = blender_setup.extension_module().operators.command_line.run(argv, prog="weather_file.py")
+    code = blender_setup.extension_module().operators.command_line.run(argv, prog=PROG)
     sys.stdout.flush()
     sys.stderr.flush()
     if not bpy.app.binary_path:
@@ -38,6 +56,249 @@ def main() -> None:
         # flushed, so leave without the teardown and keep the exit code honest.
         os._exit(code)
     sys.exit(code)
+
+
+# --------------------------------------------------------------------------------------- no Blender
+
+def core_modules():
+    """(options, pipeline, errors) of this checkout's core, imported as the top-level package ``core``
+    (it uses relative imports only, so it needs no extension around it)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from core import errors, options, pipeline
+
+    return options, pipeline, errors
+
+
+def run_without_blender(argv, prog: str = PROG, executor=None) -> int:
+    """The file command with trimesh: prints as the Blender path does, returns its exit code."""
+    code, error, _ = command(argv, prog=prog, executor=executor)
+    if error:
+        print(f"{prog}: error: {error}", file=sys.stderr, flush=True)
+    return code
+
+
+def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, dict]:
+    """(exit code, the error's one line or "", summary) of the file command on the trimesh path.
+
+    summary: ``outputs`` (paths written) and ``meshes`` (per mesh: name, vertices, faces, voxels before
+    and after, seconds). executor: handed to ``weather_mesh`` for the tiles of each mesh when it takes one.
+    """
+    options, pipeline, errors = core_modules()
+    summary = {"outputs": [], "meshes": []}
+    try:
+        args = options.parse_args(argv, prog)
+    except SystemExit as exit_:  # --help, or argparse's own usage error (exit 2, already printed)
+        return int(exit_.code or 0), "", summary
+    if say is None:
+        say = (lambda *_: None) if args.quiet else (lambda *a: print(f"{prog}:", *a, flush=True))
+    try:
+        if args.list_presets:
+            print("\n".join(options.list_presets()))
+            return 0, "", summary
+        props = options.operator_properties(args)
+        options.check_ranges(props)
+        src, dst = options.check_paths(args)
+        refuse_blender_only(options, args, props)
+        preset = None
+        if args.preset:
+            path = options.find_preset(args.preset)
+            preset = options.read_preset(path)
+            say(f"preset {path.stem}")
+        values = options.resolve(props, preset)
+        refuse_blender_only(options, args, values)
+        settings = options.weather_settings(values)
+        say(f"reading {src}")
+        meshes = read_meshes(options, src)
+        say(f"weathering {len(meshes)} mesh(es): {', '.join(m[0] for m in meshes)}")
+        results = []
+        for name, vertices, triangles in meshes:
+            started = time.perf_counter()
+            result = weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor)
+            seconds = time.perf_counter() - started
+            say(f"  {name}_weathered: {len(result.vertices)} vertices, {len(result.faces)} faces")
+            summary["meshes"].append({
+                "name": name, "vertices": len(result.vertices), "faces": len(result.faces),
+                "voxels_before": result.stats["voxels_before"], "voxels_after": result.stats["voxels_after"],
+                "seconds": seconds})
+            results.append((name, result))
+        if args.sequence:
+            steps = [[(name, r) for name, r in ((n, (*res.steps, res)[k]) for n, res in results)]
+                     for k in range(settings.iterations)]
+            targets = list(zip(options.sequence_paths(dst, settings.iterations), steps))
+        else:
+            targets = [(dst, results)]
+        for path, group in targets:
+            write_meshes(options, path, group)
+            summary["outputs"].append(str(path))
+            say(f"wrote {path}")
+        return 0, "", summary
+    except options.Failure as failure:
+        return failure.code, str(failure), summary
+
+
+def refuse_blender_only(options, args, values) -> None:
+    """What only Blender can do, refused before the file is read."""
+    why = None
+    if args.bake is not None:
+        why = "--bake needs Blender (it bakes with Cycles)"
+    elif values.get("target_faces"):
+        why = "--target-faces needs Blender (it decimates with Blender's Decimate)"
+    elif values.get("material_source") == "IMAGE_STACK":
+        why = "the image_stack material needs Blender (it reads the slices with Blender's image loader)"
+    if why:
+        raise options.Failure(options.EXIT_USAGE, f"{why}; run this with Blender or the bpy module: "
+                                                  "python with bpy, or blender --background --python "
+                                                  "scripts/weather_file.py -- ...")
+
+
+# Blender's importers turn a Y-up file's (x, y, z) into Z-up (x, -z, y); its exporters undo it.
+def _obj_import_matrix():
+    import math
+
+    import numpy as np
+
+    # The X rotation Blender's OBJ importer stores (rotation_euler.x, single precision) and the matrix
+    # Blender builds from it, element by element in single precision.
+    angle = 1.570796251296997
+    c, s = (float(np.float32(f(angle))) for f in (math.cos, math.sin))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def y_up_to_z_up(v):
+    return v[:, [0, 2, 1]] * (1.0, -1.0, 1.0)
+
+
+def z_up_to_y_up(v):
+    return v[:, [0, 2, 1]] * (1.0, 1.0, -1.0)
+
+
+OBJ_IMPORT_MATRIX = None
+
+
+def read_meshes(options, path: Path) -> list:
+    """(name, world vertices (V, 3) float64, triangles (T, 3) int64) of every mesh with faces in the file,
+    in the world Blender's importer would put them in."""
+    import numpy as np
+    import trimesh
+
+    global OBJ_IMPORT_MATRIX
+    if OBJ_IMPORT_MATRIX is None:
+        OBJ_IMPORT_MATRIX = _obj_import_matrix()
+    ext = path.suffix.lower()
+    kind = ext[1:].upper()
+    try:
+        # process=False: the faces as the file has them, as Blender's importers keep them.
+        scene = trimesh.load(str(path), file_type=ext[1:], force="scene", process=False)
+    except Exception as exc:  # trimesh's readers raise anything from ValueError to struct.error
+        raise options.Failure(options.EXIT_READ, f"input {path}: could not be read as {kind}: "
+                                                 f"{options.first_line(exc)}") from None
+    meshes, seen = [], 0
+    for node in scene.graph.nodes_geometry:
+        transform, geometry_name = scene.graph[node]
+        geometry = scene.geometry.get(geometry_name)
+        seen += 1
+        faces = getattr(geometry, "faces", None)
+        if faces is None or len(faces) == 0:
+            continue
+        # Blender holds positions in single precision: round as its importer does, before the transform.
+        vertices = np.asarray(geometry.vertices, dtype=np.float32).astype(np.float64)
+        triangles = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        matrix = np.asarray(transform, dtype=np.float64)
+        vertices = vertices @ matrix[:3, :3].T + matrix[:3, 3]
+        if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring node: keep the faces facing outward
+            triangles = triangles[:, ::-1]
+        if ext == ".obj":
+            # Blender's OBJ importer turns the object, not its vertices: the single-precision rotation of
+            # its matrix_world (cos 90° is not 0 there) moves world points by ~1e-7, enough to flip a voxel
+            # whose centre lies on a face, so the same matrix is applied here, in Blender's order.
+            vertices = vertices @ OBJ_IMPORT_MATRIX.T
+        elif ext in options.Y_UP:
+            vertices = y_up_to_z_up(vertices)  # the glTF importer converts the vertices themselves: exact
+        # trimesh names a single-mesh file's node after the file; Blender names the object by its stem.
+        name = str(node)
+        if not name or name == path.name or name == "world":
+            name = path.stem
+        meshes.append((name, vertices, triangles))
+    if not meshes:
+        what = f"{seen} object(s) but no mesh with faces" if seen else "nothing"
+        raise options.Failure(options.EXIT_READ, f"input {path}: the file holds {what}; is it a valid "
+                                                 f"{kind} mesh file?")
+    return meshes
+
+
+def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
+    """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
+    kwargs = {}
+    if executor is not None and "executor" in inspect.signature(pipeline.weather_mesh).parameters:
+        kwargs["executor"] = executor  # the tiles of this mesh on the caller's executor
+    try:
+        return pipeline.weather_mesh(vertices, triangles, settings, **kwargs)
+    except errors.WeatheringError as exc:
+        raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
+    except MemoryError:
+        raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: ran out of memory; "
+                                                    "lower the resolution") from None
+
+
+def linear_to_srgb(c):
+    import numpy as np
+
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
+
+
+def write_meshes(options, path: Path, results) -> None:
+    """(name, WeatheredMesh) pairs into one file, under a temporary name first (an OUTPUT that exists is
+    complete). Each mesh is '<name>_weathered'; PLY and STL hold one mesh, so several are joined."""
+    import numpy as np
+    import trimesh
+
+    ext = path.suffix.lower()
+    meshes = []
+    for name, result in results:
+        vertices = np.asarray(result.vertices, dtype=np.float64)
+        if ext in options.Y_UP:
+            vertices = z_up_to_y_up(vertices)
+        colours = np.asarray(result.colours, dtype=np.float64)[:, :4]
+        if colours.shape[1] == 3:
+            colours = np.concatenate([colours, np.ones((len(colours), 1))], axis=1)
+        rgb = colours[:, :3] if ext in (".gltf", ".glb") else linear_to_srgb(colours[:, :3])
+        rgba = np.round(np.concatenate([rgb, np.clip(colours[:, 3:], 0, 1)], axis=1) * 255).astype(np.uint8)
+        meshes.append((f"{name}_weathered", trimesh.Trimesh(vertices, np.asarray(result.faces, np.int64),
+                                                            vertex_colors=rgba, process=False)))
+    try:
+        if ext in (".ply", ".stl"):
+            one = meshes[0][1] if len(meshes) == 1 else trimesh.util.concatenate([m for _, m in meshes])
+            data = (trimesh.exchange.ply.export_ply(one, encoding="binary", vertex_normal=False)
+                    if ext == ".ply" else trimesh.exchange.stl.export_stl(one))
+        else:
+            scene = trimesh.Scene()
+            for name, mesh in meshes:
+                scene.add_geometry(mesh, node_name=name, geom_name=name)
+            if ext == ".obj":
+                data = trimesh.exchange.obj.export_obj(scene, include_normals=False, include_color=True,
+                                                       include_texture=False)
+            elif ext == ".glb":
+                data = trimesh.exchange.gltf.export_glb(scene, include_normals=False)
+            else:
+                # One self-contained file (buffers embedded), so it can be renamed into place whole.
+                files = trimesh.exchange.gltf.export_gltf(scene, include_normals=False, embed_buffers=True)
+                data = files["model.gltf"]
+        if isinstance(data, str):
+            data = data.encode("utf-8")
+        partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+        try:
+            partial.write_bytes(data)
+            os.replace(partial, path)
+        finally:
+            if partial.exists():
+                partial.unlink()
+    except Exception as exc:  # a full disk, a vanished folder, an exporter's own refusal
+        raise options.Failure(options.EXIT_WRITE, f"output {path}: could not be written: "
+                                                  f"{options.first_line(exc)}") from None
+    if not path.exists() or path.stat().st_size == 0:
+        raise options.Failure(options.EXIT_WRITE, f"output {path}: the {ext[1:].upper()} writer wrote nothing")
 
 
 if __name__ == "__main__":
