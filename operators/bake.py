@@ -422,6 +422,14 @@ class BakeRun:
 
     def abort(self) -> None:
         """Everything as it was before ``begin()``: no copy, images, materials or partial files of this run."""
+        # The files first: they go even when the data went with a file loaded meanwhile (ReferenceError).
+        for partial in self.partials.values():
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(partial)
+        self.partials, self.paths = {}, {}
+        for folder in reversed(self.made_folders):
+            with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
+                os.rmdir(folder)
         copy = self.copy
         if copy is not None:
             mesh = copy.data
@@ -441,13 +449,6 @@ class BakeRun:
             group = bpy.data.node_groups.get(_GLTF_GROUP)
             if group is not None and group.users == 0:
                 bpy.data.node_groups.remove(group)
-        for partial in self.partials.values():
-            with contextlib.suppress(FileNotFoundError):
-                os.remove(partial)
-        self.partials, self.paths = {}, {}
-        for folder in reversed(self.made_folders):
-            with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
-                os.rmdir(folder)
         if self.saved is not None:
             context = self.context
             for obj in context.selected_objects:
