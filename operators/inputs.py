@@ -30,17 +30,22 @@ class ObjectInput:
     estimate: pipeline.Estimate
     bounds: tuple  # (lower, upper) world bounds of the vertices its faces use
     voxel_size: Optional[float] = None  # its own, when the shared one is too coarse for it
+    point_mask: Optional[np.ndarray] = None  # per vertex, from the Mask vertex group or attribute
     note: str = ""  # for the report: what was done with it other than asked
     hint: str = ""  # for a refusal about it: a fix that is not in the engine's message
 
 
-def read_objects(context, objects, settings) -> list[ObjectInput]:
+def read_objects(context, objects, settings, mask: str = "") -> list[ObjectInput]:
     depsgraph = context.evaluated_depsgraph_get()
     inputs = []
     for obj in objects:
         vertices, triangles = mesh_io.world_mesh(obj, depsgraph)
         if len(triangles) == 0:
             raise WeatheringError(f"'{obj.name}' has no faces to weather")
+        point_mask = mesh_io.point_mask(obj, depsgraph, mask) if mask else None
+        if point_mask is not None and len(point_mask) != len(vertices):
+            raise WeatheringError(f"'{obj.name}': its mask '{mask}' does not cover the evaluated mesh (a modifier "
+                                  "changes the vertices and drops it); apply the modifiers or paint after them")
         matrix = mesh_io.matrix_to_numpy(obj.evaluated_get(depsgraph).matrix_world)
         if not np.isfinite(matrix).all():
             raise WeatheringError(f"'{obj.name}' has a transform that is not finite (NaN or infinity in its "
@@ -49,8 +54,24 @@ def read_objects(context, objects, settings) -> list[ObjectInput]:
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
         bounds = named(obj.name, pipeline.face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
-                                  named(obj.name, pipeline.estimate, *bounds, settings), bounds))
+                                  named(obj.name, pipeline.estimate, *bounds, settings), bounds,
+                                  point_mask=point_mask))
     return inputs
+
+
+def exposure_direction(name: str) -> tuple:
+    """The way the weather comes from, for an object whose -Z axis points the way it goes (a Sun lamp
+    shines along its -Z): the object's world +Z."""
+    import bpy
+
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise WeatheringError(f"the Weather Object '{name}' is gone (deleted or renamed); pick another, or clear "
+                              "it to use Weather From")
+    z = mesh_io.matrix_to_numpy(obj.matrix_world)[:3, 2]
+    if not np.isfinite(z).all() or float(np.linalg.norm(z)) < 1e-12:
+        raise WeatheringError(f"the Weather Object '{name}' is scaled to zero or not finite; it points nowhere")
+    return tuple(float(x) for x in z / np.linalg.norm(z))
 
 
 def named(name: str, check, *args):
@@ -139,8 +160,12 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
             raise WeatheringError(f"'{linked.name}' is linked from another file and cannot be replaced; "
                                   "turn Keep Original on")
     settings = weather_settings(props)
+    if props.sequence:
+        settings = dataclasses.replace(settings, keep_steps=True)
+    if props.exposure_object and props.exposure_strength > 0:
+        settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
     pipeline.check_settings(settings)
-    inputs = read_objects(context, objects, settings)
+    inputs = read_objects(context, objects, settings, props.mask)
     settings = shared_voxel_size(inputs, settings)
     check_memory(inputs, memory_budget(context))
     if props.material_source == 'IMAGE_STACK':

@@ -15,6 +15,7 @@ from ..core.errors import WeatheringError
 COLOUR_ATTRIBUTE = "mineral_colour"
 INDEX_ATTRIBUTE = "mineral_index"
 DEPTH_ATTRIBUTE = "weathering_depth"
+ACCESSIBILITY_ATTRIBUTE = "accessibility"
 
 
 def matrix_to_numpy(matrix) -> np.ndarray:
@@ -164,3 +165,41 @@ def surface_area(mesh) -> float:
     areas = np.empty(len(mesh.polygons), dtype=np.float32)
     mesh.polygons.foreach_get("area", areas)
     return float(areas.sum(dtype=np.float64))
+
+
+def point_mask(obj, depsgraph, name: str) -> np.ndarray:
+    """(V,) float32 of the evaluated object's vertices: the weights of vertex group `name` (0 where a
+    vertex is not in it), or the point attribute `name` (a float, or a colour by its luminance).
+
+    Raises WeatheringError naming what the object does have when it has neither.
+    """
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        count = len(mesh.vertices)
+        attribute = mesh.attributes.get(name)
+        if attribute is not None and attribute.domain == 'POINT' and attribute.data_type in {'FLOAT', 'FLOAT_COLOR',
+                                                                                            'BYTE_COLOR'}:
+            values = read_attribute(mesh, name)
+            if values.ndim == 2:  # colours: their luminance, as Blender's Color → BW node (Rec. 709)
+                values = values[:, :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+            return values.astype(np.float32)
+        group = obj.vertex_groups.get(name)
+        if group is None:
+            groups = [g.name for g in obj.vertex_groups]
+            points = [a.name for a in mesh.attributes if a.domain == 'POINT' and not a.name.startswith(".")
+                      and a.data_type in {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'} and a.name != "position"]
+            have = ", ".join(repr(n) for n in groups + points) or "none"
+            raise WeatheringError(f"'{obj.name}' has no vertex group or point attribute '{name}' to mask with "
+                                  f"(it has: {have}); paint one in Weight Paint, or clear Mask")
+        weights = np.zeros(count, np.float32)
+        index = group.index
+        # Vertex groups have no buffer access; a vertex lists only the groups it belongs to.
+        for vertex in mesh.vertices:
+            for membership in vertex.groups:
+                if membership.group == index:
+                    weights[vertex.index] = membership.weight
+                    break
+        return weights
+    finally:
+        evaluated.to_mesh_clear()

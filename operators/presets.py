@@ -19,8 +19,9 @@ PRESET_MENU = "STONE_WEATHERING_MT_presets"
 # Blender looks for "<path>/presets/<subdir>"; the shipped presets live next to the package's __init__.
 PRESET_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+# Also what belongs to one object or scene (its mask, the lamp the weather comes from) and the output's look.
 NOT_IN_PRESETS = {"resolution", "seed", "keep_original", "image_folder", "target_faces", "materials",
-                  "sequence"}
+                  "sequence", "mask", "invert_mask", "exposure_object", "accessibility", "hollows"}
 PRESET_NAMES = tuple(n for n in SETTING_NAMES if n not in NOT_IN_PRESETS and n != "minerals")
 
 

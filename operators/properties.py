@@ -22,6 +22,41 @@ from ..core import pipeline
 # AddonPreferences must be keyed by the add-on's own package, which is one level above this module.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
 
+MODES = (
+    ('MORPHOLOGICAL', "Morphological", "The paper's operator: an opening with a stochastic ball per mineral, "
+                                       "Radius and Iterations"),
+    ('SPHEROIDAL', "Spheroidal", "Rounds convex places first (Jones et al. 2010): edges and corners wear, "
+                                 "blocks turn into boulders; Steps and Bubble Radius"),
+    ('CAVERNOUS', "Cavernous", "Deepens what is already hollow (Jones et al. 2010): tafoni and honeycombs; "
+                               "Steps and Bubble Radius"),
+)
+HOLLOWS = (
+    ('NONE', "None", "The plain stone material"),
+    ('DARKEN', "Darken", "Darken the places a large ball of air cannot reach (dirt, soot)"),
+    ('MOSS', "Moss", "Grow moss in the places a large ball of air cannot reach"),
+)
+
+
+def _mask_names(_self, context, edit_text):
+    """Vertex groups and point float or colour attributes of the active object, for the Mask field."""
+    obj = getattr(context, "active_object", None)
+    if obj is None or obj.type != 'MESH':
+        return []
+    names = [(g.name, "Vertex group") for g in obj.vertex_groups]
+    names += [(a.name, "Point attribute") for a in obj.data.attributes
+              if a.domain == 'POINT' and a.data_type in MASK_ATTRIBUTE_TYPES and not a.name.startswith(".")
+              and a.name != "position"]
+    text = edit_text.lower()
+    return [n for n in names if text in n[0].lower()]
+
+
+def _exposure_objects(_self, context, edit_text):
+    text = edit_text.lower()
+    return [(o.name, o.type.title()) for o in context.scene.objects if text in o.name.lower()]
+
+
+MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
+
 MATERIAL_KINDS = (
     ('GRAINS', "Grains", "Voronoi mineral grains, like sandstone or granite"),
     ('STRATA', "Strata", "Layers of different hardness, like limestone or slate"),
@@ -179,6 +214,58 @@ class WeatherProperties:
         description="Reduce the result to about this many faces (Decimate, collapse); 0 keeps every face",
         default=0, min=0,
     )
+    mode: EnumProperty(
+        name="Mode", description="How the stone wears", items=MODES, default='MORPHOLOGICAL',
+    )
+    steps: IntProperty(
+        name="Steps",
+        description="Steps of spheroidal or cavernous weathering; each can wear at most one voxel layer",
+        default=30, min=0, soft_max=200, max=10000,
+    )
+    bubble_radius: FloatProperty(
+        name="Bubble Radius",
+        description="Radius in voxels of the ball that measures how convex or hollow each place is: "
+                    "features about its size are what rounds or deepens",
+        default=4.0, min=1.0, soft_max=16.0, max=128.0,
+    )
+    mask: StringProperty(
+        name="Mask",
+        description="Weather only where this vertex group or point attribute is painted (weight 1: fully, "
+                    "0: not at all; colours count by their brightness). Empty weathers everywhere",
+        default="", search=_mask_names, search_options={'SUGGESTION', 'SORT'},
+    )
+    invert_mask: BoolProperty(
+        name="Invert Mask", description="Weather where the mask is not painted instead", default=False,
+    )
+    exposure_strength: FloatProperty(
+        name="Exposure",
+        description="How much rain and wind decide: 0 weathers every surface alike, 1 weathers each as much "
+                    "as it faces the weather and is not sheltered by the rest of the stone",
+        default=0.0, min=0.0, max=1.0, subtype='FACTOR',
+    )
+    exposure_direction: FloatVectorProperty(
+        name="Weather From",
+        description="World direction the rain and wind come from; (0, 0, 1) is rain from above",
+        default=(0.0, 0.0, 1.0), size=3, subtype='DIRECTION',
+    )
+    exposure_object: StringProperty(
+        name="Weather Object",
+        description="An object whose -Z axis points the way the weather goes (a Sun lamp, an Empty); "
+                    "overrides Weather From",
+        default="", search=_exposure_objects,
+    )
+    accessibility: BoolProperty(
+        name="Accessibility",
+        description="Give each result vertex an \"accessibility\" attribute: the radius of the largest ball "
+                    "of air that touches the surface there (small in cracks and hollows), for moss and dirt",
+        default=False,
+    )
+    hollows: EnumProperty(
+        name="Hollows",
+        description="What the StoneWeathering material does where the accessibility is small (turns "
+                    "Accessibility on)",
+        items=HOLLOWS, default='NONE',
+    )
     materials: EnumProperty(
         name="Materials",
         description="The result's materials. Its UV maps and point attributes always come from the source",
@@ -209,8 +296,11 @@ MATERIAL_FIELDS = {
 # The sidebar (ui/) and the operator's redo panel both draw the settings. The drawing lives here, beside the
 # annotations, because dependencies point ui → operators: the panel may import from operators, the operator
 # must not import from ui. One function keeps the two panels from drifting apart.
-JOB_SETTINGS = ("resolution", "radius", "iterations", "seed")
-OUTPUT_SETTINGS = ("keep_original", "materials", "sequence", "smoothing", "drop_fragments", "target_faces")
+JOB_SETTINGS = ("resolution", "mode")
+MODE_SETTINGS = {'MORPHOLOGICAL': ("radius", "iterations"), 'SPHEROIDAL': ("steps", "bubble_radius"),
+                 'CAVERNOUS': ("steps", "bubble_radius")}
+OUTPUT_SETTINGS = ("keep_original", "materials", "sequence", "smoothing", "drop_fragments", "target_faces",
+                   "accessibility", "hollows")
 
 
 def draw_settings(layout, holder, *, after_job=None, minerals=None):
@@ -219,10 +309,24 @@ def draw_settings(layout, holder, *, after_job=None, minerals=None):
     layout.use_property_split = True
     layout.use_property_decorate = False
     col = layout.column()
-    for name in JOB_SETTINGS:
+    for name in (*JOB_SETTINGS, *MODE_SETTINGS[holder.mode], "seed"):
         col.prop(holder, name)
     if after_job is not None:
         after_job(layout)
+
+    header, body = layout.panel("stone_weathering_direct", default_closed=True)
+    header.label(text="Where")
+    if body:
+        row = body.row(align=True)
+        row.prop(holder, "mask", icon='GROUP_VERTEX')
+        row.prop(holder, "invert_mask", text="", icon='ARROW_LEFTRIGHT')
+        body.prop(holder, "exposure_strength")
+        sub = body.column()
+        sub.active = holder.exposure_strength > 0
+        sub.prop(holder, "exposure_object", icon='LIGHT_SUN')
+        row = sub.row()
+        row.active = not holder.exposure_object
+        row.prop(holder, "exposure_direction")
 
     header, body = layout.panel("stone_weathering_material", default_closed=False)
     header.label(text="Material")
@@ -315,6 +419,14 @@ def weather_settings(props, images=None) -> pipeline.WeatherSettings:
         correlation_length=None if props.auto_correlation else float(props.correlation_length),
         smoothing=float(props.smoothing),
         drop_fragments=float(props.drop_fragments),
+        mode=props.mode.lower(),
+        steps=int(props.steps),
+        bubble_radius=float(props.bubble_radius),
+        exposure_direction=tuple(float(v) for v in props.exposure_direction),
+        exposure_strength=float(props.exposure_strength),
+        invert_mask=bool(props.invert_mask),
+        # The material's hollows read the attribute: asking for them asks for it.
+        accessibility=bool(props.accessibility) or props.hollows != 'NONE',
     )
 
 

@@ -102,11 +102,15 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         if original is None or result is None:
             continue
         voxel = item.estimate.voxel_size
-        material = result_material(depth_scale=max(props.radius, 1.0) * voxel, feature_size=voxel)
+        material = result_material(depth_scale=max(props.radius, 1.0) * voxel, feature_size=voxel,
+                                   hollows=props.hollows)
         name = f"{item.name}_weathered"
         mesh = mesh_io.build_mesh(
             name, result.vertices, result.faces, colours=result.colours, mineral_index=result.mineral_index,
             depth=result.depth, inverse_matrix=np.linalg.inv(item.matrix))
+        if getattr(result, "accessibility", None) is not None:
+            attribute = mesh.attributes.new(mesh_io.ACCESSIBILITY_ATTRIBUTE, 'FLOAT', 'POINT')
+            attribute.data.foreach_set("value", np.asarray(result.accessibility, np.float32))
         mesh.materials.append(material)
         obj = bpy.data.objects.new(name, mesh)
         obj.matrix_world = Matrix(item.matrix.tolist())

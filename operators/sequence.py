@@ -76,11 +76,3 @@ def _show_only_on(obj, frame: int, frames: list) -> None:
     current = bpy.context.scene.frame_current
     shown = frame == min(max(current, frames[0]), frames[-1])
     obj.hide_viewport = obj.hide_render = not shown
-
-
-def sequence_settings(settings):
-    """The job's settings with every step kept (see core.pipeline.WeatherSettings.keep_steps)."""
-    import dataclasses
-
-    return dataclasses.replace(settings, keep_steps=True)
-

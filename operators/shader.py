@@ -13,24 +13,33 @@ MATERIAL_NAME = "StoneWeathering"
 # The nodes an artist rewires to use the attributes differently (their names are also their labels).
 COLOUR_NODE = "Mineral colour"
 DEPTH_NODE = "Weathering depth (world units)"
+ACCESSIBILITY_NODE = "Accessibility (world units)"
+# Hollows where no ball of air wider than this many voxels reaches get the full moss or darkening.
+HOLLOW_VOXELS = 3.0
+MOSS_COLOUR = (0.10, 0.16, 0.04)
+HOLLOW_MATERIALS = {'NONE': MATERIAL_NAME, 'DARKEN': MATERIAL_NAME + " Dark Hollows",
+                    'MOSS': MATERIAL_NAME + " Moss"}
 FALLBACK_COLOUR = (0.45, 0.41, 0.36)
 
 
-def result_material(depth_scale: float, feature_size: float | None = None) -> bpy.types.Material:
+def result_material(depth_scale: float, feature_size: float | None = None, hollows: str = 'NONE') -> bpy.types.Material:
     """The shared "StoneWeathering" material: mineral colours with crystal speckle and mottling, dirt in
-    the weathered hollows and a faint bump.
+    the weathered hollows and a faint bump. hollows 'DARKEN' or 'MOSS' gives its variant (its own name)
+    that darkens, or grows moss in, the places of small ``accessibility``.
 
     depth_scale: the weathering depth (world units) at which hollows are darkest, about the erosion radius.
     feature_size: world size of one crystal; by default a quarter of depth_scale (a voxel at the default
     radius), so the speckle stays finer than the relief the weathering carved.
     Reused when it exists so an artist who rewired it keeps their shader for every later result.
     """
-    material = bpy.data.materials.get(MATERIAL_NAME)
+    name = HOLLOW_MATERIALS[hollows]
+    material = bpy.data.materials.get(name)
     if material is not None and material.library is None and material.node_tree is not None:
         return material
-    material = bpy.data.materials.new(MATERIAL_NAME)
-    build_stone_nodes(material, depth_scale=depth_scale,
-                      feature_size=depth_scale / 4.0 if feature_size is None else feature_size)
+    material = bpy.data.materials.new(name)
+    voxel = depth_scale / 4.0 if feature_size is None else feature_size
+    build_stone_nodes(material, depth_scale=depth_scale, feature_size=voxel,
+                      hollows=hollows, hollow_size=HOLLOW_VOXELS * voxel)
     return material
 
 
@@ -76,13 +85,17 @@ def _mix_colour(nodes, location, label, blend="MIX"):
 
 
 def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
-                      fallback_colour=FALLBACK_COLOUR, roughness: float = 0.85) -> None:
+                      fallback_colour=FALLBACK_COLOUR, roughness: float = 0.85, hollows: str = 'NONE',
+                      hollow_size: float = 0.0) -> None:
     """Replace `material`'s nodes with the stone shader: a rough Principled BSDF whose colour is the
     ``mineral_colour`` attribute times a per-crystal speckle and a softer mottling (so mineral zones read
     as granular stone, not flat paint), darkened by ``weathering_depth`` (dirt in the pits), with a faint
     bump from the crystals (the geometry carries the real relief).
 
     Objects without the colour attribute get `fallback_colour`: Cycles gives black for a missing one.
+    hollows 'DARKEN' or 'MOSS': where the ``accessibility`` attribute is below `hollow_size` (world units:
+    only a ball smaller than that touches the surface there) the colour darkens or turns to moss, fully at
+    0; vertices without a value (0 where nothing was measured, or no attribute) are left alone.
     """
     if bpy.app.version < (5, 0, 0):  # always on, and deprecated, from 5.0
         material.use_nodes = True
@@ -142,7 +155,10 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
     _input(stone, "Factor_Float").default_value = 1.0
     link(_output(base, "Result_Color"), _input(stone, "A_Color"))
     link(_output(grey, "Color"), _input(stone, "B_Color"))
-    link(_output(stone, "Result_Color"), _input(bsdf, "Base Color"))
+    surface = _output(stone, "Result_Color")
+    if hollows != 'NONE':
+        surface = _hollows(nodes, link, surface, hollows, hollow_size)
+    link(surface, _input(bsdf, "Base Color"))
 
     bump = _node(nodes, "ShaderNodeBump", (380, -350), "Crystal bump", Strength=0.3,
                  Distance=0.5 * feature_size)
@@ -151,3 +167,25 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
 
     material.diffuse_color = (*fallback_colour, 1.0)  # the viewport's solid mode
     material.roughness = roughness
+
+
+def _hollows(nodes, link, colour, hollows: str, size: float):
+    """`colour` darkened, or mossed, where the accessibility attribute is small (see build_stone_nodes)."""
+    reach = _node(nodes, "ShaderNodeAttribute", (-600, -800), ACCESSIBILITY_NODE)
+    reach.attribute_type = 'GEOMETRY'
+    reach.attribute_name = mesh_io.ACCESSIBILITY_ATTRIBUTE
+    enclosed = _map_range(nodes, (-380, -800), "Enclosed (accessibility → 1 in hollows)",
+                          (0.0, max(size, 1e-6)), (1.0, 0.0))
+    link(_output(reach, "Fac"), _input(enclosed, "Value"))
+    measured = _math(nodes, (-380, -1000), "Measured", 'GREATER_THAN')
+    _input(measured, "Value_001").default_value = 0.0
+    link(_output(reach, "Fac"), _input(measured, "Value"))
+    amount = _math(nodes, (-180, -900), "Hollow amount", 'MULTIPLY')
+    link(_output(enclosed, "Result"), _input(amount, "Value"))
+    link(_output(measured, "Value"), _input(amount, "Value_001"))
+    mix = _mix_colour(nodes, (400, -100), "Moss in hollows" if hollows == 'MOSS' else "Dark hollows",
+                      blend='MIX' if hollows == 'MOSS' else 'MULTIPLY')
+    link(_output(amount, "Value"), _input(mix, "Factor_Float"))
+    link(colour, _input(mix, "A_Color"))
+    _input(mix, "B_Color").default_value = (*MOSS_COLOUR, 1.0) if hollows == 'MOSS' else (0.35, 0.33, 0.3, 1.0)
+    return _output(mix, "Result_Color")

@@ -15,7 +15,7 @@ from ..core.jobs import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
 from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
-from .sequence import sequence_settings, write_sequence
+from .sequence import write_sequence
 from .transfer import carry_over_results, read_sources
 
 # The estimate refuses jobs that cannot fit, but other programs may take memory while one runs.
@@ -33,8 +33,6 @@ def weather_objects(context, objects, *, notes: Optional[list] = None, **overrid
     """
     props = settings_holder(context.scene.stone_weathering, **overrides)
     job = prepare_job(context, props, objects=objects)
-    if props.sequence:
-        job.settings = sequence_settings(job.settings)
     surfaces = read_sources(context, job.inputs)
     job.run()
     return write_all(context, job, props, surfaces, notes)
@@ -79,8 +77,6 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         # What the caller left unset comes from the panel's settings, so a bare call does what the panel shows.
         copy_settings(context.scene.stone_weathering, self, only_unset=True)
         job = prepare_job(context, self, on_progress)
-        if self.sequence:
-            job.settings = sequence_settings(job.settings)
         # The source's surface data is read now, as the meshes are: the scene may change while a job runs.
         self._surfaces = read_sources(context, job.inputs)
         return job

@@ -62,6 +62,26 @@ PRESETS = {
             ("hard brick", 0.2, 0.7, 0.9, 0.25, (0.45, 0.16, 0.1)),
             ("soft brick", 0.7, 1.0, 1.3, 0.4, (0.55, 0.24, 0.14)),
         ]),
+    # Bedded rock under wind and spray from the sea (−X, a little from above): the seaward faces wear back
+    # along the soft beds, the landward side stays sharp.
+    "sea_cliff": dict(
+        material_source='STRATA', scale=0.1, jitter=0.35, smoothing=1.0, radius=5.0, iterations=3,
+        exposure_strength=0.9, exposure_direction=(-0.96, 0.0, 0.28),
+        minerals=[
+            ("sandstone", 0.0, 0.5, 0.8, 0.3, (0.62, 0.55, 0.45)),
+            ("siltstone", 0.5, 0.8, 1.2, 0.4, (0.48, 0.44, 0.38)),
+            ("shale", 0.8, 1.0, 2.2, 0.5, (0.3, 0.29, 0.28)),
+        ]),
+    # Honeycombed desert sandstone (Jones et al. 2010): cavernous weathering hollows out what is already
+    # hollow; the iron-hard crust resists, the friable grains go.
+    "desert_tafoni": dict(
+        mode='CAVERNOUS', steps=40, bubble_radius=5.0, material_source='GRAINS', scale=0.06, smoothing=1.0,
+        radius=4.0, iterations=1,
+        minerals=[
+            ("iron crust", 0.0, 0.25, 0.7, 0.2, (0.62, 0.36, 0.2)),
+            ("sandstone", 0.25, 0.8, 1.0, 0.3, (0.8, 0.6, 0.4)),
+            ("friable sand", 0.8, 1.0, 1.6, 0.4, (0.86, 0.7, 0.5)),
+        ]),
 }
 
 

@@ -17,6 +17,11 @@ settings.auto_correlation = True
 settings.correlation_length = 2.0
 settings.smoothing = 1.2
 settings.drop_fragments = 0.01
+settings.mode = 'MORPHOLOGICAL'
+settings.steps = 30
+settings.bubble_radius = 4.0
+settings.exposure_strength = 0.0
+settings.exposure_direction = (0.0, 0.0, 1.0)
 
 settings.minerals.clear()
 mineral = settings.minerals.add()

@@ -17,6 +17,8 @@ SHIPPED = {
     "marble": 'NOISE',
     "limestone": 'STRATA',
     "brick_wall": 'BRICKS',
+    "sea_cliff": 'STRATA',
+    "desert_tafoni": 'GRAINS',
 }
 
 
