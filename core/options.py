@@ -99,12 +99,26 @@ DEFAULTS = {
     "smoothing": single(1.0),
     "drop_fragments": single(0.01),
     "target_faces": 0,
+    # The directable settings (operators/properties.py's mode ... hollows). mask and exposure_object name
+    # Blender data (a vertex group, an object): the trimesh path refuses them.
+    "mode": "MORPHOLOGICAL",
+    "steps": 30,
+    "bubble_radius": single(4.0),
+    "mask": "",
+    "invert_mask": False,
+    "exposure_strength": 0.0,
+    "exposure_direction": single((0.0, 0.0, 1.0)),
+    "exposure_object": "",
+    "accessibility": False,
+    "hollows": "NONE",
     "materials": "SOURCE",
     "sequence": False,
 }
+BLENDER_ONLY = ("mask", "exposure_object")
 MINERAL_DEFAULTS = {"name": "mineral", "lower": 0.0, "upper": 1.0, "radius_scale": 1.0,
                     "spread_scale": single(0.33), "colour": (0.5, 0.5, 0.5)}
-ENUMS = {"material_source": tuple(m.upper() for m in MATERIALS), "materials": ("SOURCE", "MINERALS")}
+ENUMS = {"material_source": tuple(m.upper() for m in MATERIALS), "materials": ("SOURCE", "MINERALS"),
+         "mode": tuple(m.upper() for m in pipeline.MODES), "hollows": ("NONE", "DARKEN", "MOSS")}
 
 # (hard minimum, hard maximum) of the numeric properties, as Blender reports them (single precision).
 RANGES = {
@@ -123,6 +137,10 @@ RANGES = {
     "smoothing": (0.0, single(32.0)),
     "drop_fragments": (0.0, 1.0),
     "target_faces": (0, INT_MAX),
+    "steps": (0, 10000),
+    "bubble_radius": (1.0, single(128.0)),
+    "exposure_strength": (0.0, 1.0),
+    "exposure_direction": (-FLT_MAX, FLT_MAX),
 }
 MINERAL_RANGES = {
     "lower": (0.0, 1.0),
@@ -206,7 +224,8 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
                    help="bake each result onto a copy of its source (normal, occlusion, colour and depth maps "
                         "SIZE px square, in OUTPUT's folder under <name>_maps/) and write that low-poly with its "
                         "maps instead (.obj .gltf .glb; needs Blender)")
-    # Hook: the directable options (mask, exposure, modes) go here, with their lines in operator_properties.
+    # Hook: the directable options (--mode, --mask, --exposure ...) go here, with a line each in
+    # operator_properties; their defaults, ranges and translation are below already.
     p.add_argument("--quiet", action="store_true", help="only print errors")
     return p
 
@@ -491,7 +510,8 @@ def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
         pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
                              float(m.spread_scale), tuple(float(c) for c in m.colour))
         for m in props.minerals) or pipeline.DEFAULT_MINERALS
-    # Hook: the directable settings (mask, exposure, modes) translate here, as the operator's do.
+    # The mask (a vertex group or attribute) and a weather object are Blender data: the Blender path reads
+    # them (operators.inputs), the trimesh path refuses them (scripts/weather_file.py).
     return pipeline.WeatherSettings(
         resolution=int(props.resolution),
         radius=float(props.radius),
@@ -503,6 +523,14 @@ def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
         smoothing=float(props.smoothing),
         drop_fragments=float(props.drop_fragments),
         keep_steps=bool(props.sequence),
+        mode=props.mode.lower(),
+        steps=int(props.steps),
+        bubble_radius=float(props.bubble_radius),
+        exposure_direction=tuple(float(v) for v in props.exposure_direction),
+        exposure_strength=float(props.exposure_strength),
+        invert_mask=bool(props.invert_mask),
+        # The material's hollows read the attribute: asking for them asks for it.
+        accessibility=bool(props.accessibility) or props.hollows != 'NONE',
     )
 
 

@@ -49,6 +49,7 @@ from ..core.options import (  # noqa: F401  (COMMAND, FORMATS, ... are this modu
 )
 from ..core import options
 from .bake import bake_results
+from .properties import SETTING_NAMES
 from .weather_stone import OUT_OF_MEMORY, weather_objects
 
 
@@ -130,6 +131,9 @@ def list_presets() -> list[str]:
 
 def weather(objects, props: dict, notes: list | None = None) -> list:
     """Each object on its own, so --resolution counts along each one's longest axis."""
+    # core.options may know a setting this Blender build's properties do not declare (or the reverse):
+    # the operator gets the ones it has, the rest stay its own.
+    props = {name: value for name, value in props.items() if name in SETTING_NAMES}
     results = []
     for obj in objects:
         try:

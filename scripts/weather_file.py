@@ -144,6 +144,9 @@ def refuse_blender_only(options, args, values) -> None:
         why = "--bake needs Blender (it bakes with Cycles)"
     elif values.get("target_faces"):
         why = "--target-faces needs Blender (it decimates with Blender's Decimate)"
+    elif any(values.get(name) for name in options.BLENDER_ONLY):
+        name = next(n for n in options.BLENDER_ONLY if values.get(n))
+        why = f"{name.replace('_', ' ')} {values[name]!r} names Blender data"
     elif values.get("material_source") == "IMAGE_STACK":
         why = "the image_stack material needs Blender (it reads the slices with Blender's image loader)"
     if why:

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import json
 
+import bpy
 import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run
+from tests.blender.file_command import FAST, run, run_without_bpy
 
 
 @pytest.fixture(scope="module")
@@ -178,3 +179,81 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
     shown = capsys.readouterr().out
     assert "usage: stone_weathering" in shown and "--preset" in shown and "--resolution" in shown
     assert ext.operators.command_line.execute([str(inputs["stl"]), str(tmp_path / "x.txt")]) == 2
+
+
+# ------------------------------------------------------------- one set of options, with and without Blender
+
+def _options(ext):
+    return ext.core.options
+
+
+def test_defaults_are_the_operators(ext, scene):
+    """What core.options builds with no option is what the operator builds from a fresh scene's settings."""
+    options = _options(ext)
+    properties = ext.operators.properties
+    assert set(options.DEFAULTS) == set(properties.SETTING_NAMES)
+    assert properties.weather_settings(scene.stone_weathering) == options.weather_settings(options.resolve())
+
+
+def test_ranges_and_defaults_are_the_properties(ext, scene):
+    options = _options(ext)
+    rna = scene.stone_weathering.bl_rna.properties
+    for name, (low, high) in options.RANGES.items():
+        assert (rna[name].hard_min, rna[name].hard_max) == (low, high), name
+    for name, default in options.DEFAULTS.items():
+        if name == "minerals":
+            continue
+        value = getattr(scene.stone_weathering, name)
+        assert ext.operators.properties.plain_value(value) == default, name
+        if name in options.ENUMS:
+            assert {i.identifier for i in rna[name].enum_items} == set(options.ENUMS[name]), name
+    mineral = ext.operators.properties.STONE_WEATHERING_PG_mineral.bl_rna.properties
+    for name, (low, high) in options.MINERAL_RANGES.items():
+        assert (mineral[name].hard_min, mineral[name].hard_max) == (low, high), name
+
+
+@pytest.mark.parametrize("preset", ["brick_wall", "granite", "limestone", "marble", "sandstone",
+                                    "desert_tafoni", "sea_cliff"])
+def test_presets_are_the_operators(ext, scene, preset):
+    """A preset run by Blender's preset menu on the scene, and the same file read by core.options, give the
+    same settings; so do command-line options on top of it."""
+    options = _options(ext)
+    path = options.PRESET_FOLDER / f"{preset}.py"
+    if not path.exists():
+        pytest.skip(f"{preset} is not shipped")
+    result = bpy.ops.script.execute_preset(filepath=str(path), menu_idname="STONE_WEATHERING_MT_presets")
+    assert result == {'FINISHED'}
+    read = options.read_preset(path)
+    weather_settings = ext.operators.properties.weather_settings
+    assert weather_settings(scene.stone_weathering) == options.weather_settings(options.resolve(preset=read))
+    args = options.parse_args(["in.ply", "out.ply", "--seed", "5", "--radius", "2.5", "--scale", "0.3",
+                               "--mineral", "a:0:0.5:1.2:0.2:0.1,0.2,0.3", "--mineral", "b:0.5:1:0.8",
+                               "--correlation-length", "3"])
+    props = options.operator_properties(args)
+    holder = ext.operators.properties.settings_holder(scene.stone_weathering, **props)
+    assert weather_settings(holder) == options.weather_settings(options.resolve(props, read))
+
+
+# Blender's importers put OBJ and glTF (Y-up files) into its Z-up world and the exporters back; STL and PLY
+# stay as they are. The trimesh path must voxelise the same world to give the same mesh.
+SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("glb", "ply"), ("gltf", "glb"), ("two", "gltf")]
+
+
+@pytest.mark.parametrize("src,dst", SAME, ids=[f"{a}-{b}" for a, b in SAME])
+def test_the_trimesh_path_gives_blenders_mesh(inputs, tmp_path, src, dst):
+    from scipy.spatial import cKDTree
+
+    options = ["--resolution", "40", "--radius", "2", "--seed", "3", "--quiet"]
+    with_blender, without = tmp_path / f"blender.{dst}", tmp_path / f"trimesh.{dst}"
+    code, stdout, stderr = run(inputs[src], with_blender, *options)
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    code, stdout, stderr = run_without_bpy(inputs[src], without, *options)
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    a = trimesh.load(str(with_blender), force="mesh", process=False)
+    b = trimesh.load(str(without), force="mesh", process=False)
+    assert len(a.vertices) == len(b.vertices)
+    assert len(a.faces) == len(b.faces)
+    # Blender's OBJ writer keeps 6 decimals; the other formats hold single-precision floats.
+    gap = max(cKDTree(a.vertices).query(b.vertices)[0].max(), cKDTree(b.vertices).query(a.vertices)[0].max())
+    assert gap < 1e-5, gap
+    assert b.is_watertight == a.is_watertight

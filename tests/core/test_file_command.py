@@ -1,0 +1,237 @@
+"""The file command without Blender: scripts/weather_file.py with trimesh, in a child where `import bpy`
+fails (even in a venv that has the bpy module), and core.options' presets and settings.
+
+The same command with Blender, and the two giving the same mesh, are tests/blender/test_weather_file.py's.
+"""
+from __future__ import annotations
+
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core import options, pipeline
+from tests.blender.file_command import run_without_bpy
+
+trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
+
+FAST = ["--resolution", "28", "--radius", "1.5", "--smoothing", "0.5"]
+PRESETS = sorted(options.PRESET_FOLDER.glob("*.py"))
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("file_command_inputs")
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    box.apply_translation((2.5, 0.0, 0.0))
+    one = trimesh.util.concatenate([sphere, box])
+    paths = {}
+    for ext in ("obj", "ply", "stl", "glb", "gltf"):
+        paths[ext] = folder / f"stone.{ext}"
+        one.export(paths[ext])
+    two = trimesh.Scene()
+    two.add_geometry(sphere, node_name="sphere", geom_name="sphere")
+    two.add_geometry(box, node_name="box", geom_name="box")
+    paths["two"] = folder / "two.glb"
+    two.export(paths["two"])
+    paths["bounds"] = one.bounds
+    return paths
+
+
+def test_stl_to_watertight_ply_at_64(inputs, tmp_path):
+    """The issue's 'done when': a watertight PLY at resolution 64, with the mineral colours."""
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_without_bpy(inputs["stl"], out, "--resolution", "64")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    mesh = trimesh.load(out, process=False)
+    assert mesh.is_watertight and len(mesh.faces) > 5000
+    colours = np.asarray(mesh.visual.vertex_colors)
+    assert colours.shape[0] == len(mesh.vertices) and np.ptp(colours[:, :3]) > 0, "no mineral colours"
+    assert "wrote" in stdout and not list(tmp_path.glob(".*partial")), "the temporary file stays behind"
+
+
+@pytest.mark.parametrize("ext", ["obj", "glb", "gltf"])
+def test_formats(inputs, tmp_path, ext):
+    out = tmp_path / f"weathered.{ext}"
+    code, stdout, stderr = run_without_bpy(inputs[ext], out, *FAST, "--seed", "3")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    mesh = trimesh.load(str(out), force="mesh", process=True)
+    assert mesh.is_watertight and len(mesh.faces) > 500
+    lo, hi = inputs["bounds"]
+    # Y-up in, Y-up out: the result lies where the input does (weathering only removes, up to a voxel).
+    tol = 1.5 * float(np.max(hi - lo)) / 28
+    assert np.all(mesh.bounds[0] >= lo - tol) and np.all(mesh.bounds[1] <= hi + tol), mesh.bounds
+    assert 0.5 < mesh.volume / (4.0 / 3.0 * np.pi + 1.0) < 1.02
+
+
+def test_every_mesh_and_the_same_as_weather_mesh(inputs, tmp_path):
+    """Two meshes in a file: each weathered on its own by core.pipeline.weather_mesh (no second pipeline),
+    in the world Blender's glTF importer makes (Z-up), and written back Y-up."""
+    out = tmp_path / "two.glb"
+    code, stdout, stderr = run_without_bpy(inputs["two"], out, *FAST)
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    scene = trimesh.load(str(out), force="scene", process=False)
+    assert sorted(scene.geometry) == ["box_weathered", "sphere_weathered"]
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    box.apply_translation((2.5, 0.0, 0.0))
+    z_up = box.vertices[:, [0, 2, 1]] * (1.0, -1.0, 1.0)
+    values = options.resolve({"resolution": 28, "radius": 1.5, "smoothing": 0.5, "keep_original": True})
+    direct = pipeline.weather_mesh(z_up.astype(np.float32).astype(np.float64), box.faces,
+                                   options.weather_settings(values))
+    written = scene.geometry["box_weathered"].vertices
+    assert len(written) == len(direct.vertices)
+    assert np.abs(written - direct.vertices[:, [0, 2, 1]] * (1.0, 1.0, -1.0)).max() < 1e-5
+
+
+def test_sequence_writes_one_file_per_step(inputs, tmp_path):
+    out = tmp_path / "aging.ply"
+    code, stdout, stderr = run_without_bpy(inputs["ply"], out, *FAST, "--iterations", "3", "--sequence")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    steps = [trimesh.load(tmp_path / f"aging_{k}.ply", process=False) for k in (1, 2, 3)]
+    assert not out.exists()
+    assert all(m.is_watertight for m in steps)
+    volumes = [m.volume for m in steps]
+    assert volumes[0] > volumes[1] > volumes[2], volumes
+    # The last step is what the plain run with three iterations writes.
+    plain = tmp_path / "plain.ply"
+    assert run_without_bpy(inputs["ply"], plain, *FAST, "--iterations", "3")[0] == 0
+    np.testing.assert_array_equal(trimesh.load(plain, process=False).vertices, steps[2].vertices)
+
+
+def test_presets(inputs, tmp_path):
+    code, stdout, _ = run_without_bpy("--list-presets")
+    assert code == 0 and stdout.split() == [p.stem for p in PRESETS]
+    out, plain = tmp_path / "granite.ply", tmp_path / "plain.ply"
+    assert run_without_bpy(inputs["ply"], out, "--preset", "granite", *FAST)[0] == 0
+    assert run_without_bpy(inputs["ply"], plain, *FAST)[0] == 0
+    a, b = trimesh.load(out, process=False), trimesh.load(plain, process=False)
+    assert len(a.vertices) != len(b.vertices) or not np.allclose(a.vertices, b.vertices)
+    code, _, stderr = run_without_bpy(inputs["ply"], tmp_path / "x.ply", "--preset", "no_such_stone", *FAST)
+    assert code == 2 and "no_such_stone" in stderr and "available" in stderr and "granite" in stderr
+
+
+@pytest.fixture(scope="module")
+def bad_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("file_command_bad")
+    rng = np.random.default_rng(0)
+    files = {
+        "garbage.obj": b"this is not a mesh\n",
+        "empty.ply": b"",
+        "noise.ply": rng.bytes(400),
+        "noise.stl": rng.bytes(400),
+        "noise.glb": rng.bytes(400),
+        "header_only.stl": b"solid nothing\nendsolid nothing\n",
+    }
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return folder
+
+
+def test_exit_codes(inputs, bad_files, tmp_path):
+    out = tmp_path / "out.obj"
+    for name in ("garbage.obj", "empty.ply", "noise.ply", "noise.stl", "noise.glb", "header_only.stl"):
+        code, stdout, stderr = run_without_bpy(bad_files / name, out, *FAST)
+        assert code == 3, (name, code, stdout[-1500:], stderr[-1500:])
+        assert "weather_file.py: error:" in stderr and name in stderr and len(stderr.strip().splitlines()) == 1
+    cases = [
+        ((tmp_path / "missing.obj", out), [], "no such file"),
+        ((inputs["obj"], tmp_path / "o.xyz"), [], "unknown extension"),
+        ((inputs["obj"], tmp_path / "no" / "dir" / "o.obj"), [], "does not exist"),
+        ((inputs["obj"], inputs["obj"]), [], "is the input"),
+        ((inputs["obj"], out), ["--resolution", "1"], "--resolution must be a whole number from 8"),
+        ((inputs["obj"], out), ["--radius", "lots"], "--radius"),
+        ((inputs["obj"], out), ["--mineral", "a:b"], "NAME:LOWER:UPPER"),
+        ((inputs["obj"], tmp_path / "o.glb"), ["--bake", "64"], "--bake needs Blender"),
+        ((inputs["obj"], out), ["--target-faces", "500"], "--target-faces needs Blender"),
+        ((inputs["obj"], out), ["--material", "image_stack"], "image_stack material needs Blender"),
+    ]
+    for (src, dst), extra, message in cases:
+        code, _, stderr = run_without_bpy(src, dst, *FAST, *extra, timeout=60)
+        assert code == 2, (src, dst, extra, code, stderr)
+        assert "weather_file.py: error:" in stderr and message in stderr, (extra, stderr)
+    code, _, stderr = run_without_bpy(inputs["obj"], out, *FAST, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
+    assert code == 4 and "gap between 'a' and 'b'" in stderr, stderr
+    assert not out.exists()
+
+
+def test_unwritable_output_is_exit_5(inputs, tmp_path):
+    """The writer failing after the weathering: here the name is taken by a folder the rename cannot replace,
+    created once the paths were checked (a race a pipeline can hit)."""
+    sys.path.insert(0, str(Path(options.__file__).resolve().parents[1] / "scripts"))
+    try:
+        import weather_file
+    finally:
+        sys.path.pop(0)
+    result = pipeline.weather_mesh(*_tetrahedron(), pipeline.WeatherSettings(resolution=16, radius=0))
+    target = tmp_path / "taken.ply"
+    (target / "inside").mkdir(parents=True)
+    with pytest.raises(options.Failure) as refused:
+        weather_file.write_meshes(options, target, [("t", result)])
+    assert refused.value.code == options.EXIT_WRITE and "could not be written" in str(refused.value)
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def _tetrahedron():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    return v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+# ------------------------------------------------------------------------------- presets and settings
+
+class _Recorder(types.SimpleNamespace):
+    """What a preset does to Blender's scene settings, with single-precision floats as Blender stores."""
+
+    def __setattr__(self, name, value):
+        super().__setattr__(name, options.single(value))
+
+
+class _Minerals(list):
+    def add(self):
+        row = _Recorder(**options.MINERAL_DEFAULTS)
+        self.append(row)
+        return row
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.stem)
+def test_read_preset_is_running_it(path, monkeypatch):
+    """Reading a preset with ast gives what running it in Blender sets (here on a recording fake bpy)."""
+    settings = _Recorder(**{k: v for k, v in options.DEFAULTS.items() if k != "minerals"})
+    object.__setattr__(settings, "minerals",
+                       _Minerals(_Recorder(**row) for row in options.DEFAULTS["minerals"]))
+    settings.active_mineral_index = 0
+    fake = types.ModuleType("bpy")
+    fake.context = types.SimpleNamespace(scene=types.SimpleNamespace(stone_weathering=settings))
+    monkeypatch.setitem(sys.modules, "bpy", fake)
+    exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), {"__name__": "__main__"})
+    ran = {k: getattr(settings, k) for k in options.DEFAULTS if k != "minerals"}
+    ran["minerals"] = tuple(vars(m) for m in settings.minerals)
+    assert options.resolve(preset=options.read_preset(path)) == ran
+    assert options.weather_settings(ran) == options.weather_settings(options.resolve(preset=options.read_preset(path)))
+
+
+def test_read_preset_refuses_code(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("import bpy\nsettings = bpy.context.scene.stone_weathering\nimport os\nos.remove('x')\n")
+    with pytest.raises(options.Failure, match="line 4: not a settings line"):
+        options.read_preset(bad)
+    bad.write_text("settings.radius = 'big'\n")
+    with pytest.raises(options.Failure, match="line 1: radius: expected a number"):
+        options.read_preset(bad)
+    bad.write_text("settings.no_such = 1\n")
+    with pytest.raises(options.Failure, match="unknown setting 'no_such'"):
+        options.read_preset(bad)
+
+
+def test_defaults_are_the_engine_defaults():
+    """With no options the settings are WeatherSettings' own defaults (up to single precision)."""
+    built = options.weather_settings(options.resolve())
+    plain = pipeline.WeatherSettings()
+    assert built.resolution == plain.resolution and built.iterations == plain.iterations
+    assert built.correlation_length is None and not built.keep_steps
+    assert [m.name for m in built.minerals] == [m.name for m in plain.minerals]
+    np.testing.assert_allclose([built.radius, built.smoothing, built.drop_fragments, built.material.scale],
+                               [plain.radius, plain.smoothing, plain.drop_fragments, plain.material.scale],
+                               rtol=1e-7)
