@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import WeatheringError
+from .parallel import THREADS, map_threads
 
 # UVs closer than this are the same UV vertex (Blender's own limit for connecting UVs, STD_UV_CONNECT_LIMIT).
 UV_CONNECT_LIMIT = 1e-4
@@ -146,7 +147,9 @@ class SurfaceIndex:
         self.samples, self.sample_triangle, self.cover = self._sample(edges, spacing)
         from scipy.spatial import cKDTree
 
-        self.tree = cKDTree(self.samples)
+        # An unbalanced tree builds in half the time and answers as fast for points on a surface.
+        self.tree = cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
+        self._plane = _plane_data(self.a, self.b, self.c)
 
     @classmethod
     def for_voxels(cls, vertices, triangles, voxel_size: float) -> "SurfaceIndex":
@@ -221,18 +224,11 @@ class SurfaceIndex:
         found, index = self.tree.query(p, k=k, workers=-1)
         found, index = found.reshape(n, k), index.reshape(n, k)
         tri = self.sample_triangle[index]
-        triangle = tri[:, 0].copy()
-        point, weights = closest_on_triangles(p, self.a[triangle], self.b[triangle], self.c[triangle])
-        best = np.einsum("ij,ij->i", point - p, point - p)
-        for j in range(1, k):
-            # Neighbouring samples mostly lie on the same triangle: project only onto new ones.
-            rows = np.flatnonzero((tri[:, j, None] != tri[:, :j]).all(axis=1))
-            t = tri[rows, j]
-            q, w = closest_on_triangles(p[rows], self.a[t], self.b[t], self.c[t])
-            d2 = np.einsum("ij,ij->i", q - p[rows], q - p[rows])
-            better = d2 < best[rows]
-            rows, t = rows[better], t[better]
-            triangle[rows], point[rows], weights[rows], best[rows] = t, q[better], w[better], d2[better]
+        # The projections in two halves on two threads (numpy releases the GIL on arrays this long).
+        parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
+        answers = map_threads(lambda rows: self._project_candidates(p[rows], tri[rows]), parts)
+        triangle, point, weights, best = (np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 \
+            else answers[0]
         certified = (found[:, -1] >= np.sqrt(best) + self.cover) | (k >= len(self.samples))
         if exact and not certified.all():
             self._search(p, np.flatnonzero(~certified), 4 * k, triangle, best)
@@ -241,6 +237,56 @@ class SurfaceIndex:
                 p[again], self.a[triangle[again]], self.b[triangle[again]], self.c[triangle[again]])
             certified[:] = True
         return Nearest(triangle, weights, point, np.sqrt(best), certified)
+
+    def project(self, points, triangles):
+        """(closest point (n, 3), weights (n, 3), squared distance (n,)) of points[i] on triangle
+        triangles[i]: the plane's foot where it falls inside the triangle, Ericson's region tests for
+        the rest (and for degenerate triangles)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        t = np.asarray(triangles, dtype=np.int64).ravel()
+        d = self._plane[t]  # one gather: a, ab, ac, the inverse Gram rows, the unit normal
+        a, ab, ac, n = d[:, 0:3], d[:, 3:6], d[:, 6:9], d[:, 11:14]
+        ap = p - a
+        d1 = ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1] + ap[:, 2] * ab[:, 2]
+        d2 = ap[:, 0] * ac[:, 0] + ap[:, 1] * ac[:, 1] + ap[:, 2] * ac[:, 2]
+        # (s, t) = G⁻¹ (d1, d2): G⁻¹ = [[g0, g1], [g1, g2]], zero for a degenerate triangle.
+        s = d[:, 9] * d1 + d[:, 10] * d2
+        tt = d[:, 10] * d1 + d[:, 14] * d2
+        inside = (s >= 0) & (tt >= 0) & (s + tt <= 1) & (d[:, 15] > 0)
+        h = ap[:, 0] * n[:, 0] + ap[:, 1] * n[:, 1] + ap[:, 2] * n[:, 2]
+        closest = p - h[:, None] * n
+        weights = np.stack([1.0 - s - tt, s, tt], axis=1)
+        d2 = h * h
+        out = np.flatnonzero(~inside)
+        if len(out):
+            q, w = closest_on_triangles(p[out], self.a[t[out]], self.b[t[out]], self.c[t[out]])
+            closest[out], weights[out] = q, w
+            e = q - p[out]
+            d2[out] = np.einsum("ij,ij->i", e, e)
+        return closest, weights, d2
+
+    def _project_candidates(self, p, tri):
+        """(triangle, point, weights, squared distance) of each point's nearest among its candidate
+        triangles tri (n, k), the first column first."""
+        triangle = tri[:, 0].copy()
+        point, weights, best = self.project(p, triangle)
+        for j in range(1, tri.shape[1]):
+            # Neighbouring samples mostly lie on the same triangle: project only onto new ones, and only
+            # where the new triangle's plane is nearer than the best so far (a lower bound of its distance).
+            fresh = tri[:, j] != tri[:, 0]
+            for i in range(1, j):
+                fresh &= tri[:, j] != tri[:, i]
+            rows = np.flatnonzero(fresh)
+            t = tri[rows, j]
+            n = self._plane[t, 11:14]
+            h = np.einsum("ij,ij->i", p[rows] - self._plane[t, 0:3], n)
+            near = h * h < best[rows]
+            rows, t = rows[near], t[near]
+            q, w, d2 = self.project(p[rows], t)
+            better = d2 < best[rows]
+            rows, t = rows[better], t[better]
+            triangle[rows], point[rows], weights[rows], best[rows] = t, q[better], w[better], d2[better]
+        return triangle, point, weights, best
 
     def _search(self, p, todo, k, triangle, best):
         """Widen the search for the points `todo` until each is certified (see ``nearest``)."""
@@ -275,6 +321,24 @@ class SurfaceIndex:
         better = d2 < best[target]
         best[target[better]] = d2[better]
         triangle[target[better]] = tri[better]
+
+
+def _plane_data(a, b, c):
+    """Per triangle, what ``SurfaceIndex.project`` needs in one row: a, ab, ac (0–8), the inverse Gram
+    matrix of ab, ac (9, 10, 14: entries 00, 01, 11), the unit normal (11–13) and 1 for a triangle with an
+    interior (15; 0 for a segment or a point, whose inverse and normal are zero)."""
+    ab, ac = b - a, c - a
+    g11 = np.einsum("ij,ij->i", ab, ab)
+    g12 = np.einsum("ij,ij->i", ab, ac)
+    g22 = np.einsum("ij,ij->i", ac, ac)
+    det = g11 * g22 - g12 * g12
+    ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    normal = np.cross(ab, ac)
+    length = np.linalg.norm(normal, axis=1)
+    normal = np.where(ok[:, None], normal / np.where(ok, length, 1.0)[:, None], 0.0)
+    return np.concatenate([a, ab, ac, (g22 * inv)[:, None], (-g12 * inv)[:, None], normal,
+                           (g11 * inv)[:, None], ok[:, None].astype(np.float64)], axis=1)
 
 
 def _rows(edges, apex, spacing):
@@ -339,29 +403,141 @@ def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.nda
     return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
-@dataclass
 class SurfaceMap:
     """Where a result mesh lies on a source surface: each result vertex at its nearest source point, and
-    each result face on its nearest source triangle. Built by :func:`map_surface`."""
+    each result face on its nearest source triangle. Built by :func:`map_surface`.
 
-    vertex: Nearest
-    face_triangle: np.ndarray  # (F,) the source triangle nearest each face's centre
-    positions: np.ndarray  # the result's vertices (world)
-    corner_vertices: np.ndarray
-    corner_faces: np.ndarray
-    source: SurfaceIndex
+    A face's own triangle (``face_triangle``) is decided only where it matters: where its corners' nearest
+    triangles differ, and, for ``face_values`` and ``corner_uvs``, only for the faces whose corners' values
+    or charts disagree (every other face takes the same answer from any of its corners).
+    """
+
+    def __init__(self, vertex: Nearest, positions, corner_vertices, corner_faces, face_count: int,
+                 source: SurfaceIndex):
+        self.vertex = vertex
+        self.positions = positions  # the result's vertices (world)
+        self.corner_vertices = corner_vertices
+        self.corner_faces = corner_faces
+        self.face_count = int(face_count)
+        self.source = source
+        self.corner_triangle = vertex.triangle[corner_vertices]  # each corner's vertex's nearest triangle
+        n = len(corner_faces)
+        # Every face a triangle (marching cubes' and Blender's results): corner 3f + i of face f.
+        self._triangles = None
+        if n == 3 * self.face_count and (n == 0 or (np.array_equal(corner_faces[0::3], np.arange(face_count))
+                                                     and np.array_equal(corner_faces[2::3], np.arange(face_count)))):
+            self._triangles = self.corner_triangle.reshape(-1, 3)
+            t = self._triangles
+            self._mixed = (t[:, 0] != t[:, 1]) | (t[:, 1] != t[:, 2])
+        else:
+            same_face = np.zeros(n, dtype=bool)
+            same_face[1:] = corner_faces[1:] == corner_faces[:-1]
+            changes = same_face & np.concatenate([[False], self.corner_triangle[1:] != self.corner_triangle[:-1]])
+            self._mixed = np.zeros(self.face_count, dtype=bool)
+            self._mixed[corner_faces[changes]] = True
+        self._face_triangle = None
+        self._shared = None  # for corner_uvs: the mixed faces, and whether their triangles touch pairwise
+
+    @property
+    def face_triangle(self) -> np.ndarray:
+        """(F,) the source triangle nearest each face's centre, among its corners' triangles (-1 for a face
+        without corners)."""
+        if self._face_triangle is None:
+            face_triangle = np.full(self.face_count, -1, dtype=np.int64)
+            face_triangle[self.corner_faces] = self.corner_triangle  # any corner's, kept where they all agree
+            mixed = np.flatnonzero(self._mixed)
+            face_triangle[mixed] = self._decide(mixed)
+            self._face_triangle = face_triangle
+        return self._face_triangle
+
+    def _corners(self, faces):
+        """(the corner indices of `faces` (sorted face ids), face by face; how many each has)."""
+        if self._triangles is not None:
+            return (3 * faces[:, None] + np.arange(3)).ravel(), np.full(len(faces), 3, dtype=np.int64)
+        starts = np.searchsorted(self.corner_faces, faces)
+        count = np.searchsorted(self.corner_faces, faces, side="right") - starts
+        offsets = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        return np.repeat(starts, count) + offsets, count
+
+    def _face_triangles_of(self, faces) -> np.ndarray:
+        """face_triangle[faces] (sorted face ids, each with corners), deciding only these faces."""
+        if self._face_triangle is not None:
+            return self._face_triangle[faces]
+        corners, count = self._corners(faces)
+        out = self.corner_triangle[corners[np.cumsum(count) - count]]
+        mixed = np.flatnonzero(self._mixed[faces])
+        out[mixed] = self._decide(faces[mixed])
+        return out
+
+    def _decide(self, faces) -> np.ndarray:
+        """The triangle nearest each face's centre among its corners' triangles, for `faces` (sorted ids).
+
+        A face of the result is small beside the source's triangles (a voxel or so across), so its centre's
+        nearest triangle is found among those its corners found: the one nearest the centre, projected
+        exactly; the first of ties wins."""
+        if not len(faces):
+            return np.zeros(0, dtype=np.int64)
+        if self._triangles is not None:
+            return self._decide_triangles(faces)
+        corners, count = self._corners(faces)
+        t = self.corner_triangle[corners]
+        which = np.repeat(np.arange(len(faces)), count)
+        starts = np.cumsum(count) - count
+        centres = np.add.reduceat(self.positions[self.corner_vertices[corners]], starts, axis=0) / count[:, None]
+        # Each triangle once per run of corners (a face's corners mostly come in runs on one triangle).
+        keep = np.ones(len(t), dtype=bool)
+        keep[1:] = (which[1:] != which[:-1]) | (t[1:] != t[:-1])
+        which, t = which[keep], t[keep]
+        _, _, d2 = self.source.project(centres[which], t)
+        starts = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
+        lowest = np.repeat(np.minimum.reduceat(d2, starts), np.diff(np.append(starts, len(which))))
+        win = np.flatnonzero(d2 == lowest)[::-1]  # the first of ties wins: assigned last
+        out = np.empty(len(faces), dtype=np.int64)
+        out[which[win]] = t[win]
+        return out
+
+    def _decide_triangles(self, faces) -> np.ndarray:
+        """_decide for triangle faces: each corner's triangle in turn, where it differs from those before."""
+        t = self._triangles[faces]
+        p = self.positions[self.corner_vertices[3 * faces[:, None] + np.arange(3)]]  # (n, 3 corners, 3)
+        centres = (p[:, 0] + p[:, 1] + p[:, 2]) / 3.0
+        out = t[:, 0].copy()
+        _, _, best = self.source.project(centres, out)
+        for j, fresh in ((1, t[:, 1] != t[:, 0]), (2, (t[:, 2] != t[:, 0]) & (t[:, 2] != t[:, 1]))):
+            rows = np.flatnonzero(fresh)
+            _, _, d2 = self.source.project(centres[rows], t[rows, j])
+            better = d2 < best[rows]
+            rows = rows[better]
+            out[rows], best[rows] = t[rows, j], d2[better]
+        return out
 
     def point_values(self, values) -> np.ndarray:
         """Per-vertex source values (V_source, ...) interpolated at each result vertex."""
         values = np.asarray(values)
-        at = values[self.source.triangles[self.vertex.triangle]]  # (V, 3, ...)
+        corners = self.source.triangles[self.vertex.triangle]  # (V, 3)
+        w = self.vertex.weights
         if values.ndim == 1:
-            return np.einsum("vk,vk->v", self.vertex.weights, at)
-        return np.einsum("vk,vk...->v...", self.vertex.weights, at)
+            return w[:, 0] * values[corners[:, 0]] + w[:, 1] * values[corners[:, 1]] + w[:, 2] * values[corners[:, 2]]
+        shape = (-1,) + (1,) * (values.ndim - 1)
+        return (w[:, 0].reshape(shape) * values[corners[:, 0]] + w[:, 1].reshape(shape) * values[corners[:, 1]]
+                + w[:, 2].reshape(shape) * values[corners[:, 2]])
 
     def face_values(self, values) -> np.ndarray:
-        """Per-triangle source values, taken by each result face from its nearest source triangle."""
-        return np.asarray(values)[self.face_triangle]
+        """Per-triangle source values, taken by each result face from its nearest source triangle
+        (``values[face_triangle]``; decided only for the faces whose corners' triangles hold different values)."""
+        values = np.asarray(values)
+        if self._face_triangle is not None or self.face_count == 0:
+            return values[self.face_triangle]
+        at = values[self.corner_triangle]
+        out = np.empty((self.face_count,) + values.shape[1:], dtype=values.dtype)
+        out[...] = values[-1]  # a face without corners: face_triangle -1
+        out[self.corner_faces] = at
+        if len(at) > 1:
+            differs = (at[1:] != at[:-1]).reshape(len(at) - 1, -1).any(axis=1)
+            cf = self.corner_faces
+            faces = np.unique(cf[1:][differs & (cf[1:] == cf[:-1])])
+            out[faces] = values[self._face_triangles_of(faces)]
+        return out
 
     def corner_uvs(self, corner_uvs, islands=None) -> tuple[np.ndarray, int]:
         """UVs of the result's corners from the source's per-triangle-corner UVs (T, 3, 2); returns (uvs (L, 2),
@@ -372,17 +548,27 @@ class SurfaceMap:
         straddles a seam (between islands, or where one island wraps round and meets itself, as on a
         cylinder or the default cube), and every corner of it takes the UV the chart of the face's own
         nearest triangle gives at the corner: the face keeps its shape in one island.
+
+        Only faces whose corners lie on different triangles are checked, and of those only the ones whose
+        triangles do not plainly continue one chart (each pair sharing a vertex, all in one island, every
+        vertex of them with one UV): for the others any choice of the face's own triangle keeps every corner.
         """
         uv = np.asarray(corner_uvs, dtype=np.float64).reshape(-1, 3, 2)
         if islands is None:
             islands = uv_islands(self.source.triangles, uv)
         islands = np.asarray(islands)
-        src, cv, cf = self.source, self.corner_vertices, self.corner_faces
-        own = np.einsum("vk,vkd->vd", self.vertex.weights, uv[self.vertex.triangle])[cv]
-        ft = self.face_triangle[cf]  # the face's own triangle, at each of its corners
-        ct = self.vertex.triangle[cv]
+        src, cv = self.source, self.corner_vertices
+        vt = self.vertex.triangle
+        w = self.vertex.weights
+        own = (w[:, 0:1] * uv[vt, 0] + w[:, 1:2] * uv[vt, 1] + w[:, 2:3] * uv[vt, 2])[cv]
+        hard = self._hard_faces(uv, islands)
+        if not len(hard):
+            return own, 0
+        corners, count = self._corners(hard)
+        ft = np.repeat(self._face_triangles_of(hard), count)  # the face's own triangle, at each of its corners
+        ct = self.corner_triangle[corners]
         check = np.flatnonzero(ct != ft)  # a corner on the face's own triangle is in its chart
-        stays = np.ones(len(cv), dtype=bool)
+        stays = np.ones(len(corners), dtype=bool)
         if len(check):
             c, f = ct[check], ft[check]
             # Neighbouring triangles continue one chart when every vertex they share has one UV in both.
@@ -399,20 +585,68 @@ class SurfaceMap:
                 # Triangles apart from each other: the face's triangle's chart, extended to the corner's
                 # point, differs from the corner's own UV by at most the change in slope times the way from
                 # that triangle to the point, unless a seam lies between.
-                at = self.vertex.point[cv[apart]]
+                at = self.vertex.point[cv[corners[apart]]]
                 f, c = ft[apart], ct[apart]
                 chart, slope = _chart(src, uv, f, at)
                 _, own_slope = _chart(src, uv, c, at)
-                nearest, _ = closest_on_triangles(at, src.a[f], src.b[f], src.c[f])
+                nearest, _, _ = src.project(at, f)
                 gap = np.linalg.norm(at - nearest, axis=1)
-                stays[apart] = np.linalg.norm(own[apart] - chart, axis=1) <= 2.0 * gap * (slope + own_slope) \
-                    + UV_CONNECT_LIMIT
+                stays[apart] = np.linalg.norm(own[corners[apart]] - chart, axis=1) \
+                    <= 2.0 * gap * (slope + own_slope) + UV_CONNECT_LIMIT
         if stays.all():
             return own, 0
-        faces = np.unique(cf[~stays])
-        whole = np.isin(cf, faces)
-        own[whole], _ = _chart(src, uv, ft[whole], self.positions[cv[whole]])
-        return own, int(len(faces))
+        bad = np.zeros(len(hard), dtype=bool)
+        bad[np.repeat(np.arange(len(hard)), count)[~stays]] = True
+        whole = np.repeat(bad, count)
+        at = corners[whole]
+        own[at], _ = _chart(src, uv, ft[whole], self.positions[cv[at]])
+        return own, int(bad.sum())
+
+    def _hard_faces(self, uv, islands) -> np.ndarray:
+        """The faces corner_uvs checks corner by corner (sorted ids): those on more than one triangle, less
+        the triangles whose corners' triangles plainly continue one chart: they touch pairwise, lie in one
+        island and have the same UVs (within the connect limit) at every vertex they share."""
+        mixed = np.flatnonzero(self._mixed)
+        if self._triangles is None or not len(mixed):
+            return mixed
+        triangles = self.source.triangles
+        if self._shared is None:
+            # Depends on the geometry alone: computed once for every UV map.
+            vertices = triangles[self._triangles[mixed]]  # (M, 3 corners, 3 vertices)
+            touch = np.ones(len(mixed), dtype=bool)
+            for i, j in _PAIRS:
+                on = np.zeros(len(mixed), dtype=bool)
+                for a in range(3):
+                    for b in range(3):
+                        on |= vertices[:, i, a] == vertices[:, j, b]
+                touch &= on
+            self._shared = vertices, touch
+        vertices, touch = self._shared
+        t = self._triangles[mixed]
+        plain = touch & (islands[t[:, 0]] == islands[t[:, 1]]) & (islands[t[:, 1]] == islands[t[:, 2]])
+        # Where every vertex of the three triangles has one UV, they agree wherever they meet.
+        tv = triangles.ravel()
+        flat = uv.reshape(-1, 2)
+        reference = np.zeros((len(self.source.vertices), 2))
+        reference[tv] = flat
+        clean_vertex = np.ones(len(self.source.vertices), dtype=bool)
+        clean_vertex[tv[_apart(flat, reference[tv]) > 0.5 * UV_CONNECT_LIMIT]] = False
+        clean = clean_vertex[triangles].all(axis=1)
+        rest = np.flatnonzero(plain & ~clean[t].all(axis=1))
+        if len(rest):
+            # Elsewhere compare the UVs at the vertices each pair shares.
+            corner, where = uv[t[rest]], vertices[rest]  # (R, 3 corners, 3 vertices[, 2])
+            agree = np.ones(len(rest), dtype=bool)
+            for i, j in _PAIRS:
+                for a in range(3):
+                    for b in range(3):
+                        on = where[:, i, a] == where[:, j, b]
+                        agree &= ~on | (_apart(corner[:, i, a], corner[:, j, b]) <= UV_CONNECT_LIMIT)
+            plain[rest] = agree
+        return mixed[~plain]
+
+
+_PAIRS = ((0, 1), (1, 2), (2, 0))
 
 
 def _apart(x, y):
@@ -457,39 +691,14 @@ def map_surface(source: SurfaceIndex, vertices, corner_vertices, corner_faces, f
 
     One nearest-point query, for the vertices. A face of the result is small beside the source's
     triangles (a voxel or so across), so its centre's nearest triangle is found among those its corners
-    found: the one nearest the centre, projected exactly (the only one when they agree).
+    found: the one nearest the centre, projected exactly (the only one when they agree), when it is asked for.
     """
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     cv = np.asarray(corner_vertices, dtype=np.int64).ravel()
     cf = np.asarray(corner_faces, dtype=np.int64).ravel()
     if len(cv) != len(cf):
         raise WeatheringError("corner vertex and face indices differ in length")
-    if len(cf) and (np.any(np.diff(cf) < 0) or cf.max() >= face_count):
+    if len(cf) and (np.any(cf[1:] < cf[:-1]) or cf.max() >= face_count):
         raise WeatheringError("corners must be grouped by face, in face order")
     near = source.nearest(v, k=k, exact=exact)
-    candidate = near.triangle[cv]
-    face_triangle = np.full(face_count, -1, dtype=np.int64)
-    face_triangle[cf] = candidate  # any corner's, kept where they all agree
-    # A corner whose triangle differs from the one before it in the same face marks a face to decide.
-    same_face = np.zeros(len(cf), dtype=bool)
-    same_face[1:] = cf[1:] == cf[:-1]
-    changes = same_face & np.concatenate([[False], candidate[1:] != candidate[:-1]])
-    differ = np.zeros(face_count, dtype=bool)
-    differ[cf[changes]] = True
-    pick = np.flatnonzero(differ[cf])
-    if len(pick):
-        f, t = cf[pick], candidate[pick]
-        starts = np.flatnonzero(np.concatenate([[True], f[1:] != f[:-1]]))
-        count = np.diff(np.append(starts, len(f)))
-        centres = np.add.reduceat(v[cv[pick]], starts, axis=0) / count[:, None]
-        which = np.repeat(np.arange(len(starts)), count)
-        # Each triangle once per run of corners (a face's corners mostly come in runs on one triangle).
-        keep = ~same_face[pick] | changes[pick]
-        f, t, centre = f[keep], t[keep], centres[which[keep]]
-        closest, _ = closest_on_triangles(centre, source.a[t], source.b[t], source.c[t])
-        d2 = np.einsum("ij,ij->i", closest - centre, closest - centre)
-        starts = np.flatnonzero(np.concatenate([[True], f[1:] != f[:-1]]))
-        lowest = np.repeat(np.minimum.reduceat(d2, starts), np.diff(np.append(starts, len(f))))
-        win = np.flatnonzero(d2 == lowest)[::-1]  # the first of ties wins: assigned last
-        face_triangle[f[win]] = t[win]
-    return SurfaceMap(near, face_triangle, v, cv, cf, source)
+    return SurfaceMap(near, v, cv, cf, face_count, source)

@@ -154,7 +154,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
         for material in surface.materials:
             mesh.materials.append(material)
         slots = max(len(surface.materials), 1)
-        face_material = surface.polygon_materials[surface.triangle_polygons[surface_map.face_triangle]]
+        face_material = surface_map.face_values(surface.polygon_materials[surface.triangle_polygons])
         # The generic attribute takes the buffer in one copy; MeshPolygon's wrapper is a few hundred times slower.
         index = mesh.attributes.get("material_index") or mesh.attributes.new("material_index", 'INT', 'FACE')
         index.data.foreach_set("value", np.clip(face_material, 0, slots - 1).astype(np.int32))
