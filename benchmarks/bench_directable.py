@@ -10,7 +10,10 @@ minerals of bench_weather.py (radius 6, spread 2) on a dense grain material. Mea
 2. ``weather(..., intensity=exposure)`` alone (the masked blend);
 3. both together — the issue's budget: ≤ 1.5× the plain operator;
 4. for information, an oblique direction and a painted ramp mask, and the same with a ``MaterialField``
-   (the pipeline's path, which evaluates the material only in the band).
+   (the pipeline's path, which evaluates the material only in the band);
+5. with ``--pipeline``, the whole ``pipeline.weather_mesh`` as the operator runs it on the bell's mesh at
+   resolution n: plain, against a painted per-vertex mask (a ramp up the bell, carried to the surface voxels
+   by the nearest-surface query) with rain from above at strength 1 — voxelising and meshing included.
 
 Runs are interleaved (plain, exposure, masked, plain, ...) so a change in the machine's load hits every
 variant alike; each takes its fastest run, as timeit does, and the median ratio is printed beside it. The
@@ -58,6 +61,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="128³ bell, best of 3")
     ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--pipeline", action="store_true", help="also time pipeline.weather_mesh with a mask and rain")
     args = ap.parse_args()
     n = 128 if args.quick else 230
     reps = args.repeats or (3 if args.quick else 5)
@@ -140,7 +144,41 @@ def main():
     print(f"\nexposure + masked weather / plain weather = {ratio:.2f}x (budget <= {BUDGET}x): "
           f"{'PASS' if ratio <= BUDGET else 'MISS'}; median of the per-run ratios {med['both']:.2f}x, "
           f"in CPU time {cpu_ratio['both']:.2f}x")
+    if args.pipeline:
+        pipeline_budget(bell, n, reps)
     print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def pipeline_budget(bell, n, reps):
+    """Item 5 of the docstring: the operator's whole job, plain against painted mask + rain."""
+    import dataclasses
+
+    from skimage.measure import marching_cubes
+
+    from core import pipeline
+
+    verts, faces, _, _ = marching_cubes(np.pad(bell, 1).astype(np.float32), 0.5)
+    verts = verts / n
+    settings = pipeline.WeatherSettings(resolution=n, radius=RADIUS * n / 230, seed=SEED,
+                                        material=pipeline.MaterialSource("grains", scale=GRAIN / 230))
+    directed = dataclasses.replace(settings, exposure_strength=1.0, exposure_direction=RAIN)
+    mask = np.clip((verts[:, 2] - verts[:, 2].min()) / np.ptp(verts[:, 2]), 0, 1).astype(np.float32)
+    pipeline.weather_mesh(verts, faces, settings)  # warm-up
+    plain, both = [], []
+    for _ in range(reps):
+        t, a = timed(lambda: pipeline.weather_mesh(verts, faces, settings))
+        plain.append(t[0])
+        t, b = timed(lambda: pipeline.weather_mesh(verts, faces, directed, point_mask=mask))
+        both.append(t[0])
+    ratio = min(both) / min(plain)
+    print(f"\npipeline.weather_mesh on the bell's mesh ({len(faces)} triangles) at resolution {n}:")
+    print(f"{'plain (baseline)':46s} {min(plain):7.3f}s")
+    print(f"{'painted mask + rain from above':46s} {min(both):7.3f}s {ratio:7.2f}x "
+          f"{float(np.median(np.array(both) / np.array(plain))):12.2f}x")
+    print(f"voxels removed: plain {a.stats['voxels_before'] - a.stats['voxels_after']}, "
+          f"directed {b.stats['voxels_before'] - b.stats['voxels_after']}")
+    print(f"mask + rain through the pipeline / plain = {ratio:.2f}x (budget <= {BUDGET}x): "
+          f"{'PASS' if ratio <= BUDGET else 'MISS'}")
 
 
 if __name__ == "__main__":

@@ -373,10 +373,16 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
     elif mask is not None:
         from .transfer import SurfaceIndex
 
-        index = np.stack(np.unravel_index(surface, occupancy.shape), axis=1)
-        centres = np.asarray(grid.origin, np.float64) + index * float(grid.voxel_size)
+        # A painted mask varies over many voxels: it is read once per 2×2×2 block of the surface layer (at
+        # the block's centre, within √3/2 voxel of each of its voxels), a quarter of the queries.
+        half = tuple((n + 1) // 2 for n in occupancy.shape)
+        keys, which = np.unique(np.ravel_multi_index([i // 2 for i in np.unravel_index(surface, occupancy.shape)],
+                                                     half), return_inverse=True)
+        blocks = np.stack(np.unravel_index(keys, half), axis=1)
+        centres = np.asarray(grid.origin, np.float64) + (2 * blocks + 0.5) * float(grid.voxel_size)
         found = SurfaceIndex.for_voxels(vertices, triangles, grid.voxel_size).nearest(centres)
-        level = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]]).astype(np.float32)
+        values = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]])
+        level = values.astype(np.float32)[which.reshape(-1)]
     if strength > 0 and level.max() > 0:
         from .exposure import directional_exposure
 
