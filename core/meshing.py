@@ -179,6 +179,17 @@ def _distance_to(mask: np.ndarray) -> np.ndarray:
     return np.sqrt(edt_squared(~mask, black_border=False))
 
 
+def _mixed_cells(inside: np.ndarray) -> np.ndarray:
+    """Cells (indexed by their lowest corner, one fewer along each axis) whose eight corners are not all on
+    one side."""
+    # Some corner inside and not every corner inside, reduced over the cell's 2x2x2 corners axis by axis.
+    some, every = inside[:-1] | inside[1:], inside[:-1] & inside[1:]
+    some, every = some[:, :-1] | some[:, 1:], every[:, :-1] & every[:, 1:]
+    mixed = some[:, :, :-1] | some[:, :, 1:]
+    mixed &= ~(every[:, :, :-1] & every[:, :, 1:])
+    return mixed
+
+
 def _surface_cells(inside: np.ndarray) -> np.ndarray:
     """Where marching cubes must look: the cells whose eight corners are not all on one side.
 
@@ -186,15 +197,91 @@ def _surface_cells(inside: np.ndarray) -> np.ndarray:
     a cell's mask at its far corner (index + 1); the mask is set at both corners of every such cell so it
     holds whichever corner a version reads (a test checks the result equals the unmasked one).
     """
-    # Some corner inside and not every corner inside, reduced over the cell's 2x2x2 corners axis by axis.
-    some, every = inside[:-1] | inside[1:], inside[:-1] & inside[1:]
-    some, every = some[:, :-1] | some[:, 1:], every[:, :-1] & every[:, 1:]
-    mixed = some[:, :, :-1] | some[:, :, 1:]
-    mixed &= ~(every[:, :, :-1] & every[:, :, 1:])
+    mixed = _mixed_cells(inside)
     mask = np.zeros(inside.shape, dtype=bool)
     mask[:-1, :-1, :-1] = mixed
     mask[1:, 1:, 1:] |= mixed
     return mask
+
+
+def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
+    """The part of :func:`mesh_volume` that the cells lo <= c < hi (by lowest corner, array indices) make,
+    for a tile of a larger volume: (vertices (V, 3) array indices, float64 holding scikit-image's float32
+    values, faces (F, 3) int32, outward normals (V, 3) float32). Identical to mesh_volume's vertices, faces
+    and normals in those cells when the arrays reach ``MESH_REACH + ceil(3 * smoothing)`` voxels beyond
+    them on every side (or the volume's border, where there is no surface): the field there is the same
+    blur of the same voxels. Empty arrays where no surface crosses the cells."""
+    vol = np.asarray(volume, dtype=bool)
+    orig = np.asarray(original_sdf, dtype=np.float32)
+    sigma = check_smoothing(smoothing)
+    lo = np.maximum(np.asarray(lo, dtype=np.int64), 0)
+    hi = np.minimum(np.asarray(hi, dtype=np.int64), np.asarray(vol.shape) - 1)
+    empty = (np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros((0, 3), np.float32))
+    if np.any(hi <= lo):
+        return empty
+    field = _blended_field(vol, orig, sigma)
+    # scikit-image sums a vertex's normal over the cells around its edge, from central differences at
+    # their corners: the ring of cells around these and one corner more are read for the normals.
+    s_lo = np.maximum(lo - 2, 0)
+    s_hi = np.minimum(hi + 3, vol.shape)
+    f = field[tuple(slice(a, b) for a, b in zip(s_lo, s_hi))]
+    del field
+    np.copyto(f, np.float32(_ZERO_NUDGE), where=(f < _ZERO_NUDGE) & (f > -_ZERO_NUDGE))
+    mixed = _mixed_cells(f < 0)
+
+    def march(c_lo, c_hi):
+        cells = tuple(slice(max(a, 0), b) for a, b in zip(c_lo - s_lo, c_hi - s_lo))
+        wanted = np.zeros(mixed.shape, dtype=bool)
+        wanted[cells] = mixed[cells]
+        if not wanted.any():
+            return None
+        # The mask is read at one corner of each cell (which one depends on scikit-image's version).
+        mask = np.zeros(f.shape, dtype=bool)
+        k = _mask_corner()
+        mask[k:k + mixed.shape[0], k:k + mixed.shape[1], k:k + mixed.shape[2]] = wanted
+        return marching_cubes(f, level=0.0, gradient_direction="descent", allow_degenerate=True, mask=mask)
+
+    own = march(lo, hi)
+    if own is None:
+        return empty
+    verts, faces = own[0], own[1]
+    ring = march(lo - 1, hi + 1)
+    # the same vertices (every one of ours is on an edge of these cells), with their complete normals
+    keys, ring_keys = _edge_keys(verts, f.shape), _edge_keys(ring[0], f.shape)
+    order = np.argsort(ring_keys)
+    at = order[np.searchsorted(ring_keys, keys, sorter=order)]
+    inward = ring[2][at]
+    verts = verts.astype(np.float64) + s_lo  # exact: small whole numbers added in float64
+    return verts, faces.astype(np.int32, copy=False), np.negative(inward, out=inward)
+
+
+#: Voxels beyond a tile's cells whose field mesh_cells reads (its normals' ring of cells and differences).
+MESH_REACH = 3
+
+
+def _edge_keys(verts: np.ndarray, shape) -> np.ndarray:
+    """The lattice edge each marching-cubes vertex lies on, as one integer: its lower corner and axis."""
+    whole = np.rint(verts)
+    axis = np.argmax(np.abs(verts - whole), axis=1)
+    corner = whole.astype(np.int64)
+    rows = np.arange(len(corner))
+    corner[rows, axis] = np.floor(verts[rows, axis]).astype(np.int64)
+    return ((corner[:, 0] * shape[1] + corner[:, 1]) * shape[2] + corner[:, 2]) * 3 + axis
+
+
+_MASK_CORNER = []
+
+
+def _mask_corner() -> int:
+    """0 if scikit-image marches cell c where mask[c] is set, 1 if where mask[c + 1] is (found once)."""
+    if not _MASK_CORNER:
+        f = np.ones((4, 4, 4), np.float32)
+        f[1, 1, 1] = -1.0  # the surface crosses the cells 0 and 1 along each axis
+        m = np.zeros(f.shape, bool)
+        m[1, 1, 1] = True
+        verts = marching_cubes(f, 0.0, mask=m)[0]
+        _MASK_CORNER.append(0 if len(verts) and verts.min() >= 1 else 1)
+    return _MASK_CORNER[0]
 
 
 def _touches_border(field: np.ndarray) -> bool:

@@ -111,6 +111,107 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     return occupancy, grid, signed_distance
 
 
+def index_triangles(vertices, triangles, *, voxel_size):
+    """(p, grid): the triangles ``solid(vertices, triangles, voxel_size=voxel_size)`` voxelises, oriented as it
+    orients them, in index coordinates of its grid (voxel centres at integers), and that grid. With
+    :func:`solid_box` this voxelises any box of the grid with solid's voxels (core.tiles). No voxel cap: a
+    caller voxelising boxes applies its own."""
+    tri, corner = _clean_triangles(vertices, triangles)
+    lower, upper = point_bounds(tri.reshape(-1, 3))
+    h = _voxel_size(float((upper - lower).max()), None, voxel_size)
+    grid = grid_for(lower, upper, h, 0)
+    tri = _orient_parts(tri, corner)
+    # the same arithmetic as solid's, so every crossing is bit-identical
+    return (tri - np.asarray(grid.origin)) / h, grid
+
+
+def triangles_near(p: np.ndarray, lo, hi) -> np.ndarray:
+    """Mask of the index-space triangles `p` that can cross a ray through the box lo <= index < hi: along each
+    axis a ray meets a triangle only where the triangle's bounds cover the ray's two other coordinates."""
+    over = (np.ceil(p.min(axis=1)) <= np.asarray(hi) - 1) & (np.floor(p.max(axis=1)) >= np.asarray(lo))
+    return over.sum(axis=1) >= 2
+
+
+#: Voxels beyond a box along each axis that the sub-voxel distance of its voxels reads: the crossings'
+#: reach, plus one for the match of a crossing against a change of occupancy in the next gap.
+SDF_REACH = _AXIS_REACH + 2
+
+
+def solid_box(p: np.ndarray, shape, lo, hi):
+    """(occupancy, signed_distance) of the box lo <= index < hi of the grid of `shape` that :func:`solid`
+    voxelises from index-space triangles `p` (:func:`index_triangles`; those :func:`triangles_near` the box
+    suffice). The occupancy is bit-identical to solid's on the box: every ray through it is followed along
+    its whole length, so its votes count the same crossings. ``signed_distance(threads=True)`` is solid's
+    sdf on the box, exact on voxels at least ``SDF_REACH`` inside the box (or at the grid's border)."""
+    lo = np.asarray(lo, dtype=np.int64)
+    hi = np.asarray(hi, dtype=np.int64)
+    lines = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi)]
+    occ, hits = _occupancy_on_lines(p, shape, lines)
+    box_shape = tuple(int(n) for n in hi - lo)
+    local = []
+    for h in hits:
+        g = np.unravel_index(h.key, tuple(shape))
+        # crossings beyond the box along the ray only decide voxels outside it
+        keep = (g[h.axis] >= lo[h.axis]) & (g[h.axis] < hi[h.axis])
+        key = np.ravel_multi_index(tuple(x[keep] - o for x, o in zip(g, lo)), box_shape)
+        local.append(_Hits(h.axis, key, h.frac[keep], h.sign[keep]))
+
+    def signed_distance(threads: bool = True):
+        return _signed_distance(occ, local, threads)
+
+    return occ, signed_distance
+
+
+def occupancy_at(p: np.ndarray, shape, lines) -> np.ndarray:
+    """solid's occupancy at the voxels of the product lines[0] x lines[1] x lines[2] (sorted index
+    coordinates): the exact voxels at a sparse lattice of points, at the cost of its rays alone."""
+    return _occupancy_on_lines(p, shape, [np.asarray(x, dtype=np.int64) for x in lines])[0]
+
+
+def _occupancy_on_lines(p, shape, lines):
+    def axis_hits(axis):
+        return _axis_hits(p, axis, tuple(shape), (lines[(axis + 1) % 3], lines[(axis + 2) % 3]))
+
+    hits = map_threads(axis_hits, range(3))
+    votes = map_threads(lambda h: _line_votes(h, tuple(shape), lines), hits)
+    total = votes[0]
+    for v in votes[1:]:
+        total += v
+    return total >= 3, hits
+
+
+def _line_votes(h: _Hits, shape, lines) -> np.ndarray:
+    """`_axis_votes` at the voxels of the product of `lines`, from crossings along whole rays (uint8, in
+    axis order)."""
+    axis = h.axis
+    b, c = (axis + 1) % 3, (axis + 2) % 3
+    g = np.unravel_index(h.key, shape)
+    rb = np.searchsorted(lines[b], g[b])
+    rc = np.searchsorted(lines[c], g[c])
+    # A crossing's step applies from the first voxel centre past it: from this position in the list on.
+    s = np.searchsorted(lines[axis], g[axis] + 1, "left")
+    n = (len(lines[b]), len(lines[c]), len(lines[axis]) + 1)  # the last slot: steps past every listed voxel
+    steps = np.zeros(n, dtype=np.int16)
+    np.add.at(steps, (rb, rc, s), -h.sign.astype(np.int16))
+    winding = np.cumsum(steps, axis=2, dtype=np.int16)
+    del steps
+    total = winding[:, :, -1:]
+    from_start = winding[:, :, :-1] != 0
+    from_end = winding[:, :, :-1] != total
+    bad = np.nonzero(total[:, :, 0] != 0)
+    if bad[0].size:
+        # the even-odd rule on the rays whose crossings do not sum to zero, as _even_odd
+        parity = np.zeros(n, dtype=np.uint8)
+        np.bitwise_xor.at(parity, (rb, rc, s), 1)
+        parity = np.bitwise_xor.accumulate(parity, axis=2)[bad]
+        from_start[bad] = parity[:, :-1] == 1
+        from_end[bad] = parity[:, :-1] != parity[:, -1:]
+    del winding, total
+    votes = from_start.view(np.uint8)
+    votes += from_end
+    return np.transpose(votes, np.argsort([b, c, axis]))
+
+
 def grid_for(lower, upper, voxel_size: float, padding: int) -> Grid:
     """The grid voxelise() builds for these bounds: the estimate sizes a job with it before allocating."""
     # One voxel beyond the promised padding + 2 so the ±band distance and the outer marching-cubes
@@ -234,7 +335,11 @@ class _Hits:
     sign: np.ndarray
 
 
-def _axis_hits(p: np.ndarray, axis: int, shape) -> _Hits:
+def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
+    """Crossings of the rays along `axis` through every voxel centre of `shape`, or with ``lines = (lb, lc)``
+    (sorted integer coordinates along the two other axes, in the cyclic order below) only of the rays
+    through those: the same crossings of the same pairs in the same order, so a tile sees bit-identical
+    values. Keys are flat indices into `shape` either way."""
     b, c = (axis + 1) % 3, (axis + 2) % 3  # cyclic, so counter-clockwise in (b, c) means normal along +axis
     u, w, a = p[:, :, b], p[:, :, c], p[:, :, axis]
     stride = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
@@ -255,6 +360,11 @@ def _axis_hits(p: np.ndarray, axis: int, shape) -> _Hits:
     b1 = np.floor(np.maximum(np.maximum(u[:, 0], u[:, 1]), u[:, 2])).astype(np.int64)
     c0 = np.ceil(np.minimum(np.minimum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
     c1 = np.floor(np.maximum(np.maximum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
+    if lines is not None:
+        # Each triangle's range of rays as positions in the line lists instead of coordinates.
+        lb, lc = (np.asarray(x, dtype=np.int64) for x in lines)
+        b0, b1 = np.searchsorted(lb, b0, "left"), np.searchsorted(lb, b1, "right") - 1
+        c0, c1 = np.searchsorted(lc, c0, "left"), np.searchsorted(lc, c1, "right") - 1
     nb = np.maximum(b1 - b0 + 1, 0)
     nc = np.maximum(c1 - c0 + 1, 0)
     count = nb * nc
@@ -280,6 +390,8 @@ def _axis_hits(p: np.ndarray, axis: int, shape) -> _Hits:
         pb = b0[t_id] + off // ncs
         pc = c0[t_id] + off % ncs
         del off, first, ncs
+        if lines is not None:
+            pb, pc = lb[pb], lc[pc]
         pbf, pcf = pb.astype(np.float64), pc.astype(np.float64)
 
         e_val = np.empty((3, total))

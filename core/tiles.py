@@ -1,0 +1,723 @@
+"""Tiled, out-of-core weathering: the dense pipeline's result from cubes of the grid with halos.
+
+The grid of a job (the one ``voxelise.solid`` builds) is cut into cubes of ``tile_size`` voxels. Each
+processed tile runs the whole job on its cube grown by a halo ``H`` and keeps what is exact in the cube:
+
+* voxelise: ``voxelise.solid_box`` follows every ray through the box along its whole length, so the
+  occupancy is bit-identical to the dense grid's everywhere in the box; the sub-voxel distance reads
+  crossings up to ``voxelise.SDF_REACH`` voxels along the axes, so it is exact that far inside the box.
+* material and ε are functions of the world lattice (``grid.lattice_origin``): the same in every tile.
+* weather: one iteration decides a voxel from voxels within ``reach = r + max(r, ceil(max W + s)) + 1`` (the
+  opening's erosion and dilation, erosion_p's ball, its dilation); the box's border counts as air, which is
+  wrong only within that reach of it per iteration: after n iterations the result is exact ``n · reach``
+  inside the box. The first erosion's distance transform (the box's own) is exact wherever it decides.
+* mesh: the blended field is a Gaussian of reach ``ρ = ceil(3σ)`` of the voxels, marching cubes reads the
+  corners of its cells, and for the normals (summed over the cells around each vertex's edge, from central
+  differences) a ring of cells more and their neighbours: ``M = ρ + 3`` voxels of exact stone around the
+  cube make the cube's cells the dense ones (``meshing.mesh_cells``). The depth of deep hollows reads the
+  distance transform and the sdf up to ``D = n · max(r, W + s) + 3`` voxels from a vertex.
+
+So ``H = max(M + n · reach, max(M, D + 1) + SDF_REACH)`` (``halo_widths``). Tiles smaller than the halo work;
+they only cost more.
+
+Global steps made exact:
+
+* ``drop_fragments`` (connected pieces over the whole stone, judged against the original part they came
+  from): every tile labels its cube (26-connected, cc3d) and its cube grown by one voxel on its upper sides,
+  which holds every 26-adjacent pair of voxels whose lower corner lies in the cube; the labels of the grown
+  cube link the cube's own labels with the labels its neighbours give the voxels of their lower faces, and
+  one connected-components pass over those links (scipy.sparse.csgraph) gives the global pieces and parts,
+  their sizes and which part each piece came from, for the same decision as the dense rule. The few tiles
+  whose cube or mesh halo holds a dropped piece are meshed again from the final voxels of their
+  neighbourhood (voxelise and mesh only: the weathered voxels are kept per tile as bits).
+* marching cubes pieces are welded on the shared lattice: a vertex lies on one lattice edge, named by its
+  lower corner and axis, and both tiles sharing an edge give it from the same two field values.
+* the stone worn away, the voxel counts and the sdf's deepest value are sums and minima over tiles.
+
+Sparse: before any tile runs, tiles whose grown box no face's bounds reach are classified from the exact
+occupancy at their eight corners (``voxelise.occupancy_at``, the same votes on a sparse lattice of rays):
+all air is skipped, all stone contributes its voxels (and its faces to the fragment links) without work and
+no mesh. Where the eight corners disagree (an open mesh whose winding changes without a face in between)
+the tile is processed. The cost of a job then grows with its surface.
+
+Memory: a tile's working set is about ``BYTES_PER_VOXEL`` per voxel of its grown box; the cap of 2³⁰ voxels
+applies per tile; the whole job adds the bits of the processed cubes and the output mesh, which
+``estimate`` sizes from the bounding box's area.
+
+Directable settings: a painted mask (intensity), tafoni modes and directional exposure are not tiled here:
+explicit ``tile_size`` with them is refused with a WeatheringError, and the automatic mode keeps them dense.
+(Exposure casts shadows across the whole stone; the mask's blend reads the last iteration's distances on
+the stone's whole box.)
+
+Tiles run on any ``concurrent.futures.Executor`` (default: threads); the tile function ``run_tile`` is a
+module-level function of one plain, picklable ``TileJob`` (the triangles near its box, its box, the
+settings), so a ProcessPoolExecutor or a Dask ``Client.get_executor()`` runs it as well.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import Executor, ThreadPoolExecutor, wait, FIRST_COMPLETED
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .errors import WeatheringError
+from .grid import Grid
+
+#: Peak bytes per voxel of a tile's grown box (the dense job's measured 26-32, on the safe side).
+BYTES_PER_VOXEL = 48
+#: Output mesh: lattice-edge vertices per voxel² of the bounding box's surface (a sphere makes about 0.65,
+#: a sculpted stone with hollows more) and bytes per vertex while it is welded (positions, normals,
+#: attributes, keys, faces, and the copies the weld makes).
+VERTICES_PER_AREA = 1.0
+BYTES_PER_VERTEX = 240
+#: Candidate tile edges for the automatic choice, largest first.
+AUTO_TILES = (256, 192, 160, 128, 96, 64, 48, 32)
+
+
+# ------------------------------------------------------------------------------------------------- plan
+
+def halo_widths(settings, voxel_size: float) -> dict:
+    """The reaches (voxels) a tile's box needs beyond its cube: per iteration, meshing, depth, the halo."""
+    from .meshing import MESH_REACH
+    from .morphology import radius_squared
+    from .pipeline import core_minerals
+    from .voxelise import SDF_REACH
+
+    weathers = settings.radius > 0 and int(settings.iterations) > 0
+    n = int(settings.iterations) if weathers else 0
+    r = int(math.floor(math.sqrt(radius_squared(settings.radius))))
+    widest = max((m.radius + m.spread for m in core_minerals(settings)), default=0.0)
+    m = max(r, int(math.ceil(widest)))
+    reach = r + m + 1
+    mesh = int(math.ceil(3 * float(settings.smoothing))) + MESH_REACH
+    depth = n * m + 3
+    halo = max(mesh + n * reach, max(mesh, depth + 1) + SDF_REACH)
+    return {"iteration": reach, "mesh": mesh, "depth": depth, "halo": halo, "iterations": n}
+
+
+def check_tileable(settings) -> None:
+    """Refuse settings the tiles cannot give exactly (see the module docstring)."""
+    mode = getattr(settings, "mode", "morphological")
+    if mode not in (None, "morphological"):
+        raise WeatheringError(f"the {mode!r} mode is not available in tiles; set Tile Size to 0 (automatic "
+                              "keeps it dense) or use the morphological mode")
+    if float(getattr(settings, "exposure_strength", 0.0) or 0.0) > 0:
+        raise WeatheringError("directional exposure casts shadows across the whole stone and is not "
+                              "available in tiles; set Tile Size to 0 (automatic keeps it dense) or the "
+                              "exposure strength to 0")
+    if getattr(settings, "keep_steps", False):
+        raise WeatheringError("the aging sequence (every step) is not available in tiles; set Tile Size to 0 "
+                              "or turn the sequence off")
+
+
+def default_budget() -> int:
+    """Bytes a job may use: the memory available now (Linux), else half the physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")) // 2
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2**30
+
+
+def dense_fits(grid_shape, settings, budget: int) -> bool:
+    from .pipeline import BYTES_PER_VOXEL as DENSE, FIXED_BYTES
+    from .voxelise import MAX_VOXELS
+
+    n = int(np.prod(grid_shape, dtype=np.int64))
+    return n <= MAX_VOXELS and n * DENSE + FIXED_BYTES <= budget
+
+
+def tile_bytes(tile: int, halo: int) -> int:
+    return int((tile + 2 * halo) ** 3 * BYTES_PER_VOXEL)
+
+
+def auto_tile(grid_shape, halo: int, budget: int, workers: int) -> int:
+    """The largest candidate edge whose grown box fits the voxel cap and a share of the budget (one per
+    worker, and one for the rest of the job), and no longer than the grid needs."""
+    from .voxelise import MAX_VOXELS
+
+    share = budget // (max(1, workers) + 1)
+    longest = int(max(grid_shape))
+    for t in AUTO_TILES:
+        if (t + 2 * halo) ** 3 <= MAX_VOXELS and tile_bytes(t, halo) <= share:
+            return min(t, longest)
+    return AUTO_TILES[-1]
+
+
+def workers_for(executor) -> int:
+    if executor is None:
+        from .parallel import THREADS
+        return THREADS
+    return max(1, int(getattr(executor, "_max_workers", 0) or 2))
+
+
+@dataclass(frozen=True)
+class TiledEstimate:
+    tile_size: int
+    halo: int
+    tiles: tuple[int, int, int]
+    tile_bytes: int
+    mesh_vertices: int
+    mesh_bytes: int
+    peak_bytes: int
+    seconds: float
+
+
+def estimate_tiled(grid: Grid, settings, *, tile_size: int = 0, budget: Optional[int] = None,
+                   workers: int = 2) -> TiledEstimate:
+    """Peak memory and time of the tiled job from the grid alone. Unknown before voxelising: which tiles
+    the surface crosses; taken as those along the bounding box's surface (about its area over the tile's
+    face, doubled for curvature), with the rest as skipped."""
+    from .pipeline import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
+
+    budget = default_budget() if budget is None else int(budget)
+    widths = halo_widths(settings, grid.voxel_size)
+    halo = widths["halo"]
+    tile = int(tile_size) or auto_tile(grid.shape, halo, budget, workers)
+    counts = tuple(-(-n // tile) for n in grid.shape)
+    shape = np.array(grid.shape, dtype=np.float64)
+    area = 2.0 * (shape[0] * shape[1] + shape[1] * shape[2] + shape[0] * shape[2])
+    vertices = int(area * VERTICES_PER_AREA)
+    mesh = vertices * BYTES_PER_VERTEX
+    total_tiles = int(np.prod(counts))
+    surface_tiles = min(total_tiles, int(math.ceil(2.0 * area / (tile * tile))) + 1)
+    per_tile = tile_bytes(tile, halo)
+    bits = surface_tiles * tile ** 3 // 8
+    peak = FIXED_BYTES + min(workers, surface_tiles) * per_tile + mesh + bits
+    work = widths["iterations"]
+    seconds = surface_tiles * (tile + 2 * halo) ** 3 * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
+    return TiledEstimate(tile, halo, counts, per_tile, vertices, int(mesh), int(peak),
+                         float(seconds / max(1, min(workers, 2)) * 1.2))
+
+
+# ------------------------------------------------------------------------------------------- the tiles
+
+@dataclass
+class TileJob:
+    """Everything one tile needs, as plain data. ``final`` (phase 'mesh'): the job's final voxels on the
+    box ``final_lo``..``final_hi`` as bits (np.packbits), for a tile meshed again after fragments fell."""
+
+    index: tuple
+    lo: tuple
+    hi: tuple
+    box_lo: tuple
+    box_hi: tuple
+    grid: Grid
+    triangles: np.ndarray  # index-space triangles near the box (voxelise.index_triangles)
+    settings: object
+    image_box: tuple
+    widths: dict
+    labels: bool
+    phase: str = "weather"
+    final: Optional[np.ndarray] = None
+    final_lo: tuple = ()
+    final_hi: tuple = ()
+
+
+@dataclass
+class TileResult:
+    index: tuple
+    phase: str
+    core: Optional[np.ndarray] = None  # packed weathered cube
+    voxels_before: int = 0
+    voxels_after: int = 0
+    sdf_min: float = 0.0
+    distance_max: float = 0.0
+    keys: Optional[np.ndarray] = None
+    vertices: Optional[np.ndarray] = None
+    faces: Optional[np.ndarray] = None
+    mineral: Optional[np.ndarray] = None
+    depth: Optional[np.ndarray] = None
+    fragments: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def run_tile(job: TileJob) -> TileResult:
+    """One tile: voxelise its box, weather it (phase 'weather') or take the given final voxels (phase
+    'mesh'), mesh its cube's cells with their attributes; with ``labels`` also the fragment links."""
+    from . import materials, meshing, voxelise, weathering
+    from .morphology import squared_distance_to_background
+    from .pipeline import core_minerals, correlation_voxels
+
+    start = time.perf_counter()
+    settings = job.settings
+    grid = job.grid
+    box_lo = np.asarray(job.box_lo, np.int64)
+    box_hi = np.asarray(job.box_hi, np.int64)
+    lo = np.asarray(job.lo, np.int64) - box_lo
+    hi = np.asarray(job.hi, np.int64) - box_lo
+    core = tuple(slice(a, b) for a, b in zip(lo, hi))
+    occ, signed_distance = voxelise.solid_box(job.triangles, grid.shape, box_lo, box_hi)
+    tile_grid = grid.crop(box_lo, box_hi)
+    distance = squared_distance_to_background(occ)
+    field_ = materials.MaterialField(tile_grid, settings.material, seed=int(settings.seed),
+                                     image_box=job.image_box)
+    minerals = core_minerals(settings)
+    result = TileResult(job.index, job.phase)
+    result.voxels_before = int(np.count_nonzero(occ[core]))
+    if job.phase == "weather":
+        if job.widths["iterations"] > 0:
+            shape = weathering.weather(
+                occ, field_, minerals, float(settings.radius), seed=int(settings.seed),
+                iterations=int(settings.iterations),
+                correlation_length=correlation_voxels(settings, grid.voxel_size),
+                lattice_origin=tile_grid.lattice_origin, distance=distance)
+        else:
+            shape = occ
+        result.core = np.packbits(shape[core])
+        if job.labels:
+            result.fragments = _fragment_links(shape, occ, job, lo, hi)
+    else:
+        shape = np.zeros(occ.shape, dtype=bool)
+        flo = np.asarray(job.final_lo, np.int64) - box_lo
+        fhi = np.asarray(job.final_hi, np.int64) - box_lo
+        n = int(np.prod(fhi - flo))
+        shape[tuple(slice(a, b) for a, b in zip(flo, fhi))] = (
+            np.unpackbits(job.final, count=n).reshape(tuple(fhi - flo)).view(bool))
+    result.voxels_after = int(np.count_nonzero(shape[core]))
+    sdf = signed_distance(True)
+    result.sdf_min = float(sdf[core].min())
+    result.distance_max = float(distance[core].max())
+
+    # The cells of the cube (lowest corner in it) are this tile's; the field reaches M around them.
+    m = job.widths["mesh"]
+    r_lo = np.maximum(lo - m, 0)
+    r_hi = np.minimum(hi + m, occ.shape)
+    region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
+    verts, faces, normals = meshing.mesh_cells(shape[region], sdf[region], float(settings.smoothing),
+                                               lo - r_lo, hi - r_lo)
+    if len(faces):
+        local = verts + r_lo  # array indices of the tile's box (float64, exact shift)
+        gidx = local + box_lo  # the grid's indices
+        whole = np.rint(gidx)
+        along = np.abs(gidx - whole) > 0  # the one coordinate that lies between two lattice points
+        axis = np.argmax(along, axis=1)
+        corner = whole.astype(np.int64)
+        rows = np.arange(len(corner))
+        corner[rows, axis] = np.floor(gidx[rows, axis]).astype(np.int64)
+        shape_ = np.asarray(grid.shape, np.int64)
+        result.keys = ((corner[:, 0] * shape_[1] + corner[:, 1]) * shape_[2] + corner[:, 2]) * 3 + axis
+        # As mesh_volume places its vertices: array index times the voxel size from the grid's origin.
+        result.vertices = gidx * grid.voxel_size + np.asarray(grid.origin)
+        result.faces = faces
+        tile_vertices = local * grid.voxel_size + np.asarray(tile_grid.origin)
+        result.mineral, result.depth = meshing.surface_attributes(
+            tile_vertices, tile_grid, field_, minerals, sdf, normals=normals, distance=distance)
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _fragment_links(shape, occ, job, lo, hi) -> dict:
+    """Per volume (weathered 'w', original 'o'): the cube's labels' sizes, the labels on its lower faces by
+    grid position, and the links the cube grown by one voxel upwards makes (see the module docstring)."""
+    from .morphology import label_pieces
+
+    core = tuple(slice(a, b) for a, b in zip(lo, hi))
+    ext_hi = np.minimum(hi + 1, shape.shape)
+    ext = tuple(slice(a, b) for a, b in zip(lo, ext_hi))
+    box_lo = np.asarray(job.box_lo, np.int64)
+    gshape = job.grid.shape
+    out = {}
+    for name, vol in (("w", shape), ("o", occ)):
+        labels, count = label_pieces(vol[core])
+        labels = labels.astype(np.int64, copy=False)
+        info = {"count": count, "sizes": np.bincount(labels.ravel(), minlength=count + 1)}
+        info["low"] = _lower_faces(labels, lo + box_lo, gshape)
+        ext_labels, ext_count = label_pieces(vol[ext])
+        ext_labels = ext_labels.astype(np.int64, copy=False)
+        inner = ext_labels[tuple(slice(0, n) for n in labels.shape)]
+        stone = labels > 0
+        pairs = np.unique(inner[stone] * (count + 1) + labels[stone])
+        info["pairs"] = (pairs // (count + 1), pairs % (count + 1))
+        over = ext_labels > 0
+        over[tuple(slice(0, n) for n in labels.shape)] = False
+        where = np.nonzero(over)
+        info["over"] = (np.ravel_multi_index(tuple(w + o for w, o in zip(where, lo + box_lo)), gshape),
+                        ext_labels[where])
+        info["ext_count"] = ext_count
+        out[name] = info
+        if name == "w":
+            w_labels = labels
+    # each piece lies inside one part of the original: the part of any of its voxels
+    o_labels, _ = label_pieces(occ[core])
+    origin = np.zeros(out["w"]["count"] + 1, dtype=np.int64)
+    origin[w_labels[w_labels > 0]] = o_labels[w_labels > 0]
+    out["w"]["origin"] = origin
+    return out
+
+
+def _lower_faces(labels, lo_global, gshape):
+    """(grid positions, labels) of the labelled voxels on the cube's three lower faces."""
+    on = np.zeros(labels.shape, dtype=bool)
+    on[0] = True
+    on[:, 0] = True
+    on[:, :, 0] = True
+    on &= labels > 0
+    where = np.nonzero(on)
+    return (np.ravel_multi_index(tuple(w + o for w, o in zip(where, lo_global)), gshape), labels[where])
+
+
+# ----------------------------------------------------------------------------------------------- driver
+
+def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Optional[Executor] = None,
+                  tile_size: int = 0, budget: Optional[int] = None):
+    """``pipeline.weather_mesh`` in tiles: the same WeatheredMesh (vertices after welding within float32
+    rounding of the dense ones, the same faces and attributes)."""
+    from . import voxelise
+    from .pipeline import WeatheredMesh, _worn_away, face_bounds, voxel_size_for
+    from .meshing import mineral_colours
+
+    check_tileable(settings)
+    report = progress or (lambda fraction, message: None)
+    clock = time.perf_counter()
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    lower, upper = face_bounds(v, t)
+    h = voxel_size_for(lower, upper, settings)
+    budget = default_budget() if budget is None else int(budget)
+    widths = halo_widths(settings, h)
+    halo = widths["halo"]
+    report(0.0, "voxelising")
+    p, grid = voxelise.index_triangles(v, t, voxel_size=h)
+    own = executor is None
+    workers = workers_for(executor)
+    tile = int(tile_size) or auto_tile(grid.shape, halo, budget, workers)
+    if (tile + 2 * halo) ** 3 > voxelise.MAX_VOXELS:
+        raise WeatheringError(f"a tile of {tile} voxels with its halo of {halo} would have more than "
+                              f"{voxelise.MAX_VOXELS:,} voxels; lower the tile size")
+    est = estimate_tiled(grid, settings, tile_size=tile, budget=budget, workers=workers)
+    if est.mesh_bytes > budget:
+        raise WeatheringError(
+            f"the weathered mesh would have about {est.mesh_vertices:,} vertices and need about "
+            f"{est.mesh_bytes / 2**30:.1f} GiB, more than the {budget / 2**30:.1f} GiB available; lower the "
+            "resolution")
+    shape = np.asarray(grid.shape, np.int64)
+    counts = -(-shape // tile)
+    kinds = _classify(p, grid, tile, halo, counts)
+    labels = widths["iterations"] > 0 and float(settings.drop_fragments) > 0
+    image_box = (tuple(float(x) for x in lower), tuple(float(x) for x in upper))
+
+    def job_for(index, phase="weather", **extra):
+        lo = np.asarray(index) * tile
+        hi = np.minimum(lo + tile, shape)
+        box_lo = np.maximum(lo - halo, 0)
+        box_hi = np.minimum(hi + halo, shape)
+        # every face a ray through the box meets, however far along the ray: the votes count them all
+        sel = voxelise.triangles_near(p, box_lo, box_hi)
+        return TileJob(tuple(index), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                       tuple(int(x) for x in box_lo), tuple(int(x) for x in box_hi), grid,
+                       p[sel], settings, image_box, widths, labels, phase, **extra)
+
+    todo = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == PROCESS)]
+    pool = ThreadPoolExecutor(max_workers=workers) if own else executor
+    results = {}
+    try:
+        _run_all(pool, [job_for(i) for i in todo], results, report, (0.02, 0.85), "tile")
+        dropped = _drop_fragments(results, kinds, grid, tile, settings) if labels else {}
+        redo = _affected(dropped, kinds, tile, widths["mesh"], counts)
+        if redo:
+            final = _final_bits(results, kinds, grid, tile, dropped)
+            jobs = []
+            for index in redo:
+                lo = np.asarray(index) * tile
+                hi = np.minimum(lo + tile, shape)
+                f_lo = np.maximum(lo - widths["mesh"], 0)
+                f_hi = np.minimum(hi + widths["mesh"], shape)
+                jobs.append(job_for(index, "mesh", final=np.packbits(final(f_lo, f_hi)),
+                                    final_lo=tuple(int(x) for x in f_lo), final_hi=tuple(int(x) for x in f_hi)))
+            meshed = {}
+            _run_all(pool, jobs, meshed, report, (0.85, 0.95), "remeshing tile")
+            for index, r in meshed.items():
+                results[index].keys, results[index].vertices, results[index].faces = r.keys, r.vertices, r.faces
+                results[index].mineral, results[index].depth = r.mineral, r.depth
+                results[index].voxels_after = r.voxels_after
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    stone_tiles = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
+    stone_voxels = sum(_cube_voxels(i, tile, shape) for i in stone_tiles)
+    before = stone_voxels + sum(r.voxels_before for r in results.values())
+    after = stone_voxels + sum(r.voxels_after for r in results.values())
+    if after == 0:
+        deepest = min((r.sdf_min for r in results.values()), default=0.0)
+        reach = max((r.distance_max for r in results.values()), default=0.0)
+        if stone_tiles:
+            deepest, reach = -3.0, max(reach, float(halo + 1) ** 2)
+        raise WeatheringError(_worn_away(settings, np.array([deepest]), np.array([reach])))
+    report(0.95, "welding")
+    verts, faces, mineral, depth = _weld([results[i] for i in sorted(results)])
+    if len(faces) == 0:
+        raise WeatheringError("nothing is left to mesh: what is left is thinner than a voxel everywhere and "
+                              "the smoothing blurs it away; lower the smoothing (or the radius and iterations "
+                              "that wore it thin), or raise the resolution")
+    colours = mineral_colours(mineral, [m.colour for m in settings.minerals])
+    report(1.0, "done")
+    stats = {
+        "grid_shape": grid.shape,
+        "voxel_size": h,
+        "voxels_before": int(before),
+        "voxels_after": int(after),
+        "timings": {"tiles": time.perf_counter() - clock},
+        "tiles": {"size": tile, "halo": halo, "count": int(np.prod(counts)), "processed": len(todo),
+                  "stone": len(stone_tiles), "remeshed": len(redo),
+                  "seconds": float(sum(r.seconds for r in results.values()))},
+    }
+    return WeatheredMesh(verts, faces, mineral, colours, depth, tuple(m.name for m in settings.minerals), stats)
+
+
+AIR, STONE, PROCESS = 0, 1, 2
+
+
+def _cube_voxels(index, tile, shape) -> int:
+    lo = np.asarray(index) * tile
+    return int(np.prod(np.minimum(lo + tile, shape) - lo))
+
+
+def _classify(p, grid, tile, halo, counts):
+    """The kind of each tile (AIR, STONE or PROCESS).
+
+    A tile is processed when some face's bounds reach its grown box; otherwise its box holds no face and
+    its eight corners' exact occupancy decides it (all stone, all air, or processed where they differ)."""
+    shape = np.asarray(grid.shape, np.int64)
+    lo_t = np.floor(p.min(axis=1)).astype(np.int64) - halo - 1
+    hi_t = np.ceil(p.max(axis=1)).astype(np.int64) + halo + 1
+    first = np.clip(lo_t // tile, 0, counts - 1)
+    last = np.clip(hi_t // tile, 0, counts - 1)
+    reached = set()
+    span = last - first + 1
+    # Enumerate each triangle's range of tiles by offsets (spans are a few tiles).
+    for dx in range(int(span[:, 0].max())):
+        for dy in range(int(span[:, 1].max())):
+            for dz in range(int(span[:, 2].max())):
+                ok = (dx < span[:, 0]) & (dy < span[:, 1]) & (dz < span[:, 2])
+                ids = np.flatnonzero(ok)
+                if not ids.size:
+                    continue
+                cells = first[ids] + np.array([dx, dy, dz])
+                flat = np.ravel_multi_index(tuple(cells.T), tuple(counts))
+                reached.update(int(x) for x in np.unique(flat))
+    kinds = np.full(tuple(counts), AIR, dtype=np.int8)
+    kinds.reshape(-1)[list(reached)] = PROCESS
+    free = np.argwhere(kinds != PROCESS)
+    if len(free):
+        from .voxelise import occupancy_at
+
+        lines = [np.unique(np.concatenate([np.arange(n) * tile, np.minimum(np.arange(n) * tile + tile, s) - 1]))
+                 for n, s in zip(counts, shape)]
+        occ = occupancy_at(p, grid.shape, lines)
+        for index in free:
+            lo = index * tile
+            hi = np.minimum(lo + tile, shape) - 1
+            corners = [np.searchsorted(line, (a, b)) for line, a, b in zip(lines, lo, hi)]
+            values = occ[np.ix_(*corners)]
+            key = tuple(int(i) for i in index)
+            if values.all():
+                kinds[key] = STONE
+            elif values.any():
+                kinds[key] = PROCESS
+    return kinds
+
+
+def _run_all(pool, jobs, results, report, span, what):
+    """Submit every job, collect results as they finish, report per tile; a Cancelled from the callback
+    cancels what has not started and propagates."""
+    pending = {pool.submit(run_tile, job) for job in jobs}
+    total = len(jobs)
+    done = 0
+    try:
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                r = future.result()
+                results[r.index] = r
+                done += 1
+                report(span[0] + (span[1] - span[0]) * done / max(1, total), f"{what} {done}/{total}")
+    except BaseException:
+        for future in pending:
+            future.cancel()
+        raise
+
+
+def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
+    """{tile index: weathered labels of its cube to drop}, by drop_fragments' rule on the global pieces."""
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
+    fraction = float(settings.drop_fragments)
+    shape = np.asarray(grid.shape, np.int64)
+    stone = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
+    comps, sizes, bases = {}, {}, {}
+    for name in ("w", "o"):
+        base, lows_pos, lows_node, edges_a, edges_b, over = 0, [], [], [], [], []
+        size_parts = []
+        tile_base = {}
+        for index in sorted(results):
+            info = results[index].fragments[name]
+            count, ext_count = info["count"], info["ext_count"]
+            tile_base[index] = base
+            ext_base = base + count + 1
+            size_parts.append(np.concatenate([info["sizes"].astype(np.int64), np.zeros(ext_count + 1, np.int64)]))
+            pos, lab = info["low"]
+            lows_pos.append(pos)
+            lows_node.append(base + lab)
+            e, c = info["pairs"]
+            edges_a.append(ext_base + e)
+            edges_b.append(base + c)
+            over.append((info["over"][0], ext_base + info["over"][1]))
+            base = ext_base + ext_count + 1
+        for index in stone:
+            # one label (1), its lower faces, and one grown-cube label linking every voxel beyond it
+            lo = np.asarray(index) * tile
+            hi = np.minimum(lo + tile, shape)
+            tile_base[index] = base
+            n = int(np.prod(hi - lo))
+            size_parts.append(np.array([0, n, 0, 0], np.int64))
+            lows_pos.append(_face_positions(lo, hi, shape, lower=True))
+            lows_node.append(np.full(len(lows_pos[-1]), base + 1))
+            edges_a.append(np.array([base + 3]))
+            edges_b.append(np.array([base + 1]))
+            beyond = _face_positions(lo, hi, shape, lower=False)
+            over.append((beyond, np.full(len(beyond), base + 3)))
+            base += 4
+        pos = np.concatenate(lows_pos)
+        node = np.concatenate(lows_node)
+        order = np.argsort(pos, kind="stable")
+        pos, node = pos[order], node[order]
+        for where, ext_node in over:
+            at = np.searchsorted(pos, where)
+            at = np.minimum(at, len(pos) - 1)
+            found = pos[at] == where
+            edges_a.append(ext_node[found])
+            edges_b.append(node[at[found]])
+        a = np.concatenate(edges_a)
+        b = np.concatenate(edges_b)
+        graph = sparse.coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(base, base))
+        _, comp = csgraph.connected_components(graph, directed=False)
+        comps[name], bases[name] = comp, tile_base
+        sizes[name] = np.bincount(comp, weights=np.concatenate(size_parts), minlength=comp.max() + 1)
+    # the pieces: components holding a labelled voxel
+    w_comp, w_base, o_comp, o_base = comps["w"], bases["w"], comps["o"], bases["o"]
+    real, origin = [], []
+    for index in sorted(results):
+        info = results[index].fragments["w"]
+        ids = w_base[index] + np.arange(1, info["count"] + 1)
+        real.append(w_comp[ids])
+        origin.append(o_comp[o_base[index] + info["origin"][1:]])
+    for index in stone:
+        real.append(w_comp[[w_base[index] + 1]])
+        origin.append(o_comp[[o_base[index] + 1]])
+    real = np.concatenate(real) if real else np.zeros(0, np.int64)
+    origin = np.concatenate(origin) if origin else np.zeros(0, np.int64)
+    pieces = np.unique(real)
+    if len(pieces) <= 1:
+        return {}
+    part_of = np.zeros(w_comp.max() + 1, np.int64)
+    part_of[real] = origin
+    keep = sizes["w"][pieces] >= fraction * sizes["o"][part_of[pieces]]
+    gone = np.zeros(w_comp.max() + 1, bool)
+    gone[pieces[~keep]] = True
+    dropped = {}
+    for index in sorted(results):
+        info = results[index].fragments["w"]
+        ids = w_base[index] + np.arange(1, info["count"] + 1)
+        labels = np.flatnonzero(gone[w_comp[ids]]) + 1
+        if len(labels):
+            dropped[index] = labels
+    return dropped
+
+
+def _face_positions(lo, hi, shape, *, lower: bool):
+    """Grid positions of a cube's voxels on its three lower faces, or of the voxels one beyond its upper
+    faces that its grown cube holds (clipped to the grid)."""
+    if lower:
+        region_lo, region_hi = lo, hi
+    else:
+        region_lo, region_hi = lo, np.minimum(hi + 1, shape)
+    ranges = [np.arange(a, b) for a, b in zip(region_lo, region_hi)]
+    g = np.meshgrid(*ranges, indexing="ij")
+    if lower:
+        on = (g[0] == lo[0]) | (g[1] == lo[1]) | (g[2] == lo[2])
+    else:
+        on = (g[0] >= hi[0]) | (g[1] >= hi[1]) | (g[2] >= hi[2])
+    return np.ravel_multi_index(tuple(x[on] for x in g), tuple(shape))
+
+
+def _affected(dropped, kinds, tile, mesh, counts):
+    """Processed tiles whose cube grown by the mesh halo meets a cube that lost a fragment."""
+    if not dropped:
+        return []
+    reach = -(-mesh // tile)
+    out = set()
+    for index in dropped:
+        for d in np.ndindex(*(2 * reach + 1,) * 3):
+            n = tuple(int(i + o - reach) for i, o in zip(index, d))
+            if all(0 <= x < c for x, c in zip(n, counts)) and kinds[n] == PROCESS:
+                out.add(n)
+    return sorted(out)
+
+
+def _final_bits(results, kinds, grid, tile, dropped):
+    """Apply the drops to the kept cubes and return a reader of the final voxels on any box."""
+    from .morphology import label_pieces
+
+    shape = np.asarray(grid.shape, np.int64)
+    cubes = {}
+
+    def cube(index):
+        if index not in cubes:
+            lo = np.asarray(index) * tile
+            dims = tuple(np.minimum(lo + tile, shape) - lo)
+            kind = kinds[index]
+            if kind == PROCESS:
+                bits = np.unpackbits(results[index].core, count=int(np.prod(dims))).reshape(dims).view(bool)
+                if index in dropped:
+                    # the same cube gives the same labels as in its tile (cc3d is deterministic)
+                    labels, _ = label_pieces(bits)
+                    bits = bits & ~np.isin(labels, dropped[index])
+                cubes[index] = bits
+            else:
+                cubes[index] = np.full(dims, kind == STONE)
+        return cubes[index]
+
+    def final(lo, hi):
+        out = np.zeros(tuple(hi - lo), dtype=bool)
+        first = lo // tile
+        last = (hi - 1) // tile
+        for index in np.ndindex(*(last - first + 1)):
+            index = tuple(int(i + f) for i, f in zip(index, first))
+            c_lo = np.asarray(index) * tile
+            c_hi = np.minimum(c_lo + tile, shape)
+            a = np.maximum(lo, c_lo)
+            b = np.minimum(hi, c_hi)
+            out[tuple(slice(x - lo_, y - lo_) for x, y, lo_ in zip(a, b, lo))] = \
+                cube(index)[tuple(slice(x - c, y - c) for x, y, c in zip(a, b, c_lo))]
+        return out
+
+    return final
+
+
+def _weld(results):
+    """One mesh from the tiles' pieces: vertices by lattice edge (the first tile's copy), faces re-indexed."""
+    parts = [r for r in results if r.faces is not None and len(r.faces)]
+    if not parts:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
+    keys = np.concatenate([r.keys for r in parts])
+    offsets = np.cumsum([0] + [len(r.keys) for r in parts])
+    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int32)
+    faces = np.concatenate([inverse[r.faces + o] for r, o in zip(parts, offsets)])
+    verts = np.concatenate([r.vertices for r in parts])[first]
+    mineral = np.concatenate([r.mineral for r in parts])[first]
+    depth = np.concatenate([r.depth for r in parts])[first]
+    return verts, faces.astype(np.int32), mineral.astype(np.int32), depth.astype(np.float32)
