@@ -151,3 +151,24 @@ def test_bad_tafoni_settings_are_refused(kwargs, message):
     durability = args.pop("durability")
     with pytest.raises(WeatheringError, match=message):
         tafoni(a, durability, **args)
+
+
+@pytest.mark.parametrize("mode", ["spheroidal", "cavernous"])
+def test_an_intensity_directs_each_step_and_every_step_is_what_fewer_steps_give(cube, mode):
+    kw = dict(mode=mode, steps=20, bubble_radius=3, seed=5)
+    full = tafoni(cube, 1.0, **kw)
+    assert np.array_equal(tafoni(cube, 1.0, intensity=np.zeros(cube.shape, np.float32), **kw), cube)
+    assert np.array_equal(tafoni(cube, 1.0, intensity=np.ones(cube.shape, np.float32), **kw), full)
+    # the half x ≥ 24 painted: the other half keeps every voxel (each reads its own nearest surface),
+    # the painted half away from the edge wears as without the intensity
+    half = np.zeros(cube.shape, np.float32)
+    half[24:] = 1.0
+    out = tafoni(cube, 1.0, intensity=half, **kw)
+    assert not (out & ~cube).any()
+    assert np.array_equal(out[:22], cube[:22])
+    assert np.array_equal(out[30:], full[30:])
+    steps = {}
+    tafoni(cube, 1.0, intensity=half, each_step=lambda k, s: steps.__setitem__(k, s.copy()), **kw)
+    assert sorted(steps) == list(range(1, 21))
+    for k in (1, 7, 20):
+        np.testing.assert_array_equal(steps[k], tafoni(cube, 1.0, intensity=half, **{**kw, "steps": k}))
