@@ -1,0 +1,334 @@
+"""Weather a batch of mesh files listed in a CSV manifest, on worker processes or a Dask cluster.
+
+    python scripts/weather_batch.py manifest.csv [--workers N] [--scheduler tcp://host:8786] [--force]
+
+The manifest has a header row. ``input`` and ``output`` are required; every other column is an option of the
+file command (``scripts/weather_file.py --help``), named with ``_`` or ``-``: ``preset``, ``seed``,
+``resolution``, ``radius``, ``iterations``, ``material``, ``scale``, ``smoothing``, ... An empty cell leaves
+the option unset. ``normal`` and ``brick_size`` take three numbers separated by spaces, ``mineral`` one or
+more rows separated by ``;``, ``sequence`` and ``permute`` true/false. Relative paths are relative to the
+manifest's folder.
+
+Each asset is one task: the file command's Blender-free path (trimesh in, ``core.pipeline.weather_mesh``,
+trimesh out) on a ``concurrent.futures`` executor: worker processes on this machine by default
+(``--workers``, default one per core), or a Dask distributed cluster with ``--scheduler`` (its
+``Client.get_executor()``; the workers need this checkout's ``scripts/`` folder and its root on their
+``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
+the others complete; the exit status is 1 if any asset failed, 2 if the manifest cannot be used, else 0.
+
+Re-running skips finished assets. An asset is finished when its output exists and is not older than its
+input (with ``sequence``, every step's file). The file command writes each output under a temporary name and
+renames it when complete, so an existing output is never a partial one left by a crash. Changing an asset's
+options in the manifest does not make its old output unfinished: delete it, or pass ``--force``.
+
+Dask (``distributed``) and the progress bar (``tqdm``) are needed by this script only: they are development
+requirements (requirements-dev.txt), not part of the Blender extension, whose zip carries no wheel for
+them. Without tqdm the progress is printed one line per asset.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from concurrent.futures import as_completed
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+import weather_file  # noqa: E402  (needs the folder on sys.path)
+
+PROG = "weather_batch.py"
+EXIT_FAILED, EXIT_USAGE = 1, 2
+# Manifest values that are switches of the file command, and the words that turn them on or off.
+SWITCHES = ("sequence", "permute", "quiet", "list_presets")
+TRUE, FALSE = ("1", "true", "yes", "on", "y"), ("0", "false", "no", "off", "n")
+LISTS = {"normal": " ", "brick_size": " ", "mineral": ";"}
+
+
+class ManifestError(Exception):
+    pass
+
+
+def read_manifest(path: Path) -> list[dict]:
+    """The manifest's rows as dicts (column → cell, empty cells left out), with their line numbers."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:
+            reader = csv.DictReader(handle)
+            columns = [c.strip() for c in (reader.fieldnames or [])]
+            rows = [{"_line": reader.line_num, **{k.strip(): (v or "").strip() for k, v in row.items()
+                                                  if k is not None}} for row in reader]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ManifestError(f"manifest {path}: cannot be read: {exc}") from None
+    missing = [c for c in ("input", "output") if c not in columns]
+    if missing:
+        raise ManifestError(f"manifest {path}: no {' or '.join(missing)} column; the header row needs "
+                            "input and output (then any file-command options)")
+    options, _, _ = weather_file.core_modules()
+    known = {a.dest for a in options.build_parser()._actions} - {"help", "input", "output"}
+    unknown = [c for c in columns if c.replace("-", "_") not in known and c not in ("input", "output")]
+    if unknown:
+        raise ManifestError(f"manifest {path}: unknown column(s) {', '.join(unknown)}; columns are input, "
+                            f"output and the file command's options: {', '.join(sorted(known))}")
+    if not rows:
+        raise ManifestError(f"manifest {path}: no assets listed")
+    return rows
+
+
+def asset_argv(row: dict, folder: Path) -> list[str]:
+    """The file command's arguments for one manifest row."""
+    argv = [str(folder / row["input"]) if row.get("input") else "",
+            str(folder / row["output"]) if row.get("output") else ""]
+    for column, value in row.items():
+        if column in ("_line", "input", "output") or value == "":
+            continue
+        name = column.replace("-", "_")
+        flag = "--" + name.replace("_", "-")
+        if name in SWITCHES:
+            word = value.lower()
+            if word not in TRUE + FALSE:
+                raise ManifestError(f"{column}: {value!r} is not true or false")
+            if word in TRUE:
+                argv.append(flag)
+            elif name == "permute":
+                argv.append("--no-permute")
+        elif name in LISTS:
+            parts = [p.strip() for p in value.split(LISTS[name]) if p.strip()]
+            if name == "mineral":
+                for part in parts:
+                    argv += [flag, part]
+            else:
+                argv += [flag, *parts]
+        elif name == "image_folder":
+            argv += [flag, str(folder / value)]
+        elif name == "preset" and value.endswith(".py"):
+            argv += [flag, str(folder / value)]
+        else:
+            argv += [flag, value]
+    argv.append("--quiet")
+    return argv
+
+
+def check_row(argv: list[str]) -> None:
+    """Refuse a row whose options the file command would refuse, with its one-line message."""
+    import contextlib
+    import io
+
+    options, _, _ = weather_file.core_modules()
+    said = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(said):
+            options.parse_args(argv, PROG)
+    except SystemExit:
+        raise ManifestError(said.getvalue().strip().split("; usage:")[0].removeprefix(f"{PROG}: error: ")) from None
+
+
+def expected_outputs(argv: list[str]) -> list[Path]:
+    """The files an asset's run writes (step files with --sequence: the preset may set the iterations)."""
+    options, _, _ = weather_file.core_modules()
+    args = options.parse_args(argv, PROG)
+    dst = Path(args.output)
+    if not args.sequence:
+        return [dst]
+    preset = options.read_preset(options.find_preset(args.preset)) if args.preset else None
+    values = options.resolve(options.operator_properties(args), preset)
+    return options.sequence_paths(dst, values["iterations"])
+
+
+def finished(argv: list[str]) -> bool:
+    """Every output exists and is not older than the input (outputs are renamed into place when whole)."""
+    src = Path(argv[0])
+    try:
+        newest_input = src.stat().st_mtime
+        return all(p.is_file() and p.stat().st_size > 0 and p.stat().st_mtime >= newest_input
+                   for p in expected_outputs(argv))
+    except Exception:  # an unusable row (a missing input or preset) is not finished: running it says why
+        return False
+
+
+def run_asset(argv: list[str]) -> dict:
+    """One asset on a worker: the file command without Blender. Picklable by reference
+    (``weather_batch.run_asset``), so process pools and Dask workers import this module, not the driver's."""
+    started = time.perf_counter()
+    try:
+        code, error, summary = weather_file.command(argv, prog=PROG, say=lambda *_: None)
+    except MemoryError:
+        code, error, summary = 4, "ran out of memory; lower the resolution", {"meshes": [], "outputs": []}
+    except Exception as exc:  # a bug must fail this asset, not the batch
+        code, error, summary = 4, f"{type(exc).__name__}: {exc}", {"meshes": [], "outputs": []}
+    if code != 0 and not error:
+        error = f"the file command exited with {code}"
+    meshes = summary["meshes"]
+    return {"code": code, "error": error, "seconds": time.perf_counter() - started,
+            "faces": sum(m["faces"] for m in meshes),
+            "voxels_before": sum(m["voxels_before"] for m in meshes),
+            "voxels_after": sum(m["voxels_after"] for m in meshes),
+            "outputs": summary["outputs"], "host": os.uname().nodename if hasattr(os, "uname") else ""}
+
+
+def make_executor(workers: int | None, scheduler: str | None):
+    """(executor, what it is, closer): a Dask cluster's when a scheduler address is given, else processes."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ManifestError("--scheduler needs Dask: pip install distributed (see requirements-dev.txt)") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ManifestError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        # pure=False: an asset re-listed after a fix must run again, not come back from Dask's cache.
+        executor = client.get_executor(pure=False)
+        count = len(client.scheduler_info().get("workers", {}))
+        return executor, f"Dask cluster {scheduler} ({count} workers)", client.close
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = workers or os.cpu_count() or 1
+    # spawn: the progress bar's thread makes fork unsafe, and a fresh worker holds nothing of the driver.
+    executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return executor, f"{workers} worker process(es)", lambda: executor.shutdown(wait=True, cancel_futures=True)
+
+
+class Progress:
+    """A tqdm bar with ETA on stderr, or a line per asset without tqdm (or when quiet, nothing)."""
+
+    def __init__(self, total: int, quiet: bool):
+        self.bar = None
+        self.quiet = quiet
+        self.done, self.total = 0, total
+        if quiet:
+            return
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            return
+        self.bar = tqdm(total=total, unit="asset", desc=PROG, file=sys.stderr, dynamic_ncols=True)
+
+    def step(self, label: str) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.set_postfix_str(label[-40:], refresh=False)
+            self.bar.update(1)
+        elif not self.quiet:
+            print(f"{PROG}: [{self.done}/{self.total}] {label}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def summary_table(assets: list[dict]) -> str:
+    """One row per asset: status, time, faces, volume kept (the voxels left of the voxelised stone)."""
+    header = ("asset", "status", "time s", "faces", "volume kept")
+    rows = []
+    for a in assets:
+        r = a.get("result") or {}
+        kept = (f"{100.0 * r['voxels_after'] / r['voxels_before']:.1f} %"
+                if r.get("voxels_before") else "")
+        rows.append((a["name"], a["status"], f"{r['seconds']:.2f}" if "seconds" in r else "",
+                     str(r["faces"]) if r.get("faces") else "", kept))
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths)),
+             "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.rjust(w) if i >= 2 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths)))
+              for row in rows]
+    failed = [a for a in assets if a["status"] == "FAILED"]
+    if failed:
+        lines.append("")
+        lines += [f"{a['name']}: {a['reason']}" for a in failed]
+    return "\n".join(lines)
+
+
+def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quiet=False, executor=None) -> tuple[int, list]:
+    """(exit code, assets) of a whole manifest; `executor` (any concurrent.futures.Executor) overrides
+    --workers / --scheduler."""
+    folder = manifest.resolve().parent
+    rows = read_manifest(manifest)
+    assets = []
+    for row in rows:
+        name = row.get("output") or f"line {row['_line']}"
+        asset = {"name": name, "line": row["_line"], "status": "", "reason": "", "result": None}
+        try:
+            asset["argv"] = asset_argv(row, folder)
+            check_row(asset["argv"])
+        except ManifestError as exc:
+            asset.update(status="FAILED", reason=f"line {row['_line']}: {exc}")
+        assets.append(asset)
+    todo = []
+    for asset in assets:
+        if asset["status"]:
+            continue
+        if not force and finished(asset["argv"]):
+            asset["status"] = "skipped"
+        else:
+            todo.append(asset)
+    close = None
+    if todo and executor is None:
+        executor, what, close = make_executor(workers, scheduler)
+        if not quiet:
+            print(f"{PROG}: {len(todo)} asset(s) to weather on {what}; "
+                  f"{len(assets) - len(todo)} finished or refused", file=sys.stderr, flush=True)
+    progress = Progress(len(assets), quiet)
+    for asset in assets:
+        if asset["status"]:
+            progress.step(f"{asset['name']} {asset['status']}")
+    if todo:
+        try:
+            futures = {executor.submit(run_asset, asset["argv"]): asset for asset in todo}
+            for future in as_completed(futures):
+                asset = futures[future]
+                try:
+                    result = future.result()
+                except Exception as exc:  # the worker died (killed, out of memory) or the cluster went away
+                    result = {"code": -1, "error": f"the worker failed: {type(exc).__name__}: {exc}"}
+                asset["result"] = result
+                if result["code"] == 0:
+                    asset["status"] = "done"
+                else:
+                    asset.update(status="FAILED", reason=result["error"])
+                progress.step(f"{asset['name']} {asset['status']}")
+        finally:
+            progress.close()
+            if close is not None:
+                close()
+    else:
+        progress.close()
+    code = EXIT_FAILED if any(a["status"] == "FAILED" for a in assets) else 0
+    return code, assets
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("manifest", help="CSV with input, output and file-command option columns")
+    parser.add_argument("--workers", type=int, help="worker processes on this machine (default: one per core)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="a Dask distributed scheduler (tcp://host:8786): run the assets on its workers")
+    parser.add_argument("--force", action="store_true", help="weather every asset, finished or not")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar; the summary and errors only")
+    args = parser.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be at least 1")
+    manifest = Path(args.manifest)
+    try:
+        code, assets = run_batch(manifest, workers=args.workers, scheduler=args.scheduler, force=args.force,
+                                 quiet=args.quiet)
+    except ManifestError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
+    print(summary_table(assets), flush=True)
+    failed = sum(a["status"] == "FAILED" for a in assets)
+    done = sum(a["status"] == "done" for a in assets)
+    skipped = sum(a["status"] == "skipped" for a in assets)
+    print(f"{PROG}: {done} weathered, {skipped} skipped (finished), {failed} failed", flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    # Workers unpickle run_asset as weather_batch.run_asset: import this file under that name first.
+    import weather_batch
+
+    sys.exit(weather_batch.main())
