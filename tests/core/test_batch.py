@@ -1,0 +1,130 @@
+"""scripts/weather_batch.py: a manifest of small assets, one failing, on worker processes and on a 2-worker
+Dask LocalCluster; re-running skips what is finished; the exit status tells whether any asset failed."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+trimesh = pytest.importorskip("trimesh")  # development requirements: the file command's reader and writer
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPTS = ROOT / "scripts"
+BATCH = SCRIPTS / "weather_batch.py"
+
+
+def _scripts():
+    if str(SCRIPTS) not in sys.path:
+        sys.path.insert(0, str(SCRIPTS))
+    import weather_batch
+    import weather_file
+
+    return weather_batch, weather_file
+
+
+@pytest.fixture
+def manifest(tmp_path):
+    """Three assets; the third names a file that does not exist."""
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    sphere.export(tmp_path / "sphere.stl")
+    box = trimesh.creation.box((1.0, 0.6, 0.4))
+    box.export(tmp_path / "box.obj")
+    (tmp_path / "out").mkdir()
+    path = tmp_path / "manifest.csv"
+    path.write_text("input,output,preset,seed,resolution,radius,smoothing\n"
+                    "sphere.stl,out/sphere.ply,granite,1,20,1.5,0.5\n"
+                    "box.obj,out/box.glb,,2,16,1,\n"
+                    "missing.ply,out/missing.ply,,,16,,\n")
+    return path
+
+
+def _batch(*args, timeout=300):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    proc = subprocess.run([sys.executable, str(BATCH), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=str(ROOT), env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def test_failing_asset_rerun_and_exit_status(manifest):
+    out = manifest.parent / "out"
+    code, stdout, stderr = _batch(manifest, "--workers", "2")
+    assert code == 1, stdout + stderr
+    assert (out / "sphere.ply").is_file() and (out / "box.glb").is_file() and not (out / "missing.ply").exists()
+    assert trimesh.load(out / "sphere.ply", process=False).is_watertight
+    lines = stdout.splitlines()
+    assert lines[0].split() == ["asset", "status", "time", "s", "faces", "volume", "kept"]
+    rows = {line.split()[0]: line.split() for line in lines[2:5]}
+    assert rows["out/sphere.ply"][1] == "done" and rows["out/box.glb"][1] == "done"
+    assert rows["out/missing.ply"][1] == "FAILED"
+    assert rows["out/sphere.ply"][-1] == "%" and 0 < float(rows["out/sphere.ply"][-2]) <= 100
+    assert any("out/missing.ply: input" in line and "no such file" in line for line in lines)
+    assert "2 weathered, 0 skipped (finished), 1 failed" in stdout
+
+    # A second run skips the two finished assets and still reports the failing one.
+    stamp = (out / "sphere.ply").stat().st_mtime_ns
+    code, stdout, stderr = _batch(manifest, "--workers", "2", "--quiet")
+    assert code == 1 and "0 weathered, 2 skipped (finished), 1 failed" in stdout, stdout + stderr
+    assert (out / "sphere.ply").stat().st_mtime_ns == stamp
+    # An input newer than its output makes that asset unfinished; with the failing row gone, exit 0.
+    text = manifest.read_text().splitlines()
+    manifest.write_text("\n".join(text[:3]) + "\n")
+    later = (out / "box.glb").stat().st_mtime + 10
+    os.utime(manifest.parent / "box.obj", (later, later))
+    code, stdout, stderr = _batch(manifest, "--workers", "1", "--quiet")
+    assert code == 0 and "1 weathered, 1 skipped (finished), 0 failed" in stdout, stdout + stderr
+
+
+def test_manifest_errors_are_usage(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("input,output,colour\nsphere.stl,o.ply,red\n")
+    code, _, stderr = _batch(bad, timeout=60)
+    assert code == 2 and "unknown column(s) colour" in stderr and len(stderr.strip().splitlines()) == 1
+    bad.write_text("source,output\nsphere.stl,o.ply\n")
+    code, _, stderr = _batch(bad, timeout=60)
+    assert code == 2 and "no input column" in stderr
+    code, _, stderr = _batch(tmp_path / "none.csv", timeout=60)
+    assert code == 2 and "cannot be read" in stderr
+
+
+def test_row_options_become_the_file_commands(tmp_path):
+    weather_batch, _ = _scripts()
+    row = {"_line": 2, "input": "a.stl", "output": "o/a.ply", "normal": "0 1 0", "sequence": "true",
+           "permute": "no", "mineral": "a:0:0.5:1; b:0.5:1:2", "correlation-length": "3"}
+    argv = weather_batch.asset_argv(row, tmp_path)
+    assert argv[:2] == [str(tmp_path / "a.stl"), str(tmp_path / "o/a.ply")]
+    assert argv[2:] == ["--normal", "0", "1", "0", "--sequence", "--no-permute", "--mineral", "a:0:0.5:1",
+                        "--mineral", "b:0.5:1:2", "--correlation-length", "3", "--quiet"]
+    # --sequence is finished when every step's file is there (here the iterations come from the options).
+    (tmp_path / "a.stl").write_text("x")
+    argv = weather_batch.asset_argv({"_line": 2, "input": "a.stl", "output": "a.ply", "iterations": "2",
+                                     "sequence": "yes"}, tmp_path)
+    assert [p.name for p in weather_batch.expected_outputs(argv)] == ["a_1.ply", "a_2.ply"]
+    (tmp_path / "a_1.ply").write_text("x")
+    assert not weather_batch.finished(argv)
+    (tmp_path / "a_2.ply").write_text("x")
+    assert weather_batch.finished(argv)
+
+
+def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
+    """Two Dask worker processes weather the assets; each mesh is the one this process makes itself."""
+    distributed = pytest.importorskip("distributed")
+    weather_batch, weather_file = _scripts()
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True)
+    assert code == 1
+    status = {a["name"]: a["status"] for a in assets}
+    assert status == {"out/sphere.ply": "done", "out/box.glb": "done", "out/missing.ply": "FAILED"}
+    for asset in assets[:2]:
+        here = Path(asset["argv"][1]).with_name("here" + Path(asset["argv"][1]).suffix)
+        argv = [asset["argv"][0], str(here), *asset["argv"][2:]]
+        assert weather_file.command(argv, say=lambda *_: None)[0] == 0
+        a = trimesh.load(str(asset["argv"][1]), force="mesh", process=False)
+        b = trimesh.load(str(here), force="mesh", process=False)
+        np.testing.assert_array_equal(a.vertices, b.vertices)
+        np.testing.assert_array_equal(a.faces, b.faces)
