@@ -141,19 +141,6 @@ def tile_bytes(tile: int, halo: int) -> int:
     return int((tile + 2 * halo) ** 3 * BYTES_PER_VOXEL)
 
 
-def auto_tile(grid_shape, halo: int, budget: int, workers: int) -> int:
-    """The largest candidate edge whose grown box fits the voxel cap and a share of the budget (one per
-    worker, and one for the rest of the job), and no longer than the grid needs."""
-    from .voxelise import MAX_VOXELS
-
-    share = budget // (max(1, workers) + 1)
-    longest = int(max(grid_shape))
-    for t in AUTO_TILES:
-        if (t + 2 * halo) ** 3 <= MAX_VOXELS and tile_bytes(t, halo) <= share:
-            return min(t, longest)
-    return AUTO_TILES[-1]
-
-
 def workers_for(executor) -> int:
     if executor is None:
         from .parallel import THREADS
@@ -175,15 +162,31 @@ class TiledEstimate:
 
 def estimate_tiled(grid: Grid, settings, *, tile_size: int = 0, budget: Optional[int] = None,
                    workers: int = 2) -> TiledEstimate:
-    """Peak memory and time of the tiled job from the grid alone. Unknown before voxelising: which tiles
-    the surface crosses; taken as those along the bounding box's surface (about its area over the tile's
-    face, doubled for curvature), with the rest as skipped."""
-    from .pipeline import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
-
+    """Peak memory and time of the tiled job from the grid alone; with ``tile_size`` 0 the largest of
+    ``AUTO_TILES`` whose peak fits the budget (the smallest if none does). Unknown before voxelising: which
+    tiles the surface crosses; taken as those along the bounding box's surface (its area over a tile's
+    face, doubled for curvature), the rest as skipped."""
     budget = default_budget() if budget is None else int(budget)
     widths = halo_widths(settings, grid.voxel_size)
+    if tile_size:
+        return _tiled_figures(grid, widths, int(tile_size), workers)
+    longest = int(max(grid.shape))
+    for t in AUTO_TILES:
+        est = _tiled_figures(grid, widths, min(t, longest), workers)
+        if est.peak_bytes <= budget and (est.tile_size + 2 * est.halo) ** 3 <= _max_voxels():
+            return est
+    return est
+
+
+def _max_voxels() -> int:
+    from .voxelise import MAX_VOXELS
+    return MAX_VOXELS
+
+
+def _tiled_figures(grid, widths, tile, workers) -> TiledEstimate:
+    from .pipeline import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
+
     halo = widths["halo"]
-    tile = int(tile_size) or auto_tile(grid.shape, halo, budget, workers)
     counts = tuple(-(-n // tile) for n in grid.shape)
     shape = np.array(grid.shape, dtype=np.float64)
     area = 2.0 * (shape[0] * shape[1] + shape[1] * shape[2] + shape[0] * shape[2])
@@ -196,8 +199,8 @@ def estimate_tiled(grid: Grid, settings, *, tile_size: int = 0, budget: Optional
     peak = FIXED_BYTES + min(workers, surface_tiles) * per_tile + mesh + bits
     work = widths["iterations"]
     seconds = surface_tiles * (tile + 2 * halo) ** 3 * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
-    return TiledEstimate(tile, halo, counts, per_tile, vertices, int(mesh), int(peak),
-                         float(seconds / max(1, min(workers, 2)) * 1.2))
+    # the tiles share the cores as the dense job's arrays do; a fifth more for the per-tile work
+    return TiledEstimate(tile, halo, counts, per_tile, vertices, int(mesh), int(peak), float(seconds * 1.2))
 
 
 # ------------------------------------------------------------------------------------------- the tiles
@@ -391,11 +394,11 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     p, grid = voxelise.index_triangles(v, t, voxel_size=h)
     own = executor is None
     workers = workers_for(executor)
-    tile = int(tile_size) or auto_tile(grid.shape, halo, budget, workers)
+    est = estimate_tiled(grid, settings, tile_size=int(tile_size), budget=budget, workers=workers)
+    tile = est.tile_size
     if (tile + 2 * halo) ** 3 > voxelise.MAX_VOXELS:
         raise WeatheringError(f"a tile of {tile} voxels with its halo of {halo} would have more than "
                               f"{voxelise.MAX_VOXELS:,} voxels; lower the tile size")
-    est = estimate_tiled(grid, settings, tile_size=tile, budget=budget, workers=workers)
     if est.mesh_bytes > budget:
         raise WeatheringError(
             f"the weathered mesh would have about {est.mesh_vertices:,} vertices and need about "

@@ -1,0 +1,224 @@
+"""Tiled weathering against the dense pipeline, its reference: the same voxels, the same vertices after
+welding (same lattice edges, coordinates within 1e-6), the same faces and attributes."""
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import trimesh
+from skimage.measure import marching_cubes
+
+from core import shapes, tiles, voxelise
+from core.errors import Cancelled, WeatheringError
+from core.pipeline import WeatherSettings, weather_mesh
+
+
+def edge_keys(vertices, grid):
+    """The lattice edge each vertex lies on (lower corner and axis) as one integer."""
+    g = grid.voxel_index(vertices)
+    whole = np.rint(g)
+    axis = np.argmax(np.abs(g - whole), axis=1)
+    corner = whole.astype(np.int64)
+    rows = np.arange(len(corner))
+    corner[rows, axis] = np.floor(g[rows, axis]).astype(np.int64)
+    s = grid.shape
+    return ((corner[:, 0] * s[1] + corner[:, 1]) * s[2] + corner[:, 2]) * 3 + axis
+
+
+def assert_same_mesh(dense, tiled, mesh):
+    assert tiled.stats["voxels_before"] == dense.stats["voxels_before"]
+    assert tiled.stats["voxels_after"] == dense.stats["voxels_after"]
+    assert len(tiled.vertices) == len(dense.vertices)
+    assert len(tiled.faces) == len(dense.faces)
+    _, grid = voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=dense.stats["voxel_size"])
+    kd, kt = edge_keys(dense.vertices, grid), edge_keys(tiled.vertices, grid)
+    od, ot = np.argsort(kd), np.argsort(kt)
+    np.testing.assert_array_equal(kd[od], kt[ot])
+    np.testing.assert_allclose(tiled.vertices[ot], dense.vertices[od], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(tiled.mineral_index[ot], dense.mineral_index[od])
+    np.testing.assert_array_equal(tiled.colours[ot], dense.colours[od])
+    np.testing.assert_allclose(tiled.depth[ot], dense.depth[od], rtol=0, atol=1e-6)
+
+    def canonical(result, order):
+        rank = np.empty(len(order), np.int64)
+        rank[order] = np.arange(len(order))
+        f = rank[result.faces]
+        # a face as its corners from the smallest on, winding kept
+        f = np.take_along_axis(f, (np.argmin(f, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+        return f[np.lexsort(f.T[::-1])]
+
+    np.testing.assert_array_equal(canonical(tiled, ot), canonical(dense, od))
+
+
+def compare(mesh, settings, tile_size, **kw):
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)
+    tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=tile_size, **kw)
+    assert_same_mesh(dense, tiled, mesh)
+    return dense, tiled
+
+
+def torus():
+    return trimesh.creation.torus(1.0, 0.4, major_sections=48, minor_sections=24)
+
+
+def bell_mesh(n=48):
+    verts, faces, _, _ = marching_cubes(np.pad(shapes.bell(n), 2).astype(np.float32), 0.5)
+    # two units across: the dense mesh's own float32 vertices are good to 1e-6 there
+    return trimesh.Trimesh(verts * (2.0 / n), faces[:, ::-1], process=False)
+
+
+def dumbbell():
+    """A big ball and a small one joined by a thin rod: the rod wears away, the small ball falls."""
+    big = trimesh.creation.icosphere(3, 1.0)
+    small = trimesh.creation.icosphere(2, 0.42)
+    small.apply_translation((1.75, 0, 0))
+    rod = trimesh.creation.cylinder(0.07, 1.0, sections=12)
+    rod.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (0, 1, 0)))
+    rod.apply_translation((1.05, 0, 0))
+    return trimesh.util.concatenate([big, small, rod])
+
+
+def test_the_issue_torus_in_tiles_of_24_is_the_dense_mesh():
+    settings = WeatherSettings(resolution=96, radius=3, iterations=2)
+    _, tiled = compare(torus(), settings, 24)
+    assert tiled.stats["tiles"]["processed"] > 8
+    # watertight: every edge in exactly two faces, once each way
+    assert trimesh.Trimesh(tiled.vertices, tiled.faces, process=False).is_watertight
+
+
+@pytest.mark.parametrize("radius, iterations, tile", [(2, 1, 16), (4, 3, 20), (0, 1, 16)])
+def test_a_sphere_with_other_radii_iterations_and_tiles(radius, iterations, tile):
+    settings = WeatherSettings(resolution=48, radius=radius, iterations=iterations, seed=3)
+    compare(trimesh.creation.icosphere(3, 1.0), settings, tile)
+
+
+def test_tiles_smaller_than_the_halo():
+    settings = WeatherSettings(resolution=32, radius=1.5, iterations=1, smoothing=0.5)
+    _, tiled = compare(trimesh.creation.icosphere(3, 1.0), settings, 10)
+    assert tiled.stats["tiles"]["halo"] > 10
+
+
+def fine_cube():
+    cube = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    for _ in range(4):
+        cube = cube.subdivide()
+    return cube
+
+
+def test_all_stone_tiles_deep_inside_are_skipped():
+    settings = WeatherSettings(resolution=96, radius=2, iterations=1)
+    _, tiled = compare(fine_cube(), settings, 24)
+    info = tiled.stats["tiles"]
+    assert info["stone"] == 8  # classified from their corners, never run, no mesh
+    assert info["processed"] == info["count"] - 8
+
+
+def test_all_air_tiles_between_two_stones_are_skipped():
+    a = trimesh.creation.icosphere(3, 1.0)
+    b = trimesh.creation.icosphere(3, 1.0)
+    b.apply_translation((8.0, 0, 0))
+    settings = WeatherSettings(resolution=128, radius=2, iterations=1, drop_fragments=0.3)
+    _, tiled = compare(trimesh.util.concatenate([a, b]), settings, 16)
+    info = tiled.stats["tiles"]
+    assert info["processed"] + info["stone"] < info["count"]
+
+
+def test_a_shape_that_fits_in_one_tile():
+    settings = WeatherSettings(resolution=40, radius=2, iterations=2, seed=1)
+    _, tiled = compare(trimesh.creation.icosphere(2, 1.0), settings, 64)
+    assert tiled.stats["tiles"]["count"] == 1
+
+
+def test_the_bell_with_its_handle_and_grains():
+    settings = WeatherSettings(resolution=48, radius=2.5, iterations=2, seed=5)
+    compare(bell_mesh(), settings, 20)
+
+
+def test_a_fragment_that_falls_is_dropped_across_tiles():
+    settings = WeatherSettings(resolution=64, radius=3, iterations=1, drop_fragments=0.2)
+    dense, tiled = compare(dumbbell(), settings, 16)
+    # the small ball broke off and fell: fewer voxels than with fragments kept
+    kept = weather_mesh(*_mesh(dumbbell()), WeatherSettings(resolution=64, radius=3, iterations=1,
+                                                            drop_fragments=0.0))
+    assert dense.stats["voxels_after"] < kept.stats["voxels_after"]
+    assert tiled.stats["tiles"]["remeshed"] > 0
+
+
+def _mesh(m):
+    return m.vertices, m.faces
+
+
+def test_any_executor_and_progress_per_tile_and_cancel():
+    settings = WeatherSettings(resolution=40, radius=2, iterations=1)
+    mesh = trimesh.creation.icosphere(2, 1.0)
+    seen = []
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, executor=pool,
+                                    progress=lambda f, m: seen.append((f, m)))
+    assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
+    assert sum("tile" in m for _, m in seen) == tiled.stats["tiles"]["processed"]
+    assert [f for f, _ in seen] == sorted(f for f, _ in seen)
+
+    def cancel(fraction, message):
+        if message.startswith("tile"):
+            raise Cancelled()
+
+    with pytest.raises(Cancelled):
+        tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, progress=cancel)
+
+
+def test_the_tile_function_runs_in_another_process():
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+
+    settings = WeatherSettings(resolution=32, radius=2, iterations=1)
+    mesh = trimesh.creation.icosphere(2, 1.0)
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=24, executor=pool)
+    assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
+
+
+def test_the_halo_covers_every_reach():
+    w = tiles.halo_widths(WeatherSettings(radius=3, iterations=2, smoothing=1.0), 0.01)
+    # r = 3, widest mineral 1.5·3 + 0.33·3 = 5.49 → 6: 3 + 6 + 1 per iteration; blur 3 + 3 for the mesh
+    assert (w["iteration"], w["mesh"]) == (10, 6)
+    assert w["halo"] == max(6 + 2 * 10, max(6, 2 * 6 + 3 + 1) + voxelise.SDF_REACH)
+
+
+def test_what_tiles_cannot_do_is_refused_with_a_reason():
+    mesh = trimesh.creation.icosphere(1, 1.0)
+    with pytest.raises(WeatheringError, match="sequence"):
+        tiles.weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16, keep_steps=True,
+                                                                        iterations=2), tile_size=8)
+    with pytest.raises(WeatheringError, match="tile size"):
+        tiles.weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16), tile_size=2000)
+
+
+def test_the_estimate_is_bounded_by_the_tile_not_the_grid():
+    from core.grid import Grid
+
+    settings = WeatherSettings(resolution=1024, radius=4, iterations=1)
+    grid = Grid((0.0, 0.0, 0.0), 1.0 / 1024, (1031, 1031, 1031))
+    est = tiles.estimate_tiled(grid, settings, budget=4 * 2**30, workers=2)
+    assert est.peak_bytes < 4 * 2**30
+    assert (est.tile_size + 2 * est.halo) ** 3 <= voxelise.MAX_VOXELS
+    small = tiles.estimate_tiled(grid, settings, tile_size=64, budget=4 * 2**30, workers=2)
+    assert small.tile_bytes < est.tile_bytes
+
+
+def test_a_sub_box_voxelises_like_the_whole_grid():
+    mesh = torus()
+    occ, grid, sdf = voxelise.solid(mesh.vertices, mesh.faces, voxel_size=2.8 / 50)
+    sdf = sdf()
+    p, same = voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=2.8 / 50)
+    assert same == grid
+    lo, hi = np.array([3, 10, 2]), np.array([40, 41, 20])
+    near = voxelise.triangles_near(p, lo, hi)
+    assert near.sum() < len(p)
+    got, distance = voxelise.solid_box(p[near], grid.shape, lo, hi)
+    box = tuple(slice(a, b) for a, b in zip(lo, hi))
+    np.testing.assert_array_equal(got, occ[box])
+    r = voxelise.SDF_REACH
+    inner = tuple(slice(r, b - a - r) for a, b in zip(lo, hi))
+    np.testing.assert_array_equal(distance()[inner], sdf[box][inner])
+    lines = [np.arange(0, n, 5) for n in grid.shape]
+    np.testing.assert_array_equal(voxelise.occupancy_at(p, grid.shape, lines), occ[np.ix_(*lines)])
