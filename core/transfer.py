@@ -27,6 +27,13 @@ from .parallel import THREADS, map_threads
 
 # UVs closer than this are the same UV vertex (Blender's own limit for connecting UVs, STD_UV_CONNECT_LIMIT).
 UV_CONNECT_LIMIT = 1e-4
+# The exact search by cells (SurfaceIndex._nearest_by_cells) instead of the tree: for at least this many
+# points, this many points per source triangle, at most this many (cell, triangle) pairs per point at any
+# level, and a bounding grid of at most this many cells.
+CELL_MIN_POINTS = 1 << 12
+CELL_POINTS_PER_TRIANGLE = 16
+CELL_PAIR_BUDGET = 4
+CELL_MAX_GRID = 1 << 26
 # Pieces the default spacing aims at, and the most any spacing may cut a surface into.
 SAMPLE_BUDGET = 1 << 14
 MAX_SAMPLES = 1 << 22
@@ -144,12 +151,35 @@ class SurfaceIndex:
         while _sample_count(edges, spacing) > MAX_SAMPLES:
             spacing *= 1.5
         self.spacing = spacing
-        self.samples, self.sample_triangle, self.cover = self._sample(edges, spacing)
-        from scipy.spatial import cKDTree
-
-        # An unbalanced tree builds in half the time and answers as fast for points on a surface.
-        self.tree = cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
+        self._lengths, self._tree = edges, None
         self._plane = _plane_data(self.a, self.b, self.c)
+        self._edges = _edge_data(self.a, self.b, self.c)
+
+    # The samples and their tree are made when first needed: a query the cells answer needs neither.
+    @property
+    def samples(self) -> np.ndarray:
+        return self._sampled()[0]
+
+    @property
+    def sample_triangle(self) -> np.ndarray:
+        return self._sampled()[1]
+
+    @property
+    def cover(self) -> float:
+        return self._sampled()[2]
+
+    @property
+    def tree(self):
+        return self._sampled()[3]
+
+    def _sampled(self):
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            samples, owner, cover = self._sample(self._lengths, self.spacing)
+            # An unbalanced tree builds in half the time and answers as fast for points on a surface.
+            self._tree = samples, owner, cover, cKDTree(samples, balanced_tree=False, compact_nodes=False)
+        return self._tree
 
     @classmethod
     def for_voxels(cls, vertices, triangles, voxel_size: float) -> "SurfaceIndex":
@@ -220,6 +250,11 @@ class SurfaceIndex:
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = len(p)
+        if n >= CELL_MIN_POINTS and len(self.triangles) * CELL_POINTS_PER_TRIANGLE <= n:
+            cells = self._nearest_by_cells(p)
+            if cells is not None:
+                triangle, point, weights, best = cells
+                return Nearest(triangle, weights, point, np.sqrt(best), np.ones(n, dtype=bool))
         k = max(1, min(int(k), len(self.samples)))
         found, index = self.tree.query(p, k=k, workers=-1)
         found, index = found.reshape(n, k), index.reshape(n, k)
@@ -238,12 +273,164 @@ class SurfaceIndex:
             certified[:] = True
         return Nearest(triangle, weights, point, np.sqrt(best), certified)
 
+    def _nearest_by_cells(self, p):
+        """(triangle, point, weights, squared distance) of each point's nearest triangle, exactly, by cells
+        instead of the tree, or None when the cells would hold too many candidates (a dense source).
+
+        The points' bounding box is cut into cells `spacing` across, and those holding points into coarser
+        ones by halving, up to where every cell can try every triangle. Going down, a cell keeps the
+        triangles its parent kept that lie within d + 2r of its centre (d the nearest of them, r the
+        distance of the cell's farthest point from its centre): a point of the cell is within d + r of that
+        nearest one, so no other triangle can be nearer it. Each point then tries its cell's triangles, skipping those farther from
+        the centre than its best distance plus its own distance from the centre.
+        """
+        n, m = len(p), len(self.triangles)
+        budget = CELL_PAIR_BUDGET * n + (1 << 16)
+        lo = p.min(axis=0)
+        # distance2's rounding, far over: 1e-7 of the extent of the points and the source.
+        extent = max(float(np.ptp(p, axis=0).max()), float(np.ptp(self.vertices[self.triangles.ravel()], axis=0).max()))
+        slack = 1e-7 * (extent + float(np.abs(lo).max()) + 1e-300)
+        leaf = float(self.spacing)
+        q = np.floor((p - lo) / leaf).astype(np.int64)
+        dims = q.max(axis=0) + 1
+        if float(np.prod(dims.astype(np.float64))) > CELL_MAX_GRID:
+            return None
+        key = np.ravel_multi_index(q.T, dims)
+        cells, point_cell = _occupied(key, int(np.prod(dims)))
+        # Bottom up: each level's occupied cells (coordinates) and the parent of each.
+        levels = [np.stack(np.unravel_index(cells, dims), axis=1)]
+        parents = []
+        # Up to where trying every triangle costs little beside the points' own projections.
+        while len(levels[-1]) * m > n // 8 and dims.max() > 1:
+            dims = (dims + 1) // 2
+            coarse, parent = _occupied(np.ravel_multi_index((levels[-1] // 2).T, dims), int(np.prod(dims)))
+            levels.append(np.stack(np.unravel_index(coarse, dims), axis=1))
+            parents.append(parent)
+        if len(levels[-1]) * m > budget:
+            return None
+        # Each cell's reach: the farthest of its points from its centre (often well under its half-diagonal).
+        radius, of = [], point_cell
+        for level, coords in enumerate(levels):
+            if level:
+                of = parents[level - 1][of]
+            offset = p - (lo + (coords[of] + 0.5) * (leaf * 2.0 ** level))
+            r = np.zeros(len(coords))
+            np.maximum.at(r, of, np.sqrt(np.einsum("ij,ij->i", offset, offset)))
+            radius.append(r)
+        # Top down: every triangle for each top cell, then what each child keeps.
+        cell = np.repeat(np.arange(len(levels[-1])), m)
+        tri = np.tile(np.arange(m), len(levels[-1]))
+        for level in range(len(levels) - 1, -1, -1):
+            size = leaf * 2.0 ** level
+            centres = lo + (levels[level] + 0.5) * size
+            d = np.sqrt(self.distance2(centres[cell], tri))
+            count = np.bincount(cell, minlength=len(centres))
+            start = np.cumsum(count) - count
+            nearest = np.minimum.reduceat(d, start)
+            # Rounding of the distances: a relative margin far above float64's.
+            reach = nearest + 2.0 * radius[level] * (1 + 1e-9) + slack
+            keep = d <= reach[cell]
+            cell, tri, d = cell[keep], tri[keep], d[keep]
+            if level == 0:
+                break
+            count = np.bincount(cell, minlength=len(centres))
+            start = np.cumsum(count) - count
+            parent = parents[level - 1]
+            each = count[parent]
+            if int(each.sum()) > budget:
+                return None
+            offsets = np.arange(int(each.sum())) - np.repeat(np.cumsum(each) - each, each)
+            pick = np.repeat(start[parent], each) + offsets
+            cell, tri = np.repeat(np.arange(len(parent)), each), tri[pick]
+        count = np.bincount(cell, minlength=len(centres))
+        start = np.cumsum(count) - count
+        # The candidate nearest the centre first: it usually wins, and then the others are skipped.
+        first = np.flatnonzero(d == np.minimum.reduceat(d, start)[cell])
+        first = first[np.concatenate([[True], cell[first[1:]] != cell[first[:-1]]])]
+        swap = start[cell[first]]
+        tri[first], tri[swap] = tri[swap], tri[first]
+        d[first], d[swap] = d[swap], d[first]
+
+        def solve(rows):
+            at, own = p[rows], point_cell[rows]
+            offset = at - centres[own]
+            from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+            begin, many = start[own], count[own]
+            triangle = tri[begin]
+            point, weights, best = self.project(at, triangle)
+            # Every other candidate of each point at once, less those its cell's distance rules out.
+            others = many - 1
+            row = np.repeat(np.arange(len(rows)), others)
+            pair = np.repeat(begin + 1, others) + np.arange(len(row)) - np.repeat(np.cumsum(others) - others, others)
+            bound = d[pair] - from_centre[row] - slack  # no nearer than this
+            keep = (bound <= 0) | (bound * bound < best[row])
+            row, pair = row[keep], pair[keep]
+            if not len(row):
+                return triangle, point, weights, best
+            d2 = self.distance2(at[row], tri[pair])
+            # Each point's nearest of them, and only where it may beat the first: projected exactly.
+            first = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
+            lowest = np.minimum.reduceat(d2, first)
+            win = np.flatnonzero(d2 == np.repeat(lowest, np.diff(np.append(first, len(row)))))
+            win = win[np.concatenate([[True], row[win[1:]] != row[win[:-1]]])]
+            r, t = row[win], tri[pair[win]]
+            may = d2[win] < (np.sqrt(best[r]) + slack) ** 2
+            r, t = r[may], t[may]
+            q, w, e2 = self.project(at[r], t)
+            better = e2 < best[r]
+            r, t = r[better], t[better]
+            triangle[r], point[r], weights[r], best[r] = t, q[better], w[better], e2[better]
+            return triangle, point, weights, best
+
+        parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
+        answers = map_threads(solve, parts)
+        return tuple(np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 else answers[0]
+
+    def distance2(self, points, triangles):
+        """Squared distance of points[i] to triangle triangles[i], without the closest point: the plane's
+        distance where its foot falls inside, else the nearest of the three edges (clamped). Rounding can
+        move it by about 1e-16 of the squared distance to the triangle's first corner."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        t = np.asarray(triangles, dtype=np.int64).ravel()
+        if len(p) > _CHUNK:
+            out = np.empty(len(p))
+            for begin in range(0, len(p), _CHUNK):
+                part = slice(begin, begin + _CHUNK)
+                out[part] = self.distance2(p[part], t[part])
+            return out
+        d, e = self._plane[t], self._edges[t]
+        ap = p - d[:, 0:3]
+        x, y, z = ap[:, 0], ap[:, 1], ap[:, 2]
+        d1 = x * d[:, 3] + y * d[:, 4] + z * d[:, 5]
+        d2 = x * d[:, 6] + y * d[:, 7] + z * d[:, 8]
+        s = d[:, 9] * d1 + d[:, 10] * d2
+        tt = d[:, 10] * d1 + d[:, 14] * d2
+        h = x * d[:, 11] + y * d[:, 12] + z * d[:, 13]
+        ap2 = x * x + y * y + z * z
+        u = np.clip(d1 * e[:, 0], 0.0, 1.0)
+        best = ap2 - u * (2.0 * d1 - u * e[:, 1])  # edge ab
+        u = np.clip(d2 * e[:, 2], 0.0, 1.0)
+        np.minimum(best, ap2 - u * (2.0 * d2 - u * e[:, 3]), out=best)  # edge ac
+        d3 = x * e[:, 4] + y * e[:, 5] + z * e[:, 6] - e[:, 7]  # (p - b)·(c - b)
+        bp2 = ap2 - 2.0 * d1 + e[:, 1]
+        u = np.clip(d3 * e[:, 8], 0.0, 1.0)
+        np.minimum(best, bp2 - u * (2.0 * d3 - u * e[:, 9]), out=best)  # edge bc
+        inside = (s >= 0) & (tt >= 0) & (s + tt <= 1) & (d[:, 15] > 0)
+        return np.maximum(np.where(inside, h * h, best), 0.0)
+
     def project(self, points, triangles):
         """(closest point (n, 3), weights (n, 3), squared distance (n,)) of points[i] on triangle
         triangles[i]: the plane's foot where it falls inside the triangle, Ericson's region tests for
         the rest (and for degenerate triangles)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64).ravel()
+        if len(p) > _CHUNK:
+            # In pieces that stay in the cache.
+            closest, weights, d2 = np.empty_like(p), np.empty_like(p), np.empty(len(p))
+            for begin in range(0, len(p), _CHUNK):
+                part = slice(begin, begin + _CHUNK)
+                closest[part], weights[part], d2[part] = self.project(p[part], t[part])
+            return closest, weights, d2
         d = self._plane[t]  # one gather: a, ab, ac, the inverse Gram rows, the unit normal
         a, ab, ac, n = d[:, 0:3], d[:, 3:6], d[:, 6:9], d[:, 11:14]
         ap = p - a
@@ -321,6 +508,29 @@ class SurfaceIndex:
         better = d2 < best[target]
         best[target[better]] = d2[better]
         triangle[target[better]] = tri[better]
+
+
+def _edge_data(a, b, c):
+    """Per triangle, what ``SurfaceIndex.distance2`` needs beside ``_plane_data``: 1/|ab|², |ab|², 1/|ac|²,
+    |ac|², bc (4–6), ab·bc, 1/|bc|², |bc|² (an inverse is 0 for an edge of no length)."""
+    ab, ac, bc = b - a, c - a, c - b
+
+    def inverse(x):
+        return np.where(x > 0, 1.0 / np.where(x > 0, x, 1.0), 0.0)
+
+    ab2, ac2, bc2 = (np.einsum("ij,ij->i", e, e) for e in (ab, ac, bc))
+    return np.concatenate([inverse(ab2)[:, None], ab2[:, None], inverse(ac2)[:, None], ac2[:, None], bc,
+                           np.einsum("ij,ij->i", ab, bc)[:, None], inverse(bc2)[:, None], bc2[:, None]], axis=1)
+
+
+def _occupied(key, size):
+    """(the distinct keys in order, each key's position among them) for keys in 0..size-1, by marking."""
+    mark = np.zeros(size, dtype=bool)
+    mark[key] = True
+    cells = np.flatnonzero(mark)
+    lookup = np.empty(size, dtype=np.int64)
+    lookup[cells] = np.arange(len(cells))
+    return cells, lookup[key]
 
 
 def _plane_data(a, b, c):
@@ -488,7 +698,7 @@ class SurfaceMap:
         keep = np.ones(len(t), dtype=bool)
         keep[1:] = (which[1:] != which[:-1]) | (t[1:] != t[:-1])
         which, t = which[keep], t[keep]
-        _, _, d2 = self.source.project(centres[which], t)
+        d2 = self.source.distance2(centres[which], t)
         starts = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
         lowest = np.repeat(np.minimum.reduceat(d2, starts), np.diff(np.append(starts, len(which))))
         win = np.flatnonzero(d2 == lowest)[::-1]  # the first of ties wins: assigned last
@@ -502,10 +712,10 @@ class SurfaceMap:
         p = self.positions[self.corner_vertices[3 * faces[:, None] + np.arange(3)]]  # (n, 3 corners, 3)
         centres = (p[:, 0] + p[:, 1] + p[:, 2]) / 3.0
         out = t[:, 0].copy()
-        _, _, best = self.source.project(centres, out)
+        best = self.source.distance2(centres, out)
         for j, fresh in ((1, t[:, 1] != t[:, 0]), (2, (t[:, 2] != t[:, 0]) & (t[:, 2] != t[:, 1]))):
             rows = np.flatnonzero(fresh)
-            _, _, d2 = self.source.project(centres[rows], t[rows, j])
+            d2 = self.source.distance2(centres[rows], t[rows, j])
             better = d2 < best[rows]
             rows = rows[better]
             out[rows], best[rows] = t[rows, j], d2[better]
