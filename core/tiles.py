@@ -373,9 +373,11 @@ def _lower_faces(labels, lo_global, gshape):
 # ----------------------------------------------------------------------------------------------- driver
 
 def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Optional[Executor] = None,
-                  tile_size: int = 0, budget: Optional[int] = None):
+                  tile_size: int = 0, budget: Optional[int] = None, skip: bool = True):
     """``pipeline.weather_mesh`` in tiles: the same WeatheredMesh (vertices after welding within float32
-    rounding of the dense ones, the same faces and attributes)."""
+    rounding of the dense ones, the same faces and attributes). tile_size 0 picks one for the budget
+    (bytes; default the memory available); ``skip=False`` runs every tile (what skipping gains, for the
+    benchmark)."""
     from . import voxelise
     from .pipeline import WeatheredMesh, _worn_away, face_bounds, voxel_size_for
     from .meshing import mineral_colours
@@ -406,7 +408,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
             "resolution")
     shape = np.asarray(grid.shape, np.int64)
     counts = -(-shape // tile)
-    kinds = _classify(p, grid, tile, halo, counts)
+    kinds = _classify(p, grid, tile, halo, counts) if skip else np.full(tuple(counts), PROCESS, np.int8)
     labels = widths["iterations"] > 0 and float(settings.drop_fragments) > 0
     image_box = (tuple(float(x) for x in lower), tuple(float(x) for x in upper))
 

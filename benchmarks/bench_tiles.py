@@ -1,0 +1,136 @@
+"""Tiled against dense weathering (issue 14): time and peak RSS, each job in a fresh child process. Not a test.
+
+    .venv-bpy53/bin/python benchmarks/bench_tiles.py            # 256 sections and the 1024 icosphere
+    .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections only
+    .venv-bpy53/bin/python benchmarks/bench_tiles.py --big 2048 # also the 2048 icosphere (long)
+
+Jobs: ``core.pipeline.weather_mesh`` (dense) and ``core.tiles.weather_tiled`` (tiles) with the default
+settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration, seed 0, on
+
+* an icosphere (trimesh, 5 subdivisions: 20 480 faces, radius 1) at resolution 256, 1024, 2048;
+* the paper's bell (``core.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
+  tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains.
+
+Each job runs in a child process that builds its mesh, resets its high-water mark (``/proc/self/clear_refs``
+= 5) and reads ``VmHWM`` after the job; ``MALLOC_MMAP_THRESHOLD_=131072`` gives every large array its own
+mapping, so memory freed while building the mesh is not reused unseen. The child also reports the mesh's
+vertex count, so the tiled and dense results can be seen to agree (tests/core/test_tiles.py checks the
+vertices themselves). Wall-clock seconds on a shared 2-core machine move with its load (printed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def make_mesh(shape: str):
+    import numpy as np
+
+    if shape == "icosphere":
+        import trimesh
+        m = trimesh.creation.icosphere(5, 1.0)
+        return np.asarray(m.vertices), np.asarray(m.faces)
+    if shape == "bell":
+        from skimage.measure import marching_cubes
+
+        from core import shapes
+        n = 230
+        verts, faces, _, _ = marching_cubes(np.pad(shapes.bell(n), 2).astype(np.float32), 0.5)
+        return verts * (2.0 / n), faces[:, ::-1].copy()
+    raise SystemExit(f"unknown shape {shape}")
+
+
+def child(shape: str, resolution: int, tile: int, skip: bool) -> dict:
+    from core import tiles
+    from core.pipeline import WeatherSettings, weather_mesh
+
+    vertices, faces = make_mesh(shape)
+    settings = WeatherSettings(resolution=resolution, radius=4.0, iterations=1)
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    start = time.perf_counter()
+    cpu = time.process_time()
+    if tile < 0:
+        result = weather_mesh(vertices, faces, settings)
+    else:
+        result = tiles.weather_tiled(vertices, faces, settings, tile_size=tile, skip=skip)
+    seconds = time.perf_counter() - start
+    cpu = time.process_time() - cpu
+    hwm = 0
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                hwm = int(line.split()[1]) * 1024
+    return {"seconds": seconds, "cpu": cpu, "peak": hwm, "vertices": len(result.vertices),
+            "voxels_after": result.stats["voxels_after"], "grid": list(result.stats["grid_shape"]),
+            "tiles": result.stats.get("tiles")}
+
+
+def run(shape, resolution, tile, skip=True) -> dict:
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", shape, str(resolution), str(tile),
+           "1" if skip else "0"]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if out.returncode:
+        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def show(label, r, base=None):
+    if "error" in r:
+        print(f"  {label:34s} FAILED: {r['error']}")
+        return
+    t = r.get("tiles") or {}
+    extra = (f"  tiles {t['size']}+{t['halo']}: {t['processed']} run, {t['stone']} stone, "
+             f"{t['count'] - t['processed'] - t['stone']} air of {t['count']}") if t else ""
+    ratio = f"  {r['seconds'] / base['seconds']:.2f}x dense" if base and "seconds" in base else ""
+    print(f"  {label:34s} {r['seconds']:7.1f} s (cpu {r['cpu']:6.1f})  peak {r['peak'] / 2**30:5.2f} GiB  "
+          f"{r['vertices']:>9,} vertices{ratio}{extra}", flush=True)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the 256 sections only")
+    parser.add_argument("--big", type=int, nargs="*", default=[1024], help="icosphere resolutions beyond 256")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        shape, res, tile, skip = args.child
+        print(json.dumps(child(shape, int(res), int(tile), skip == "1")))
+        return
+    print(f"load at start: {load()}")
+    print("[1] icosphere at 256: dense against tiles")
+    dense = run("icosphere", 256, -1)
+    show("dense", dense)
+    for tile in (256, 128, 64):
+        show(f"tiles of {tile}", run("icosphere", 256, tile), dense)
+    print("[2] bell 230^3: what skipping gains")
+    dense = run("bell", 230, -1)
+    show("dense", dense)
+    for tile in (128, 64):
+        show(f"tiles of {tile}, skipping", run("bell", 230, tile), dense)
+        show(f"tiles of {tile}, every tile run", run("bell", 230, tile, skip=False), dense)
+    if not args.quick:
+        print("[3] big icosphere jobs (automatic tile size)")
+        for res in args.big:
+            show(f"icosphere {res}", run("icosphere", res, 0))
+    print(f"load at end: {load()}")
+
+
+if __name__ == "__main__":
+    main()
