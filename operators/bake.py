@@ -557,11 +557,20 @@ class ModalBake:
         return self.index / len(MAPS)
 
     @property
+    def key(self) -> str:
+        """The map being baked (or next)."""
+        return self.baking or MAPS[min(self.index, len(MAPS) - 1)]
+
+    @property
+    def number(self) -> int:
+        """Which of the maps that is, from 1."""
+        return min(self.index + 1, len(MAPS))
+
+    @property
     def message(self) -> str:
         if self.cancelling or self.stopped:
             return "cancelling…"
-        key = self.baking or MAPS[min(self.index, len(MAPS) - 1)]
-        return f"{key} map ({min(self.index + 1, len(MAPS))} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
+        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
 
     def on_cancel(self, *_args) -> None:
         """bpy.app.handlers.object_bake_cancel: Blender's job was stopped before it finished its map."""

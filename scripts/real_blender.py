@@ -34,7 +34,7 @@ SUITE = "trixie"
 PACKAGES = ["blender", "python3-numpy", "xvfb", "xdotool", "imagemagick", "libgl1-mesa-dri",
             "fonts-dejavu-core"]
 STAMP = ".stone-weathering-root-complete"
-CHECKS = ("a", "b", "c", "d", "e")
+CHECKS = ("a", "b", "c", "d", "e", "f", "g")
 # Where the checkout and the run's scratch space appear inside the root.
 IN_CHECKOUT = "/mnt/checkout"
 IN_WORK = "/mnt/work"
@@ -351,8 +351,61 @@ def view3d():
 
 
 def running(win):
-    return any(op.bl_idname in ("OBJECT_OT_weather_stone", "object.weather_stone")
+    return any(op.bl_idname in ("OBJECT_OT_weather_stone", "object.weather_stone", "OBJECT_OT_weather_stone_bake",
+                                "object.weather_stone_bake")
                for op in win.modal_operators)
+
+
+def bake_event(kind):
+    """A handler noting when Blender says a bake job completed or was cancelled."""
+    def handler(*_args):
+        state.setdefault("bake_events", []).append([time.time(), kind])
+    return handler
+
+
+bpy.app.handlers.object_bake_complete.append(bake_event("complete"))
+bpy.app.handlers.object_bake_cancel.append(bake_event("cancel"))
+
+
+def spy_on_bake_steps():
+    """How the operator's bake ended (operators.bake.ModalBake.step): 'FINISHED', 'CANCELLED' and whether
+    Blender's job was stopped (Esc reached Blender's bake) or the operator saw Esc itself, or the error."""
+    cls = bake_module().ModalBake
+    step = cls.step
+
+    def spy(self):
+        try:
+            outcome = step(self)
+        except Exception as e:
+            state["bake_end"] = ["error", str(e)]
+            raise
+        if outcome != "RUNNING":
+            state["bake_end"] = [outcome, {"job_stopped": self.stopped, "operator_saw_esc": self.cancelling}]
+        return outcome
+
+    cls.step = spy
+
+
+def bake_module():
+    """The installed extension's operators.bake, for what the panel's bake bar shows."""
+    return next((m for name, m in sys.modules.items() if name.endswith(".stone_weathering.operators.bake")), None)
+
+
+def bake_snapshot():
+    """What a bake that was cancelled must leave as it found it: the data-blocks, the selection, the
+    render settings, each mesh object's materials and the maps folder."""
+    scene = bpy.context.scene
+    active = bpy.context.view_layer.objects.active
+    folder = cfg["bake"]["directory"]
+    out = snapshot()
+    out.update(images=sorted(i.name for i in bpy.data.images), node_groups=sorted(g.name for g in bpy.data.node_groups),
+               selected=sorted(o.name for o in bpy.context.selected_objects), active=active.name if active else None,
+               engine=scene.render.engine, samples=scene.cycles.samples,
+               hide_render=sorted(o.name for o in scene.objects if o.hide_render),
+               slots={o.name: [s.material.name if s.material else None for s in o.material_slots]
+                      for o in scene.objects if o.type == "MESH"},
+               files=sorted(os.listdir(folder)) if os.path.isdir(folder) else None)
+    return out
 
 
 t_loaded = time.time()
@@ -380,6 +433,8 @@ def wait_go():
     state["t_idle_tick"] = now
     if command() != "go":
         return 0.02
+    if cfg["mode"].startswith("bake"):
+        return start_bake()
     win, area, region = view3d()
     scene = bpy.context.scene
     cube = bpy.data.objects["Cube"]
@@ -405,9 +460,78 @@ def wait_go():
     return None
 
 
+def start_bake():
+    # A small weathered result, made at once (execute), then the sidebar opened on the extension's tab,
+    # so the screenshots show the panel's bake bar beside Blender's own in the status bar.
+    win, area, region = view3d()
+    spy_on_bake_steps()
+    settings = bpy.context.scene.stone_weathering
+    settings.resolution = cfg["resolution"]
+    settings.iterations = cfg["iterations"]
+    cube = bpy.data.objects["Cube"]
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.object.select_all(action="DESELECT")
+        cube.select_set(True)
+        bpy.context.view_layer.objects.active = cube
+        state["weather"] = sorted(bpy.ops.object.weather_stone())
+    state["result"] = bpy.context.view_layer.objects.active.name
+    area.spaces.active.show_region_ui = True
+    area.tag_redraw()
+    bpy.app.timers.register(reported(bake_tab), first_interval=0.3)
+    return None
+
+
+def bake_tab():
+    win, area, region = view3d()
+    ui = next(r for r in area.regions if r.type == "UI")
+    try:
+        ui.active_panel_category = cfg["category"]
+    except AttributeError:  # the sidebar has not been drawn yet
+        state["tab_tries"] = state.get("tab_tries", 0) + 1
+        if state["tab_tries"] < 50:
+            area.tag_redraw()
+            return 0.1
+        raise
+    area.tag_redraw()
+    bpy.app.timers.register(reported(bake_invoke), first_interval=1.0)
+    return None
+
+
+def bake_invoke():
+    win, area, region = view3d()
+    state["before"] = bake_snapshot()
+    bake = cfg["bake"]
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        state["t_start"] = time.time()
+        state["invoke"] = sorted(bpy.ops.object.weather_stone_bake(
+            "INVOKE_DEFAULT", size=bake["size"], samples=bake["samples"], directory=bake["directory"]))
+    state["running_after_invoke"] = running(win)
+    state["phase"] = "running"
+    state["t_last_tick"] = time.time()
+    save()
+    bpy.app.timers.register(reported(poll), first_interval=0.02)
+    return None
+
+
+def watch_bake(now):
+    """Blender's bake job and the panel's bar (operators.bake.running_bake) as the artist would see them."""
+    state["job_now"] = bpy.app.is_job_running("OBJECT_BAKE")
+    if state["job_now"]:
+        state.setdefault("t_job", now)
+    module = bake_module()
+    run = module.running_bake() if module is not None else None
+    if run is not None:
+        seen = [round(run.fraction, 3), run.message]
+        bars = state.setdefault("bake_bars", [])
+        if not bars or bars[-1][1:] != seen:
+            bars.append([now] + seen)
+
+
 def poll():
     win, area, region = view3d()
     now = time.time()
+    if cfg["mode"].startswith("bake"):
+        watch_bake(now)
     gap = now - state["t_last_tick"]
     state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
     if gap > 0.25:  # the interface froze: when, and for how long
@@ -419,7 +543,7 @@ def poll():
             save()
         return 0.02
     state["t_left"] = now
-    state["at_leave"] = snapshot()
+    state["at_leave"] = bake_snapshot() if cfg["mode"].startswith("bake") else snapshot()
     state["phase"] = "left"
     save()
     bpy.app.timers.register(reported(after), first_interval=1.0)
@@ -427,7 +551,7 @@ def poll():
 
 
 def after():
-    state["after"] = snapshot()
+    state["after"] = bake_snapshot() if cfg["mode"].startswith("bake") else snapshot()
     if cfg["mode"] == "finish":
         show_result()
         bpy.app.timers.register(reported(open_tab), first_interval=0.3)
@@ -632,8 +756,12 @@ class Session:
 
     # -- c, d -------------------------------------------------------------------------------------
     def window_job(self, tag: str, mode: str, resolution: int, iterations: int, esc_after: float | None,
-                   shots: list[tuple[float, str]]) -> dict:
-        """Run one job in a real window; returns the driver's state with the harness's times added."""
+                   shots: list[tuple[float, str]], bake: dict | None = None, since: str = "t_start") -> dict:
+        """Run one job in a real window; returns the driver's state with the harness's times added.
+
+        Screenshots and Esc are timed from the driver's `since` time: the operator's start, or for a
+        bake ("t_job") the moment Blender's bake job was first seen running. bake: the bake modes' size,
+        samples and maps folder (a path under the work dir)."""
         self.start_x()
         run_dir = self.work / "window" / tag
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -643,6 +771,8 @@ class Session:
         state_file, command_file = run_dir / "state.json", run_dir / "command.json"
         cfg = {"state": self.inside(state_file), "command": self.inside(command_file), "mode": mode,
                "resolution": resolution, "iterations": iterations, "category": panel_category()}
+        if bake is not None:
+            cfg["bake"] = dict(bake, directory=self.inside(bake["directory"]))
         (run_dir / "config.json").write_text(json.dumps(cfg), encoding="utf-8")
         log_path = self.logs / f"window_{tag}.log"
         log_file = open(log_path, "w")
@@ -684,8 +814,13 @@ class Session:
             self.x(["xdotool", "search", "--name", "Blender", "windowfocus"])
             time.sleep(2.0)  # the driver measures the idle interface meanwhile
             send("go")
-            st = wait_for(lambda s: "t_start" in s, 30)
-            t_start = st["t_start"]
+            # A bake first weathers its cube in the window, at once: that takes a while longer.
+            st = wait_for(lambda s: "t_start" in s, 30 if bake is None else 180)
+            st = wait_for(lambda s: since in s or s.get("phase") in ("left", "done", "shot"), 120)
+            if since not in st:
+                raise RuntimeError(f"the operator ended before its {since} (state {st.get('phase')}, invoke "
+                                   f"{st.get('invoke')}, status {st.get('status', [])[-3:]})")
+            t_start = st[since]
             pending = []
             for at, name in sorted(shots):
                 if at < 0 or (esc_after is not None and at >= esc_after):
@@ -696,7 +831,9 @@ class Session:
             if esc_after is not None:
                 time.sleep(max(0.0, t_start + esc_after - time.time()))
                 extra["t_key_before"] = time.time()
-                extra["still_running_at_key"] = read_state().get("phase") == "running"
+                at_key = read_state()
+                extra["still_running_at_key"] = at_key.get("phase") == "running"
+                extra["job_at_key"] = at_key.get("job_now")
                 self.x(["xdotool", "key", "Escape"])
                 extra["t_key"] = time.time()
             st = wait_for(lambda s: s.get("phase") in ("done", "shot"), 600 if esc_after is None else 120)
@@ -788,6 +925,123 @@ class Session:
             text += "; " + "; ".join(problems)
         self.report("d", not problems, text)
 
+    # -- f, g -------------------------------------------------------------------------------------
+    def bake_job(self, name: str, tag: str, size: int, samples: int, esc_after: float | None,
+                 shots: list[tuple[float, str]]) -> tuple[dict, Path] | None:
+        maps = self.work / "window" / tag / "maps"
+        try:
+            st = self.window_job(tag, f"bake_{'cancel' if esc_after is not None else 'finish'}", BAKE_RESOLUTION, 1,
+                                 esc_after, shots, bake={"size": size, "samples": samples, "directory": maps},
+                                 since="t_job")
+        except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
+            self.report(name, False, f"Bake onto Original in the window: {e}")
+            return None
+        return st, maps
+
+    def check_bake_cancel(self, size: int, samples: int, esc_after: float = 2.0) -> None:
+        found = self.bake_job("f", "bake_esc", size, samples, esc_after, [(0.5, "f_bake_before_esc")])
+        if found is None:
+            return
+        st, maps = found
+        problems = bake_start_problems(st)
+        if not st.get("still_running_at_key") or not st.get("job_at_key"):
+            problems.append("Blender's bake job had already ended when Esc was pressed; make the maps bigger")
+        latency = st.get("t_left", float("inf")) - st.get("t_key", 0.0)
+        stopped = next((t for t, kind in st.get("bake_events", []) if kind == "cancel"), None)
+        cleanup = st.get("t_left", float("inf")) - (stopped or float("inf"))
+        if latency > BAKE_STOP_LIMIT:
+            problems.append(f"it took {latency:.2f} s from Esc to leaving modal_operators (limit {BAKE_STOP_LIMIT:g} s)")
+        if stopped is not None and cleanup > BAKE_CLEANUP_LIMIT:
+            problems.append(f"the operator left modal_operators {cleanup:.2f} s after Blender's job stopped "
+                            f"(limit {BAKE_CLEANUP_LIMIT:g} s)")
+        before = st.get("before")
+        for when in ("at_leave", "after"):
+            if st.get(when) != before:
+                problems.append(f"scene changed ({when}): {diff(before, st.get(when))}")
+        left = sorted(os.listdir(maps)) if maps.is_dir() else None
+        if left:
+            problems.append(f"files left in the maps folder: {left}")
+        events = [kind for _, kind in st.get("bake_events", [])]
+        if events != ["cancel"]:
+            problems.append(f"Blender's bake handlers heard {events}, not one cancel (Esc went elsewhere?)")
+        end = st.get("bake_end")
+        if end != ["CANCELLED", {"job_stopped": True, "operator_saw_esc": False}]:
+            problems.append(f"the bake ended {end}, not cancelled by Blender's stopped job")
+        seen = [t for _, t in st.get("status", []) if t]
+        text = (f"Esc {esc_after:g} s into Blender's bake job ({size} px, {samples} samples, the first of 4 maps "
+                f"of {st.get('result')}): Blender's bake handlers heard {events}; its job stopped "
+                f"{(stopped or 0) - st.get('t_key', 0):.2f} s after the keypress, and the operator left "
+                f"modal_operators {cleanup:.2f} s after that ({latency:.2f} s in all; longest UI stall "
+                f"{st.get('ticks_max_gap', 0):.2f} s); status texts {seen[:1] + seen[-1:]}; panel bar "
+                f"{[b[1:] for b in st.get('bake_bars', [])][:2]}; ended {end}")
+        text += "; " + "; ".join(problems) if problems else "; scene, selection, materials and folder as before"
+        self.report("f", not problems, text)
+
+    def check_bake_finish(self, size: int, samples: int) -> None:
+        found = self.bake_job("g", "bake_finish", size, samples, None, [(1.0, "g_bake_progress")])
+        if found is None:
+            return
+        st, maps = found
+        problems = bake_start_problems(st)
+        wanted = [f"Cube_{k}.png" for k in ("colour", "depth", "normal", "occlusion")]
+        files = sorted(os.listdir(maps)) if maps.is_dir() else []
+        if files != wanted:
+            problems.append(f"the maps folder holds {files}, not {wanted}")
+        headers = {f: png_header(maps / f) for f in files}
+        bad = {f: h for f, h in headers.items() if h[:2] != (size, size) or h[2] != (8 if "colour" in f else 16)}
+        if bad:
+            problems.append(f"maps not {size}² PNGs at 8 (colour) or 16 bits: {bad}")
+        after = st.get("after") or {}
+        if "Cube_baked" not in after.get("objects", []) or after.get("active") != "Cube_baked":
+            problems.append(f"no active Cube_baked (objects {after.get('objects')}, active {after.get('active')})")
+        counted = sorted({int(m.group(1)) for _, t in st.get("status", []) if t
+                          for m in [re.search(r"Baking \w+ map \((\d) of 4\)", t)] if m})
+        if counted != [1, 2, 3, 4]:
+            problems.append(f"the status bar counted maps {counted}, not 1-4")
+        bars = st.get("bake_bars", [])
+        if [b[1] for b in bars][:4] != [0.0, 0.25, 0.5, 0.75]:
+            problems.append(f"the panel's bar went {[b[1] for b in bars]}, not 0, 0.25, 0.5, 0.75")
+        events = [kind for _, kind in st.get("bake_events", [])]
+        if events != ["complete"] * 4:
+            problems.append(f"Blender's bake handlers heard {events}, not 4 completed jobs")
+        if (st.get("bake_end") or [None])[0] != "FINISHED":
+            problems.append(f"the bake ended {st.get('bake_end')}, not FINISHED")
+        took = st.get("t_left", 0) - st.get("t_start", 0)
+        text = (f"{size} px, {samples} samples: 4 maps in {took:.1f} s ({', '.join(files)}); status bar counted "
+                f"maps {counted}; panel bar {[b[1] for b in bars]}; screenshot g_bake_progress")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report("g", not problems, text)
+
+
+# The bake checks' stone (quick to weather in the window). Esc stops Blender's bake job at Cycles' next look
+# at its cancel flag, which on two busy cores in software GL took from 1.5 s to 10 s (the interface itself
+# stalled for 3 s at a time): that limit only catches a bake Esc did not stop. The operator's own part,
+# from the job's end to leaving modal_operators (its 0.1 s timer, the clean-up), has a tight one.
+BAKE_RESOLUTION = 48
+BAKE_STOP_LIMIT = 30.0
+BAKE_CLEANUP_LIMIT = 2.0
+
+
+def bake_start_problems(st: dict) -> list[str]:
+    problems = []
+    if st.get("weather") != ["FINISHED"]:
+        problems.append(f"weathering the cube in the window gave {st.get('weather')}")
+    if "RUNNING_MODAL" not in st.get("invoke", []) or not st.get("running_after_invoke"):
+        problems.append(f"the bake did not go modal (invoke returned {st.get('invoke')})")
+    if "t_job" not in st:
+        problems.append("Blender's bake job (bpy.app.is_job_running('OBJECT_BAKE')) was never seen running")
+    if not any(t and re.match(r"Baking \w+ map \(\d of 4\)", t) for _, t in st.get("status", [])):
+        problems.append("the status bar never showed 'Baking <map> map (n of 4) …'")
+    return problems
+
+
+def png_header(path: Path) -> tuple[int, int, int]:
+    """(width, height, bit depth) from a PNG's IHDR."""
+    head = path.read_bytes()[:26]
+    width, height = struct.unpack(">II", head[16:24])
+    return width, height, head[24]
+
 
 def diff(a, b) -> str:
     if not isinstance(a, dict) or not isinstance(b, dict):
@@ -811,6 +1065,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", default=",".join(CHECKS), help="checks to run, e.g. a,c (default: all)")
     parser.add_argument("--resolution", type=int, default=int(os.environ.get("STONE_WEATHERING_ESC_RESOLUTION", 420)),
                         help="voxels of the job that Esc cancels (default 420)")
+    parser.add_argument("--bake-esc-size", type=int, default=512,
+                        help="map size of the bake that Esc cancels (check f, 256 samples; default 512)")
     args = parser.parse_args(argv)
     only = {c.strip() for c in args.only.split(",") if c.strip()}
     if not only <= set(CHECKS):
@@ -878,6 +1134,10 @@ def main(argv: list[str] | None = None) -> int:
                         session.check_cancel("c@4s", 4.0, args.resolution, 3)
                     if "d" in only:
                         session.check_finish(160, 2)
+                    if "f" in only:
+                        session.check_bake_cancel(args.bake_esc_size, 256)
+                    if "g" in only:
+                        session.check_bake_finish(256, 4)
                 finally:
                     session.stop_x()
                 if "e" in only:

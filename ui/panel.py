@@ -48,7 +48,8 @@ def draw_progress(layout):
     bake = running_bake()
     if bake is not None:
         # The bake's own progress within a map is Blender's, in the status bar; this counts the maps.
-        layout.progress(factor=bake.fraction, type='BAR', text=f"Baking {bake.message} (Esc cancels)")
+        text = "Baking: cancelling…" if bake.cancelling or bake.stopped else f"Baking {bake.key} {bake.number}/4 (Esc cancels)"
+        layout.progress(factor=bake.fraction, type='BAR', text=text)
 
 
 def draw_estimate(layout, context):

@@ -346,7 +346,8 @@ def test_while_a_bake_runs_the_button_says_why_it_is_greyed_out_and_the_panel_sh
     ext.ui.panel.draw_progress(layout)
     (call,) = layout.progress.call_args_list
     assert call.kwargs["factor"] == 0.0
-    assert call.kwargs["text"] == "Baking normal map (1 of 4) onto 'Cube_baked' (Esc cancels)"
+    assert call.kwargs["text"] == "Baking normal 1/4 (Esc cancels)"
+    assert modal.message == "normal map (1 of 4) onto 'Cube_baked'"  # the status bar's
     monkeypatch.setattr(bake, "_RUNNING", None)
     layout = mock.MagicMock()
     ext.ui.panel.draw_progress(layout)
