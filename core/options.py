@@ -115,6 +115,9 @@ DEFAULTS = {
     "sequence": False,
 }
 BLENDER_ONLY = ("mask", "exposure_object")
+# Settings of the command that are no operator property: how a job is split, not what it makes (tiles give
+# the dense result), so the Blender path leaves them to the operator.
+COMMAND_ONLY = {"tile_size": 0}
 MINERAL_DEFAULTS = {"name": "mineral", "lower": 0.0, "upper": 1.0, "radius_scale": 1.0,
                     "spread_scale": single(0.33), "colour": (0.5, 0.5, 0.5)}
 ENUMS = {"material_source": tuple(m.upper() for m in MATERIALS), "materials": ("SOURCE", "MINERALS"),
@@ -141,6 +144,7 @@ RANGES = {
     "bubble_radius": (1.0, single(128.0)),
     "exposure_strength": (0.0, 1.0),
     "exposure_direction": (-FLT_MAX, FLT_MAX),
+    "tile_size": (0, INT_MAX),
 }
 MINERAL_RANGES = {
     "lower": (0.0, 1.0),
@@ -224,6 +228,9 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
                    help="bake each result onto a copy of its source (normal, occlusion, colour and depth maps "
                         "SIZE px square, in OUTPUT's folder under <name>_maps/) and write that low-poly with its "
                         "maps instead (.obj .gltf .glb; needs Blender)")
+    p.add_argument("--tile-size", type=int, metavar="VOXELS",
+                   help="voxels along a tile's edge (0: automatic, dense while the job fits in memory); the "
+                        "result is the same, only memory and time change")
     # Hook: the directable options (--mode, --mask, --exposure ...) go here, with a line each in
     # operator_properties; their defaults, ranges and translation are below already.
     p.add_argument("--quiet", action="store_true", help="only print errors")
@@ -261,6 +268,8 @@ def operator_properties(args) -> dict:
         props["correlation_length"] = args.correlation_length
     if args.sequence:
         props["sequence"] = True
+    if args.tile_size is not None:
+        props["tile_size"] = args.tile_size
     props["keep_original"] = True
     return props
 
@@ -273,7 +282,8 @@ def check_ranges(props: dict) -> None:
     """
     for name, value in props.items():
         if name in RANGES:
-            _check_range(f"--{name.replace('_', '-')}", RANGES[name], isinstance(DEFAULTS[name], int), value)
+            whole = isinstance(DEFAULTS.get(name, COMMAND_ONLY.get(name)), int)
+            _check_range(f"--{name.replace('_', '-')}", RANGES[name], whole, value)
     for row in props.get("minerals", ()):
         for field, shown in (("lower", "LOWER"), ("upper", "UPPER"), ("radius_scale", "RADIUS_SCALE"),
                              ("spread_scale", "SPREAD_SCALE"), ("colour", "R,G,B")):
@@ -510,9 +520,13 @@ def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
         pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
                              float(m.spread_scale), tuple(float(c) for c in m.colour))
         for m in props.minerals) or pipeline.DEFAULT_MINERALS
+    extra = {}
+    if "tile_size" in values and "tile_size" in pipeline.WeatherSettings.__dataclass_fields__:
+        extra["tile_size"] = int(values["tile_size"])
     # The mask (a vertex group or attribute) and a weather object are Blender data: the Blender path reads
     # them (operators.inputs), the trimesh path refuses them (scripts/weather_file.py).
     return pipeline.WeatherSettings(
+        **extra,
         resolution=int(props.resolution),
         radius=float(props.radius),
         iterations=int(props.iterations),

@@ -10,7 +10,8 @@ more rows separated by ``;``, ``sequence`` and ``permute`` true/false. Relative 
 manifest's folder.
 
 Each asset is one task: the file command's Blender-free path (trimesh in, ``core.pipeline.weather_mesh``,
-trimesh out) on a ``concurrent.futures`` executor: worker processes on this machine by default
+trimesh out) on a ``concurrent.futures`` executor (or, for an asset ``--tiles-from`` voxels across or more
+once core tiles a job on an executor, one task per tile on that same executor): worker processes on this machine by default
 (``--workers``, default one per core), or a Dask distributed cluster with ``--scheduler`` (its
 ``Client.get_executor()``; the workers need this checkout's ``scripts/`` folder and its root on their
 ``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
@@ -149,12 +150,29 @@ def finished(argv: list[str]) -> bool:
         return False
 
 
-def run_asset(argv: list[str]) -> dict:
-    """One asset on a worker: the file command without Blender. Picklable by reference
-    (``weather_batch.run_asset``), so process pools and Dask workers import this module, not the driver's."""
+def takes_executor() -> bool:
+    """Whether core.pipeline.weather_mesh runs a job's tiles on a given executor."""
+    import inspect
+
+    _, pipeline, _ = weather_file.core_modules()
+    return "executor" in inspect.signature(pipeline.weather_mesh).parameters
+
+
+def resolution_of(argv: list[str]) -> int:
+    """The resolution an asset's options (and preset) give."""
+    options, _, _ = weather_file.core_modules()
+    args = options.parse_args(argv, PROG)
+    preset = options.read_preset(options.find_preset(args.preset)) if args.preset else None
+    return int(options.resolve(options.operator_properties(args), preset)["resolution"])
+
+
+def run_asset(argv: list[str], executor=None) -> dict:
+    """One asset: the file command without Blender. Picklable by reference (``weather_batch.run_asset``),
+    so process pools and Dask workers import this module, not the driver's. With `executor` (a big asset,
+    run from the driver) its tiles go to that executor."""
     started = time.perf_counter()
     try:
-        code, error, summary = weather_file.command(argv, prog=PROG, say=lambda *_: None)
+        code, error, summary = weather_file.command(argv, prog=PROG, say=lambda *_: None, executor=executor)
     except MemoryError:
         code, error, summary = 4, "ran out of memory; lower the resolution", {"meshes": [], "outputs": []}
     except Exception as exc:  # a bug must fail this asset, not the batch
@@ -243,9 +261,14 @@ def summary_table(assets: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quiet=False, executor=None) -> tuple[int, list]:
+def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quiet=False, executor=None,
+              tiles_from: int = 512) -> tuple[int, list]:
     """(exit code, assets) of a whole manifest; `executor` (any concurrent.futures.Executor) overrides
-    --workers / --scheduler."""
+    --workers / --scheduler.
+
+    An asset is one task on the executor. When core.pipeline tiles a job on an executor, an asset at
+    `tiles_from` voxels across or more is run from here instead, its tiles going to the same executor,
+    so one big asset spreads over every worker while the small ones keep theirs busy."""
     folder = manifest.resolve().parent
     rows = read_manifest(manifest)
     assets = []
@@ -277,8 +300,21 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
         if asset["status"]:
             progress.step(f"{asset['name']} {asset['status']}")
     if todo:
+        from concurrent.futures import ThreadPoolExecutor
+
+        big = []
+        if takes_executor():
+            for asset in todo:
+                try:
+                    if resolution_of(asset["argv"]) >= tiles_from:
+                        big.append(asset)
+                except (Exception, SystemExit):  # its run says what is wrong with it
+                    pass
+        # The big assets' drivers: threads here that hand their tiles to the executor and wait for them.
+        drivers = ThreadPoolExecutor(max_workers=max(1, len(big)))
         try:
-            futures = {executor.submit(run_asset, asset["argv"]): asset for asset in todo}
+            futures = {executor.submit(run_asset, asset["argv"]): asset for asset in todo if asset not in big}
+            futures.update({drivers.submit(run_asset, asset["argv"], executor): asset for asset in big})
             for future in as_completed(futures):
                 asset = futures[future]
                 try:
@@ -293,6 +329,7 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
                 progress.step(f"{asset['name']} {asset['status']}")
         finally:
             progress.close()
+            drivers.shutdown(wait=True)
             if close is not None:
                 close()
     else:
@@ -308,6 +345,9 @@ def main(argv=None) -> int:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="a Dask distributed scheduler (tcp://host:8786): run the assets on its workers")
     parser.add_argument("--force", action="store_true", help="weather every asset, finished or not")
+    parser.add_argument("--tiles-from", type=int, default=512, metavar="RESOLUTION",
+                        help="assets this many voxels across or more run in tiles spread over the workers "
+                             "(once core tiles on an executor; default 512)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar; the summary and errors only")
     args = parser.parse_args(argv)
     if args.workers is not None and args.workers < 1:
@@ -315,7 +355,7 @@ def main(argv=None) -> int:
     manifest = Path(args.manifest)
     try:
         code, assets = run_batch(manifest, workers=args.workers, scheduler=args.scheduler, force=args.force,
-                                 quiet=args.quiet)
+                                 quiet=args.quiet, tiles_from=args.tiles_from)
     except ManifestError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
         return EXIT_USAGE

@@ -108,6 +108,8 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
         values = options.resolve(props, preset)
         refuse_blender_only(options, args, values)
         settings = options.weather_settings(values)
+        if "tile_size" in values and not hasattr(settings, "tile_size"):
+            say("note: --tile-size: this core has no tiles; each mesh is weathered whole (the same result)")
         say(f"reading {src}")
         meshes = read_meshes(options, src)
         say(f"weathering {len(meshes)} mesh(es): {', '.join(m[0] for m in meshes)}")

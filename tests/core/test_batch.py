@@ -128,3 +128,24 @@ def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
         b = trimesh.load(str(here), force="mesh", process=False)
         np.testing.assert_array_equal(a.vertices, b.vertices)
         np.testing.assert_array_equal(a.faces, b.faces)
+
+
+def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch):
+    """Where weather_mesh takes an executor (core's tiles), an asset at --tiles-from or more is driven from
+    the batch and given the batch's executor; the others are one task each on it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    weather_batch, weather_file = _scripts()
+    _, pipeline, _ = weather_file.core_modules()
+    plain = pipeline.weather_mesh
+    given = {}
+
+    def weather_mesh(vertices, triangles, settings, progress=None, executor=None):
+        given[settings.resolution] = executor
+        return plain(vertices, triangles, settings, progress)
+
+    monkeypatch.setattr(pipeline, "weather_mesh", weather_mesh)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        code, assets = weather_batch.run_batch(manifest, executor=pool, quiet=True, tiles_from=20)
+    assert code == 1 and [a["status"] for a in assets] == ["done", "done", "FAILED"]
+    assert given == {20: pool, 16: None}
