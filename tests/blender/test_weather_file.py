@@ -199,6 +199,8 @@ def test_ranges_and_defaults_are_the_properties(ext, scene):
     options = _options(ext)
     rna = scene.stone_weathering.bl_rna.properties
     for name, (low, high) in options.RANGES.items():
+        if name in options.COMMAND_ONLY and name not in rna:
+            continue  # the command's own (how a job is split), not an operator property
         assert (rna[name].hard_min, rna[name].hard_max) == (low, high), name
     for name, default in options.DEFAULTS.items():
         if name == "minerals":
