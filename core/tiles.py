@@ -23,13 +23,15 @@ they only cost more.
 Global steps made exact:
 
 * ``drop_fragments`` (connected pieces over the whole stone, judged against the original part they came
-  from): every tile labels its cube (26-connected, cc3d) and its cube grown by one voxel on its upper sides,
-  which holds every 26-adjacent pair of voxels whose lower corner lies in the cube; the labels of the grown
-  cube link the cube's own labels with the labels its neighbours give the voxels of their lower faces, and
-  one connected-components pass over those links (scipy.sparse.csgraph) gives the global pieces and parts,
-  their sizes and which part each piece came from, for the same decision as the dense rule. The few tiles
-  whose cube or mesh halo holds a dropped piece are meshed again from the final voxels of their
-  neighbourhood (voxelise and mesh only: the weathered voxels are kept per tile as bits).
+  from): every tile labels its cube grown by one voxel on its upper sides (26-connected, cc3d), which holds
+  every 26-adjacent pair of voxels whose lower corner lies in the cube, once for the weathered and once for
+  the original voxels. A node is (tile, label); a voxel beyond a cube links the node it has there to the
+  node its own tile gives it on that tile's lower faces; one connected-components pass over those links
+  (scipy.sparse.csgraph) gives the global pieces and parts, their sizes (voxels in the cubes) and which part
+  each piece came from, for the dense rule's decision (a single piece is kept, as there). The few tiles
+  whose cube or mesh halo holds a dropped voxel are meshed again from the final voxels of their
+  neighbourhood (voxelise and mesh only: the weathered cubes are kept as bits, the dropped labels found
+  again by labelling the same grown cube).
 * marching cubes pieces are welded on the shared lattice: a vertex lies on one lattice edge, named by its
   lower corner and axis, and both tiles sharing an edge give it from the same two field values.
 * the stone worn away, the voxel counts and the sdf's deepest value are sums and minima over tiles.
@@ -321,53 +323,39 @@ def run_tile(job: TileJob) -> TileResult:
 
 
 def _fragment_links(shape, occ, job, lo, hi) -> dict:
-    """Per volume (weathered 'w', original 'o'): the cube's labels' sizes, the labels on its lower faces by
-    grid position, and the links the cube grown by one voxel upwards makes (see the module docstring)."""
+    """Per volume (weathered 'w', original 'o'): the labels of the cube grown by one voxel upwards, each
+    label's voxels in the cube, the labels on the cube's lower faces and on the voxels beyond it, by grid
+    position (see the module docstring); for 'w' also the original label each weathered label lies in."""
     from .morphology import label_pieces
 
-    core = tuple(slice(a, b) for a, b in zip(lo, hi))
     ext_hi = np.minimum(hi + 1, shape.shape)
     ext = tuple(slice(a, b) for a, b in zip(lo, ext_hi))
-    box_lo = np.asarray(job.box_lo, np.int64)
+    inner = tuple(slice(0, b - a) for a, b in zip(lo, hi))
+    offset = lo + np.asarray(job.box_lo, np.int64)
     gshape = job.grid.shape
     out = {}
     for name, vol in (("w", shape), ("o", occ)):
-        labels, count = label_pieces(vol[core])
+        labels, count = label_pieces(vol[ext])
         labels = labels.astype(np.int64, copy=False)
-        info = {"count": count, "sizes": np.bincount(labels.ravel(), minlength=count + 1)}
-        info["low"] = _lower_faces(labels, lo + box_lo, gshape)
-        ext_labels, ext_count = label_pieces(vol[ext])
-        ext_labels = ext_labels.astype(np.int64, copy=False)
-        inner = ext_labels[tuple(slice(0, n) for n in labels.shape)]
-        stone = labels > 0
-        pairs = np.unique(inner[stone] * (count + 1) + labels[stone])
-        info["pairs"] = (pairs // (count + 1), pairs % (count + 1))
-        over = ext_labels > 0
-        over[tuple(slice(0, n) for n in labels.shape)] = False
-        where = np.nonzero(over)
-        info["over"] = (np.ravel_multi_index(tuple(w + o for w, o in zip(where, lo + box_lo)), gshape),
-                        ext_labels[where])
-        info["ext_count"] = ext_count
-        out[name] = info
-        if name == "w":
-            w_labels = labels
-    # each piece lies inside one part of the original: the part of any of its voxels
-    o_labels, _ = label_pieces(occ[core])
+        out[name] = {"count": count, "labels": labels,
+                     "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1)}
+    for info in out.values():
+        labels = info.pop("labels")
+        cube = np.zeros(labels.shape, dtype=bool)
+        cube[inner] = True
+        low = np.zeros(labels.shape, dtype=bool)
+        low[0], low[:, 0], low[:, :, 0] = True, True, True
+        for key, where in (("low", low & cube), ("over", ~cube)):
+            where = np.nonzero(where & (labels > 0))
+            info[key] = (np.ravel_multi_index(tuple(w + o for w, o in zip(where, offset)), gshape), labels[where])
+        info["_labels"] = labels
+    w, o = out["w"].pop("_labels"), out["o"].pop("_labels")
+    # each weathered piece lies inside one part of the original: the part of any of its voxels
     origin = np.zeros(out["w"]["count"] + 1, dtype=np.int64)
-    origin[w_labels[w_labels > 0]] = o_labels[w_labels > 0]
+    stone = w > 0
+    origin[w[stone]] = o[stone]
     out["w"]["origin"] = origin
     return out
-
-
-def _lower_faces(labels, lo_global, gshape):
-    """(grid positions, labels) of the labelled voxels on the cube's three lower faces."""
-    on = np.zeros(labels.shape, dtype=bool)
-    on[0] = True
-    on[:, 0] = True
-    on[:, :, 0] = True
-    on &= labels > 0
-    where = np.nonzero(on)
-    return (np.ravel_multi_index(tuple(w + o for w, o in zip(where, lo_global)), gshape), labels[where])
 
 
 # ----------------------------------------------------------------------------------------------- driver
@@ -555,7 +543,9 @@ def _run_all(pool, jobs, results, report, span, what):
 
 
 def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
-    """{tile index: weathered labels of its cube to drop}, by drop_fragments' rule on the global pieces."""
+    """{tile index: labels of its grown cube whose voxels in the cube drop}, by drop_fragments' rule on the
+    global pieces: a node is (tile, label of its grown cube); a voxel beyond a cube links the node it has
+    there to the node its own cube's tile gives it on that cube's lower faces."""
     from scipy import sparse
     from scipy.sparse import csgraph
 
@@ -564,66 +554,54 @@ def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
     stone = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
     comps, sizes, bases = {}, {}, {}
     for name in ("w", "o"):
-        base, lows_pos, lows_node, edges_a, edges_b, over = 0, [], [], [], [], []
-        size_parts = []
-        tile_base = {}
+        base, size_parts, lows, overs, tile_base = 0, [], [], [], {}
         for index in sorted(results):
             info = results[index].fragments[name]
-            count, ext_count = info["count"], info["ext_count"]
             tile_base[index] = base
-            ext_base = base + count + 1
-            size_parts.append(np.concatenate([info["sizes"].astype(np.int64), np.zeros(ext_count + 1, np.int64)]))
-            pos, lab = info["low"]
-            lows_pos.append(pos)
-            lows_node.append(base + lab)
-            e, c = info["pairs"]
-            edges_a.append(ext_base + e)
-            edges_b.append(base + c)
-            over.append((info["over"][0], ext_base + info["over"][1]))
-            base = ext_base + ext_count + 1
+            size_parts.append(info["sizes"].astype(np.int64))
+            lows.append((info["low"][0], base + info["low"][1]))
+            overs.append((info["over"][0], base + info["over"][1]))
+            base += info["count"] + 1
         for index in stone:
-            # one label (1), its lower faces, and one grown-cube label linking every voxel beyond it
+            # one label (1) for the whole grown cube: its lower faces and every voxel beyond it are stone
             lo = np.asarray(index) * tile
             hi = np.minimum(lo + tile, shape)
             tile_base[index] = base
-            n = int(np.prod(hi - lo))
-            size_parts.append(np.array([0, n, 0, 0], np.int64))
-            lows_pos.append(_face_positions(lo, hi, shape, lower=True))
-            lows_node.append(np.full(len(lows_pos[-1]), base + 1))
-            edges_a.append(np.array([base + 3]))
-            edges_b.append(np.array([base + 1]))
+            size_parts.append(np.array([0, int(np.prod(hi - lo))], np.int64))
+            low = _face_positions(lo, hi, shape, lower=True)
             beyond = _face_positions(lo, hi, shape, lower=False)
-            over.append((beyond, np.full(len(beyond), base + 3)))
-            base += 4
-        pos = np.concatenate(lows_pos)
-        node = np.concatenate(lows_node)
+            lows.append((low, np.full(len(low), base + 1)))
+            overs.append((beyond, np.full(len(beyond), base + 1)))
+            base += 2
+        pos = np.concatenate([p for p, _ in lows])
+        node = np.concatenate([n for _, n in lows])
         order = np.argsort(pos, kind="stable")
         pos, node = pos[order], node[order]
-        for where, ext_node in over:
-            at = np.searchsorted(pos, where)
-            at = np.minimum(at, len(pos) - 1)
-            found = pos[at] == where
-            edges_a.append(ext_node[found])
-            edges_b.append(node[at[found]])
-        a = np.concatenate(edges_a)
-        b = np.concatenate(edges_b)
+        a, b = [], []
+        for where, here in overs:
+            at = np.minimum(np.searchsorted(pos, where), max(len(pos) - 1, 0))
+            found = pos[at] == where if len(pos) else np.zeros(len(where), bool)
+            a.append(here[found])
+            b.append(node[at[found]])
+        a, b = np.concatenate(a), np.concatenate(b)
         graph = sparse.coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(base, base))
         _, comp = csgraph.connected_components(graph, directed=False)
         comps[name], bases[name] = comp, tile_base
         sizes[name] = np.bincount(comp, weights=np.concatenate(size_parts), minlength=comp.max() + 1)
-    # the pieces: components holding a labelled voxel
     w_comp, w_base, o_comp, o_base = comps["w"], bases["w"], comps["o"], bases["o"]
-    real, origin = [], []
+    # the pieces: components holding a voxel of some cube; each lies in the part of any of its voxels
+    nodes, origin = [], []
     for index in sorted(results):
         info = results[index].fragments["w"]
-        ids = w_base[index] + np.arange(1, info["count"] + 1)
-        real.append(w_comp[ids])
-        origin.append(o_comp[o_base[index] + info["origin"][1:]])
+        has = np.flatnonzero(info["sizes"][1:]) + 1
+        nodes.append(w_base[index] + has)
+        origin.append(o_comp[o_base[index] + info["origin"][has]])
     for index in stone:
-        real.append(w_comp[[w_base[index] + 1]])
+        nodes.append(np.array([w_base[index] + 1]))
         origin.append(o_comp[[o_base[index] + 1]])
-    real = np.concatenate(real) if real else np.zeros(0, np.int64)
+    nodes = np.concatenate(nodes) if nodes else np.zeros(0, np.int64)
     origin = np.concatenate(origin) if origin else np.zeros(0, np.int64)
+    real = w_comp[nodes]
     pieces = np.unique(real)
     if len(pieces) <= 1:
         return {}
@@ -634,9 +612,8 @@ def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
     gone[pieces[~keep]] = True
     dropped = {}
     for index in sorted(results):
-        info = results[index].fragments["w"]
-        ids = w_base[index] + np.arange(1, info["count"] + 1)
-        labels = np.flatnonzero(gone[w_comp[ids]]) + 1
+        count = results[index].fragments["w"]["count"]
+        labels = np.flatnonzero(gone[w_comp[w_base[index] + np.arange(1, count + 1)]]) + 1
         if len(labels):
             dropped[index] = labels
     return dropped
@@ -677,39 +654,43 @@ def _final_bits(results, kinds, grid, tile, dropped):
     from .morphology import label_pieces
 
     shape = np.asarray(grid.shape, np.int64)
-    cubes = {}
+    raw, final_cubes = {}, {}
 
-    def cube(index):
-        if index not in cubes:
+    def weathered(index):
+        if index not in raw:
             lo = np.asarray(index) * tile
-            dims = tuple(np.minimum(lo + tile, shape) - lo)
-            kind = kinds[index]
-            if kind == PROCESS:
-                bits = np.unpackbits(results[index].core, count=int(np.prod(dims))).reshape(dims).view(bool)
-                if index in dropped:
-                    # the same cube gives the same labels as in its tile (cc3d is deterministic)
-                    labels, _ = label_pieces(bits)
-                    bits = bits & ~np.isin(labels, dropped[index])
-                cubes[index] = bits
+            dims = tuple(int(x) for x in np.minimum(lo + tile, shape) - lo)
+            if kinds[index] == PROCESS:
+                raw[index] = np.unpackbits(results[index].core, count=int(np.prod(dims))).reshape(dims).view(bool)
             else:
-                cubes[index] = np.full(dims, kind == STONE)
-        return cubes[index]
+                raw[index] = np.full(dims, kinds[index] == STONE)
+        return raw[index]
 
-    def final(lo, hi):
-        out = np.zeros(tuple(hi - lo), dtype=bool)
-        first = lo // tile
-        last = (hi - 1) // tile
-        for index in np.ndindex(*(last - first + 1)):
-            index = tuple(int(i + f) for i, f in zip(index, first))
+    def read(lo, hi, cube):
+        out = np.zeros(tuple(int(x) for x in hi - lo), dtype=bool)
+        first, last = lo // tile, (hi - 1) // tile
+        for offset in np.ndindex(*(int(x) for x in last - first + 1)):
+            index = tuple(int(i + f) for i, f in zip(offset, first))
             c_lo = np.asarray(index) * tile
-            c_hi = np.minimum(c_lo + tile, shape)
-            a = np.maximum(lo, c_lo)
-            b = np.minimum(hi, c_hi)
-            out[tuple(slice(x - lo_, y - lo_) for x, y, lo_ in zip(a, b, lo))] = \
-                cube(index)[tuple(slice(x - c, y - c) for x, y, c in zip(a, b, c_lo))]
+            a, b = np.maximum(lo, c_lo), np.minimum(hi, np.minimum(c_lo + tile, shape))
+            out[tuple(slice(x - y, z - y) for x, z, y in zip(a, b, lo))] = \
+                cube(index)[tuple(slice(x - c, z - c) for x, z, c in zip(a, b, c_lo))]
         return out
 
-    return final
+    def final(index):
+        if index not in final_cubes:
+            bits = weathered(index)
+            if index in dropped:
+                # the tile's grown cube, rebuilt from the weathered cubes, gives the tile's own labels
+                lo = np.asarray(index) * tile
+                hi = np.minimum(lo + tile, shape)
+                labels, _ = label_pieces(read(lo, np.minimum(hi + 1, shape), weathered))
+                inner = tuple(slice(0, int(x)) for x in hi - lo)
+                bits = bits & ~np.isin(labels[inner], dropped[index])
+            final_cubes[index] = bits
+        return final_cubes[index]
+
+    return lambda lo, hi: read(np.asarray(lo, np.int64), np.asarray(hi, np.int64), final)
 
 
 def _weld(results):
