@@ -13,8 +13,8 @@ presets and defaults are the same (``core.options``), every mesh goes through th
 ``core.pipeline.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
 glTF importers turn those Y-up files to Z-up and back on export, and Blender keeps positions in single
 precision, so this path does both too. Colours go to PLY and OBJ as sRGB (Blender's exporters' choice) and
-to glTF as linear (the format's). ``--bake``, ``--target-faces`` and the image-stack material need Blender
-and are refused (exit 2).
+to glTF as linear (the format's). Image-stack slices are read with Pillow (8-bit images, converted as
+Blender converts them). ``--bake`` and ``--target-faces`` need Blender and are refused (exit 2).
 
 ``--help`` lists the options; exit codes: 0 done, 2 usage or paths, 3 unreadable or empty input,
 4 weathering failed, 5 output not written. Outputs are written under a temporary name and renamed when
@@ -112,6 +112,8 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
             say("note: --tile-size: this core has no tiles; each mesh is weathered whole (the same result)")
         say(f"reading {src}")
         meshes = read_meshes(options, src)
+        if values["material_source"] == "IMAGE_STACK":  # read after the meshes, as the Blender path does
+            settings = with_images(options, settings, values["image_folder"], meshes[0][0])
         say(f"weathering {len(meshes)} mesh(es): {', '.join(m[0] for m in meshes)}")
         results = []
         for name, vertices, triangles in meshes:
@@ -149,12 +151,67 @@ def refuse_blender_only(options, args, values) -> None:
     elif any(values.get(name) for name in options.BLENDER_ONLY):
         name = next(n for n in options.BLENDER_ONLY if values.get(n))
         why = f"{name.replace('_', ' ')} {values[name]!r} names Blender data"
-    elif values.get("material_source") == "IMAGE_STACK":
-        why = "the image_stack material needs Blender (it reads the slices with Blender's image loader)"
     if why:
         raise options.Failure(options.EXIT_USAGE, f"{why}; run this with Blender or the bpy module: "
                                                   "python with bpy, or blender --background --python "
                                                   "scripts/weather_file.py -- ...")
+
+
+# The files Blender's image loader takes (bpy.path.extensions_image), so a folder gives the same slices.
+IMAGE_EXTENSIONS = {".avif", ".bmp", ".cin", ".dds", ".dpx", ".exr", ".hdr", ".j2c", ".jp2", ".jpeg", ".jpg",
+                    ".pdd", ".png", ".psb", ".psd", ".rgb", ".rgba", ".sgi", ".tga", ".tif", ".tiff", ".tx",
+                    ".webp"}
+
+
+def natural_key(name: str):
+    """operators/image_stack.py's slice order: runs of digits compare as numbers, the rest case-blind."""
+    import re
+
+    return [(0, int(part), part) if part.isdigit() else (1, part.casefold(), part)
+            for part in re.split(r"(\d+)", name) if part]
+
+
+def with_images(options, settings, folder: str, name: str):
+    """The settings with the image stack's slices, read with Pillow as operators/image_stack.py reads them
+    with Blender: float32 RGBA, row 0 at the top, 8-bit values times 1/255 in single precision (Blender's
+    own conversion, so the material is the same to the bit). Other depths need Blender."""
+    import dataclasses
+
+    import numpy as np
+
+    def refuse(why):  # the Blender path's refusal of the same folder is the operator's: exit 4
+        raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {why}")
+
+    if not folder:
+        refuse("Image Stack needs an image folder: choose one under Material")
+    if not os.path.isdir(folder):
+        refuse(f"Image folder {folder!r} does not exist or is not a folder")
+    try:
+        names = sorted((n for n in os.listdir(folder) if os.path.splitext(n)[1].lower() in IMAGE_EXTENSIONS
+                        and os.path.isfile(os.path.join(folder, n))), key=natural_key)
+    except OSError as exc:
+        refuse(f"Cannot read image folder {folder!r}: {exc.strerror}")
+    if not names:
+        refuse(f"Image folder {folder!r} contains no images")
+    try:
+        from PIL import Image
+    except ImportError:
+        raise options.Failure(options.EXIT_USAGE, "the image_stack material needs Pillow without Blender "
+                                                  "(pip install pillow)") from None
+    images = []
+    for file in names:
+        try:
+            with Image.open(os.path.join(folder, file)) as image:
+                if image.mode not in ("L", "LA", "P", "PA", "RGB", "RGBA", "1"):
+                    raise options.Failure(options.EXIT_USAGE, f"image {file!r}: {image.mode} images need "
+                                                              "Blender; run this with Blender or use 8-bit slices")
+                pixels = np.asarray(image.convert("RGBA"))
+        except options.Failure:
+            raise
+        except Exception as exc:  # Pillow raises OSError, ValueError, DecompressionBombError ...
+            refuse(f"Cannot read image {file!r}: {options.first_line(exc)}")
+        images.append(pixels.astype(np.float32) * np.float32(1.0 / 255.0))
+    return dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))
 
 
 # Blender's importers turn a Y-up file's (x, y, z) into Z-up (x, -z, y); its exporters undo it.

@@ -241,11 +241,27 @@ def test_presets_are_the_operators(ext, scene, preset):
 SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("glb", "ply"), ("gltf", "glb"), ("two", "gltf")]
 
 
-@pytest.mark.parametrize("src,dst", SAME, ids=[f"{a}-{b}" for a, b in SAME])
-def test_the_trimesh_path_gives_blenders_mesh(inputs, tmp_path, src, dst):
+@pytest.fixture(scope="module")
+def slices(tmp_path_factory):
+    from PIL import Image
+
+    folder = tmp_path_factory.mktemp("slices")
+    rng = np.random.default_rng(1)
+    for k in range(1, 12):
+        Image.fromarray(rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)).save(folder / f"s{k}.png")
+    Image.fromarray(rng.integers(0, 256, (24, 32), dtype=np.uint8)).save(folder / "s12.png")  # grey
+    return folder
+
+
+@pytest.mark.parametrize("src,dst", [*SAME, ("ply", "image_stack")],
+                         ids=[*(f"{a}-{b}" for a, b in SAME), "image_stack"])
+def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst):
     from scipy.spatial import cKDTree
 
     options = ["--resolution", "40", "--radius", "2", "--seed", "3", "--quiet"]
+    if dst == "image_stack":  # slices read by Pillow and by Blender's loader: the same material
+        dst = "ply"
+        options += ["--material", "image_stack", "--image-folder", str(slices), "--permute"]
     with_blender, without = tmp_path / f"blender.{dst}", tmp_path / f"trimesh.{dst}"
     code, stdout, stderr = run(inputs[src], with_blender, *options)
     assert code == 0, stdout[-2000:] + stderr[-2000:]

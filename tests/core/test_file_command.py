@@ -146,12 +146,13 @@ def test_exit_codes(inputs, bad_files, tmp_path):
         ((inputs["obj"], out), ["--mineral", "a:b"], "NAME:LOWER:UPPER"),
         ((inputs["obj"], tmp_path / "o.glb"), ["--bake", "64"], "--bake needs Blender"),
         ((inputs["obj"], out), ["--target-faces", "500"], "--target-faces needs Blender"),
-        ((inputs["obj"], out), ["--material", "image_stack"], "image_stack material needs Blender"),
     ]
     for (src, dst), extra, message in cases:
         code, _, stderr = run_without_bpy(src, dst, *FAST, *extra, timeout=60)
         assert code == 2, (src, dst, extra, code, stderr)
         assert "weather_file.py: error:" in stderr and message in stderr, (extra, stderr)
+    code, _, stderr = run_without_bpy(inputs["obj"], out, *FAST, "--material", "image_stack")
+    assert code == 4 and "Image Stack needs an image folder" in stderr, stderr
     code, _, stderr = run_without_bpy(inputs["obj"], out, *FAST, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
     assert code == 4 and "gap between 'a' and 'b'" in stderr, stderr
     assert not out.exists()
@@ -235,3 +236,24 @@ def test_defaults_are_the_engine_defaults():
     np.testing.assert_allclose([built.radius, built.smoothing, built.drop_fragments, built.material.scale],
                                [plain.radius, plain.smoothing, plain.drop_fragments, plain.material.scale],
                                rtol=1e-7)
+
+
+def test_image_stack(inputs, tmp_path):
+    """Slices read with Pillow: 8-bit ones weather (tests/blender compares them with Blender's reading);
+    a 16-bit one is refused as Blender's."""
+    from PIL import Image
+
+    rng = np.random.default_rng(1)
+    folder = tmp_path / "slices"
+    folder.mkdir()
+    for k in range(1, 11):  # s1 ... s10: natural order, not s1, s10, s2
+        Image.fromarray(rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)).save(folder / f"s{k}.png")
+    out = tmp_path / "stack.ply"
+    code, stdout, stderr = run_without_bpy(inputs["ply"], out, *FAST, "--material", "image_stack",
+                                           "--image-folder", folder, "--permute")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    assert trimesh.load(out, process=False).is_watertight
+    Image.fromarray(rng.integers(0, 65535, (20, 30), dtype=np.uint16)).save(folder / "s11.png")
+    code, _, stderr = run_without_bpy(inputs["ply"], out, *FAST, "--material", "image_stack",
+                                      "--image-folder", folder)
+    assert code == 2 and "'s11.png'" in stderr and "need Blender" in stderr, stderr
