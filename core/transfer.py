@@ -261,7 +261,7 @@ class SurfaceIndex:
         tri = self.sample_triangle[index]
         # The projections in two halves on two threads (numpy releases the GIL on arrays this long).
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
-        answers = map_threads(lambda rows: self._project_candidates(p[rows], tri[rows]), parts)
+        answers = map_threads(lambda rows: self._project_candidates(_take(p, rows), _take(tri, rows)), parts)
         triangle, point, weights, best = (np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 \
             else answers[0]
         certified = (found[:, -1] >= np.sqrt(best) + self.cover) | (k >= len(self.samples))
@@ -323,7 +323,7 @@ class SurfaceIndex:
         for level in range(len(levels) - 1, -1, -1):
             size = leaf * 2.0 ** level
             centres = lo + (levels[level] + 0.5) * size
-            d = np.sqrt(self.distance2(centres[cell], tri))
+            d = np.sqrt(self.distance2(_take(centres, cell), tri))
             count = np.bincount(cell, minlength=len(centres))
             start = np.cumsum(count) - count
             nearest = np.minimum.reduceat(d, start)
@@ -352,8 +352,8 @@ class SurfaceIndex:
         d[first], d[swap] = d[swap], d[first]
 
         def solve(rows):
-            at, own = p[rows], point_cell[rows]
-            offset = at - centres[own]
+            at, own = _take(p, rows), point_cell[rows]
+            offset = at - _take(centres, own)
             from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset))
             begin, many = start[own], count[own]
             triangle = tri[begin]
@@ -367,7 +367,7 @@ class SurfaceIndex:
             row, pair = row[keep], pair[keep]
             if not len(row):
                 return triangle, point, weights, best
-            d2 = self.distance2(at[row], tri[pair])
+            d2 = self.distance2(_take(at, row), tri[pair])
             # Each point's nearest of them, and only where it may beat the first: projected exactly.
             first = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
             lowest = np.minimum.reduceat(d2, first)
@@ -376,7 +376,7 @@ class SurfaceIndex:
             r, t = row[win], tri[pair[win]]
             may = d2[win] < (np.sqrt(best[r]) + slack) ** 2
             r, t = r[may], t[may]
-            q, w, e2 = self.project(at[r], t)
+            q, w, e2 = self.project(_take(at, r), t)
             better = e2 < best[r]
             r, t = r[better], t[better]
             triangle[r], point[r], weights[r], best[r] = t, q[better], w[better], e2[better]
@@ -398,7 +398,7 @@ class SurfaceIndex:
                 part = slice(begin, begin + _CHUNK)
                 out[part] = self.distance2(p[part], t[part])
             return out
-        d, e = self._plane[t], self._edges[t]
+        d, e = _take(self._plane, t), _take(self._edges, t)
         ap = p - d[:, 0:3]
         x, y, z = ap[:, 0], ap[:, 1], ap[:, 2]
         d1 = x * d[:, 3] + y * d[:, 4] + z * d[:, 5]
@@ -431,7 +431,7 @@ class SurfaceIndex:
                 part = slice(begin, begin + _CHUNK)
                 closest[part], weights[part], d2[part] = self.project(p[part], t[part])
             return closest, weights, d2
-        d = self._plane[t]  # one gather: a, ab, ac, the inverse Gram rows, the unit normal
+        d = _take(self._plane, t)  # one gather: a, ab, ac, the inverse Gram rows, the unit normal
         a, ab, ac, n = d[:, 0:3], d[:, 3:6], d[:, 6:9], d[:, 11:14]
         ap = p - a
         d1 = ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1] + ap[:, 2] * ab[:, 2]
@@ -446,9 +446,10 @@ class SurfaceIndex:
         d2 = h * h
         out = np.flatnonzero(~inside)
         if len(out):
-            q, w = closest_on_triangles(p[out], self.a[t[out]], self.b[t[out]], self.c[t[out]])
+            at, tri = _take(p, out), t[out]
+            q, w = closest_on_triangles(at, _take(self.a, tri), _take(self.b, tri), _take(self.c, tri))
             closest[out], weights[out] = q, w
-            e = q - p[out]
+            e = q - at
             d2[out] = np.einsum("ij,ij->i", e, e)
         return closest, weights, d2
 
@@ -465,11 +466,11 @@ class SurfaceIndex:
                 fresh &= tri[:, j] != tri[:, i]
             rows = np.flatnonzero(fresh)
             t = tri[rows, j]
-            n = self._plane[t, 11:14]
-            h = np.einsum("ij,ij->i", p[rows] - self._plane[t, 0:3], n)
+            plane, at = _take(self._plane, t), _take(p, rows)
+            h = np.einsum("ij,ij->i", at - plane[:, 0:3], plane[:, 11:14])
             near = h * h < best[rows]
             rows, t = rows[near], t[near]
-            q, w, d2 = self.project(p[rows], t)
+            q, w, d2 = self.project(at[near], t)
             better = d2 < best[rows]
             rows, t = rows[better], t[better]
             triangle[rows], point[rows], weights[rows], best[rows] = t, q[better], w[better], d2[better]
@@ -521,6 +522,11 @@ def _edge_data(a, b, c):
     ab2, ac2, bc2 = (np.einsum("ij,ij->i", e, e) for e in (ab, ac, bc))
     return np.concatenate([inverse(ab2)[:, None], ab2[:, None], inverse(ac2)[:, None], ac2[:, None], bc,
                            np.einsum("ij,ij->i", ab, bc)[:, None], inverse(bc2)[:, None], bc2[:, None]], axis=1)
+
+
+def _take(a, index):
+    """a[index] along the first axis: np.take, several times faster than indexing for rows."""
+    return np.take(a, index, axis=0)
 
 
 def _occupied(key, size):
@@ -693,12 +699,12 @@ class SurfaceMap:
         t = self.corner_triangle[corners]
         which = np.repeat(np.arange(len(faces)), count)
         starts = np.cumsum(count) - count
-        centres = np.add.reduceat(self.positions[self.corner_vertices[corners]], starts, axis=0) / count[:, None]
+        centres = np.add.reduceat(_take(self.positions, self.corner_vertices[corners]), starts, axis=0) / count[:, None]
         # Each triangle once per run of corners (a face's corners mostly come in runs on one triangle).
         keep = np.ones(len(t), dtype=bool)
         keep[1:] = (which[1:] != which[:-1]) | (t[1:] != t[:-1])
         which, t = which[keep], t[keep]
-        d2 = self.source.distance2(centres[which], t)
+        d2 = self.source.distance2(_take(centres, which), t)
         starts = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
         lowest = np.repeat(np.minimum.reduceat(d2, starts), np.diff(np.append(starts, len(which))))
         win = np.flatnonzero(d2 == lowest)[::-1]  # the first of ties wins: assigned last
@@ -709,13 +715,13 @@ class SurfaceMap:
     def _decide_triangles(self, faces) -> np.ndarray:
         """_decide for triangle faces: each corner's triangle in turn, where it differs from those before."""
         t = self._triangles[faces]
-        p = self.positions[self.corner_vertices[3 * faces[:, None] + np.arange(3)]]  # (n, 3 corners, 3)
+        p = _take(self.positions, self.corner_vertices[3 * faces[:, None] + np.arange(3)])  # (n, 3 corners, 3)
         centres = (p[:, 0] + p[:, 1] + p[:, 2]) / 3.0
         out = t[:, 0].copy()
         best = self.source.distance2(centres, out)
         for j, fresh in ((1, t[:, 1] != t[:, 0]), (2, (t[:, 2] != t[:, 0]) & (t[:, 2] != t[:, 1]))):
             rows = np.flatnonzero(fresh)
-            d2 = self.source.distance2(centres[rows], t[rows, j])
+            d2 = self.source.distance2(_take(centres, rows), t[rows, j])
             better = d2 < best[rows]
             rows = rows[better]
             out[rows], best[rows] = t[rows, j], d2[better]
@@ -724,13 +730,14 @@ class SurfaceMap:
     def point_values(self, values) -> np.ndarray:
         """Per-vertex source values (V_source, ...) interpolated at each result vertex."""
         values = np.asarray(values)
-        corners = self.source.triangles[self.vertex.triangle]  # (V, 3)
         w = self.vertex.weights
-        if values.ndim == 1:
-            return w[:, 0] * values[corners[:, 0]] + w[:, 1] * values[corners[:, 1]] + w[:, 2] * values[corners[:, 2]]
         shape = (-1,) + (1,) * (values.ndim - 1)
-        return (w[:, 0].reshape(shape) * values[corners[:, 0]] + w[:, 1].reshape(shape) * values[corners[:, 1]]
-                + w[:, 2].reshape(shape) * values[corners[:, 2]])
+        out = None
+        for k in range(3):
+            corner = np.ascontiguousarray(self.source.triangles[:, k])
+            term = w[:, k].reshape(shape) * _take(values, _take(corner, self.vertex.triangle))
+            out = term if out is None else out + term
+        return out
 
     def face_values(self, values) -> np.ndarray:
         """Per-triangle source values, taken by each result face from its nearest source triangle
@@ -738,6 +745,16 @@ class SurfaceMap:
         values = np.asarray(values)
         if self._face_triangle is not None or self.face_count == 0:
             return values[self.face_triangle]
+        if self._triangles is not None:
+            at = [_take(values, self._triangles[:, i]) for i in range(3)]
+            out = at[0].copy()
+
+            def differ(x, y):
+                return (x != y).reshape(len(x), -1).any(axis=1) if values.ndim > 1 else x != y
+
+            faces = np.flatnonzero(differ(at[0], at[1]) | differ(at[1], at[2]))
+            out[faces] = _take(values, self._face_triangles_of(faces))
+            return out
         at = values[self.corner_triangle]
         out = np.empty((self.face_count,) + values.shape[1:], dtype=values.dtype)
         out[...] = values[-1]  # a face without corners: face_triangle -1
@@ -770,7 +787,7 @@ class SurfaceMap:
         src, cv = self.source, self.corner_vertices
         vt = self.vertex.triangle
         w = self.vertex.weights
-        own = (w[:, 0:1] * uv[vt, 0] + w[:, 1:2] * uv[vt, 1] + w[:, 2:3] * uv[vt, 2])[cv]
+        own = _take(w[:, 0:1] * _take(uv[:, 0], vt) + w[:, 1:2] * _take(uv[:, 1], vt) + w[:, 2:3] * _take(uv[:, 2], vt), cv)
         hard = self._hard_faces(uv, islands)
         if not len(hard):
             return own, 0
@@ -820,20 +837,22 @@ class SurfaceMap:
         if self._triangles is None or not len(mixed):
             return mixed
         triangles = self.source.triangles
+        t = [np.ascontiguousarray(self._triangles[mixed, i]) for i in range(3)]
         if self._shared is None:
-            # Depends on the geometry alone: computed once for every UV map.
-            vertices = triangles[self._triangles[mixed]]  # (M, 3 corners, 3 vertices)
+            # Depends on the geometry alone: computed once for every UV map. Column by column (contiguous
+            # int32): at[i][a] is vertex a of corner i's triangle.
+            columns = [np.ascontiguousarray(triangles[:, a], dtype=np.int32) for a in range(3)]
+            at = [[columns[a][t[i]] for a in range(3)] for i in range(3)]
             touch = np.ones(len(mixed), dtype=bool)
             for i, j in _PAIRS:
                 on = np.zeros(len(mixed), dtype=bool)
                 for a in range(3):
                     for b in range(3):
-                        on |= vertices[:, i, a] == vertices[:, j, b]
+                        on |= at[i][a] == at[j][b]
                 touch &= on
-            self._shared = vertices, touch
-        vertices, touch = self._shared
-        t = self._triangles[mixed]
-        plain = touch & (islands[t[:, 0]] == islands[t[:, 1]]) & (islands[t[:, 1]] == islands[t[:, 2]])
+            self._shared = at, touch
+        at, touch = self._shared
+        plain = touch & (islands[t[0]] == islands[t[1]]) & (islands[t[1]] == islands[t[2]])
         # Where every vertex of the three triangles has one UV, they agree wherever they meet.
         tv = triangles.ravel()
         flat = uv.reshape(-1, 2)
@@ -841,17 +860,19 @@ class SurfaceMap:
         reference[tv] = flat
         clean_vertex = np.ones(len(self.source.vertices), dtype=bool)
         clean_vertex[tv[_apart(flat, reference[tv]) > 0.5 * UV_CONNECT_LIMIT]] = False
-        clean = clean_vertex[triangles].all(axis=1)
-        rest = np.flatnonzero(plain & ~clean[t].all(axis=1))
+        clean_vertex = clean_vertex[triangles]
+        clean = clean_vertex[:, 0] & clean_vertex[:, 1] & clean_vertex[:, 2]
+        rest = np.flatnonzero(plain & ~(clean[t[0]] & clean[t[1]] & clean[t[2]]))
         if len(rest):
             # Elsewhere compare the UVs at the vertices each pair shares.
-            corner, where = uv[t[rest]], vertices[rest]  # (R, 3 corners, 3 vertices[, 2])
+            where = [[at[i][a][rest] for a in range(3)] for i in range(3)]
+            corner = [[_take(uv[:, a], t[i][rest]) for a in range(3)] for i in range(3)]  # (R, 2) each
             agree = np.ones(len(rest), dtype=bool)
             for i, j in _PAIRS:
                 for a in range(3):
                     for b in range(3):
-                        on = where[:, i, a] == where[:, j, b]
-                        agree &= ~on | (_apart(corner[:, i, a], corner[:, j, b]) <= UV_CONNECT_LIMIT)
+                        on = where[i][a] == where[j][b]
+                        agree &= ~on | (_apart(corner[i][a], corner[j][b]) <= UV_CONNECT_LIMIT)
             plain[rest] = agree
         return mixed[~plain]
 

@@ -83,6 +83,38 @@ def test_nearest_point_is_the_brute_force_nearest(spacing):
         assert sure.all() or not exact
 
 
+def few_large_triangles():
+    """A box's twelve faces, a sliver, a degenerate triangle (a segment) and a coarse sphere: few triangles
+    of very different sizes, as a low-poly source has."""
+    sphere = trimesh.creation.icosphere(subdivisions=1, radius=0.3)
+    sphere.apply_translation((0.0, 0.0, 1.5))
+    box = trimesh.creation.box(extents=(4.0, 3.0, 2.0))
+    v = np.concatenate([sphere.vertices, box.vertices, [[-2, 2, 0], [2, 2.01, 0], [-2, 2, 0.002], [0, -3, 0]]])
+    n = len(v)
+    f = np.concatenate([sphere.faces, box.faces + len(sphere.vertices), [[n - 4, n - 3, n - 2], [n - 4, n - 1, n - 4]]])
+    return v, f
+
+
+def test_the_search_by_cells_is_the_brute_force_nearest():
+    # Enough points per triangle that nearest() searches by cells: points near the surface (as a result's
+    # vertices lie), on it, at its corners, and far from it.
+    v, f = few_large_triangles()
+    rng = np.random.default_rng(4)
+    on = rng.integers(0, len(f), 3600)
+    w = rng.dirichlet((1, 1, 1), size=len(on))
+    surface = np.einsum("nk,nkd->nd", w, v[f[on]])
+    points = np.concatenate([surface + rng.normal(scale=0.02, size=surface.shape), surface[:300], v,
+                             rng.uniform((-4, -4, -3), (4, 4, 3), size=(300, 3))])
+    index = SurfaceIndex(v, f, spacing=0.05)
+    assert len(points) >= max(16 * len(f), 4096)
+    found = index.nearest(points)
+    assert found.certified.all() and index._tree is None  # the cells proved every answer, without the tree
+    np.testing.assert_allclose(np.einsum("nk,nkd->nd", found.weights, v[f[found.triangle]]), found.point, atol=1e-12)
+    assert np.all(found.weights >= -1e-12)
+    np.testing.assert_allclose(np.linalg.norm(found.point - points, axis=1), found.distance, atol=1e-12)
+    np.testing.assert_allclose(found.distance, brute_nearest(points, v, f), atol=1e-9)
+
+
 def test_interpolation_reproduces_linear_values_exactly():
     # A linear function of position, given at the source's vertices, is exact at any point of a triangle.
     v, f = mixed_mesh()
