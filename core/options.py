@@ -231,6 +231,12 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
     p.add_argument("--tile-size", type=int, metavar="VOXELS",
                    help="voxels along a tile's edge (0: automatic, dense while the job fits in memory); the "
                         "result is the same, only memory and time change")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="without Blender: run each mesh's tiles on N worker processes (default: threads here)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="without Blender: run each mesh's tiles on a Dask cluster (tcp://host:8786)")
+    p.add_argument("--no-blender", action="store_true",
+                   help="scripts/weather_file.py: read and write with trimesh even where bpy imports")
     # Hook: the directable options (--mode, --mask, --exposure ...) go here, with a line each in
     # operator_properties; their defaults, ranges and translation are below already.
     p.add_argument("--quiet", action="store_true", help="only print errors")
@@ -243,6 +249,22 @@ def parse_args(argv, prog: str = COMMAND):
     if not args.list_presets and (args.input is None or args.output is None):
         parser.error("INPUT and OUTPUT are required")
     return args
+
+
+def check_executor_options(args) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise Failure(EXIT_USAGE, f"--workers must be a whole number ≥ 1, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise Failure(EXIT_USAGE, "give --workers or --scheduler, not both")
+
+
+def refuse_executor_options(args) -> None:
+    """Inside Blender the operator runs each job itself: the executor options are the trimesh path's."""
+    given = [o for o, v in (("--workers", args.workers is not None), ("--scheduler", args.scheduler),
+                            ("--no-blender", args.no_blender)) if v]
+    if given:
+        raise Failure(EXIT_USAGE, f"{' and '.join(given)}: only without Blender (python scripts/weather_file.py "
+                                  "--no-blender ..., or a Python without bpy)")
 
 
 def operator_properties(args) -> dict:

@@ -198,6 +198,7 @@ def run(argv, prog: str = COMMAND) -> int:
         if args.list_presets:
             print("\n".join(list_presets()))
             return 0
+        options.refuse_executor_options(args)
         props = operator_properties(args)
         check_ranges(props)
         src, dst = check_paths(args)

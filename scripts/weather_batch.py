@@ -69,7 +69,9 @@ def read_manifest(path: Path) -> list[dict]:
         raise ManifestError(f"manifest {path}: no {' or '.join(missing)} column; the header row needs "
                             "input and output (then any file-command options)")
     options, _, _ = weather_file.core_modules()
-    known = {a.dest for a in options.build_parser()._actions} - {"help", "input", "output"}
+    # The batch's own executor runs the assets: a row cannot ask for another.
+    known = {a.dest for a in options.build_parser()._actions} - {"help", "input", "output", "workers",
+                                                                   "scheduler", "no_blender", "list_presets"}
     unknown = [c for c in columns if c.replace("-", "_") not in known and c not in ("input", "output")]
     if unknown:
         raise ManifestError(f"manifest {path}: unknown column(s) {', '.join(unknown)}; columns are input, "
@@ -188,27 +190,14 @@ def run_asset(argv: list[str], executor=None) -> dict:
 
 
 def make_executor(workers: int | None, scheduler: str | None):
-    """(executor, what it is, closer): a Dask cluster's when a scheduler address is given, else processes."""
-    if scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ManifestError("--scheduler needs Dask: pip install distributed (see requirements-dev.txt)") from None
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ManifestError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
-        # pure=False: an asset re-listed after a fix must run again, not come back from Dask's cache.
-        executor = client.get_executor(pure=False)
-        count = len(client.scheduler_info().get("workers", {}))
-        return executor, f"Dask cluster {scheduler} ({count} workers)", client.close
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    workers = workers or os.cpu_count() or 1
-    # spawn: the progress bar's thread makes fork unsafe, and a fresh worker holds nothing of the driver.
-    executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-    return executor, f"{workers} worker process(es)", lambda: executor.shutdown(wait=True, cancel_futures=True)
+    """(executor, what it is, closer): a Dask cluster's when a scheduler address is given, else worker
+    processes (spawned: the progress bar's thread makes fork unsafe, and a fresh worker holds nothing of
+    the driver). The file command's own, with one worker per core by default."""
+    options, _, _ = weather_file.core_modules()
+    try:
+        return weather_file.make_executor(options, workers or os.cpu_count() or 1, scheduler)
+    except options.Failure as exc:
+        raise ManifestError(str(exc)) from None
 
 
 class Progress:

@@ -41,6 +41,8 @@ PROG = "weather_file.py"
 def main() -> None:
     argv = blender_setup.script_argv(sys.argv)
     try:
+        if "--no-blender" in argv:
+            raise ImportError("asked for the trimesh path")
         import bpy
     except ImportError:
         code = run_without_blender(argv)
@@ -86,6 +88,15 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
     """
     options, pipeline, errors = core_modules()
     summary = {"outputs": [], "meshes": []}
+    closers = []
+    try:
+        return _command(options, pipeline, errors, argv, prog, executor, say, summary, closers)
+    finally:
+        for close in closers:
+            close()
+
+
+def _command(options, pipeline, errors, argv, prog, executor, say, summary, closers):
     try:
         args = options.parse_args(argv, prog)
     except SystemExit as exit_:  # --help, or argparse's own usage error (exit 2, already printed)
@@ -96,10 +107,16 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
         if args.list_presets:
             print("\n".join(options.list_presets()))
             return 0, "", summary
+        options.check_executor_options(args)
         props = options.operator_properties(args)
         options.check_ranges(props)
         src, dst = options.check_paths(args)
         refuse_blender_only(options, args, props)
+        if executor is None and (args.workers is not None or args.scheduler):
+            executor, what, close = make_executor(options, args.workers, args.scheduler)
+            closers.append(close)
+            say(f"tiles on {what}" if takes_executor(pipeline) else
+                f"note: this core weathers a mesh whole, not in tiles: {what} left unused")
         preset = None
         if args.preset:
             path = options.find_preset(args.preset)
@@ -139,6 +156,30 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
         return 0, "", summary
     except options.Failure as failure:
         return failure.code, str(failure), summary
+
+
+def takes_executor(pipeline) -> bool:
+    return "executor" in inspect.signature(pipeline.weather_mesh).parameters
+
+
+def make_executor(options, workers, scheduler):
+    """(executor, what it is, closer) for the tiles: a Dask cluster's, or worker processes."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise options.Failure(options.EXIT_USAGE, "--scheduler needs Dask: pip install distributed") from None
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise options.Failure(options.EXIT_USAGE, f"--scheduler {scheduler}: cannot connect: "
+                                                      f"{options.first_line(exc)}") from None
+        return client.get_executor(pure=False), f"the Dask cluster at {scheduler}", client.close
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return pool, f"{workers} worker process(es)", lambda: pool.shutdown(wait=True, cancel_futures=True)
 
 
 def refuse_blender_only(options, args, values) -> None:
@@ -292,7 +333,7 @@ def read_meshes(options, path: Path) -> list:
 def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
     """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
     kwargs = {}
-    if executor is not None and "executor" in inspect.signature(pipeline.weather_mesh).parameters:
+    if executor is not None and takes_executor(pipeline):
         kwargs["executor"] = executor  # the tiles of this mesh on the caller's executor
     try:
         return pipeline.weather_mesh(vertices, triangles, settings, **kwargs)

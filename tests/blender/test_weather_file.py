@@ -275,3 +275,14 @@ def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst
     gap = max(cKDTree(a.vertices).query(b.vertices)[0].max(), cKDTree(b.vertices).query(a.vertices)[0].max())
     assert gap < 1e-5, gap
     assert b.is_watertight == a.is_watertight
+
+
+def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
+    """With bpy importable, --no-blender takes the trimesh path (where --workers applies); Blender's own path
+    refuses the executor options."""
+    out = tmp_path / "o.ply"
+    code, stdout, stderr = run(inputs["stl"], out, *FAST, "--workers", "1", timeout=60)
+    assert code == 2 and "--workers: only without Blender" in stderr, stderr
+    code, stdout, stderr = run(inputs["stl"], out, *FAST, "--no-blender", "--workers", "1")
+    assert code == 0 and "worker process(es)" in stdout, stdout + stderr
+    assert trimesh.load(out, process=False).is_watertight

@@ -257,3 +257,19 @@ def test_image_stack(inputs, tmp_path):
     code, _, stderr = run_without_bpy(inputs["ply"], out, *FAST, "--material", "image_stack",
                                       "--image-folder", folder)
     assert code == 2 and "'s11.png'" in stderr and "need Blender" in stderr, stderr
+
+
+def test_executor_options(inputs, tmp_path):
+    """--workers / --scheduler give each mesh's tiles an executor without Blender (used once core tiles on
+    one; the mesh is the same either way); they are refused where they cannot apply."""
+    out, plain = tmp_path / "pool.ply", tmp_path / "plain.ply"
+    code, stdout, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    assert "worker process(es)" in stdout
+    assert run_without_bpy(inputs["stl"], plain, *FAST)[0] == 0
+    np.testing.assert_array_equal(trimesh.load(out, process=False).vertices,
+                                  trimesh.load(plain, process=False).vertices)
+    code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "0")
+    assert code == 2 and "--workers must be a whole number ≥ 1" in stderr
+    code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2", "--scheduler", "tcp://x:1")
+    assert code == 2 and "not both" in stderr
