@@ -23,6 +23,11 @@ Scenes (built by code):
                     (keeping its material and UVs), baked back onto its low-poly, the high-poly and the baked
                     low-poly rendered with one camera and their mean absolute difference recorded; the aging
                     sequence as a strip of one render per frame.
+8. ``directed``   — directable weathering (``scripts/directed_scenes.py``): the bell under rain from above
+                    beside the same bell without exposure (one camera), a sandstone block with tafoni (the
+                    desert tafoni preset's cavernous mode) and Suzanne weathered only where a vertex group
+                    is painted; each measured (depth facing up vs down, volume kept and hollows, painted vs
+                    unpainted depth) into timings.txt.
 
 Everything runs through the operator's own function, ``operators.weather_stone.weather_objects`` (what
 ``bpy.ops.object.weather_stone`` runs, synchronously). Output (default ``out/paper``):
@@ -37,6 +42,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -45,6 +51,7 @@ for p in (str(HERE), str(ROOT)):
         sys.path.insert(0, p)
 
 import blender_setup  # noqa: E402
+import directed_scenes  # noqa: E402
 import game_asset  # noqa: E402
 import render as R  # noqa: E402
 
@@ -104,6 +111,13 @@ class Plan:
     asset_iterations: int = 2
     asset_bake: int = 1024
     asset_steps: int = 4
+    directed_iterations: int = 3  # the bell under rain, at the Fig. 10 radius
+    tafoni_resolution: int = 128  # the sandstone block, 1 unit long
+    tafoni_steps: Optional[int] = None  # None: the desert tafoni preset's
+    painted_resolution: int = 128  # Suzanne, 2.73 units across her ears
+    painted_radius: float = 8.0
+    painted_iterations: int = 3
+    painted_grain_voxels: float = 8.0
 
     @classmethod
     def quick(cls) -> "Plan":
@@ -111,7 +125,9 @@ class Plan:
                    iterations=2, spread=0.7, size=96, samples=4, castle_radius=1.0, castle_iterations=1,
                    brick_voxels=(4.0, 4.0, 3.0), mortar_voxels=1.0, smoothing=0.5, doll_resolution=64,
                    doll_radius=1.5, doll_iterations=2, doll_grain_voxels=3.0, asset_resolution=40,
-                   asset_radius=1.5, asset_iterations=1, asset_bake=64, asset_steps=2)
+                   asset_radius=1.5, asset_iterations=1, asset_bake=64, asset_steps=2, directed_iterations=2,
+                   tafoni_resolution=48, tafoni_steps=None, painted_resolution=40, painted_radius=2.0,
+                   painted_iterations=1, painted_grain_voxels=3.0)
 
 
 class Timer:
@@ -368,7 +384,7 @@ def stats_line(obj) -> str:
 
 # ------------------------------------------------------------------------------------------ the job
 
-SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle", "asset")
+SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle", "directed", "asset")
 
 
 def parse_args(argv):
@@ -430,7 +446,7 @@ def main(argv=None) -> int:
                            ("fig8", "2 Opening vs weathering (Fig. 8)"),
                            ("fig10", "3 Iterative weathering (Fig. 10)"), ("doll", "4 Ancient doll (Fig. 11)"),
                            ("castle", "5 Castle wall (Fig. 12)"), ("defaults", "6 One-click defaults"),
-                           ("asset", "7 Game asset (baked, aging)")):
+                           ("asset", "7 Game asset (baked, aging)"), ("directed", "8 Directable weathering")):
             cols[key] = bpy.data.collections.new(label)
             scene.collection.children.link(cols[key])
 
@@ -459,10 +475,18 @@ def main(argv=None) -> int:
                 col.objects.unlink(results["defaults"])
             cols["defaults"].objects.link(results["defaults"])
 
+    bell = None
+
+    def bell_input():
+        nonlocal bell
+        if bell is None:
+            with timer.step(f"bell: CSG volume {plan.resolution}^3 meshed"):
+                bell = bell_object(plan.resolution, cols["input"])
+                inputs.append(bell)
+        return bell
+
     if {"bell", "fig8", "fig10"} & set(scenes):
-        with timer.step(f"bell: CSG volume {plan.resolution}^3 meshed"):
-            bell = bell_object(plan.resolution, cols["input"])
-            inputs.append(bell)
+        bell_input()
         with timer.step(f"bell: voxelised with three minerals (radius 0, resolution {plan.resolution})"):
             results["bell"] = run_operator(
                 bell, "Bell (voxelised, solid texture)", cols["bell"], radius=0.0, iterations=1,
@@ -527,10 +551,18 @@ def main(argv=None) -> int:
                 castle, "Castle weathered", cols["castle"], radius=plan.castle_radius,
                 iterations=plan.castle_iterations, minerals=castle_minerals, **bricks, **castle_common)
 
-    asset_pictures = {}
+    extra_pictures = {}
+    if "directed" in scenes:
+        bell_settings = dict(radius=plan.iteration_radius, minerals=weathering_minerals, **grains, **common)
+        _, pictures, made = directed_scenes.run(
+            ext, R, scene, plan, cols["directed"], cols["input"], renders, out, timer, notes, bell=bell_input,
+            bell_settings=bell_settings, results=results, render=not args.no_render)
+        extra_pictures.update(pictures)
+        inputs.extend(made)
+
     if "asset" in scenes:
-        asset_pictures = game_asset.run(ext, R, scene, plan, cols["asset"], renders, out, timer, notes,
-                                        render=not args.no_render)
+        extra_pictures.update(game_asset.run(ext, R, scene, plan, cols["asset"], renders, out, timer, notes,
+                                        render=not args.no_render))
         inputs.append(bpy.data.objects["Column"])
 
     # Lay the results out in rows in the .blend (each render frames its object alone).
@@ -560,7 +592,7 @@ def main(argv=None) -> int:
         notes.append(stats_line(obj))
 
     if not args.no_render:
-        render_all(scene, plan, results, renders, out, timer, extra=asset_pictures)
+        render_all(scene, plan, results, renders, out, timer, extra=extra_pictures)
 
     with timer.step("save paper.blend"):
         for obj in scene.objects:

@@ -1,6 +1,8 @@
 """scripts/main_job.py --quick: every scene runs through the operator, renders and sheets are valid PNGs,
-paper.blend holds every result, timings.txt has a line per step; the doll is worn but keeps its face, and
-the one-click result keeps the operator's defaults and material.
+paper.blend holds every result, timings.txt has a line per step; the doll is worn but keeps its face, the
+one-click result keeps the operator's defaults and material, and the directed scene's figures point the
+right way (rain wears what faces up, not what faces down; tafoni hollow the block; only the painted half
+of Suzanne weathers).
 
 The job runs in a subprocess with this interpreter (the bpy module's Python), as the README's command does.
 No pixel-exact checks: renders are only required to be real, non-blank pictures.
@@ -20,9 +22,13 @@ SCRIPT = ROOT / "scripts" / "main_job.py"
 
 RENDERS = ["bell", "opening", "weathering", "iteration_1", "iteration_2", "castle", "castle_weathered",
            "castle_detail", "castle_weathered_detail", "doll", "doll_weathered", "defaults",
-           "asset_source", "asset_high_textured", "asset_high", "asset_low", "aging_1", "aging_2"]
+           "asset_source", "asset_high_textured", "asset_high", "asset_low", "aging_1", "aging_2",
+           "directed_rain_none", "directed_rain", "directed_rain_none_below", "directed_rain_below",
+           "directed_tafoni", "directed_painted"]
 SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_doll", "sheet_asset",
-          "sheet_all"]
+          "sheet_directed", "sheet_all"]
+INPUTS = ("Bell", "Castle", "Doll", "Suzanne", "Ground", "Column", "Column_baked", "Sandstone block",
+          "Suzanne (painted)")
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +144,8 @@ def test_blend_holds_every_result(job):
     try:
         names = set(bpy.data.objects.keys())
         for expected in ("Bell", "Castle", "Doll", "Bell (voxelised, solid texture)", "Bell weathered 2x (r 1.5)",
-                         "Castle weathered", "Doll weathered", "Suzanne_weathered"):
+                         "Castle weathered", "Doll weathered", "Suzanne_weathered", "Bell under rain (2x, r 1.5)",
+                         "Sandstone block with tafoni", "Suzanne weathered where painted"):
             assert expected in names, sorted(names)
         opened = [n for n in names if n.startswith("Bell opened")]
         weathered = [n for n in names if n.startswith("Bell weathered (")]
@@ -146,8 +153,7 @@ def test_blend_holds_every_result(job):
         for name in names:
             obj = bpy.data.objects[name]
             # The inputs, the ground and the game asset's low-poly columns (the source and its baked copy).
-            if obj.type == "MESH" and name not in ("Bell", "Castle", "Doll", "Suzanne", "Ground", "Column",
-                                                   "Column_baked"):
+            if obj.type == "MESH" and name not in INPUTS:
                 assert len(obj.data.polygons) > 100, name
                 assert "mineral_colour" in obj.data.attributes, name
                 assert "weathering_depth" in obj.data.attributes, name
@@ -168,3 +174,60 @@ def test_game_asset_is_baked_onto_its_low_poly_and_ages_along_the_timeline(job, 
     assert len(low.data.polygons) == len(paper.objects["Column"].data.polygons)
     steps = sorted(o.name for o in paper.collections["Column_aging"].objects)
     assert steps == ["Column_aging_1", "Column_aging_2"]
+
+
+def _directed():
+    from scripts import directed_scenes
+
+    return directed_scenes
+
+
+def _depths(ext, obj):
+    mesh_io = ext.operators.mesh_io
+    vertices, triangles = mesh_io.mesh_arrays(obj.data)
+    return vertices, triangles, mesh_io.read_attribute(obj.data, mesh_io.DEPTH_ATTRIBUTE).astype(np.float64)
+
+
+def test_rain_from_above_wears_what_faces_up_and_keeps_the_underside(paper, ext):
+    d = _directed()
+    rain = paper.objects["Bell under rain (2x, r 1.5)"]
+    record = rain.stone_weathering
+    assert record.exposure_strength == pytest.approx(1.0) and tuple(record.exposure_direction) == (0, 0, 1)
+    assert record.iterations == 2 and record.mode == 'MORPHOLOGICAL'
+    under_rain = d.facing_depths(*_depths(ext, rain))
+    plain = d.facing_depths(*_depths(ext, paper.objects["Bell weathered 2x (r 1.5)"]))
+    # Without exposure every side wears alike; under rain the underside is kept and the top is worn.
+    assert plain["down"] > 0.5 * plain["up"] > 0, plain
+    assert under_rain["up"] > 0 and under_rain["down"] < 0.2 * under_rain["up"], under_rain
+    assert under_rain["down"] < 0.2 * plain["down"] and under_rain["side"] < plain["side"], (under_rain, plain)
+
+
+def test_tafoni_hollow_the_sandstone_block(paper, ext):
+    d = _directed()
+    from scripts.make_presets import PRESETS
+
+    result = paper.objects["Sandstone block with tafoni"]
+    record = result.stone_weathering
+    preset = PRESETS["desert_tafoni"]
+    assert record.mode == 'CAVERNOUS' and record.steps == preset["steps"]
+    assert record.bubble_radius == pytest.approx(preset["bubble_radius"])
+    assert [m.name for m in record.minerals] == [m[0] for m in preset["minerals"]]
+    v0, t0 = ext.operators.mesh_io.mesh_arrays(paper.objects["Sandstone block"].data)
+    v1, t1, depth = _depths(ext, result)
+    voxel = max(d.BLOCK_SIZE) / record.resolution
+    assert np.all(v1.min(axis=0) >= v0.min(axis=0) - voxel) and np.all(v1.max(axis=0) <= v0.max(axis=0) + voxel)
+    kept = d.volume(v1, t1) / d.volume(v0, t0)
+    assert 0.3 < kept < 0.97, kept
+    hollows = d.pits(v1, t1, depth, threshold=float(np.median(depth)) + record.bubble_radius * voxel)
+    assert hollows["count"] >= 3 and hollows["max_depth"] > 2 * record.bubble_radius * voxel, hollows
+
+
+def test_only_the_painted_half_of_suzanne_weathers(paper, ext):
+    d = _directed()
+    source = paper.objects["Suzanne (painted)"]
+    assert d.PAINTED_GROUP in source.vertex_groups
+    result = paper.objects["Suzanne weathered where painted"]
+    assert result.stone_weathering.mask == d.PAINTED_GROUP and not result.stone_weathering.invert_mask
+    vertices, _, depth = _depths(ext, result)
+    halves = d.half_depths(vertices, depth)
+    assert halves["painted"] > 0 and halves["unpainted"] < 0.1 * halves["painted"], halves
