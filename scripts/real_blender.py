@@ -978,7 +978,10 @@ class Session:
         self.report("f", not problems, text)
 
     def check_bake_finish(self, size: int, samples: int) -> None:
-        found = self.bake_job("g", "bake_finish", size, samples, None, [(1.0, "g_bake_progress")])
+        # Two pictures: Blender draws its job's bar in the status bar only once the bake reports progress,
+        # which on this busy machine may come after the first.
+        found = self.bake_job("g", "bake_finish", size, samples, None,
+                              [(1.5, "g_bake_progress"), (5.0, "g_bake_progress_5s")])
         if found is None:
             return
         st, maps = found
@@ -1008,7 +1011,7 @@ class Session:
             problems.append(f"the bake ended {st.get('bake_end')}, not FINISHED")
         took = st.get("t_left", 0) - st.get("t_start", 0)
         text = (f"{size} px, {samples} samples: 4 maps in {took:.1f} s ({', '.join(files)}); status bar counted "
-                f"maps {counted}; panel bar {[b[1] for b in bars]}; screenshot g_bake_progress")
+                f"maps {counted}; panel bar {[b[1] for b in bars]}; screenshots g_bake_progress, g_bake_progress_5s")
         if problems:
             text += "; " + "; ".join(problems)
         self.report("g", not problems, text)
@@ -1137,7 +1140,7 @@ def main(argv: list[str] | None = None) -> int:
                     if "f" in only:
                         session.check_bake_cancel(args.bake_esc_size, 256)
                     if "g" in only:
-                        session.check_bake_finish(256, 4)
+                        session.check_bake_finish(512, 16)
                 finally:
                     session.stop_x()
                 if "e" in only:
