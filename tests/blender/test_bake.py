@@ -354,3 +354,11 @@ def test_while_a_bake_runs_the_button_says_why_it_is_greyed_out_and_the_panel_sh
     assert not layout.progress.called
     modal.cancel()
     modal.step()
+
+
+def test_invoke_without_a_window_bakes_at_once_as_execute_does(ext, select, tmp_path):
+    # The menu's call in a background Blender (or a script's INVOKE_DEFAULT): no window to run a modal in.
+    weathered_cube(select, resolution=32)
+    assert bpy.ops.object.weather_stone_bake('INVOKE_DEFAULT', size=32, directory=str(tmp_path)) == {'FINISHED'}
+    assert len(os.listdir(tmp_path)) == 4 and "Cube_baked" in bpy.data.objects
+    assert bake_module(ext).running_bake() is None
