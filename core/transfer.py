@@ -32,6 +32,9 @@ UV_CONNECT_LIMIT = 1e-4
 # level, and a bounding grid of at most this many cells.
 CELL_MIN_POINTS = 1 << 12
 CELL_POINTS_PER_TRIANGLE = 16
+# ... and triangles at least this many spacings wide (the mean smallest altitude, by area): a cell beside
+# narrow triangles (a many-sided column's slivers) keeps so many that the tree answers sooner.
+CELL_MIN_WIDTH = 4.0
 CELL_PAIR_BUDGET = 4
 CELL_MAX_GRID = 1 << 26
 # Pieces the default spacing aims at, and the most any spacing may cut a surface into.
@@ -142,7 +145,8 @@ class SurfaceIndex:
             raise WeatheringError("the source mesh has non-finite vertex coordinates; fix them first")
         self.vertices, self.triangles = v, t
         self.a, self.b, self.c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
-        area = 0.5 * np.linalg.norm(np.cross(self.b - self.a, self.c - self.a), axis=1).sum()
+        areas = 0.5 * np.linalg.norm(np.cross(self.b - self.a, self.c - self.a), axis=1)
+        area = areas.sum()
         if spacing is None:
             spacing = float(np.sqrt(max(area, 1e-300) / SAMPLE_BUDGET))
         edges = np.stack([np.linalg.norm(self.c - self.b, axis=1), np.linalg.norm(self.a - self.c, axis=1),
@@ -152,6 +156,9 @@ class SurfaceIndex:
             spacing *= 1.5
         self.spacing = spacing
         self._lengths, self._tree = edges, None
+        # How wide the triangles are, by area: the mean of their smallest altitude, in spacings.
+        altitude = 2.0 * areas / np.maximum(edges.max(axis=1), 1e-300)
+        self._width = float((areas * altitude).sum() / max(area, 1e-300)) / spacing
         self._plane = _plane_data(self.a, self.b, self.c)
         self._edges = _edge_data(self.a, self.b, self.c)
 
@@ -250,7 +257,8 @@ class SurfaceIndex:
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = len(p)
-        if n >= CELL_MIN_POINTS and len(self.triangles) * CELL_POINTS_PER_TRIANGLE <= n:
+        if n >= CELL_MIN_POINTS and len(self.triangles) * CELL_POINTS_PER_TRIANGLE <= n \
+                and self._width >= CELL_MIN_WIDTH:
             cells = self._nearest_by_cells(p)
             if cells is not None:
                 triangle, point, weights, best = cells
@@ -323,7 +331,7 @@ class SurfaceIndex:
         for level in range(len(levels) - 1, -1, -1):
             size = leaf * 2.0 ** level
             centres = lo + (levels[level] + 0.5) * size
-            d = np.sqrt(self.distance2(_take(centres, cell), tri))
+            d = np.sqrt(self._distance2_threads(_take(centres, cell), tri))
             count = np.bincount(cell, minlength=len(centres))
             start = np.cumsum(count) - count
             nearest = np.minimum.reduceat(d, start)
@@ -385,6 +393,12 @@ class SurfaceIndex:
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
         answers = map_threads(solve, parts)
         return tuple(np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 else answers[0]
+
+    def _distance2_threads(self, p, t):
+        if len(p) < 1 << 16 or THREADS == 1:
+            return self.distance2(p, t)
+        parts = np.array_split(np.arange(len(p)), THREADS)
+        return np.concatenate(map_threads(lambda rows: self.distance2(_take(p, rows), t[rows]), parts))
 
     def distance2(self, points, triangles):
         """Squared distance of points[i] to triangle triangles[i], without the closest point: the plane's
