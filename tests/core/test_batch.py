@@ -149,3 +149,39 @@ def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch
         code, assets = weather_batch.run_batch(manifest, executor=pool, quiet=True, tiles_from=20)
     assert code == 1 and [a["status"] for a in assets] == ["done", "done", "FAILED"]
     assert given == {20: pool, 16: None}
+
+
+def test_torus_tiles_on_a_two_worker_local_cluster():
+    """The issue's case: a torus at resolution 96, radius 3, 2 iterations, in tiles of 24 on a 2-worker Dask
+    LocalCluster (Client.get_executor) gives the dense job's mesh: the same vertices within float32
+    rounding, the same faces (up to order)."""
+    import inspect
+
+    from scipy.spatial import cKDTree
+
+    from core import pipeline, tiles
+
+    distributed = pytest.importorskip("distributed")
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
+    v, t = np.asarray(torus.vertices), np.asarray(torus.faces)
+    settings = pipeline.WeatherSettings(resolution=96, radius=3, iterations=2)
+    dense = pipeline.weather_mesh(v, t, settings)
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        executor = client.get_executor(pure=False)
+        if "executor" in inspect.signature(pipeline.weather_mesh).parameters:
+            import dataclasses
+
+            tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
+        else:  # until weather_mesh tiles on an executor itself: its tiled path, core.tiles
+            tiled = tiles.weather_tiled(v, t, settings, tile_size=24, executor=executor)
+    assert len(tiled.vertices) == len(dense.vertices) and len(tiled.faces) == len(dense.faces)
+    gap, index = cKDTree(dense.vertices).query(tiled.vertices)
+    assert gap.max() < 1e-6 and len(set(index.tolist())) == len(index)
+    np.testing.assert_array_equal(_rows(index[tiled.faces]), _rows(dense.faces))
+
+
+def _rows(faces):
+    """Faces as a set: each one's corners sorted, then the faces in lexicographic order."""
+    corners = np.sort(np.asarray(faces), axis=1)
+    return corners[np.lexsort(corners.T[::-1])]
