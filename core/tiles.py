@@ -46,10 +46,10 @@ Memory: a tile's working set is about ``BYTES_PER_VOXEL`` per voxel of its grown
 applies per tile; the whole job adds the bits of the processed cubes and the output mesh, which
 ``estimate`` sizes from the bounding box's area.
 
-Directable settings: a painted mask (intensity), tafoni modes and directional exposure are not tiled here:
-explicit ``tile_size`` with them is refused with a WeatheringError, and the automatic mode keeps them dense.
-(Exposure casts shadows across the whole stone; the mask's blend reads the last iteration's distances on
-the stone's whole box.)
+Directable settings: a painted mask (intensity), the spheroidal and cavernous modes, directional exposure,
+accessibility and the aging sequence are not tiled: an explicit ``tile_size`` with any of them is refused
+with a WeatheringError, and the automatic mode keeps such a job dense (``use_tiles``). Exposure casts
+shadows across the whole stone; the mask's blend and tafoni are local but not yet given their halos here.
 
 Tiles run on any ``concurrent.futures.Executor`` (default: threads); the tile function ``run_tile`` is a
 module-level function of one plain, picklable ``TileJob`` (the triangles near its box, its box, the
@@ -101,6 +101,25 @@ def halo_widths(settings, voxel_size: float) -> dict:
     return {"iteration": reach, "mesh": mesh, "depth": depth, "halo": halo, "iterations": n}
 
 
+def use_tiles(grid_shape, settings, budget: Optional[int] = None, *, directed: bool = False) -> bool:
+    """Whether ``pipeline.weather_mesh`` runs in tiles: an explicit ``settings.tile_size`` always (refusing
+    what tiles cannot do, ``directed`` being a painted mask); automatic (0) when the dense job would not fit
+    the budget (default: the memory available) or the voxel cap, and nothing keeps it dense."""
+    if int(getattr(settings, "tile_size", 0) or 0) > 0:
+        if directed:
+            raise WeatheringError("a painted mask is not available in tiles; set Tile Size to 0 (automatic keeps "
+                                  "a masked job dense) or remove the mask")
+        check_tileable(settings)
+        return True
+    if directed:
+        return False
+    try:
+        check_tileable(settings)
+    except WeatheringError:
+        return False
+    return not dense_fits(grid_shape, settings, default_budget() if budget is None else int(budget))
+
+
 def check_tileable(settings) -> None:
     """Refuse settings the tiles cannot give exactly (see the module docstring)."""
     mode = getattr(settings, "mode", "morphological")
@@ -111,6 +130,9 @@ def check_tileable(settings) -> None:
         raise WeatheringError("directional exposure casts shadows across the whole stone and is not "
                               "available in tiles; set Tile Size to 0 (automatic keeps it dense) or the "
                               "exposure strength to 0")
+    if getattr(settings, "accessibility", False):
+        raise WeatheringError("accessibility per vertex is not available in tiles; set Tile Size to 0 or turn "
+                              "accessibility off")
     if getattr(settings, "keep_steps", False):
         raise WeatheringError("the aging sequence (every step) is not available in tiles; set Tile Size to 0 "
                               "or turn the sequence off")
@@ -339,15 +361,22 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
         labels = labels.astype(np.int64, copy=False)
         out[name] = {"count": count, "labels": labels,
                      "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1)}
+    n = tuple(int(b - a) for a, b in zip(lo, hi))
     for info in out.values():
         labels = info.pop("labels")
-        cube = np.zeros(labels.shape, dtype=bool)
-        cube[inner] = True
-        low = np.zeros(labels.shape, dtype=bool)
-        low[0], low[:, 0], low[:, :, 0] = True, True, True
-        for key, where in (("low", low & cube), ("over", ~cube)):
-            where = np.nonzero(where & (labels > 0))
-            info[key] = (np.ravel_multi_index(tuple(w + o for w, o in zip(where, offset)), gshape), labels[where])
+        # planes, not masks over the whole grown cube: the lower faces of the cube, the layers beyond it
+        low = [(a, tuple(slice(0, 1) if b == a else slice(0, n[b]) for b in range(3))) for a in range(3)]
+        over = [(a, tuple(slice(n[a], n[a] + 1) if b == a else slice(0, None) for b in range(3)))
+                for a in range(3) if labels.shape[a] > n[a]]
+        for key, planes in (("low", low), ("over", over)):
+            pos, lab = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+            for _, plane in planes:
+                part = labels[plane]
+                where = np.nonzero(part)
+                start = [p.start for p in plane]
+                pos.append(np.ravel_multi_index(tuple(w + s + o for w, s, o in zip(where, start, offset)), gshape))
+                lab.append(part[where])
+            info[key] = (np.concatenate(pos), np.concatenate(lab))
         info["_labels"] = labels
     w, o = out["w"].pop("_labels"), out["o"].pop("_labels")
     # each weathered piece lies inside one part of the original: the part of any of its voxels
