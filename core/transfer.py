@@ -867,15 +867,8 @@ class SurfaceMap:
             self._shared = at, touch
         at, touch = self._shared
         plain = touch & (islands[t[0]] == islands[t[1]]) & (islands[t[1]] == islands[t[2]])
-        # Where every vertex of the three triangles has one UV, they agree wherever they meet.
-        tv = triangles.ravel()
-        flat = uv.reshape(-1, 2)
-        reference = np.zeros((len(self.source.vertices), 2))
-        reference[tv] = flat
-        clean_vertex = np.ones(len(self.source.vertices), dtype=bool)
-        clean_vertex[tv[_apart(flat, reference[tv]) > 0.5 * UV_CONNECT_LIMIT]] = False
-        clean_vertex = clean_vertex[triangles]
-        clean = clean_vertex[:, 0] & clean_vertex[:, 1] & clean_vertex[:, 2]
+        # Where every vertex of the three triangles has one UV in their island, they agree wherever they meet.
+        clean = _clean_triangles(triangles, uv, islands, len(self.source.vertices))
         rest = np.flatnonzero(plain & ~(clean[t[0]] & clean[t[1]] & clean[t[2]]))
         if len(rest):
             # Elsewhere compare the UVs at the vertices each pair shares.
@@ -892,6 +885,34 @@ class SurfaceMap:
 
 
 _PAIRS = ((0, 1), (1, 2), (2, 0))
+
+
+def _clean_triangles(triangles, uv, islands, vertex_count):
+    """Per triangle: every vertex of it has one UV in the triangle's island (each corner there within half
+    the connect limit of one of them), so any two triangles of that island agree wherever they meet."""
+    tv = triangles.ravel()
+    flat = uv.reshape(-1, 2)
+    reference = np.zeros((vertex_count, 2))
+    reference[tv] = flat
+    dirty = _apart(flat, _take(reference, tv)) > 0.5 * UV_CONNECT_LIMIT
+    if dirty.any():
+        # A vertex on a seam: look again island by island (a cylinder's rim vertex has one UV on the
+        # side and another on the cap).
+        seam = np.zeros(vertex_count, dtype=bool)
+        seam[tv[dirty]] = True
+        at = np.flatnonzero(seam[tv])  # the corners at seam vertices
+        key = islands[at // 3] * vertex_count + tv[at]
+        order = np.argsort(key, kind="stable")
+        at, key = at[order], key[order]
+        start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        group = np.repeat(start, np.diff(np.append(start, len(at))))
+        off = _apart(_take(flat, at), _take(flat, at[group])) > 0.5 * UV_CONNECT_LIMIT
+        bad = np.zeros(len(start), dtype=bool)
+        bad[np.searchsorted(start, group[off])] = True
+        dirty = np.zeros(len(tv), dtype=bool)
+        dirty[at] = np.repeat(bad, np.diff(np.append(start, len(at))))
+    dirty = dirty.reshape(-1, 3)
+    return ~(dirty[:, 0] | dirty[:, 1] | dirty[:, 2])
 
 
 def _apart(x, y):
