@@ -399,6 +399,9 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     from .pipeline import WeatheredMesh, _worn_away, face_bounds, voxel_size_for
     from .meshing import mineral_colours
 
+    from .pipeline import check_settings
+
+    check_settings(settings)
     check_tileable(settings)
     report = progress or (lambda fraction, message: None)
     clock = time.perf_counter()
