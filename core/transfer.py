@@ -3,14 +3,17 @@
 The result is a new surface (marching cubes) near the source's, so every value the source holds per vertex
 or per corner is read at the nearest point of the source surface and interpolated there barycentrically.
 
-Nearest points come from one structure, :class:`SurfaceIndex`: a scipy ``cKDTree`` over points sampled on
-the source triangles (every point of a triangle lies within ``cover`` of one of its own samples), then an
-exact point–triangle projection on the triangles whose samples the tree returns. The sampling makes the
-search exact, not approximate: a triangle nearer than the best one found so far has a sample within that
-distance plus ``cover``, so once the k-th returned sample lies beyond it, no triangle was missed; the few
-points for which it does not get their neighbourhood searched again with more samples. Sampling at a
-common spacing instead of indexing triangle centres keeps that bound tight when triangle sizes differ by
-orders of magnitude (a cube's twelve faces beside a detailed bust).
+Nearest points come from one structure, :class:`SurfaceIndex`, by one of two exact searches. For a
+source of few, wide triangles (a low-poly asset: many result points per triangle) cells of the points'
+bounding box, coarse to fine, keep the triangles that can be nearest any point in them, and each point is
+projected onto its cell's few. Otherwise a scipy ``cKDTree`` over points sampled on the source triangles
+(every point of a triangle lies within ``cover`` of one of its own samples), then an exact point–triangle
+projection on the triangles whose samples the tree returns. The sampling makes the search exact, not
+approximate: a triangle nearer than the best one found so far has a sample within that distance plus
+``cover``, so once the k-th returned sample lies beyond it, no triangle was missed; the few points for
+which it does not get their neighbourhood searched again with more samples. Sampling at a common spacing
+instead of indexing triangle centres keeps that bound tight when triangle sizes differ by orders of
+magnitude (a cube's twelve faces beside a detailed bust).
 
 UV maps need care at seams: a result face whose corners fall on both sides of a seam would, taken corner
 by corner, span the texture between two islands. :func:`corner_uvs` takes such a face's corners from the
@@ -254,6 +257,10 @@ class SurfaceIndex:
         lies farther than the best distance plus ``cover``). Any other point's distance exceeds the true
         one by at most ``cover``: the triangle of its nearest sample is never farther than that. With
         `exact` those points are searched again, with four times the samples each round, until certified.
+
+        For at least ``CELL_POINTS_PER_TRIANGLE`` points per triangle of triangles ``CELL_MIN_WIDTH``
+        spacings wide or more, the cells answer instead (see ``_nearest_by_cells``): every point exact and
+        certified, whatever `k` and `exact`.
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = len(p)

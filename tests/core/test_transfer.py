@@ -239,3 +239,57 @@ def test_faces_across_seams_stay_in_one_island():
 def test_a_source_without_faces_is_refused():
     with pytest.raises(WeatheringError, match="no faces"):
         SurfaceIndex(np.zeros((3, 3)), np.zeros((0, 3), dtype=int))
+
+
+def column_with_uvs(sections=16):
+    """A cylinder 2 tall, radius 0.4, UV-mapped round the side (one seam, where u wraps) and a planar island
+    per cap: its rim vertices have one UV on the side and another on each cap."""
+    m = trimesh.creation.cylinder(radius=0.4, height=2.0, sections=sections)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    p, normal = v[f], np.asarray(m.face_normals)
+    side = np.abs(normal[:, 2]) < 0.5
+    u = (np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi)) % 1.0
+    wrap = side[:, None] & (u < 0.25) & (u.max(axis=1, keepdims=True) > 0.75)
+    uv = np.stack([np.where(wrap, u + 1.0, u) * 0.75, (p[..., 2] + 1.0) / 2.0], axis=-1)
+    top = ~side & (normal[:, 2] > 0)
+    uv[~side, :, 0] = 0.875 + p[~side, :, 0] / 0.4 * 0.1
+    uv[~side, :, 1] = np.where(top[~side, None], 0.75, 0.25) + p[~side, :, 1] / 0.4 * 0.1
+    return v, f, uv
+
+
+def test_corner_uvs_on_a_column_follow_the_nearest_point_and_stay_in_one_island():
+    v, f, uv = column_with_uvs()
+    result = trimesh.creation.cylinder(radius=0.385, height=1.97, sections=96).subdivide().subdivide()
+    rv, faces = np.asarray(result.vertices), np.asarray(result.faces)
+    m = map_surface(SurfaceIndex(v, f), rv, faces.ravel(), np.repeat(np.arange(len(faces)), 3), len(faces))
+    got, straddling = m.corner_uvs(uv)
+    assert straddling > 0
+    # Reference: every triangle tried for each result vertex; where one triangle is nearest by a margin,
+    # the UV at that point (barycentric by least squares).
+    a, b, c = (v[f[:, k]] for k in range(3))
+    want = np.empty((len(rv), 2))
+    unique = np.zeros(len(rv), dtype=bool)
+    for i, q in enumerate(rv):
+        closest = reference_closest(q, a, b, c)
+        d = np.linalg.norm(closest - q, axis=1)
+        order = np.argsort(d)
+        t = order[0]
+        unique[i] = d[order[1]] - d[t] > 1e-4
+        edges = np.stack([a[t] - c[t], b[t] - c[t]], axis=1)  # (3, 2)
+        w = np.linalg.solve(edges.T @ edges, edges.T @ (closest[t] - c[t]))
+        want[i] = w[0] * uv[t, 0] + w[1] * uv[t, 1] + (1 - w[0] - w[1]) * uv[t, 2]
+    corner_uv = got.reshape(-1, 3, 2)
+    span = np.linalg.norm(np.roll(corner_uv, 1, axis=1) - corner_uv, axis=2).max(axis=1)
+    p = rv[faces]
+    xyz = np.linalg.norm(np.roll(p, 1, axis=1) - p, axis=2).max(axis=1)
+    # The charts stretch by at most 0.5 (along the side; round it 0.75 / (2π · 0.4 · cos(π/16)) ≈ 0.30,
+    # the caps 0.25): no face spans more than twice that times its size, seam or not.
+    assert np.all(span <= 2.0 * 0.5 * xyz + 1e-9)
+    # Away from the seam (u = 0, where y = 0 < x) and the rims, each corner has its nearest point's UV.
+    r = np.hypot(rv[:, 0], rv[:, 1])
+    on_side = np.abs(rv[:, 2]) < 0.95
+    off_seam = (np.abs(rv[:, 1]) > 0.03) | (rv[:, 0] < 0)
+    away = ((on_side & off_seam) | (np.abs(rv[:, 2]) > 0.98) & (r < 0.34)) & unique
+    plain = away[faces].all(axis=1).repeat(3)
+    assert plain.mean() > 0.3
+    np.testing.assert_allclose(got[plain], want[faces.ravel()][plain], atol=1e-9)
