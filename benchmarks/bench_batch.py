@@ -86,7 +86,7 @@ def main():
         for workers in (1, 2):
             t = time.perf_counter()
             with LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
-                              dashboard_address=None) as cluster:
+                              dashboard_address=":0") as cluster:
                 started = time.perf_counter() - t
                 times[workers], assets = timed(manifest, args.repeats, scheduler=cluster.scheduler_address)
             work = sum(a["result"]["seconds"] for a in assets)

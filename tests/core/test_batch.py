@@ -115,7 +115,7 @@ def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
     distributed = pytest.importorskip("distributed")
     weather_batch, weather_file = _scripts()
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:
         code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True)
     assert code == 1
     status = {a["name"]: a["status"] for a in assets}
@@ -167,7 +167,7 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     settings = pipeline.WeatherSettings(resolution=96, radius=3, iterations=2)
     dense = pipeline.weather_mesh(v, t, settings)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         executor = client.get_executor(pure=False)
         if "executor" in inspect.signature(pipeline.weather_mesh).parameters:
             import dataclasses
