@@ -346,40 +346,29 @@ def run_tile(job: TileJob) -> TileResult:
 
 def _fragment_links(shape, occ, job, lo, hi) -> dict:
     """Per volume (weathered 'w', original 'o'): the labels of the cube grown by one voxel upwards, each
-    label's voxels in the cube, the labels on the cube's lower faces and on the voxels beyond it, by grid
-    position (see the module docstring); for 'w' also the original label each weathered label lies in."""
+    label's voxels in the cube, its labels on the cube's three lower faces and on the three layers beyond
+    the cube (planes, in the smallest integer type; see the module docstring); for 'w' also the original
+    label each weathered label lies in."""
     from .morphology import label_pieces
 
     ext_hi = np.minimum(hi + 1, shape.shape)
     ext = tuple(slice(a, b) for a, b in zip(lo, ext_hi))
-    inner = tuple(slice(0, b - a) for a, b in zip(lo, hi))
-    offset = lo + np.asarray(job.box_lo, np.int64)
-    gshape = job.grid.shape
-    out = {}
+    n = tuple(int(b - a) for a, b in zip(lo, hi))
+    inner = tuple(slice(0, k) for k in n)
+    out, grown = {}, {}
     for name, vol in (("w", shape), ("o", occ)):
         labels, count = label_pieces(vol[ext])
-        labels = labels.astype(np.int64, copy=False)
-        out[name] = {"count": count, "labels": labels,
-                     "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1)}
-    n = tuple(int(b - a) for a, b in zip(lo, hi))
-    for info in out.values():
-        labels = info.pop("labels")
-        # planes, not masks over the whole grown cube: the lower faces of the cube, the layers beyond it
-        low = [(a, tuple(slice(0, 1) if b == a else slice(0, n[b]) for b in range(3))) for a in range(3)]
-        over = [(a, tuple(slice(n[a], n[a] + 1) if b == a else slice(0, None) for b in range(3)))
-                for a in range(3) if labels.shape[a] > n[a]]
-        for key, planes in (("low", low), ("over", over)):
-            pos, lab = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-            for _, plane in planes:
-                part = labels[plane]
-                where = np.nonzero(part)
-                start = [p.start for p in plane]
-                pos.append(np.ravel_multi_index(tuple(w + s + o for w, s, o in zip(where, start, offset)), gshape))
-                lab.append(part[where])
-            info[key] = (np.concatenate(pos), np.concatenate(lab))
-        info["_labels"] = labels
-    w, o = out["w"].pop("_labels"), out["o"].pop("_labels")
+        labels = labels.astype(np.uint16 if count < 2**16 else np.uint32, copy=False)
+        grown[name] = labels
+        low = [np.ascontiguousarray(labels[tuple(slice(0, 1) if b == a else slice(0, n[b]) for b in range(3))]
+                                    .squeeze(a)) for a in range(3)]
+        over = [np.ascontiguousarray(labels[tuple(slice(n[a], n[a] + 1) if b == a else slice(None)
+                                                  for b in range(3))].squeeze(a))
+                if labels.shape[a] > n[a] else None for a in range(3)]
+        out[name] = {"count": count, "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1),
+                     "low": low, "over": over}
     # each weathered piece lies inside one part of the original: the part of any of its voxels
+    w, o = grown["w"], grown["o"]
     origin = np.zeros(out["w"]["count"] + 1, dtype=np.int64)
     stone = w > 0
     origin[w[stone]] = o[stone]
@@ -576,61 +565,79 @@ def _run_all(pool, jobs, results, report, span, what):
 
 def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
     """{tile index: labels of its grown cube whose voxels in the cube drop}, by drop_fragments' rule on the
-    global pieces: a node is (tile, label of its grown cube); a voxel beyond a cube links the node it has
-    there to the node its own cube's tile gives it on that cube's lower faces."""
+    global pieces. A node is (tile, label of its grown cube); the layer beyond a cube lies on its upper
+    neighbours' lower faces, voxel for voxel, which links the node a voxel has in one to the node it has
+    in the other."""
     from scipy import sparse
     from scipy.sparse import csgraph
 
     fraction = float(settings.drop_fragments)
     shape = np.asarray(grid.shape, np.int64)
-    stone = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
+    counts = np.asarray(kinds.shape)
+    tiles_ = sorted(results) + [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
+
+    def dims(index):
+        lo = np.asarray(index) * tile
+        return tuple(int(x) for x in np.minimum(lo + tile, shape) - lo)
+
+    def info(index, name):
+        if index in results:
+            return results[index].fragments[name]
+        # a stone tile: one label (1) for the whole grown cube
+        n = dims(index)
+        grown = tuple(k + (1 if (np.asarray(index) * tile + k)[a] < shape[a] else 0)
+                      for a, k in enumerate(n))
+        ones = np.ones
+        return {"count": 1, "sizes": np.array([0, int(np.prod(n))]), "origin": np.array([0, 1]),
+                "low": [ones(tuple(n[b] for b in range(3) if b != a), np.uint16) for a in range(3)],
+                "over": [ones(tuple(grown[b] for b in range(3) if b != a), np.uint16) if grown[a] > n[a] else None
+                         for a in range(3)]}
+
     comps, sizes, bases = {}, {}, {}
     for name in ("w", "o"):
-        base, size_parts, lows, overs, tile_base = 0, [], [], [], {}
-        for index in sorted(results):
-            info = results[index].fragments[name]
+        base, size_parts, tile_base = 0, [], {}
+        for index in tiles_:
             tile_base[index] = base
-            size_parts.append(info["sizes"].astype(np.int64))
-            lows.append((info["low"][0], base + info["low"][1]))
-            overs.append((info["over"][0], base + info["over"][1]))
-            base += info["count"] + 1
-        for index in stone:
-            # one label (1) for the whole grown cube: its lower faces and every voxel beyond it are stone
-            lo = np.asarray(index) * tile
-            hi = np.minimum(lo + tile, shape)
-            tile_base[index] = base
-            size_parts.append(np.array([0, int(np.prod(hi - lo))], np.int64))
-            low = _face_positions(lo, hi, shape, lower=True)
-            beyond = _face_positions(lo, hi, shape, lower=False)
-            lows.append((low, np.full(len(low), base + 1)))
-            overs.append((beyond, np.full(len(beyond), base + 1)))
-            base += 2
-        pos = np.concatenate([p for p, _ in lows])
-        node = np.concatenate([n for _, n in lows])
-        order = np.argsort(pos, kind="stable")
-        pos, node = pos[order], node[order]
-        a, b = [], []
-        for where, here in overs:
-            at = np.minimum(np.searchsorted(pos, where), max(len(pos) - 1, 0))
-            found = pos[at] == where if len(pos) else np.zeros(len(where), bool)
-            a.append(here[found])
-            b.append(node[at[found]])
-        a, b = np.concatenate(a), np.concatenate(b)
-        graph = sparse.coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(base, base))
+            size_parts.append(np.asarray(info(index, name)["sizes"], np.int64))
+            base += info(index, name)["count"] + 1
+        edges = [np.zeros((0, 2), np.int64)]
+        for index in tiles_:
+            n = dims(index)
+            for a, layer in enumerate(info(index, name)["over"]):
+                if layer is None:
+                    continue
+                others = [b for b in range(3) if b != a]
+                # the layer's part over each upper neighbour: the same rows, or the one row beyond
+                for step in np.ndindex(2, 2):
+                    if any(s and layer.shape[i] <= n[b] for i, (s, b) in enumerate(zip(step, others))):
+                        continue
+                    owner = np.asarray(index).copy()
+                    owner[a] += 1
+                    part = []
+                    for i, (s, b) in enumerate(zip(step, others)):
+                        owner[b] += s
+                        part.append(slice(n[b], n[b] + 1) if s else slice(0, n[b]))
+                    owner = tuple(int(x) for x in owner)
+                    if not all(0 <= x < c for x, c in zip(owner, counts)) or kinds[owner] == AIR:
+                        continue
+                    here = layer[tuple(part)]
+                    there = info(owner, name)["low"][a][tuple(slice(0, 1) if s else slice(None) for s in step)]
+                    both = (here > 0) & (there > 0)
+                    pairs = np.unique(np.stack([here[both].astype(np.int64), there[both].astype(np.int64)], 1), axis=0)
+                    edges.append(pairs + np.array([tile_base[index], tile_base[owner]]))
+        e = np.concatenate(edges)
+        graph = sparse.coo_matrix((np.ones(len(e), np.int8), (e[:, 0], e[:, 1])), shape=(base, base))
         _, comp = csgraph.connected_components(graph, directed=False)
         comps[name], bases[name] = comp, tile_base
         sizes[name] = np.bincount(comp, weights=np.concatenate(size_parts), minlength=comp.max() + 1)
     w_comp, w_base, o_comp, o_base = comps["w"], bases["w"], comps["o"], bases["o"]
     # the pieces: components holding a voxel of some cube; each lies in the part of any of its voxels
     nodes, origin = [], []
-    for index in sorted(results):
-        info = results[index].fragments["w"]
-        has = np.flatnonzero(info["sizes"][1:]) + 1
+    for index in tiles_:
+        w = info(index, "w")
+        has = np.flatnonzero(np.asarray(w["sizes"])[1:]) + 1
         nodes.append(w_base[index] + has)
-        origin.append(o_comp[o_base[index] + info["origin"][has]])
-    for index in stone:
-        nodes.append(np.array([w_base[index] + 1]))
-        origin.append(o_comp[[o_base[index] + 1]])
+        origin.append(o_comp[o_base[index] + np.asarray(w["origin"])[has]])
     nodes = np.concatenate(nodes) if nodes else np.zeros(0, np.int64)
     origin = np.concatenate(origin) if origin else np.zeros(0, np.int64)
     real = w_comp[nodes]
@@ -649,22 +656,6 @@ def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
         if len(labels):
             dropped[index] = labels
     return dropped
-
-
-def _face_positions(lo, hi, shape, *, lower: bool):
-    """Grid positions of a cube's voxels on its three lower faces, or of the voxels one beyond its upper
-    faces that its grown cube holds (clipped to the grid)."""
-    if lower:
-        region_lo, region_hi = lo, hi
-    else:
-        region_lo, region_hi = lo, np.minimum(hi + 1, shape)
-    ranges = [np.arange(a, b) for a, b in zip(region_lo, region_hi)]
-    g = np.meshgrid(*ranges, indexing="ij")
-    if lower:
-        on = (g[0] == lo[0]) | (g[1] == lo[1]) | (g[2] == lo[2])
-    else:
-        on = (g[0] >= hi[0]) | (g[1] >= hi[1]) | (g[2] >= hi[2])
-    return np.ravel_multi_index(tuple(x[on] for x in g), tuple(shape))
 
 
 def _affected(dropped, kinds, tile, mesh, counts):
