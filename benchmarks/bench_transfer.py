@@ -5,8 +5,9 @@
 For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
 (radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
 calls it: the index over the source (``SurfaceIndex``), the nearest-point query (``map_surface``: the
-vertices, then the centres of the faces whose corners disagree), the UV islands and corner UVs of one UV
-map, one point attribute (a colour) and the faces' material indices. The ratio transfer / job is the
+vertices), the UV islands and corner UVs of one UV map, one point attribute (a colour) and the faces'
+material indices (each face's own triangle, the one nearest its centre among its corners', is decided where
+the UVs or the materials need it). The ratio transfer / job is the
 figure the issue asks to stay at or under 0.20. Sources:
 
 1. ``cube``: Blender's default cube (12 triangles, the cross UV layout), the issue's own example;
@@ -18,9 +19,12 @@ figure the issue asks to stay at or under 0.20. Sources:
 With ``--blender`` (the bpy module's Python) it also times ``bpy.ops.object.weather_stone`` on Blender's
 default cube, against the part of it spent in ``operators.transfer.carry_over``: the ratio an artist sees.
 
-It also checks the quick query (the triangles of the 2 nearest samples) against the exact one
-(``exact=True``) on the same points: how many vertices get the same distance, and the largest error (never
-more than the index's ``cover``).
+It also checks the operator's query against the tree's exact search (``exact=True, method="tree"``) on the
+same points: how many vertices get the same distance, and the largest error. A source of few wide triangles
+(the cube) is answered by cells, exact for every vertex; the others by the tree's quick query (the
+triangles of the 2 nearest samples), never more than the index's ``cover`` off. "index" is
+``SurfaceIndex.for_voxels`` (the triangles' projection tables; the samples and their tree are built by the
+first query that needs them, so they count in "query").
 """
 from __future__ import annotations
 
@@ -180,7 +184,8 @@ def main() -> None:
             if best is None or sum(times.values()) < sum(best.values()):
                 best = times
         total = sum(best.values())
-        exact = index.nearest(result.vertices, exact=True)
+        # The reference: the tree's exact search (``exact=True``), another algorithm than the cells.
+        exact = index.nearest(result.vertices, exact=True, method="tree")
         error = m.vertex.distance - exact.distance
         h = result.stats["voxel_size"]
         print(f"\n[{name}] {len(f)} source triangles, {len(index.samples)} samples (spacing "

@@ -249,7 +249,7 @@ class SurfaceIndex:
         cover = max(cover, float((0.5 * step + 0.5 * gap).max()))
         return np.concatenate([centre, grid]), np.concatenate([which, big[tri]]), cover
 
-    def nearest(self, points, k: int = 2, exact: bool = False) -> Nearest:
+    def nearest(self, points, k: int = 2, exact: bool = False, method: str = "auto") -> Nearest:
         """The nearest point of the surface to each of `points` (n, 3), from the triangles of its k nearest
         samples, projected exactly.
 
@@ -258,14 +258,17 @@ class SurfaceIndex:
         one by at most ``cover``: the triangle of its nearest sample is never farther than that. With
         `exact` those points are searched again, with four times the samples each round, until certified.
 
-        For at least ``CELL_POINTS_PER_TRIANGLE`` points per triangle of triangles ``CELL_MIN_WIDTH``
-        spacings wide or more, the cells answer instead (see ``_nearest_by_cells``): every point exact and
-        certified, whatever `k` and `exact`.
+        method: ``"auto"`` lets the cells answer instead (see ``_nearest_by_cells``: every point exact and
+        certified, whatever `k` and `exact`) for at least ``CELL_POINTS_PER_TRIANGLE`` points per triangle
+        of triangles ``CELL_MIN_WIDTH`` spacings wide or more; ``"tree"`` always asks the tree, ``"cells"``
+        the cells whenever their budget allows.
         """
+        if method not in ("auto", "tree", "cells"):
+            raise WeatheringError(f"unknown nearest-point method '{method}': use 'auto', 'tree' or 'cells'")
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         n = len(p)
-        if n >= CELL_MIN_POINTS and len(self.triangles) * CELL_POINTS_PER_TRIANGLE <= n \
-                and self._width >= CELL_MIN_WIDTH:
+        if method == "cells" and n or method == "auto" and n >= CELL_MIN_POINTS \
+                and len(self.triangles) * CELL_POINTS_PER_TRIANGLE <= n and self._width >= CELL_MIN_WIDTH:
             cells = self._nearest_by_cells(p)
             if cells is not None:
                 triangle, point, weights, best = cells

@@ -62,8 +62,9 @@ def mixed_mesh():
     return v, f
 
 
+@pytest.mark.parametrize("method", ["auto", "cells"])
 @pytest.mark.parametrize("spacing", [None, 0.05, 3.0])
-def test_nearest_point_is_the_brute_force_nearest(spacing):
+def test_nearest_point_is_the_brute_force_nearest(spacing, method):
     v, f = mixed_mesh()
     rng = np.random.default_rng(1)
     points = np.concatenate([rng.uniform((-1, -2, -2), (6, 3, 2), size=(300, 3)),
@@ -71,7 +72,7 @@ def test_nearest_point_is_the_brute_force_nearest(spacing):
     index = SurfaceIndex(v, f, spacing=spacing)
     want = brute_nearest(points, v, f)
     for exact in (True, False):
-        found = index.nearest(points, exact=exact)
+        found = index.nearest(points, exact=exact, method=method)
         # The reported triangle and weights give the point, at the reported distance.
         tri = f[found.triangle]
         np.testing.assert_allclose(np.einsum("nk,nkd->nd", found.weights, v[tri]), found.point, atol=1e-12)
