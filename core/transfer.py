@@ -613,19 +613,20 @@ def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.nda
     count = len(t)
     if count == 0:
         return np.zeros(0, dtype=np.int64)
-    ends = np.array([(0, 1), (1, 2), (2, 0)])
     tri = np.repeat(np.arange(count), 3)
-    v0, v1 = t[:, ends[:, 0]].ravel(), t[:, ends[:, 1]].ravel()
-    u0, u1 = uv[:, ends[:, 0]].reshape(-1, 2), uv[:, ends[:, 1]].reshape(-1, 2)
-    # Orient each edge from its lower vertex, so the UVs of its two ends compare end to end.
+    v0, v1 = t.ravel(), t[:, [1, 2, 0]].ravel()  # edges 01, 12, 20 of each triangle
+    u0, u1 = uv.reshape(-1, 2), uv[:, [1, 2, 0]].reshape(-1, 2)
+    # Orient each edge from its lower vertex, so the UVs of its two ends compare end to end; sort by one key.
     swap = v0 > v1
     lo, hi = np.where(swap, v1, v0), np.where(swap, v0, v1)
+    key = lo * (int(t.max()) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    key, tri, swap = key[order], tri[order], swap[order]
+    u0, u1 = _take(u0, order), _take(u1, order)
     ulo, uhi = np.where(swap[:, None], u1, u0), np.where(swap[:, None], u0, u1)
-    order = np.lexsort((hi, lo))
-    lo, hi, tri, ulo, uhi = lo[order], hi[order], tri[order], ulo[order], uhi[order]
-    same = (lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1])
+    same = key[1:] == key[:-1]
     starts = np.flatnonzero(np.concatenate([[True], ~same]))
-    sizes = np.diff(np.append(starts, len(lo)))
+    sizes = np.diff(np.append(starts, len(key)))
     # A manifold edge joins two triangles; an edge with more (non-manifold) compares every pair.
     i, j = starts[sizes == 2], starts[sizes == 2] + 1
     more = [(s + x, s + y) for s, size in zip(starts[sizes > 2], sizes[sizes > 2])
@@ -633,8 +634,7 @@ def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.nda
     if more:
         i = np.concatenate([i, [x for x, _ in more]]).astype(np.int64)
         j = np.concatenate([j, [y for _, y in more]]).astype(np.int64)
-    match = (np.abs(ulo[i] - ulo[j]).max(axis=1, initial=0.0) <= limit) & \
-        (np.abs(uhi[i] - uhi[j]).max(axis=1, initial=0.0) <= limit)
+    match = (_apart(_take(ulo, i), _take(ulo, j)) <= limit) & (_apart(_take(uhi, i), _take(uhi, j)) <= limit)
     i, j = tri[i[match]], tri[j[match]]
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
