@@ -436,21 +436,23 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     pool = ThreadPoolExecutor(max_workers=workers) if own else executor
     results = {}
     try:
-        _run_all(pool, [job_for(i) for i in todo], results, report, (0.02, 0.85), "tile")
+        window = 2 * workers
+        _run_all(pool, (job_for(i) for i in todo), results, report, (0.02, 0.85), "tile", len(todo), window)
         dropped = _drop_fragments(results, kinds, grid, tile, settings) if labels else {}
         redo = _affected(dropped, kinds, tile, widths["mesh"], counts)
         if redo:
             final = _final_bits(results, kinds, grid, tile, dropped)
-            jobs = []
-            for index in redo:
+            def remesh(index):
                 lo = np.asarray(index) * tile
                 hi = np.minimum(lo + tile, shape)
                 f_lo = np.maximum(lo - widths["mesh"], 0)
                 f_hi = np.minimum(hi + widths["mesh"], shape)
-                jobs.append(job_for(index, "mesh", final=np.packbits(final(f_lo, f_hi)),
-                                    final_lo=tuple(int(x) for x in f_lo), final_hi=tuple(int(x) for x in f_hi)))
+                return job_for(index, "mesh", final=np.packbits(final(f_lo, f_hi)),
+                               final_lo=tuple(int(x) for x in f_lo), final_hi=tuple(int(x) for x in f_hi))
+
             meshed = {}
-            _run_all(pool, jobs, meshed, report, (0.85, 0.95), "remeshing tile")
+            _run_all(pool, (remesh(i) for i in redo), meshed, report, (0.85, 0.95), "remeshing tile", len(redo),
+                     window)
             for index, r in meshed.items():
                 results[index].keys, results[index].vertices, results[index].faces = r.keys, r.vertices, r.faces
                 results[index].mineral, results[index].depth = r.mineral, r.depth
@@ -543,14 +545,22 @@ def _classify(p, grid, tile, halo, counts):
     return kinds
 
 
-def _run_all(pool, jobs, results, report, span, what):
-    """Submit every job, collect results as they finish, report per tile; a Cancelled from the callback
-    cancels what has not started and propagates."""
-    pending = {pool.submit(run_tile, job) for job in jobs}
-    total = len(jobs)
+def _run_all(pool, jobs, results, report, span, what, total, window):
+    """Run the jobs (an iterable, built as they are submitted: at most `window` wait at once, so the
+    triangles shipped to the tiles are not all held at once), collect results as they finish, report per
+    tile; a Cancelled from the callback cancels what has not started and propagates."""
+    jobs = iter(jobs)
+    pending = set()
     done = 0
     try:
-        while pending:
+        while True:
+            while len(pending) < window:
+                job = next(jobs, None)
+                if job is None:
+                    break
+                pending.add(pool.submit(run_tile, job))
+            if not pending:
+                break
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
                 r = future.result()
