@@ -65,6 +65,10 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         if running_job() is not None:
             cls.poll_message_set("A weathering job is running; wait for it or press Esc to cancel it")
             return False
+        if bpy.app.is_job_running('OBJECT_BAKE'):
+            # A bake onto the original (or Blender's own) holds the scene until it ends.
+            cls.poll_message_set("A bake is running; wait for it or press Esc to cancel it")
+            return False
         if context.mode != 'OBJECT':
             cls.poll_message_set("Switch to Object Mode to weather stones")
             return False
