@@ -138,32 +138,38 @@ class SurfaceIndex:
     """
 
     def __init__(self, vertices, triangles, spacing: float | None = None):
+        self._setup(vertices, triangles, spacing, snap=False)
+
+    def _setup(self, vertices, triangles, spacing, snap):
         v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
         if len(t) == 0:
             raise WeatheringError("the source mesh has no faces to carry its surface data from")
         if t.min() < 0 or t.max() >= len(v):
             raise WeatheringError(f"source triangle indices must lie in 0..{len(v) - 1}")
-        if not np.isfinite(v[t]).all():
-            raise WeatheringError("the source mesh has non-finite vertex coordinates; fix them first")
         self.vertices, self.triangles = v, t
-        self.a, self.b, self.c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
-        areas = 0.5 * np.linalg.norm(np.cross(self.b - self.a, self.c - self.a), axis=1)
+        self.a, self.b, self.c = (_take(v, np.ascontiguousarray(t[:, k])) for k in range(3))
+        if not (np.isfinite(self.a).all() and np.isfinite(self.b).all() and np.isfinite(self.c).all()):
+            raise WeatheringError("the source mesh has non-finite vertex coordinates; fix them first")
+        self._plane = _plane_data(self.a, self.b, self.c)
+        self._edges = _edge_data(self.a, self.b, self.c)
+        areas = 0.5 * self._plane[:, 16]
         area = areas.sum()
         if spacing is None:
             spacing = float(np.sqrt(max(area, 1e-300) / SAMPLE_BUDGET))
-        edges = np.stack([np.linalg.norm(self.c - self.b, axis=1), np.linalg.norm(self.a - self.c, axis=1),
-                          np.linalg.norm(self.b - self.a, axis=1)], axis=1)  # opposite a, b, c
-        spacing = max(float(spacing), 1e-9 * float(edges.max()), 1e-300)
+        e = self._edges  # squared lengths of bc, ac, ab: the edges opposite a, b, c
+        edges = np.sqrt(np.stack([e[:, 9], e[:, 3], e[:, 1]], axis=1))
+        longest = edges.max(axis=1)
+        if snap and spacing < float(longest.max()) <= 2.0 * spacing:
+            spacing = float(longest.max())
+        spacing = max(float(spacing), 1e-9 * float(longest.max()), 1e-300)
         while _sample_count(edges, spacing) > MAX_SAMPLES:
             spacing *= 1.5
         self.spacing = spacing
         self._lengths, self._tree = edges, None
         # How wide the triangles are, by area: the mean of their smallest altitude, in spacings.
-        altitude = 2.0 * areas / np.maximum(edges.max(axis=1), 1e-300)
+        altitude = 2.0 * areas / np.maximum(longest, 1e-300)
         self._width = float((areas * altitude).sum() / max(area, 1e-300)) / spacing
-        self._plane = _plane_data(self.a, self.b, self.c)
-        self._edges = _edge_data(self.a, self.b, self.c)
 
     # The samples and their tree are made when first needed: a query the cells answer needs neither.
     @property
@@ -196,17 +202,9 @@ class SurfaceIndex:
         """The index a result made at `voxel_size` is mapped with: samples two voxels apart, or, when every
         triangle is smaller than four voxels anyway, just far enough apart that each is one sample at its
         centre (fewer samples, a smaller cover)."""
-        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-        t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-        spacing = 2.0 * float(voxel_size)
-        if len(t) and t.min() >= 0 and t.max() < len(v):
-            a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
-            longest = np.sqrt(np.maximum.reduce([np.einsum("ij,ij->i", x - y, x - y)
-                                                 for x, y in ((a, b), (b, c), (c, a))]))
-            largest = float(longest.max())
-            if np.isfinite(largest) and spacing < largest <= 2.0 * spacing:
-                spacing = largest
-        return cls(v, t, spacing=spacing)
+        index = cls.__new__(cls)
+        index._setup(vertices, triangles, 2.0 * float(voxel_size), snap=True)
+        return index
 
     def _sample(self, edges, spacing):
         """(sample points, their triangles, cover): every point of a triangle lies within `cover` of one of
@@ -566,7 +564,7 @@ def _occupied(key, size):
 def _plane_data(a, b, c):
     """Per triangle, what ``SurfaceIndex.project`` needs in one row: a, ab, ac (0–8), the inverse Gram
     matrix of ab, ac (9, 10, 14: entries 00, 01, 11), the unit normal (11–13) and 1 for a triangle with an
-    interior (15; 0 for a segment or a point, whose inverse and normal are zero)."""
+    interior (15; 0 for a segment or a point, whose inverse and normal are zero) and |ab × ac| (16)."""
     ab, ac = b - a, c - a
     g11 = np.einsum("ij,ij->i", ab, ab)
     g12 = np.einsum("ij,ij->i", ab, ac)
@@ -575,10 +573,10 @@ def _plane_data(a, b, c):
     ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     normal = np.cross(ab, ac)
-    length = np.linalg.norm(normal, axis=1)
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     normal = np.where(ok[:, None], normal / np.where(ok, length, 1.0)[:, None], 0.0)
     return np.concatenate([a, ab, ac, (g22 * inv)[:, None], (-g12 * inv)[:, None], normal,
-                           (g11 * inv)[:, None], ok[:, None].astype(np.float64)], axis=1)
+                           (g11 * inv)[:, None], ok[:, None].astype(np.float64), length[:, None]], axis=1)
 
 
 def _rows(edges, apex, spacing):
