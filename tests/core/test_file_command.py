@@ -130,12 +130,20 @@ def bad_files(tmp_path_factory):
     return folder
 
 
-def test_exit_codes(inputs, bad_files, tmp_path):
+def test_exit_codes(inputs, bad_files, tmp_path, capsys):
+    """Each refusal's exit code and one line. The file command runs in this process here (its trimesh path
+    imports no bpy: the children above prove it); one child shows how the line reaches stderr."""
+    weather_file = _weather_file()
     out = tmp_path / "out.obj"
+
+    def command(*args):
+        code, error, _ = weather_file.command([*map(str, args[:2]), *FAST, *map(str, args[2:])],
+                                              say=lambda *_: None)
+        return code, error or capsys.readouterr().err  # argparse prints its own refusal
+
     for name in ("garbage.obj", "empty.ply", "noise.ply", "noise.stl", "noise.glb", "header_only.stl"):
-        code, stdout, stderr = run_without_bpy(bad_files / name, out, *FAST)
-        assert code == 3, (name, code, stdout[-1500:], stderr[-1500:])
-        assert "weather_file.py: error:" in stderr and name in stderr and len(stderr.strip().splitlines()) == 1
+        code, error = command(bad_files / name, out)
+        assert code == 3 and name in error and "\n" not in error.strip(), (name, code, error)
     cases = [
         ((tmp_path / "missing.obj", out), [], "no such file"),
         ((inputs["obj"], tmp_path / "o.xyz"), [], "unknown extension"),
@@ -148,24 +156,30 @@ def test_exit_codes(inputs, bad_files, tmp_path):
         ((inputs["obj"], out), ["--target-faces", "500"], "--target-faces needs Blender"),
     ]
     for (src, dst), extra, message in cases:
-        code, _, stderr = run_without_bpy(src, dst, *FAST, *extra, timeout=60)
-        assert code == 2, (src, dst, extra, code, stderr)
-        assert "weather_file.py: error:" in stderr and message in stderr, (extra, stderr)
-    code, _, stderr = run_without_bpy(inputs["obj"], out, *FAST, "--material", "image_stack")
-    assert code == 4 and "Image Stack needs an image folder" in stderr, stderr
-    code, _, stderr = run_without_bpy(inputs["obj"], out, *FAST, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
-    assert code == 4 and "gap between 'a' and 'b'" in stderr, stderr
+        code, error = command(src, dst, *extra)
+        assert code == 2 and message in error, (extra, code, error)
+    code, error = command(inputs["obj"], out, "--material", "image_stack")
+    assert code == 4 and "Image Stack needs an image folder" in error, error
+    code, error = command(inputs["obj"], out, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
+    assert code == 4 and "gap between 'a' and 'b'" in error, error
     assert not out.exists()
+    code, stdout, stderr = run_without_bpy(bad_files / "noise.stl", out, *FAST)
+    assert code == 3 and stderr.startswith("weather_file.py: error: input ") and len(stderr.splitlines()) == 1
 
 
-def test_unwritable_output_is_exit_5(inputs, tmp_path):
-    """The writer failing after the weathering: here the name is taken by a folder the rename cannot replace,
-    created once the paths were checked (a race a pipeline can hit)."""
+def _weather_file():
     sys.path.insert(0, str(Path(options.__file__).resolve().parents[1] / "scripts"))
     try:
         import weather_file
     finally:
         sys.path.pop(0)
+    return weather_file
+
+
+def test_unwritable_output_is_exit_5(inputs, tmp_path):
+    """The writer failing after the weathering: here the name is taken by a folder the rename cannot replace,
+    created once the paths were checked (a race a pipeline can hit)."""
+    weather_file = _weather_file()
     result = pipeline.weather_mesh(*_tetrahedron(), pipeline.WeatherSettings(resolution=16, radius=0))
     target = tmp_path / "taken.ply"
     (target / "inside").mkdir(parents=True)
