@@ -521,7 +521,11 @@ def _classify(p, grid, tile, halo, counts):
                 if not ids.size:
                     continue
                 cells = first[ids] + np.array([dx, dy, dz])
-                flat = np.ravel_multi_index(tuple(cells.T), tuple(counts))
+                # the bounds only propose: a long face crosses few of the tiles its bounds cover
+                box_lo = cells * tile - halo - 2
+                box_hi = np.minimum(cells * tile + tile, shape) + halo + 1
+                ok = _triangle_meets_box(p[ids], box_lo, box_hi)
+                flat = np.ravel_multi_index(tuple(cells[ok].T), tuple(counts))
                 reached.update(int(x) for x in np.unique(flat))
     kinds = np.full(tuple(counts), AIR, dtype=np.int8)
     kinds.reshape(-1)[list(reached)] = PROCESS
@@ -543,6 +547,29 @@ def _classify(p, grid, tile, halo, counts):
             elif values.any():
                 kinds[key] = PROCESS
     return kinds
+
+
+def _triangle_meets_box(tri, lo, hi) -> np.ndarray:
+    """Whether each triangle (N, 3, 3) meets its box [lo, hi] (N, 3): the separating axis test (the box's
+    axes, the face's normal, the nine edge cross products), exact up to rounding, which the boxes'
+    margin absorbs."""
+    centre = (lo + hi) * 0.5
+    half = (hi - lo) * 0.5
+    v = tri - centre[:, None, :]
+    edges = [v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2]]
+    apart = np.zeros(len(tri), dtype=bool)
+    for a in range(3):
+        apart |= (v[:, :, a].min(axis=1) > half[:, a]) | (v[:, :, a].max(axis=1) < -half[:, a])
+    axes = [np.cross(edges[0], edges[1])]
+    for k in range(3):
+        unit = np.zeros(3)
+        unit[k] = 1.0
+        axes += [np.cross(unit, e) for e in edges]
+    for axis in axes:
+        proj = np.einsum("nij,nj->ni", v, axis)
+        reach = np.einsum("nj,nj->n", half, np.abs(axis))
+        apart |= (proj.min(axis=1) > reach) | (proj.max(axis=1) < -reach)
+    return ~apart
 
 
 def _run_all(pool, jobs, results, report, span, what, total, window):
