@@ -2,12 +2,14 @@
 
     .venv-bpy53/bin/python benchmarks/bench_tiles.py            # 256 sections and the 1024 icosphere
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections only
-    .venv-bpy53/bin/python benchmarks/bench_tiles.py --big 2048 # also the 2048 icosphere (long)
+    .venv-bpy53/bin/python benchmarks/bench_tiles.py --only-big --big 1024 2048  # the big jobs (long)
 
 Jobs: ``core.pipeline.weather_mesh`` (dense) and ``core.tiles.weather_tiled`` (tiles) with the default
 settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration, seed 0, on
 
 * an icosphere (trimesh, 5 subdivisions: 20 480 faces, radius 1) at resolution 256, 1024, 2048;
+* a rod of radius 0.06 and length √3 along the diagonal of its bounding cube (a 32-sided cylinder, its
+  faces as long as the rod) at resolution 256: 99 % of the grid is air;
 * the paper's bell (``core.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
   tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains.
 
@@ -42,6 +44,11 @@ def make_mesh(shape: str):
         import trimesh
         m = trimesh.creation.icosphere(5, 1.0)
         return np.asarray(m.vertices), np.asarray(m.faces)
+    if shape == "rod":
+        import trimesh
+        rod = trimesh.creation.cylinder(0.06, 3 ** 0.5, sections=32)
+        rod.apply_transform(trimesh.geometry.align_vectors((0, 0, 1), (1, 1, 1)))
+        return np.asarray(rod.vertices), np.asarray(rod.faces)
     if shape == "bell":
         from skimage.measure import marching_cubes
 
@@ -52,7 +59,7 @@ def make_mesh(shape: str):
     raise SystemExit(f"unknown shape {shape}")
 
 
-def child(shape: str, resolution: int, tile: int, skip: bool) -> dict:
+def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> dict:
     from core import tiles
     from core.pipeline import WeatherSettings, weather_mesh
 
@@ -68,7 +75,7 @@ def child(shape: str, resolution: int, tile: int, skip: bool) -> dict:
     if tile < 0:
         result = weather_mesh(vertices, faces, settings)
     else:
-        result = tiles.weather_tiled(vertices, faces, settings, tile_size=tile, skip=skip)
+        result = tiles.weather_tiled(vertices, faces, settings, tile_size=tile, skip=skip, budget=budget or None)
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu
     hwm = 0
@@ -81,10 +88,10 @@ def child(shape: str, resolution: int, tile: int, skip: bool) -> dict:
             "tiles": result.stats.get("tiles")}
 
 
-def run(shape, resolution, tile, skip=True) -> dict:
+def run(shape, resolution, tile, skip=True, budget=0) -> dict:
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
     cmd = [sys.executable, os.path.abspath(__file__), "--child", shape, str(resolution), str(tile),
-           "1" if skip else "0"]
+           "1" if skip else "0", str(int(budget))]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if out.returncode:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
@@ -107,29 +114,43 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the 256 sections only")
     parser.add_argument("--big", type=int, nargs="*", default=[1024], help="icosphere resolutions beyond 256")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument("--budget", type=float, default=4.0,
+                        help="GiB the big jobs may use: the automatic tile size fits it (4, the issue's bound)")
+    parser.add_argument("--only-big", action="store_true", help="skip the 256 sections")
+    parser.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        shape, res, tile, skip = args.child
-        print(json.dumps(child(shape, int(res), int(tile), skip == "1")))
+        shape, res, tile, skip, budget = args.child
+        print(json.dumps(child(shape, int(res), int(tile), skip == "1", int(budget))))
         return
     print(f"load at start: {load()}")
+    if not args.only_big:
+        small()
+    if not args.quick:
+        print(f"[4] big icosphere jobs (automatic tile size for a budget of {args.budget:g} GiB)")
+        for res in args.big:
+            show(f"icosphere {res}", run("icosphere", res, 0, budget=args.budget * 2**30))
+    print(f"load at end: {load()}")
+
+
+def small():
     print("[1] icosphere at 256: dense against tiles")
     dense = run("icosphere", 256, -1)
     show("dense", dense)
     for tile in (256, 128, 64):
         show(f"tiles of {tile}", run("icosphere", 256, tile), dense)
-    print("[2] bell 230^3: what skipping gains")
+    show("one tile over the whole grid", run("icosphere", 256, 512), dense)
+    print("[2] a thin rod along the grid's diagonal at 256: mostly air, which the tiles skip")
+    dense = run("rod", 256, -1)
+    show("dense", dense)
+    for tile in (96, 64):
+        show(f"tiles of {tile}", run("rod", 256, tile), dense)
+    print("[3] bell 230^3: what skipping gains")
     dense = run("bell", 230, -1)
     show("dense", dense)
     for tile in (128, 64):
         show(f"tiles of {tile}, skipping", run("bell", 230, tile), dense)
         show(f"tiles of {tile}, every tile run", run("bell", 230, tile, skip=False), dense)
-    if not args.quick:
-        print("[3] big icosphere jobs (automatic tile size)")
-        for res in args.big:
-            show(f"icosphere {res}", run("icosphere", res, 0))
-    print(f"load at end: {load()}")
 
 
 if __name__ == "__main__":
