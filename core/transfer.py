@@ -37,7 +37,7 @@ CELL_MIN_POINTS = 1 << 12
 CELL_POINTS_PER_TRIANGLE = 16
 # ... and triangles at least this many spacings wide (the mean smallest altitude, by area): a cell beside
 # narrow triangles (a many-sided column's slivers) keeps so many that the tree answers sooner.
-CELL_MIN_WIDTH = 4.0
+CELL_MIN_WIDTH = 2.0
 CELL_PAIR_BUDGET = 4
 CELL_MAX_GRID = 1 << 26
 # Pieces the default spacing aims at, and the most any spacing may cut a surface into.
@@ -65,6 +65,8 @@ def closest_on_triangles(points, a, b, c):
 
 
 _CHUNK = 1 << 14
+# Rows SurfaceIndex.project and distance2 take at a time.
+_ROWS = 1 << 16
 
 
 def _closest(p, a, b, c):
@@ -151,15 +153,16 @@ class SurfaceIndex:
         self.a, self.b, self.c = (_take(v, np.ascontiguousarray(t[:, k])) for k in range(3))
         if not (np.isfinite(self.a).all() and np.isfinite(self.b).all() and np.isfinite(self.c).all()):
             raise WeatheringError("the source mesh has non-finite vertex coordinates; fix them first")
-        self._plane = _plane_data(self.a, self.b, self.c)
-        self._edges = _edge_data(self.a, self.b, self.c)
-        areas = 0.5 * self._plane[:, 16]
+        # Per triangle, column by column (a gather of each is contiguous and fast).
+        self._columns = list(np.ascontiguousarray(_plane_data(self.a, self.b, self.c).T))
+        self._edge_columns = list(np.ascontiguousarray(_edge_data(self.a, self.b, self.c).T))
+        areas = 0.5 * self._columns[16]
         area = areas.sum()
         if spacing is None:
             spacing = float(np.sqrt(max(area, 1e-300) / SAMPLE_BUDGET))
-        e = self._edges  # squared lengths of bc, ac, ab: the edges opposite a, b, c
-        edges = np.sqrt(np.stack([e[:, 9], e[:, 3], e[:, 1]], axis=1))
-        longest = edges.max(axis=1)
+        e = self._edge_columns  # squared lengths of bc, ac, ab: the edges opposite a, b, c
+        edges = np.sqrt(np.stack([e[9], e[3], e[1]], axis=1))
+        longest = np.maximum(np.maximum(edges[:, 0], edges[:, 1]), edges[:, 2])
         if snap and spacing < float(longest.max()) <= 2.0 * spacing:
             spacing = float(longest.max())
         spacing = max(float(spacing), 1e-9 * float(longest.max()), 1e-300)
@@ -296,19 +299,22 @@ class SurfaceIndex:
         The points' bounding box is cut into cells `spacing` across, and those holding points into coarser
         ones by halving, up to where every cell can try every triangle. Going down, a cell keeps the
         triangles its parent kept that lie within d + 2r of its centre (d the nearest of them, r the
-        distance of the cell's farthest point from its centre): a point of the cell is within d + r of that
-        nearest one, so no other triangle can be nearer it. Each point then tries its cell's triangles, skipping those farther from
+        cell's half-diagonal): a point of the cell is within d + r of that nearest one, so no other
+        triangle can be nearer it. Each point then tries its cell's triangles, skipping those farther from
         the centre than its best distance plus its own distance from the centre.
         """
         n, m = len(p), len(self.triangles)
         budget = CELL_PAIR_BUDGET * n + (1 << 16)
-        lo = p.min(axis=0)
+        lo, hi = _column_min(p), _column_max(p)
         # distance2's rounding, far over: 1e-7 of the extent of the points and the source.
-        extent = max(float(np.ptp(p, axis=0).max()), float(np.ptp(self.vertices[self.triangles.ravel()], axis=0).max()))
+        corners = (self.a, self.b, self.c)
+        low = np.minimum.reduce([_column_min(x) for x in corners])
+        high = np.maximum.reduce([_column_max(x) for x in corners])
+        extent = max(float((hi - lo).max()), float((high - low).max()))
         slack = 1e-7 * (extent + float(np.abs(lo).max()) + 1e-300)
         leaf = float(self.spacing)
         q = np.floor((p - lo) / leaf).astype(np.int64)
-        dims = q.max(axis=0) + 1
+        dims = _column_max(q) + 1
         if float(np.prod(dims.astype(np.float64))) > CELL_MAX_GRID:
             return None
         key = np.ravel_multi_index(q.T, dims)
@@ -324,15 +330,6 @@ class SurfaceIndex:
             parents.append(parent)
         if len(levels[-1]) * m > budget:
             return None
-        # Each cell's reach: the farthest of its points from its centre (often well under its half-diagonal).
-        radius, of = [], point_cell
-        for level, coords in enumerate(levels):
-            if level:
-                of = parents[level - 1][of]
-            offset = p - (lo + (coords[of] + 0.5) * (leaf * 2.0 ** level))
-            r = np.zeros(len(coords))
-            np.maximum.at(r, of, np.sqrt(np.einsum("ij,ij->i", offset, offset)))
-            radius.append(r)
         # Top down: every triangle for each top cell, then what each child keeps.
         cell = np.repeat(np.arange(len(levels[-1])), m)
         tri = np.tile(np.arange(m), len(levels[-1]))
@@ -344,7 +341,7 @@ class SurfaceIndex:
             start = np.cumsum(count) - count
             nearest = np.minimum.reduceat(d, start)
             # Rounding of the distances: a relative margin far above float64's.
-            reach = nearest + 2.0 * radius[level] * (1 + 1e-9) + slack
+            reach = nearest + size * np.sqrt(3.0) * (1 + 1e-9) + slack  # 2r, r the half-diagonal
             keep = d <= reach[cell]
             cell, tri, d = cell[keep], tri[keep], d[keep]
             if level == 0:
@@ -414,31 +411,39 @@ class SurfaceIndex:
         move it by about 1e-16 of the squared distance to the triangle's first corner."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64).ravel()
-        if len(p) > _CHUNK:
+        if len(p) > _ROWS:
             out = np.empty(len(p))
-            for begin in range(0, len(p), _CHUNK):
-                part = slice(begin, begin + _CHUNK)
+            for begin in range(0, len(p), _ROWS):
+                part = slice(begin, begin + _ROWS)
                 out[part] = self.distance2(p[part], t[part])
             return out
-        d, e = _take(self._plane, t), _take(self._edges, t)
-        ap = p - d[:, 0:3]
-        x, y, z = ap[:, 0], ap[:, 1], ap[:, 2]
-        d1 = x * d[:, 3] + y * d[:, 4] + z * d[:, 5]
-        d2 = x * d[:, 6] + y * d[:, 7] + z * d[:, 8]
-        s = d[:, 9] * d1 + d[:, 10] * d2
-        tt = d[:, 10] * d1 + d[:, 14] * d2
-        h = x * d[:, 11] + y * d[:, 12] + z * d[:, 13]
+        x, y, z, d1, d2, s, tt, h, inside, _ = self._foot(p, t)
+        e = [np.take(column, t) for column in self._edge_columns]
         ap2 = x * x + y * y + z * z
-        u = np.clip(d1 * e[:, 0], 0.0, 1.0)
-        best = ap2 - u * (2.0 * d1 - u * e[:, 1])  # edge ab
-        u = np.clip(d2 * e[:, 2], 0.0, 1.0)
-        np.minimum(best, ap2 - u * (2.0 * d2 - u * e[:, 3]), out=best)  # edge ac
-        d3 = x * e[:, 4] + y * e[:, 5] + z * e[:, 6] - e[:, 7]  # (p - b)·(c - b)
-        bp2 = ap2 - 2.0 * d1 + e[:, 1]
-        u = np.clip(d3 * e[:, 8], 0.0, 1.0)
-        np.minimum(best, bp2 - u * (2.0 * d3 - u * e[:, 9]), out=best)  # edge bc
-        inside = (s >= 0) & (tt >= 0) & (s + tt <= 1) & (d[:, 15] > 0)
+        u = np.clip(d1 * e[0], 0.0, 1.0)
+        best = ap2 - u * (2.0 * d1 - u * e[1])  # edge ab
+        u = np.clip(d2 * e[2], 0.0, 1.0)
+        np.minimum(best, ap2 - u * (2.0 * d2 - u * e[3]), out=best)  # edge ac
+        d3 = x * e[4] + y * e[5] + z * e[6] - e[7]  # (p - b)·(c - b)
+        bp2 = ap2 - 2.0 * d1 + e[1]
+        u = np.clip(d3 * e[8], 0.0, 1.0)
+        np.minimum(best, bp2 - u * (2.0 * d3 - u * e[9]), out=best)  # edge bc
         return np.maximum(np.where(inside, h * h, best), 0.0)
+
+    def _foot(self, p, t):
+        """(p - a by coordinate, its dot products with ab and ac, the foot's (s, t) on ab, ac, the signed
+        distance to the plane, whether the foot lies inside, the unit normal by coordinate) for points p on
+        triangles t."""
+        g = [np.take(column, t) for column in self._columns]
+        x, y, z = p[:, 0] - g[0], p[:, 1] - g[1], p[:, 2] - g[2]
+        d1 = x * g[3] + y * g[4] + z * g[5]
+        d2 = x * g[6] + y * g[7] + z * g[8]
+        # (s, t) = G⁻¹ (d1, d2): G⁻¹ = [[g9, g10], [g10, g14]], zero for a degenerate triangle.
+        s = g[9] * d1 + g[10] * d2
+        tt = g[10] * d1 + g[14] * d2
+        inside = (s >= 0) & (tt >= 0) & (s + tt <= 1) & (g[15] > 0)
+        h = x * g[11] + y * g[12] + z * g[13]
+        return x, y, z, d1, d2, s, tt, h, inside, (g[11], g[12], g[13])
 
     def project(self, points, triangles):
         """(closest point (n, 3), weights (n, 3), squared distance (n,)) of points[i] on triangle
@@ -446,24 +451,15 @@ class SurfaceIndex:
         the rest (and for degenerate triangles)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64).ravel()
-        if len(p) > _CHUNK:
+        if len(p) > _ROWS:
             # In pieces that stay in the cache.
             closest, weights, d2 = np.empty_like(p), np.empty_like(p), np.empty(len(p))
-            for begin in range(0, len(p), _CHUNK):
-                part = slice(begin, begin + _CHUNK)
+            for begin in range(0, len(p), _ROWS):
+                part = slice(begin, begin + _ROWS)
                 closest[part], weights[part], d2[part] = self.project(p[part], t[part])
             return closest, weights, d2
-        d = _take(self._plane, t)  # one gather: a, ab, ac, the inverse Gram rows, the unit normal
-        a, ab, ac, n = d[:, 0:3], d[:, 3:6], d[:, 6:9], d[:, 11:14]
-        ap = p - a
-        d1 = ap[:, 0] * ab[:, 0] + ap[:, 1] * ab[:, 1] + ap[:, 2] * ab[:, 2]
-        d2 = ap[:, 0] * ac[:, 0] + ap[:, 1] * ac[:, 1] + ap[:, 2] * ac[:, 2]
-        # (s, t) = G⁻¹ (d1, d2): G⁻¹ = [[g0, g1], [g1, g2]], zero for a degenerate triangle.
-        s = d[:, 9] * d1 + d[:, 10] * d2
-        tt = d[:, 10] * d1 + d[:, 14] * d2
-        inside = (s >= 0) & (tt >= 0) & (s + tt <= 1) & (d[:, 15] > 0)
-        h = ap[:, 0] * n[:, 0] + ap[:, 1] * n[:, 1] + ap[:, 2] * n[:, 2]
-        closest = p - h[:, None] * n
+        _, _, _, _, _, s, tt, h, inside, (nx, ny, nz) = self._foot(p, t)
+        closest = np.stack([p[:, 0] - h * nx, p[:, 1] - h * ny, p[:, 2] - h * nz], axis=1)
         weights = np.stack([1.0 - s - tt, s, tt], axis=1)
         d2 = h * h
         out = np.flatnonzero(~inside)
@@ -488,8 +484,10 @@ class SurfaceIndex:
                 fresh &= tri[:, j] != tri[:, i]
             rows = np.flatnonzero(fresh)
             t = tri[rows, j]
-            plane, at = _take(self._plane, t), _take(p, rows)
-            h = np.einsum("ij,ij->i", at - plane[:, 0:3], plane[:, 11:14])
+            at = _take(p, rows)
+            c = self._columns
+            h = (at[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (at[:, 1] - np.take(c[1], t)) * np.take(c[12], t) \
+                + (at[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
             near = h * h < best[rows]
             rows, t = rows[near], t[near]
             q, w, d2 = self.project(at[near], t)
@@ -544,6 +542,16 @@ def _edge_data(a, b, c):
     ab2, ac2, bc2 = (np.einsum("ij,ij->i", e, e) for e in (ab, ac, bc))
     return np.concatenate([inverse(ab2)[:, None], ab2[:, None], inverse(ac2)[:, None], ac2[:, None], bc,
                            np.einsum("ij,ij->i", ab, bc)[:, None], inverse(bc2)[:, None], bc2[:, None]], axis=1)
+
+
+def _column_min(a):
+    """a.min(axis=0) of an (n, 3) array, column by column: many times faster than the reduction."""
+    return np.array([a[:, k].min() for k in range(a.shape[1])])
+
+
+def _column_max(a):
+    """a.max(axis=0), column by column (see _column_min)."""
+    return np.array([a[:, k].max() for k in range(a.shape[1])])
 
 
 def _take(a, index):
