@@ -15,7 +15,9 @@ once core tiles a job on an executor, one task per tile on that same executor): 
 (``--workers``, default one per core), or a Dask distributed cluster with ``--scheduler`` (its
 ``Client.get_executor()``; the workers need this checkout's ``scripts/`` folder and its root on their
 ``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
-the others complete; the exit status is 1 if any asset failed, 2 if the manifest cannot be used, else 0.
+the others complete (when a worker process dies, the assets its pool took with it run again one by one, so
+only the one that kills its worker fails); the exit status is 1 if any asset failed, 2 if the manifest
+cannot be used, else 0.
 
 Re-running skips finished assets. An asset is finished when its output exists and is not older than its
 input (with ``sequence``, every step's file). The file command writes each output under a temporary name and
@@ -250,10 +252,14 @@ def summary_table(assets: list[dict]) -> str:
     return "\n".join(lines)
 
 
+DIED = "its worker process died (out of memory, or killed) while weathering it; lower its resolution"
+
+
 def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quiet=False, executor=None,
-              tiles_from: int = 512) -> tuple[int, list]:
+              tiles_from: int = 512, new_executor=None) -> tuple[int, list]:
     """(exit code, assets) of a whole manifest; `executor` (any concurrent.futures.Executor) overrides
-    --workers / --scheduler.
+    --workers / --scheduler; `new_executor(workers) -> (executor, what, close)` makes the batch's own
+    (default: make_executor).
 
     An asset is one task on the executor. When core.pipeline tiles a job on an executor, an asset at
     `tiles_from` voxels across or more is run from here instead, its tiles going to the same executor,
@@ -279,8 +285,9 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
         else:
             todo.append(asset)
     close = None
+    new_executor = new_executor or (lambda count: make_executor(count, scheduler))
     if todo and executor is None:
-        executor, what, close = make_executor(workers, scheduler)
+        executor, what, close = new_executor(workers)
         if not quiet:
             print(f"{PROG}: {len(todo)} asset(s) to weather on {what}; "
                   f"{len(assets) - len(todo)} finished or refused", file=sys.stderr, flush=True)
@@ -288,8 +295,17 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
     for asset in assets:
         if asset["status"]:
             progress.step(f"{asset['name']} {asset['status']}")
+
+    def record(asset, result):
+        asset["result"] = result
+        if result["code"] == 0:
+            asset["status"] = "done"
+        else:
+            asset.update(status="FAILED", reason=result["error"])
+        progress.step(f"{asset['name']} {asset['status']}")
+
     if todo:
-        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 
         big = []
         if takes_executor():
@@ -301,6 +317,7 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
                     pass
         # The big assets' drivers: threads here that hand their tiles to the executor and wait for them.
         drivers = ThreadPoolExecutor(max_workers=max(1, len(big)))
+        broken = []
         try:
             futures = {executor.submit(run_asset, asset["argv"]): asset for asset in todo if asset not in big}
             futures.update({drivers.submit(run_asset, asset["argv"], executor): asset for asset in big})
@@ -308,19 +325,36 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
                 asset = futures[future]
                 try:
                     result = future.result()
-                except Exception as exc:  # the worker died (killed, out of memory) or the cluster went away
+                except BrokenExecutor:
+                    if close is not None:  # our own pool: one worker's death broke it for every asset queued
+                        broken.append(asset)
+                        continue
+                    result = {"code": -1, "error": DIED}
+                except Exception as exc:  # the cluster went away, or Dask gave up on a worker (KilledWorker)
                     result = {"code": -1, "error": f"the worker failed: {type(exc).__name__}: {exc}"}
-                asset["result"] = result
-                if result["code"] == 0:
-                    asset["status"] = "done"
-                else:
-                    asset.update(status="FAILED", reason=result["error"])
-                progress.step(f"{asset['name']} {asset['status']}")
+                record(asset, result)
         finally:
-            progress.close()
             drivers.shutdown(wait=True)
             if close is not None:
                 close()
+        try:
+            # Each asset a dead pool took with it runs again in a pool of its own, so the one whose worker
+            # dies (out of memory, killed) fails alone and the others complete.
+            if broken and not quiet:
+                print(f"\n{PROG}: a worker process died; {len(broken)} asset(s) it took with it run again one "
+                      "by one", file=sys.stderr, flush=True)
+            for asset in broken:
+                alone, _, close_alone = new_executor(1)
+                try:
+                    record(asset, alone.submit(run_asset, asset["argv"]).result())
+                except BrokenExecutor:
+                    record(asset, {"code": -1, "error": DIED})
+                except Exception as exc:
+                    record(asset, {"code": -1, "error": f"the worker failed: {type(exc).__name__}: {exc}"})
+                finally:
+                    close_alone()
+        finally:
+            progress.close()
     else:
         progress.close()
     code = EXIT_FAILED if any(a["status"] == "FAILED" for a in assets) else 0

@@ -185,3 +185,35 @@ def _rows(faces):
     """Faces as a set: each one's corners sorted, then the faces in lexicographic order."""
     corners = np.sort(np.asarray(faces), axis=1)
     return corners[np.lexsort(corners.T[::-1])]
+
+
+def test_a_dead_worker_fails_only_its_asset(manifest):
+    """A process pool whose worker dies breaks for every asset queued on it: those run again one by one in
+    pools of their own, and only the asset whose worker dies again fails. (Here a thread pool stands in,
+    raising BrokenProcessPool for the sphere as a dead worker's pool does.)"""
+    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    weather_batch, _ = _scripts()
+    made = []
+
+    class Dying(ThreadPoolExecutor):
+        def submit(self, fn, argv, *rest):
+            def run():
+                if argv[0].endswith("sphere.stl"):
+                    raise BrokenProcessPool("a child process terminated abruptly")
+                return fn(argv, *rest)
+            return super().submit(run)
+
+    def new_executor(workers):
+        pool = Dying(max_workers=workers or 2)
+        made.append(workers)
+        return pool, "a dying pool", pool.shutdown
+
+    code, assets = weather_batch.run_batch(manifest, quiet=True, new_executor=new_executor)
+    assert code == 1
+    status = {a["name"]: (a["status"], a["reason"]) for a in assets}
+    assert status["out/box.glb"] == ("done", "")
+    assert status["out/sphere.ply"] == ("FAILED", weather_batch.DIED)
+    assert status["out/missing.ply"][0] == "FAILED" and "no such file" in status["out/missing.ply"][1]
+    assert made == [None, 1]  # the batch's pool, then one of its own for the sphere
