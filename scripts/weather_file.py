@@ -368,8 +368,14 @@ def write_meshes(options, path: Path, results) -> None:
             colours = np.concatenate([colours, np.ones((len(colours), 1))], axis=1)
         rgb = colours[:, :3] if ext in (".gltf", ".glb") else linear_to_srgb(colours[:, :3])
         rgba = np.round(np.concatenate([rgb, np.clip(colours[:, 3:], 0, 1)], axis=1) * 255).astype(np.uint8)
-        meshes.append((f"{name}_weathered", trimesh.Trimesh(vertices, np.asarray(result.faces, np.int64),
-                                                            vertex_colors=rgba, process=False)))
+        mesh = trimesh.Trimesh(vertices, np.asarray(result.faces, np.int64), vertex_colors=rgba, process=False)
+        # Blender's PLY exporter writes the result's point attributes as float properties: so does this.
+        attributes = {"mineral_index": result.mineral_index, "weathering_depth": result.depth,
+                      "accessibility": getattr(result, "accessibility", None)}
+        for key, values in attributes.items():
+            if values is not None and ext == ".ply":
+                mesh.vertex_attributes[key] = np.asarray(values, dtype=np.float32).reshape(-1)
+        meshes.append((f"{name}_weathered", mesh))
     try:
         if ext in (".ply", ".stl"):
             one = meshes[0][1] if len(meshes) == 1 else trimesh.util.concatenate([m for _, m in meshes])

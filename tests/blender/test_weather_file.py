@@ -275,6 +275,13 @@ def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst
     gap = max(cKDTree(a.vertices).query(b.vertices)[0].max(), cKDTree(b.vertices).query(a.vertices)[0].max())
     assert gap < 1e-5, gap
     assert b.is_watertight == a.is_watertight
+    if dst == "ply":  # the point attributes Blender's PLY exporter writes, at the matching vertices
+        nearest = cKDTree(a.vertices).query(b.vertices)[1]
+        ra, rb = a.metadata["_ply_raw"]["vertex"]["data"], b.metadata["_ply_raw"]["vertex"]["data"]
+        np.testing.assert_array_equal(ra["mineral_index"][nearest], rb["mineral_index"])
+        np.testing.assert_allclose(ra["weathering_depth"][nearest], rb["weathering_depth"], atol=1e-6)
+        colours = np.asarray(b.visual.vertex_colors, dtype=int)
+        assert np.abs(np.asarray(a.visual.vertex_colors, dtype=int)[nearest] - colours).max() <= 1
 
 
 def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
