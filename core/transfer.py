@@ -38,6 +38,8 @@ CELL_POINTS_PER_TRIANGLE = 16
 # ... and triangles at least this many spacings wide (the mean smallest altitude, by area): a cell beside
 # narrow triangles (a many-sided column's slivers) keeps so many that the tree answers sooner.
 CELL_MIN_WIDTH = 2.0
+# The finest cells are this many spacings across (two: four voxels for an index for_voxels).
+CELL_LEAF = 2.0
 CELL_PAIR_BUDGET = 4
 CELL_MAX_GRID = 1 << 26
 # Pieces the default spacing aims at, and the most any spacing may cut a surface into.
@@ -296,10 +298,10 @@ class SurfaceIndex:
         """(triangle, point, weights, squared distance) of each point's nearest triangle, exactly, by cells
         instead of the tree, or None when the cells would hold too many candidates (a dense source).
 
-        The points' bounding box is cut into cells `spacing` across, and those holding points into coarser
-        ones by halving, up to where every cell can try every triangle. Going down, a cell keeps the
-        triangles its parent kept that lie within d + 2r of its centre (d the nearest of them, r the
-        cell's half-diagonal): a point of the cell is within d + r of that nearest one, so no other
+        The points' bounding box is cut into cells ``CELL_LEAF`` spacings across, and those holding points
+        into coarser ones by halving, up to where every cell can try every triangle. Going down, a cell
+        keeps the triangles its parent kept that lie within d + 2r of its centre (d the nearest of them, r
+        the cell's half-diagonal): a point of the cell is within d + r of that nearest one, so no other
         triangle can be nearer it. Each point then tries its cell's triangles, skipping those farther from
         the centre than its best distance plus its own distance from the centre.
         """
@@ -312,7 +314,7 @@ class SurfaceIndex:
         high = np.maximum.reduce([_column_max(x) for x in corners])
         extent = max(float((hi - lo).max()), float((high - low).max()))
         slack = 1e-7 * (extent + float(np.abs(lo).max()) + 1e-300)
-        leaf = float(self.spacing)
+        leaf = CELL_LEAF * float(self.spacing)
         q = np.floor((p - lo) / leaf).astype(np.int64)
         dims = _column_max(q) + 1
         if float(np.prod(dims.astype(np.float64))) > CELL_MAX_GRID:
