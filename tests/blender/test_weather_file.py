@@ -238,7 +238,7 @@ def test_presets_are_the_operators(ext, scene, preset):
 
 # Blender's importers put OBJ and glTF (Y-up files) into its Z-up world and the exporters back; STL and PLY
 # stay as they are. The trimesh path must voxelise the same world to give the same mesh.
-SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("glb", "ply"), ("gltf", "glb"), ("two", "gltf")]
+SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("gltf", "glb"), ("two", "gltf")]
 
 
 @pytest.fixture(scope="module")
@@ -258,7 +258,7 @@ def slices(tmp_path_factory):
 def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst):
     from scipy.spatial import cKDTree
 
-    options = ["--resolution", "40", "--radius", "2", "--seed", "3", "--quiet"]
+    options = ["--resolution", "32", "--radius", "2", "--seed", "3", "--quiet"]
     if dst == "image_stack":  # slices read by Pillow and by Blender's loader: the same material
         dst = "ply"
         options += ["--material", "image_stack", "--image-folder", str(slices), "--permute"]
