@@ -330,8 +330,39 @@ def read_meshes(options, path: Path) -> list:
     return meshes
 
 
+def memory_module():
+    """operators/memory.py (the budget Blender's path refuses jobs by: STONE_WEATHERING_MEMORY_LIMIT or the
+    memory available), loaded from its file: it needs no bpy, but importing its package would."""
+    import importlib.util
+
+    name = "stone_weathering_memory"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "operators" / "memory.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    return sys.modules[name]
+
+
+def check_memory(options, pipeline, errors, name, vertices, triangles, settings) -> None:
+    """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does."""
+    memory = memory_module()
+    try:
+        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings)
+    except errors.WeatheringError as exc:
+        raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
+    limit = memory.memory_limit(0.0)
+    if limit is not None and estimate.peak_bytes > limit:
+        shape = "×".join(str(n) for n in estimate.grid_shape)
+        raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: '{name}' would need about "
+                                                    f"{memory.format_bytes(estimate.peak_bytes)} (grid {shape}) "
+                                                    f"but only {memory.format_bytes(limit)} is available; "
+                                                    "lower the resolution")
+
+
 def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
     """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
+    check_memory(options, pipeline, errors, name, vertices, triangles, settings)
     kwargs = {}
     if executor is not None and takes_executor(pipeline):
         kwargs["executor"] = executor  # the tiles of this mesh on the caller's executor

@@ -163,6 +163,10 @@ def test_exit_codes(inputs, bad_files, tmp_path, capsys):
     code, error = command(inputs["obj"], out, "--mineral", "a:0:0.3:1", "--mineral", "b:0.6:1:1")
     assert code == 4 and "gap between 'a' and 'b'" in error, error
     assert not out.exists()
+    with pytest.MonkeyPatch.context() as patch:  # the Blender path's budget: the same variable, the same line
+        patch.setenv("STONE_WEATHERING_MEMORY_LIMIT", "1000000")
+        code, error = command(inputs["obj"], out)
+    assert code == 4 and "would need about" in error and "but only 976.6 KiB is available" in error, error
     code, stdout, stderr = run_without_bpy(bad_files / "noise.stl", out, *FAST)
     assert code == 3 and stderr.startswith("weather_file.py: error: input ") and len(stderr.splitlines()) == 1
 
