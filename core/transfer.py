@@ -359,42 +359,41 @@ class SurfaceIndex:
             cell, tri = np.repeat(np.arange(len(parent)), each), tri[pick]
         count = np.bincount(cell, minlength=len(centres))
         start = np.cumsum(count) - count
-        # The candidate nearest the centre first: it usually wins, and then the others are skipped.
-        first = np.flatnonzero(d == np.minimum.reduceat(d, start)[cell])
-        first = first[np.concatenate([[True], cell[first[1:]] != cell[first[:-1]]])]
-        swap = start[cell[first]]
-        tri[first], tri[swap] = tri[swap], tri[first]
-        d[first], d[swap] = d[swap], d[first]
+        # Each cell's candidates nearest its centre first: the first usually wins, and once one lies too far
+        # from the centre for a point, so do all after it.
+        order = np.argsort(cell * (2.0 * float(d.max()) + 1.0) + d, kind="stable")
+        tri, d = tri[order], d[order]
 
         def solve(rows):
             at, own = _take(p, rows), point_cell[rows]
             offset = at - _take(centres, own)
-            from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+            from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset)) + slack
             begin, many = start[own], count[own]
             triangle = tri[begin]
             point, weights, best = self.project(at, triangle)
-            # Every other candidate of each point at once, less those its cell's distance rules out.
-            others = many - 1
-            row = np.repeat(np.arange(len(rows)), others)
-            pair = np.repeat(begin + 1, others) + np.arange(len(row)) - np.repeat(np.cumsum(others) - others, others)
-            bound = d[pair] - from_centre[row] - slack  # no nearer than this
-            keep = (bound <= 0) | (bound * bound < best[row])
-            row, pair = row[keep], pair[keep]
-            if not len(row):
-                return triangle, point, weights, best
-            d2 = self.distance2(_take(at, row), tri[pair])
-            # Each point's nearest of them, and only where it may beat the first: projected exactly.
-            first = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
-            lowest = np.minimum.reduceat(d2, first)
-            win = np.flatnonzero(d2 == np.repeat(lowest, np.diff(np.append(first, len(row)))))
-            win = win[np.concatenate([[True], row[win[1:]] != row[win[:-1]]])]
-            r, t = row[win], tri[pair[win]]
-            may = d2[win] < (np.sqrt(best[r]) + slack) ** 2
-            r, t = r[may], t[may]
-            q, w, e2 = self.project(_take(at, r), t)
+            reach = np.sqrt(best) + from_centre  # a candidate farther than this from the centre cannot win
+            # Candidate j of every point still in the running, in turn; the nearest so far projected at the end.
+            todo = np.flatnonzero(many > 1)
+            found, won = best.copy(), triangle.copy()
+            for j in range(1, int(many.max(initial=1))):
+                pair = begin[todo] + j
+                alive = d[pair] < reach[todo]
+                todo, pair = todo[alive], pair[alive]
+                if not len(todo):
+                    break
+                t = tri[pair]
+                d2 = self.distance2(_take(at, todo), t)
+                better = d2 < found[todo]
+                r = todo[better]
+                found[r], won[r] = d2[better], t[better]
+                reach[r] = np.sqrt(d2[better]) + from_centre[r]
+                todo = todo[many[todo] > j + 1]
+            # Where another candidate may beat the first (distance2's rounding aside): projected exactly.
+            r = np.flatnonzero(won != triangle)
+            q, w, e2 = self.project(_take(at, r), won[r])
             better = e2 < best[r]
-            r, t = r[better], t[better]
-            triangle[r], point[r], weights[r], best[r] = t, q[better], w[better], e2[better]
+            r = r[better]
+            triangle[r], point[r], weights[r], best[r] = won[r], q[better], w[better], e2[better]
             return triangle, point, weights, best
 
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
