@@ -293,3 +293,18 @@ def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
     code, stdout, stderr = run(inputs["stl"], out, *FAST, "--no-blender", "--workers", "1")
     assert code == 0 and "worker process(es)" in stdout, stdout + stderr
     assert trimesh.load(out, process=False).is_watertight
+
+
+def test_a_saved_preset_reads_as_its_settings(ext, scene, tmp_path):
+    """What the preset menu saves (operators.presets.preset_text) core.options reads back as those settings:
+    the writer and the ast reader agree on every line."""
+    options = _options(ext)
+    s = scene.stone_weathering
+    s.radius, s.iterations, s.material_source, s.scale, s.jitter = 2.75, 3, 'STRATA', 0.123, 0.7
+    s.normal = (0.0, 0.6, 0.8)
+    s.minerals[0].radius_scale = 0.65
+    s.minerals[1].colour = (0.1, 0.2, 0.3)
+    path = tmp_path / "mine.py"
+    path.write_text(ext.operators.presets.preset_text(s), encoding="utf-8")
+    values = options.resolve(preset=options.read_preset(path))
+    assert ext.operators.properties.weather_settings(s) == options.weather_settings(values)
