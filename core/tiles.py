@@ -512,6 +512,7 @@ def _classify(p, grid, tile, halo, counts):
     last = np.clip(hi_t // tile, 0, counts - 1)
     reached = set()
     span = last - first + 1
+    extent = (p.max(axis=1) - p.min(axis=1)).max(axis=1)
     # Enumerate each triangle's range of tiles by offsets (spans are a few tiles).
     for dx in range(int(span[:, 0].max())):
         for dy in range(int(span[:, 1].max())):
@@ -521,10 +522,13 @@ def _classify(p, grid, tile, halo, counts):
                 if not ids.size:
                     continue
                 cells = first[ids] + np.array([dx, dy, dz])
-                # the bounds only propose: a long face crosses few of the tiles its bounds cover
-                box_lo = cells * tile - halo - 2
-                box_hi = np.minimum(cells * tile + tile, shape) + halo + 1
-                ok = _triangle_meets_box(p[ids], box_lo, box_hi)
+                # the bounds only propose: a long face crosses few of the tiles its bounds cover (a small
+                # one, which reaches few, skips the finer test)
+                ok = np.ones(len(ids), dtype=bool)
+                long_ = np.flatnonzero(extent[ids] > tile)
+                box_lo = cells[long_] * tile - halo - 2
+                box_hi = np.minimum(cells[long_] * tile + tile, shape) + halo + 1
+                ok[long_] = _triangle_meets_box(p[ids[long_]], box_lo, box_hi)
                 flat = np.ravel_multi_index(tuple(cells[ok].T), tuple(counts))
                 reached.update(int(x) for x in np.unique(flat))
     kinds = np.full(tuple(counts), AIR, dtype=np.int8)
