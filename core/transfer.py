@@ -667,7 +667,7 @@ class SurfaceMap:
         self.corner_faces = corner_faces
         self.face_count = int(face_count)
         self.source = source
-        self.corner_triangle = vertex.triangle[corner_vertices]  # each corner's vertex's nearest triangle
+        self.corner_triangle = np.take(vertex.triangle, corner_vertices)  # each corner's vertex's nearest triangle
         n = len(corner_faces)
         # Every face a triangle (marching cubes' and Blender's results): corner 3f + i of face f.
         self._triangles = None
@@ -710,8 +710,11 @@ class SurfaceMap:
         """face_triangle[faces] (sorted face ids, each with corners), deciding only these faces."""
         if self._face_triangle is not None:
             return self._face_triangle[faces]
-        corners, count = self._corners(faces)
-        out = self.corner_triangle[corners[np.cumsum(count) - count]]
+        if self._triangles is not None:
+            out = np.take(self.corner_triangle, 3 * faces)
+        else:
+            corners, count = self._corners(faces)
+            out = self.corner_triangle[corners[np.cumsum(count) - count]]
         mixed = np.flatnonzero(self._mixed[faces])
         out[mixed] = self._decide(faces[mixed])
         return out
@@ -745,17 +748,16 @@ class SurfaceMap:
 
     def _decide_triangles(self, faces) -> np.ndarray:
         """_decide for triangle faces: each corner's triangle in turn, where it differs from those before."""
-        t = self._triangles[faces]
-        p = _take(self.positions, self.corner_vertices[3 * faces[:, None] + np.arange(3)])  # (n, 3 corners, 3)
-        centres = (p[:, 0] + p[:, 1] + p[:, 2]) / 3.0
-        out = t[:, 0].copy()
+        t = [np.take(self.corner_triangle, 3 * faces + i) for i in range(3)]
+        centres = sum(_take(self.positions, np.take(self.corner_vertices, 3 * faces + i)) for i in range(3)) / 3.0
+        out = t[0].copy()
         best = self.source.distance2(centres, out)
-        for j, fresh in ((1, t[:, 1] != t[:, 0]), (2, (t[:, 2] != t[:, 0]) & (t[:, 2] != t[:, 1]))):
+        for j, fresh in ((1, t[1] != t[0]), (2, (t[2] != t[0]) & (t[2] != t[1]))):
             rows = np.flatnonzero(fresh)
-            d2 = self.source.distance2(_take(centres, rows), t[rows, j])
+            d2 = self.source.distance2(_take(centres, rows), t[j][rows])
             better = d2 < best[rows]
             rows = rows[better]
-            out[rows], best[rows] = t[rows, j], d2[better]
+            out[rows], best[rows] = t[j][rows], d2[better]
         return out
 
     def point_values(self, values) -> np.ndarray:
@@ -868,7 +870,7 @@ class SurfaceMap:
         if self._triangles is None or not len(mixed):
             return mixed
         triangles = self.source.triangles
-        t = [np.ascontiguousarray(self._triangles[mixed, i]) for i in range(3)]
+        t = [np.take(self.corner_triangle, 3 * mixed + i) for i in range(3)]
         if self._shared is None:
             # Depends on the geometry alone: computed once for every UV map. Column by column (contiguous
             # int32): at[i][a] is vertex a of corner i's triangle.
