@@ -420,6 +420,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     kinds = _classify(p, grid, tile, halo, counts) if skip else np.full(tuple(counts), PROCESS, np.int8)
     labels = widths["iterations"] > 0 and float(settings.drop_fragments) > 0
     image_box = (tuple(float(x) for x in lower), tuple(float(x) for x in upper))
+    bounds = (np.ceil(p.min(axis=1)), np.floor(p.max(axis=1)))
 
     def job_for(index, phase="weather", **extra):
         lo = np.asarray(index) * tile
@@ -427,7 +428,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
         box_lo = np.maximum(lo - halo, 0)
         box_hi = np.minimum(hi + halo, shape)
         # every face a ray through the box meets, however far along the ray: the votes count them all
-        sel = voxelise.triangles_near(p, box_lo, box_hi)
+        sel = voxelise.triangles_near(p, box_lo, box_hi, bounds)
         return TileJob(tuple(index), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
                        tuple(int(x) for x in box_lo), tuple(int(x) for x in box_hi), grid,
                        p[sel], settings, image_box, widths, labels, phase, **extra)

@@ -125,11 +125,13 @@ def index_triangles(vertices, triangles, *, voxel_size):
     return (tri - np.asarray(grid.origin)) / h, grid
 
 
-def triangles_near(p: np.ndarray, lo, hi) -> np.ndarray:
+def triangles_near(p: np.ndarray, lo, hi, bounds=None) -> np.ndarray:
     """Mask of the index-space triangles `p` that can cross a ray through the box lo <= index < hi: along each
-    axis a ray meets a triangle only where the triangle's bounds cover the ray's two other coordinates."""
-    over = (np.ceil(p.min(axis=1)) <= np.asarray(hi) - 1) & (np.floor(p.max(axis=1)) >= np.asarray(lo))
-    return over.sum(axis=1) >= 2
+    axis a ray meets a triangle only where the triangle's bounds cover the ray's two other coordinates.
+    bounds: ``(ceil(p.min(axis=1)), floor(p.max(axis=1)))`` if the caller asks about many boxes."""
+    first, last = bounds if bounds is not None else (np.ceil(p.min(axis=1)), np.floor(p.max(axis=1)))
+    over = (first <= np.asarray(hi) - 1) & (last >= np.asarray(lo))
+    return np.count_nonzero(over, axis=1) >= 2
 
 
 #: Voxels beyond a box along each axis that the sub-voxel distance of its voxels reads: the crossings'
