@@ -1,12 +1,13 @@
 """A batch of 8 assets on a Dask LocalCluster of 1 against 2 worker processes (issue 14). Prints the ratio;
 not a test.
 
-    python benchmarks/bench_batch.py [--resolution 160] [--repeats 1] [--pool]
+    python benchmarks/bench_batch.py [--resolution 160] [--repeats 3] [--pool]
 
 The assets are 8 small meshes (icospheres, boxes, a torus, a cylinder, a capsule) written as STL, PLY, OBJ
 and GLB, weathered by scripts/weather_batch.py's run_batch (the file command without Blender, one task per
 asset) at the same settings; the time is the batch's wall time with the cluster already up (its start-up is
-printed apart). ``--pool`` also times the default executor (a process pool of 1 and 2 workers).
+printed apart); the two clusters are up together and their runs alternate, best of 3. ``--pool`` also
+times the default executor (a process pool of 1 and 2 workers).
 Each worker process has one Dask thread; core itself still spreads a job's big array operations over the
 machine's cores (core.parallel), so on 2 cores two workers gain less than 2x.
 """
@@ -67,7 +68,7 @@ def timed(manifest: Path, repeats: int, **kwargs) -> tuple[float, list]:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=160)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--pool", action="store_true", help="also time the default process pool")
     args = ap.parse_args()
     from distributed import LocalCluster
@@ -82,24 +83,35 @@ def main():
           f"cpus {os.cpu_count()}; load {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         manifest = make_assets(Path(tmp), args.resolution)
-        times = {}
+        t = time.perf_counter()
+        # Both clusters up at once (idle workers cost nothing) and their runs interleaved, so a change in the
+        # shared machine's load hits both sides alike rather than one.
+        with LocalCluster(n_workers=1, processes=True, threads_per_worker=1, dashboard_address=":0") as one, \
+                LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0") as two:
+            started = time.perf_counter() - t
+            times, assets = {1: [], 2: []}, {}
+            for _ in range(args.repeats):
+                for workers, cluster in ((1, one), (2, two)):
+                    seconds, assets[workers] = timed(manifest, 1, scheduler=cluster.scheduler_address)
+                    times[workers].append(seconds)
         for workers in (1, 2):
-            t = time.perf_counter()
-            with LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
-                              dashboard_address=":0") as cluster:
-                started = time.perf_counter() - t
-                times[workers], assets = timed(manifest, args.repeats, scheduler=cluster.scheduler_address)
-            work = sum(a["result"]["seconds"] for a in assets)
-            print(f"  LocalCluster {workers} worker(s): {times[workers]:6.2f} s for the batch "
-                  f"(sum of the assets' own times {work:.2f} s; cluster start {started:.1f} s)")
-        print(f"  1 worker / 2 workers: {times[1] / times[2]:.2f}x")
+            work = sum(a["result"]["seconds"] for a in assets[workers])
+            print(f"  LocalCluster {workers} worker(s): {min(times[workers]):6.2f} s for the batch, best of "
+                  f"{args.repeats} ({' '.join(f'{x:.2f}' for x in times[workers])}; the assets' own times "
+                  f"add up to {work:.2f} s)")
+        print(f"  clusters' start {started:.1f} s")
+        print(f"  1 worker / 2 workers: {min(times[1]) / min(times[2]):.2f}x (best), "
+              f"{sorted(times[1])[len(times[1]) // 2] / sorted(times[2])[len(times[2]) // 2]:.2f}x (median)")
         if args.pool:
-            pool = {}
+            pool = {1: [], 2: []}
+            for _ in range(args.repeats):
+                for workers in (1, 2):
+                    pool[workers].append(timed(manifest, 1, workers=workers)[0])
             for workers in (1, 2):
-                pool[workers], _ = timed(manifest, args.repeats, workers=workers)
-                print(f"  process pool {workers} worker(s): {pool[workers]:6.2f} s (with the pool's start)")
-            print(f"  process pool 1 / 2 workers: {pool[1] / pool[2]:.2f}x")
-        print("\n" + weather_batch.summary_table(assets))
+                print(f"  process pool {workers} worker(s): {min(pool[workers]):6.2f} s (with the pool's start)")
+            print(f"  process pool 1 / 2 workers: {min(pool[1]) / min(pool[2]):.2f}x")
+        print(f"  load after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        print("\n" + weather_batch.summary_table(assets[2]))
 
 
 if __name__ == "__main__":
