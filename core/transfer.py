@@ -382,9 +382,15 @@ class SurfaceIndex:
                 if not len(todo):
                     break
                 t = tri[pair]
-                d2 = self.distance2(_take(at, todo), t)
-                better = d2 < found[todo]
-                r = todo[better]
+                # The candidate's plane, a lower bound of its distance, rules out most (a tie too).
+                c, q = self._columns, _take(at, todo)
+                h = (q[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (q[:, 1] - np.take(c[1], t)) \
+                    * np.take(c[12], t) + (q[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
+                near = np.flatnonzero(h * h < found[todo])
+                rows, t = todo[near], t[near]
+                d2 = self.distance2(_take(q, near), t)
+                better = d2 < found[rows]
+                r = rows[better]
                 found[r], won[r] = d2[better], t[better]
                 reach[r] = np.sqrt(d2[better]) + from_centre[r]
                 todo = todo[many[todo] > j + 1]
