@@ -133,6 +133,17 @@ def test_the_bell_with_its_handle_and_grains():
     compare(bell_mesh(), settings, 20)
 
 
+@pytest.mark.parametrize("kind", ["image_stack", "bricks", "strata"])
+def test_every_material_is_keyed_on_the_world_lattice(kind):
+    from core.pipeline import MaterialSource
+
+    rng = np.random.default_rng(0)
+    source = (MaterialSource(kind=kind, images=[rng.random((16, 16)) for _ in range(5)], permute=True)
+              if kind == "image_stack" else MaterialSource(kind=kind, scale=0.1))
+    settings = WeatherSettings(resolution=32, radius=2, iterations=2, material=source, seed=7)
+    compare(trimesh.creation.icosphere(3, 1.0), settings, 16)
+
+
 def test_a_fragment_that_falls_is_dropped_across_tiles():
     settings = WeatherSettings(resolution=64, radius=3, iterations=1, drop_fragments=0.2)
     dense, tiled = compare(dumbbell(), settings, 16)
