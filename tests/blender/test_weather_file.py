@@ -255,7 +255,9 @@ def slices(tmp_path_factory):
 
 @pytest.mark.parametrize("src,dst", [*SAME, ("ply", "image_stack")],
                          ids=[*(f"{a}-{b}" for a, b in SAME), "image_stack"])
-def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst):
+def test_the_trimesh_path_gives_blenders_mesh(ext, inputs, slices, tmp_path, src, dst, capsys):
+    """Both paths in this process, to spare a Blender start per case (the trimesh path imports no bpy, and
+    the Blender path is what `blender -c` runs: the children of the tests above run both as scripts)."""
     from scipy.spatial import cKDTree
 
     options = ["--resolution", "32", "--radius", "2", "--seed", "3", "--quiet"]
@@ -263,10 +265,10 @@ def test_the_trimesh_path_gives_blenders_mesh(inputs, slices, tmp_path, src, dst
         dst = "ply"
         options += ["--material", "image_stack", "--image-folder", str(slices), "--permute"]
     with_blender, without = tmp_path / f"blender.{dst}", tmp_path / f"trimesh.{dst}"
-    code, stdout, stderr = run(inputs[src], with_blender, *options)
-    assert code == 0, stdout[-2000:] + stderr[-2000:]
-    code, stdout, stderr = run_without_bpy(inputs[src], without, *options)
-    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    assert ext.operators.command_line.run([str(inputs[src]), str(with_blender), *options]) == 0, \
+        capsys.readouterr().err
+    code, error, _ = _weather_file().command([str(inputs[src]), str(without), *options])
+    assert code == 0, error
     a = trimesh.load(str(with_blender), force="mesh", process=False)
     b = trimesh.load(str(without), force="mesh", process=False)
     assert len(a.vertices) == len(b.vertices)
@@ -308,3 +310,26 @@ def test_a_saved_preset_reads_as_its_settings(ext, scene, tmp_path):
     path.write_text(ext.operators.presets.preset_text(s), encoding="utf-8")
     values = options.resolve(preset=options.read_preset(path))
     assert ext.operators.properties.weather_settings(s) == options.weather_settings(values)
+
+
+def _weather_file():
+    import sys
+
+    from tests.blender.file_command import SCRIPT
+
+    if str(SCRIPT.parent) not in sys.path:
+        sys.path.insert(0, str(SCRIPT.parent))
+    import weather_file
+
+    return weather_file
+
+
+def test_the_two_scripts_agree(inputs, tmp_path):
+    """As a pipeline runs them: weather_file.py with bpy and in a Python where bpy cannot be imported."""
+    options = ["--resolution", "32", "--radius", "2", "--seed", "3", "--quiet"]
+    a, b = tmp_path / "blender.obj", tmp_path / "trimesh.obj"
+    assert run(inputs["obj"], a, *options)[0] == 0
+    assert run_without_bpy(inputs["obj"], b, *options)[0] == 0
+    a, b = (trimesh.load(str(p), force="mesh", process=False) for p in (a, b))
+    assert len(a.vertices) == len(b.vertices) and len(a.faces) == len(b.faces)
+    np.testing.assert_allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0), atol=1e-5)
