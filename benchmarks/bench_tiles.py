@@ -59,6 +59,15 @@ def make_mesh(shape: str):
     raise SystemExit(f"unknown shape {shape}")
 
 
+def peak() -> int:
+    """This process's peak RSS (VmHWM) in bytes."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
 def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> dict:
     from core import tiles
     from core.pipeline import WeatherSettings, weather_mesh
@@ -75,15 +84,16 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
     if tile < 0:
         result = weather_mesh(vertices, faces, settings)
     else:
-        result = tiles.weather_tiled(vertices, faces, settings, tile_size=tile, skip=skip, budget=budget or None)
+        # progress on stderr (with the peak so far), for watching a long job: --child ... 2> log
+        def progress(fraction, message):
+            print(f"{time.perf_counter() - start:8.1f} s {fraction:6.3f} {message} peak {peak() / 2**30:.2f} GiB",
+                  file=sys.stderr, flush=True)
+
+        result = tiles.weather_tiled(vertices, faces, settings, progress, tile_size=tile, skip=skip,
+                                     budget=budget or None)
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu
-    hwm = 0
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmHWM:"):
-                hwm = int(line.split()[1]) * 1024
-    return {"seconds": seconds, "cpu": cpu, "peak": hwm, "vertices": len(result.vertices),
+    return {"seconds": seconds, "cpu": cpu, "peak": peak(), "vertices": len(result.vertices),
             "voxels_after": result.stats["voxels_after"], "grid": list(result.stats["grid_shape"]),
             "tiles": result.stats.get("tiles")}
 
