@@ -1,6 +1,7 @@
 """Cost of carrying a source's surface data onto its weathered result (issue 12), against the job itself.
 
     .venv-bpy53/bin/python benchmarks/bench_transfer.py [--resolution 256] [--repeat 3] [--blender]
+        [--sources cube,column,sculpt]
 
 For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
 (radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
@@ -161,6 +162,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--blender", action="store_true",
                         help="also time bpy.ops.object.weather_stone on the default cube (needs the bpy module)")
+    parser.add_argument("--sources", default="cube,column,sculpt",
+                        help="which sources, comma-separated (default: all three)")
     parser.add_argument("--spacing", type=float, default=None,
                         help="sample spacing in voxels (default: the operator's, SurfaceIndex.for_voxels)")
     args = parser.parse_args()
@@ -168,7 +171,9 @@ def main() -> None:
     print(f"numpy {np.__version__}, cpus {os.cpu_count()}; best of {args.repeat} wall-clock runs")
     rng = np.random.default_rng(0)
     summary = []
-    for name, build in (("cube", cube), ("column", column), ("sculpt", sculpt)):
+    builders = {"cube": cube, "column": column, "sculpt": sculpt}
+    for name in args.sources.split(","):
+        build = builders[name]
         v, f, uv = build()
         colours = rng.random((len(v), 4))
         materials = (v[f].mean(axis=1)[:, 2] > 0).astype(np.int32)

@@ -383,10 +383,8 @@ class SurfaceIndex:
                     break
                 t = tri[pair]
                 # The candidate's plane, a lower bound of its distance, rules out most (a tie too).
-                c, q = self._columns, _take(at, todo)
-                h = (q[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (q[:, 1] - np.take(c[1], t)) \
-                    * np.take(c[12], t) + (q[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
-                near = np.flatnonzero(h * h < found[todo])
+                q = _take(at, todo)
+                near = np.flatnonzero(self.plane_distance2(q, t) < found[todo])
                 rows, t = todo[near], t[near]
                 d2 = self.distance2(_take(q, near), t)
                 better = d2 < found[rows]
@@ -436,6 +434,14 @@ class SurfaceIndex:
         u = np.clip(d3 * e[8], 0.0, 1.0)
         np.minimum(best, bp2 - u * (2.0 * d3 - u * e[9]), out=best)  # edge bc
         return np.maximum(np.where(inside, h * h, best), 0.0)
+
+    def plane_distance2(self, points, triangles):
+        """Squared distance of points[i] to the plane of triangle triangles[i] (0 for a degenerate one): a
+        lower bound of ``distance2``."""
+        c, t = self._columns, np.asarray(triangles, dtype=np.int64).ravel()
+        h = (points[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (points[:, 1] - np.take(c[1], t)) \
+            * np.take(c[12], t) + (points[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
+        return h * h
 
     def _foot(self, p, t):
         """(p - a by coordinate, its dot products with ab and ac, the foot's (s, t) on ab, ac, the signed
@@ -492,10 +498,7 @@ class SurfaceIndex:
             rows = np.flatnonzero(fresh)
             t = tri[rows, j]
             at = _take(p, rows)
-            c = self._columns
-            h = (at[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (at[:, 1] - np.take(c[1], t)) * np.take(c[12], t) \
-                + (at[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
-            near = h * h < best[rows]
+            near = self.plane_distance2(at, t) < best[rows]
             rows, t = rows[near], t[near]
             q, w, d2 = self.project(at[near], t)
             better = d2 < best[rows]
@@ -760,6 +763,8 @@ class SurfaceMap:
         best = self.source.distance2(centres, out)
         for j, fresh in ((1, t[1] != t[0]), (2, (t[2] != t[0]) & (t[2] != t[1]))):
             rows = np.flatnonzero(fresh)
+            # The triangle's plane first: no nearer than it (a tie keeps the first).
+            rows = rows[self.source.plane_distance2(_take(centres, rows), t[j][rows]) < best[rows]]
             d2 = self.source.distance2(_take(centres, rows), t[j][rows])
             better = d2 < best[rows]
             rows = rows[better]
