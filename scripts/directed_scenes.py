@@ -184,8 +184,11 @@ def run(ext, R, scene, plan, collection, input_collection, renders: Path, out: P
             mine["rain_none"] = operator(source, f"Bell weathered {k}x (r {radius:g})", iterations=k,
                                          **bell_settings)
     voxel = 1.0 / bell_settings["resolution"]
-    bell_stone = R.stone_material(feature_size=voxel, depth_scale=3.0 * voxel * radius)
-    R.assign_material(mine["rain"], bell_stone)
+    # The job's own render material for the bell (main_job gives it to every bell result, with these sizes).
+    bell_stone = R.stone_material(feature_size=voxel, depth_scale=3.0 * voxel * plan.opening_radius / 6.0)
+    for key in ("rain", "rain_none"):
+        R.assign_material(mine[key], bell_stone)
+        R.shade_smooth(mine[key])
     rain = {key: facing_depths(*_arrays(ext, mine[key])) for key in ("rain", "rain_none")}
     for key, label in (("rain", "under rain"), ("rain_none", "no exposure")):
         f = rain[key]
