@@ -36,11 +36,13 @@ Global steps made exact:
   lower corner and axis, and both tiles sharing an edge give it from the same two field values.
 * the stone worn away, the voxel counts and the sdf's deepest value are sums and minima over tiles.
 
-Sparse: before any tile runs, tiles whose grown box no face's bounds reach are classified from the exact
-occupancy at their eight corners (``voxelise.occupancy_at``, the same votes on a sparse lattice of rays):
-all air is skipped, all stone contributes its voxels (and its faces to the fragment links) without work and
-no mesh. Where the eight corners disagree (an open mesh whose winding changes without a face in between)
-the tile is processed. The cost of a job then grows with its surface.
+Sparse: before any tile runs, tiles whose grown box no face meets (bounds, then the separating-axis test
+for long faces) are classified from the exact occupancy at their eight corners (``voxelise.occupancy_at``,
+the same votes on a sparse lattice of rays): all air is skipped, all stone contributes its voxels (and its
+faces to the fragment links) without work and no mesh; corners that disagree make it run. That holds
+because a closed, consistently wound surface has one winding number all through a box no face meets; a
+mesh that is not (holes, flipped faces) runs every tile, which is exact but does not skip. The cost of a
+job then grows with its surface.
 
 Memory: a tile's working set is about ``BYTES_PER_VOXEL`` per voxel of its grown box; the cap of 2³⁰ voxels
 applies per tile; the whole job adds the bits of the processed cubes and the output mesh, which
@@ -96,7 +98,8 @@ def halo_widths(settings, voxel_size: float) -> dict:
     m = max(r, int(math.ceil(widest)))
     reach = r + m + 1
     mesh = int(math.ceil(3 * float(settings.smoothing))) + MESH_REACH
-    depth = n * m + 3
+    # a vertex lies at most the eaten depth below the original, plus what the blur moves the surface in by
+    depth = n * m + int(math.ceil(3 * float(settings.smoothing))) + 3
     halo = max(mesh + n * reach, max(mesh, depth + 1) + SDF_REACH)
     return {"iteration": reach, "mesh": mesh, "depth": depth, "halo": halo, "iterations": n}
 
@@ -417,7 +420,12 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
             "resolution")
     shape = np.asarray(grid.shape, np.int64)
     counts = -(-shape // tile)
-    kinds = _classify(p, grid, tile, halo, counts) if skip else np.full(tuple(counts), PROCESS, np.int8)
+    # Skipping reads a face-free box's occupancy off its corners, which holds where the winding number is
+    # the same all through such a box: a closed, consistently wound surface. Anything else runs every tile.
+    if skip and _closed(p):
+        kinds = _classify(p, grid, tile, halo, counts)
+    else:
+        kinds = np.full(tuple(counts), PROCESS, np.int8)
     labels = widths["iterations"] > 0 and float(settings.drop_fragments) > 0
     image_box = (tuple(float(x) for x in lower), tuple(float(x) for x in upper))
     bounds = (np.ceil(p.min(axis=1)), np.floor(p.max(axis=1)))
@@ -552,6 +560,25 @@ def _classify(p, grid, tile, halo, counts):
             elif values.any():
                 kinds[key] = PROCESS
     return kinds
+
+
+def _closed(p) -> bool:
+    """Whether the triangles (welded by position) form closed, consistently wound surfaces: every directed
+    edge once, and its reverse once."""
+    corners = np.ascontiguousarray(p.reshape(-1, 3))
+    order = np.lexsort(corners.T[::-1])
+    ranked = corners[order]
+    ids = np.empty(len(corners), dtype=np.int64)
+    ids[order] = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
+    t = ids.reshape(-1, 3)
+    a = t.reshape(-1)
+    b = np.roll(t, -1, axis=1).reshape(-1)
+    n = int(ids.max()) + 1
+    forward = np.unique(a * n + b, return_counts=True)
+    if len(forward[0]) != len(a) or np.any(a == b):
+        return False  # an edge used twice the same way, or a collapsed one
+    backward = np.sort(b * n + a)
+    return bool(np.array_equal(forward[0], backward))
 
 
 def _triangle_meets_box(tri, lo, hi) -> np.ndarray:
