@@ -831,7 +831,9 @@ class SurfaceMap:
         src, cv = self.source, self.corner_vertices
         vt = self.vertex.triangle
         w = self.vertex.weights
-        own = _take(w[:, 0:1] * _take(uv[:, 0], vt) + w[:, 1:2] * _take(uv[:, 1], vt) + w[:, 2:3] * _take(uv[:, 2], vt), cv)
+        corner = [np.ascontiguousarray(uv[:, k]) for k in range(3)]
+        own = _take(w[:, 0:1] * _take(corner[0], vt) + w[:, 1:2] * _take(corner[1], vt)
+                    + w[:, 2:3] * _take(corner[2], vt), cv)
         hard = self._hard_faces(uv, islands)
         if not len(hard):
             return own, 0
