@@ -121,9 +121,14 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     matrix = mesh_io.matrix_to_numpy(obj.matrix_world)
     world = local.astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
     corner_vertices = _read(mesh.attributes[".corner_vert"].data, "value", np.int32, len(mesh.loops))
-    sizes = _read(mesh.polygons, "loop_total", np.int32, len(mesh.polygons))
-    corner_faces = np.repeat(np.arange(len(sizes)), sizes)
-    surface_map = transfer.map_surface(index, world, corner_vertices, corner_faces, len(sizes))
+    faces = len(mesh.polygons)
+    if len(mesh.loops) == 3 * faces:
+        # Every face has at least three corners, so here each has three (marching cubes' triangles): no
+        # need to read loop_total through MeshPolygon, a hundred times slower than the corner attribute.
+        corner_faces = np.repeat(np.arange(faces), 3)
+    else:
+        corner_faces = np.repeat(np.arange(faces), _read(mesh.polygons, "loop_total", np.int32, faces))
+    surface_map = transfer.map_surface(index, world, corner_vertices, corner_faces, faces)
     done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
 
     for name, uvs in surface.uv_maps.items():
