@@ -197,3 +197,30 @@ def test_a_replaced_mesh_takes_the_surface_data_too(select, keep_original):
     result = weather(select, cube, radius=1.5, keep_original=keep_original)
     assert (result == cube) is (not keep_original)
     assert "UVMap" in result.data.uv_layers and [m.name for m in result.data.materials] == ["Rock", "Moss"]
+
+
+def test_a_result_of_quads_takes_the_uv_map_face_by_face(ext):
+    # carry_over on a mesh of quads (not marching cubes' triangles): its faces read their corner counts.
+    import bmesh
+
+    cube = bpy.data.objects["Cube"]
+    reference = source_reference(cube)
+    surface = ext.operators.transfer.read_source(cube, bpy.context.evaluated_depsgraph_get())
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.96)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=15, use_grid_fill=True)
+    mesh = bpy.data.meshes.new("quads")
+    bm.to_mesh(mesh)
+    bm.free()
+    quads = bpy.data.objects.new("quads", mesh)
+    bpy.context.scene.collection.objects.link(quads)
+    assert len(mesh.loops) == 4 * len(mesh.polygons)
+    done = ext.operators.transfer.carry_over(quads, surface, 'SOURCE', 2.0 / 64)
+    assert done["uv_maps"] == ["UVMap"] and done["materials"]
+    world, corners, _ = arrays(quads)
+    got = np.empty(len(mesh.loops) * 2, np.float32)
+    mesh.uv_layers["UVMap"].uv.foreach_get("vector", got)
+    got = got.reshape(-1, 2)
+    away = np.flatnonzero(away_from_edges(world[corners], 0.1))
+    want = np.array([uv_at(reference, "UVMap", world[corners[i]]) for i in away])
+    np.testing.assert_allclose(got[away], want, atol=1e-5)
