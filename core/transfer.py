@@ -370,7 +370,7 @@ class SurfaceIndex:
             from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset)) + slack
             begin, many = start[own], count[own]
             triangle = tri[begin]
-            point, weights, best = self.project(at, triangle)
+            point, weights, best, left = self.project(at, triangle, defer=True)
             reach = np.sqrt(best) + from_centre  # a candidate farther than this from the centre cannot win
             # Candidate j of every point still in the running, in turn; the nearest so far projected at the end.
             todo = np.flatnonzero(many > 1)
@@ -392,12 +392,15 @@ class SurfaceIndex:
                 found[r], won[r] = d2[better], t[better]
                 reach[r] = np.sqrt(d2[better]) + from_centre[r]
                 todo = todo[many[todo] > j + 1]
-            # Where another candidate may beat the first (distance2's rounding aside): projected exactly.
-            r = np.flatnonzero(won != triangle)
+            # Where another candidate may beat the first (distance2's rounding aside), or the first was
+            # left (its foot outside): the winner projected exactly.
+            r = np.flatnonzero((won != triangle) | left)
             q, w, e2 = self.project(_take(at, r), won[r])
-            better = e2 < best[r]
-            r = r[better]
-            triangle[r], point[r], weights[r], best[r] = won[r], q[better], w[better], e2[better]
+            take = (won[r] == triangle[r]) | (e2 < best[r])
+            rt = r[take]
+            triangle[rt], point[rt], weights[rt], best[rt] = won[rt], q[take], w[take], e2[take]
+            r = r[~take & left[r]]  # the first was nearer after all
+            point[r], weights[r], best[r] = self.project(_take(at, r), triangle[r])
             return triangle, point, weights, best
 
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
@@ -458,24 +461,35 @@ class SurfaceIndex:
         h = x * g[11] + y * g[12] + z * g[13]
         return x, y, z, d1, d2, s, tt, h, inside, (g[11], g[12], g[13])
 
-    def project(self, points, triangles):
+    def project(self, points, triangles, defer: bool = False):
         """(closest point (n, 3), weights (n, 3), squared distance (n,)) of points[i] on triangle
         triangles[i]: the plane's foot where it falls inside the triangle, Ericson's region tests for
-        the rest (and for degenerate triangles)."""
+        the rest (and for degenerate triangles).
+
+        defer: leave the rest to the caller, returning a fourth array, True where it is left (its squared
+        distance from ``distance2``, its point and weights not set): a point whose foot misses its first
+        triangle is mostly nearer another."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64).ravel()
         if len(p) > _ROWS:
             # In pieces that stay in the cache.
             closest, weights, d2 = np.empty_like(p), np.empty_like(p), np.empty(len(p))
+            left = np.zeros(len(p), dtype=bool)
             for begin in range(0, len(p), _ROWS):
                 part = slice(begin, begin + _ROWS)
-                closest[part], weights[part], d2[part] = self.project(p[part], t[part])
-            return closest, weights, d2
+                answer = self.project(p[part], t[part], defer)
+                closest[part], weights[part], d2[part] = answer[:3]
+                if defer:
+                    left[part] = answer[3]
+            return (closest, weights, d2, left) if defer else (closest, weights, d2)
         _, _, _, _, _, s, tt, h, inside, (nx, ny, nz) = self._foot(p, t)
         closest = np.stack([p[:, 0] - h * nx, p[:, 1] - h * ny, p[:, 2] - h * nz], axis=1)
         weights = np.stack([1.0 - s - tt, s, tt], axis=1)
         d2 = h * h
         out = np.flatnonzero(~inside)
+        if defer:
+            d2[out] = self.distance2(_take(p, out), t[out])
+            return closest, weights, d2, ~inside
         if len(out):
             at, tri = _take(p, out), t[out]
             q, w = closest_on_triangles(at, _take(self.a, tri), _take(self.b, tri), _take(self.c, tri))
