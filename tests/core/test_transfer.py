@@ -294,3 +294,28 @@ def test_corner_uvs_on_a_column_follow_the_nearest_point_and_stay_in_one_island(
     plain = away[faces].all(axis=1).repeat(3)
     assert plain.mean() > 0.3
     np.testing.assert_allclose(got[plain], want[faces.ravel()][plain], atol=1e-9)
+
+
+def test_face_values_are_those_of_the_triangle_nearest_each_face_centre_among_its_corners():
+    # face_values decides only the faces whose corners' triangles hold different values: against every
+    # face decided the slow way (each corner's triangle tried at the face's centre, the first of ties).
+    v, f = mixed_mesh()
+    result = trimesh.creation.icosphere(subdivisions=3, radius=0.47)
+    faces = np.asarray(result.faces)
+    rv = np.asarray(result.vertices)
+    for values in (np.random.default_rng(5).integers(0, 3, len(f)), np.arange(len(f)) % 2):
+        m = map_surface(SurfaceIndex(v, f), rv, faces.ravel(), np.repeat(np.arange(len(faces)), 3), len(faces))
+        got = m.face_values(values)
+        corner_tri = m.vertex.triangle[faces]
+        centres = rv[faces].mean(axis=1)
+        want = np.empty(len(faces), dtype=values.dtype)
+        clear = np.ones(len(faces), dtype=bool)
+        for i, (c, ts) in enumerate(zip(centres, corner_tri)):
+            d = np.array([np.linalg.norm(reference_closest(c, v[f[t, 0]][None], v[f[t, 1]][None],
+                                                           v[f[t, 2]][None])[0] - c) for t in ts])
+            want[i] = values[ts[int(np.argmin(d))]]
+            # Two triangles whose nearest points meet on their shared edge tie: rounding picks either.
+            clear[i] = np.all((d - d.min() > 1e-9) | (values[ts] == want[i]))
+        assert clear.mean() > 0.99
+        np.testing.assert_array_equal(got[clear], want[clear])
+        np.testing.assert_array_equal(got, values[m.face_triangle])
