@@ -426,7 +426,7 @@ class SurfaceIndex:
                 out[part] = self.distance2(p[part], t[part])
             return out
         x, y, z, d1, d2, s, tt, h, inside, _ = self._foot(p, t)
-        e = [np.take(column, t) for column in self._edge_columns]
+        e = [column.take(t) for column in self._edge_columns]
         ap2 = x * x + y * y + z * z
         u = np.clip(d1 * e[0], 0.0, 1.0)
         best = ap2 - u * (2.0 * d1 - u * e[1])  # edge ab
@@ -442,15 +442,15 @@ class SurfaceIndex:
         """Squared distance of points[i] to the plane of triangle triangles[i] (0 for a degenerate one): a
         lower bound of ``distance2``."""
         c, t = self._columns, np.asarray(triangles, dtype=np.int64).ravel()
-        h = (points[:, 0] - np.take(c[0], t)) * np.take(c[11], t) + (points[:, 1] - np.take(c[1], t)) \
-            * np.take(c[12], t) + (points[:, 2] - np.take(c[2], t)) * np.take(c[13], t)
+        h = (points[:, 0] - c[0].take(t)) * c[11].take(t) + (points[:, 1] - c[1].take(t)) * c[12].take(t) \
+            + (points[:, 2] - c[2].take(t)) * c[13].take(t)
         return h * h
 
     def _foot(self, p, t):
         """(p - a by coordinate, its dot products with ab and ac, the foot's (s, t) on ab, ac, the signed
         distance to the plane, whether the foot lies inside, the unit normal by coordinate) for points p on
         triangles t."""
-        g = [np.take(column, t) for column in self._columns]
+        g = [column.take(t) for column in self._columns]
         x, y, z = p[:, 0] - g[0], p[:, 1] - g[1], p[:, 2] - g[2]
         d1 = x * g[3] + y * g[4] + z * g[5]
         d2 = x * g[6] + y * g[7] + z * g[8]
@@ -580,7 +580,7 @@ def _column_max(a):
 
 def _take(a, index):
     """a[index] along the first axis: np.take, several times faster than indexing for rows."""
-    return np.take(a, index, axis=0)
+    return a.take(index, axis=0)
 
 
 def _occupied(key, size):
