@@ -408,7 +408,7 @@ class SurfaceIndex:
         return tuple(np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 else answers[0]
 
     def _distance2_threads(self, p, t):
-        if len(p) < 1 << 16 or THREADS == 1:
+        if len(p) < 1 << 15 or THREADS == 1:
             return self.distance2(p, t)
         parts = np.array_split(np.arange(len(p)), THREADS)
         return np.concatenate(map_threads(lambda rows: self.distance2(_take(p, rows), t[rows]), parts))
