@@ -363,10 +363,10 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
         labels, count = label_pieces(vol[ext])
         labels = labels.astype(np.uint16 if count < 2**16 else np.uint32, copy=False)
         grown[name] = labels
-        low = [np.ascontiguousarray(labels[tuple(slice(0, 1) if b == a else slice(0, n[b]) for b in range(3))]
-                                    .squeeze(a)) for a in range(3)]
-        over = [np.ascontiguousarray(labels[tuple(slice(n[a], n[a] + 1) if b == a else slice(None)
-                                                  for b in range(3))].squeeze(a))
+        # copies: a plane kept as a view would keep the whole grown cube's labels alive with the result
+        low = [labels[tuple(slice(0, 1) if b == a else slice(0, n[b]) for b in range(3))].squeeze(a).copy()
+               for a in range(3)]
+        over = [labels[tuple(slice(n[a], n[a] + 1) if b == a else slice(None) for b in range(3))].squeeze(a).copy()
                 if labels.shape[a] > n[a] else None for a in range(3)]
         out[name] = {"count": count, "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1),
                      "low": low, "over": over}
