@@ -771,6 +771,11 @@ class SurfaceMap:
 
     def _decide_triangles(self, faces) -> np.ndarray:
         """_decide for triangle faces: each corner's triangle in turn, where it differs from those before."""
+        if len(faces) >= 1 << 15 and THREADS > 1:
+            return np.concatenate(map_threads(self._decide_part, np.array_split(faces, THREADS)))
+        return self._decide_part(faces)
+
+    def _decide_part(self, faces) -> np.ndarray:
         t = [np.take(self.corner_triangle, 3 * faces + i) for i in range(3)]
         centres = sum(_take(self.positions, np.take(self.corner_vertices, 3 * faces + i)) for i in range(3)) / 3.0
         out = t[0].copy()
