@@ -107,6 +107,10 @@ class WeatherSettings:
     # Per result vertex, the radius (world units) of the largest air ball touching the surface there
     # (WeatheredMesh.accessibility; the paper's §4.3: moss and dirt in what rain cannot reach).
     accessibility: bool = False
+    # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
+    # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
+    # beyond (with a tile size that fits it).
+    tile_size: int = 0
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -160,6 +164,7 @@ SECONDS_PER_VOXEL_ITERATION = 7e-8
 # 128³ in 0.6-0.9 s).
 SECONDS_PER_VOXEL_STEP = 2e-8
 MIN_RESOLUTION = 8
+MIN_TILE = 8
 MAX_RESOLUTION = 2048
 MODES = ("morphological", "spheroidal", "cavernous")
 # Accessibility is measured up to this radius in voxels: a face more open than that reads as open.
@@ -194,6 +199,9 @@ def check_settings(settings: WeatherSettings) -> None:
     else:
         voxelise.check_voxel_size(settings.voxel_size)
     weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
+    tile = whole_number("tile size (voxels)", settings.tile_size, minimum=0)
+    if 0 < tile < MIN_TILE:
+        raise WeatheringError(f"tile size must be 0 (automatic) or at least {MIN_TILE} voxels, got {tile}")
     meshing.check_smoothing(settings.smoothing)
     weathering.check_fragment_fraction(settings.drop_fragments)
     if not settings.minerals:
@@ -260,13 +268,19 @@ def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
     return extent / int(settings.resolution)
 
 
-def estimate(lower, upper, settings: WeatherSettings) -> Estimate:
-    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated."""
+def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None) -> Estimate:
+    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated;
+    the tiled figures when the job runs in tiles (``core.tiles.use_tiles`` with this memory budget in
+    bytes, default the memory available)."""
     check_settings(settings)
+    from . import tiles
     from .voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
+    if tiles.use_tiles(grid.shape, settings, budget):
+        tiled = tiles.estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
+        return Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
     n = grid.voxel_count
     if settings.mode == "morphological":
         work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
@@ -394,8 +408,12 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
 
 
 def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
-                 point_mask=None) -> WeatheredMesh:
+                 point_mask=None, executor=None, memory_budget: Optional[int] = None) -> WeatheredMesh:
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
+
+    In tiles (core.tiles) when ``settings.tile_size`` says so, or with 0 when the dense job would not fit
+    ``memory_budget`` (bytes; default the memory available): the same result. executor: any
+    ``concurrent.futures.Executor`` the tiles run on (default: threads in this process).
 
     point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
     may weather: each surface voxel takes the value at its nearest point of the mesh; None weathers
@@ -421,6 +439,12 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     lower, upper = face_bounds(v, t)
     mask = check_point_mask(point_mask, len(v))
     h = voxel_size_for(lower, upper, settings)
+    from . import tiles
+
+    if tiles.use_tiles(voxelise.grid_for(lower, upper, h, 0).shape, settings, memory_budget,
+                       directed=mask is not None):
+        return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
+                                   budget=memory_budget)
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and
     # the weathering never grows the stone, so extra background would only cost work.

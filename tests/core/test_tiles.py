@@ -245,3 +245,39 @@ def test_a_sub_box_voxelises_like_the_whole_grid():
     np.testing.assert_array_equal(distance()[inner], sdf[box][inner])
     lines = [np.arange(0, n, 5) for n in grid.shape]
     np.testing.assert_array_equal(voxelise.occupancy_at(p, grid.shape, lines), occ[np.ix_(*lines)])
+
+
+def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fit():
+    from dataclasses import replace
+
+    from core.pipeline import estimate, face_bounds
+
+    mesh = torus()
+    settings = WeatherSettings(resolution=48, radius=2, iterations=1)
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)
+    asked = weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=16))
+    assert asked.stats["tiles"]["size"] == 16
+    assert_same_mesh(dense, asked, mesh)
+    # automatic: a budget the dense grid does not fit sends the job to tiles that do
+    budget = 40 * 2**20
+    auto = weather_mesh(mesh.vertices, mesh.faces, settings, memory_budget=budget)
+    assert "tiles" in auto.stats
+    assert_same_mesh(dense, auto, mesh)
+    # the estimate gives the figures of the job that runs: tiled under that budget, dense under a large one
+    lower, upper = face_bounds(mesh.vertices, mesh.faces)
+    grid = voxelise.grid_for(lower, upper, dense.stats["voxel_size"], 0)
+    assert (estimate(lower, upper, settings, budget=budget).peak_bytes
+            == tiles.estimate_tiled(grid, settings, budget=budget).peak_bytes)
+    assert estimate(lower, upper, settings).peak_bytes == estimate(lower, upper, settings, budget=2**40).peak_bytes
+    assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == tiles.estimate_tiled(
+        grid, settings, tile_size=16).peak_bytes
+    # what tiles cannot do keeps the automatic job dense, and is refused with an explicit tile size
+    directed = replace(settings, exposure_strength=0.5)
+    assert "tiles" not in weather_mesh(mesh.vertices, mesh.faces, directed, memory_budget=budget).stats
+    with pytest.raises(WeatheringError, match="exposure"):
+        weather_mesh(mesh.vertices, mesh.faces, replace(directed, tile_size=16))
+    with pytest.raises(WeatheringError, match="mask"):
+        weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=16),
+                     point_mask=np.ones(len(mesh.vertices)))
+    with pytest.raises(WeatheringError, match="tile size"):
+        weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=3))
