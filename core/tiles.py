@@ -15,7 +15,8 @@ processed tile runs the whole job on its cube grown by a halo ``H`` and keeps wh
   corners of its cells, and for the normals (summed over the cells around each vertex's edge, from central
   differences) a ring of cells more and their neighbours: ``M = ρ + 3`` voxels of exact stone around the
   cube make the cube's cells the dense ones (``meshing.mesh_cells``). The depth of deep hollows reads the
-  distance transform and the sdf up to ``D = n · max(r, W + s) + 3`` voxels from a vertex.
+  distance transform and the sdf up to ``D = n · max(r, W + s) + ceil(3σ) + 3`` voxels from a vertex (the
+  eaten depth, and how far the blur can move the surface in).
 
 So ``H = max(M + n · reach, max(M, D + 1) + SDF_REACH)`` (``halo_widths``). Tiles smaller than the halo work;
 they only cost more.
