@@ -281,3 +281,13 @@ def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fi
                      point_mask=np.ones(len(mesh.vertices)))
     with pytest.raises(WeatheringError, match="tile size"):
         weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=3))
+
+
+def test_a_stone_worn_away_whole_is_told_the_same_in_tiles():
+    slab = trimesh.creation.box(extents=(1.0, 1.0, 0.03))
+    settings = WeatherSettings(resolution=64, radius=3, iterations=1)
+    with pytest.raises(WeatheringError) as dense:
+        weather_mesh(slab.vertices, slab.faces, settings)
+    with pytest.raises(WeatheringError) as tiled:
+        tiles.weather_tiled(slab.vertices, slab.faces, settings, tile_size=24)
+    assert str(tiled.value) == str(dense.value)
