@@ -78,8 +78,14 @@ def dumbbell():
 
 
 def test_the_issue_torus_in_tiles_of_24_is_the_dense_mesh():
+    from dataclasses import replace
+
     settings = WeatherSettings(resolution=96, radius=3, iterations=2)
-    _, tiled = compare(torus(), settings, 24)
+    mesh = torus()
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)  # tile_size=0: dense at this size
+    assert "tiles" not in dense.stats
+    tiled = weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=24))
+    assert_same_mesh(dense, tiled, mesh)
     assert tiled.stats["tiles"]["processed"] > 8
     # watertight: every edge in exactly two faces, once each way
     assert trimesh.Trimesh(tiled.vertices, tiled.faces, process=False).is_watertight
