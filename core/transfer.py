@@ -214,12 +214,13 @@ class SurfaceIndex:
     def _sample(self, edges, spacing):
         """(sample points, their triangles, cover): every point of a triangle lies within `cover` of one of
         its own samples."""
-        small = edges.max(axis=1) <= spacing
+        small = np.maximum(np.maximum(edges[:, 0], edges[:, 1]), edges[:, 2]) <= spacing
         which = np.flatnonzero(small)
-        centre = (self.a[which] + self.b[which] + self.c[which]) / 3.0
+        a, b, c = (_take(x, which) for x in (self.a, self.b, self.c))
+        centre = (a + b + c) / 3.0
         cover = 0.0
         if len(which):
-            cover = float(max(np.linalg.norm(x[which] - centre, axis=1).max() for x in (self.a, self.b, self.c)))
+            cover = float(np.sqrt(max(np.einsum("ij,ij->i", x - centre, x - centre).max() for x in (a, b, c))))
         big = np.flatnonzero(~small)
         if not len(big):
             return centre, which, cover
@@ -643,17 +644,12 @@ def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.nda
     count = len(t)
     if count == 0:
         return np.zeros(0, dtype=np.int64)
-    tri = np.repeat(np.arange(count), 3)
     v0, v1 = t.ravel(), t[:, [1, 2, 0]].ravel()  # edges 01, 12, 20 of each triangle
-    u0, u1 = uv.reshape(-1, 2), uv[:, [1, 2, 0]].reshape(-1, 2)
     # Orient each edge from its lower vertex, so the UVs of its two ends compare end to end; sort by one key.
     swap = v0 > v1
-    lo, hi = np.where(swap, v1, v0), np.where(swap, v0, v1)
-    key = lo * (int(t.max()) + 1) + hi
+    key = np.where(swap, v1, v0) * (int(t.max()) + 1) + np.where(swap, v0, v1)
     order = np.argsort(key, kind="stable")
-    key, tri, swap = key[order], tri[order], swap[order]
-    u0, u1 = _take(u0, order), _take(u1, order)
-    ulo, uhi = np.where(swap[:, None], u1, u0), np.where(swap[:, None], u0, u1)
+    key = key[order]
     same = key[1:] == key[:-1]
     starts = np.flatnonzero(np.concatenate([[True], ~same]))
     sizes = np.diff(np.append(starts, len(key)))
@@ -664,8 +660,17 @@ def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.nda
     if more:
         i = np.concatenate([i, [x for x, _ in more]]).astype(np.int64)
         j = np.concatenate([j, [y for _, y in more]]).astype(np.int64)
-    match = (_apart(_take(ulo, i), _take(ulo, j)) <= limit) & (_apart(_take(uhi, i), _take(uhi, j)) <= limit)
-    i, j = tri[i[match]], tri[j[match]]
+    i, j = order[i], order[j]  # the edges (3 · triangle + side) of each pair
+    u0, u1 = uv.reshape(-1, 2), uv[:, [1, 2, 0]].reshape(-1, 2)
+
+    def ends(e):
+        flip = swap[e][:, None]
+        first, second = _take(u0, e), _take(u1, e)
+        return np.where(flip, second, first), np.where(flip, first, second)
+
+    (lo_i, hi_i), (lo_j, hi_j) = ends(i), ends(j)
+    match = (_apart(lo_i, lo_j) <= limit) & (_apart(hi_i, hi_j) <= limit)
+    i, j = i[match] // 3, j[match] // 3
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
