@@ -344,28 +344,33 @@ def memory_module():
     return sys.modules[name]
 
 
-def check_memory(options, pipeline, errors, name, vertices, triangles, settings) -> None:
-    """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does."""
+def check_memory(options, pipeline, errors, name, vertices, triangles, settings):
+    """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does;
+    the budget (bytes, None for no limit), which also decides whether the job runs in tiles."""
     memory = memory_module()
+    limit = memory.memory_limit(0.0)
+    kwargs = {"budget": limit} if "budget" in inspect.signature(pipeline.estimate).parameters else {}
     try:
-        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings)
+        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings, **kwargs)
     except errors.WeatheringError as exc:
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
-    limit = memory.memory_limit(0.0)
     if limit is not None and estimate.peak_bytes > limit:
         shape = "×".join(str(n) for n in estimate.grid_shape)
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: '{name}' would need about "
                                                     f"{memory.format_bytes(estimate.peak_bytes)} (grid {shape}) "
                                                     f"but only {memory.format_bytes(limit)} is available; "
                                                     "lower the resolution")
+    return limit
 
 
 def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
     """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
-    check_memory(options, pipeline, errors, name, vertices, triangles, settings)
+    budget = check_memory(options, pipeline, errors, name, vertices, triangles, settings)
     kwargs = {}
     if executor is not None and takes_executor(pipeline):
         kwargs["executor"] = executor  # the tiles of this mesh on the caller's executor
+    if "memory_budget" in inspect.signature(pipeline.weather_mesh).parameters:
+        kwargs["memory_budget"] = budget  # tiles when the dense job would not fit the budget it was checked against
     try:
         return pipeline.weather_mesh(vertices, triangles, settings, **kwargs)
     except errors.WeatheringError as exc:

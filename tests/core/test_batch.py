@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 trimesh = pytest.importorskip("trimesh")  # development requirements: the file command's reader and writer
 
@@ -111,23 +112,36 @@ def test_row_options_become_the_file_commands(tmp_path):
 
 
 def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
-    """Two Dask worker processes weather the assets; each mesh is the one this process makes itself."""
+    """Two Dask worker processes weather the assets, the sphere in tiles of 8 voxels spread over them
+    (driven from the batch: --tiles-from 20) and the box as one task; each mesh is the one this process
+    makes itself, densely: the same vertices (within float32 rounding) and faces. The file command's own
+    --scheduler gives the same."""
     distributed = pytest.importorskip("distributed")
     weather_batch, weather_file = _scripts()
+    lines = manifest.read_text().splitlines()
+    manifest.write_text("\n".join([lines[0] + ",tile_size", lines[1] + ",8", lines[2] + ",", lines[3] + ","]) + "\n")
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster:
-        code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True)
+        code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True,
+                                               tiles_from=20)
+        sphere = assets[0]["argv"]
+        by_cli = manifest.parent / "out" / "cli.ply"
+        argv = [sphere[0], str(by_cli), *sphere[2:], "--scheduler", cluster.scheduler_address]
+        assert weather_file.command(argv, say=lambda *_: None)[0] == 0
     assert code == 1
     status = {a["name"]: a["status"] for a in assets}
     assert status == {"out/sphere.ply": "done", "out/box.glb": "done", "out/missing.ply": "FAILED"}
-    for asset in assets[:2]:
-        here = Path(asset["argv"][1]).with_name("here" + Path(asset["argv"][1]).suffix)
-        argv = [asset["argv"][0], str(here), *asset["argv"][2:]]
-        assert weather_file.command(argv, say=lambda *_: None)[0] == 0
-        a = trimesh.load(str(asset["argv"][1]), force="mesh", process=False)
+    for written in (assets[0]["argv"][1], assets[1]["argv"][1], by_cli):
+        asset = assets[1] if str(written).endswith(".glb") else assets[0]
+        here = Path(written).with_name("here" + Path(written).suffix)
+        argv = [a for a in asset["argv"] if a not in ("--tile-size", "8")]  # dense, in this process
+        assert weather_file.command([argv[0], str(here), *argv[2:]], say=lambda *_: None)[0] == 0
+        a = trimesh.load(str(written), force="mesh", process=False)
         b = trimesh.load(str(here), force="mesh", process=False)
-        np.testing.assert_array_equal(a.vertices, b.vertices)
-        np.testing.assert_array_equal(a.faces, b.faces)
+        assert len(a.vertices) == len(b.vertices)
+        gap, index = cKDTree(b.vertices).query(a.vertices)
+        assert gap.max() < 1e-6 and len(set(index.tolist())) == len(index)
+        np.testing.assert_array_equal(_rows(index[a.faces]), _rows(b.faces))
 
 
 def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch):
@@ -156,8 +170,6 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     LocalCluster (Client.get_executor) gives the dense job's mesh: the same vertices within float32
     rounding, the same faces (up to order)."""
     import inspect
-
-    from scipy.spatial import cKDTree
 
     from core import pipeline, tiles
 
