@@ -922,10 +922,15 @@ class SurfaceMap:
                 touch &= on
             self._shared = at, touch
         at, touch = self._shared
-        plain = touch & (islands[t[0]] == islands[t[1]]) & (islands[t[1]] == islands[t[2]])
-        # Where every vertex of the three triangles has one UV in their island, they agree wherever they meet.
+        # Where every vertex of the three triangles has one UV in their island, they agree wherever they meet:
+        # one label per triangle, its island where it is clean, its own (negative) where not.
         clean = _clean_triangles(triangles, uv, islands, len(self.source.vertices))
-        rest = np.flatnonzero(plain & ~(clean[t[0]] & clean[t[1]] & clean[t[2]]))
+        label = np.where(clean, islands, -1 - np.arange(len(triangles)))
+        first = label.take(t[0])
+        plain = touch & (first == label.take(t[1])) & (first == label.take(t[2])) & (first >= 0)
+        rest = np.flatnonzero(touch & ~plain)
+        rest = rest[(islands.take(t[0][rest]) == islands.take(t[1][rest]))
+                    & (islands.take(t[1][rest]) == islands.take(t[2][rest]))]
         if len(rest):
             # Elsewhere compare the UVs at the vertices each pair shares.
             where = [[at[i][a][rest] for a in range(3)] for i in range(3)]
