@@ -309,11 +309,11 @@ class SurfaceIndex:
         n, m = len(p), len(self.triangles)
         budget = CELL_PAIR_BUDGET * n + (1 << 16)
         lo, hi = _column_min(p), _column_max(p)
-        # distance2's rounding, far over: 1e-7 of the extent of the points and the source.
         corners = (self.a, self.b, self.c)
         low = np.minimum.reduce([_column_min(x) for x in corners])
         high = np.maximum.reduce([_column_max(x) for x in corners])
         extent = max(float((hi - lo).max()), float((high - low).max()))
+        # distance2's rounding, far over: 1e-7 of the extent of the points and the source.
         slack = 1e-7 * (extent + float(np.abs(lo).max()) + 1e-300)
         leaf = CELL_LEAF * float(self.spacing)
         q = np.floor((p - lo) / leaf).astype(np.int64)
@@ -362,7 +362,10 @@ class SurfaceIndex:
         start = np.cumsum(count) - count
         # Each cell's candidates nearest its centre first: the first usually wins, and once one lies too far
         # from the centre for a point, so do all after it.
-        order = np.argsort(cell * (2.0 * float(d.max()) + 1.0) + d, kind="stable")
+        # (One key: cell · span + d, whose rounding, under 1e-9 of the extent for a million cells, is far
+        # below the slack the points' pruning allows.)
+        span = 2.0 * float(d.max()) + 1e-6 * extent + 1e-300
+        order = np.argsort(cell * span + d, kind="stable")
         tri, d = tri[order], d[order]
 
         def solve(rows):
