@@ -96,9 +96,10 @@ def few_large_triangles():
     return v, f
 
 
-def test_the_search_by_cells_is_the_brute_force_nearest():
+@pytest.mark.parametrize("scale, shift", [(1.0, 0.0), (1e-3, 0.0), (1.0, 1000.0)])
+def test_the_search_by_cells_is_the_brute_force_nearest(scale, shift):
     # Enough points per triangle that nearest() searches by cells: points near the surface (as a result's
-    # vertices lie), on it, at its corners, and far from it.
+    # vertices lie), on it, at its corners, and far from it; in millimetres and far from the origin too.
     v, f = few_large_triangles()
     rng = np.random.default_rng(4)
     on = rng.integers(0, len(f), 3600)
@@ -106,14 +107,16 @@ def test_the_search_by_cells_is_the_brute_force_nearest():
     surface = np.einsum("nk,nkd->nd", w, v[f[on]])
     points = np.concatenate([surface + rng.normal(scale=0.02, size=surface.shape), surface[:300], v,
                              rng.uniform((-4, -4, -3), (4, 4, 3), size=(300, 3))])
-    index = SurfaceIndex(v, f, spacing=0.05)
+    v, points = v * scale + shift, points * scale + shift
+    index = SurfaceIndex(v, f, spacing=0.05 * scale)
     assert len(points) >= max(16 * len(f), 4096)
     found = index.nearest(points)
     assert found.certified.all() and index._tree is None  # the cells proved every answer, without the tree
-    np.testing.assert_allclose(np.einsum("nk,nkd->nd", found.weights, v[f[found.triangle]]), found.point, atol=1e-12)
+    tol = 1e-12 * (1.0 + shift)
+    np.testing.assert_allclose(np.einsum("nk,nkd->nd", found.weights, v[f[found.triangle]]), found.point, atol=tol)
     assert np.all(found.weights >= -1e-12)
-    np.testing.assert_allclose(np.linalg.norm(found.point - points, axis=1), found.distance, atol=1e-12)
-    np.testing.assert_allclose(found.distance, brute_nearest(points, v, f), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(found.point - points, axis=1), found.distance, atol=tol)
+    np.testing.assert_allclose(found.distance, brute_nearest(points, v, f), atol=1e-9 * scale + 1e-11 * shift)
 
 
 def test_interpolation_reproduces_linear_values_exactly():
