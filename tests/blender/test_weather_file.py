@@ -238,7 +238,9 @@ def test_presets_are_the_operators(ext, scene, preset):
 
 # Blender's importers put OBJ and glTF (Y-up files) into its Z-up world and the exporters back; STL and PLY
 # stay as they are. The trimesh path must voxelise the same world to give the same mesh.
-SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("gltf", "glb"), ("two", "gltf")]
+# glTF is only read here: in this process a glTF export makes the bpy 4.2 module crash at exit (the scripts'
+# children leave without the teardown), so glTF writing is compared through the scripts below.
+SAME = [("stl", "ply"), ("ply", "ply"), ("obj", "obj"), ("gltf", "ply"), ("two", "obj")]
 
 
 @pytest.fixture(scope="module")
@@ -324,12 +326,17 @@ def _weather_file():
     return weather_file
 
 
-def test_the_two_scripts_agree(inputs, tmp_path):
-    """As a pipeline runs them: weather_file.py with bpy and in a Python where bpy cannot be imported."""
+@pytest.mark.parametrize("src,dst", [("obj", "obj"), ("two", "gltf"), ("stl", "glb")])
+def test_the_two_scripts_agree(inputs, tmp_path, src, dst):
+    """As a pipeline runs them: weather_file.py with bpy and in a Python where bpy cannot be imported
+    (here also glTF written by both, which the test above leaves out)."""
+    from scipy.spatial import cKDTree
+
     options = ["--resolution", "32", "--radius", "2", "--seed", "3", "--quiet"]
-    a, b = tmp_path / "blender.obj", tmp_path / "trimesh.obj"
-    assert run(inputs["obj"], a, *options)[0] == 0
-    assert run_without_bpy(inputs["obj"], b, *options)[0] == 0
+    a, b = tmp_path / f"blender.{dst}", tmp_path / f"trimesh.{dst}"
+    assert run(inputs[src], a, *options)[0] == 0
+    assert run_without_bpy(inputs[src], b, *options)[0] == 0
     a, b = (trimesh.load(str(p), force="mesh", process=False) for p in (a, b))
     assert len(a.vertices) == len(b.vertices) and len(a.faces) == len(b.faces)
-    np.testing.assert_allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0), atol=1e-5)
+    gap = max(cKDTree(a.vertices).query(b.vertices)[0].max(), cKDTree(b.vertices).query(a.vertices)[0].max())
+    assert gap < 1e-5, gap
