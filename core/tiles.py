@@ -693,8 +693,10 @@ def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
                     here = layer[tuple(part)]
                     there = info(owner, name)["low"][a][tuple(slice(0, 1) if s else slice(None) for s in step)]
                     both = (here > 0) & (there > 0)
-                    pairs = np.unique(np.stack([here[both].astype(np.int64), there[both].astype(np.int64)], 1), axis=0)
-                    edges.append(pairs + np.array([tile_base[index], tile_base[owner]]))
+                    # one key per pair: a 1-D unique is many times faster than unique rows
+                    width = int(info(owner, name)["count"]) + 1
+                    keys = np.unique(here[both].astype(np.int64) * width + there[both])
+                    edges.append(np.stack([keys // width + tile_base[index], keys % width + tile_base[owner]], 1))
         e = np.concatenate(edges)
         graph = sparse.coo_matrix((np.ones(len(e), np.int8), (e[:, 0], e[:, 1])), shape=(base, base))
         _, comp = csgraph.connected_components(graph, directed=False)
