@@ -67,12 +67,19 @@ class WeatherJob:
     After it ends, ``results`` holds one ``WeatheredMesh`` per input, or ``error`` the exception that
     stopped it (a ``WeatheringError`` or ``MemoryError`` for the user; anything else is a bug), or
     ``cancelled`` is true.
+
+    memory_budget: bytes a job may use (None: the memory available), which also decides when a job runs
+    in tiles; cluster: a Dask scheduler address (``tcp://host:8786``) whose workers run the tiles of a
+    tiled job, from the process that weathers (see :func:`cluster_executor`).
     """
 
     def __init__(self, inputs: Sequence, settings: pipeline.WeatherSettings,
-                 on_progress: Optional[ProgressFn] = None):
+                 on_progress: Optional[ProgressFn] = None, *, memory_budget: Optional[int] = None,
+                 cluster: str = ""):
         self.inputs = list(inputs)
         self.settings = settings
+        self.memory_budget = memory_budget
+        self.cluster = cluster
         self.results: list[Optional[pipeline.WeatheredMesh]] = [None] * len(self.inputs)
         self.error: Optional[BaseException] = None
         self.cancelled = False
@@ -100,13 +107,18 @@ class WeatherJob:
 
     def run(self) -> None:
         """Weather every input in this process; raises WeatheringError, MemoryError or Cancelled."""
-        for index, item in enumerate(self.inputs):
-            if self._cancel.is_set():
-                raise Cancelled("cancelled")
-            self.results[index] = weather_input(item.name, item.vertices, item.triangles,
-                                                self._settings_for(item), self._progress_for(index),
-                                                getattr(item, "hint", ""), getattr(item, "point_mask", None))
-            self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
+        executor, close = cluster_executor(self.cluster)
+        try:
+            for index, item in enumerate(self.inputs):
+                if self._cancel.is_set():
+                    raise Cancelled("cancelled")
+                self.results[index] = weather_input(
+                    item.name, item.vertices, item.triangles, self._settings_for(item), self._progress_for(index),
+                    getattr(item, "hint", ""), getattr(item, "point_mask", None), executor=executor,
+                    memory_budget=self.memory_budget)
+                self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
+        finally:
+            close()
 
     def start(self) -> None:
         """Run the job in a child process (in a thread of this one where no interpreter is at hand)."""
@@ -181,7 +193,7 @@ class WeatherJob:
                                                               .splitlines()), daemon=True)
         drain.start()
         try:
-            _send_request(process.stdin, self.inputs, self.settings)
+            _send_request(process.stdin, self.inputs, self.settings, self.memory_budget, self.cluster)
             self._read_replies(process.stdout)
         except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError):
             pass  # the child died; its exit status says how
@@ -241,11 +253,13 @@ def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancellin
 
 
 def weather_input(name: str, vertices, triangles, settings: pipeline.WeatherSettings,
-                  progress: Optional[ProgressFn] = None, hint: str = "", point_mask=None) -> pipeline.WeatheredMesh:
+                  progress: Optional[ProgressFn] = None, hint: str = "", point_mask=None, *, executor=None,
+                  memory_budget: Optional[int] = None) -> pipeline.WeatheredMesh:
     """``pipeline.weather_mesh`` for one input of a job; a refusal's message says which input it is about
     (the engine sees only arrays), and ends with the input's `hint` if it has one."""
     try:
-        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress, point_mask=point_mask)
+        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress, point_mask=point_mask,
+                                     executor=executor, memory_budget=memory_budget)
     except WeatheringError as e:
         raise WeatheringError(f"'{name}': {e}" + (f"; {hint}" if hint else "")) from None
 
@@ -268,11 +282,37 @@ def _receive(stream):
     return pickle.loads(data)
 
 
-def _send_request(stream, inputs, settings) -> None:
+def cluster_executor(address: str):
+    """(executor, close) for the tiles of a job: a Dask cluster's (``Client(address).get_executor()``) when
+    an address is given, else (None, a no-op): the tiles then run on threads here.
+
+    Dask (``distributed``) is not shipped with the extension: Blender's Python must have it installed for
+    a cluster to be used, and the message says so.
+    """
+    address = (address or "").strip()
+    if not address:
+        return None, lambda: None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise WeatheringError(f"the cluster address {address!r} needs Dask, which is not installed in this "
+                              "Python: pip install distributed into it, or clear the address to run here") from None
+    try:
+        client = Client(address, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise WeatheringError(f"cannot connect to the cluster at {address}: {first}; check the address and "
+                              "that its scheduler runs, or clear it to run here") from None
+    return client.get_executor(pure=False), client.close
+
+
+def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:
     # The header goes first, alone, so the child can set sys.path before anything needs numpy.
     pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)}, stream)
     _send(stream, {
         "settings": dataclasses.asdict(settings),
+        "memory_budget": memory_budget,
+        "cluster": cluster,
         "inputs": [(item.name, item.vertices, item.triangles, getattr(item, "voxel_size", None),
                     getattr(item, "hint", ""), getattr(item, "point_mask", None)) for item in inputs],
     })
@@ -284,14 +324,17 @@ def child_main(stdin, out) -> None:
     request = _receive(stdin)
     settings = pipeline.settings_from_dict(request["settings"])
     inputs = request["inputs"]
+    close = lambda: None  # noqa: E731
     try:
+        executor, close = cluster_executor(request.get("cluster", ""))
         for index, (name, vertices, triangles, voxel_size, hint, point_mask) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)
                 _send(out, ("progress", (index + fraction) / len(inputs), f"{name}: {message}"))
 
             own = settings if voxel_size is None else dataclasses.replace(settings, voxel_size=voxel_size)
-            result = weather_input(name, vertices, triangles, own, progress, hint, point_mask)
+            result = weather_input(name, vertices, triangles, own, progress, hint, point_mask, executor=executor,
+                                   memory_budget=request.get("memory_budget"))
             _send(out, ("result", index, {f.name: getattr(result, f.name) for f in dataclasses.fields(result)}))
             _send(out, ("progress", (index + 1) / len(inputs), f"{name}: done"))
         _send(out, ("done",))
@@ -301,3 +344,5 @@ def child_main(stdin, out) -> None:
         import traceback
 
         _send(out, ("error", "RuntimeError", traceback.format_exc()))
+    finally:
+        close()

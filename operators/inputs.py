@@ -35,7 +35,7 @@ class ObjectInput:
     hint: str = ""  # for a refusal about it: a fix that is not in the engine's message
 
 
-def read_objects(context, objects, settings, mask: str = "") -> list[ObjectInput]:
+def read_objects(context, objects, settings, mask: str = "", budget: Optional[int] = None) -> list[ObjectInput]:
     depsgraph = context.evaluated_depsgraph_get()
     inputs = []
     for obj in objects:
@@ -54,7 +54,7 @@ def read_objects(context, objects, settings, mask: str = "") -> list[ObjectInput
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
         bounds = named(obj.name, pipeline.face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
-                                  named(obj.name, pipeline.estimate, *bounds, settings), bounds,
+                                  named(obj.name, _estimate, *bounds, settings, budget), bounds,
                                   point_mask=point_mask))
     return inputs
 
@@ -74,6 +74,11 @@ def exposure_direction(name: str) -> tuple:
     return tuple(float(x) for x in z / np.linalg.norm(z))
 
 
+def _estimate(lower, upper, settings, budget):
+    # The budget decides whether the job runs in tiles, whose figures the memory check then compares.
+    return pipeline.estimate(lower, upper, settings, budget=budget)
+
+
 def named(name: str, check, *args):
     """check(*args), with a refusal's message saying which object it is about."""
     try:
@@ -82,7 +87,8 @@ def named(name: str, check, *args):
         raise WeatheringError(f"'{name}': {e}") from None
 
 
-def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSettings) -> pipeline.WeatherSettings:
+def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSettings,
+                      budget: Optional[int] = None) -> pipeline.WeatherSettings:
     """Several objects share the voxel size that `resolution` gives the largest of them.
 
     A set of assets weathered together then erodes by the same depth in world units, and every object
@@ -100,12 +106,12 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSetti
         across = float(np.max(item.bounds[1] - item.bounds[0])) / size
         if across < pipeline.MIN_RESOLUTION:
             item.voxel_size = pipeline.voxel_size_for(*item.bounds, settings)
-            item.estimate = pipeline.estimate(*item.bounds, settings)
+            item.estimate = _estimate(*item.bounds, settings, budget)
             item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
                          f"one it would share with '{largest.name}' ({size:.3g}) it would be only "
                          f"{across:.2g} voxels across")
         else:
-            item.estimate = pipeline.estimate(*item.bounds, shared)
+            item.estimate = _estimate(*item.bounds, shared, budget)
             if item is not largest:
                 item.hint = (f"it shares the voxel size of '{largest.name}' ({size:.3g}); weathered on its own "
                              "it gets a finer one")
@@ -142,7 +148,8 @@ def active_estimate(context):
     # The view layer's depsgraph is already evaluated; asking for a fresh one could evaluate during draw.
     bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
     settings = weather_settings(context.scene.stone_weathering)
-    return pipeline.estimate(bounds[0], bounds[1], settings), memory_budget(context)
+    budget = memory_budget(context)
+    return pipeline.estimate(bounds[0], bounds[1], settings, budget=budget), budget
 
 
 def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
@@ -165,10 +172,13 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
     if props.exposure_object and props.exposure_strength > 0:
         settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
     pipeline.check_settings(settings)
-    inputs = read_objects(context, objects, settings, props.mask)
-    settings = shared_voxel_size(inputs, settings)
-    check_memory(inputs, memory_budget(context))
+    budget = memory_budget(context)
+    inputs = read_objects(context, objects, settings, props.mask, budget)
+    settings = shared_voxel_size(inputs, settings, budget)
+    check_memory(inputs, budget)
     if props.material_source == 'IMAGE_STACK':
         images = image_stack.load_images(props.image_folder)
         settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))
-    return WeatherJob(inputs, settings, on_progress)
+    prefs = preferences(context)
+    return WeatherJob(inputs, settings, on_progress, memory_budget=budget,
+                      cluster=prefs.cluster_address if prefs else "")

@@ -380,9 +380,16 @@ class STONE_WEATHERING_preferences(bpy.types.AddonPreferences):
                     "if less); 0 uses the memory available now",
         default=0.0, min=0.0,
     )
+    cluster_address: StringProperty(
+        name="Cluster Address",
+        description="A Dask scheduler (tcp://host:8786) whose workers weather the tiles of a job too big for "
+                    "this machine; needs the distributed package in Blender's Python. Empty: tiles run here",
+        default="",
+    )
 
     def draw(self, _context):
         self.layout.prop(self, "memory_limit")
+        self.layout.prop(self, "cluster_address")
 
 
 def mineral_specs(minerals) -> tuple[pipeline.MineralSpec, ...]:

@@ -154,14 +154,6 @@ def finished(argv: list[str]) -> bool:
         return False
 
 
-def takes_executor() -> bool:
-    """Whether core.pipeline.weather_mesh runs a job's tiles on a given executor."""
-    import inspect
-
-    _, pipeline, _ = weather_file.core_modules()
-    return "executor" in inspect.signature(pipeline.weather_mesh).parameters
-
-
 def resolution_of(argv: list[str]) -> int:
     """The resolution an asset's options (and preset) give."""
     options, _, _ = weather_file.core_modules()
@@ -308,13 +300,12 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
         from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 
         big = []
-        if takes_executor():
-            for asset in todo:
-                try:
-                    if resolution_of(asset["argv"]) >= tiles_from:
-                        big.append(asset)
-                except (Exception, SystemExit):  # its run says what is wrong with it
-                    pass
+        for asset in todo:
+            try:
+                if resolution_of(asset["argv"]) >= tiles_from:
+                    big.append(asset)
+            except (Exception, SystemExit):  # its run says what is wrong with it
+                pass
         # The big assets' drivers: threads here that hand their tiles to the executor and wait for them.
         drivers = ThreadPoolExecutor(max_workers=max(1, len(big)))
         broken = []

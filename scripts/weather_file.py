@@ -22,7 +22,6 @@ complete, so an OUTPUT that exists is whole (scripts/weather_batch.py relies on 
 """
 from __future__ import annotations
 
-import inspect
 import os
 import sys
 import time
@@ -115,8 +114,7 @@ def _command(options, pipeline, errors, argv, prog, executor, say, summary, clos
         if executor is None and (args.workers is not None or args.scheduler):
             executor, what, close = make_executor(options, args.workers, args.scheduler)
             closers.append(close)
-            say(f"tiles on {what}" if takes_executor(pipeline) else
-                f"note: this core weathers a mesh whole, not in tiles: {what} left unused")
+            say(f"tiles on {what}")
         preset = None
         if args.preset:
             path = options.find_preset(args.preset)
@@ -158,23 +156,17 @@ def _command(options, pipeline, errors, argv, prog, executor, say, summary, clos
         return failure.code, str(failure), summary
 
 
-def takes_executor(pipeline) -> bool:
-    return "executor" in inspect.signature(pipeline.weather_mesh).parameters
-
-
 def make_executor(options, workers, scheduler):
     """(executor, what it is, closer) for the tiles: a Dask cluster's, or worker processes."""
     if scheduler:
+        from core.errors import WeatheringError
+        from core.jobs import cluster_executor
+
         try:
-            from distributed import Client
-        except ImportError:
-            raise options.Failure(options.EXIT_USAGE, "--scheduler needs Dask: pip install distributed") from None
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise options.Failure(options.EXIT_USAGE, f"--scheduler {scheduler}: cannot connect: "
-                                                      f"{options.first_line(exc)}") from None
-        return client.get_executor(pure=False), f"the Dask cluster at {scheduler}", client.close
+            executor, close = cluster_executor(scheduler)
+        except WeatheringError as exc:
+            raise options.Failure(options.EXIT_USAGE, f"--scheduler: {exc}") from None
+        return executor, f"the Dask cluster at {scheduler}", close
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -349,9 +341,8 @@ def check_memory(options, pipeline, errors, name, vertices, triangles, settings)
     the budget (bytes, None for no limit), which also decides whether the job runs in tiles."""
     memory = memory_module()
     limit = memory.memory_limit(0.0)
-    kwargs = {"budget": limit} if "budget" in inspect.signature(pipeline.estimate).parameters else {}
     try:
-        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings, **kwargs)
+        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings, budget=limit)
     except errors.WeatheringError as exc:
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
     if limit is not None and estimate.peak_bytes > limit:
@@ -366,13 +357,10 @@ def check_memory(options, pipeline, errors, name, vertices, triangles, settings)
 def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
     """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
     budget = check_memory(options, pipeline, errors, name, vertices, triangles, settings)
-    kwargs = {}
-    if executor is not None and takes_executor(pipeline):
-        kwargs["executor"] = executor  # the tiles of this mesh on the caller's executor
-    if "memory_budget" in inspect.signature(pipeline.weather_mesh).parameters:
-        kwargs["memory_budget"] = budget  # tiles when the dense job would not fit the budget it was checked against
     try:
-        return pipeline.weather_mesh(vertices, triangles, settings, **kwargs)
+        # The tiles of this mesh on the caller's executor, in tiles when the dense job would not fit the
+        # budget it was checked against.
+        return pipeline.weather_mesh(vertices, triangles, settings, executor=executor, memory_budget=budget)
     except errors.WeatheringError as exc:
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
     except MemoryError:

@@ -446,10 +446,46 @@ def test_the_memory_limit_preference_refuses_too(ext, settings, state):
     refused("lower the resolution", state)
 
 
-def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, state):
-    # No override: 2048³ voxels would need hundreds of GiB, more than any test machine has free.
-    # Were it allocated, the test would crash rather than see the refusal.
+def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, state, monkeypatch):
+    # 2048³ voxels would need hundreds of GiB dense; in tiles about 10 GiB (its output mesh and one tile
+    # per core). Under a 4 GiB budget even that is refused. Were it allocated, the test would crash or
+    # run for an hour rather than see the refusal.
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(4 * 2**30))
     refused(r"would need about .* GiB .* lower the resolution", state, resolution=2048)
+
+
+def test_a_job_too_big_to_weather_at_once_runs_in_tiles_and_gives_the_same_stone(ext, settings, monkeypatch):
+    # A budget the dense job exceeds but its tiles fit: the operator switches to tiles on its own.
+    pipeline = ext.core.pipeline
+    settings.resolution = 128  # below about 100 voxels the tiles' halos cost more memory than they save
+    cube = bpy.data.objects["Cube"]
+    lower, upper = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
+    props = ext.operators.properties
+    dense = pipeline.estimate(lower, upper, props.weather_settings(settings), budget=2**40)
+    assert bpy.ops.object.weather_stone() == {'FINISHED'}
+    whole = bpy.data.objects["Cube_weathered"]
+    whole.name = "Cube_dense"
+    budget = dense.peak_bytes - 1
+    tiled = pipeline.estimate(lower, upper, props.weather_settings(settings), budget=budget)
+    assert tiled.peak_bytes <= budget < dense.peak_bytes
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(budget))
+    bpy.context.view_layer.objects.active = cube
+    cube.select_set(True)
+    assert bpy.ops.object.weather_stone() == {'FINISHED'}
+    tiles = bpy.data.objects["Cube_weathered"]
+
+    from scipy.spatial import cKDTree
+
+    def points(obj):
+        co = np.empty(len(obj.data.vertices) * 3, np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        return co.reshape(-1, 3)
+
+    a, b = points(whole), points(tiles)
+    assert len(a) == len(b) and len(tiles.data.polygons) == len(whole.data.polygons)
+    # the same vertices, whatever order the tiles assembled them in: each has its twin, one to one
+    gap, twin = cKDTree(b).query(a)
+    assert gap.max() < 1e-5 and len(np.unique(twin)) == len(a)
 
 
 def test_running_out_of_memory_mid_job_is_reported_and_changes_nothing(ext, settings, state, monkeypatch):

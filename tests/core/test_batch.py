@@ -145,8 +145,8 @@ def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
 
 
 def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch):
-    """Where weather_mesh takes an executor (core's tiles), an asset at --tiles-from or more is driven from
-    the batch and given the batch's executor; the others are one task each on it."""
+    """An asset at --tiles-from or more is driven from the batch and its tiles given the batch's executor;
+    the others are one task each on it."""
     from concurrent.futures import ThreadPoolExecutor
 
     weather_batch, weather_file = _scripts()
@@ -154,9 +154,9 @@ def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch
     plain = pipeline.weather_mesh
     given = {}
 
-    def weather_mesh(vertices, triangles, settings, progress=None, executor=None):
+    def weather_mesh(vertices, triangles, settings, progress=None, executor=None, memory_budget=None):
         given[settings.resolution] = executor
-        return plain(vertices, triangles, settings, progress)
+        return plain(vertices, triangles, settings, progress, memory_budget=memory_budget)
 
     monkeypatch.setattr(pipeline, "weather_mesh", weather_mesh)
     with ThreadPoolExecutor(max_workers=2) as pool:
@@ -169,9 +169,9 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     """The issue's case: a torus at resolution 96, radius 3, 2 iterations, in tiles of 24 on a 2-worker Dask
     LocalCluster (Client.get_executor) gives the dense job's mesh: the same vertices within float32
     rounding, the same faces (up to order)."""
-    import inspect
+    import dataclasses
 
-    from core import pipeline, tiles
+    from core import pipeline
 
     distributed = pytest.importorskip("distributed")
     torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
@@ -181,12 +181,7 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         executor = client.get_executor(pure=False)
-        if "executor" in inspect.signature(pipeline.weather_mesh).parameters:
-            import dataclasses
-
-            tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
-        else:  # until weather_mesh tiles on an executor itself: its tiled path, core.tiles
-            tiled = tiles.weather_tiled(v, t, settings, tile_size=24, executor=executor)
+        tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
     assert len(tiled.vertices) == len(dense.vertices) and len(tiled.faces) == len(dense.faces)
     gap, index = cKDTree(dense.vertices).query(tiled.vertices)
     assert gap.max() < 1e-6 and len(set(index.tolist())) == len(index)

@@ -129,3 +129,51 @@ def test_an_inputs_own_voxel_size_and_hint_are_used_in_either_process(where):
     job.start() if where == "child" else job._run_here()
     assert job.wait(timeout=120)
     assert str(job.error).startswith("'flat': ") and str(job.error).endswith("; weather it on its own")
+
+
+def test_a_job_on_a_cluster_runs_its_tiles_there_and_gives_the_dense_stone():
+    """The add-on preference "Cluster Address": the child process sends a tiled job's tiles to the Dask
+    scheduler's workers; the stone is the dense job's."""
+    from scipy.spatial import cKDTree
+
+    distributed = pytest.importorskip("distributed")
+    src = item("a")
+    settings = dataclasses.replace(SMALL, resolution=40, tile_size=16)
+    dense = pipeline.weather_mesh(src.vertices, src.triangles, dataclasses.replace(settings, tile_size=0))
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=":0") as cluster:
+        job = jobs.WeatherJob([src], settings, cluster=cluster.scheduler_address)
+        job.start()
+        assert job.wait(timeout=300) and job.error is None, job.error
+        with distributed.Client(cluster) as client:
+            # the scheduler saw the tiles: tasks named after the tile function
+            ran = client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.task_prefixes))
+    (got,) = job.results
+    assert len(got.vertices) == len(dense.vertices) and len(got.faces) == len(dense.faces)
+    gap, twin = cKDTree(dense.vertices).query(got.vertices)
+    assert gap.max() < 1e-6 and len(np.unique(twin)) == len(twin)
+    assert any("tile" in prefix for prefix in ran), ran
+
+
+@pytest.mark.parametrize("address, message", [
+    ("tcp://127.0.0.1:1", "cannot connect to the cluster at tcp://127.0.0.1:1"),
+])
+def test_a_cluster_that_is_not_there_is_a_clear_refusal(address, message):
+    job = jobs.WeatherJob([item("a")], SMALL, cluster=address)
+    with pytest.raises(WeatheringError, match=message):
+        job.run()
+
+
+def test_the_memory_budget_reaches_the_job_and_tiles_it():
+    src = item("a")
+    settings = dataclasses.replace(SMALL, resolution=128)
+    lower, upper = pipeline.face_bounds(src.vertices, src.triangles)
+    dense = pipeline.estimate(lower, upper, settings, budget=2**40)
+    budget = dense.peak_bytes - 1
+    assert pipeline.estimate(lower, upper, settings, budget=budget).peak_bytes <= budget
+    seen = []
+    job = jobs.WeatherJob([src], settings, on_progress=lambda f, m: seen.append(m), memory_budget=budget)
+    job.run()
+    assert any("tile" in m for m in seen)
+    want = pipeline.weather_mesh(src.vertices, src.triangles, settings, memory_budget=2**40)
+    assert len(job.results[0].vertices) == len(want.vertices)
