@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import math
 import os
 import struct
@@ -522,9 +523,21 @@ def holder(values: dict) -> SimpleNamespace:
 
 
 def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
-    """The core settings a complete set of values describes: ``operators.properties.weather_settings``
-    on a holder of the same values gives the same (tests/blender/test_weather_file.py)."""
-    props = holder(values)
+    """The core settings a complete set of values describes (the command line's, with its tile size)."""
+    settings = settings_from_holder(holder(values), images)
+    if "tile_size" in values:
+        settings = dataclasses.replace(settings, tile_size=int(values["tile_size"]))
+    return settings
+
+
+def settings_from_holder(props, images=None) -> pipeline.WeatherSettings:
+    """The core settings any holder of the operator's settings describes (attribute access: the operator,
+    the scene's or a result's record, :func:`holder`); the one translation both the file command and
+    ``operators.properties.weather_settings`` use.
+
+    The mask (a vertex group or attribute) and a weather object are Blender data: the Blender path reads
+    them (operators.inputs), the trimesh path refuses them (scripts/weather_file.py).
+    """
     material = pipeline.MaterialSource(
         kind=props.material_source.lower(),
         scale=float(props.scale),
@@ -542,13 +555,7 @@ def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
         pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
                              float(m.spread_scale), tuple(float(c) for c in m.colour))
         for m in props.minerals) or pipeline.DEFAULT_MINERALS
-    extra = {}
-    if "tile_size" in values and "tile_size" in pipeline.WeatherSettings.__dataclass_fields__:
-        extra["tile_size"] = int(values["tile_size"])
-    # The mask (a vertex group or attribute) and a weather object are Blender data: the Blender path reads
-    # them (operators.inputs), the trimesh path refuses them (scripts/weather_file.py).
     return pipeline.WeatherSettings(
-        **extra,
         resolution=int(props.resolution),
         radius=float(props.radius),
         iterations=int(props.iterations),

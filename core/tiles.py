@@ -61,7 +61,6 @@ settings), so a ProcessPoolExecutor or a Dask ``Client.get_executor()`` runs it 
 from __future__ import annotations
 
 import math
-import os
 import time
 from concurrent.futures import Executor, ThreadPoolExecutor, wait, FIRST_COMPLETED
 from dataclasses import dataclass, field
@@ -143,18 +142,11 @@ def check_tileable(settings) -> None:
 
 
 def default_budget() -> int:
-    """Bytes a job may use: the memory available now (Linux), else half the physical memory."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")) // 2
-    except (ValueError, OSError, AttributeError):
-        return 8 * 2**30
+    """Bytes a job may use: the memory available now (``core.memory``), 8 GiB where the platform does not say."""
+    from .memory import available_bytes
+
+    available = available_bytes()
+    return 8 * 2**30 if available is None else int(available)
 
 
 def dense_fits(grid_shape, settings, budget: int) -> bool:

@@ -13,7 +13,8 @@ import numpy as np
 from ..core import pipeline
 from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob
-from . import image_stack, memory, mesh_io
+from ..core import memory
+from . import image_stack, mesh_io
 from .properties import preferences, weather_settings
 
 
@@ -167,8 +168,6 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
             raise WeatheringError(f"'{linked.name}' is linked from another file and cannot be replaced; "
                                   "turn Keep Original on")
     settings = weather_settings(props)
-    if props.sequence:
-        settings = dataclasses.replace(settings, keep_steps=True)
     if props.exposure_object and props.exposure_strength > 0:
         settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
     pipeline.check_settings(settings)

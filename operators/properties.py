@@ -17,7 +17,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core import pipeline
+from ..core import options, pipeline
 
 # AddonPreferences must be keyed by the add-on's own package, which is one level above this module.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
@@ -392,49 +392,9 @@ class STONE_WEATHERING_preferences(bpy.types.AddonPreferences):
         self.layout.prop(self, "cluster_address")
 
 
-def mineral_specs(minerals) -> tuple[pipeline.MineralSpec, ...]:
-    specs = tuple(
-        pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
-                             float(m.spread_scale), tuple(float(c) for c in m.colour))
-        for m in minerals
-    )
-    return specs or pipeline.DEFAULT_MINERALS
-
-
 def weather_settings(props, images=None) -> pipeline.WeatherSettings:
     """The core settings a holder of WeatherProperties (operator, scene or object record) describes."""
-    material = pipeline.MaterialSource(
-        kind=props.material_source.lower(),
-        scale=float(props.scale),
-        normal=tuple(float(v) for v in props.normal),
-        jitter=float(props.jitter),
-        brick_size=tuple(float(v) for v in props.brick_size),
-        mortar=float(props.mortar),
-        bond_offset=float(props.bond_offset),
-        octaves=int(props.octaves),
-        images=images,
-        permute=bool(props.permute),
-        interpolate=bool(props.interpolate),
-    )
-    return pipeline.WeatherSettings(
-        resolution=int(props.resolution),
-        radius=float(props.radius),
-        iterations=int(props.iterations),
-        seed=int(props.seed),
-        minerals=mineral_specs(props.minerals),
-        material=material,
-        correlation_length=None if props.auto_correlation else float(props.correlation_length),
-        smoothing=float(props.smoothing),
-        drop_fragments=float(props.drop_fragments),
-        mode=props.mode.lower(),
-        steps=int(props.steps),
-        bubble_radius=float(props.bubble_radius),
-        exposure_direction=tuple(float(v) for v in props.exposure_direction),
-        exposure_strength=float(props.exposure_strength),
-        invert_mask=bool(props.invert_mask),
-        # The material's hollows read the attribute: asking for them asks for it.
-        accessibility=bool(props.accessibility) or props.hollows != 'NONE',
-    )
+    return options.settings_from_holder(props, images)
 
 
 def copy_settings(source, target, names=SETTING_NAMES, *, only_unset=False):

@@ -322,24 +322,11 @@ def read_meshes(options, path: Path) -> list:
     return meshes
 
 
-def memory_module():
-    """operators/memory.py (the budget Blender's path refuses jobs by: STONE_WEATHERING_MEMORY_LIMIT or the
-    memory available), loaded from its file: it needs no bpy, but importing its package would."""
-    import importlib.util
-
-    name = "stone_weathering_memory"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "operators" / "memory.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[name] = module
-    return sys.modules[name]
-
-
 def check_memory(options, pipeline, errors, name, vertices, triangles, settings):
     """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does;
     the budget (bytes, None for no limit), which also decides whether the job runs in tiles."""
-    memory = memory_module()
+    from core import memory
+
     limit = memory.memory_limit(0.0)
     try:
         estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings, budget=limit)

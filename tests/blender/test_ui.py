@@ -315,7 +315,7 @@ def test_panel_estimate_is_empty_without_an_active_mesh(ext):
 
 
 def test_memory_helper_reports_available_memory(ext):
-    available = ext.operators.memory.available_bytes()
+    available = ext.core.memory.available_bytes()
     assert available is None or available > 16 * 1024 * 1024
 
 
@@ -335,7 +335,7 @@ def test_disable_removes_everything_and_enable_brings_it_back(ext):
 
 
 def test_the_memory_preference_never_promises_more_than_is_available(ext, monkeypatch):
-    memory = ext.operators.memory
+    memory = ext.core.memory
     free = 100 * memory.MIB
     assert memory.memory_limit(50, free) == 50 * memory.MIB
     assert memory.memory_limit(500, free) == free
