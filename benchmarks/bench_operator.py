@@ -181,9 +181,9 @@ class Capture:
         self.calls = []
 
     def __enter__(self):
-        def wrapped(vertices, triangles, settings, progress=None):
+        def wrapped(vertices, triangles, settings, progress=None, **options):
             t0 = time.perf_counter()
-            result = self.original(vertices, triangles, settings, progress)
+            result = self.original(vertices, triangles, settings, progress, **options)
             self.calls.append((vertices, triangles, settings, result, time.perf_counter() - t0))
             return result
 
@@ -220,12 +220,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N = 120 only, one run of each, no band-16 run")
     parser.add_argument("--band", type=int, default=BAND, help=f"band width of the baseline in voxels ({BAND})")
+    parser.add_argument("--sizes", help="comma-separated N to time instead (one run of each), e.g. 512,1024")
     args = parser.parse_args(argv)
 
     # (N, node-setup runs, operator runs): both sides take their best run (the minimum, as timeit does:
     # the least disturbed by other work on the machine). An operator run is a tenth of a node run, so it
     # gets more of them; the node runs last seconds and average the machine's noise out themselves.
     sizes = [(120, 1, 1)] if args.quick else [(120, 2, 5), (230, 2, 5)]
+    if args.sizes:
+        sizes = [(int(n), 1, 1) for n in args.sizes.split(",")]
     try:
         head = subprocess.run(["git", "-C", ROOT, "log", "-1", "--format=%h"], capture_output=True,
                               text=True).stdout.strip()
