@@ -16,6 +16,29 @@ WITHOUT_BPY = ("import runpy, sys; sys.modules['bpy'] = None; sys.argv = sys.arg
                "runpy.run_path(sys.argv[0], run_name='__main__')")
 
 
+def write_inputs(folder: Path) -> dict:
+    """The test inputs of the file command in `folder`: one file per format holding a sphere and a box as one
+    mesh (``stone.<ext>``), a GLB with them as two separate meshes (``two``), and the one mesh's bounds."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    box.apply_translation((2.5, 0.0, 0.0))
+    one = trimesh.util.concatenate([sphere, box])
+    paths = {}
+    for ext in ("obj", "ply", "stl", "glb", "gltf"):
+        paths[ext] = folder / f"stone.{ext}"
+        one.export(paths[ext])
+    # Two separate meshes in one file: both must be weathered and written.
+    two = trimesh.Scene()
+    two.add_geometry(sphere, node_name="sphere", geom_name="sphere")
+    two.add_geometry(box, node_name="box", geom_name="box")
+    paths["two"] = folder / "two.glb"
+    two.export(paths["two"])
+    paths["bounds"] = one.bounds
+    return paths
+
+
 def run(*args, timeout=300, script=SCRIPT):
     """(exit code, stdout, stderr) of ``weather_file.py ARGS`` with this venv's bpy module."""
     return _child([sys.executable, str(script), *map(str, args)], timeout)

@@ -13,28 +13,12 @@ import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run, run_without_bpy
+from tests.blender.file_command import FAST, run, run_without_bpy, write_inputs
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("weather_file_inputs")
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-    box = trimesh.creation.box((1.0, 1.0, 1.0))
-    box.apply_translation((2.5, 0.0, 0.0))
-    one = trimesh.util.concatenate([sphere, box])
-    paths = {}
-    for ext in ("obj", "ply", "stl", "glb", "gltf"):
-        paths[ext] = folder / f"stone.{ext}"
-        one.export(paths[ext])
-    # Two separate meshes in one file: both must be weathered and written.
-    two = trimesh.Scene()
-    two.add_geometry(sphere, node_name="sphere", geom_name="sphere")
-    two.add_geometry(box, node_name="box", geom_name="box")
-    paths["two"] = folder / "two.glb"
-    two.export(paths["two"])
-    paths["bounds"] = one.bounds
-    return paths
+    return write_inputs(tmp_path_factory.mktemp("weather_file_inputs"))
 
 
 def _load(path):

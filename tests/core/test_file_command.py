@@ -13,32 +13,16 @@ import numpy as np
 import pytest
 
 from core import options, pipeline
-from tests.blender.file_command import run_without_bpy
+from tests.blender.file_command import FAST, run_without_bpy, write_inputs
 
 trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
 
-FAST = ["--resolution", "28", "--radius", "1.5", "--smoothing", "0.5"]
 PRESETS = sorted(options.PRESET_FOLDER.glob("*.py"))
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("file_command_inputs")
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-    box = trimesh.creation.box((1.0, 1.0, 1.0))
-    box.apply_translation((2.5, 0.0, 0.0))
-    one = trimesh.util.concatenate([sphere, box])
-    paths = {}
-    for ext in ("obj", "ply", "stl", "glb", "gltf"):
-        paths[ext] = folder / f"stone.{ext}"
-        one.export(paths[ext])
-    two = trimesh.Scene()
-    two.add_geometry(sphere, node_name="sphere", geom_name="sphere")
-    two.add_geometry(box, node_name="box", geom_name="box")
-    paths["two"] = folder / "two.glb"
-    two.export(paths["two"])
-    paths["bounds"] = one.bounds
-    return paths
+    return write_inputs(tmp_path_factory.mktemp("file_command_inputs"))
 
 
 def test_stl_to_watertight_ply_at_64(inputs, tmp_path):
