@@ -74,12 +74,16 @@ def test_the_estimate_counts_the_kept_steps():
     assert kept.peak_bytes - plain.peak_bytes == n * (SETTINGS.iterations - 1) // 8
 
 
-def test_every_step_of_weather_is_what_fewer_iterations_give():
-    rng = np.random.default_rng(0)
+def block_and_minerals(seed):
+    """A block in a 30³ volume, a random material for it and two minerals."""
     shape = np.zeros((30, 30, 30), dtype=bool)
     shape[4:26, 4:26, 4:26] = True
-    material = rng.random(shape.shape).astype(np.float32)
-    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.8), Mineral("b", 0.5, 1.0, 3.0, 0.8)]
+    material = np.random.default_rng(seed).random(shape.shape).astype(np.float32)
+    return shape, material, [Mineral("a", 0.0, 0.5, 2.0, 0.8), Mineral("b", 0.5, 1.0, 3.0, 0.8)]
+
+
+def test_every_step_of_weather_is_what_fewer_iterations_give():
+    shape, material, minerals = block_and_minerals(0)
     steps = {}
     weather(shape, material, minerals, 2.5, seed=1, iterations=3, each_step=lambda k, s: steps.__setitem__(k, s.copy()))
     for k in (1, 2, 3):
@@ -87,11 +91,7 @@ def test_every_step_of_weather_is_what_fewer_iterations_give():
 
 
 def test_every_step_of_a_directed_weather_is_what_fewer_iterations_give():
-    rng = np.random.default_rng(1)
-    shape = np.zeros((30, 30, 30), dtype=bool)
-    shape[4:26, 4:26, 4:26] = True
-    material = rng.random(shape.shape).astype(np.float32)
-    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.8), Mineral("b", 0.5, 1.0, 3.0, 0.8)]
+    shape, material, minerals = block_and_minerals(1)
     # a ramp along x: none, part and full weathering on one stone
     intensity = np.broadcast_to(np.clip(np.linspace(-0.3, 1.3, 30), 0, 1)[:, None, None], shape.shape)
     steps = {}
