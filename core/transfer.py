@@ -597,17 +597,23 @@ def _occupied(key, size):
     return cells, lookup[key]
 
 
+def _gram(e1, e2):
+    """(g11, g12, g22, 1/det, ok) of each triangle's edge Gram matrix; ok false (and 1/det 0) where the
+    edges are parallel within rounding: a segment or a point, which has no plane chart."""
+    g11 = np.einsum("ij,ij->i", e1, e1)
+    g12 = np.einsum("ij,ij->i", e1, e2)
+    g22 = np.einsum("ij,ij->i", e2, e2)
+    det = g11 * g22 - g12 * g12
+    ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
+    return g11, g12, g22, np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0), ok
+
+
 def _plane_data(a, b, c):
     """Per triangle, what ``SurfaceIndex.project`` needs in one row: a, ab, ac (0–8), the inverse Gram
     matrix of ab, ac (9, 10, 14: entries 00, 01, 11), the unit normal (11–13) and 1 for a triangle with an
     interior (15; 0 for a segment or a point, whose inverse and normal are zero) and |ab × ac| (16)."""
     ab, ac = b - a, c - a
-    g11 = np.einsum("ij,ij->i", ab, ab)
-    g12 = np.einsum("ij,ij->i", ab, ac)
-    g22 = np.einsum("ij,ij->i", ac, ac)
-    det = g11 * g22 - g12 * g12
-    ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    g11, g12, g22, inv, ok = _gram(ab, ac)
     normal = np.cross(ab, ac)
     length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     normal = np.where(ok[:, None], normal / np.where(ok, length, 1.0)[:, None], 0.0)
@@ -990,12 +996,7 @@ def _chart(src: SurfaceIndex, uv, triangles, points):
     a, b, c = src.a[triangles], src.b[triangles], src.c[triangles]
     ua, ub, uc = uv[triangles, 0], uv[triangles, 1], uv[triangles, 2]
     e1, e2 = b - a, c - a
-    g11 = np.einsum("ij,ij->i", e1, e1)
-    g12 = np.einsum("ij,ij->i", e1, e2)
-    g22 = np.einsum("ij,ij->i", e2, e2)
-    det = g11 * g22 - g12 * g12
-    ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    g11, g12, g22, inv, ok = _gram(e1, e2)
     points = np.asarray(points, dtype=np.float64)
     x = points - a
     r1, r2 = np.einsum("ij,ij->i", e1, x), np.einsum("ij,ij->i", e2, x)
