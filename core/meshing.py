@@ -241,32 +241,26 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
         mask[k:k + mixed.shape[0], k:k + mixed.shape[1], k:k + mixed.shape[2]] = wanted
         return marching_cubes(f, level=0.0, gradient_direction="descent", allow_degenerate=True, mask=mask)
 
-    own = march(lo, hi)
-    if own is None:
-        return empty
-    verts, faces = own[0], own[1]
+    # One march over the cells and a ring more: its vertices on our cells' edges have their complete
+    # normals, and a cell's triangles depend on its own corners only, so ours are the ones whose centroid
+    # lies in our cells (the nudge keeps every vertex strictly inside its edge, so the centroid strictly
+    # inside its cell).
     ring = march(lo - 1, hi + 1)
-    # the same vertices (every one of ours is on an edge of these cells), with their complete normals
-    keys, ring_keys = _edge_keys(verts, f.shape), _edge_keys(ring[0], f.shape)
-    order = np.argsort(ring_keys)
-    at = order[np.searchsorted(ring_keys, keys, sorter=order)]
-    inward = ring[2][at]
-    verts = verts.astype(np.float64) + s_lo  # exact: small whole numbers added in float64
-    return verts, faces.astype(np.int32, copy=False), np.negative(inward, out=inward)
+    if ring is None:
+        return empty
+    r_verts, r_faces, r_normals = ring[0], ring[1], ring[2]
+    cell = np.floor(r_verts[r_faces].mean(axis=1)) + s_lo
+    faces = r_faces[np.all((cell >= lo) & (cell < hi), axis=1)]
+    if not len(faces):
+        return empty
+    used, faces = np.unique(faces, return_inverse=True)
+    verts = r_verts[used].astype(np.float64) + s_lo  # exact: small whole numbers added in float64
+    inward = r_normals[used]
+    return verts, faces.reshape(-1, 3).astype(np.int32), np.negative(inward, out=inward)
 
 
 #: Voxels beyond a tile's cells whose field mesh_cells reads (its normals' ring of cells and differences).
 MESH_REACH = 3
-
-
-def _edge_keys(verts: np.ndarray, shape) -> np.ndarray:
-    """The lattice edge each marching-cubes vertex lies on, as one integer: its lower corner and axis."""
-    whole = np.rint(verts)
-    axis = np.argmax(np.abs(verts - whole), axis=1)
-    corner = whole.astype(np.int64)
-    rows = np.arange(len(corner))
-    corner[rows, axis] = np.floor(verts[rows, axis]).astype(np.int64)
-    return ((corner[:, 0] * shape[1] + corner[:, 1]) * shape[2] + corner[:, 2]) * 3 + axis
 
 
 _MASK_CORNER = []

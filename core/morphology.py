@@ -181,6 +181,55 @@ def label_pieces(volume: np.ndarray):
     return ndimage.label(a, structure=np.ones((3, 3, 3), bool))
 
 
+def label_sizes(labels: np.ndarray, count: int) -> np.ndarray:
+    """Voxels per label (index 0 = background) of a ``label_pieces`` volume or a box of one: what
+    ``np.bincount(labels.ravel(), minlength=count + 1)`` gives, without turning every voxel into a 64-bit
+    index (bincount's cost, most of a fragment pass): the few big pieces, which hold nearly every voxel,
+    are counted one by one, and only the voxels of the rest go through bincount."""
+    labels = np.asarray(labels)
+    sizes = np.zeros(count + 1, np.int64)
+    if count <= _COUNTED_ONE_BY_ONE:
+        big = np.arange(1, count + 1)
+    else:
+        sample = np.bincount(labels[::4, ::4, ::4].reshape(-1), minlength=count + 1)
+        sample[0] = 0
+        big = np.argsort(sample)[::-1][:_COUNTED_ONE_BY_ONE // 4]
+        big = big[sample[big] > 0]
+    rest = labels != 0
+    for k in big:
+        here = labels == k
+        sizes[k] = np.count_nonzero(here)
+        if len(big) < count:
+            rest &= ~here
+    if len(big) < count:
+        sizes += np.bincount(labels[rest], minlength=count + 1)
+    sizes[0] = labels.size - int(sizes[1:].sum())
+    return sizes
+
+
+#: Up to this many labels, each is counted by a comparison over the volume (a few ms on 17 M voxels).
+_COUNTED_ONE_BY_ONE = 16
+
+
+def keep_labels(labels: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``keep[labels]`` (keep: one bool per label, index 0 False) without a 64-bit index per voxel: the
+    smaller of the kept and the dropped sets is compared voxel by voxel when it is small."""
+    labels = np.asarray(labels)
+    kept = np.flatnonzero(keep)
+    dropped = np.flatnonzero(~keep[1:]) + 1
+    if len(kept) <= _COUNTED_ONE_BY_ONE:
+        out = np.zeros(labels.shape, bool)
+        for k in kept:
+            out |= labels == k
+        return out
+    if len(dropped) <= _COUNTED_ONE_BY_ONE:
+        out = labels != 0
+        for k in dropped:
+            out &= labels != k
+        return out
+    return keep[labels]
+
+
 def _ball_radius_squared(offsets: np.ndarray):
     """r² if the SE is exactly the digital ball of that radius, else None."""
     if len(offsets) == 0:

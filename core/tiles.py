@@ -288,27 +288,31 @@ def run_tile(job: TileJob) -> TileResult:
     minerals = core_minerals(settings)
     result = TileResult(job.index, job.phase)
     result.voxels_before = int(np.count_nonzero(occ[core]))
-    if job.phase == "weather":
-        if job.widths["iterations"] > 0:
-            shape = weathering.weather(
-                occ, field_, minerals, float(settings.radius), seed=int(settings.seed),
-                iterations=int(settings.iterations),
-                correlation_length=correlation_voxels(settings, grid.voxel_size),
-                lattice_origin=tile_grid.lattice_origin, distance=distance)
+    # The sub-voxel distance is only needed for meshing: it is computed beside the weathering, as the
+    # dense job does.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        sdf = pool.submit(signed_distance, False)
+        if job.phase == "weather":
+            if job.widths["iterations"] > 0:
+                shape = weathering.weather(
+                    occ, field_, minerals, float(settings.radius), seed=int(settings.seed),
+                    iterations=int(settings.iterations),
+                    correlation_length=correlation_voxels(settings, grid.voxel_size),
+                    lattice_origin=tile_grid.lattice_origin, distance=distance)
+            else:
+                shape = occ
+            result.core = np.packbits(shape[core])
+            if job.labels:
+                result.fragments = _fragment_links(shape, occ, job, lo, hi)
         else:
-            shape = occ
-        result.core = np.packbits(shape[core])
-        if job.labels:
-            result.fragments = _fragment_links(shape, occ, job, lo, hi)
-    else:
-        shape = np.zeros(occ.shape, dtype=bool)
-        flo = np.asarray(job.final_lo, np.int64) - box_lo
-        fhi = np.asarray(job.final_hi, np.int64) - box_lo
-        n = int(np.prod(fhi - flo))
-        shape[tuple(slice(a, b) for a, b in zip(flo, fhi))] = (
-            np.unpackbits(job.final, count=n).reshape(tuple(fhi - flo)).view(bool))
+            shape = np.zeros(occ.shape, dtype=bool)
+            flo = np.asarray(job.final_lo, np.int64) - box_lo
+            fhi = np.asarray(job.final_hi, np.int64) - box_lo
+            n = int(np.prod(fhi - flo))
+            shape[tuple(slice(a, b) for a, b in zip(flo, fhi))] = (
+                np.unpackbits(job.final, count=n).reshape(tuple(fhi - flo)).view(bool))
+        sdf = sdf.result()
     result.voxels_after = int(np.count_nonzero(shape[core]))
-    sdf = signed_distance(True)
     result.sdf_min = float(sdf[core].min())
     result.distance_max = float(distance[core].max())
 
@@ -345,7 +349,7 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
     label's voxels in the cube, its labels on the cube's three lower faces and on the three layers beyond
     the cube (planes, in the smallest integer type; see the module docstring); for 'w' also the original
     label each weathered label lies in."""
-    from .morphology import label_pieces
+    from .morphology import label_pieces, label_sizes
 
     ext_hi = np.minimum(hi + 1, shape.shape)
     ext = tuple(slice(a, b) for a, b in zip(lo, ext_hi))
@@ -361,13 +365,16 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
                for a in range(3)]
         over = [labels[tuple(slice(n[a], n[a] + 1) if b == a else slice(None) for b in range(3))].squeeze(a).copy()
                 if labels.shape[a] > n[a] else None for a in range(3)]
-        out[name] = {"count": count, "sizes": np.bincount(labels[inner].ravel(), minlength=count + 1),
+        out[name] = {"count": count, "sizes": label_sizes(labels[inner], count),
                      "low": low, "over": over}
     # each weathered piece lies inside one part of the original: the part of any of its voxels
     w, o = grown["w"], grown["o"]
     origin = np.zeros(out["w"]["count"] + 1, dtype=np.int64)
-    stone = w > 0
-    origin[w[stone]] = o[stone]
+    if out["o"]["count"] == 1:
+        origin[1:] = 1
+    else:
+        stone = w > 0
+        origin[w[stone]] = o[stone]
     out["w"]["origin"] = origin
     return out
 

@@ -22,8 +22,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .errors import WeatheringError, distinct, finite_number, whole_number
-from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, label_pieces, radius_squared,
-                         squared_distance_to_background)
+from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces,
+                         label_sizes, radius_squared, squared_distance_to_background)
 from .noise import hash_uniform, value_noise_grid
 from .parallel import THREADS, map_threads
 
@@ -554,12 +554,13 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     pieces, count = label_pieces(a)
     if count <= 1:
         return a.copy()
-    parts, _ = label_pieces(o)
-    piece_size = np.bincount(pieces.ravel(), minlength=count + 1)
-    part_size = np.bincount(parts.ravel())
+    parts, part_count = label_pieces(o)
+    piece_size = label_sizes(pieces, count)
+    part_size = label_sizes(parts, part_count)
     # Every piece lies inside one original part (weathering never adds voxels).
-    origin_part = np.zeros(count + 1, dtype=np.int64)
-    origin_part[pieces[a]] = parts[a]
+    origin_part = np.ones(count + 1, dtype=np.int64)
+    if part_count > 1:
+        origin_part[pieces[a]] = parts[a]
     keep = np.zeros(count + 1, bool)
     keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part[1:]]
-    return keep[pieces]
+    return keep_labels(pieces, keep)

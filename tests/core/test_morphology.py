@@ -243,3 +243,22 @@ def test_label_pieces_matches_a_flood_fill(library, seed, density):
     finally:
         mo._cc3d = saved
     assert labelled_pieces(labels, count) == brute_pieces(a)
+
+
+@pytest.mark.parametrize("density, few", [(0.08, None), (0.22, None), (0.22, 8), (0.7, None)],
+                         ids=["hundreds", "dozens", "eight", "one"])
+@pytest.mark.parametrize("seed", range(3))
+def test_label_sizes_and_keep_labels_match_their_definitions(seed, density, few):
+    # label_sizes is bincount and keep_labels is keep[labels], whatever the count: one by one for few
+    # labels, the big ones by comparison and the rest by bincount for many; on a box (a view) too
+    rng = np.random.default_rng(seed)
+    labels, count = mo.label_pieces(rng.random((30, 28, 26)) < density)
+    if few:
+        labels, count = np.where(labels <= few, labels, 0), few
+    for view in (labels, labels[2:25, 1:, :20]):
+        assert np.array_equal(mo.label_sizes(view, count), np.bincount(view.ravel(), minlength=count + 1))
+    sizes = np.bincount(labels.ravel(), minlength=count + 1)
+    for keep in (sizes >= np.median(sizes[1:]), sizes == sizes[1:].max(), sizes < sizes[1:].max(),
+                 rng.random(count + 1) < 0.5):
+        keep[0] = False
+        assert np.array_equal(mo.keep_labels(labels, keep), keep[labels])
