@@ -207,7 +207,7 @@ def _tiled_figures(grid, widths, tile, workers) -> TiledEstimate:
     from .pipeline import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
 
     halo = widths["halo"]
-    counts = tuple(-(-n // tile) for n in grid.shape)
+    counts = tuple(int(n) for n in tile_counts(grid.shape, tile, halo))
     shape = np.array(grid.shape, dtype=np.float64)
     area = 2.0 * (shape[0] * shape[1] + shape[1] * shape[2] + shape[0] * shape[2])
     vertices = int(area * VERTICES_PER_AREA)
@@ -419,7 +419,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
             f"{est.mesh_bytes / 2**30:.1f} GiB, more than the {budget / 2**30:.1f} GiB available; lower the "
             "resolution")
     shape = np.asarray(grid.shape, np.int64)
-    counts = -(-shape // tile)
+    counts = tile_counts(shape, tile, halo)
     # Skipping reads a face-free box's occupancy off its corners, which holds where the winding number is
     # the same all through such a box: a closed, consistently wound surface. Anything else runs every tile.
     if skip and _closed(p):
@@ -431,8 +431,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     bounds = (np.ceil(p.min(axis=1)), np.floor(p.max(axis=1)))
 
     def job_for(index, phase="weather", **extra):
-        lo = np.asarray(index) * tile
-        hi = np.minimum(lo + tile, shape)
+        lo, hi = cube_bounds(index, tile, counts, shape)
         box_lo = np.maximum(lo - halo, 0)
         box_hi = np.minimum(hi + halo, shape)
         # every face a ray through the box meets, however far along the ray: the votes count them all
@@ -452,8 +451,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
         if redo:
             final = _final_bits(results, kinds, grid, tile, dropped)
             def remesh(index):
-                lo = np.asarray(index) * tile
-                hi = np.minimum(lo + tile, shape)
+                lo, hi = cube_bounds(index, tile, counts, shape)
                 f_lo = np.maximum(lo - widths["mesh"], 0)
                 f_hi = np.minimum(hi + widths["mesh"], shape)
                 return job_for(index, "mesh", final=np.packbits(final(f_lo, f_hi)),
@@ -471,7 +469,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
             pool.shutdown(wait=True, cancel_futures=True)
 
     stone_tiles = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
-    stone_voxels = sum(_cube_voxels(i, tile, shape) for i in stone_tiles)
+    stone_voxels = sum(_cube_voxels(i, tile, counts, shape) for i in stone_tiles)
     before = stone_voxels + sum(r.voxels_before for r in results.values())
     after = stone_voxels + sum(r.voxels_after for r in results.values())
     if after == 0:
@@ -504,9 +502,25 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
 AIR, STONE, PROCESS = 0, 1, 2
 
 
-def _cube_voxels(index, tile, shape) -> int:
-    lo = np.asarray(index) * tile
-    return int(np.prod(np.minimum(lo + tile, shape) - lo))
+def tile_counts(shape, tile: int, halo: int) -> np.ndarray:
+    """Tiles along each axis. A last tile narrower than the halo joins the one before: that one's box
+    already reaches the grid's end, so the sliver would cost a whole tile's work for nothing."""
+    shape = np.asarray(shape, np.int64)
+    counts = -(-shape // tile)
+    return counts - ((counts > 1) & (shape - (counts - 1) * tile < halo))
+
+
+def cube_bounds(index, tile: int, counts, shape):
+    """(lo, hi) of a tile's cube: ``tile`` voxels from ``index * tile``, the last along an axis to the grid's
+    end."""
+    index = np.asarray(index, np.int64)
+    lo = index * tile
+    return lo, np.where(index == np.asarray(counts) - 1, np.asarray(shape, np.int64), lo + tile)
+
+
+def _cube_voxels(index, tile, counts, shape) -> int:
+    lo, hi = cube_bounds(index, tile, counts, shape)
+    return int(np.prod(hi - lo))
 
 
 def _classify(p, grid, tile, halo, counts):
@@ -536,7 +550,7 @@ def _classify(p, grid, tile, halo, counts):
                 ok = np.ones(len(ids), dtype=bool)
                 long_ = np.flatnonzero(extent[ids] > tile)
                 box_lo = cells[long_] * tile - halo - 2
-                box_hi = np.minimum(cells[long_] * tile + tile, shape) + halo + 1
+                box_hi = cube_bounds(cells[long_], tile, counts, shape)[1] + halo + 1
                 ok[long_] = _triangle_meets_box(p[ids[long_]], box_lo, box_hi)
                 flat = np.ravel_multi_index(tuple(cells[ok].T), tuple(counts))
                 reached.update(int(x) for x in np.unique(flat))
@@ -546,12 +560,12 @@ def _classify(p, grid, tile, halo, counts):
     if len(free):
         from .voxelise import occupancy_at
 
-        lines = [np.unique(np.concatenate([np.arange(n) * tile, np.minimum(np.arange(n) * tile + tile, s) - 1]))
+        lines = [np.unique(np.concatenate([np.arange(n) * tile, np.append(np.arange(1, n) * tile, s) - 1]))
                  for n, s in zip(counts, shape)]
         occ = occupancy_at(p, grid.shape, lines)
         for index in free:
-            lo = index * tile
-            hi = np.minimum(lo + tile, shape) - 1
+            lo, hi = cube_bounds(index, tile, counts, shape)
+            hi = hi - 1
             corners = [np.searchsorted(line, (a, b)) for line, a, b in zip(lines, lo, hi)]
             values = occ[np.ix_(*corners)]
             key = tuple(int(i) for i in index)
@@ -646,8 +660,8 @@ def _drop_fragments(results, kinds, grid, tile, settings) -> dict:
     tiles_ = sorted(results) + [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == STONE)]
 
     def dims(index):
-        lo = np.asarray(index) * tile
-        return tuple(int(x) for x in np.minimum(lo + tile, shape) - lo)
+        lo, hi = cube_bounds(index, tile, counts, shape)
+        return tuple(int(x) for x in hi - lo)
 
     def info(index, name):
         if index in results:
@@ -748,12 +762,13 @@ def _final_bits(results, kinds, grid, tile, dropped):
     from .morphology import label_pieces
 
     shape = np.asarray(grid.shape, np.int64)
+    counts = np.asarray(kinds.shape)
     raw, final_cubes = {}, {}
 
     def weathered(index):
         if index not in raw:
-            lo = np.asarray(index) * tile
-            dims = tuple(int(x) for x in np.minimum(lo + tile, shape) - lo)
+            lo, hi = cube_bounds(index, tile, counts, shape)
+            dims = tuple(int(x) for x in hi - lo)
             if kinds[index] == PROCESS:
                 raw[index] = np.unpackbits(results[index].core, count=int(np.prod(dims))).reshape(dims).view(bool)
             else:
@@ -762,11 +777,11 @@ def _final_bits(results, kinds, grid, tile, dropped):
 
     def read(lo, hi, cube):
         out = np.zeros(tuple(int(x) for x in hi - lo), dtype=bool)
-        first, last = lo // tile, (hi - 1) // tile
+        first, last = np.minimum(lo // tile, counts - 1), np.minimum((hi - 1) // tile, counts - 1)
         for offset in np.ndindex(*(int(x) for x in last - first + 1)):
             index = tuple(int(i + f) for i, f in zip(offset, first))
-            c_lo = np.asarray(index) * tile
-            a, b = np.maximum(lo, c_lo), np.minimum(hi, np.minimum(c_lo + tile, shape))
+            c_lo, c_hi = cube_bounds(index, tile, counts, shape)
+            a, b = np.maximum(lo, c_lo), np.minimum(hi, c_hi)
             out[tuple(slice(x - y, z - y) for x, z, y in zip(a, b, lo))] = \
                 cube(index)[tuple(slice(x - c, z - c) for x, z, c in zip(a, b, c_lo))]
         return out
@@ -776,8 +791,7 @@ def _final_bits(results, kinds, grid, tile, dropped):
             bits = weathered(index)
             if index in dropped:
                 # the tile's grown cube, rebuilt from the weathered cubes, gives the tile's own labels
-                lo = np.asarray(index) * tile
-                hi = np.minimum(lo + tile, shape)
+                lo, hi = cube_bounds(index, tile, counts, shape)
                 labels, _ = label_pieces(read(lo, np.minimum(hi + 1, shape), weathered))
                 inner = tuple(slice(0, int(x)) for x in hi - lo)
                 bits = bits & ~np.isin(labels[inner], dropped[index])

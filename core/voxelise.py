@@ -147,6 +147,11 @@ def solid_box(p: np.ndarray, shape, lo, hi):
     sdf on the box, exact on voxels at least ``SDF_REACH`` inside the box (or at the grid's border)."""
     lo = np.asarray(lo, dtype=np.int64)
     hi = np.asarray(hi, dtype=np.int64)
+    if not lo.any() and np.array_equal(hi, shape):
+        # the whole grid (a job in one tile): solid's own voxelisation, whose rays are the box's
+        hits = map_threads(lambda axis: _axis_hits(p, axis, tuple(int(n) for n in shape)), range(3))
+        whole = _occupancy(hits, tuple(int(n) for n in shape))
+        return whole, lambda threads=True: _signed_distance(whole, hits, threads)
     lines = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi)]
     occ, hits = _occupancy_on_lines(p, shape, lines)
     box_shape = tuple(int(n) for n in hi - lo)

@@ -103,6 +103,36 @@ def test_tiles_smaller_than_the_halo():
     assert tiled.stats["tiles"]["halo"] > 10
 
 
+@pytest.mark.parametrize("shape, tile, halo", [((263, 100, 40), 256, 25), ((300, 530, 513), 256, 25),
+                                               ((50, 7, 1), 8, 20), ((64, 65, 96), 32, 0)])
+def test_the_cubes_cover_the_grid_once_and_no_last_one_is_a_sliver(shape, tile, halo):
+    counts = tiles.tile_counts(shape, tile, halo)
+    seen = np.zeros(shape, np.int32)
+    for index in np.ndindex(*counts):
+        lo, hi = tiles.cube_bounds(index, tile, counts, shape)
+        last = np.asarray(index) == counts - 1
+        width = hi - lo
+        assert np.all(width[~last] == tile)
+        # no sliver: a last cube is as wide as a tile or a halo, whichever is less (or the whole axis), and
+        # at most a halo less one voxel wider than a tile
+        assert np.all(width[last] >= np.minimum(min(tile, halo), np.asarray(shape)[last]))
+        assert np.all(width[last] < tile + max(halo, 1))
+        seen[tuple(slice(a, b) for a, b in zip(lo, hi))] += 1
+    assert np.all(seen == 1)
+    if halo == 0:  # nothing to join
+        assert tuple(counts) == tuple(-(-np.asarray(shape) // tile))
+
+
+def test_a_sliver_at_the_grid_end_joins_the_tile_before():
+    # tiles of the grid's width less 3 voxels: a sliver of 3 would cost a whole box; it joins the first tile
+    mesh = trimesh.creation.icosphere(3, 1.0)
+    settings = WeatherSettings(resolution=40, radius=2, iterations=1, seed=2)
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)
+    tile = int(max(dense.stats["grid_shape"])) - 3
+    _, tiled = compare(mesh, settings, tile)
+    assert tiled.stats["tiles"]["count"] == 1
+
+
 def fine_cube():
     cube = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     for _ in range(4):
