@@ -1,7 +1,7 @@
 """Tiled against dense weathering (issue 14): time and peak RSS, each job in a fresh child process. Not a test.
 
     .venv-bpy53/bin/python benchmarks/bench_tiles.py            # 256 sections and the 1024 icosphere
-    .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections only
+    .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections and the 512 pair
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --only-big --big 1024 2048  # the big jobs (long)
 
 Jobs: ``core.pipeline.weather_mesh`` (dense) and ``core.tiles.weather_tiled`` (tiles) with the default
@@ -11,7 +11,9 @@ settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration
 * a rod of radius 0.06 and length √3 along the diagonal of its bounding cube (a 32-sided cylinder, its
   faces as long as the rod) at resolution 256: 99 % of the grid is air;
 * the paper's bell (``core.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
-  tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains.
+  tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains;
+* two icospheres of radius 0.1 at opposite corners of a unit cube at 256 and 512: dense (the automatic
+  mode's sparse choice turned off) against automatic, which tiles them (``tiles.sparse_tile_size``).
 
 Each job runs in a child process that builds its mesh, resets its high-water mark (``/proc/self/clear_refs``
 = 5) and reads ``VmHWM`` after the job; ``MALLOC_MMAP_THRESHOLD_=131072`` gives every large array its own
@@ -56,6 +58,13 @@ def make_mesh(shape: str):
         n = 230
         verts, faces, _, _ = marching_cubes(np.pad(shapes.bell(n), 2).astype(np.float32), 0.5)
         return verts * (2.0 / n), faces[:, ::-1].copy()
+    if shape == "pair":
+        import trimesh
+        a = trimesh.creation.icosphere(4, 0.1)
+        b = a.copy()
+        b.apply_translation((1.0, 1.0, 1.0))
+        pair = trimesh.util.concatenate([a, b])
+        return np.asarray(pair.vertices), np.asarray(pair.faces)
     raise SystemExit(f"unknown shape {shape}")
 
 
@@ -81,8 +90,12 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
         pass
     start = time.perf_counter()
     cpu = time.process_time()
-    if tile < 0:
+    if tile == -1:
+        # dense: the automatic mode's choice of tiles for a sparse scene turned off
+        tiles.sparse_tile_size = lambda *args, **kw: 0
         result = weather_mesh(vertices, faces, settings)
+    elif tile == -2:
+        result = weather_mesh(vertices, faces, settings)  # automatic, as the operator runs it
     else:
         # progress on stderr (with the peak so far), for watching a long job: --child ... 2> log
         def progress(fraction, message):
@@ -122,7 +135,7 @@ def show(label, r, base=None):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="the 256 sections only")
+    parser.add_argument("--quick", action="store_true", help="the 256 sections and the 512 pair only")
     parser.add_argument("--big", type=int, nargs="*", default=[1024], help="icosphere resolutions beyond 256")
     parser.add_argument("--budget", type=float, default=4.0,
                         help="GiB the big jobs may use: the automatic tile size fits it (4, the issue's bound)")
@@ -161,6 +174,11 @@ def small():
     for tile in (128, 64):
         show(f"tiles of {tile}, skipping", run("bell", 230, tile), dense)
         show(f"tiles of {tile}, every tile run", run("bell", 230, tile, skip=False), dense)
+    print("[5] two stones at opposite corners of their grid: the automatic mode tiles them")
+    for res in (256, 512):
+        dense = run("pair", res, -1)
+        show(f"pair {res}, dense", dense)
+        show(f"pair {res}, automatic", run("pair", res, -2), dense)
 
 
 if __name__ == "__main__":

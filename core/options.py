@@ -230,7 +230,8 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
                         "SIZE px square, in OUTPUT's folder under <name>_maps/) and write that low-poly with its "
                         "maps instead (.obj .gltf .glb; needs Blender)")
     p.add_argument("--tile-size", type=int, metavar="VOXELS",
-                   help="voxels along a tile's edge (0: automatic, dense while the job fits in memory); the "
+                   help="voxels along a tile's edge (0: automatic, dense while the job fits in memory and the stone "
+                        "fills its grid); the "
                         "result is the same, only memory and time change")
     p.add_argument("--workers", type=int, metavar="N",
                    help="without Blender: run each mesh's tiles on N worker processes (default: threads here)")

@@ -109,7 +109,8 @@ class WeatherSettings:
     accessibility: bool = False
     # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
     # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
-    # beyond (with a tile size that fits it).
+    # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
+    # that the tiles near its faces are much less work (tiles.sparse_tile_size).
     tile_size: int = 0
 
 
@@ -444,6 +445,11 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     if tiles.use_tiles(voxelise.grid_for(lower, upper, h, 0).shape, settings, memory_budget,
                        directed=mask is not None):
         return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
+                                   budget=memory_budget)
+    # Automatic, and the dense job fits: still tiles where the stone fills little of its grid.
+    sparse = tiles.sparse_tile_size(v, t, h, settings) if mask is None and not int(settings.tile_size) else 0
+    if sparse:
+        return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=sparse,
                                    budget=memory_budget)
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and

@@ -43,7 +43,9 @@ the same votes on a sparse lattice of rays): all air is skipped, all stone contr
 faces to the fragment links) without work and no mesh; corners that disagree make it run. That holds
 because a closed, consistently wound surface has one winding number all through a box no face meets; a
 mesh that is not (holes, flipped faces) runs every tile, which is exact but does not skip. The cost of a
-job then grows with its surface.
+job then grows with its surface. A compact stone's tiles nearly all hold surface within their halo, so
+the automatic mode keeps such a job dense while it fits; it tiles a job that fits when the stone fills
+little of its grid (``sparse_tile_size``: scattered stones, a thin diagonal piece).
 
 Memory: a tile's working set is about ``BYTES_PER_VOXEL`` per voxel of its grown box; the cap of 2³⁰ voxels
 applies per tile; the whole job adds the bits of the processed cubes and the output mesh, which
@@ -121,6 +123,84 @@ def use_tiles(grid_shape, settings, budget: Optional[int] = None, *, directed: b
     except WeatheringError:
         return False
     return not dense_fits(grid_shape, settings, default_budget() if budget is None else int(budget))
+
+
+#: The automatic mode also tiles a job whose stone fills so little of its grid that the tiles near its
+#: faces come to under this share of the dense job's work (its margin: halos counted twice where boxes
+#: overlap, the tiles' own machinery); tried with these tile sizes.
+SPARSE_SHARE = 0.6
+SPARSE_TILES = (128, 64)
+#: Below this many voxels the dense job takes a second or two and the question is not worth asking.
+SPARSE_FROM = 2**23
+
+
+def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
+    """A tile size when skipping the tiles no face comes near makes the job much cheaper than dense
+    (stones scattered over a big grid, a thin diagonal piece), else 0.
+
+    A tile's work is taken as its box cropped to the bounds of the faces that reach it (its weathering and
+    meshing crop to its stone, and on a closed surface a box no face reaches costs nothing); the dense
+    job's as its whole grid, which its arrays span. From the faces' bounds alone, so it
+    costs little beside the job; the closedness that skipping needs is checked only when tiles would pay."""
+    try:
+        check_tileable(settings)
+    except WeatheringError:
+        return 0
+    from .pipeline import face_bounds
+    from .voxelise import grid_for, index_triangles
+
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    lower, upper = face_bounds(v, t)
+    grid = grid_for(lower, upper, voxel_size, 0)
+    shape = np.asarray(grid.shape, np.int64)
+    corners = (v[t] - np.asarray(grid.origin)) / voxel_size
+    if not np.isfinite(corners).all():
+        return 0  # the dense job names what is wrong
+    f_lo = np.floor(corners.min(axis=1)).astype(np.int64)
+    f_hi = np.ceil(corners.max(axis=1)).astype(np.int64) + 1
+    if np.prod(shape) < SPARSE_FROM:
+        return 0
+    halo = halo_widths(settings, voxel_size)["halo"]
+    best, best_work = 0, SPARSE_SHARE * float(np.prod(shape))
+    for tile in SPARSE_TILES:
+        if 2 * tile > shape.max():
+            continue  # one tile along every axis: nothing to skip
+        work = _sparse_work(f_lo, f_hi, tile, halo, shape)
+        if work < best_work:
+            best, best_work = tile, work
+    if best and not _closed(index_triangles(v, t, voxel_size=voxel_size)[0]):
+        return 0  # every tile would run
+    return best
+
+
+def _sparse_work(f_lo, f_hi, tile, halo, shape) -> float:
+    """Voxels the tiles reached by the faces (index bounds f_lo..f_hi) work on: per tile, its box cropped
+    to the reaching faces' bounds, as its distance transforms, weathering and meshing crop to its stone
+    (voxelising the whole box costs little beside them)."""
+    counts = tile_counts(shape, tile, halo)
+    first = np.clip((f_lo - halo - 1) // tile, 0, counts - 1)
+    last = np.clip((f_hi + halo + 1) // tile, 0, counts - 1)
+    span = np.ascontiguousarray((last - first + 1).T)
+    n = int(np.prod(counts))
+    # per axis, contiguous: numpy's fast path of ufunc.at
+    lo = np.full((3, n), np.iinfo(np.int64).max)
+    hi = np.full((3, n), np.iinfo(np.int64).min)
+    face_lo, face_hi, first = np.ascontiguousarray(f_lo.T), np.ascontiguousarray(f_hi.T), first.T
+    for d in np.ndindex(*(int(x) for x in span.max(axis=1))):
+        ids = np.flatnonzero((d[0] < span[0]) & (d[1] < span[1]) & (d[2] < span[2]))
+        if ids.size:
+            flat = np.ravel_multi_index(tuple(first[a][ids] + d[a] for a in range(3)), tuple(counts))
+            for a in range(3):
+                np.minimum.at(lo[a], flat, face_lo[a][ids])
+                np.maximum.at(hi[a], flat, face_hi[a][ids])
+    lo, hi = lo.T, hi.T
+    reached = np.flatnonzero(lo[:, 0] <= hi[:, 0])
+    index = np.stack(np.unravel_index(reached, tuple(counts)), axis=1)
+    c_lo, c_hi = cube_bounds(index, tile, counts, shape)
+    a = np.maximum(np.maximum(c_lo - halo, 0), lo[reached])
+    b = np.minimum(np.minimum(c_hi + halo, shape), hi[reached])
+    return float(np.prod(np.clip(b - a, 0, None), axis=1).sum())
 
 
 def check_tileable(settings) -> None:

@@ -327,3 +327,29 @@ def test_a_stone_worn_away_whole_is_told_the_same_in_tiles():
     with pytest.raises(WeatheringError) as tiled:
         tiles.weather_tiled(slab.vertices, slab.faces, settings, tile_size=24)
     assert str(tiled.value) == str(dense.value)
+
+
+def test_the_automatic_mode_tiles_stones_scattered_over_a_big_grid(monkeypatch):
+    # two stones at opposite corners of their grid: the tiles near their faces are a small share of it,
+    # so the automatic mode runs in tiles and gives the dense mesh; one compact stone, an open mesh and a
+    # painted mask stay dense (the size threshold is lowered so a small grid can show it)
+    monkeypatch.setattr(tiles, "SPARSE_FROM", 0)
+    a = trimesh.creation.icosphere(3, 0.1)
+    b = a.copy()
+    b.apply_translation((1.0, 1.0, 1.0))
+    pair = trimesh.util.concatenate([a, b])
+    settings = WeatherSettings(resolution=128, radius=2, iterations=1)
+    auto = weather_mesh(pair.vertices, pair.faces, settings)
+    info = auto.stats["tiles"]
+    assert info["size"] in tiles.SPARSE_TILES and info["processed"] <= info["count"] // 2
+    h = auto.stats["voxel_size"]
+    sphere = trimesh.creation.icosphere(3, 1.0)
+    assert tiles.sparse_tile_size(sphere.vertices, sphere.faces, 2.0 / 128, settings) == 0
+    open_pair = trimesh.Trimesh(pair.vertices, pair.faces[3:], process=False)
+    assert tiles.sparse_tile_size(open_pair.vertices, open_pair.faces, h, settings) == 0
+    masked = weather_mesh(pair.vertices, pair.faces, settings, point_mask=np.ones(len(pair.vertices)))
+    assert "tiles" not in masked.stats
+    monkeypatch.setattr(tiles, "sparse_tile_size", lambda *args, **kw: 0)
+    dense = weather_mesh(pair.vertices, pair.faces, settings)
+    assert "tiles" not in dense.stats
+    assert_same_mesh(dense, auto, pair)
