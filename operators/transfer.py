@@ -114,6 +114,9 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     and ``index`` for reuse.
     """
     mesh = obj.data
+    done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
+    if not surface.uv_maps and not surface.attributes and not (mode == 'SOURCE' and surface.has_materials):
+        return done  # nothing to carry: no surface query (a second or more on a big result)
     if index is None:
         index = transfer.SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
     count = len(mesh.vertices)
@@ -129,7 +132,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     else:
         corner_faces = np.repeat(np.arange(faces), _read(mesh.polygons, "loop_total", np.int32, faces))
     surface_map = transfer.map_surface(index, world, corner_vertices, corner_faces, faces)
-    done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
+    done["index"] = index
 
     for name, uvs in surface.uv_maps.items():
         islands = transfer.uv_islands(surface.triangles, uvs)

@@ -224,3 +224,23 @@ def test_a_result_of_quads_takes_the_uv_map_face_by_face(ext):
     away = np.flatnonzero(away_from_edges(world[corners], 0.1))
     want = np.array([uv_at(reference, "UVMap", world[corners[i]]) for i in away])
     np.testing.assert_allclose(got[away], want, atol=1e-5)
+
+
+def test_a_source_with_nothing_to_carry_makes_no_surface_query(ext, monkeypatch):
+    # no UV map, no attribute, no material: carry_over returns at once (the query costs a second or more on
+    # a big result) and the result keeps its own material
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=3, calc_uvs=False)
+    sphere = bpy.context.active_object
+    surface = ext.operators.transfer.read_source(sphere, bpy.context.evaluated_depsgraph_get())
+    assert not surface.uv_maps and not surface.attributes and not surface.has_materials
+    copy = sphere.copy()
+    copy.data = sphere.data.copy()
+    bpy.context.scene.collection.objects.link(copy)
+
+    def no_query(*args, **kw):
+        raise AssertionError("a surface query with nothing to carry")
+
+    monkeypatch.setattr(ext.operators.transfer.transfer.SurfaceIndex, "for_voxels", no_query)
+    done = ext.operators.transfer.carry_over(copy, surface, 'SOURCE', 0.05)
+    assert done["uv_maps"] == [] and done["attributes"] == [] and not done["materials"]
+    assert len(copy.data.uv_layers) == 0
