@@ -140,8 +140,8 @@ def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
 
     A tile's work is taken as its box cropped to the bounds of the faces that reach it (its weathering and
     meshing crop to its stone, and on a closed surface a box no face reaches costs nothing); the dense
-    job's as its whole grid, which its arrays span. From the faces' bounds alone, so it
-    costs little beside the job; the closedness that skipping needs is checked only when tiles would pay."""
+    job's as its whole grid, which its arrays span. From the faces' bounds alone, so it costs little beside
+    the job; the closedness that skipping needs is checked only when tiles would pay."""
     try:
         check_tileable(settings)
     except WeatheringError:
@@ -154,13 +154,13 @@ def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
     lower, upper = face_bounds(v, t)
     grid = grid_for(lower, upper, voxel_size, 0)
     shape = np.asarray(grid.shape, np.int64)
+    if np.prod(shape) < SPARSE_FROM:
+        return 0
     corners = (v[t] - np.asarray(grid.origin)) / voxel_size
     if not np.isfinite(corners).all():
         return 0  # the dense job names what is wrong
     f_lo = np.floor(corners.min(axis=1)).astype(np.int64)
     f_hi = np.ceil(corners.max(axis=1)).astype(np.int64) + 1
-    if np.prod(shape) < SPARSE_FROM:
-        return 0
     halo = halo_widths(settings, voxel_size)["halo"]
     best, best_work = 0, SPARSE_SHARE * float(np.prod(shape))
     for tile in SPARSE_TILES:
