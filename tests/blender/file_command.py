@@ -39,6 +39,25 @@ def write_inputs(folder: Path) -> dict:
     return paths
 
 
+
+def write_bad_files(folder: Path) -> Path:
+    """Files the file command must refuse, in `folder`: not a mesh, empty, random bytes in three formats,
+    an STL header without facets."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    files = {
+        "garbage.obj": b"this is not a mesh\n",
+        "empty.ply": b"",
+        "noise.ply": rng.bytes(400),
+        "noise.stl": rng.bytes(400),
+        "noise.glb": rng.bytes(400),
+        "header_only.stl": b"solid nothing\nendsolid nothing\n",
+    }
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return folder
+
 def run(*args, timeout=300, script=SCRIPT):
     """(exit code, stdout, stderr) of ``weather_file.py ARGS`` with this venv's bpy module."""
     return _child([sys.executable, str(script), *map(str, args)], timeout)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from core import options, pipeline
-from tests.blender.file_command import FAST, run_without_bpy, write_inputs
+from tests.blender.file_command import FAST, run_without_bpy, write_bad_files, write_inputs
 
 trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
 
@@ -99,19 +99,7 @@ def test_presets(inputs, tmp_path):
 
 @pytest.fixture(scope="module")
 def bad_files(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("file_command_bad")
-    rng = np.random.default_rng(0)
-    files = {
-        "garbage.obj": b"this is not a mesh\n",
-        "empty.ply": b"",
-        "noise.ply": rng.bytes(400),
-        "noise.stl": rng.bytes(400),
-        "noise.glb": rng.bytes(400),
-        "header_only.stl": b"solid nothing\nendsolid nothing\n",
-    }
-    for name, data in files.items():
-        (folder / name).write_bytes(data)
-    return folder
+    return write_bad_files(tmp_path_factory.mktemp("file_command_bad"))
 
 
 def test_exit_codes(inputs, bad_files, tmp_path, capsys):
