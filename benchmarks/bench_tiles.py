@@ -13,7 +13,7 @@ settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration
 * the paper's bell (``core.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
   tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains;
 * two icospheres of radius 0.1 at opposite corners of a unit cube at 256 and 512: dense (the automatic
-  mode's sparse choice turned off) against automatic, which tiles them (``tiles.sparse_tile_size``).
+  mode's sparse choice turned off) against automatic, which tiles them (``tiles.sparse_plan``).
 
 Each job runs in a child process that builds its mesh, resets its high-water mark (``/proc/self/clear_refs``
 = 5) and reads ``VmHWM`` after the job; ``MALLOC_MMAP_THRESHOLD_=131072`` gives every large array its own
@@ -92,7 +92,7 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
     cpu = time.process_time()
     if tile == -1:
         # dense: the automatic mode's choice of tiles for a sparse scene turned off
-        tiles.sparse_tile_size = lambda *args, **kw: 0
+        tiles.sparse_plan = lambda *args, **kw: None
         result = weather_mesh(vertices, faces, settings)
     elif tile == -2:
         result = weather_mesh(vertices, faces, settings)  # automatic, as the operator runs it

@@ -110,7 +110,7 @@ class WeatherSettings:
     # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
     # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
     # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
-    # that the tiles near its faces are much less work (tiles.sparse_tile_size).
+    # that the tiles near its faces are much less work (tiles.sparse_plan).
     tile_size: int = 0
 
 
@@ -447,10 +447,9 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
                                    budget=memory_budget)
     # Automatic, and the dense job fits: still tiles where the stone fills little of its grid.
-    sparse = tiles.sparse_tile_size(v, t, h, settings) if mask is None and not int(settings.tile_size) else 0
-    if sparse:
-        return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=sparse,
-                                   budget=memory_budget)
+    plan = tiles.sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
+    if plan is not None:
+        return tiles.weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
     report(0.0, "voxelising")
     # No padding beyond the voxeliser's own: the morphology counts the array border as background and
     # the weathering never grows the stone, so extra background would only cost work.

@@ -45,7 +45,7 @@ because a closed, consistently wound surface has one winding number all through 
 mesh that is not (holes, flipped faces) runs every tile, which is exact but does not skip. The cost of a
 job then grows with its surface. A compact stone's tiles nearly all hold surface within their halo, so
 the automatic mode keeps such a job dense while it fits; it tiles a job that fits when the stone fills
-little of its grid (``sparse_tile_size``: scattered stones, a thin diagonal piece).
+little of its grid (``sparse_plan``: scattered stones, a thin diagonal piece).
 
 Memory: a tile's working set is about ``BYTES_PER_VOXEL`` per voxel of its grown box; the cap of 2³⁰ voxels
 applies per tile; the whole job adds the bits of the processed cubes and the output mesh, which
@@ -66,7 +66,7 @@ import math
 import time
 from concurrent.futures import Executor, ThreadPoolExecutor, wait, FIRST_COMPLETED
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -134,9 +134,17 @@ SPARSE_TILES = (128, 64)
 SPARSE_FROM = 2**23
 
 
-def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
-    """A tile size when skipping the tiles no face comes near makes the job much cheaper than dense
-    (stones scattered over a big grid, a thin diagonal piece), else 0.
+class SparsePlan(NamedTuple):
+    """What ``sparse_plan`` chose: the tile size, and the index-space triangles and grid it checked for
+    closedness (``voxelise.index_triangles``), which the tiled run takes instead of computing them again."""
+
+    tile_size: int
+    indexed: tuple
+
+
+def sparse_plan(vertices, triangles, voxel_size: float, settings) -> Optional[SparsePlan]:
+    """Tiles for a job that would fit dense, when skipping the tiles no face comes near makes it much
+    cheaper (stones scattered over a big grid, a thin diagonal piece); None keeps it dense.
 
     A tile's work is taken as its box cropped to the bounds of the faces that reach it (its weathering and
     meshing crop to its stone, and on a closed surface a box no face reaches costs nothing); the dense
@@ -145,7 +153,7 @@ def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
     try:
         check_tileable(settings)
     except WeatheringError:
-        return 0
+        return None
     from .pipeline import face_bounds
     from .voxelise import grid_for, index_triangles
 
@@ -155,10 +163,10 @@ def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
     grid = grid_for(lower, upper, voxel_size, 0)
     shape = np.asarray(grid.shape, np.int64)
     if np.prod(shape) < SPARSE_FROM:
-        return 0
+        return None
     corners = (v[t] - np.asarray(grid.origin)) / voxel_size
     if not np.isfinite(corners).all():
-        return 0  # the dense job names what is wrong
+        return None  # the dense job names what is wrong
     f_lo = np.floor(corners.min(axis=1)).astype(np.int64)
     f_hi = np.ceil(corners.max(axis=1)).astype(np.int64) + 1
     halo = halo_widths(settings, voxel_size)["halo"]
@@ -169,9 +177,24 @@ def sparse_tile_size(vertices, triangles, voxel_size: float, settings) -> int:
         work = _sparse_work(f_lo, f_hi, tile, halo, shape)
         if work < best_work:
             best, best_work = tile, work
-    if best and not _closed(index_triangles(v, t, voxel_size=voxel_size)[0]):
-        return 0  # every tile would run
-    return best
+    if not best:
+        return None
+    indexed = index_triangles(v, t, voxel_size=voxel_size)
+    if not _closed(indexed[0]):
+        return None  # every tile would run
+    return SparsePlan(best, indexed)
+
+
+def _tiles_in_reach(lo, hi, tile, halo, counts):
+    """(faces, their tiles (k, 3)) for each tile whose box grown by a voxel a face's index bounds lo..hi
+    (inclusive) reach, one offset into the faces' ranges of tiles at a time (a few per axis)."""
+    first = np.clip((lo - halo - 1) // tile, 0, counts - 1)
+    last = np.clip((hi + halo + 1) // tile, 0, counts - 1)
+    span = np.ascontiguousarray((last - first + 1).T)  # per axis, contiguous: the comparisons below
+    for d in np.ndindex(*(int(x) for x in span.max(axis=1))):
+        ids = np.flatnonzero((d[0] < span[0]) & (d[1] < span[1]) & (d[2] < span[2]))
+        if ids.size:
+            yield ids, first[ids] + np.asarray(d)
 
 
 def _sparse_work(f_lo, f_hi, tile, halo, shape) -> float:
@@ -179,21 +202,16 @@ def _sparse_work(f_lo, f_hi, tile, halo, shape) -> float:
     to the reaching faces' bounds, as its distance transforms, weathering and meshing crop to its stone
     (voxelising the whole box costs little beside them)."""
     counts = tile_counts(shape, tile, halo)
-    first = np.clip((f_lo - halo - 1) // tile, 0, counts - 1)
-    last = np.clip((f_hi + halo + 1) // tile, 0, counts - 1)
-    span = np.ascontiguousarray((last - first + 1).T)
     n = int(np.prod(counts))
     # per axis, contiguous: numpy's fast path of ufunc.at
     lo = np.full((3, n), np.iinfo(np.int64).max)
     hi = np.full((3, n), np.iinfo(np.int64).min)
-    face_lo, face_hi, first = np.ascontiguousarray(f_lo.T), np.ascontiguousarray(f_hi.T), first.T
-    for d in np.ndindex(*(int(x) for x in span.max(axis=1))):
-        ids = np.flatnonzero((d[0] < span[0]) & (d[1] < span[1]) & (d[2] < span[2]))
-        if ids.size:
-            flat = np.ravel_multi_index(tuple(first[a][ids] + d[a] for a in range(3)), tuple(counts))
-            for a in range(3):
-                np.minimum.at(lo[a], flat, face_lo[a][ids])
-                np.maximum.at(hi[a], flat, face_hi[a][ids])
+    face_lo, face_hi = np.ascontiguousarray(f_lo.T), np.ascontiguousarray(f_hi.T)
+    for ids, cells in _tiles_in_reach(f_lo, f_hi - 1, tile, halo, counts):
+        flat = np.ravel_multi_index(tuple(cells.T), tuple(counts))
+        for a in range(3):
+            np.minimum.at(lo[a], flat, face_lo[a][ids])
+            np.maximum.at(hi[a], flat, face_hi[a][ids])
     lo, hi = lo.T, hi.T
     reached = np.flatnonzero(lo[:, 0] <= hi[:, 0])
     index = np.stack(np.unravel_index(reached, tuple(counts)), axis=1)
@@ -462,16 +480,15 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
 # ----------------------------------------------------------------------------------------------- driver
 
 def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Optional[Executor] = None,
-                  tile_size: int = 0, budget: Optional[int] = None, skip: bool = True):
+                  tile_size: int = 0, budget: Optional[int] = None, skip: bool = True,
+                  plan: Optional[SparsePlan] = None):
     """``pipeline.weather_mesh`` in tiles: the same WeatheredMesh (vertices after welding within float32
     rounding of the dense ones, the same faces and attributes). tile_size 0 picks one for the budget
     (bytes; default the memory available); ``skip=False`` runs every tile (what skipping gains, for the
-    benchmark)."""
+    benchmark); ``plan``: ``sparse_plan``'s, whose tile size and closed, indexed triangles it takes."""
     from . import voxelise
-    from .pipeline import WeatheredMesh, _worn_away, face_bounds, voxel_size_for
     from .meshing import mineral_colours
-
-    from .pipeline import check_settings
+    from .pipeline import WeatheredMesh, _worn_away, check_settings, face_bounds, voxel_size_for
 
     check_settings(settings)
     check_tileable(settings)
@@ -485,7 +502,10 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     widths = halo_widths(settings, h)
     halo = widths["halo"]
     report(0.0, "voxelising")
-    p, grid = voxelise.index_triangles(v, t, voxel_size=h)
+    if plan is not None:
+        tile_size, (p, grid) = plan.tile_size, plan.indexed
+    else:
+        p, grid = voxelise.index_triangles(v, t, voxel_size=h)
     own = executor is None
     workers = workers_for(executor)
     est = estimate_tiled(grid, settings, tile_size=int(tile_size), budget=budget, workers=workers)
@@ -502,7 +522,7 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     counts = tile_counts(shape, tile, halo)
     # Skipping reads a face-free box's occupancy off its corners, which holds where the winding number is
     # the same all through such a box: a closed, consistently wound surface. Anything else runs every tile.
-    if skip and _closed(p):
+    if skip and (plan is not None or _closed(p)):
         kinds = _classify(p, grid, tile, halo, counts)
     else:
         kinds = np.full(tuple(counts), PROCESS, np.int8)
@@ -609,31 +629,19 @@ def _classify(p, grid, tile, halo, counts):
     A tile is processed when some face's bounds reach its grown box; otherwise its box holds no face and
     its eight corners' exact occupancy decides it (all stone, all air, or processed where they differ)."""
     shape = np.asarray(grid.shape, np.int64)
-    lo_t = np.floor(p.min(axis=1)).astype(np.int64) - halo - 1
-    hi_t = np.ceil(p.max(axis=1)).astype(np.int64) + halo + 1
-    first = np.clip(lo_t // tile, 0, counts - 1)
-    last = np.clip(hi_t // tile, 0, counts - 1)
     reached = set()
-    span = last - first + 1
     extent = (p.max(axis=1) - p.min(axis=1)).max(axis=1)
-    # Enumerate each triangle's range of tiles by offsets (spans are a few tiles).
-    for dx in range(int(span[:, 0].max())):
-        for dy in range(int(span[:, 1].max())):
-            for dz in range(int(span[:, 2].max())):
-                ok = (dx < span[:, 0]) & (dy < span[:, 1]) & (dz < span[:, 2])
-                ids = np.flatnonzero(ok)
-                if not ids.size:
-                    continue
-                cells = first[ids] + np.array([dx, dy, dz])
-                # the bounds only propose: a long face crosses few of the tiles its bounds cover (a small
-                # one, which reaches few, skips the finer test)
-                ok = np.ones(len(ids), dtype=bool)
-                long_ = np.flatnonzero(extent[ids] > tile)
-                box_lo = cells[long_] * tile - halo - 2
-                box_hi = cube_bounds(cells[long_], tile, counts, shape)[1] + halo + 1
-                ok[long_] = _triangle_meets_box(p[ids[long_]], box_lo, box_hi)
-                flat = np.ravel_multi_index(tuple(cells[ok].T), tuple(counts))
-                reached.update(int(x) for x in np.unique(flat))
+    bounds = np.floor(p.min(axis=1)).astype(np.int64), np.ceil(p.max(axis=1)).astype(np.int64)
+    for ids, cells in _tiles_in_reach(*bounds, tile, halo, counts):
+        # the bounds only propose: a long face crosses few of the tiles its bounds cover (a small one,
+        # which reaches few, skips the finer test)
+        ok = np.ones(len(ids), dtype=bool)
+        long_ = np.flatnonzero(extent[ids] > tile)
+        box_lo = cells[long_] * tile - halo - 2
+        box_hi = cube_bounds(cells[long_], tile, counts, shape)[1] + halo + 1
+        ok[long_] = _triangle_meets_box(p[ids[long_]], box_lo, box_hi)
+        flat = np.ravel_multi_index(tuple(cells[ok].T), tuple(counts))
+        reached.update(int(x) for x in np.unique(flat))
     kinds = np.full(tuple(counts), AIR, dtype=np.int8)
     kinds.reshape(-1)[list(reached)] = PROCESS
     free = np.argwhere(kinds != PROCESS)

@@ -344,12 +344,12 @@ def test_the_automatic_mode_tiles_stones_scattered_over_a_big_grid(monkeypatch):
     assert info["size"] in tiles.SPARSE_TILES and info["processed"] <= info["count"] // 2
     h = auto.stats["voxel_size"]
     sphere = trimesh.creation.icosphere(3, 1.0)
-    assert tiles.sparse_tile_size(sphere.vertices, sphere.faces, 2.0 / 128, settings) == 0
+    assert tiles.sparse_plan(sphere.vertices, sphere.faces, 2.0 / 128, settings) is None
     open_pair = trimesh.Trimesh(pair.vertices, pair.faces[3:], process=False)
-    assert tiles.sparse_tile_size(open_pair.vertices, open_pair.faces, h, settings) == 0
+    assert tiles.sparse_plan(open_pair.vertices, open_pair.faces, h, settings) is None
     masked = weather_mesh(pair.vertices, pair.faces, settings, point_mask=np.ones(len(pair.vertices)))
     assert "tiles" not in masked.stats
-    monkeypatch.setattr(tiles, "sparse_tile_size", lambda *args, **kw: 0)
+    monkeypatch.setattr(tiles, "sparse_plan", lambda *args, **kw: None)
     dense = weather_mesh(pair.vertices, pair.faces, settings)
     assert "tiles" not in dense.stats
     assert_same_mesh(dense, auto, pair)
