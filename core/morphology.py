@@ -127,8 +127,15 @@ def squared_distance_to_background(volume: np.ndarray) -> np.ndarray:
     return out
 
 
-def dilate_ball(volume: np.ndarray, r2: int) -> np.ndarray:
-    """dilation(B, ball) for the ball of all offsets with |v|² ≤ r2, via one distance transform."""
+def dilate_ball(volume: np.ndarray, r2: int, *, near=None) -> np.ndarray:
+    """dilation(B, ball) for the ball of all offsets with |v|² ≤ r2, via one distance transform.
+
+    near: a :func:`near_blocks` volume (B's shape) made for the voxels whose answer the caller wants (the
+    stone a dilation is intersected with, say) and a reach of at least ``floor(√r2)``. The result is then
+    exact on those voxels only, and may be True anywhere else: voxels outside `near` are taken for voxels
+    of B, which cannot change the answer within reach of it, and the distance transform, whose cost grows
+    with the voxels it measures from, skips the air far from the stone.
+    """
     b = np.asarray(volume, dtype=bool)
     out = np.zeros(b.shape, dtype=bool)
     box = bounding_box(b, margin=int(np.floor(np.sqrt(r2))))
@@ -138,7 +145,42 @@ def dilate_ball(volume: np.ndarray, r2: int) -> np.ndarray:
         out[box] = b[box]
         return out
     # Distance from every voxel to the nearest voxel of B: the EDT of B's complement, no border seeds.
-    np.less_equal(edt_squared(~b[box], black_border=False), r2, out=out[box])
+    measured = ~b[box]
+    if near is not None:
+        measured &= near[box]
+    np.less_equal(edt_squared(measured, black_border=False), r2, out=out[box])
+    return out
+
+
+def near_blocks(volume: np.ndarray, reach: int, block: int = 4) -> np.ndarray:
+    """Every voxel within `reach` voxels along each axis of a True voxel of `volume` (so every voxel
+    within Euclidean distance `reach`), and more: whole blocks of ``block``³ voxels, those within
+    ``ceil(reach / block)`` blocks of a block holding a True voxel (two voxels `reach` apart lie at most that
+    many blocks apart). A few passes over the volume at block resolution instead of a distance transform."""
+    a = np.asarray(volume, dtype=bool)
+    if a.size == 0:
+        return a.copy()
+    coarse = a
+    for axis in range(3):
+        coarse = _any_in_runs(coarse, axis, block)
+    steps = -(-int(reach) // block)
+    if steps:
+        coarse = ndimage.maximum_filter(coarse.view(np.uint8), size=2 * steps + 1, mode="constant").view(bool)
+    for axis in range(3):
+        coarse = np.take(coarse, np.arange(a.shape[axis]) // block, axis=axis)
+    return coarse
+
+
+def _any_in_runs(a: np.ndarray, axis: int, run: int) -> np.ndarray:
+    """Whether any voxel is True in each run of `run` voxels along `axis` (the last run may be shorter):
+    strided ORs, many times faster than ``np.logical_or.reduceat``."""
+    def every(k):
+        return a[(slice(None),) * axis + (slice(k, None, run),)]
+
+    out = every(0).copy()
+    for k in range(1, run):
+        part = every(k)
+        out[(slice(None),) * axis + (slice(0, part.shape[axis]),)] |= part
     return out
 
 

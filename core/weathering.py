@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import WeatheringError, distinct, finite_number, whole_number
 from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces,
-                         label_sizes, radius_squared, squared_distance_to_background)
+                         label_sizes, near_blocks, radius_squared, squared_distance_to_background)
 from .noise import hash_uniform, value_noise_grid
 from .parallel import THREADS, map_threads
 
@@ -221,6 +221,9 @@ def weather(
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
                                    seed, iterations, correlation_length, origin, on_iteration, distance, each_step)
     result = a.copy()
+    # Every pass's answer is wanted on A's voxels alone (the result never grows), so its dilations may take
+    # the air far from A for part of the set they dilate: their distance transforms then skip it.
+    near = near_blocks(a, int(np.floor(np.sqrt(r2)))) if iterations and r2 else None
     for it in range(iterations):
         box = bounding_box(result)
         if box is None:
@@ -236,7 +239,8 @@ def weather(
         else:
             def fetch(band, box=box):
                 return m[box]
-        result[box] = _weather_once(sub, fetch, table, r2, seed, it, correlation_length, offset, d2)
+        result[box] = _weather_once(sub, fetch, table, r2, seed, it, correlation_length, offset, d2,
+                                    near=None if near is None else near[box])
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:
@@ -423,9 +427,11 @@ def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, it
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
 
 
-def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, keep_distances=False):
+def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, keep_distances=False, near=None):
     """One pass of the operator on a cropped volume; with `keep_distances` also the squared distances to
-    erosion_p and to the plain erosion (float32, the masked blend's d_W) that the dilations threshold."""
+    erosion_p and to the plain erosion (float32, the masked blend's d_W) that the dilations threshold.
+    near: ``near_blocks`` of a superset of `a` (see ``dilate_ball``), not with `keep_distances`, whose
+    distances must be exact beyond the radius too."""
     if keep_distances:
         return _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2)
     if d2 is None:
@@ -435,13 +441,16 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, k
     # thread, and the band's material and erosion_p fill whatever it leaves idle (edt holds the GIL while
     # it runs, so the overlap is partial, but never a loss).
     with ThreadPoolExecutor(max_workers=1) as pool:
-        opened = pool.submit(dilate_ball, d2 > r2, r2)
+        opened = pool.submit(dilate_ball, d2 > r2, r2, near=near)
         kept = d2 > r_hi * r_hi
         band = (d2 > r_lo * r_lo) & ~kept
         eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
         del d2, kept, band
-        opened = opened.result()
-    return dilate_ball(eroded_p, r2) & opened
+        w = dilate_ball(eroded_p, r2, near=near)
+        w &= opened.result()
+    if near is not None:
+        w &= a  # the dilations are exact on a's voxels only
+    return w
 
 
 def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):

@@ -146,6 +146,48 @@ def test_ball_fast_path_equals_generic_path_on_larger_volumes(radius):
     assert np.array_equal(mo.opening(a, se), mo.dilation(generic_e, se))
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(0, 7), st.sampled_from([1, 2, 4, 8]),
+       st.tuples(*[st.integers(1, 23)] * 3))
+def test_near_blocks_holds_every_voxel_within_reach_along_each_axis(seed, reach, block, shape):
+    rng = np.random.default_rng(seed)
+    a = rng.random(shape) < rng.choice([0.002, 0.02, 0.2])
+    near = mo.near_blocks(a, reach, block)
+    assert near.shape == a.shape and near.dtype == bool
+    # the cube of half-width `reach` around each True voxel (which holds its ball of that radius)
+    cube = np.zeros_like(a)
+    for x in np.argwhere(a):
+        cube[tuple(slice(max(0, c - reach), c + reach + 1) for c in x)] = True
+    assert not (cube & ~near).any()
+    # and no more than whole blocks within that many blocks: nothing farther than reach + 2 blocks
+    if a.any():
+        far = np.ones_like(a)
+        for x in np.argwhere(a):
+            far[tuple(slice(max(0, c - reach - 2 * block), c + reach + 2 * block + 1) for c in x)] = False
+        assert not (near & far).any()
+    else:
+        assert not near.any()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.5, 5.0), st.sampled_from([2, 4, 8]))
+def test_dilate_ball_near_is_exact_on_the_voxels_it_was_made_for(seed, radius, block):
+    from scipy import ndimage
+    rng = np.random.default_rng(seed)
+    shape = tuple(rng.integers(8, 30, 3))
+    stone = ndimage.binary_closing(rng.random(shape) < 0.5, iterations=2)
+    b = stone & (rng.random(shape) < 0.3)
+    r2 = mo.radius_squared(radius)
+    near = mo.near_blocks(stone, int(np.floor(np.sqrt(r2))), block)
+    # scipy's dilation with the ball as its structure: an implementation independent of ours
+    ball = np.zeros((2 * int(radius) + 1,) * 3, bool)
+    ball[tuple((mo.ball(radius) + int(radius)).T)] = True
+    expected = ndimage.binary_dilation(b, structure=ball) if b.any() else np.zeros_like(b)
+    got = mo.dilate_ball(b, r2, near=near)
+    assert np.array_equal(got & stone, expected & stone)
+    assert not (b & ~got).any()
+
+
 def test_opening_properties_on_a_cube():
     a = np.zeros((30, 30, 30), bool)
     a[5:25, 5:25, 5:25] = True

@@ -137,6 +137,25 @@ def test_spread_zero_is_dilation_of_erosion_p_and_opening(small_bell):
     assert np.array_equal(weather(small_bell, m, minerals, 4), expected)
 
 
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_weathering_matches_its_definition_through_scipys_morphology(small_bell, iterations):
+    """weather = dilation(erosion_p(A), E) ∩ opening(A, E), pass after pass, with the dilations and the
+    opening taken by scipy's binary morphology with the ball as structure (independent of the distance
+    transforms the operator uses), and erosion_p from the equation-1 function tested above."""
+    m = blocky_material(small_bell.shape, 5)
+    radius = 4
+    ball = np.zeros((2 * radius + 1,) * 3, bool)
+    ball[tuple((mo.ball(radius) + radius).T)] = True
+    expected = small_bell
+    for it in range(iterations):
+        eroded_p = W.erosion_p(expected, m, THREE, seed=3, iteration=it, correlation_length=4)
+        opened = ndimage.binary_opening(expected, structure=ball)
+        expected = ndimage.binary_dilation(eroded_p, structure=ball) & opened
+    got = weather(small_bell, m, THREE, radius, seed=3, iterations=iterations, correlation_length=4)
+    assert got.sum() < small_bell.sum()
+    assert np.array_equal(got, expected)
+
+
 @pytest.mark.parametrize("radius", [0, 2, 3.5, 5])
 def test_uniform_minerals_without_spread_give_the_opening(small_bell, radius):
     m = blocky_material(small_bell.shape, 5)
