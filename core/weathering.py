@@ -545,13 +545,22 @@ def _epsilon(where, rows, shape, seed, iteration, corr, offset) -> np.ndarray:
     return np.clip(_NOISE_GAIN * noise, -1.0, 1.0)
 
 
-def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
+def original_parts(original):
+    """(labels or None, count, voxels per label) of the original's 26-connected parts, for
+    `drop_fragments`: no labels when there is one part, which is what a stone mostly is."""
+    parts, count = label_pieces(original)
+    sizes = label_sizes(parts, count)
+    return (parts if count > 1 else None), count, sizes
+
+
+def drop_fragments(shape, original, min_fraction: float, *, original_pieces=None) -> np.ndarray:
     """Remove pieces that broke off: connected parts of `shape` holding less than `min_fraction` of the
     voxels of the `original` part they came from.
 
     Not part of the paper's operator, which keeps whatever the morphology leaves; a real stone's loose
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
     in one mesh) are judged each against itself, so a small pebble beside a big block survives.
+    original_pieces: ``original_parts(original)`` if the caller has it (a job labels it beside the weathering).
     """
     a = _as_volume(shape)
     o = _as_volume(original)
@@ -563,9 +572,10 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     pieces, count = label_pieces(a)
     if count <= 1:
         return a.copy()
-    parts, part_count = label_pieces(o)
     piece_size = label_sizes(pieces, count)
-    part_size = label_sizes(parts, part_count)
+    if piece_size[1:].min() >= min_fraction * np.count_nonzero(o):
+        return a.copy()  # no part is bigger than the whole original: every piece stays
+    parts, part_count, part_size = original_parts(o) if original_pieces is None else original_pieces
     # Every piece lies inside one original part (weathering never adds voxels).
     origin_part = np.ones(count + 1, dtype=np.int64)
     if part_count > 1:
