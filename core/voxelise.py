@@ -188,8 +188,8 @@ def _occupancy_on_lines(p, shape, lines):
 
 
 def _line_votes(h: _Hits, shape, lines) -> np.ndarray:
-    """`_axis_votes` at the voxels of the product of `lines`, from crossings along whole rays (uint8, in
-    axis order)."""
+    """The votes of `_vote_changes` at the voxels of the product of `lines`, from crossings along whole rays
+    (uint8, in axis order)."""
     axis = h.axis
     b, c = (axis + 1) % 3, (axis + 2) % 3
     g = np.unravel_index(h.key, shape)
@@ -207,7 +207,7 @@ def _line_votes(h: _Hits, shape, lines) -> np.ndarray:
     from_end = winding[:, :, :-1] != total
     bad = np.nonzero(total[:, :, 0] != 0)
     if bad[0].size:
-        # the even-odd rule on the rays whose crossings do not sum to zero, as _even_odd
+        # the even-odd rule on the rays whose crossings do not sum to zero, as in _vote_changes
         parity = np.zeros(n, dtype=np.uint8)
         np.bitwise_xor.at(parity, (rb, rc, s), 1)
         parity = np.bitwise_xor.accumulate(parity, axis=2)[bad]
@@ -432,54 +432,98 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
 
 
 def _occupancy(hits, shape) -> np.ndarray:
-    votes = map_threads(lambda h: _axis_votes(h, shape), hits)
-    total = votes[0]
-    for v in votes[1:]:
-        total += v
-    return total >= 3
+    """At least half of the six estimates (three axes, both ends of each ray) say inside."""
+    changes = map_threads(lambda h: _vote_changes(h, shape), hits)
+    # Axis 2 first: its rays run along memory, so its votes come out whole from one np.repeat, which is
+    # then the buffer the others add into plane by plane (np.cumsum along an axis is several times slower
+    # than the whole of this).
+    total = _votes_along_memory(changes[2], shape)
+    for axis in (0, 1):
+        _add_votes_by_planes(total, axis, changes[axis])
+    return np.greater_equal(total, 3, out=total.view(bool))
 
 
-def _axis_votes(h: _Hits, shape) -> np.ndarray:
-    """How many of the two ends of each voxel's ray along h.axis say it is inside (0, 1 or 2, uint8)."""
-    n = shape[h.axis]
-    stride = (shape[1] * shape[2], shape[2], 1)[h.axis]
-    winding = np.zeros(shape, dtype=np.int16)
-    # A ray along +axis entering through a face that faces -axis steps the winding up; the step
-    # applies from the first voxel centre past the crossing.
-    np.add.at(winding.reshape(-1), h.key + stride, -h.sign.astype(np.int16))
-    np.cumsum(winding, axis=h.axis, dtype=np.int16, out=winding)
-    total = np.take(winding, [n - 1], axis=h.axis)
-    from_start = winding != 0
-    # Counted from the far end: the same crossings, referenced to the ray's total.
-    from_end = winding != total
-    del winding
-    inconsistent = np.flatnonzero(total != 0)
-    if inconsistent.size:
-        # On a closed surface every full ray sums to zero however its parts overlap. A ray whose
-        # crossings do not sum to zero met faces wound against their neighbours (or a hole); the
-        # even-odd rule does not care about winding, so it decides those rays - only those, which are few.
-        _even_odd(h, shape, inconsistent, from_start, from_end)
-    votes = from_start.view(np.uint8)
-    votes += from_end
-    return votes
-
-
-def _even_odd(h: _Hits, shape, rays: np.ndarray, from_start: np.ndarray, from_end: np.ndarray) -> None:
-    """Overwrite the two ends' answers on the rays along h.axis with flat indices `rays` (into the grid
-    with that axis dropped) by the parity of their crossings."""
+def _vote_changes(h: _Hits, shape):
+    """How many of the two ends of each voxel's ray along h.axis say it is inside (0, 1 or 2), as changes
+    along the rays: (ray, position, change), where ray is the flat index of the ray in the grid with h.axis
+    dropped and the vote changes by `change` (int8) from the voxel at `position` on. Every ray's vote is 0
+    before its first change and after its last, which may sit at ``position = shape[h.axis]``, past the
+    ray's end. Unordered, and a ray may have several changes at one position."""
     axis, n = h.axis, shape[h.axis]
     across = tuple(d for a, d in enumerate(shape) if a != axis)
+    if not len(h.key):
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int8)
     where = np.unravel_index(h.key, shape)
-    position = where[axis] + 1  # the parity flips from the first voxel centre past the crossing
+    # A ray along +axis entering through a face that faces -axis steps the winding up; the step
+    # applies from the first voxel centre past the crossing.
+    position = where[axis] + 1
     ray = np.ravel_multi_index(tuple(w for a, w in enumerate(where) if a != axis), across)
-    row = np.searchsorted(rays, ray)
-    mine = (row < len(rays)) & (rays[np.minimum(row, len(rays) - 1)] == ray) & (position < n)
-    parity = np.zeros((len(rays), n), dtype=np.uint8)
-    np.bitwise_xor.at(parity, (row[mine], position[mine]), 1)
-    np.bitwise_xor.accumulate(parity, axis=1, out=parity)
-    lines = np.unravel_index(rays, across)
-    np.moveaxis(from_start, axis, -1)[lines] = parity == 1
-    np.moveaxis(from_end, axis, -1)[lines] = parity != parity[:, -1:]
+    order = np.argsort(ray * (n + 1) + position)
+    ray, position = ray[order], position[order]
+    step = -h.sign[order].astype(np.int64)
+
+    first = np.flatnonzero(np.concatenate(([True], ray[1:] != ray[:-1])))
+    count = np.diff(np.append(first, len(ray)))
+    last = first + count - 1
+    winding = np.cumsum(step)
+    winding -= np.repeat(winding[first] - step[first], count)
+    total = winding[last]
+    # Counted from the far end the crossings are the same, referenced to the ray's total: on a ray whose
+    # crossings sum to zero both ends agree. On a closed surface every full ray sums to zero however its
+    # parts overlap; a ray that does not met faces wound against their neighbours (or a hole), and the
+    # even-odd rule, which does not care about winding, decides it: the parity after each crossing,
+    # against 1 from the start and against the ray's own parity from the end.
+    parity = (np.arange(len(ray)) - np.repeat(first, count) + 1) & 1
+    ray_parity = np.repeat(count & 1, count)
+    consistent = np.repeat(total == 0, count)
+    inside = winding != 0
+    from_start = np.where(consistent, inside, parity == 1)
+    from_end = np.where(consistent, inside, parity != ray_parity)
+    vote = from_start.astype(np.int8) + from_end.astype(np.int8)
+    # before its first crossing a ray is outside from the start, and from the end if its parity is even
+    start = np.where(total == 0, 0, count & 1).astype(np.int8)
+    before = np.empty_like(vote)
+    before[1:] = vote[:-1]
+    before[first] = start
+
+    rays = ray[first]
+    ray = np.concatenate((rays, ray, rays))
+    position = np.concatenate((np.zeros(len(rays), np.int64), position, np.full(len(rays), n)))
+    change = np.concatenate((start, vote - before, -vote[last]))
+    keep = change != 0
+    return ray[keep], position[keep], change[keep]
+
+
+def _votes_along_memory(changes, shape) -> np.ndarray:
+    """The votes of the rays along axis 2 (int8, the grid's shape): each ray is a run of memory, so the
+    flat grid is a sequence of constant stretches between the changes."""
+    ray, position, change = changes
+    flat = ray * shape[2] + position  # a ray's end is the next one's start
+    order = np.argsort(flat)
+    flat = flat[order]
+    vote = np.cumsum(change[order], dtype=np.int64)
+    last = np.flatnonzero(np.append(flat[1:] != flat[:-1], True))
+    bounds = np.concatenate(([0], flat[last], [int(np.prod(shape))]))
+    values = np.concatenate(([0], vote[last])).astype(np.int8)
+    return np.repeat(values, np.diff(bounds)).reshape(shape)
+
+
+def _add_votes_by_planes(total: np.ndarray, axis: int, changes) -> None:
+    """Add the votes of the rays along `axis` to `total` a plane across the axis at a time: a running plane
+    of votes takes each plane's changes and is added to it."""
+    n = total.shape[axis]
+    ray, position, change = changes
+    order = np.argsort(position)
+    ray, change = ray[order], change[order]
+    bounds = np.searchsorted(position[order], np.arange(n + 1))
+    running = np.zeros(tuple(d for a, d in enumerate(total.shape) if a != axis), dtype=np.int8)
+    flat = running.reshape(-1)
+    planes = np.moveaxis(total, axis, 0)
+    for i in range(n):
+        lo, hi = bounds[i], bounds[i + 1]
+        if hi > lo:
+            np.add.at(flat, ray[lo:hi], change[lo:hi])
+        np.add(planes[i], running, out=planes[i])
 
 
 def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
