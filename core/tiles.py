@@ -167,8 +167,9 @@ def sparse_plan(vertices, triangles, voxel_size: float, settings) -> Optional[Sp
     corners = (v[t] - np.asarray(grid.origin)) / voxel_size
     if not np.isfinite(corners).all():
         return None  # the dense job names what is wrong
-    f_lo = np.floor(corners.min(axis=1)).astype(np.int64)
-    f_hi = np.ceil(corners.max(axis=1)).astype(np.int64) + 1
+    # (pairwise over the three corners: several times faster than a reduction along a length-3 axis)
+    f_lo = np.floor(np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])).astype(np.int64)
+    f_hi = np.ceil(np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])).astype(np.int64) + 1
     halo = halo_widths(settings, voxel_size)["halo"]
     best, best_work = 0, SPARSE_SHARE * float(np.prod(shape))
     for tile in SPARSE_TILES:
