@@ -57,8 +57,7 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         field = _blended_field(vol[box], orig[box], sigma, was[box])
     del was
 
-    np.copyto(field, np.float32(_ZERO_NUDGE), where=(field < _ZERO_NUDGE) & (field > -_ZERO_NUDGE))
-    inside = field < 0
+    inside = _nudge(field)
     if not inside.any():
         # Every solid voxel sat on the surface (a slab about a voxel thick lying on a plane of voxel
         # centres), or the blur spread what weathering left thinner than zero: no level set to mesh.
@@ -129,28 +128,124 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
     wider than the blur, leaves it bit-for-bit alone farther than the blur's reach from any change, and
     fades smoothly in between.
     """
-    field = np.clip(orig, -1.0, 1.0)
-    field *= np.float32(0.5)
+    field = np.empty(orig.shape, np.float32)
+
+    def soft(a, b):
+        np.clip(orig[a:b], -1.0, 1.0, out=field[a:b])
+        field[a:b] *= np.float32(0.5)
+
+    _in_slabs(soft, field)
     if was is None:
         was = orig < 0
-    changed = vol != was
-    radius = int(np.ceil(3 * sigma))  # the blur's reach (truncate=3 below)
-    box = bounding_box(changed, radius)
-    if box is None:
+    index = np.flatnonzero(vol != was)
+    if not len(index):
         return field
-    added = changed & vol  # a weathered volume has none, but a caller's may
-    any_added = bool(added.any())
-    delta = (changed & was)[box].astype(np.float32)
+    # +1 removed, -1 added (a weathered volume has no added voxels, but a caller's may)
+    change = np.where(was[np.unravel_index(index, was.shape)], np.float32(1), np.float32(-1))
+    any_added = bool(change.min() < 0)
+    blurred = (index, change) if sigma == 0 else _blur_sparse(index, change, field.shape, sigma)
+    if blurred is None:
+        _add_dense_blur(field, index, change, sigma, any_added)
+        return field
+    index, change = blurred
+    flat = field.reshape(-1)
+    value = flat[index] + change
     if any_added:
-        delta -= added[box]
-    if sigma > 0:
-        delta = _blur(delta, sigma, "constant")
+        # never outside the original, even where a caller's volume grew
+        np.maximum(value, flat[index], out=value)
+    flat[index] = value
+    return field
+
+
+def _add_dense_blur(field: np.ndarray, index: np.ndarray, change: np.ndarray, sigma: float, any_added: bool):
+    """_blended_field's blurred change for a change too large to blur sparsely, on its bounding box."""
+    delta = np.zeros(field.shape, np.float32)
+    delta.reshape(-1)[index] = change
+    box = bounding_box(delta != 0, int(np.ceil(3 * sigma)))  # the blur's reach (truncate=3 below)
+    delta = _blur(delta[box], sigma, "constant")
     floor = field[box].copy() if any_added else None
     field[box] += delta
     if floor is not None:
-        # never outside the original, even where a caller's volume grew
         np.maximum(field[box], floor, out=field[box])
-    return field
+
+
+#: The sparse blur gives up (for the dense one) past this many voxels per voxel of the box: its index and
+#: value arrays cost about as much memory per voxel they hold as the dense blur's scratch per voxel of box.
+_SPARSE_LIMIT = 1 / 8
+
+#: scipy filters a 1-d array through a line buffer as long as the array, which falls out of cache; the packed
+#: runs are filtered as rows of this many voxels (each with its neighbours' voxels within reach).
+_PACKED_ROW = 4096
+
+
+def _blur_sparse(index: np.ndarray, value: np.ndarray, shape, sigma: float):
+    """The Gaussian blur (truncated at 3 sigma, zero beyond the array) of a volume that is zero but at the
+    flat indices ``index``: (sorted flat indices, float32 values) of every voxel within its reach,
+    bit-identical to ``ndimage.gaussian_filter(volume, sigma, mode="constant", truncate=3.0)`` there (zero
+    elsewhere). None where that many voxels would cost more than the dense blur (or not fit the keys).
+
+    scipy blurs axis by axis, each voxel's 1-d pass summing its own line's voxels within the kernel's reach,
+    in a fixed order, into float32. So each pass here packs, line by line, the runs of voxels within reach
+    of a nonzero one into one 1-d array (a run starts and ends with `reach` zeros, so no window sees another
+    run's voxels, just zeros as in the volume) and filters that: every voxel sums the same values in the
+    same order as in the volume.
+    """
+    reach = int(3.0 * sigma + 0.5)  # scipy's kernel radius for truncate=3
+    n0, n1, n2 = (int(n) for n in shape)
+    # A pass's key is (line, position) with the position fastest; each line has room for the reach beyond
+    # both ends and one key more, so runs never join across lines.
+    spans = [n + 2 * reach + 1 for n in (n0, n1, n2)]
+    size = n0 * n1 * n2
+    if max(size // n * s for n, s in zip((n0, n1, n2), spans)) >= 2 ** 31:
+        return None  # the keys must fit 31 bits to be sorted with the values below
+    limit = max(1024, int(_SPARSE_LIMIT * size))
+    i, jk = np.divmod(index, n1 * n2)
+    key = jk * spans[0] + i + reach
+    value = np.asarray(value, dtype=np.float32)
+    for axis in range(3):
+        # The values ride in the low bits, sorting with their keys (a plain sort is much faster than argsort).
+        both = (key << 32) | value.view(np.uint32)
+        both.sort()
+        key = both >> 32
+        value = both.astype(np.uint32).view(np.float32)
+        del both
+        starts = np.flatnonzero(np.diff(key) > 2 * reach + 1) + 1
+        bounds = np.concatenate(([0], starts, [len(key)]))
+        first = key[bounds[:-1]] - reach  # each run's first key, `reach` before its first nonzero voxel
+        length = key[bounds[1:] - 1] + reach + 1 - first
+        offset = np.cumsum(length) - length  # where each run starts in the packed array
+        total = int(offset[-1] + length[-1])
+        if total > limit:
+            return None
+        rows = -(-total // _PACKED_ROW)
+        packed = np.zeros(rows * _PACKED_ROW + 2 * reach, np.float32)
+        packed[key - np.repeat(first - offset - reach, np.diff(bounds))] = value
+        windows = np.lib.stride_tricks.sliding_window_view(packed, _PACKED_ROW + 2 * reach)[::_PACKED_ROW]
+        blurred = ndimage.gaussian_filter1d(windows, sigma, axis=1, mode="constant", truncate=3.0)
+        value = blurred[:, reach:reach + _PACKED_ROW].reshape(-1)[:total]
+        del packed, windows, blurred
+        # Along a run only this pass's axis varies, so the next pass's key (or, after the last, the flat
+        # index) is the run's first plus a fixed stride per voxel.
+        line, start = np.divmod(first, spans[axis])
+        start -= reach
+        if axis == 0:
+            j, k = np.divmod(line, n2)
+            stride = n2 * spans[1]
+            base = start * stride + k * spans[1] + j + reach
+        elif axis == 1:
+            i, k = np.divmod(line, n2)
+            stride = spans[2]
+            base = (i * n1 + start) * stride + k + reach
+        else:
+            stride = 1
+            base = line * n2 + start
+        key = np.repeat(base - offset * stride, length) + np.arange(total) * stride
+        n = (n0, n1, n2)[axis]
+        if np.any((start < 0) | (start + length > n)):
+            pos = np.repeat(start - offset, length) + np.arange(total)
+            within = (pos >= 0) & (pos < n)
+            key, value = key[within], value[within]
+    return key, value
 
 
 def _blur(volume: np.ndarray, sigma: float, mode: str) -> np.ndarray:
@@ -197,11 +292,50 @@ def _surface_cells(inside: np.ndarray) -> np.ndarray:
     a cell's mask at its far corner (index + 1); the mask is set at both corners of every such cell so it
     holds whichever corner a version reads (a test checks the result equals the unmasked one).
     """
-    mixed = _mixed_cells(inside)
     mask = np.zeros(inside.shape, dtype=bool)
-    mask[:-1, :-1, :-1] = mixed
-    mask[1:, 1:, 1:] |= mixed
+    n = len(inside)
+
+    def rows(a, b):
+        # rows a..b-1 of the mask: the lowest corners of cells a..b-1, the far corners of cells a-1..b-2
+        lo, hi = max(a - 1, 0), min(b, n - 1)
+        if hi <= lo:
+            return
+        mixed = _mixed_cells(inside[lo:hi + 1])
+        mask[a:hi, :-1, :-1] = mixed[a - lo:]
+        top = min(b - 1, hi)
+        mask[lo + 1:top + 1, 1:, 1:] |= mixed[:top - lo]
+
+    _in_slabs(rows, inside)
     return mask
+
+
+def _nudge(field: np.ndarray) -> np.ndarray:
+    """Moves the field's near-zeros to +_ZERO_NUDGE in place; returns where it is negative (inside)."""
+    inside = np.empty(field.shape, dtype=bool)
+    nudge = np.float32(_ZERO_NUDGE)
+
+    def rows(a, b):
+        f = field[a:b]
+        np.copyto(f, nudge, where=np.abs(f) < nudge)
+        np.less(f, 0, out=inside[a:b])
+
+    _in_slabs(rows, field)
+    return inside
+
+
+#: Voxels per slab of _in_slabs: its few temporaries stay in a core's cache.
+_SLAB_VOXELS = 1 << 18
+
+
+def _in_slabs(fn, volume: np.ndarray):
+    """fn(a, b) for slabs a:b of rows along axis 0 that cover the volume, on every thread.
+
+    Whole-box numpy passes each stream the box through memory; a slab's chain of them mostly stays in
+    cache, and numpy releases the GIL, so the slabs also share the cores."""
+    n = len(volume)
+    rows = max(1, _SLAB_VOXELS // max(1, volume[0].size)) if n else 1
+    cuts = list(range(0, n, rows)) + [n]
+    map_threads(lambda k: fn(cuts[k], cuts[k + 1]), range(len(cuts) - 1))
 
 
 def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):

@@ -440,3 +440,47 @@ def test_a_solid_whose_voxels_all_lie_on_its_surface_is_refused_not_a_scikit_ima
     assert vox.occupancy.any()
     with pytest.raises(WeatheringError, match="nothing is left to mesh: .*raise the resolution"):
         mesh_volume(vox.occupancy, vox.grid, original_sdf=vox.sdf)
+
+
+@pytest.mark.parametrize("sigma", [0.4, 1.0, 2.3, 4.0])
+@pytest.mark.parametrize("row", [5, 4096])
+def test_sparse_blur_is_one_gaussian_filter(sigma, row, monkeypatch):
+    """The meshing blurs only the runs of voxels within reach of a change; those voxels must be exactly one
+    scipy call's, and every other voxel zero (lines shorter than the reach, changes at the array's ends,
+    packed rows shorter than the reach included)."""
+    from scipy import ndimage
+
+    import core.meshing as meshing
+
+    monkeypatch.setattr(meshing, "_PACKED_ROW", row)
+    monkeypatch.setattr(meshing, "_SPARSE_LIMIT", 1000)
+    rng = np.random.default_rng(int(sigma * 10) + row)
+    for shape, density in [((14, 15, 22), 0.01), ((3, 17, 9), 0.3), ((20, 1, 7), 0.05), ((9, 8, 30), 0.002)]:
+        changed = rng.random(shape) < density
+        changed[0, 0, 0] = changed[-1, -1, -1] = True
+        volume = np.where(rng.random(shape) < 0.3, -1, 1).astype(np.float32) * changed
+        expected = ndimage.gaussian_filter(volume, sigma, mode="constant", truncate=3.0)
+        index, value = meshing._blur_sparse(np.flatnonzero(changed), volume[changed], shape, sigma)
+        assert np.all(np.diff(index) > 0)
+        got = np.zeros(shape, np.float32)
+        got.reshape(-1)[index] = value
+        np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("added", [False, True])
+def test_the_dense_blur_of_a_large_change_gives_the_same_field(weathered_slab, added, monkeypatch):
+    """A change too large for the sparse blur takes the dense one; both must give the same field."""
+    import core.meshing as meshing
+
+    s = weathered_slab
+    vol = s.volume.copy()
+    if added:  # a caller's volume may also grow past the original
+        vol[tuple(n // 2 for n in vol.shape)] = True
+        vol[:, :, -3] = True
+    sparse = meshing._blended_field(vol, s.vox.sdf, 1.3)
+    monkeypatch.setattr(meshing, "_SPARSE_LIMIT", 0)
+    changed = vol != (s.vox.sdf < 0)
+    assert changed.sum() > 1024  # past the sparse blur's floor, so it refuses
+    assert meshing._blur_sparse(np.flatnonzero(changed), np.ones(changed.sum(), np.float32), vol.shape, 1.3) is None
+    dense = meshing._blended_field(vol, s.vox.sdf, 1.3)
+    np.testing.assert_array_equal(sparse, dense)
