@@ -67,6 +67,8 @@ _MASK24 = np.uint64((1 << 24) - 1)
 _OFFSETS27 = tuple(itertools.product((-1, 0, 1), repeat=3))
 # Features outside the 3x3x3 block are at least D away; re-search when the best is within this factor of D².
 _FALLBACK_SLACK = np.float32(0.9999)
+# A cell is skipped when its nearest side, shrunk by this factor, is farther than the best feature so far.
+_BOUND_MARGIN = np.float32(0.9999)
 # Strata boundaries undulate with features this many layer thicknesses across.
 STRATA_NOISE_SCALE = 4.0
 
@@ -212,8 +214,8 @@ def _grains_flat(c: np.ndarray, f: np.ndarray, seed: int) -> np.ndarray:
     dims = high + 2 - lo
     if int(np.prod(dims, dtype=np.float64)) <= max(8 * n, 1 << 16):
         # Features of every cell in the bounding block, gathered by linear index. The same float32
-        # operations as _candidate_d2 in the same order (so bit-identical to the tensor path), written
-        # into reused buffers, and only the winning offset is kept per point until the end.
+        # operations as _candidate_d2 in the same order (so bit-identical to the tensor path), and only
+        # the winning offset is kept per point until the end.
         axes = [np.arange(lo[a], lo[a] + dims[a], dtype=np.int64) for a in range(3)]
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
         tx, ty, tz, tv = (t.ravel() for t in _cell_features(gx, gy, gz, seed))
@@ -221,23 +223,41 @@ def _grains_flat(c: np.ndarray, f: np.ndarray, seed: int) -> np.ndarray:
         rel = c - lo
         lin = (rel[:, 0] * dims[1] + rel[:, 1]) * dims[2] + rel[:, 2]
         fs = [np.ascontiguousarray(f[:, a]) for a in range(3)]
-        idx = np.empty_like(lin)
-        ax, ay, az = (np.empty(n, dtype=np.float32) for _ in range(3))
-        better = np.empty(n, dtype=bool)
         winner = np.zeros(n, dtype=np.uint8)
         deltas = [int((o[0] * dims[1] + o[1]) * dims[2] + o[2]) for o in _OFFSETS27]
-        for k, o in enumerate(_OFFSETS27):
-            np.add(lin, deltas[k], out=idx)
-            for buf, table, fa, oa in ((ax, shifted[0], fs[0], o[0]), (ay, shifted[1], fs[1], o[1]),
-                                       (az, shifted[2], fs[2], o[2])):
-                table[oa].take(idx, out=buf, mode="clip")
-                buf -= fa
+        # Cells sharing an edge or a corner with the point's own are tried only where the nearest side of
+        # that cell is nearer than the best feature so far: after the own cell and its six faces, that is
+        # a few points in ten. The winner is the first offset of _OFFSETS27 at the least distance, as when
+        # every offset is tried in that order; the bound's margin covers float32 rounding.
+        gap = [(fa * fa, (np.float32(1) - fa) * (np.float32(1) - fa)) for fa in fs]
+        for k in sorted(range(27), key=lambda k: sum(map(abs, _OFFSETS27[k]))):
+            o = _OFFSETS27[k]
+            sides = [gap[a][0 if o[a] < 0 else 1] for a in range(3) if o[a]]
+            if len(sides) < 2:
+                sub = None
+            else:
+                bound = sides[0] + sides[1] if len(sides) == 2 else (sides[0] + sides[1]) + sides[2]
+                sub = np.flatnonzero(bound * _BOUND_MARGIN <= best)
+                if sub.size == 0:
+                    continue
+            idx = lin + deltas[k] if sub is None else lin[sub] + deltas[k]
+            d2 = None
+            for table, fa, oa in ((shifted[0], fs[0], o[0]), (shifted[1], fs[1], o[1]), (shifted[2], fs[2], o[2])):
+                buf = table[oa].take(idx, mode="clip")
+                buf -= fa if sub is None else fa[sub]
                 buf *= buf
-            ax += ay
-            ax += az
-            np.less(ax, best, out=better)
-            np.minimum(best, ax, out=best)
-            np.copyto(winner, np.uint8(k), where=better)
+                if d2 is None:
+                    d2 = buf
+                else:
+                    d2 += buf
+            held = best if sub is None else best[sub]
+            better = (d2 < held) | ((d2 == held) & (np.uint8(k) < (winner if sub is None else winner[sub])))
+            if sub is None:
+                np.minimum(best, d2, out=best)
+                winner[better] = k
+            else:
+                best[sub] = np.minimum(held, d2)
+                winner[sub[better]] = k
         value = tv.take(lin + np.array(deltas, dtype=np.int64)[winner])
     else:
         # Sparse points over a wide region: hash the candidate cells directly.
