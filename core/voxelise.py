@@ -543,69 +543,105 @@ def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.ndarray:
+    # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
+    # nearby), summed over the axes. This happens in slabs of planes across axis 0 that stay in the
+    # cache: the maxima scattered over the whole grid spend most of their time waiting on memory.
+    run = map_threads if threads else _map
+    near = run(lambda h: _axis_inv2(occupancy, h), hits)
+    plane = occupancy[0].size
+    step = max(1, (1 << 19) // max(plane, 1))  # planes in 2 MB of float32
+    edges = np.append(np.arange(0, len(occupancy), step), len(occupancy))
+    # each group's rows in each slab
+    rows = [[np.searchsorted(key, edges * plane) for key, _, _ in groups] for groups in near]
+    inv2 = np.empty(occupancy.shape, dtype=np.float32)
+
+    def slabs(first):
+        scratch = np.zeros(step * plane, dtype=np.float32)
+        for s in range(first, len(edges) - 1, 2 if threads else 1):
+            out = inv2[edges[s]:edges[s + 1]]
+            flat = out.reshape(-1)
+            flat.fill(0)
+            start = edges[s] * plane
+            for axis, groups in enumerate(near):
+                # the first axis' maxima are the sum so far; the others' are added to it
+                target = flat if axis == 0 else scratch[:len(flat)]
+                for (_, at, value), bounds in zip(groups, rows[axis]):
+                    a, b = bounds[s], bounds[s + 1]
+                    np.maximum.at(target, at[a:b].reshape(-1) - start, value[a:b].reshape(-1))
+                if axis:
+                    flat += target
+                    target.fill(0)
+            # No crossing within reach on any axis (inv2 == 0) ends up at the band like everything
+            # beyond it.
+            np.maximum(out, np.float32(1 / SDF_BAND**2), out=out)
+            np.sqrt(out, out=out)
+            np.divide(1.0, out, out=out)
+            np.negative(out, out=out, where=occupancy[edges[s]:edges[s + 1]])
+
+    run(slabs, range(2 if threads else 1))
+    return inv2
+
+
+def _map(fn, items) -> list:
+    return [fn(item) for item in items]
+
+
+def _axis_inv2(occupancy: np.ndarray, h: _Hits):
+    """The voxels within `_AXIS_REACH` of each change of occupancy along h.axis on its ray, and their
+    float32 1/d^2 to it, as groups (key, at, value): at (flat indices) and value have a row per entry of
+    key, sorted flat indices in the slab of the row's voxels. One voxel may be listed several times."""
     shape = occupancy.shape
-    strides = (shape[1] * shape[2], shape[2], 1)
+    axis, n = h.axis, shape[h.axis]
+    stride = (shape[1] * shape[2], shape[2], 1)[axis]
+    below = _changes(occupancy, axis)
+    frac = np.full(len(below), 0.5, dtype=np.float32)
+    # Only crossings where the solid actually changes mark its surface: internal faces of overlapping
+    # parts and pairs of crossings inside one voxel gap are not the boundary. Changes without a
+    # crossing (decided by the vote at holes) keep the gap's midpoint.
+    if len(h.key) and len(below):
+        matched = np.zeros(len(below), dtype=bool)
+        # A crossing on (or within rounding of) a voxel centre bounds the gap on either side of that
+        # centre, and the vote may have put the change of occupancy in either; such crossings get a
+        # second chance against the neighbouring gap, after the exact matches.
+        low, high = h.frac < _ON_CENTRE, h.frac > 1 - _ON_CENTRE
+        candidates = (
+            (h.key, h.frac),
+            (h.key[low] - stride, np.ones(low.sum(), np.float32)),
+            (h.key[high] + stride, np.zeros(high.sum(), np.float32)),
+        )
+        for key, fr in candidates:
+            pos = np.minimum(np.searchsorted(below, key), len(below) - 1)
+            match = (below[pos] == key) & ~matched[pos]
+            frac[pos[match]] = fr[match]
+            matched[pos[match]] = True
     # Crossings are looked for well beyond the band: a grazing axis whose crossing lies outside the search
     # drops out of the sum and inflates the distance by 1/sqrt(1 - n_a^2); reach = 8 keeps that under 2%
     # at one voxel from the surface.
     reach = _AXIS_REACH
-    # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
-    # nearby), summed over the axes.
-    def axis_inv2(h, target=None):
-        axis = h.axis
-        stride = strides[axis]
-        below = _changes(occupancy, axis)
-        frac = np.full(len(below), 0.5, dtype=np.float32)
-        # Only crossings where the solid actually changes mark its surface: internal faces of overlapping
-        # parts and pairs of crossings inside one voxel gap are not the boundary. Changes without a
-        # crossing (decided by the vote at holes) keep the gap's midpoint.
-        if len(h.key) and len(below):
-            matched = np.zeros(len(below), dtype=bool)
-            # A crossing on (or within rounding of) a voxel centre bounds the gap on either side of that
-            # centre, and the vote may have put the change of occupancy in either; such crossings get a
-            # second chance against the neighbouring gap, after the exact matches.
-            low, high = h.frac < _ON_CENTRE, h.frac > 1 - _ON_CENTRE
-            candidates = (
-                (h.key, h.frac),
-                (h.key[low] - stride, np.ones(low.sum(), np.float32)),
-                (h.key[high] + stride, np.zeros(high.sum(), np.float32)),
-            )
-            for key, fr in candidates:
-                pos = np.minimum(np.searchsorted(below, key), len(below) - 1)
-                match = (below[pos] == key) & ~matched[pos]
-                frac[pos[match]] = fr[match]
-                matched[pos[match]] = True
-        coord = (below // stride) % shape[axis]
-        if target is None:
-            target = np.zeros(shape, dtype=np.float32)
-        flat = target.reshape(-1)
-        # a centre exactly on the surface gets a tiny finite distance rather than 1/0
-        down = np.maximum(frac, 1e-4)
-        up = np.maximum(1 - frac, 1e-4)
+    # a centre exactly on the surface gets a tiny finite distance rather than 1/0
+    down = np.maximum(frac, 1e-4)
+    up = np.maximum(1 - frac, 1e-4)
+    if axis == 0:
+        # A ray along axis 0 crosses the slabs: one group per offset, each sorted, and past either end
+        # of the ray is past the grid's.
+        at, value = [], []
         for o in range(reach):
-            ok = coord - o >= 0
-            np.maximum.at(flat, below[ok] - o * stride, 1 / (down[ok] + o) ** 2)
-            ok = coord + 1 + o < shape[axis]
-            np.maximum.at(flat, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
-        return target
-
-    if threads:
-        parts = map_threads(axis_inv2, hits)
-        inv2 = parts[0]
-        for part in parts[1:]:
-            inv2 += part
-        del parts
-    else:
-        # one scratch volume reused, rather than a fresh one per axis
-        inv2 = axis_inv2(hits[0])
-        scratch = np.empty_like(inv2)
-        for h in hits[1:]:
-            scratch.fill(0)
-            inv2 += axis_inv2(h, scratch)
-        del scratch
-    # No crossing within reach on any axis (inv2 == 0) ends up at the band like everything beyond it.
-    np.maximum(inv2, np.float32(1 / SDF_BAND**2), out=inv2)
-    np.sqrt(inv2, out=inv2)
-    np.divide(1.0, inv2, out=inv2)
-    np.negative(inv2, out=inv2, where=occupancy)
-    return inv2
+            at += [below - o * stride, below + (1 + o) * stride]
+            value += [1 / (down + o) ** 2, 1 / (up + o) ** 2]
+        return list(zip(at, at, value))
+    # A ray along axis 1 or 2 lies in one plane: one group, a row per change, so the voxels come in the
+    # order of the changes and stay near each other.
+    o = np.arange(reach)
+    of = o.astype(np.float32)  # float32 offsets: the same float32 sums as adding each offset on its own
+    at = np.concatenate((below[:, None] - o * stride, below[:, None] + (1 + o) * stride), axis=1)
+    value = np.concatenate((1 / (down[:, None] + of) ** 2, 1 / (up[:, None] + of) ** 2), axis=1)
+    coord = (below // stride) % n
+    edge = np.flatnonzero((coord < reach - 1) | (coord + 1 + reach > n))
+    if len(edge):
+        # past the ends of the ray: a zero at the change itself instead, which changes no maximum
+        c = coord[edge, None]
+        beyond = np.concatenate((c - o < 0, c + 1 + o >= n), axis=1)
+        at[edge] = np.where(beyond, below[edge, None], at[edge])
+        value[edge] = np.where(beyond, np.float32(0), value[edge])
+    # the slab of a row is the slab of its change
+    return [(below, at, value)]
