@@ -348,13 +348,15 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
     through those: the same crossings of the same pairs in the same order, so a tile sees bit-identical
     values. Keys are flat indices into `shape` either way."""
     b, c = (axis + 1) % 3, (axis + 2) % 3  # cyclic, so counter-clockwise in (b, c) means normal along +axis
-    u, w, a = p[:, :, b], p[:, :, c], p[:, :, axis]
+    # (corner, triangle) arrays: elementwise work on contiguous rows is several times faster than on
+    # the strided columns of p, and np.take per edge from them faster than indexing by (triangle, edge)
+    u, w, a = (np.ascontiguousarray(p[:, :, x].T) for x in (b, c, axis))
     stride = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
 
     # Canonical edges: each edge is evaluated from its lexicographically smaller 2-D end, so the two
     # triangles sharing it compute bit-identical values and differ only in the sign they apply.
     su, sw = u, w
-    eu, ew = np.roll(u, -1, axis=1), np.roll(w, -1, axis=1)  # edge e runs corner e -> corner e+1
+    eu, ew = u[[1, 2, 0]], w[[1, 2, 0]]  # edge e runs corner e -> corner e+1
     swap = (su > eu) | ((su == eu) & (sw > ew))
     au, aw = np.where(swap, eu, su), np.where(swap, ew, sw)
     du, dw = np.where(swap, su - eu, eu - su), np.where(swap, sw - ew, ew - sw)
@@ -362,11 +364,10 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
     # Sign of the edge function for a ray nudged by (eps, eps^2) in (b, c): decides rays exactly on edges.
     tie = np.where(dw != 0, -np.sign(dw), np.sign(du)).astype(np.int8)
 
-    # (three corners: pairwise minima beat a reduction along a length-3 axis by far)
-    b0 = np.ceil(np.minimum(np.minimum(u[:, 0], u[:, 1]), u[:, 2])).astype(np.int64)
-    b1 = np.floor(np.maximum(np.maximum(u[:, 0], u[:, 1]), u[:, 2])).astype(np.int64)
-    c0 = np.ceil(np.minimum(np.minimum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
-    c1 = np.floor(np.maximum(np.maximum(w[:, 0], w[:, 1]), w[:, 2])).astype(np.int64)
+    b0 = np.ceil(np.minimum(np.minimum(u[0], u[1]), u[2])).astype(np.int64)
+    b1 = np.floor(np.maximum(np.maximum(u[0], u[1]), u[2])).astype(np.int64)
+    c0 = np.ceil(np.minimum(np.minimum(w[0], w[1]), w[2])).astype(np.int64)
+    c1 = np.floor(np.maximum(np.maximum(w[0], w[1]), w[2])).astype(np.int64)
     if lines is not None:
         # Each triangle's range of rays as positions in the line lists instead of coordinates.
         lb, lc = (np.asarray(x, dtype=np.int64) for x in lines)
@@ -393,9 +394,9 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
         t_id = np.repeat(np.arange(sl.start, sl.stop), cnt)
         first = np.repeat(np.cumsum(cnt) - cnt, cnt)
         off = np.arange(total, dtype=np.int64) - first
-        ncs = nc[t_id]
-        pb = b0[t_id] + off // ncs
-        pc = c0[t_id] + off % ncs
+        ncs = np.take(nc, t_id)
+        pb = np.take(b0, t_id) + off // ncs
+        pc = np.take(c0, t_id) + off % ncs
         del off, first, ncs
         if lines is not None:
             pb, pc = lb[pb], lc[pc]
@@ -404,23 +405,29 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
         e_val = np.empty((3, total))
         e_sign = np.empty((3, total), dtype=np.int8)
         for e in range(3):
-            ea = (du[t_id, e] * (pcf - aw[t_id, e])) - (dw[t_id, e] * (pbf - au[t_id, e]))
+            ea = (np.take(du[e], t_id) * (pcf - np.take(aw[e], t_id))) - (
+                np.take(dw[e], t_id) * (pbf - np.take(au[e], t_id)))
             s = np.sign(ea).astype(np.int8)
-            s = np.where(s == 0, tie[t_id, e], s) * flip[t_id, e]
-            e_val[e] = ea * flip[t_id, e]
+            f = np.take(flip[e], t_id)
+            s = np.where(s == 0, np.take(tie[e], t_id), s) * f
+            e_val[e] = ea * f
             e_sign[e] = s
-        inside = (e_sign[0] == e_sign[1]) & (e_sign[1] == e_sign[2])
-        if not inside.any():
+        # (np.take at the indices: indexing by a boolean mask is several times slower)
+        inside = np.flatnonzero((e_sign[0] == e_sign[1]) & (e_sign[1] == e_sign[2]))
+        if not len(inside):
             continue
-        t_id, pb, pc = t_id[inside], pb[inside], pc[inside]
-        e_val = e_val[:, inside]
-        sign = e_sign[0, inside]
+        t_id, pb, pc = np.take(t_id, inside), np.take(pb, inside), np.take(pc, inside)
+        e_val = np.take(e_val, inside, axis=1)
+        sign = np.take(e_sign[0], inside)
         # Barycentric weights of corner e+2 are proportional to edge e's function; the weighted depth
         # stays inside the triangle's own depth range even for slivers.
         wsum = e_val.sum(axis=0)
-        depth_num = (e_val[0] * a[t_id, 2] + e_val[1] * a[t_id, 0] + e_val[2] * a[t_id, 1])
+        depth_num = (e_val[0] * np.take(a[2], t_id) + e_val[1] * np.take(a[0], t_id)
+                     + e_val[2] * np.take(a[1], t_id))
         safe = wsum != 0
-        depth = np.where(safe, depth_num / np.where(safe, wsum, 1.0), a[t_id].mean(axis=1))
+        depth = depth_num / np.where(safe, wsum, 1.0)
+        if not safe.all():
+            depth[~safe] = p[t_id[~safe], :, axis].mean(axis=1)
         k = np.floor(depth).astype(np.int64)
         keys.append(k * stride[axis] + pb * stride[b] + pc * stride[c])
         fracs.append((depth - k).astype(np.float32))
