@@ -88,8 +88,7 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     # Index coordinates: voxel centres (and so every ray) sit at integers.
     p = (tri - np.asarray(inner.origin)) / h
     # The three axes are independent until their votes and distances are summed.
-    hits = map_threads(lambda axis: _axis_hits(p, axis, inner.shape), range(3))
-    occ = _occupancy(hits, inner.shape)
+    hits, occ = _rays(p, inner.shape)
     if not occ.any():
         raise WeatheringError(
             "the mesh encloses no voxel centre at this resolution (a single sheet, or parts thinner than a "
@@ -149,8 +148,7 @@ def solid_box(p: np.ndarray, shape, lo, hi):
     hi = np.asarray(hi, dtype=np.int64)
     if not lo.any() and np.array_equal(hi, shape):
         # the whole grid (a job in one tile): solid's own voxelisation, whose rays are the box's
-        hits = map_threads(lambda axis: _axis_hits(p, axis, tuple(int(n) for n in shape)), range(3))
-        whole = _occupancy(hits, tuple(int(n) for n in shape))
+        hits, whole = _rays(p, tuple(int(n) for n in shape))
         return whole, lambda threads=True: _signed_distance(whole, hits, threads)
     lines = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi)]
     occ, hits = _occupancy_on_lines(p, shape, lines)
@@ -279,6 +277,8 @@ def _clean_triangles(vertices, triangles):
     ranked = v[order]
     ids = np.empty(len(v), dtype=np.int64)
     ids[order] = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
+    if keep.all():
+        return tri, ids[t]
     return tri[keep], ids[t[keep]]
 
 
@@ -438,9 +438,20 @@ def _axis_hits(p: np.ndarray, axis: int, shape, lines=None) -> _Hits:
     return _Hits(axis, np.empty(0, np.int64), np.empty(0, np.float32), np.empty(0, np.int8))
 
 
-def _occupancy(hits, shape) -> np.ndarray:
-    """At least half of the six estimates (three axes, both ends of each ray) say inside."""
-    changes = map_threads(lambda h: _vote_changes(h, shape), hits)
+def _rays(p: np.ndarray, shape):
+    """(hits, occupancy): the crossings of the rays along the three axes through every voxel centre of
+    `shape`, and the voxels at least half of the six estimates (three axes, both ends of each ray) say
+    are inside."""
+    def axis(a):
+        h = _axis_hits(p, a, shape)
+        return h, _vote_changes(h, shape)
+
+    hits, changes = zip(*map_threads(axis, range(3)))
+    return list(hits), _occupancy(changes, shape)
+
+
+def _occupancy(changes, shape) -> np.ndarray:
+    """The voxels that get at least 3 votes from the rays along the three axes (`_vote_changes`)."""
     # Axis 2 first: its rays run along memory, so its votes come out whole from one np.repeat, which is
     # then the buffer the others add into plane by plane (np.cumsum along an axis is several times slower
     # than the whole of this).
