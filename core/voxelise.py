@@ -551,13 +551,25 @@ def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
     hi = [slice(None)] * 3
     lo[axis] = slice(0, -1)
     hi[axis] = slice(1, None)
-    idx = np.flatnonzero(occupancy[tuple(lo)] != occupancy[tuple(hi)])
-    # from the flat index in the one-shorter array back to the full grid
-    if axis == 1:
-        idx += (idx // ((n1 - 1) * n2)) * n2
-    elif axis == 2:
-        idx += idx // (n2 - 1)
-    return idx
+    # In slabs of planes across axis 0 (2 MB): a comparison of the whole grid makes a grid-sized temporary
+    # to fault in and read back.
+    step = max(1, (1 << 21) // max(n1 * n2, 1))
+    parts = [np.empty(0, dtype=np.int64)]
+    for s in range(0, n0 - (axis == 0), step):
+        if axis == 0:
+            e = min(s + step, n0 - 1)
+            differ = occupancy[s:e] != occupancy[s + 1:e + 1]
+        else:
+            slab = occupancy[s:s + step]
+            differ = slab[tuple(lo)] != slab[tuple(hi)]
+        idx = np.flatnonzero(differ)
+        # from the flat index in the one-shorter array back to the full grid
+        if axis == 1:
+            idx += (idx // ((n1 - 1) * n2)) * n2
+        elif axis == 2:
+            idx += idx // (n2 - 1)
+        parts.append(idx + s * n1 * n2)
+    return np.concatenate(parts)
 
 
 def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.ndarray:
@@ -650,9 +662,12 @@ def _axis_inv2(occupancy: np.ndarray, h: _Hits):
     # A ray along axis 1 or 2 lies in one plane: one group, a row per change, so the voxels come in the
     # order of the changes and stay near each other.
     o = np.arange(reach)
-    of = o.astype(np.float32)  # float32 offsets: the same float32 sums as adding each offset on its own
-    at = np.concatenate((below[:, None] - o * stride, below[:, None] + (1 + o) * stride), axis=1)
-    value = np.concatenate((1 / (down[:, None] + of) ** 2, 1 / (up[:, None] + of) ** 2), axis=1)
+    at = below[:, None] + np.concatenate((-o * stride, (1 + o) * stride))
+    value = np.empty(at.shape, dtype=np.float32)
+    # float32 offsets: the same float32 sums as adding each offset on its own
+    np.add(down[:, None], o.astype(np.float32), out=value[:, :reach])
+    np.add(up[:, None], o.astype(np.float32), out=value[:, reach:])
+    np.divide(1, np.square(value, out=value), out=value)
     coord = (below // stride) % n
     edge = np.flatnonzero((coord < reach - 1) | (coord + 1 + reach > n))
     if len(edge):
