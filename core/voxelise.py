@@ -442,12 +442,15 @@ def _rays(p: np.ndarray, shape):
     """(hits, occupancy): the crossings of the rays along the three axes through every voxel centre of
     `shape`, and the voxels at least half of the six estimates (three axes, both ends of each ray) say
     are inside."""
-    def axis(a):
-        h = _axis_hits(p, a, shape)
-        return h, _vote_changes(h, shape)
-
-    hits, changes = zip(*map_threads(axis, range(3)))
-    return list(hits), _occupancy(changes, shape)
+    # Each axis in two halves of the triangles, so that the two cores stay busy to the end (three tasks
+    # on two leave one idle for a third of the time); the halves' crossings, one after the other, are
+    # the whole's.
+    half = len(p) // 2
+    parts = map_threads(lambda job: _axis_hits(p[job[1]], job[0], shape),
+                        [(a, part) for a in range(3) for part in (slice(0, half), slice(half, None))])
+    hits = [_Hits(a, *(np.concatenate((getattr(x, f), getattr(y, f))) for f in ("key", "frac", "sign")))
+            for a, (x, y) in enumerate(zip(parts[0::2], parts[1::2]))]
+    return hits, _occupancy(map_threads(lambda h: _vote_changes(h, shape), hits), shape)
 
 
 def _occupancy(changes, shape) -> np.ndarray:
