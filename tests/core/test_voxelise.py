@@ -364,3 +364,108 @@ def test_a_sheet_encloses_nothing_and_says_so():
         voxelise(plane.vertices, top, resolution=16)
     with pytest.raises(WeatheringError, match="encloses no voxel"):
         voxelise(plane.vertices, top, voxel_size=0.3)
+
+
+# --- the fast paths against plain ones -------------------------------------------------------------
+
+
+def plain_occupancy(hits, shape):
+    """The vote as first written: per axis a whole int16 winding grid by cumulative sum, the even-odd rule
+    on the rays whose crossings do not sum to zero."""
+    total = np.zeros(shape, dtype=np.uint8)
+    for h in hits:
+        n, stride = shape[h.axis], (shape[1] * shape[2], shape[2], 1)[h.axis]
+        winding = np.zeros(shape, dtype=np.int16)
+        np.add.at(winding.reshape(-1), h.key + stride, -h.sign.astype(np.int16))
+        winding = np.cumsum(winding, axis=h.axis, dtype=np.int16)
+        parity = np.zeros(shape, dtype=np.uint8)
+        np.bitwise_xor.at(parity.reshape(-1), h.key + stride, 1)
+        parity = np.bitwise_xor.accumulate(parity, axis=h.axis)
+        last = np.take(winding, [n - 1], axis=h.axis)
+        odd = np.broadcast_to(last != 0, shape)
+        total += np.where(odd, parity == 1, winding != 0)
+        total += np.where(odd, parity != np.take(parity, [n - 1], axis=h.axis), winding != last)
+    return total >= 3
+
+
+def plain_signed_distance(occupancy, hits):
+    """The distance as first written: every axis' maxima scattered over a whole grid, offset by offset."""
+    shape = occupancy.shape
+    inv2 = np.zeros(shape, dtype=np.float32)
+    for h in hits:
+        axis, n = h.axis, shape[h.axis]
+        stride = (shape[1] * shape[2], shape[2], 1)[axis]
+        lo, hi = [slice(None)] * 3, [slice(None)] * 3
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        differ = np.zeros(shape, dtype=bool)
+        differ[tuple(lo)] = occupancy[tuple(lo)] != occupancy[tuple(hi)]
+        below = np.flatnonzero(differ)
+        frac = np.full(len(below), 0.5, dtype=np.float32)
+        matched = np.zeros(len(below), dtype=bool)
+        low, high = h.frac < 1e-4, h.frac > 1 - 1e-4
+        for key, fr in ((h.key, h.frac), (h.key[low] - stride, np.ones(low.sum(), np.float32)),
+                        (h.key[high] + stride, np.zeros(high.sum(), np.float32))):
+            pos = np.minimum(np.searchsorted(below, key), len(below) - 1)
+            match = (below[pos] == key) & ~matched[pos]
+            frac[pos[match]] = fr[match]
+            matched[pos[match]] = True
+        coord = (below // stride) % n
+        down, up = np.maximum(frac, 1e-4), np.maximum(1 - frac, 1e-4)
+        part = np.zeros(inv2.size, dtype=np.float32)
+        for o in range(8):
+            ok = coord - o >= 0
+            np.maximum.at(part, below[ok] - o * stride, 1 / (down[ok] + o) ** 2)
+            ok = coord + 1 + o < n
+            np.maximum.at(part, below[ok] + (1 + o) * stride, 1 / (up[ok] + o) ** 2)
+        inv2 += part.reshape(shape)
+    distance = 1.0 / np.sqrt(np.maximum(inv2, np.float32(1 / SDF_BAND**2)))
+    return np.where(occupancy, -distance, distance)
+
+
+def soup(count=300, seed=1):
+    """Triangles anywhere: rays that cross them an odd number of times and sum to anything."""
+    corners = np.random.default_rng(seed).normal(size=(count * 3, 3))
+    return corners, np.arange(count * 3).reshape(-1, 3)
+
+
+def messy_sphere():
+    m = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    faces = m.faces[m.triangles_center[:, 2] < 0.8].copy()
+    faces[::7] = faces[::7, ::-1]
+    return m.vertices, faces
+
+
+@pytest.mark.parametrize("mesh", ["sphere", "messy", "soup", "overlap"])
+def test_occupancy_is_the_plain_winding_count(mesh):
+    from core import voxelise as vx
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v, f = {
+        "sphere": (s.vertices, s.faces),
+        "messy": messy_sphere(),
+        "soup": soup(),
+        "overlap": (np.vstack([s.vertices, s.vertices * 0.5 + 0.4]), np.vstack([s.faces, s.faces + len(s.vertices)])),
+    }[mesh]
+    p, grid = vx.index_triangles(v, f, voxel_size=0.045)
+    hits, occupancy = vx._rays(p, grid.shape)
+    assert np.array_equal(occupancy, plain_occupancy(hits, grid.shape))
+
+
+@pytest.mark.parametrize("threads", [True, False])
+def test_signed_distance_is_the_plain_scatter_in_many_slabs(threads):
+    from core import voxelise as vx
+
+    # a flat, tilted shell, so the grid has broad planes across axis 0 and the distance many slabs, and
+    # a soup inside it for rays that disagree
+    s = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    s.apply_scale([0.3, 1.0, 1.0])
+    s.apply_transform(trimesh.transformations.rotation_matrix(0.2, [0, 1, 1]))
+    corners, faces = soup(60, seed=2)
+    v = np.vstack([s.vertices, corners * 0.2])
+    f = np.vstack([s.faces, faces + len(s.vertices)])
+    p, grid = vx.index_triangles(v, f, voxel_size=2 / 230)
+    assert (1 << 19) // (grid.shape[1] * grid.shape[2]) * 4 < grid.shape[0]
+    hits, occupancy = vx._rays(p, grid.shape)
+    sdf = vx._signed_distance(occupancy, hits, threads)
+    assert sdf.dtype == np.float32
+    assert np.array_equal(sdf, plain_signed_distance(occupancy, hits))
