@@ -261,22 +261,33 @@ def _clean_triangles(vertices, triangles):
     """(T, 3, 3) float64 corner positions of the triangles with area, and (T, 3) ids of their corners'
     positions (equal ids = equal positions); loose vertices never enter."""
     v, t = check_mesh(vertices, triangles)
-    tri = v[t]
-    if not np.isfinite(tri).all():
-        raise WeatheringError("some face vertices are not finite (NaN or inf); fix or delete them")
-    lower, upper = point_bounds(tri.reshape(-1, 3))
-    extent = float((upper - lower).max())
-    area2 = np.sqrt(np.square(_cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).sum(axis=1))
-    # Relative threshold: collapsed and collinear faces from modelling carry no inside/outside information.
-    keep = area2 > 1e-12 * extent * extent
-    if not keep.any():
-        raise WeatheringError(f"all {len(t)} faces have zero area; the mesh has no surface to voxelise")
-    # Corners are welded by position, not index, so meshes with unwelded corners (STL-style) still form
-    # parts; welding the vertex array (rather than every corner) is the cheaper way for indexed meshes.
-    order = np.lexsort(v.T[::-1])
-    ranked = v[order]
-    ids = np.empty(len(v), dtype=np.int64)
-    ids[order] = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
+
+    def weld():
+        # Corners are welded by position, not index, so meshes with unwelded corners (STL-style) still
+        # form parts; welding the vertex array (rather than every corner) is the cheaper way for indexed
+        # meshes.
+        order = np.lexsort(v.T[::-1])
+        ranked = v[order]
+        ids = np.empty(len(v), dtype=np.int64)
+        ids[order] = np.concatenate([[0], np.cumsum(np.any(ranked[1:] != ranked[:-1], axis=1))])
+        return ids
+
+    def faces():
+        tri = v[t]
+        if not np.isfinite(tri).all():
+            raise WeatheringError("some face vertices are not finite (NaN or inf); fix or delete them")
+        lower, upper = point_bounds(tri.reshape(-1, 3))
+        extent = float((upper - lower).max())
+        area2 = np.sqrt(np.square(_cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])).sum(axis=1))
+        # Relative threshold: collapsed and collinear faces from modelling carry no inside/outside
+        # information.
+        keep = area2 > 1e-12 * extent * extent
+        if not keep.any():
+            raise WeatheringError(f"all {len(t)} faces have zero area; the mesh has no surface to voxelise")
+        return tri, keep
+
+    # (the sort of the welding is the longest step, and independent of the rest)
+    ids, (tri, keep) = map_threads(lambda job: job(), (weld, faces))
     if keep.all():
         return tri, ids[t]
     return tri[keep], ids[t[keep]]
