@@ -15,7 +15,6 @@ the literal reading of Eq. 1).
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -437,17 +436,15 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, k
     if d2 is None:
         d2 = squared_distance_to_background(a)
     r_lo, r_hi = table.reach()
-    # The plain opening does not depend on the material: its distance transform is started first, on a
-    # thread, and the band's material and erosion_p fill whatever it leaves idle (edt holds the GIL while
-    # it runs, so the overlap is partial, but never a loss).
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        opened = pool.submit(dilate_ball, d2 > r2, r2, near=near)
-        kept = d2 > r_hi * r_hi
-        band = (d2 > r_lo * r_lo) & ~kept
-        eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
-        del d2, kept, band
-        w = dilate_ball(eroded_p, r2, near=near)
-        w &= opened.result()
+    # One step after another, each on every core: the distance transforms hold the GIL for long stretches,
+    # so the band's material on a second thread beside one of them mostly waits (0.9 s of 1 s at 512).
+    kept = d2 > r_hi * r_hi
+    band = (d2 > r_lo * r_lo) & ~kept
+    eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
+    del kept, band
+    w = dilate_ball(d2 > r2, r2, near=near)
+    del d2
+    w &= dilate_ball(eroded_p, r2, near=near)
     if near is not None:
         w &= a  # the dilations are exact on a's voxels only
     return w
@@ -457,15 +454,14 @@ def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, off
     if d2 is None:
         d2 = squared_distance_to_background(a)
     r_lo, r_hi = table.reach()
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        eroded = d2 > r2
-        to_eroded = pool.submit(_distance_to, eroded, r2)
-        kept = d2 > r_hi * r_hi
-        band = (d2 > r_lo * r_lo) & ~kept
-        eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
-        del d2, kept, band, eroded
-        to_eroded_p = _distance_to(eroded_p, r2)
-        to_eroded = to_eroded.result()
+    # in sequence, as in _weather_once
+    kept = d2 > r_hi * r_hi
+    band = (d2 > r_lo * r_lo) & ~kept
+    eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
+    del kept, band
+    to_eroded = _distance_to(d2 > r2, r2)
+    del d2
+    to_eroded_p = _distance_to(eroded_p, r2)
     w = np.zeros(a.shape, bool)
     # The same voxels as dilate_ball(eroded_p, r2) & dilate_ball(eroded, r2).
     (f1, box1), (f2, box2) = to_eroded_p, to_eroded
