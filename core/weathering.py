@@ -545,8 +545,11 @@ def original_parts(original):
     """(labels or None, count, voxels per label) of the original's 26-connected parts, for
     `drop_fragments`: no labels when there is one part, which is what a stone mostly is."""
     parts, count = label_pieces(original)
-    sizes = label_sizes(parts, count)
-    return (parts if count > 1 else None), count, sizes
+    if count > 1:
+        return parts, count, label_sizes(parts, count)
+    # one part: its size is the stone's, counted on the bool volume (a quarter of the labels' bytes)
+    stone = int(np.count_nonzero(original))
+    return None, count, np.array([original.size - stone, stone][:count + 1], np.int64)
 
 
 def drop_fragments(shape, original, min_fraction: float, *, original_pieces=None) -> np.ndarray:
