@@ -465,9 +465,6 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
         sdf = pool.submit(signed_distance, False)
-        # Fragments are judged against the original's parts: they are labelled beside the weathering too.
-        parts = (pool.submit(weathering.original_parts, occupancy)
-                 if weathers and float(settings.drop_fragments) > 0 else None)
         # One distance transform serves the weathering's first erosion and the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
@@ -477,8 +474,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         intensity = directing_intensity(occupancy, distance, grid, v, t, mask, settings) if weathers else None
         if weathers and not morphological:
             shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
-            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments),
-                                              original_pieces=parts and parts.result())
+            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
         elif weathers:
             done = [0]
 
@@ -496,8 +492,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
                 intensity=intensity, each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None)
-            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments),
-                                              original_pieces=parts and parts.result())
+            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
         del intensity
@@ -539,8 +534,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                 break
             # Every step is a superset of the last, which is not empty: none of them is.
             stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
-            stone = weathering.drop_fragments(stone, occupancy, float(settings.drop_fragments),
-                                              original_pieces=parts and parts.result())
+            stone = weathering.drop_fragments(stone, occupancy, float(settings.drop_fragments))
             earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
     result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
     if settings.keep_steps and iterations > 1 and not weathers:

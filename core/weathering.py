@@ -552,14 +552,13 @@ def original_parts(original):
     return None, count, np.array([original.size - stone, stone][:count + 1], np.int64)
 
 
-def drop_fragments(shape, original, min_fraction: float, *, original_pieces=None) -> np.ndarray:
+def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     """Remove pieces that broke off: connected parts of `shape` holding less than `min_fraction` of the
     voxels of the `original` part they came from.
 
     Not part of the paper's operator, which keeps whatever the morphology leaves; a real stone's loose
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
     in one mesh) are judged each against itself, so a small pebble beside a big block survives.
-    original_pieces: ``original_parts(original)`` if the caller has it (a job labels it beside the weathering).
     """
     a = _as_volume(shape)
     o = _as_volume(original)
@@ -574,7 +573,7 @@ def drop_fragments(shape, original, min_fraction: float, *, original_pieces=None
     piece_size = label_sizes(pieces, count)
     if piece_size[1:].min() >= min_fraction * np.count_nonzero(o):
         return a.copy()  # no part is bigger than the whole original: every piece stays
-    parts, part_count, part_size = original_parts(o) if original_pieces is None else original_pieces
+    parts, part_count, part_size = original_parts(o)
     # Every piece lies inside one original part (weathering never adds voxels).
     origin_part = np.ones(count + 1, dtype=np.int64)
     if part_count > 1:

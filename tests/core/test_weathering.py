@@ -322,16 +322,12 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
     assert np.array_equal(drop_fragments(weathered, original, 0.0), weathered)
     with pytest.raises(WeatheringError, match="fraction"):
         drop_fragments(weathered, original, 2.0)
-    # the original's parts labelled beforehand (as a job does, beside the weathering) change nothing,
-    # whether the original is one part or two
+    # the original's parts as drop_fragments reads them, one part or two
     for whole in (original, original & ~np.pad(np.ones((5, 5, 5), bool), ((33, 2),) * 3)):
         parts = W.original_parts(whole)
         labels, count = mo.label_pieces(whole)
         assert parts[1] == count and np.array_equal(parts[2], np.bincount(labels.ravel(), minlength=count + 1))
         assert (parts[0] is None) == (count == 1)
-        for fraction in (0.0003, 0.01, 0.5):
-            assert np.array_equal(drop_fragments(weathered & whole, whole, fraction, original_pieces=parts),
-                                  drop_fragments(weathered & whole, whole, fraction))
 
 
 class RecordingField:
