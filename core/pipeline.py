@@ -157,10 +157,11 @@ class WeatheredMesh:
 # to 407 voxels along its length, 1 and 3 iterations: 26-32 B/voxel; 48 keeps the refusal on the safe side.
 BYTES_PER_VOXEL = 48
 FIXED_BYTES = 64 * 2**20
-# Seconds per voxel on the reference 2-core machine: voxelise, material and meshing once, then per
-# iteration (the same runs: 0.7 s for 6 M voxels and one iteration, 9 s for 30 M voxels and three).
-SECONDS_PER_VOXEL = 1.2e-7
-SECONDS_PER_VOXEL_ITERATION = 7e-8
+# Seconds per voxel on the reference 2-core machine: voxelise, meshing and the first distance transform
+# once, then per iteration (the remeshed Suzanne of bench_operator: 1.2 s for 8 M voxels and one
+# iteration, 5.0 s for 30 M and three, 4.5 s for 62 M and one, 12.3 s for 62 M and three).
+SECONDS_PER_VOXEL = 6e-8
+SECONDS_PER_VOXEL_ITERATION = 6e-8
 # A spheroidal or cavernous step is one FFT convolution of the stone's box (bench_tafoni: 30 steps on
 # 128³ in 0.6-0.9 s).
 SECONDS_PER_VOXEL_STEP = 2e-8
