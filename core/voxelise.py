@@ -178,43 +178,22 @@ def _occupancy_on_lines(p, shape, lines):
         return _axis_hits(p, axis, tuple(shape), (lines[(axis + 1) % 3], lines[(axis + 2) % 3]))
 
     hits = map_threads(axis_hits, range(3))
-    votes = map_threads(lambda h: _line_votes(h, tuple(shape), lines), hits)
-    total = votes[0]
-    for v in votes[1:]:
-        total += v
-    return total >= 3, hits
+    changes = map_threads(lambda h: _line_changes(h, tuple(shape), lines), hits)
+    return _occupancy(changes, tuple(len(x) for x in lines)), hits
 
 
-def _line_votes(h: _Hits, shape, lines) -> np.ndarray:
-    """The votes of `_vote_changes` at the voxels of the product of `lines`, from crossings along whole rays
-    (uint8, in axis order)."""
+def _line_changes(h: _Hits, shape, lines):
+    """`_vote_changes` on the grid of the product of `lines` (positions and rays numbered in the lists),
+    from the crossings along whole rays of `shape`: every crossing between two listed voxels changes the
+    vote from the next listed one on."""
     axis = h.axis
-    b, c = (axis + 1) % 3, (axis + 2) % 3
     g = np.unravel_index(h.key, shape)
-    rb = np.searchsorted(lines[b], g[b])
-    rc = np.searchsorted(lines[c], g[c])
-    # A crossing's step applies from the first voxel centre past it: from this position in the list on.
-    s = np.searchsorted(lines[axis], g[axis] + 1, "left")
-    n = (len(lines[b]), len(lines[c]), len(lines[axis]) + 1)  # the last slot: steps past every listed voxel
-    steps = np.zeros(n, dtype=np.int16)
-    np.add.at(steps, (rb, rc, s), -h.sign.astype(np.int16))
-    winding = np.cumsum(steps, axis=2, dtype=np.int16)
-    del steps
-    total = winding[:, :, -1:]
-    from_start = winding[:, :, :-1] != 0
-    from_end = winding[:, :, :-1] != total
-    bad = np.nonzero(total[:, :, 0] != 0)
-    if bad[0].size:
-        # the even-odd rule on the rays whose crossings do not sum to zero, as in _vote_changes
-        parity = np.zeros(n, dtype=np.uint8)
-        np.bitwise_xor.at(parity, (rb, rc, s), 1)
-        parity = np.bitwise_xor.accumulate(parity, axis=2)[bad]
-        from_start[bad] = parity[:, :-1] == 1
-        from_end[bad] = parity[:, :-1] != parity[:, -1:]
-    del winding, total
-    votes = from_start.view(np.uint8)
-    votes += from_end
-    return np.transpose(votes, np.argsort([b, c, axis]))
+    across = [a for a in range(3) if a != axis]
+    # the rays run through listed voxels, so their places in the lists are exact
+    ray = np.ravel_multi_index(tuple(np.searchsorted(lines[a], g[a]) for a in across),
+                               tuple(len(lines[a]) for a in across))
+    position = np.searchsorted(lines[axis], g[axis] + 1, "left")
+    return _changes_along_rays(ray, position, h.sign, len(lines[axis]))
 
 
 def grid_for(lower, upper, voxel_size: float, padding: int) -> Grid:
@@ -486,13 +465,19 @@ def _vote_changes(h: _Hits, shape):
     if not len(h.key):
         return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int8)
     where = np.unravel_index(h.key, shape)
-    # A ray along +axis entering through a face that faces -axis steps the winding up; the step
-    # applies from the first voxel centre past the crossing.
-    position = where[axis] + 1
+    # The step of a crossing applies from the first voxel centre past it.
     ray = np.ravel_multi_index(tuple(w for a, w in enumerate(where) if a != axis), across)
+    return _changes_along_rays(ray, where[axis] + 1, h.sign, n)
+
+
+def _changes_along_rays(ray, position, sign, n):
+    """`_vote_changes` from each crossing's ray, the position its step applies from (0..n) and its sign."""
+    if not len(ray):
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, np.int8)
+    # A ray along +axis entering through a face that faces -axis steps the winding up.
     order = np.argsort(ray * (n + 1) + position)
     ray, position = ray[order], position[order]
-    step = -h.sign[order].astype(np.int64)
+    step = -sign[order].astype(np.int64)
 
     first = np.flatnonzero(np.concatenate(([True], ray[1:] != ray[:-1])))
     count = np.diff(np.append(first, len(ray)))
@@ -530,6 +515,8 @@ def _votes_along_memory(changes, shape) -> np.ndarray:
     """The votes of the rays along axis 2 (int8, the grid's shape): each ray is a run of memory, so the
     flat grid is a sequence of constant stretches between the changes."""
     ray, position, change = changes
+    if not len(ray):
+        return np.zeros(shape, np.int8)  # no ray meets a face (a box of a tile, say)
     flat = ray * shape[2] + position  # a ray's end is the next one's start
     order = np.argsort(flat)
     flat = flat[order]

@@ -451,6 +451,31 @@ def test_occupancy_is_the_plain_winding_count(mesh):
     assert np.array_equal(occupancy, plain_occupancy(hits, grid.shape))
 
 
+@pytest.mark.parametrize("mesh", ["messy", "soup", "overlap"])
+def test_boxes_and_sparse_lattices_of_messy_meshes_voxelise_like_the_whole_grid(mesh):
+    """Tiles voxelise boxes (solid_box) and classify tiles from sparse lattices (occupancy_at): the same
+    votes as the whole grid's, the even-odd rule on inconsistent rays included."""
+    from core import voxelise as vx
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v, f = {
+        "messy": messy_sphere(),
+        "soup": soup(),
+        "overlap": (np.vstack([s.vertices, s.vertices * 0.5 + 0.4]), np.vstack([s.faces, s.faces + len(s.vertices)])),
+    }[mesh]
+    p, grid = vx.index_triangles(v, f, voxel_size=0.045)
+    whole = vx._rays(p, grid.shape)[1]
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        lo = rng.integers(0, np.array(grid.shape) - 2)
+        hi = lo + rng.integers(1, np.array(grid.shape) - lo + 1)
+        near = vx.triangles_near(p, lo, hi)
+        got, _ = vx.solid_box(p[near], grid.shape, lo, hi)
+        assert np.array_equal(got, whole[tuple(slice(a, b) for a, b in zip(lo, hi))])
+        lines = [np.sort(rng.choice(n, size=rng.integers(1, n + 1), replace=False)) for n in grid.shape]
+        assert np.array_equal(vx.occupancy_at(p, grid.shape, lines), whole[np.ix_(*lines)])
+
+
 @pytest.mark.parametrize("threads", [True, False])
 def test_signed_distance_is_the_plain_scatter_in_many_slabs(threads):
     from core import voxelise as vx
