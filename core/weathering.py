@@ -435,13 +435,9 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, k
         return _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2)
     if d2 is None:
         d2 = squared_distance_to_background(a)
-    r_lo, r_hi = table.reach()
     # One step after another, each on every core: the distance transforms hold the GIL for long stretches,
     # so the band's material on a second thread beside one of them mostly waits (0.9 s of 1 s at 512).
-    kept = d2 > r_hi * r_hi
-    band = (d2 > r_lo * r_lo) & ~kept
-    eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
-    del kept, band
+    eroded_p = _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset)
     w = dilate_ball(d2 > r2, r2, near=near)
     del d2
     w &= dilate_ball(eroded_p, r2, near=near)
@@ -450,15 +446,19 @@ def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, k
     return w
 
 
+def _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset):
+    """A pass's erosion_p, its material fetched (``fetch(band)``) only in the band where ε decides."""
+    r_lo, r_hi = table.reach()
+    kept = d2 > r_hi * r_hi
+    band = (d2 > r_lo * r_lo) & ~kept
+    return _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
+
+
 def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
     if d2 is None:
         d2 = squared_distance_to_background(a)
-    r_lo, r_hi = table.reach()
     # in sequence, as in _weather_once
-    kept = d2 > r_hi * r_hi
-    band = (d2 > r_lo * r_lo) & ~kept
-    eroded_p = _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
-    del kept, band
+    eroded_p = _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset)
     to_eroded = _distance_to(d2 > r2, r2)
     del d2
     to_eroded_p = _distance_to(eroded_p, r2)
@@ -541,17 +541,6 @@ def _epsilon(where, rows, shape, seed, iteration, corr, offset) -> np.ndarray:
     return np.clip(_NOISE_GAIN * noise, -1.0, 1.0)
 
 
-def original_parts(original):
-    """(labels or None, count, voxels per label) of the original's 26-connected parts, for
-    `drop_fragments`: no labels when there is one part, which is what a stone mostly is."""
-    parts, count = label_pieces(original)
-    if count > 1:
-        return parts, count, label_sizes(parts, count)
-    # one part: its size is the stone's, counted on the bool volume (a quarter of the labels' bytes)
-    stone = int(np.count_nonzero(original))
-    return None, count, np.array([original.size - stone, stone][:count + 1], np.int64)
-
-
 def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     """Remove pieces that broke off: connected parts of `shape` holding less than `min_fraction` of the
     voxels of the `original` part they came from.
@@ -571,9 +560,12 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     if count <= 1:
         return a.copy()
     piece_size = label_sizes(pieces, count)
-    if piece_size[1:].min() >= min_fraction * np.count_nonzero(o):
+    stone = int(np.count_nonzero(o))
+    if piece_size[1:].min() >= min_fraction * stone:
         return a.copy()  # no part is bigger than the whole original: every piece stays
-    parts, part_count, part_size = original_parts(o)
+    parts, part_count = label_pieces(o)
+    # one part (what a stone mostly is): its size is the stone's, not a pass over its labels
+    part_size = label_sizes(parts, part_count) if part_count > 1 else np.array([o.size - stone, stone])
     # Every piece lies inside one original part (weathering never adds voxels).
     origin_part = np.ones(count + 1, dtype=np.int64)
     if part_count > 1:

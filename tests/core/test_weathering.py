@@ -322,12 +322,21 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
     assert np.array_equal(drop_fragments(weathered, original, 0.0), weathered)
     with pytest.raises(WeatheringError, match="fraction"):
         drop_fragments(weathered, original, 2.0)
-    # the original's parts as drop_fragments reads them, one part or two
-    for whole in (original, original & ~np.pad(np.ones((5, 5, 5), bool), ((33, 2),) * 3)):
-        parts = W.original_parts(whole)
+    # against the definition, with the parts' sizes counted label by label, for an original of one part
+    # (sized without its labels) and of two
+    for whole in (original & ~np.pad(np.ones((5, 5, 5), bool), ((33, 2),) * 3), original):
         labels, count = mo.label_pieces(whole)
-        assert parts[1] == count and np.array_equal(parts[2], np.bincount(labels.ravel(), minlength=count + 1))
-        assert (parts[0] is None) == (count == 1)
+        part_size = np.bincount(labels.ravel(), minlength=count + 1)
+        for fraction in (0.0003, 0.01, 0.5):
+            cut = weathered & whole
+            pieces, n = mo.label_pieces(cut)
+            size = np.bincount(pieces.ravel(), minlength=n + 1)
+            expected = np.zeros_like(cut)
+            for k in range(1, n + 1):
+                part = labels[pieces == k][0]
+                if size[k] >= fraction * part_size[part]:
+                    expected |= pieces == k
+            assert np.array_equal(drop_fragments(cut, whole, fraction), expected)
 
 
 class RecordingField:
