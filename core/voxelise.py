@@ -577,7 +577,7 @@ def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.nd
     # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
     # nearby), summed over the axes. This happens in slabs of planes across axis 0 that stay in the
     # cache: the maxima scattered over the whole grid spend most of their time waiting on memory.
-    run = map_threads if threads else _map
+    run = map_threads if threads else (lambda fn, items: list(map(fn, items)))
     near = run(lambda h: _axis_inv2(occupancy, h), hits)
     plane = occupancy[0].size
     step = max(1, (1 << 19) // max(plane, 1))  # planes in 2 MB of float32
@@ -611,10 +611,6 @@ def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.nd
 
     run(slabs, range(2 if threads else 1))
     return inv2
-
-
-def _map(fn, items) -> list:
-    return [fn(item) for item in items]
 
 
 def _axis_inv2(occupancy: np.ndarray, h: _Hits):
