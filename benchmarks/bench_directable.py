@@ -35,10 +35,11 @@ if ROOT not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from core import exposure, shapes, weathering  # noqa: E402
-from core.grid import Grid  # noqa: E402
-from core.materials import MaterialField  # noqa: E402
-from core.weathering import Mineral  # noqa: E402
+from core.weathering import exposure, opening as weathering
+from core.volume import shapes  # noqa: E402
+from core.volume.grid import Grid  # noqa: E402
+from core.material.materials import MaterialField  # noqa: E402
+from core.weathering.opening import Mineral  # noqa: E402
 
 BUDGET = 1.5
 RADIUS = 6.0
@@ -155,12 +156,14 @@ def pipeline_budget(bell, n, reps):
 
     from skimage.measure import marching_cubes
 
-    from core import pipeline
+    from core.job import run as pipeline
+
+    from core.settings import MaterialSource, WeatherSettings
 
     verts, faces, _, _ = marching_cubes(np.pad(bell, 1).astype(np.float32), 0.5)
     verts = verts / n
-    settings = pipeline.WeatherSettings(resolution=n, radius=RADIUS * n / 230, seed=SEED,
-                                        material=pipeline.MaterialSource("grains", scale=GRAIN / 230))
+    settings = WeatherSettings(resolution=n, radius=RADIUS * n / 230, seed=SEED,
+                                        material=MaterialSource("grains", scale=GRAIN / 230))
     directed = dataclasses.replace(settings, exposure_strength=1.0, exposure_direction=RAIN)
     mask = np.clip((verts[:, 2] - verts[:, 2].min()) / np.ptp(verts[:, 2]), 0, 1).astype(np.float32)
     pipeline.weather_mesh(verts, faces, settings)  # warm-up

@@ -20,8 +20,8 @@ from scipy import ndimage
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from core.meshing import mesh_volume  # noqa: E402
-from core.voxelise import voxelise  # noqa: E402
+from core.volume.meshing import mesh_volume  # noqa: E402
+from core.volume.voxelise import voxelise  # noqa: E402
 
 BUDGET = 2.0
 

@@ -37,7 +37,7 @@ imports; the warm-up prints it). Per N it prints both times (wall clock and proc
 GN / operator against the target, face counts and volumes, then where the operator's time goes: the
 core pipeline's per-step timings (``WeatheredMesh.stats['timings']``, captured by wrapping
 ``pipeline.weather_mesh`` for the call, and ``stats['tiles']``, tile size, halo and counts, when it ran
-in tiles) and a direct call of ``core.pipeline.weather_mesh`` on the same arrays, which separates
+in tiles) and a direct call of ``core.weather_mesh`` on the same arrays, which separates
 Blender-side overhead.
 
 ``--isolate``: each measurement (one node run, one operator run) in a fresh child process (this script
@@ -46,7 +46,7 @@ resets its high-water mark (writes 5 to ``/proc/self/clear_refs``) just before t
 ``VmHWM`` from ``/proc/self/status`` right after it; where clear_refs is not writable it falls back to
 ``ru_maxrss`` (the whole child's peak, set-up and warm-up included) and says so. The peak is the whole
 process's (Blender, the scene and the imports included), not the rise. Peak RSS is printed for both sides
-per N and in the summary. The direct call of ``core.pipeline.weather_mesh`` is made in the last operator
+per N and in the summary. The direct call of ``core.weather_mesh`` is made in the last operator
 child of each N, after its timed part.
 """
 from __future__ import annotations
@@ -340,7 +340,7 @@ def breakdown(call) -> dict:
 
 
 def direct_call(pipeline, call) -> dict:
-    """``core.pipeline.weather_mesh`` called again on the captured call's arrays, outside the operator."""
+    """``core.weather_mesh`` called again on the captured call's arrays, outside the operator."""
     vertices, triangles, settings = call[:3]
     with Clock() as clock:
         again = pipeline.weather_mesh(vertices, triangles, settings)
@@ -350,12 +350,12 @@ def direct_call(pipeline, call) -> dict:
 # --------------------------------------------------------------------------------------------- child processes
 
 def setup(mesh_kind: str):
-    """(the source object, the extension's core.pipeline) in a freshly built scene."""
+    """(the source object, the extension's core.job.run) in a freshly built scene."""
     import importlib
 
     suzanne = build_scene(mesh_kind)
     ext = importlib.import_module(enable_extension())
-    return suzanne, importlib.import_module(ext.__name__ + ".core.pipeline")
+    return suzanne, importlib.import_module(ext.__name__ + ".core.job.run")
 
 
 def child_main(kind: str, n: int, band: int, mesh_kind: str, direct: bool):
@@ -586,7 +586,7 @@ def main(argv=None):
               f"{o['wall'] - o['inner']:.2f} s")
         if direct is not None:
             steps = ", ".join(f"{k} {v:.2f}" for k, v in direct["timings"].items())
-            print(f"    core.pipeline.weather_mesh called directly ({where}): {direct['wall']:.2f} s wall, "
+            print(f"    core.weather_mesh called directly ({where}): {direct['wall']:.2f} s wall, "
                   f"{direct['cpu']:.2f} s CPU ({steps}); {direct['faces']} faces")
         rows.append((n, g["wall"], o["wall"], ratio, cpu_ratio, verdict,
                      None if wide is None else wide["wall"] / o["wall"], g["peak"], o["peak"]))

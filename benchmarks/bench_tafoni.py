@@ -22,8 +22,8 @@ if ROOT not in sys.path:
 import numpy as np  # noqa: E402
 from scipy import signal  # noqa: E402
 
-from core import morphology, shapes  # noqa: E402
-from core.tafoni import tafoni  # noqa: E402
+from core.volume import morphology, shapes  # noqa: E402
+from core.weathering.tafoni import tafoni  # noqa: E402
 
 BUDGET = 10.0
 STEPS = 30

@@ -4,13 +4,13 @@
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections and the 512 pair
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --only-big --big 1024 2048  # the big jobs (long)
 
-Jobs: ``core.pipeline.weather_mesh`` (dense) and ``core.tiles.weather_tiled`` (tiles) with the default
+Jobs: ``core.weather_mesh`` (dense) and ``core.job.tiles.weather_tiled`` (tiles) with the default
 settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration, seed 0, on
 
 * an icosphere (trimesh, 5 subdivisions: 20 480 faces, radius 1) at resolution 256, 1024, 2048;
 * a rod of radius 0.06 and length √3 along the diagonal of its bounding cube (a 32-sided cylinder, its
   faces as long as the rod) at resolution 256: 99 % of the grid is air;
-* the paper's bell (``core.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
+* the paper's bell (``core.volume.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
   tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains;
 * two icospheres of radius 0.1 at opposite corners of a unit cube at 256 and 512: dense (the automatic
   mode's sparse choice turned off) against automatic, which tiles them (``tiles.sparse_plan``).
@@ -54,7 +54,7 @@ def make_mesh(shape: str):
     if shape == "bell":
         from skimage.measure import marching_cubes
 
-        from core import shapes
+        from core.volume import shapes
         n = 230
         verts, faces, _, _ = marching_cubes(np.pad(shapes.bell(n), 2).astype(np.float32), 0.5)
         return verts * (2.0 / n), faces[:, ::-1].copy()
@@ -78,8 +78,9 @@ def peak() -> int:
 
 
 def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> dict:
-    from core import tiles
-    from core.pipeline import WeatherSettings, weather_mesh
+    from core.job import tiles
+    from core.settings import WeatherSettings
+    from core.job.run import weather_mesh
 
     vertices, faces = make_mesh(shape)
     settings = WeatherSettings(resolution=resolution, radius=4.0, iterations=1)

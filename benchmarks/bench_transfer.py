@@ -38,8 +38,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from core.pipeline import WeatherSettings, weather_mesh  # noqa: E402
-from core.transfer import SurfaceIndex, map_surface, uv_islands  # noqa: E402
+from core.settings import WeatherSettings
+from core.job.run import weather_mesh  # noqa: E402
+from core.surface.transfer import SurfaceIndex, map_surface, uv_islands  # noqa: E402
 
 
 

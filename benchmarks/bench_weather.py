@@ -1,4 +1,4 @@
-"""Speed and memory of `core.weathering.weather` on the paper's bell (issue 2). Prints ratios; not a test.
+"""Speed and memory of `core.weathering.opening.weather` on the paper's bell (issue 2). Prints ratios; not a test.
 
     python benchmarks/bench_weather.py           # full run (~2-3 min on 2 cores)
     python benchmarks/bench_weather.py --quick   # 128³ bell, no 512³ run, no scipy-fallback subprocess
@@ -11,7 +11,7 @@ The paper needed 90 minutes for one radius-6 opening of its 230³ bell. Measured
 3. `weather` at radius 3, 6, 12 (minerals scaled with the radius);
 4. peak memory per voxel of the 230³ grid: tracemalloc (numpy allocations) and the peak-RSS rise of a
    fresh subprocess (which also sees the edt library's C++ buffers); the larger one counts;
-5. the same with the edt library disabled (core.morphology._edt = None, the scipy fallback);
+5. the same with the edt library disabled (core.volume.morphology._edt = None, the scipy fallback);
 6. a 512³ bell (time and peak memory, fresh subprocess).
 
 A summary table of PASS/MISS against the issue's targets closes the output.
@@ -38,8 +38,9 @@ if ROOT not in sys.path:
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from core import morphology, shapes, weathering  # noqa: E402
-from core.weathering import Mineral  # noqa: E402
+from core.volume import morphology, shapes
+from core.weathering import opening as weathering  # noqa: E402
+from core.weathering.opening import Mineral  # noqa: E402
 
 GRAIN = 8.0  # grain size in voxels; the ε correlation length follows it
 SEED = 1
@@ -66,8 +67,8 @@ def minerals(radius: float = BASE_RADIUS):
 
 def material(shape, seed: int = SEED):
     """(float32 volume in [0, 1], description): core.materials' Voronoi grains."""
-    from core.grid import Grid
-    from core.materials import MaterialField
+    from core.volume.grid import Grid
+    from core.material.materials import MaterialField
 
     grid = Grid((0.0, 0.0, 0.0), 1.0, tuple(int(n) for n in shape))
     m = MaterialField(grid, SimpleNamespace(kind="grains", scale=GRAIN), seed=seed).volume()
@@ -351,7 +352,7 @@ def main():
 
     # ---------------------------------------------------------------- 5. scipy fallback
     if morphology._edt is not None:
-        print(f"\n[5] scipy fallback (core.morphology._edt = None), radius 6, {n}³")
+        print(f"\n[5] scipy fallback (core.volume.morphology._edt = None), radius 6, {n}³")
         saved = morphology._edt
         morphology._edt = None
         try:

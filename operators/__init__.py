@@ -1,4 +1,4 @@
-"""Blender operators: thin adapters that read Blender data, call core.pipeline and write results."""
+"""Blender operators: thin adapters that read Blender data, call core.job.run and write results."""
 import bpy
 
 from . import bake, command_line, minerals, presets, properties, record, weather_stone

@@ -33,7 +33,7 @@ import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
 from ..core.errors import WeatheringError
-from ..core.jobs import NAVIGATION_EVENTS
+from ..core.job.process import NAVIGATION_EVENTS
 from . import mesh_io
 from .weather_stone import _redraw_panels, progress_printer
 

@@ -26,7 +26,7 @@ import bpy
 
 from ..core.errors import WeatheringError
 # The parser, the ranges, the presets and the defaults are Blender's and the trimesh path's alike.
-from ..core.options import (  # noqa: F401  (COMMAND, FORMATS, ... are this module's names too)
+from ..command.options import (  # noqa: F401  (COMMAND, FORMATS, ... are this module's names too)
     COMMAND,
     EXIT_READ,
     EXIT_USAGE,
@@ -47,7 +47,7 @@ from ..core.options import (  # noqa: F401  (COMMAND, FORMATS, ... are this modu
     read_preset,
     resolve,
 )
-from ..core import options
+from ..command import options
 from .bake import bake_results
 from .properties import SETTING_NAMES
 from .weather_stone import OUT_OF_MEMORY, weather_objects

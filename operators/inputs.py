@@ -10,10 +10,12 @@ from typing import Optional
 
 import numpy as np
 
-from ..core import pipeline
+from ..core.job import run as pipeline
+
+from ..core.settings import MIN_RESOLUTION, WeatherSettings, check_settings
 from ..core.errors import WeatheringError
-from ..core.jobs import WeatherJob
-from ..core import memory
+from ..core.job.process import WeatherJob
+from ..core.job import memory
 from . import image_stack, mesh_io
 from .properties import preferences, weather_settings
 
@@ -88,8 +90,8 @@ def named(name: str, check, *args):
         raise WeatheringError(f"'{name}': {e}") from None
 
 
-def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSettings,
-                      budget: Optional[int] = None) -> pipeline.WeatherSettings:
+def shared_voxel_size(inputs: list[ObjectInput], settings: WeatherSettings,
+                      budget: Optional[int] = None) -> WeatherSettings:
     """Several objects share the voxel size that `resolution` gives the largest of them.
 
     A set of assets weathered together then erodes by the same depth in world units, and every object
@@ -105,7 +107,7 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSetti
     shared = dataclasses.replace(settings, voxel_size=size)
     for item in inputs:
         across = float(np.max(item.bounds[1] - item.bounds[0])) / size
-        if across < pipeline.MIN_RESOLUTION:
+        if across < MIN_RESOLUTION:
             item.voxel_size = pipeline.voxel_size_for(*item.bounds, settings)
             item.estimate = _estimate(*item.bounds, settings, budget)
             item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
@@ -170,7 +172,7 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
     settings = weather_settings(props)
     if props.exposure_object and props.exposure_strength > 0:
         settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
-    pipeline.check_settings(settings)
+    check_settings(settings)
     budget = memory_budget(context)
     inputs = read_objects(context, objects, settings, props.mask, budget)
     settings = shared_voxel_size(inputs, settings, budget)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core import pipeline
+from ..core.job import run as pipeline
 from ..core.errors import WeatheringError
 
 COLOUR_ATTRIBUTE = "mineral_colour"

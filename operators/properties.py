@@ -17,7 +17,8 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core import options, pipeline
+from ..command import options
+from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, WeatherSettings
 
 # AddonPreferences must be keyed by the add-on's own package, which is one level above this module.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
@@ -104,7 +105,7 @@ class WeatherProperties:
     resolution: IntProperty(
         name="Resolution",
         description="Voxels along the object's longest axis. Memory and time grow with its cube",
-        default=128, min=8, soft_max=512, max=pipeline.MAX_RESOLUTION,
+        default=128, min=8, soft_max=512, max=MAX_RESOLUTION,
     )
     radius: FloatProperty(
         name="Radius",
@@ -392,7 +393,7 @@ class STONE_WEATHERING_preferences(bpy.types.AddonPreferences):
         self.layout.prop(self, "cluster_address")
 
 
-def weather_settings(props, images=None) -> pipeline.WeatherSettings:
+def weather_settings(props, images=None) -> WeatherSettings:
     """The core settings a holder of WeatherProperties (operator, scene or object record) describes."""
     return options.settings_from_holder(props, images)
 
@@ -435,7 +436,7 @@ def copy_minerals(source, target):
             setattr(item, f, value)
 
 
-def fill_minerals(collection, specs=pipeline.DEFAULT_MINERALS):
+def fill_minerals(collection, specs=DEFAULT_MINERALS):
     collection.clear()
     for spec in specs:
         item = collection.add()

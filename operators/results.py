@@ -6,7 +6,7 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.errors import WeatheringError
-from ..core.jobs import WeatherJob
+from ..core.job.process import WeatherJob
 from . import mesh_io
 from .properties import copy_settings
 from .shader import result_material

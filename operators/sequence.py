@@ -1,6 +1,6 @@
 """The aging sequence: iterations 1 … N of one job as objects that show one at a time along the timeline.
 
-The job weathers once with ``keep_steps`` (``core.pipeline``), so step k is exactly what a run with
+The job weathers once with ``keep_steps`` (``core.job.run``), so step k is exactly what a run with
 ``iterations=k`` makes; each step becomes an object with its own record (iterations = k), in a collection
 ``<name>_aging``, visible in the viewport and in renders only on its own frame (keyframed
 ``hide_viewport`` / ``hide_render``), so scrubbing the timeline ages the stone. The original stays.

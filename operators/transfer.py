@@ -13,7 +13,7 @@ from typing import Optional
 import bpy
 import numpy as np
 
-from ..core import transfer
+from ..core.surface import transfer
 from ..core.errors import WeatheringError
 from . import mesh_io
 
@@ -108,7 +108,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     """Give `obj` (a result, its mesh already written) the source's UV maps, materials and point attributes.
 
     mode: 'SOURCE' keeps the source's material slots when it has materials, 'MINERALS' keeps what the
-    result has (StoneWeathering). index: a ``core.transfer.SurfaceIndex`` of the source to reuse (the
+    result has (StoneWeathering). index: a ``core.surface.transfer.SurfaceIndex`` of the source to reuse (the
     aging sequence's steps share one). Returns what was done: ``uv_maps``, ``seam_faces`` (per UV map, the
     faces that straddled a seam), ``materials`` (True when the source's slots were kept), ``attributes``,
     and ``index`` for reuse.

@@ -1,6 +1,6 @@
 """``bpy.ops.object.weather_stone``: selected meshes in, weathered meshes out.
 
-A thin adapter: operators.inputs reads the meshes, core.jobs runs ``core.pipeline.weather_mesh`` (in a
+A thin adapter: operators.inputs reads the meshes, core.jobs runs ``core.weather_mesh`` (in a
 child process when the artist started it from the interface), operators.results writes what came back.
 All Blender data is read on the main thread before any work starts and all results are written on the
 main thread after every object has finished, so a cancelled or failed job leaves the scene exactly as it
@@ -11,7 +11,7 @@ from typing import Optional
 import bpy
 
 from ..core.errors import WeatheringError
-from ..core.jobs import WeatherJob, modal_action
+from ..core.job.process import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
 from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results

@@ -5,7 +5,7 @@
 
 Scenes (built by code):
 
-1. ``bell``       — the bell of Fig. 7: the CSG volume of ``core.shapes.bell`` (hollow body, protruding band,
+1. ``bell``       — the bell of Fig. 7: the CSG volume of ``core.volume.shapes.bell`` (hollow body, protruding band,
                     small handle) meshed into a Blender object, then run through the operator with radius 0
                     at resolution 230: the voxelised original with its three-mineral solid texture (Fig. 7c).
 2. ``opening`` / ``weathering`` — Fig. 8: the opening with a radius-6 ball (three minerals, all radius × 1,
@@ -179,7 +179,7 @@ def mesh_object(name: str, vertices, faces, collection):
 
 
 def bell_object(n: int, collection):
-    """The paper's CSG bell voxelised at n³ (core.shapes.bell), meshed into a 1-unit-tall-ish object.
+    """The paper's CSG bell voxelised at n³ (core.volume.shapes.bell), meshed into a 1-unit-tall-ish object.
 
     The volume is the same one the core tests use, meshed with the engine's own marching cubes and
     lightly smoothed so the operator re-voxelises a clean CSG surface rather than voxel steps.
@@ -533,7 +533,7 @@ def main(argv=None) -> int:
         bricks = dict(material_source="BRICKS", brick_size=tuple(v * h for v in plan.brick_voxels),
                       mortar=plan.mortar_voxels * h, bond_offset=0.5)
         castle_common = dict(common, resolution=plan.castle_resolution, smoothing=min(plan.smoothing, 0.7))
-        # core.materials.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
+        # core.material.materials.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
         # bricks'; the mortar erodes with 2.5 times that, both perturbed by ± 0.3 × (tests/core check
         # that the mortar recedes more than the bricks).
         castle_minerals = [

@@ -10,7 +10,6 @@ with the set recorded for the environment it runs in. A few seconds in all.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import platform
@@ -44,9 +43,9 @@ def _box(extents=(2.0, 1.2, 1.0)):
 
 
 def _jobs():
-    from core import pipeline
+    from core.settings import MaterialSource, WeatherSettings
 
-    S, M = pipeline.WeatherSettings, pipeline.MaterialSource
+    S, M = WeatherSettings, MaterialSource
     sphere, box = _icosphere(), _box()
     rng = np.random.default_rng(7)
     slices = [rng.random((24, 24)) for _ in range(6)]
@@ -84,7 +83,7 @@ def _digest(result) -> str:
 
 
 def compute() -> dict[str, str]:
-    from core import pipeline
+    from core.job import run as pipeline
 
     out = {}
     for name, ((v, t), settings, mask) in _jobs().items():

@@ -9,7 +9,7 @@ the option unset. ``normal`` and ``brick_size`` take three numbers separated by 
 more rows separated by ``;``, ``sequence`` and ``permute`` true/false. Relative paths are relative to the
 manifest's folder.
 
-Each asset is one task: the file command's Blender-free path (trimesh in, ``core.pipeline.weather_mesh``,
+Each asset is one task: the file command's Blender-free path (trimesh in, ``core.weather_mesh``,
 trimesh out) on a ``concurrent.futures`` executor (or, for an asset ``--tiles-from`` voxels across or more
 once core tiles a job on an executor, one task per tile on that same executor): worker processes on this machine by default
 (``--workers``, default one per core), or a Dask distributed cluster with ``--scheduler`` (its
@@ -253,7 +253,7 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
     --workers / --scheduler; `new_executor(workers) -> (executor, what, close)` makes the batch's own
     (default: make_executor).
 
-    An asset is one task on the executor. When core.pipeline tiles a job on an executor, an asset at
+    An asset is one task on the executor. When core.job.run tiles a job on an executor, an asset at
     `tiles_from` voxels across or more is run from here instead, its tiles going to the same executor,
     so one big asset spreads over every worker while the small ones keep theirs busy."""
     folder = manifest.resolve().parent

@@ -10,7 +10,7 @@ With Blender (the bpy module importable, or run by Blender) it is the same comma
 Without Blender it reads and writes OBJ/PLY/STL/glTF/GLB with trimesh and needs only numpy, scipy,
 scikit-image, trimesh (and, optionally, edt and cc3d): the mesh a cluster worker weathers. The options,
 presets and defaults are the same (``core.options``), every mesh goes through the same
-``core.pipeline.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
+``core.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
 glTF importers turn those Y-up files to Z-up and back on export, and Blender keeps positions in single
 precision, so this path does both too. Colours go to PLY and OBJ as sRGB (Blender's exporters' choice) and
 to glTF as linear (the format's). Image-stack slices are read with Pillow (8-bit images, converted as
@@ -66,7 +66,9 @@ def core_modules():
     (it uses relative imports only, so it needs no extension around it)."""
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
-    from core import errors, options, pipeline
+    from core import errors
+    from command import options
+    from core.job import run as pipeline
 
     return options, pipeline, errors
 
@@ -160,7 +162,7 @@ def make_executor(options, workers, scheduler):
     """(executor, what it is, closer) for the tiles: a Dask cluster's, or worker processes."""
     if scheduler:
         from core.errors import WeatheringError
-        from core.jobs import cluster_executor
+        from core.job.process import cluster_executor
 
         try:
             executor, close = cluster_executor(scheduler)
@@ -325,7 +327,7 @@ def read_meshes(options, path: Path) -> list:
 def check_memory(options, pipeline, errors, name, vertices, triangles, settings):
     """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does;
     the budget (bytes, None for no limit), which also decides whether the job runs in tiles."""
-    from core import memory
+    from core.job import memory
 
     limit = memory.memory_limit(0.0)
     try:
@@ -342,7 +344,7 @@ def check_memory(options, pipeline, errors, name, vertices, triangles, settings)
 
 
 def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
-    """One mesh through ``core.pipeline.weather_mesh``, its refusal as the Blender path words it."""
+    """One mesh through ``core.weather_mesh``, its refusal as the Blender path words it."""
     budget = check_memory(options, pipeline, errors, name, vertices, triangles, settings)
     try:
         # The tiles of this mesh on the caller's executor, in tiles when the dense job would not fit the

@@ -4,7 +4,7 @@ from __future__ import annotations
 import bpy
 
 from ..core.errors import WeatheringError
-from ..core import memory
+from ..core.job import memory
 from ..operators.bake import running_bake
 from ..operators.inputs import active_estimate, selected_meshes
 from ..operators.presets import PRESET_MENU

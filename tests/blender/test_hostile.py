@@ -213,7 +213,7 @@ def test_a_thin_plate_worn_away_may_also_lower_the_radius(settings, state):
 @pytest.mark.parametrize("limit", ["inf", "Infinity", "+inf"])
 def test_an_infinite_memory_limit_means_no_limit(ext, settings, state, monkeypatch, limit):
     monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", limit)
-    assert ext.core.memory.memory_limit() is None
+    assert ext.core.job.memory.memory_limit() is None
     estimate, budget = ext.operators.inputs.active_estimate(bpy.context)  # the panel's path
     assert budget is None and estimate.peak_bytes > 0
     (result,) = weathered(state, resolution=24, radius=1.0)
@@ -222,8 +222,8 @@ def test_an_infinite_memory_limit_means_no_limit(ext, settings, state, monkeypat
 
 def test_an_infinite_memory_preference_caps_nothing(ext):
     # Blender's property stores a huge finite number; a script calling the helper may pass infinity.
-    assert ext.core.memory.memory_limit(math.inf, available=123456) == 123456
-    assert ext.core.memory.memory_limit(math.inf, available=None) is None
+    assert ext.core.job.memory.memory_limit(math.inf, available=123456) == 123456
+    assert ext.core.job.memory.memory_limit(math.inf, available=None) is None
 
 
 # --- 4. loose vertices --------------------------------------------------------------------------------------
@@ -252,7 +252,7 @@ def test_loose_vertices_do_not_set_the_voxel_size(ext, settings, state, select, 
 
 
 def test_core_ignores_loose_vertices_too(ext):
-    pipeline = ext.core.pipeline
+    pipeline = ext.core.job.run
     corners, quads = box((-1, -1, -1), (1, 1, 1))
     triangles = [(q[0], q[1], q[2]) for q in quads] + [(q[0], q[2], q[3]) for q in quads]
     settings = pipeline.WeatherSettings(resolution=16, radius=0.0)

@@ -255,12 +255,12 @@ def test_objects_that_touch_weather_on_one_world_lattice(ext, settings, select):
     job = ext.operators.inputs.prepare_job(bpy.context, scene)
     h = job.settings.voxel_size
     assert h == pytest.approx(4.0 / scene.resolution)
-    grids = [core.voxelise.grid_for(*i.bounds, h, 0) for i in job.inputs]
+    grids = [core.volume.voxelise.grid_for(*i.bounds, h, 0) for i in job.inputs]
     for grid in grids:  # both grids sit on the world lattice of spacing h
         np.testing.assert_allclose(np.asarray(grid.origin), grid.lattice_origin * h, atol=1e-9)
     job.run()
     for item, together in zip(job.inputs, job.results):
-        alone = core.pipeline.weather_mesh(item.vertices, item.triangles, job.settings)
+        alone = core.weather_mesh(item.vertices, item.triangles, job.settings)
         np.testing.assert_array_equal(together.vertices, alone.vertices)
         np.testing.assert_array_equal(together.mineral_index, alone.mineral_index)
     # and both results have surface at the plane where they touch
@@ -456,7 +456,7 @@ def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, 
 
 def test_a_job_too_big_to_weather_at_once_runs_in_tiles_and_gives_the_same_stone(ext, settings, monkeypatch):
     # A budget the dense job exceeds but its tiles fit: the operator switches to tiles on its own.
-    pipeline = ext.core.pipeline
+    pipeline = ext.core.job.run
     settings.resolution = 128  # below about 100 voxels the tiles' halos cost more memory than they save
     cube = bpy.data.objects["Cube"]
     lower, upper = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
@@ -493,7 +493,7 @@ def test_running_out_of_memory_mid_job_is_reported_and_changes_nothing(ext, sett
     def exhausted(*_args, **_kwargs):
         raise MemoryError()
 
-    monkeypatch.setattr(ext.core.pipeline, "weather_mesh", exhausted)
+    monkeypatch.setattr(ext.core.job.run, "weather_mesh", exhausted)
     refused("Ran out of memory while weathering; nothing was changed", state)
 
 
@@ -575,15 +575,15 @@ def test_modal_loop_cancels_on_escape_and_only_finishes_once_the_worker_stopped(
 
     job.on_progress = hold
     job.start()
-    assert ext.core.jobs.modal_action(job, 'TIMER', 'NOTHING', False) == 'PROGRESS'
-    assert ext.core.jobs.modal_action(job, 'LEFTMOUSE', 'PRESS', False) == 'IGNORE'  # no editing mid-job
-    assert ext.core.jobs.modal_action(job, 'WHEELUPMOUSE', 'PRESS', False) == 'PASS'  # but the view still moves
-    assert ext.core.jobs.modal_action(job, 'ESC', 'PRESS', False) == 'CANCEL'
+    assert ext.core.job.process.modal_action(job, 'TIMER', 'NOTHING', False) == 'PROGRESS'
+    assert ext.core.job.process.modal_action(job, 'LEFTMOUSE', 'PRESS', False) == 'IGNORE'  # no editing mid-job
+    assert ext.core.job.process.modal_action(job, 'WHEELUPMOUSE', 'PRESS', False) == 'PASS'  # but the view still moves
+    assert ext.core.job.process.modal_action(job, 'ESC', 'PRESS', False) == 'CANCEL'
     job.cancel()
-    assert ext.core.jobs.modal_action(job, 'ESC', 'PRESS', True) != 'CANCEL'
+    assert ext.core.job.process.modal_action(job, 'ESC', 'PRESS', True) != 'CANCEL'
     release.set()
     job.wait(120)
-    assert ext.core.jobs.modal_action(job, 'TIMER', 'NOTHING', True) == 'FINISH'
+    assert ext.core.job.process.modal_action(job, 'TIMER', 'NOTHING', True) == 'FINISH'
     assert job.cancelled
     assert state() == before
 

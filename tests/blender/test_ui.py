@@ -58,7 +58,7 @@ def test_operator_keeps_the_documented_property_names():
 
 
 def test_scene_settings_default_to_the_core_minerals(ext):
-    defaults = ext.core.pipeline.DEFAULT_MINERALS
+    defaults = ext.core.DEFAULT_MINERALS
     minerals = bpy.context.scene.stone_weathering.minerals
     assert [m.name for m in minerals] == [d.name for d in defaults]
     for m, d in zip(minerals, defaults):
@@ -114,10 +114,10 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
     v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-0.6, 0.6)])
     t = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    weathered = core.pipeline.weather_mesh(v, t, s)
+    weathered = core.weather_mesh(v, t, s)
     # One mineral at the averaged radius with no spread: the engine's guarantee makes that the opening.
-    opening = core.pipeline.weather_mesh(v, t, dataclasses.replace(
-        s, minerals=(core.pipeline.MineralSpec("all", 0.0, 1.0, 1.0, 0.0),)))
+    opening = core.weather_mesh(v, t, dataclasses.replace(
+        s, minerals=(core.MineralSpec("all", 0.0, 1.0, 1.0, 0.0),)))
     h = weathered.stats["voxel_size"]
     away, _ = cKDTree(opening.vertices).query(weathered.vertices)
     print(f"{name}: {np.mean(away > 0.5 * h):.1%} of the surface departs from the opening")
@@ -127,9 +127,9 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
 def test_brick_wall_preset_gives_the_joints_to_the_mortar(ext, settings):
     apply_preset(preset_file("brick_wall"))
     s = ext.operators.properties.weather_settings(settings)
-    joint, brick = ext.core.materials.MORTAR_MAX / 2, 0.6
+    joint, brick = ext.core.material.materials.MORTAR_MAX / 2, 0.6
     names = [m.name for m in s.minerals]
-    index = ext.core.weathering.mineral_index(np.array([joint, brick]), ext.core.pipeline.core_minerals(s))
+    index = ext.core.weathering.opening.mineral_index(np.array([joint, brick]), ext.core.job.run.core_minerals(s))
     assert names[index[0]] == "mortar" and names[index[1]] != "mortar"
     mortar = next(m for m in s.minerals if m.name == "mortar")
     assert all(mortar.radius_scale > m.radius_scale for m in s.minerals if m is not mortar)
@@ -315,7 +315,7 @@ def test_panel_estimate_is_empty_without_an_active_mesh(ext):
 
 
 def test_memory_helper_reports_available_memory(ext):
-    available = ext.core.memory.available_bytes()
+    available = ext.core.job.memory.available_bytes()
     assert available is None or available > 16 * 1024 * 1024
 
 

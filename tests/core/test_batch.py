@@ -171,12 +171,14 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     rounding, the same faces (up to order)."""
     import dataclasses
 
-    from core import pipeline
+    from core.job import run as pipeline
+
+    from core.settings import WeatherSettings
 
     distributed = pytest.importorskip("distributed")
     torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
     v, t = np.asarray(torus.vertices), np.asarray(torus.faces)
-    settings = pipeline.WeatherSettings(resolution=96, radius=3, iterations=2)
+    settings = WeatherSettings(resolution=96, radius=3, iterations=2)
     dense = pipeline.weather_mesh(v, t, settings)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster, distributed.Client(cluster) as client:

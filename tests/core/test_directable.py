@@ -7,11 +7,11 @@ from hypothesis import given, settings, strategies as st
 from scipy import ndimage
 
 from core.errors import WeatheringError
-from core.grid import Grid
-from core.materials import MaterialField
-from core.noise import hash_uniform
-from core.pipeline import MaterialSource
-from core.weathering import Mineral, weather
+from core.volume.grid import Grid
+from core.material.materials import MaterialField
+from core.material.noise import hash_uniform
+from core.settings import MaterialSource
+from core.weathering.opening import Mineral, weather
 
 THREE = [Mineral("hard", 0.0, 0.4, 3.0, 1.0), Mineral("mid", 0.4, 0.75, 4.0, 1.0), Mineral("soft", 0.75, 1.0, 6.0, 1.0)]
 RADIUS = 4.0
@@ -155,7 +155,7 @@ def test_a_material_field_and_its_volume_agree_with_an_intensity(cube):
 
 
 def test_a_distance_given_by_the_caller_gives_the_same_voxels(cube, material):
-    from core.morphology import squared_distance_to_background
+    from core.volume.morphology import squared_distance_to_background
 
     intensity = smooth_field(cube.shape, 4, 7)
     kw = dict(seed=5, iterations=2, intensity=intensity)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from core import jobs, pipeline
+from core.job import process as jobs, run as pipeline
+from core.settings import ACCESSIBILITY_VOXELS, MaterialSource, WeatherSettings, check_settings, settings_from_dict
 from core.errors import WeatheringError
 
-SETTINGS = pipeline.WeatherSettings(resolution=48, radius=3.0, seed=2, smoothing=0.7,
-                                    material=pipeline.MaterialSource("grains", scale=0.15))
+SETTINGS = WeatherSettings(resolution=48, radius=3.0, seed=2, smoothing=0.7,
+                                    material=MaterialSource("grains", scale=0.15))
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +104,7 @@ def test_accessibility_is_in_world_units_and_only_when_asked(block):
     assert out.accessibility.shape == (len(out.vertices),)
     # the middle of an open face is as open as the probe goes
     face_middle = (np.abs(out.vertices[:, 2]) > 0.95) & (np.abs(out.vertices[:, :2]) < 0.5).all(axis=1)
-    np.testing.assert_allclose(out.accessibility[face_middle], pipeline.ACCESSIBILITY_VOXELS * h, rtol=0.05)
+    np.testing.assert_allclose(out.accessibility[face_middle], ACCESSIBILITY_VOXELS * h, rtol=0.05)
 
 
 def test_a_mask_reaches_a_job_in_a_child_process(sphere):
@@ -124,7 +125,7 @@ def test_a_mask_reaches_a_job_in_a_child_process(sphere):
 ])
 def test_settings_that_cannot_work_are_refused_before_any_voxel(change, message):
     with pytest.raises(WeatheringError, match=message):
-        pipeline.check_settings(dataclasses.replace(SETTINGS, **change))
+        check_settings(dataclasses.replace(SETTINGS, **change))
 
 
 @pytest.mark.parametrize("mask, message", [
@@ -141,4 +142,4 @@ def test_a_mask_that_does_not_fit_is_refused(sphere, mask, message):
 def test_the_settings_survive_the_trip_to_a_child_process():
     settings = dataclasses.replace(SETTINGS, mode="cavernous", exposure_direction=(1.0, 0.0, 0.5),
                                    exposure_strength=0.4, invert_mask=True, accessibility=True)
-    assert pipeline.settings_from_dict(dataclasses.asdict(settings)) == settings
+    assert settings_from_dict(dataclasses.asdict(settings)) == settings

@@ -6,11 +6,11 @@ import pytest
 from scipy import ndimage
 
 from core.errors import WeatheringError
-from core.exposure import accessibility, accessibility_at, directional_exposure
-from core.grid import Grid
-from core.materials import MaterialField
-from core.pipeline import MaterialSource
-from core.weathering import Mineral, weather
+from core.weathering.exposure import accessibility, accessibility_at, directional_exposure
+from core.volume.grid import Grid
+from core.material.materials import MaterialField
+from core.settings import MaterialSource
+from core.weathering.opening import Mineral, weather
 
 # the table: a base slab, a pillar, a top slab narrower than the base so the base keeps an open rim
 BASE = (slice(6, 58), slice(6, 58), slice(4, 12))
@@ -201,7 +201,7 @@ def test_a_v_groove_takes_balls_growing_with_the_height_above_its_apex(half_angl
 
 
 def test_accessibility_at_mesh_vertices_is_in_world_units():
-    from core.meshing import mesh_volume
+    from core.volume.meshing import mesh_volume
 
     gap, h = 8, 0.05
     a = np.zeros((48, 48, 28 + gap), bool)

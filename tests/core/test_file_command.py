@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core import options, pipeline
+from command import options
+from core.job import run as pipeline
+from core.settings import WeatherSettings
 from tests.blender.file_command import FAST, run_without_bpy, write_bad_files, write_inputs
 
 trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
@@ -52,7 +54,7 @@ def test_formats(inputs, tmp_path, ext):
 
 
 def test_every_mesh_and_the_same_as_weather_mesh(inputs, tmp_path):
-    """Two meshes in a file: each weathered on its own by core.pipeline.weather_mesh (no second pipeline),
+    """Two meshes in a file: each weathered on its own by core.weather_mesh (no second pipeline),
     in the world Blender's glTF importer makes (Z-up), and written back Y-up."""
     out = tmp_path / "two.glb"
     code, stdout, stderr = run_without_bpy(inputs["two"], out, *FAST)
@@ -156,7 +158,7 @@ def test_unwritable_output_is_exit_5(inputs, tmp_path):
     """The writer failing after the weathering: here the name is taken by a folder the rename cannot replace,
     created once the paths were checked (a race a pipeline can hit)."""
     weather_file = _weather_file()
-    result = pipeline.weather_mesh(*_tetrahedron(), pipeline.WeatherSettings(resolution=16, radius=0))
+    result = pipeline.weather_mesh(*_tetrahedron(), WeatherSettings(resolution=16, radius=0))
     target = tmp_path / "taken.ply"
     (target / "inside").mkdir(parents=True)
     with pytest.raises(options.Failure) as refused:
@@ -219,7 +221,7 @@ def test_read_preset_refuses_code(tmp_path):
 def test_defaults_are_the_engine_defaults():
     """With no options the settings are WeatherSettings' own defaults (up to single precision)."""
     built = options.weather_settings(options.resolve())
-    plain = pipeline.WeatherSettings()
+    plain = WeatherSettings()
     assert built.resolution == plain.resolution and built.iterations == plain.iterations
     assert built.correlation_length is None and not built.keep_steps
     assert [m.name for m in built.minerals] == [m.name for m in plain.minerals]

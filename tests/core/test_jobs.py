@@ -8,7 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from core import jobs, pipeline
+from core.job import process as jobs, run as pipeline
+from core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, settings_from_dict
 from core.errors import WeatheringError
 
 
@@ -25,7 +26,7 @@ def item(name, lower=(-1, -1, -1), upper=(1, 1, 1)):
     return SimpleNamespace(name=name, vertices=v, triangles=t)
 
 
-SMALL = pipeline.WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
+SMALL = WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
 
 
 def test_a_child_process_job_gives_exactly_the_in_process_result():
@@ -99,18 +100,18 @@ def test_a_child_killed_from_outside_is_reported_as_out_of_memory():
 
 def test_settings_survive_the_trip_to_the_child():
     images = [np.linspace(0, 1, 12).reshape(3, 4), np.ones((3, 4))]
-    settings = pipeline.WeatherSettings(
+    settings = WeatherSettings(
         resolution=40, radius=2.5, iterations=3, seed=7, correlation_length=3.0, smoothing=0.25,
-        drop_fragments=0.0, minerals=pipeline.DEFAULT_MINERALS[:1] + (
-            pipeline.MineralSpec("soft", 0.45, 1.0, 1.4, 0.1, (0.1, 0.2, 0.3)),),
-        material=pipeline.MaterialSource(kind="image_stack", images=images, permute=True, normal=(1, 0, 0)))
-    back = pipeline.settings_from_dict(dataclasses.asdict(settings))
+        drop_fragments=0.0, minerals=DEFAULT_MINERALS[:1] + (
+            MineralSpec("soft", 0.45, 1.0, 1.4, 0.1, (0.1, 0.2, 0.3)),),
+        material=MaterialSource(kind="image_stack", images=images, permute=True, normal=(1, 0, 0)))
+    back = settings_from_dict(dataclasses.asdict(settings))
     assert dataclasses.replace(back, material=None) == dataclasses.replace(settings, material=None)
     assert dataclasses.replace(back.material, images=None) == dataclasses.replace(settings.material, images=None)
     for a, b in zip(back.material.images, images):
         np.testing.assert_array_equal(a, b)
-    plain = pipeline.WeatherSettings()
-    assert pipeline.settings_from_dict(dataclasses.asdict(plain)) == plain
+    plain = WeatherSettings()
+    assert settings_from_dict(dataclasses.asdict(plain)) == plain
 
 
 @pytest.mark.parametrize("where", ["child", "here"])

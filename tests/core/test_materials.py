@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core import materials as M
+from core.material import materials as M
 from core.errors import WeatheringError
-from core.grid import Grid
-from core.pipeline import MaterialSource
+from core.volume.grid import Grid
+from core.settings import MaterialSource
 
 SOURCES = {
     "grains": MaterialSource(kind="grains", scale=0.3),
@@ -392,7 +392,7 @@ def test_fbm_is_smooth_and_spans_values():
 
 
 def test_fbm_single_octave_is_rescaled_core_value_noise():
-    from core.noise import value_noise
+    from core.material.noise import value_noise
     p = random_points(1000, seed=7)
     ref = 0.5 + 0.5 * value_noise(p, 0.8, seed=3, stream=M._S_FBM)
     np.testing.assert_allclose(M.fbm(p, 0.8, octaves=1, seed=3), ref, atol=1e-6)

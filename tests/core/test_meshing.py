@@ -8,10 +8,10 @@ import pytest
 import trimesh
 
 from core.errors import WeatheringError
-from core.grid import Grid
-from core.meshing import mesh_volume, mineral_colours, surface_attributes
-from core.voxelise import SDF_BAND, voxelise
-from core.weathering import Mineral
+from core.volume.grid import Grid
+from core.volume.meshing import mesh_volume, mineral_colours, surface_attributes
+from core.volume.voxelise import SDF_BAND, voxelise
+from core.weathering.opening import Mineral
 
 
 def centres(grid):
@@ -226,7 +226,7 @@ def test_default_smoothing_keeps_pits_and_bumps(weathered_slab):
 def test_skipping_cells_without_surface_changes_nothing(weathered_slab, monkeypatch):
     """mesh_volume tells marching cubes which cells hold surface; the mesh must be the one a scan of every
     cell gives (this breaks if scikit-image changes which corner of a cell it reads the mask at)."""
-    import core.meshing as meshing
+    import core.volume.meshing as meshing
 
     s = weathered_slab
     assert meshing._surface_cells(s.volume).mean() < 0.5  # it does skip most of the box
@@ -345,7 +345,7 @@ def test_the_exposed_grain_is_reported_not_the_air_in_front(sphere_voxels):
     v2, f2, n2 = mesh_volume(eroded, g, original_sdf=vox.sdf, normals=True)
     np.testing.assert_array_equal(v2, v)
     assert n2.shape == v.shape and np.allclose(np.linalg.norm(n2, axis=1), 1.0, atol=1e-5)
-    from core.meshing import _vertex_normals
+    from core.volume.meshing import _vertex_normals
     assert np.mean(np.sum(n2 * _vertex_normals(v, f), axis=1) > 0.9) > 0.99
     index2, _ = surface_attributes(v, g, material, TWO_MINERALS, vox.sdf, normals=n2)
     assert np.mean(index2 == 0) > 0.99
@@ -380,7 +380,7 @@ def test_depth_is_how_far_the_surface_receded(weathered_slab, recession):
     assert np.abs(depth[untouched]).max() < 0.01 * h
     assert depth.min() >= 0
     # what the pipeline passes instead: the weathering's own distance transform and a material function
-    from core.morphology import squared_distance_to_background
+    from core.volume.morphology import squared_distance_to_background
     d2 = squared_distance_to_background(s.vox.occupancy)
     asked = []
     field = types.SimpleNamespace(at=lambda cells: asked.append(cells) or material[tuple(cells.T)])
@@ -423,7 +423,7 @@ def test_blur_on_threads_is_one_gaussian_filter(sigma, mode, n0, monkeypatch):
     """The meshing blurs in slabs on every core; the voxels must be exactly one scipy call's."""
     from scipy import ndimage
 
-    import core.meshing as meshing
+    import core.volume.meshing as meshing
 
     monkeypatch.setattr(meshing, "THREADS", 3)  # more slabs than this machine may have cores
     v = np.random.default_rng(n0).random((n0, 11, 9)).astype(np.float32)
@@ -450,7 +450,7 @@ def test_sparse_blur_is_one_gaussian_filter(sigma, row, monkeypatch):
     packed rows shorter than the reach included)."""
     from scipy import ndimage
 
-    import core.meshing as meshing
+    import core.volume.meshing as meshing
 
     monkeypatch.setattr(meshing, "_PACKED_ROW", row)
     monkeypatch.setattr(meshing, "_SPARSE_LIMIT", 1000)
@@ -470,7 +470,7 @@ def test_sparse_blur_is_one_gaussian_filter(sigma, row, monkeypatch):
 @pytest.mark.parametrize("added", [False, True])
 def test_the_dense_blur_of_a_large_change_gives_the_same_field(weathered_slab, added, monkeypatch):
     """A change too large for the sparse blur takes the dense one; both must give the same field."""
-    import core.meshing as meshing
+    import core.volume.meshing as meshing
 
     s = weathered_slab
     vol = s.volume.copy()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from core import morphology as mo
+from core.volume import morphology as mo
 from core.errors import WeatheringError
 
 

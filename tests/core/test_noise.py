@@ -1,7 +1,7 @@
 """Hash-based randomness: reproducible, order-independent, in range, and smooth where asked."""
 import numpy as np
 
-from core.noise import hash_uniform, permute_index, value_noise, value_noise_grid
+from core.material.noise import hash_uniform, permute_index, value_noise, value_noise_grid
 
 
 def test_hash_is_a_function_of_its_keys_only():

@@ -1,6 +1,6 @@
 """The paper's §4 observations, asserted with measurements on a smaller bell (core only, no bpy).
 
-The bell is ``core.shapes.bell(N)`` with N = 128 instead of 230; every radius is scaled by N / 230 so the
+The bell is ``core.volume.shapes.bell(N)`` with N = 128 instead of 230; every radius is scaled by N / 230 so the
 features keep the proportions the paper relies on (handle thinner than the SE, band and wall thicker).
 
 Definitions used (honest, measurable stand-ins for the paper's visual statements):
@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from scipy import ndimage as ndi
 
-from core.grid import Grid
-from core.morphology import ball, opening
-from core.shapes import bell
-from core.weathering import Mineral, weather
+from core.volume.grid import Grid
+from core.volume.morphology import ball, opening
+from core.volume.shapes import bell
+from core.weathering.opening import Mineral, weather
 
 N = 128
 S = N / 230.0
@@ -35,16 +35,17 @@ R_OPEN = 6.0 * S  # the paper's radius-6 ball at 230³
 SPREAD = 2.0 * S  # the paper's 2-voxel perturbation
 R_ITER = 4.0 * S  # §4.2: radius 4
 C = (N - 1) / 2.0
-TOP, BOTTOM = 175 * S, 20 * S  # core.shapes.bell's crown and lip heights
+TOP, BOTTOM = 175 * S, 20 * S  # core.volume.shapes.bell's crown and lip heights
 
 
 def _grains(shape, feature_voxels=12.0 * S, seed=0):
     """The bell's material: mineral grains 12 voxels across at 230³ (two SE radii, as the main job uses:
     grains much smaller than the SE are papered over by the dilation), values in [0, 1]."""
-    from core import materials, pipeline
+    from core.material import materials
+    from core.settings import MaterialSource
 
     grid = Grid((0.0, 0.0, 0.0), 1.0, shape)
-    source = pipeline.MaterialSource(kind="grains", scale=feature_voxels)
+    source = MaterialSource(kind="grains", scale=feature_voxels)
     m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
     assert m.shape == tuple(shape)
     return m
@@ -78,7 +79,7 @@ def _concavities(volume, radius=2):
 
 
 def _profile(t):
-    return (48 + 22 * t + 32 * t**5) * S  # core.shapes.bell's outer radius (t = 0 crown, 1 lip)
+    return (48 + 22 * t + 32 * t**5) * S  # core.volume.shapes.bell's outer radius (t = 0 crown, 1 lip)
 
 
 def _regions():
@@ -192,7 +193,8 @@ def test_each_iteration_removes_more(bell_volumes):
 
 def _castle(brick=(8, 8, 6), mortar=2.0):
     """A wall 96 voxels long, 26 deep, 80 tall with a window and four merlons; bricks 8×8×6 voxels."""
-    from core import materials, pipeline
+    from core.material import materials
+    from core.settings import MaterialSource
 
     nx, ny, nz = 104, 34, 92
     a = np.zeros((nx, ny, nz), dtype=bool)
@@ -202,7 +204,7 @@ def _castle(brick=(8, 8, 6), mortar=2.0):
     window = (slice(40, 64), slice(0, ny), slice(30, 56))
     a[window] = False
     grid = Grid((0.0, 0.0, 0.0), 1.0, a.shape)
-    source = pipeline.MaterialSource(kind="bricks", brick_size=tuple(float(b) for b in brick),
+    source = MaterialSource(kind="bricks", brick_size=tuple(float(b) for b in brick),
                                      mortar=float(mortar), bond_offset=0.5)
     m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
     return a, m, window
@@ -210,7 +212,7 @@ def _castle(brick=(8, 8, 6), mortar=2.0):
 
 def test_castle_mortar_recedes_more_than_bricks():
     a, m, window = _castle()
-    from core.materials import MORTAR_MAX
+    from core.material.materials import MORTAR_MAX
 
     # As the main job: the SE radius is the bricks', mortar erodes with 2.5 times that, both ± 0.3 ×.
     radius = 2.0

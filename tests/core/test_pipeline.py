@@ -4,7 +4,8 @@ import pytest
 import trimesh
 
 from core.errors import Cancelled, WeatheringError
-from core.pipeline import MaterialSource, MineralSpec, WeatherSettings, estimate, weather_mesh
+from core.settings import MaterialSource, MineralSpec, WeatherSettings
+from core.job.run import estimate, weather_mesh
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +115,7 @@ def test_empty_mesh_is_refused():
 def test_an_image_stack_is_prepared_once_per_job(box, monkeypatch):
     """The weathering asks for the material once per iteration and the attributes once more; an image
     stack must be loaded (converted to grey and checked) once for all of them."""
-    from core import materials
+    from core.material import materials
 
     calls = []
     real = materials._prepare_stack

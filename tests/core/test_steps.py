@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from core import jobs, pipeline
-from core.weathering import Mineral, weather
+from core.job import process as jobs, run as pipeline
+from core.settings import MaterialSource, WeatherSettings
+from core.weathering.opening import Mineral, weather
 
-SETTINGS = pipeline.WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
-                                    material=pipeline.MaterialSource("grains", scale=0.25))
+SETTINGS = WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
+                                    material=MaterialSource("grains", scale=0.25))
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,11 @@ import pytest
 from scipy import ndimage
 from skimage.measure import marching_cubes, mesh_surface_area
 
-from core import morphology as mo
-from core import tafoni as T
+from core.volume import morphology as mo
+from core.weathering import tafoni as T
 from core.errors import WeatheringError
-from core.tafoni import durability_from_minerals, tafoni
-from core.weathering import Mineral
+from core.weathering.tafoni import durability_from_minerals, tafoni
+from core.weathering.opening import Mineral
 
 
 def sphericity(volume):

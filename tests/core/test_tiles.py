@@ -7,9 +7,11 @@ import pytest
 import trimesh
 from skimage.measure import marching_cubes
 
-from core import shapes, tiles, voxelise
+from core.volume import shapes, voxelise
+from core.job import tiles
 from core.errors import Cancelled, WeatheringError
-from core.pipeline import WeatherSettings, weather_mesh
+from core.settings import WeatherSettings
+from core.job.run import weather_mesh
 
 
 def edge_keys(vertices, grid):
@@ -171,7 +173,7 @@ def test_the_bell_with_its_handle_and_grains():
 
 @pytest.mark.parametrize("kind", ["image_stack", "bricks", "strata"])
 def test_every_material_is_keyed_on_the_world_lattice(kind):
-    from core.pipeline import MaterialSource
+    from core.settings import MaterialSource
 
     rng = np.random.default_rng(0)
     source = (MaterialSource(kind=kind, images=[rng.random((16, 16)) for _ in range(5)], permute=True)
@@ -253,7 +255,7 @@ def test_what_tiles_cannot_do_is_refused_with_a_reason():
 
 
 def test_the_estimate_is_bounded_by_the_tile_not_the_grid():
-    from core.grid import Grid
+    from core.volume.grid import Grid
 
     settings = WeatherSettings(resolution=1024, radius=4, iterations=1)
     grid = Grid((0.0, 0.0, 0.0), 1.0 / 1024, (1031, 1031, 1031))
@@ -286,7 +288,7 @@ def test_a_sub_box_voxelises_like_the_whole_grid():
 def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fit():
     from dataclasses import replace
 
-    from core.pipeline import estimate, face_bounds
+    from core.job.run import estimate, face_bounds
 
     mesh = torus()
     settings = WeatherSettings(resolution=48, radius=2, iterations=1)

@@ -4,7 +4,7 @@ import pytest
 import trimesh
 
 from core.errors import WeatheringError
-from core.transfer import SurfaceIndex, closest_on_triangles, map_surface, uv_islands
+from core.surface.transfer import SurfaceIndex, closest_on_triangles, map_surface, uv_islands
 
 
 def reference_closest(p, a, b, c):

@@ -6,7 +6,7 @@ import trimesh
 from hypothesis import given, settings, strategies as st
 
 from core.errors import WeatheringError
-from core.voxelise import SDF_BAND, Voxels, voxelise
+from core.volume.voxelise import SDF_BAND, Voxels, voxelise
 
 
 def centres(grid):
@@ -437,7 +437,7 @@ def messy_sphere():
 
 @pytest.mark.parametrize("mesh", ["sphere", "messy", "soup", "overlap"])
 def test_occupancy_is_the_plain_winding_count(mesh):
-    from core import voxelise as vx
+    from core.volume import voxelise as vx
 
     s = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     v, f = {
@@ -455,7 +455,7 @@ def test_occupancy_is_the_plain_winding_count(mesh):
 def test_boxes_and_sparse_lattices_of_messy_meshes_voxelise_like_the_whole_grid(mesh):
     """Tiles voxelise boxes (solid_box) and classify tiles from sparse lattices (occupancy_at): the same
     votes as the whole grid's, the even-odd rule on inconsistent rays included."""
-    from core import voxelise as vx
+    from core.volume import voxelise as vx
 
     s = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     v, f = {
@@ -478,7 +478,7 @@ def test_boxes_and_sparse_lattices_of_messy_meshes_voxelise_like_the_whole_grid(
 
 @pytest.mark.parametrize("threads", [True, False])
 def test_signed_distance_is_the_plain_scatter_in_many_slabs(threads):
-    from core import voxelise as vx
+    from core.volume import voxelise as vx
 
     # a flat, tilted shell, so the grid has broad planes across axis 0 and the distance many slabs, and
     # a soup inside it for rays that disagree

@@ -7,15 +7,15 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy import ndimage
 
-from core import morphology as mo
-from core import weathering as W
+from core.volume import morphology as mo
+from core.weathering import opening as W
 from core.errors import WeatheringError
-from core.grid import Grid
-from core.materials import MaterialField
-from core.pipeline import MaterialSource
-from core.noise import hash_uniform
-from core.shapes import bell
-from core.weathering import Mineral, erosion_p, mineral_index, weather
+from core.volume.grid import Grid
+from core.material.materials import MaterialField
+from core.settings import MaterialSource
+from core.material.noise import hash_uniform
+from core.volume.shapes import bell
+from core.weathering.opening import Mineral, erosion_p, mineral_index, weather
 
 
 def blocky_material(shape, grain, seed=7, offset=(0, 0, 0)):
@@ -294,8 +294,9 @@ def test_bad_input_is_refused_with_a_message(make, message):
 def test_default_settings_depart_visibly_from_the_opening_on_the_bell(small_bell):
     # §4.1 with the product's defaults: the pipeline's mineral table and grains a few voxels wide.
     # At 230³ with radius 6 the same check gives 18,039 of 113,728 surface voxels (15.9 %).
-    from core.grid import Grid
-    from core.pipeline import MaterialSource, WeatherSettings, core_minerals
+    from core.volume.grid import Grid
+    from core.settings import MaterialSource, WeatherSettings
+    from core.job.run import core_minerals
 
     radius = 2.5  # 6 voxels at 230³, scaled to 96³
     material = MaterialField(Grid((0.0, 0.0, 0.0), 1.0, small_bell.shape), MaterialSource("grains", scale=4.0)).volume()
@@ -306,7 +307,7 @@ def test_default_settings_depart_visibly_from_the_opening_on_the_bell(small_bell
 
 
 def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
-    from core.weathering import drop_fragments
+    from core.weathering.opening import drop_fragments
 
     original = np.zeros((40, 40, 40), bool)
     original[2:30, 2:30, 2:30] = True  # a block

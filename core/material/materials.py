@@ -21,7 +21,7 @@ belongs to the mineral whose interval holds its value. The fields are built so t
 ``grains``, ``strata``, ``bricks`` and ``fbm`` return values in [0, 1); image stacks may reach 1.0.
 
 Point functions take world points ``(..., 3)`` float64 and return ``(...)`` float32.
-:class:`MaterialField` evaluates a ``MaterialSource`` on a :class:`core.grid.Grid`, slab by slab. It takes
+:class:`MaterialField` evaluates a ``MaterialSource`` on a :class:`core.volume.grid.Grid`, slab by slab. It takes
 voxel centres as ``(global lattice index) * voxel_size`` when the grid origin lies on the lattice (as
 :meth:`Grid.around` guarantees), so the same world voxel gets bit-identical coordinates - and values -
 in every grid that contains it, however the grids are cropped or shifted.
@@ -34,11 +34,11 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 
-from .errors import WeatheringError
-from .errors import finite_number as _finite, positive_number as _positive
-from .grid import Grid, point_bounds
+from ..errors import WeatheringError
+from ..errors import finite_number as _finite, positive_number as _positive
+from ..volume.grid import Grid, point_bounds
 from .noise import hash_u64, permute_index, value_noise, value_noise_grid
-from .parallel import THREADS as _THREADS
+from ..parallel import THREADS as _THREADS
 
 
 __all__ = [
@@ -467,7 +467,7 @@ def _resolvable_octaves(scale: float, octaves: int, voxel_size: float) -> int:
 
 
 def fbm(points, scale: float, *, octaves: int = 4, seed: int = 0) -> np.ndarray:
-    """Fractal value noise for a general stone: ``octaves`` of :func:`core.noise.value_noise`, feature size
+    """Fractal value noise for a general stone: ``octaves`` of :func:`core.material.noise.value_noise`, feature size
     ``scale`` (world units) halving and amplitude halving per octave, mapped from [-1, 1] to [0, 1)."""
     sc = _positive("noise scale", scale)
     octv = _check_octaves(octaves)
@@ -629,7 +629,7 @@ def image_stack(images, grid: Grid, *, box_lower=None, box_upper=None, permute: 
     afresh, and a voxel's value does not depend on how the grid is cropped.
     """
     if not isinstance(grid, Grid):
-        raise WeatheringError("image_stack needs a core.grid.Grid to sample onto")
+        raise WeatheringError("image_stack needs a core.volume.grid.Grid to sample onto")
     seed = _seed(seed)
     lower, upper = _grid_box(grid, box_lower, box_upper)
     sampler = _StackSampler(_prepare_stack(images), lower, upper, grid.voxel_size, permute=bool(permute),
@@ -743,7 +743,7 @@ _POINT_BATCH = 1 << 17
 
 
 class MaterialField:
-    """A material source (``core.pipeline.MaterialSource`` or any object with its fields) made ready for one
+    """A material source (``core.MaterialSource`` or any object with its fields) made ready for one
     grid: validated, an image stack loaded once, so the weathering's bands and the surface attributes read
     the same field without redoing that.
 
@@ -762,7 +762,7 @@ class MaterialField:
 
     def __init__(self, grid: Grid, source, *, seed: int = 0, image_box=None):
         if not isinstance(grid, Grid):
-            raise WeatheringError("a material field needs a core.grid.Grid")
+            raise WeatheringError("a material field needs a core.volume.grid.Grid")
         self.grid = grid
         self._on_axes, self._at_points = _evaluators(grid, source, _seed(seed), image_box)
         # Called after each slab of every `volume` call that passes none of its own (a job's progress).

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import WeatheringError
+from ..errors import WeatheringError
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .errors import WeatheringError, distinct, finite_number, whole_number
-from .morphology import (_as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces,
-                         label_sizes, near_blocks, radius_squared, squared_distance_to_background)
-from .noise import hash_uniform, value_noise_grid
-from .parallel import THREADS, map_threads
+from ..errors import WeatheringError, distinct, finite_number, whole_number
+from ..volume.morphology import _as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces, label_sizes, near_blocks, radius_squared, squared_distance_to_background
+from ..material.noise import hash_uniform, value_noise_grid
+from ..parallel import THREADS, map_threads
 
 # Value noise has a peaked distribution (std ≈ 0.37 on [-1, 1]); this gain brings its spread close to a
 # uniform's so that `spread` means what it says, and the clip keeps |ε| ≤ s exactly.
@@ -151,7 +150,7 @@ def weather(
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
-    shape: 3-D bool volume A. material: float volume M of the same shape, or a ``core.materials.MaterialField``
+    shape: 3-D bool volume A. material: float volume M of the same shape, or a ``core.material.materials.MaterialField``
     on A's grid, which is evaluated only where an iteration reads it: in the band r_lo < d ≤ r_hi of distances to
     the background, between the smallest and largest W(m) ± s(m), within the stone's bounding box. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.
@@ -169,7 +168,7 @@ def weather(
     opening. The inputs are never modified.
 
     intensity: a float volume in [0, 1] of A's shape that directs the weathering (painted, or
-    ``core.exposure.directional_exposure``); None weathers everywhere, exactly as without it. The masked
+    ``core.weathering.exposure.directional_exposure``); None weathers everywhere, exactly as without it. The masked
     operator is a per-voxel blend between A and the unmasked result W (all iterations), ordered by depth:
 
         t(x) = (d_A(x) − ½) / (d_A(x) − ½ + d_W(x))         x ∈ A \\ W

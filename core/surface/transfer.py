@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import WeatheringError
-from .parallel import THREADS, map_threads
+from ..errors import WeatheringError
+from ..parallel import THREADS, map_threads
 
 # UVs closer than this are the same UV vertex (Blender's own limit for connecting UVs, STD_UV_CONNECT_LIMIT).
 UV_CONNECT_LIMIT = 1e-4

@@ -28,10 +28,10 @@ from typing import Optional, Sequence
 import numpy as np
 import scipy.fft
 
-from .errors import WeatheringError, finite_number, whole_number
-from .morphology import _as_volume, ball, bounding_box
-from .noise import hash_uniform
-from .parallel import THREADS
+from ..errors import WeatheringError, finite_number, whole_number
+from ..volume.morphology import _as_volume, ball, bounding_box
+from ..material.noise import hash_uniform
+from ..parallel import THREADS
 
 MODES = ("spheroidal", "cavernous")
 _JITTER_STREAM = 0x7AF0
@@ -63,7 +63,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     after step k (what ``steps=k`` returns; the working array of the stone's box placed in a full volume
     on request, so copy what you keep).
     """
-    from .weathering import _check_intensity, _surface_voxel
+    from .opening import _check_intensity, _surface_voxel
 
     a = _as_volume(shape)
     mode, steps, bubble_radius = check_parameters(mode, steps, bubble_radius)
@@ -88,7 +88,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     if intensity is not None:
         level = np.ascontiguousarray(_check_intensity(intensity, a.shape)[0][box], dtype=np.float32)
         if distance is None:
-            from .morphology import squared_distance_to_background
+            from ..volume.morphology import squared_distance_to_background
 
             d2a = squared_distance_to_background(a[box])
         else:
@@ -187,8 +187,8 @@ def durability_from_minerals(material, minerals: Sequence, *, durabilities: Opti
                              height_curve: Optional[Sequence[Sequence[float]]] = None, shape=None) -> np.ndarray:
     """float32 durability volume for :func:`tafoni` from a material volume and a mineral table.
 
-    material: a float volume (or a ``core.materials.MaterialField``) whose values the table's intervals
-    cover; minerals: ``core.weathering.Mineral`` entries. Each mineral's durability is ``durabilities[i]``
+    material: a float volume (or a ``core.material.materials.MaterialField``) whose values the table's intervals
+    cover; minerals: ``core.weathering.opening.Mineral`` entries. Each mineral's durability is ``durabilities[i]``
     if given (in the table's order; inf never erodes), else the table's mean radius over its own W(m): a
     mineral the weathering operator erodes with a larger SE is that much less durable, and one of radius 0
     never erodes. height_curve: optional ``[(height, multiplier), ...]`` with heights from 0 (the bottom of
@@ -196,7 +196,7 @@ def durability_from_minerals(material, minerals: Sequence, *, durabilities: Opti
     durability is multiplied by the piecewise-linear curve through them (held flat beyond its ends), the
     artist's durability graph over height of Jones et al.
     """
-    from .weathering import _Table, mineral_index
+    from .opening import _Table, mineral_index
 
     values = material.volume() if hasattr(material, "volume") else np.asarray(material)
     if values.ndim != 3:

@@ -26,9 +26,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-from .errors import WeatheringError, positive_number, whole_number
+from ..errors import WeatheringError, positive_number, whole_number
 from .grid import Grid, point_bounds
-from .parallel import map_threads
+from ..parallel import map_threads
 
 #: |sdf| is clamped to this many voxels; marching cubes and the meshing blend only read the first couple.
 SDF_BAND = 3.0

@@ -23,12 +23,15 @@ from collections import deque
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from . import pipeline
-from .errors import Cancelled, WeatheringError
+from . import run as pipeline
+
+from ..settings import WeatherSettings, settings_from_dict
+from ..errors import Cancelled, WeatheringError
 
 ProgressFn = Callable[[float, str], None]
-CORE_DIR = Path(__file__).resolve().parent
-CORE_PACKAGE = __name__.rpartition(".")[0]
+# The child loads the whole engine package (core), of which this module is core.job.process.
+CORE_DIR = Path(__file__).resolve().parent.parent
+CORE_PACKAGE = __name__.rsplit(".", 2)[0]
 
 # The child's side of the pipe: set up sys.path and `core` as the parent has them, then weather.
 _CHILD = r"""
@@ -46,7 +49,7 @@ spec = importlib.util.spec_from_file_location(name, os.path.join(folder, "__init
 package = importlib.util.module_from_spec(spec)
 sys.modules[name] = package
 spec.loader.exec_module(package)
-importlib.import_module(name + ".jobs").child_main(sys.stdin.buffer, out)
+importlib.import_module(name + ".job.process").child_main(sys.stdin.buffer, out)
 """
 
 
@@ -73,7 +76,7 @@ class WeatherJob:
     tiled job, from the process that weathers (see :func:`cluster_executor`).
     """
 
-    def __init__(self, inputs: Sequence, settings: pipeline.WeatherSettings,
+    def __init__(self, inputs: Sequence, settings: WeatherSettings,
                  on_progress: Optional[ProgressFn] = None, *, memory_budget: Optional[int] = None,
                  cluster: str = ""):
         self.inputs = list(inputs)
@@ -149,7 +152,7 @@ class WeatherJob:
         except Exception as e:  # noqa: BLE001 — carried to the main thread, which reports or re-raises it
             self.error = e
 
-    def _settings_for(self, item) -> pipeline.WeatherSettings:
+    def _settings_for(self, item) -> WeatherSettings:
         size = getattr(item, "voxel_size", None)
         return self.settings if size is None else dataclasses.replace(self.settings, voxel_size=size)
 
@@ -252,7 +255,7 @@ def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancellin
     return 'FINISH' if job.done else 'PROGRESS'
 
 
-def weather_input(name: str, vertices, triangles, settings: pipeline.WeatherSettings,
+def weather_input(name: str, vertices, triangles, settings: WeatherSettings,
                   progress: Optional[ProgressFn] = None, hint: str = "", point_mask=None, *, executor=None,
                   memory_budget: Optional[int] = None) -> pipeline.WeatheredMesh:
     """``pipeline.weather_mesh`` for one input of a job; a refusal's message says which input it is about
@@ -322,7 +325,7 @@ def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> N
 def child_main(stdin, out) -> None:
     """The child process: weather what the parent sent, reporting progress and results on `out`."""
     request = _receive(stdin)
-    settings = pipeline.settings_from_dict(request["settings"])
+    settings = settings_from_dict(request["settings"])
     inputs = request["inputs"]
     close = lambda: None  # noqa: E731
     try:

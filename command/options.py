@@ -5,7 +5,7 @@ importers and the operator) and without it (``scripts/weather_file.py`` with tri
 holds the option parser, the operator properties' defaults and hard ranges (as ``operators/properties.py``
 declares them: tests/blender/test_weather_file.py checks the two agree), the reading of preset files (the
 ``settings.<name> = <literal>`` lines the preset menu writes, parsed with ``ast``, never run) and the
-translation of a complete set of values into ``pipeline.WeatherSettings`` (the one
+translation of a complete set of values into ``WeatherSettings`` (the one
 ``operators.properties.weather_settings`` makes from a holder with the same values: tested for the defaults
 and every shipped preset).
 
@@ -28,7 +28,13 @@ import struct
 from pathlib import Path
 from types import SimpleNamespace
 
-from . import pipeline
+
+# The engine is this package's sibling: `core` in a checkout (tests, scripts, the batch), the extension's
+# own `core` inside Blender.
+if "." in __package__:
+    from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MODES, MaterialSource, MineralSpec, WeatherSettings
+else:
+    from core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MODES, MaterialSource, MineralSpec, WeatherSettings
 
 COMMAND = "stone_weathering"
 FORMATS = (".obj", ".ply", ".stl", ".gltf", ".glb")
@@ -69,14 +75,14 @@ INT_MIN = -(2**31)
 MINERAL_FIELDS = ("name", "lower", "upper", "radius_scale", "spread_scale", "colour")
 
 
-def _mineral_row(spec: pipeline.MineralSpec) -> dict:
+def _mineral_row(spec: MineralSpec) -> dict:
     return {"name": spec.name, "lower": single(spec.lower), "upper": single(spec.upper),
             "radius_scale": single(spec.radius_scale), "spread_scale": single(spec.spread_scale),
             "colour": single(tuple(spec.colour))}
 
 
 # operators/properties.py's defaults, in its order; floats as Blender stores them. A fresh scene's mineral
-# table holds pipeline.DEFAULT_MINERALS (properties.fill_minerals).
+# table holds DEFAULT_MINERALS (properties.fill_minerals).
 DEFAULTS = {
     "resolution": 128,
     "radius": single(4.0),
@@ -94,7 +100,7 @@ DEFAULTS = {
     "image_folder": "",
     "permute": False,
     "interpolate": False,
-    "minerals": tuple(_mineral_row(m) for m in pipeline.DEFAULT_MINERALS),
+    "minerals": tuple(_mineral_row(m) for m in DEFAULT_MINERALS),
     "auto_correlation": True,
     "correlation_length": single(2.0),
     "smoothing": single(1.0),
@@ -122,11 +128,11 @@ COMMAND_ONLY = {"tile_size": 0}
 MINERAL_DEFAULTS = {"name": "mineral", "lower": 0.0, "upper": 1.0, "radius_scale": 1.0,
                     "spread_scale": single(0.33), "colour": (0.5, 0.5, 0.5)}
 ENUMS = {"material_source": tuple(m.upper() for m in MATERIALS), "materials": ("SOURCE", "MINERALS"),
-         "mode": tuple(m.upper() for m in pipeline.MODES), "hollows": ("NONE", "DARKEN", "MOSS")}
+         "mode": tuple(m.upper() for m in MODES), "hollows": ("NONE", "DARKEN", "MOSS")}
 
 # (hard minimum, hard maximum) of the numeric properties, as Blender reports them (single precision).
 RANGES = {
-    "resolution": (8, pipeline.MAX_RESOLUTION),
+    "resolution": (8, MAX_RESOLUTION),
     "radius": (0.0, single(512.0)),
     "iterations": (1, 64),
     "seed": (0, INT_MAX),
@@ -165,7 +171,7 @@ def _mineral(text: str) -> dict:
         raise argparse.ArgumentTypeError(
             f"{text!r}: expected NAME:LOWER:UPPER:RADIUS_SCALE[:SPREAD_SCALE[:R,G,B]]")
     try:
-        # Unset spread and colour take core.pipeline.MineralSpec's defaults.
+        # Unset spread and colour take core.MineralSpec's defaults.
         row = {"name": parts[0], "lower": float(parts[1]), "upper": float(parts[2]),
                "radius_scale": float(parts[3]), "spread_scale": 0.33, "colour": (0.5, 0.5, 0.5)}
         if len(parts) > 4:
@@ -523,7 +529,7 @@ def holder(values: dict) -> SimpleNamespace:
     return SimpleNamespace(**plain)
 
 
-def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
+def weather_settings(values: dict, images=None) -> WeatherSettings:
     """The core settings a complete set of values describes (the command line's, with its tile size)."""
     settings = settings_from_holder(holder(values), images)
     if "tile_size" in values:
@@ -531,7 +537,7 @@ def weather_settings(values: dict, images=None) -> pipeline.WeatherSettings:
     return settings
 
 
-def settings_from_holder(props, images=None) -> pipeline.WeatherSettings:
+def settings_from_holder(props, images=None) -> WeatherSettings:
     """The core settings any holder of the operator's settings describes (attribute access: the operator,
     the scene's or a result's record, :func:`holder`); the one translation both the file command and
     ``operators.properties.weather_settings`` use.
@@ -539,7 +545,7 @@ def settings_from_holder(props, images=None) -> pipeline.WeatherSettings:
     The mask (a vertex group or attribute) and a weather object are Blender data: the Blender path reads
     them (operators.inputs), the trimesh path refuses them (scripts/weather_file.py).
     """
-    material = pipeline.MaterialSource(
+    material = MaterialSource(
         kind=props.material_source.lower(),
         scale=float(props.scale),
         normal=tuple(float(v) for v in props.normal),
@@ -553,10 +559,10 @@ def settings_from_holder(props, images=None) -> pipeline.WeatherSettings:
         interpolate=bool(props.interpolate),
     )
     minerals = tuple(
-        pipeline.MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
+        MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
                              float(m.spread_scale), tuple(float(c) for c in m.colour))
-        for m in props.minerals) or pipeline.DEFAULT_MINERALS
-    return pipeline.WeatherSettings(
+        for m in props.minerals) or DEFAULT_MINERALS
+    return WeatherSettings(
         resolution=int(props.resolution),
         radius=float(props.radius),
         iterations=int(props.iterations),

@@ -70,8 +70,8 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .errors import WeatheringError
-from .grid import Grid
+from ..errors import WeatheringError
+from ..volume.grid import Grid
 
 #: Peak bytes per voxel of a tile's grown box (the dense job's measured 26-32, on the safe side).
 BYTES_PER_VOXEL = 48
@@ -88,10 +88,10 @@ AUTO_TILES = (256, 192, 160, 128, 96, 64, 48, 32)
 
 def halo_widths(settings, voxel_size: float) -> dict:
     """The reaches (voxels) a tile's box needs beyond its cube: per iteration, meshing, depth, the halo."""
-    from .meshing import MESH_REACH
-    from .morphology import radius_squared
-    from .pipeline import core_minerals
-    from .voxelise import SDF_REACH
+    from ..volume.meshing import MESH_REACH
+    from ..volume.morphology import radius_squared
+    from .run import core_minerals
+    from ..volume.voxelise import SDF_REACH
 
     weathers = settings.radius > 0 and int(settings.iterations) > 0
     n = int(settings.iterations) if weathers else 0
@@ -154,8 +154,8 @@ def sparse_plan(vertices, triangles, voxel_size: float, settings) -> Optional[Sp
         check_tileable(settings)
     except WeatheringError:
         return None
-    from .pipeline import face_bounds
-    from .voxelise import grid_for, index_triangles
+    from .run import face_bounds
+    from ..volume.voxelise import grid_for, index_triangles
 
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
@@ -249,8 +249,8 @@ def default_budget() -> int:
 
 
 def dense_fits(grid_shape, settings, budget: int) -> bool:
-    from .pipeline import BYTES_PER_VOXEL as DENSE, FIXED_BYTES
-    from .voxelise import MAX_VOXELS
+    from .run import BYTES_PER_VOXEL as DENSE, FIXED_BYTES
+    from ..volume.voxelise import MAX_VOXELS
 
     n = int(np.prod(grid_shape, dtype=np.int64))
     return n <= MAX_VOXELS and n * DENSE + FIXED_BYTES <= budget
@@ -262,7 +262,7 @@ def tile_bytes(tile: int, halo: int) -> int:
 
 def workers_for(executor) -> int:
     if executor is None:
-        from .parallel import THREADS
+        from ..parallel import THREADS
         return THREADS
     return max(1, int(getattr(executor, "_max_workers", 0) or 2))
 
@@ -298,12 +298,12 @@ def estimate_tiled(grid: Grid, settings, *, tile_size: int = 0, budget: Optional
 
 
 def _max_voxels() -> int:
-    from .voxelise import MAX_VOXELS
+    from ..volume.voxelise import MAX_VOXELS
     return MAX_VOXELS
 
 
 def _tiled_figures(grid, widths, tile, workers) -> TiledEstimate:
-    from .pipeline import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
+    from .run import SECONDS_PER_VOXEL, SECONDS_PER_VOXEL_ITERATION, FIXED_BYTES
 
     halo = widths["halo"]
     counts = tuple(int(n) for n in tile_counts(grid.shape, tile, halo))
@@ -367,9 +367,11 @@ class TileResult:
 def run_tile(job: TileJob) -> TileResult:
     """One tile: voxelise its box, weather it (phase 'weather') or take the given final voxels (phase
     'mesh'), mesh its cube's cells with their attributes; with ``labels`` also the fragment links."""
-    from . import materials, meshing, voxelise, weathering
-    from .morphology import squared_distance_to_background
-    from .pipeline import core_minerals, correlation_voxels
+    from ..material import materials
+    from ..volume import meshing, voxelise
+    from ..weathering import opening as weathering
+    from ..volume.morphology import squared_distance_to_background
+    from .run import core_minerals, correlation_voxels
 
     start = time.perf_counter()
     settings = job.settings
@@ -448,7 +450,7 @@ def _fragment_links(shape, occ, job, lo, hi) -> dict:
     label's voxels in the cube, its labels on the cube's three lower faces and on the three layers beyond
     the cube (planes, in the smallest integer type; see the module docstring); for 'w' also the original
     label each weathered label lies in."""
-    from .morphology import label_pieces, label_sizes
+    from ..volume.morphology import label_pieces, label_sizes
 
     ext_hi = np.minimum(hi + 1, shape.shape)
     ext = tuple(slice(a, b) for a, b in zip(lo, ext_hi))
@@ -487,9 +489,10 @@ def weather_tiled(vertices, triangles, settings, progress=None, *, executor: Opt
     rounding of the dense ones, the same faces and attributes). tile_size 0 picks one for the budget
     (bytes; default the memory available); ``skip=False`` runs every tile (what skipping gains, for the
     benchmark); ``plan``: ``sparse_plan``'s, whose tile size and closed, indexed triangles it takes."""
-    from . import voxelise
-    from .meshing import mineral_colours
-    from .pipeline import WeatheredMesh, _worn_away, check_settings, face_bounds, voxel_size_for
+    from ..volume import voxelise
+    from ..volume.meshing import mineral_colours
+    from .run import WeatheredMesh, _worn_away, face_bounds, voxel_size_for
+    from ..settings import check_settings
 
     check_settings(settings)
     check_tileable(settings)
@@ -647,7 +650,7 @@ def _classify(p, grid, tile, halo, counts):
     kinds.reshape(-1)[list(reached)] = PROCESS
     free = np.argwhere(kinds != PROCESS)
     if len(free):
-        from .voxelise import occupancy_at
+        from ..volume.voxelise import occupancy_at
 
         lines = [np.unique(np.concatenate([np.arange(n) * tile, np.append(np.arange(1, n) * tile, s) - 1]))
                  for n, s in zip(counts, shape)]
@@ -848,7 +851,7 @@ def _affected(dropped, kinds, tile, mesh, counts):
 
 def _final_bits(results, kinds, grid, tile, dropped):
     """Apply the drops to the kept cubes and return a reader of the final voxels on any box."""
-    from .morphology import label_pieces
+    from ..volume.morphology import label_pieces
 
     shape = np.asarray(grid.shape, np.int64)
     counts = np.asarray(kinds.shape)

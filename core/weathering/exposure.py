@@ -41,10 +41,10 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .errors import WeatheringError, positive_number
-from .grid import Grid
-from .morphology import _as_volume, bounding_box, edt_squared
-from .parallel import THREADS, map_threads
+from ..errors import WeatheringError, positive_number
+from ..volume.grid import Grid
+from ..volume.morphology import _as_volume, bounding_box, edt_squared
+from ..parallel import THREADS, map_threads
 
 #: Variance (coarse voxels²) each slice of the shadow scan spreads the running sum by, across the line.
 _PENUMBRA_VARIANCE = 0.25

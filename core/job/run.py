@@ -9,123 +9,25 @@ from __future__ import annotations
 
 import dataclasses
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from .errors import WeatheringError, distinct, finite_number, whole_number
-
-ProgressFn = Callable[[float, str], None]
-
-
-@dataclass(frozen=True)
-class MineralSpec:
-    """One row of the mineral table as an artist edits it.
-
-    Material values in [lower, upper) belong to this mineral. Its SE radius is ``radius_scale`` times the
-    averaged radius, perturbed by up to ``spread_scale`` times the averaged radius (the paper's W(m), s(m)).
-    ``colour`` is linear RGB in [0, 1].
-    """
-
-    name: str
-    lower: float
-    upper: float
-    radius_scale: float = 1.0
-    spread_scale: float = 0.33
-    colour: tuple[float, float, float] = (0.5, 0.5, 0.5)
+from ..errors import WeatheringError
+from ..settings import (ACCESSIBILITY_VOXELS, MAX_RESOLUTION, ProgressFn, WeatherSettings,
+                        check_settings)
 
 
-@dataclass(frozen=True)
-class MaterialSource:
-    """Which mineral sits where. Sizes are world units; values produced lie in [0, 1].
-
-    kind: 'grains' (Voronoi mineral grains of size ``scale``), 'strata' (layers of thickness ``scale``
-    along ``normal`` with ``jitter``), 'bricks' (``brick_size`` bricks in running bond, ``mortar`` wide
-    joints, ``bond_offset`` shift per course), 'noise' (fBm of feature size ``scale``), or 'image_stack'
-    (``images``: 2-D grey or RGB arrays stacked along z over the object's bounds, optionally with the
-    paper's per-slice random pixel permutation ``permute``).
-    """
-
-    kind: str = "grains"
-    scale: float = 0.08
-    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    jitter: float = 0.3
-    brick_size: tuple[float, float, float] = (0.4, 0.2, 0.15)
-    mortar: float = 0.03
-    bond_offset: float = 0.5
-    octaves: int = 4
-    images: Optional[Sequence[np.ndarray]] = None
-    permute: bool = False
-    interpolate: bool = False  # blend the two nearest slices along z instead of taking the nearest
 
 
-DEFAULT_MINERALS = (
-    MineralSpec("hard", 0.0, 0.45, 0.9, 0.33, (0.55, 0.52, 0.47)),
-    MineralSpec("medium", 0.45, 0.8, 1.0, 0.33, (0.45, 0.40, 0.34)),
-    MineralSpec("fragile", 0.8, 1.0, 1.5, 0.33, (0.30, 0.27, 0.23)),
-)
 
 
-@dataclass(frozen=True)
-class WeatherSettings:
-    """What the operator's properties say. ``radius`` 0 means no erosion: the voxelised, remeshed original.
-
-    resolution: voxels along the object's longest axis (ignored when ``voxel_size`` is given).
-    correlation_length: size of the random perturbation's blobs in voxels; None follows the material's
-    feature size (0 = independent per voxel, the paper's literal reading, which the dilation papers over).
-    smoothing: Gaussian sigma in voxels applied to weathered surfaces when meshing; 0 keeps the voxels.
-    drop_fragments: pieces that broke off with less than this fraction of their part's voxels are removed
-    (0 keeps every piece, as the paper's operator does).
-    """
-
-    resolution: int = 128
-    voxel_size: Optional[float] = None
-    radius: float = 4.0
-    iterations: int = 1
-    seed: int = 0
-    minerals: tuple[MineralSpec, ...] = DEFAULT_MINERALS
-    material: MaterialSource = field(default_factory=MaterialSource)
-    correlation_length: Optional[float] = None
-    smoothing: float = 1.0
-    drop_fragments: float = 0.01
-    # Also hand back the stone after each of iterations 1 … n − 1 (WeatheredMesh.steps), each exactly what
-    # that many iterations give, from the one weathering pass (the aging sequence).
-    keep_steps: bool = False
-    # How the stone wears: the paper's operator ('morphological'), or Jones et al.'s curvature-driven
-    # 'spheroidal' (rounding) and 'cavernous' (tafoni) weathering, `steps` steps with a ball of
-    # `bubble_radius` voxels; those two use the mineral table as durability, not radius and iterations.
-    mode: str = "morphological"
-    steps: int = 30
-    bubble_radius: float = 4.0
-    # Rain and wind from `exposure_direction` (world; (0, 0, 1) is from above): 0 weathers every surface
-    # alike, 1 weathers each as much as it is exposed (core.exposure.directional_exposure).
-    exposure_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    exposure_strength: float = 0.0
-    # weather_mesh's point_mask read the other way round: 1 − mask.
-    invert_mask: bool = False
-    # Per result vertex, the radius (world units) of the largest air ball touching the surface there
-    # (WeatheredMesh.accessibility; the paper's §4.3: moss and dirt in what rain cannot reach).
-    accessibility: bool = False
-    # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
-    # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
-    # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
-    # that the tiles near its faces are much less work (tiles.sparse_plan).
-    tile_size: int = 0
 
 
-def settings_from_dict(data: dict) -> WeatherSettings:
-    """The inverse of ``dataclasses.asdict(settings)``: settings rebuilt from plain data (e.g. in another
-    process)."""
-    data = dict(data)
-    data["minerals"] = tuple(MineralSpec(**{**m, "colour": tuple(m["colour"])}) for m in data["minerals"])
-    material = dict(data["material"])
-    material["normal"] = tuple(material["normal"])
-    material["brick_size"] = tuple(material["brick_size"])
-    data["material"] = MaterialSource(**material)
-    if "exposure_direction" in data:
-        data["exposure_direction"] = tuple(data["exposure_direction"])
-    return WeatherSettings(**data)
+
+
+
 
 
 @dataclass(frozen=True)
@@ -165,77 +67,12 @@ SECONDS_PER_VOXEL_ITERATION = 6e-8
 # A spheroidal or cavernous step is one FFT convolution of the stone's box (bench_tafoni: 30 steps on
 # 128³ in 0.6-0.9 s).
 SECONDS_PER_VOXEL_STEP = 2e-8
-MIN_RESOLUTION = 8
-MIN_TILE = 8
-MAX_RESOLUTION = 2048
-MODES = ("morphological", "spheroidal", "cavernous")
-# Accessibility is measured up to this radius in voxels: a face more open than that reads as open.
-ACCESSIBILITY_VOXELS = 16.0
 
 
-def check_settings(settings: WeatherSettings) -> None:
-    """Refuse settings that cannot work, before any voxel is allocated (the adapters call this first).
-
-    Each value goes through the check the engine makes when it uses it; only the resolution's range, the
-    minerals' relative radii and the table's coverage of 0–1 are the pipeline's own.
-    """
-    from . import exposure, meshing, tafoni, voxelise, weathering
-
-    if settings.mode not in MODES:
-        raise WeatheringError(f"mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
-    if settings.mode != "morphological":
-        tafoni.check_parameters(settings.mode, settings.steps, settings.bubble_radius)
-        if settings.keep_steps:
-            raise WeatheringError(f"the aging sequence follows iterations, which {settings.mode} weathering does "
-                                  "not use (it runs its steps); turn Aging Sequence off or use Morphological")
-    strength = finite_number("exposure strength", settings.exposure_strength, minimum=0)
-    if strength > 1:
-        raise WeatheringError(f"exposure strength must be a number from 0 to 1, got {strength:g}")
-    if strength > 0:
-        exposure.check_direction(settings.exposure_direction)
-    if settings.voxel_size is None:
-        resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
-        if resolution > MAX_RESOLUTION:
-            raise WeatheringError(f"resolution must be a whole number from {MIN_RESOLUTION} to "
-                                  f"{MAX_RESOLUTION} voxels, got {settings.resolution!r}")
-    else:
-        voxelise.check_voxel_size(settings.voxel_size)
-    weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
-    tile = whole_number("tile size (voxels)", settings.tile_size, minimum=0)
-    if 0 < tile < MIN_TILE:
-        raise WeatheringError(f"tile size must be 0 (automatic) or at least {MIN_TILE} voxels, got {tile}")
-    meshing.check_smoothing(settings.smoothing)
-    weathering.check_fragment_fraction(settings.drop_fragments)
-    if not settings.minerals:
-        raise WeatheringError("the mineral table is empty; add at least one mineral")
-    for m in settings.minerals:  # relative to the averaged radius: the pipeline's own values
-        finite_number(f"mineral {m.name!r}: radius ×", m.radius_scale, minimum=0)
-        finite_number(f"mineral {m.name!r}: spread ×", m.spread_scale, minimum=0)
-    check_mineral_table(settings.minerals)
 
 
-def check_mineral_table(minerals: Sequence[MineralSpec]) -> None:
-    """Every material source yields values in [0, 1], so the table must cover it without gaps or overlaps."""
-    from .weathering import Mineral, mineral_index
-
-    table = [Mineral(m.name, m.lower, m.upper, 0.0) for m in minerals]  # empty intervals raise here
-    mineral_index(np.zeros(1), table)  # overlaps raise here
-    previous, reached = None, 0.0
-    for mineral in sorted(minerals, key=lambda m: m.lower):
-        if mineral.lower > reached + 1e-9:
-            _gap(previous, mineral, reached, mineral.lower)
-        previous, reached = mineral, max(reached, mineral.upper)
-    if reached < 1.0 - 1e-9:
-        _gap(previous, None, reached, 1.0)
 
 
-def _gap(before, after, lower, upper):
-    where = (f"between {before.name!r} and {after.name!r}" if before and after
-             else f"below {after.name!r}" if after else f"above {before.name!r}")
-    low, high = distinct(lower, upper)
-    raise WeatheringError(
-        f"the mineral table has a gap {where}: material values from {low} to {high} belong to no "
-        "mineral; make the intervals meet so they cover 0 to 1")
 
 
 def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
@@ -245,7 +82,7 @@ def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
     Loose vertices (construction points, strays left by modelling, importers' extras) are never voxelised,
     so they must not size the grid either: one far away would make every voxel too coarse.
     """
-    from .voxelise import check_indexed
+    from ..volume.voxelise import check_indexed
 
     v, t = check_indexed(vertices, triangles)
     used = np.zeros(len(v), dtype=bool)
@@ -272,11 +109,11 @@ def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
 
 def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None) -> Estimate:
     """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated;
-    the tiled figures when the job runs in tiles (``core.tiles.use_tiles`` with this memory budget in
+    the tiled figures when the job runs in tiles (``core.job.tiles.use_tiles`` with this memory budget in
     bytes, default the memory available)."""
     check_settings(settings)
     from . import tiles
-    from .voxelise import grid_for
+    from ..volume.voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
@@ -301,7 +138,7 @@ def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
     iterations cannot help, and for a stone under a voxel thick no radius that erodes at all can: the
     resolution is the limit, and the message says by how much it must at least grow.
     """
-    from .voxelise import SDF_BAND
+    from ..volume.voxelise import SDF_BAND
 
     deepest = float(-sdf.min())  # depth of the deepest voxel centre, exact within the band
     if deepest >= SDF_BAND - 0.5:
@@ -325,7 +162,7 @@ def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
 
 def core_minerals(settings: WeatherSettings):
     """The artist's relative mineral table as the engine's transfer functions, in voxels."""
-    from .weathering import Mineral
+    from ..weathering.opening import Mineral
 
     r = float(settings.radius)
     return [Mineral(m.name, m.lower, m.upper, m.radius_scale * r, m.spread_scale * r) for m in settings.minerals]
@@ -387,7 +224,7 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
     if mask is not None and mask.max() <= 0:
         level[:] = 0.0
     elif mask is not None:
-        from .transfer import SurfaceIndex
+        from ..surface.transfer import SurfaceIndex
 
         # A painted mask varies over many voxels: it is read once per 2×2×2 block of the surface layer (at
         # the block's centre, within √3/2 voxel of each of its voxels), a quarter of the queries.
@@ -400,7 +237,7 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
         values = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]])
         level = values.astype(np.float32)[which.reshape(-1)]
     if strength > 0 and level.max() > 0:
-        from .exposure import directional_exposure
+        from ..weathering.exposure import directional_exposure
 
         exposed = directional_exposure(occupancy, settings.exposure_direction).reshape(-1)[surface]
         level *= np.float32(1.0 - strength) + np.float32(strength) * exposed
@@ -423,7 +260,9 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     """
     import time
 
-    from . import materials, meshing, voxelise, weathering
+    from ..material import materials
+    from ..volume import meshing, voxelise
+    from ..weathering import opening as weathering
 
     check_settings(settings)
     report = progress or (lambda fraction, message: None)
@@ -461,7 +300,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     iterations = int(settings.iterations)
     morphological = settings.mode == "morphological"
     weathers = settings.radius > 0 and iterations > 0 if morphological else int(settings.steps) > 0
-    from .morphology import squared_distance_to_background
+    from ..volume.morphology import squared_distance_to_background
 
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
@@ -514,7 +353,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
         reach = None
         if settings.accessibility:
-            from .exposure import accessibility, accessibility_at
+            from ..weathering.exposure import accessibility, accessibility_at
 
             reach = accessibility_at(verts, accessibility(shape, max_radius=ACCESSIBILITY_VOXELS), grid)
         step("attributes", start + span)
@@ -546,7 +385,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
 
 def _tafoni(occupancy, distance, grid, material_field, intensity, settings: WeatherSettings, report):
     """Spheroidal or cavernous weathering of the voxelised stone, its durability from the mineral table."""
-    from .tafoni import durability_from_minerals, tafoni
+    from ..weathering.tafoni import durability_from_minerals, tafoni
 
     steps = int(settings.steps)
     # A step removes at most the surface layer, so only voxels within `steps` of the air can go: only their

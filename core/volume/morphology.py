@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .errors import WeatheringError
-from .parallel import THREADS as _THREADS
+from ..errors import WeatheringError
+from ..parallel import THREADS as _THREADS
 
 try:  # a multi-threaded exact EDT, about 3x faster than scipy's and far lighter on memory
     import edt as _edt

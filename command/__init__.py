@@ -1,0 +1,1 @@
+"""The file command's front end (options, presets, exit codes), shared by its Blender and trimesh paths."""

@@ -1,0 +1,1 @@
+"""A job: mesh in, weathered mesh out, dense or in tiles, its memory and time, in a child process."""

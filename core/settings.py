@@ -1,0 +1,208 @@
+"""The settings of a weathering job, their limits and their checks: what every adapter hands the engine.
+
+Everything here is in world units except where a name says voxels. Minerals are given *relative* to the
+averaged radius (``radius_scale`` 1.0 = the average SE), the way the paper describes its experiments ("the
+averaged size of the used SE is the same as in the opening"), so a preset keeps its character when the
+artist turns the overall radius up or down. Imports no scipy at module level: Blender's start-up reads it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .errors import WeatheringError, distinct, finite_number, whole_number
+
+ProgressFn = Callable[[float, str], None]
+
+
+@dataclass(frozen=True)
+class MineralSpec:
+    """One row of the mineral table as an artist edits it.
+
+    Material values in [lower, upper) belong to this mineral. Its SE radius is ``radius_scale`` times the
+    averaged radius, perturbed by up to ``spread_scale`` times the averaged radius (the paper's W(m), s(m)).
+    ``colour`` is linear RGB in [0, 1].
+    """
+
+    name: str
+    lower: float
+    upper: float
+    radius_scale: float = 1.0
+    spread_scale: float = 0.33
+    colour: tuple[float, float, float] = (0.5, 0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class MaterialSource:
+    """Which mineral sits where. Sizes are world units; values produced lie in [0, 1].
+
+    kind: 'grains' (Voronoi mineral grains of size ``scale``), 'strata' (layers of thickness ``scale``
+    along ``normal`` with ``jitter``), 'bricks' (``brick_size`` bricks in running bond, ``mortar`` wide
+    joints, ``bond_offset`` shift per course), 'noise' (fBm of feature size ``scale``), or 'image_stack'
+    (``images``: 2-D grey or RGB arrays stacked along z over the object's bounds, optionally with the
+    paper's per-slice random pixel permutation ``permute``).
+    """
+
+    kind: str = "grains"
+    scale: float = 0.08
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    jitter: float = 0.3
+    brick_size: tuple[float, float, float] = (0.4, 0.2, 0.15)
+    mortar: float = 0.03
+    bond_offset: float = 0.5
+    octaves: int = 4
+    images: Optional[Sequence[np.ndarray]] = None
+    permute: bool = False
+    interpolate: bool = False  # blend the two nearest slices along z instead of taking the nearest
+
+
+DEFAULT_MINERALS = (
+    MineralSpec("hard", 0.0, 0.45, 0.9, 0.33, (0.55, 0.52, 0.47)),
+    MineralSpec("medium", 0.45, 0.8, 1.0, 0.33, (0.45, 0.40, 0.34)),
+    MineralSpec("fragile", 0.8, 1.0, 1.5, 0.33, (0.30, 0.27, 0.23)),
+)
+
+
+@dataclass(frozen=True)
+class WeatherSettings:
+    """What the operator's properties say. ``radius`` 0 means no erosion: the voxelised, remeshed original.
+
+    resolution: voxels along the object's longest axis (ignored when ``voxel_size`` is given).
+    correlation_length: size of the random perturbation's blobs in voxels; None follows the material's
+    feature size (0 = independent per voxel, the paper's literal reading, which the dilation papers over).
+    smoothing: Gaussian sigma in voxels applied to weathered surfaces when meshing; 0 keeps the voxels.
+    drop_fragments: pieces that broke off with less than this fraction of their part's voxels are removed
+    (0 keeps every piece, as the paper's operator does).
+    """
+
+    resolution: int = 128
+    voxel_size: Optional[float] = None
+    radius: float = 4.0
+    iterations: int = 1
+    seed: int = 0
+    minerals: tuple[MineralSpec, ...] = DEFAULT_MINERALS
+    material: MaterialSource = field(default_factory=MaterialSource)
+    correlation_length: Optional[float] = None
+    smoothing: float = 1.0
+    drop_fragments: float = 0.01
+    # Also hand back the stone after each of iterations 1 … n − 1 (WeatheredMesh.steps), each exactly what
+    # that many iterations give, from the one weathering pass (the aging sequence).
+    keep_steps: bool = False
+    # How the stone wears: the paper's operator ('morphological'), or Jones et al.'s curvature-driven
+    # 'spheroidal' (rounding) and 'cavernous' (tafoni) weathering, `steps` steps with a ball of
+    # `bubble_radius` voxels; those two use the mineral table as durability, not radius and iterations.
+    mode: str = "morphological"
+    steps: int = 30
+    bubble_radius: float = 4.0
+    # Rain and wind from `exposure_direction` (world; (0, 0, 1) is from above): 0 weathers every surface
+    # alike, 1 weathers each as much as it is exposed (core.exposure.directional_exposure).
+    exposure_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    exposure_strength: float = 0.0
+    # weather_mesh's point_mask read the other way round: 1 − mask.
+    invert_mask: bool = False
+    # Per result vertex, the radius (world units) of the largest air ball touching the surface there
+    # (WeatheredMesh.accessibility; the paper's §4.3: moss and dirt in what rain cannot reach).
+    accessibility: bool = False
+    # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
+    # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
+    # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
+    # that the tiles near its faces are much less work (tiles.sparse_plan).
+    tile_size: int = 0
+
+
+def settings_from_dict(data: dict) -> WeatherSettings:
+    """The inverse of ``dataclasses.asdict(settings)``: settings rebuilt from plain data (e.g. in another
+    process)."""
+    data = dict(data)
+    data["minerals"] = tuple(MineralSpec(**{**m, "colour": tuple(m["colour"])}) for m in data["minerals"])
+    material = dict(data["material"])
+    material["normal"] = tuple(material["normal"])
+    material["brick_size"] = tuple(material["brick_size"])
+    data["material"] = MaterialSource(**material)
+    if "exposure_direction" in data:
+        data["exposure_direction"] = tuple(data["exposure_direction"])
+    return WeatherSettings(**data)
+
+
+MIN_RESOLUTION = 8
+
+
+MIN_TILE = 8
+
+
+MAX_RESOLUTION = 2048
+
+
+MODES = ("morphological", "spheroidal", "cavernous")
+
+
+# Accessibility is measured up to this radius in voxels: a face more open than that reads as open.
+ACCESSIBILITY_VOXELS = 16.0
+
+
+def check_settings(settings: WeatherSettings) -> None:
+    """Refuse settings that cannot work, before any voxel is allocated (the adapters call this first).
+
+    Each value goes through the check the engine makes when it uses it; only the resolution's range, the
+    minerals' relative radii and the table's coverage of 0–1 are the pipeline's own.
+    """
+    from .volume import meshing, voxelise
+    from .weathering import exposure, tafoni, opening as weathering
+
+    if settings.mode not in MODES:
+        raise WeatheringError(f"mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
+    if settings.mode != "morphological":
+        tafoni.check_parameters(settings.mode, settings.steps, settings.bubble_radius)
+        if settings.keep_steps:
+            raise WeatheringError(f"the aging sequence follows iterations, which {settings.mode} weathering does "
+                                  "not use (it runs its steps); turn Aging Sequence off or use Morphological")
+    strength = finite_number("exposure strength", settings.exposure_strength, minimum=0)
+    if strength > 1:
+        raise WeatheringError(f"exposure strength must be a number from 0 to 1, got {strength:g}")
+    if strength > 0:
+        exposure.check_direction(settings.exposure_direction)
+    if settings.voxel_size is None:
+        resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
+        if resolution > MAX_RESOLUTION:
+            raise WeatheringError(f"resolution must be a whole number from {MIN_RESOLUTION} to "
+                                  f"{MAX_RESOLUTION} voxels, got {settings.resolution!r}")
+    else:
+        voxelise.check_voxel_size(settings.voxel_size)
+    weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
+    tile = whole_number("tile size (voxels)", settings.tile_size, minimum=0)
+    if 0 < tile < MIN_TILE:
+        raise WeatheringError(f"tile size must be 0 (automatic) or at least {MIN_TILE} voxels, got {tile}")
+    meshing.check_smoothing(settings.smoothing)
+    weathering.check_fragment_fraction(settings.drop_fragments)
+    if not settings.minerals:
+        raise WeatheringError("the mineral table is empty; add at least one mineral")
+    for m in settings.minerals:  # relative to the averaged radius: the pipeline's own values
+        finite_number(f"mineral {m.name!r}: radius ×", m.radius_scale, minimum=0)
+        finite_number(f"mineral {m.name!r}: spread ×", m.spread_scale, minimum=0)
+    check_mineral_table(settings.minerals)
+
+
+def check_mineral_table(minerals: Sequence[MineralSpec]) -> None:
+    """Every material source yields values in [0, 1], so the table must cover it without gaps or overlaps."""
+    from .weathering.opening import Mineral, mineral_index
+
+    table = [Mineral(m.name, m.lower, m.upper, 0.0) for m in minerals]  # empty intervals raise here
+    mineral_index(np.zeros(1), table)  # overlaps raise here
+    previous, reached = None, 0.0
+    for mineral in sorted(minerals, key=lambda m: m.lower):
+        if mineral.lower > reached + 1e-9:
+            _gap(previous, mineral, reached, mineral.lower)
+        previous, reached = mineral, max(reached, mineral.upper)
+    if reached < 1.0 - 1e-9:
+        _gap(previous, None, reached, 1.0)
+
+
+def _gap(before, after, lower, upper):
+    where = (f"between {before.name!r} and {after.name!r}" if before and after
+             else f"below {after.name!r}" if after else f"above {before.name!r}")
+    low, high = distinct(lower, upper)
+    raise WeatheringError(
+        f"the mineral table has a gap {where}: material values from {low} to {high} belong to no "
+        "mineral; make the intervals meet so they cover 0 to 1")
