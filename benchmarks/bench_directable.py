@@ -35,11 +35,12 @@ if ROOT not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from core.weathering import exposure, opening as weathering
+from core.weathering import exposure  # noqa: E402
 from core.volume import shapes  # noqa: E402
 from core.volume.grid import Grid  # noqa: E402
-from core.material.materials import MaterialField  # noqa: E402
-from core.weathering.opening import Mineral  # noqa: E402
+from core.material.field import MaterialField  # noqa: E402
+from core.weathering.minerals import Mineral  # noqa: E402
+from core.weathering.opening import weather  # noqa: E402
 
 BUDGET = 1.5
 RADIUS = 6.0
@@ -85,13 +86,13 @@ def main():
     kw = dict(seed=SEED, correlation_length=GRAIN * scale)
 
     def plain(m=material):
-        return weathering.weather(bell, m, minerals, radius, **kw)
+        return weather(bell, m, minerals, radius, **kw)
 
     def rain():
         return exposure.directional_exposure(bell, RAIN)
 
     def masked(e, m=material):
-        return weathering.weather(bell, m, minerals, radius, intensity=e, **kw)
+        return weather(bell, m, minerals, radius, intensity=e, **kw)
 
     plain()  # warm-up: lazy imports, first-touch page faults
     e = rain()

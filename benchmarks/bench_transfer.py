@@ -4,7 +4,7 @@
         [--sources cube,column,sculpt]
 
 For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
-(radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
+(radius 4, one iteration, grains), then everything ``core.surface`` does for the result, as the operator
 calls it: the index over the source (``SurfaceIndex``), the nearest-point query (``map_surface``: the
 vertices), the UV islands and corner UVs of one UV map, one point attribute (a colour) and the faces'
 material indices (each face's own triangle, the one nearest its centre among its corners', is decided where
@@ -40,7 +40,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 from core.settings import WeatherSettings
 from core.job.run import weather_mesh  # noqa: E402
-from core.surface.transfer import SurfaceIndex, map_surface, uv_islands  # noqa: E402
+from core.surface.nearest import SurfaceIndex  # noqa: E402
+from core.surface.surface_map import map_surface  # noqa: E402
+from core.surface.uv import uv_islands  # noqa: E402
 
 
 

@@ -39,8 +39,8 @@ import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
 from core.volume import morphology, shapes
-from core.weathering import opening as weathering  # noqa: E402
-from core.weathering.opening import Mineral  # noqa: E402
+from core.weathering.minerals import Mineral, MineralTable  # noqa: E402
+from core.weathering.opening import weather  # noqa: E402
 
 GRAIN = 8.0  # grain size in voxels; the ε correlation length follows it
 SEED = 1
@@ -66,13 +66,13 @@ def minerals(radius: float = BASE_RADIUS):
 
 
 def material(shape, seed: int = SEED):
-    """(float32 volume in [0, 1], description): core.materials' Voronoi grains."""
+    """(float32 volume in [0, 1], description): core.material's Voronoi grains."""
     from core.volume.grid import Grid
-    from core.material.materials import MaterialField
+    from core.material.field import MaterialField
 
     grid = Grid((0.0, 0.0, 0.0), 1.0, tuple(int(n) for n in shape))
     m = MaterialField(grid, SimpleNamespace(kind="grains", scale=GRAIN), seed=seed).volume()
-    return m, f"core.materials grains (MaterialField), grain {GRAIN:g}"
+    return m, f"core.material grains (MaterialField), grain {GRAIN:g}"
 
 
 def ball_kernel(radius: float) -> np.ndarray:
@@ -84,7 +84,7 @@ def ball_kernel(radius: float) -> np.ndarray:
 
 
 def run_weather(bell, mat, radius):
-    return weathering.weather(bell, mat, minerals(radius), radius, seed=SEED, correlation_length=GRAIN)
+    return weather(bell, mat, minerals(radius), radius, seed=SEED, correlation_length=GRAIN)
 
 
 def best_time(fn, repeats):
@@ -312,7 +312,7 @@ def main():
         tr, out = best_time(lambda: run_weather(bell, mat, r), reps)
         times[r] = tr
         d2 = morphology.squared_distance_to_background(bell[box])
-        tab = weathering._Table(minerals(r))
+        tab = MineralTable(minerals(r))
         lo, hi = max(0.0, float(np.min(tab.radius - tab.spread))), float(np.max(tab.radius + tab.spread))
         nb = int(np.count_nonzero((d2 > lo * lo) & (d2 <= hi * hi)))
         del d2

@@ -149,7 +149,7 @@ def check_settings(settings: WeatherSettings) -> None:
     minerals' relative radii and the table's coverage of 0–1 are the pipeline's own.
     """
     from .volume import meshing, voxelise
-    from .weathering import exposure, tafoni, opening as weathering
+    from .weathering import exposure, opening, tafoni
 
     if settings.mode not in MODES:
         raise WeatheringError(f"mode must be one of {', '.join(MODES)}, got {settings.mode!r}")
@@ -170,12 +170,12 @@ def check_settings(settings: WeatherSettings) -> None:
                                   f"{MAX_RESOLUTION} voxels, got {settings.resolution!r}")
     else:
         voxelise.check_voxel_size(settings.voxel_size)
-    weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
+    opening.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)
     tile = whole_number("tile size (voxels)", settings.tile_size, minimum=0)
     if 0 < tile < MIN_TILE:
         raise WeatheringError(f"tile size must be 0 (automatic) or at least {MIN_TILE} voxels, got {tile}")
     meshing.check_smoothing(settings.smoothing)
-    weathering.check_fragment_fraction(settings.drop_fragments)
+    opening.check_fragment_fraction(settings.drop_fragments)
     if not settings.minerals:
         raise WeatheringError("the mineral table is empty; add at least one mineral")
     for m in settings.minerals:  # relative to the averaged radius: the pipeline's own values
@@ -186,7 +186,7 @@ def check_settings(settings: WeatherSettings) -> None:
 
 def check_mineral_table(minerals: Sequence[MineralSpec]) -> None:
     """Every material source yields values in [0, 1], so the table must cover it without gaps or overlaps."""
-    from .weathering.opening import Mineral, mineral_index
+    from .weathering.minerals import Mineral, mineral_index
 
     table = [Mineral(m.name, m.lower, m.upper, 0.0) for m in minerals]  # empty intervals raise here
     mineral_index(np.zeros(1), table)  # overlaps raise here

@@ -39,7 +39,7 @@ def image_files(folder: str) -> list[str]:
 
 def load_images(folder: str) -> list[np.ndarray]:
     """Every image in the folder as a float32 (H, W, 4) array with row 0 at the top of the picture, as image
-    libraries and core.material.materials.image_stack read it. Leaves no image datablocks behind."""
+    libraries and core.material.image_stack read it. Leaves no image datablocks behind."""
     arrays = []
     for filepath in image_files(folder):
         try:

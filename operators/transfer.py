@@ -2,7 +2,7 @@
 
 The source is read on the main thread before the job starts (``read_sources``), from the same evaluated
 mesh the job weathers, and carried onto each result after it is written (``carry_over``) with
-``core.transfer``: every result vertex takes the values at its nearest point of the source surface, every
+``core.surface``: every result vertex takes the values at its nearest point of the source surface, every
 face the material of its nearest source face, and a face across a UV seam all its corners from one island.
 """
 from __future__ import annotations
@@ -13,8 +13,10 @@ from typing import Optional
 import bpy
 import numpy as np
 
-from ..core.surface import transfer
 from ..core.errors import WeatheringError
+from ..core.surface.nearest import SurfaceIndex
+from ..core.surface.surface_map import map_surface
+from ..core.surface.uv import uv_islands
 from . import mesh_io
 
 # The result's own attributes, which the source's (a result weathered again) must not replace.
@@ -108,7 +110,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     """Give `obj` (a result, its mesh already written) the source's UV maps, materials and point attributes.
 
     mode: 'SOURCE' keeps the source's material slots when it has materials, 'MINERALS' keeps what the
-    result has (StoneWeathering). index: a ``core.surface.transfer.SurfaceIndex`` of the source to reuse (the
+    result has (StoneWeathering). index: a ``core.surface.nearest.SurfaceIndex`` of the source to reuse (the
     aging sequence's steps share one). Returns what was done: ``uv_maps``, ``seam_faces`` (per UV map, the
     faces that straddled a seam), ``materials`` (True when the source's slots were kept), ``attributes``,
     and ``index`` for reuse.
@@ -118,7 +120,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
     if not surface.uv_maps and not surface.attributes and not (mode == 'SOURCE' and surface.has_materials):
         return done  # nothing to carry: no surface query (a second or more on a big result)
     if index is None:
-        index = transfer.SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
+        index = SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
     count = len(mesh.vertices)
     local = _read(mesh.attributes["position"].data, "vector", np.float32, count * 3).reshape(-1, 3)
     matrix = mesh_io.matrix_to_numpy(obj.matrix_world)
@@ -131,11 +133,11 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
         corner_faces = np.repeat(np.arange(faces), 3)
     else:
         corner_faces = np.repeat(np.arange(faces), _read(mesh.polygons, "loop_total", np.int32, faces))
-    surface_map = transfer.map_surface(index, world, corner_vertices, corner_faces, faces)
+    surface_map = map_surface(index, world, corner_vertices, corner_faces, faces)
     done["index"] = index
 
     for name, uvs in surface.uv_maps.items():
-        islands = transfer.uv_islands(surface.triangles, uvs)
+        islands = uv_islands(surface.triangles, uvs)
         corner_uvs, straddling = surface_map.corner_uvs(uvs, islands)
         layer = mesh.uv_layers.new(name=name, do_init=False)
         if layer is None:

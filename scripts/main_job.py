@@ -533,7 +533,7 @@ def main(argv=None) -> int:
         bricks = dict(material_source="BRICKS", brick_size=tuple(v * h for v in plan.brick_voxels),
                       mortar=plan.mortar_voxels * h, bond_offset=0.5)
         castle_common = dict(common, resolution=plan.castle_resolution, smoothing=min(plan.smoothing, 0.7))
-        # core.material.materials.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
+        # core.material.procedural.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
         # bricks'; the mortar erodes with 2.5 times that, both perturbed by ± 0.3 × (tests/core check
         # that the mortar recedes more than the bricks).
         castle_minerals = [

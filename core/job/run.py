@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import WeatheringError
 from ..settings import (ACCESSIBILITY_VOXELS, MAX_RESOLUTION, ProgressFn, WeatherSettings,
                         check_settings)
+from ..weathering.directing import check_point_mask, directing_intensity
 
 
 
@@ -162,7 +163,7 @@ def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
 
 def core_minerals(settings: WeatherSettings):
     """The artist's relative mineral table as the engine's transfer functions, in voxels."""
-    from ..weathering.opening import Mineral
+    from ..weathering.minerals import Mineral
 
     r = float(settings.radius)
     return [Mineral(m.name, m.lower, m.upper, m.radius_scale * r, m.spread_scale * r) for m in settings.minerals]
@@ -182,70 +183,6 @@ def correlation_voxels(settings: WeatherSettings, voxel_size: float) -> float:
     return max(feature, float(settings.radius), 1.0)
 
 
-def check_point_mask(point_mask, vertex_count: int) -> Optional[np.ndarray]:
-    """The per-vertex mask as float32 in [0, 1] (values outside are clipped: a painted attribute may
-    overshoot), or None for "everywhere"; refused when it does not match the vertices or is not finite."""
-    if point_mask is None:
-        return None
-    mask = np.asarray(point_mask)
-    if mask.dtype == bool:
-        mask = mask.astype(np.float32)
-    if mask.shape != (vertex_count,) or not np.issubdtype(mask.dtype, np.number):
-        raise WeatheringError(f"the mask needs one number per vertex ({vertex_count}), got an array of shape "
-                              f"{mask.shape}")
-    mask = mask.astype(np.float32)
-    if not np.isfinite(mask).all():
-        raise WeatheringError("the mask holds NaN or infinite values; repaint or recompute it")
-    return np.clip(mask, 0.0, 1.0)
-
-
-# The surface voxels the directed operators read the intensity at (weathering._surface_voxel's choice: a
-# stone voxel next to the air, the nearest of a cell's corners where the gradient leaves none) lie within
-# this squared distance of the air.
-_SURFACE_D2 = 4
-
-
-def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, settings: WeatherSettings):
-    """The [0, 1] intensity volume the mask and the exposure give, on the stone's surface voxels (the only
-    ones the directed operators read), or None when nothing directs the weathering.
-
-    intensity = mask · (1 − strength + strength · exposure): the painted mask says where, the exposure how
-    much. The mask is carried to each surface voxel's centre from the nearest point of the mesh.
-    """
-    strength = float(settings.exposure_strength)
-    if mask is not None and settings.invert_mask:
-        mask = 1.0 - mask
-    if mask is not None and mask.min() >= 1.0:
-        mask = None  # everywhere: the same as no mask, without the surface query
-    if mask is None and strength <= 0:
-        return None
-    surface = np.flatnonzero(occupancy.reshape(-1) & (distance.reshape(-1) <= _SURFACE_D2))
-    level = np.ones(surface.size, np.float32)
-    if mask is not None and mask.max() <= 0:
-        level[:] = 0.0
-    elif mask is not None:
-        from ..surface.transfer import SurfaceIndex
-
-        # A painted mask varies over many voxels: it is read once per 2×2×2 block of the surface layer (at
-        # the block's centre, within √3/2 voxel of each of its voxels), a quarter of the queries.
-        half = tuple((n + 1) // 2 for n in occupancy.shape)
-        keys, which = np.unique(np.ravel_multi_index([i // 2 for i in np.unravel_index(surface, occupancy.shape)],
-                                                     half), return_inverse=True)
-        blocks = np.stack(np.unravel_index(keys, half), axis=1)
-        centres = np.asarray(grid.origin, np.float64) + (2 * blocks + 0.5) * float(grid.voxel_size)
-        found = SurfaceIndex.for_voxels(vertices, triangles, grid.voxel_size).nearest(centres)
-        values = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]])
-        level = values.astype(np.float32)[which.reshape(-1)]
-    if strength > 0 and level.max() > 0:
-        from ..weathering.exposure import directional_exposure
-
-        exposed = directional_exposure(occupancy, settings.exposure_direction).reshape(-1)[surface]
-        level *= np.float32(1.0 - strength) + np.float32(strength) * exposed
-    intensity = np.zeros(occupancy.shape, np.float32)
-    intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)
-    return intensity
-
-
 def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
                  point_mask=None, executor=None, memory_budget: Optional[int] = None) -> WeatheredMesh:
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
@@ -260,7 +197,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     """
     import time
 
-    from ..material import materials
+    from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..weathering import opening as weathering
 
@@ -308,8 +245,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
         # One distance transform serves the weathering's first erosion and the depth of deep hollows.
         distance = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
-        material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
-                                        image_box=(lower, upper))
+        material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
         intensity = directing_intensity(occupancy, distance, grid, v, t, mask, settings) if weathers else None
         if weathers and not morphological:

@@ -367,7 +367,7 @@ class TileResult:
 def run_tile(job: TileJob) -> TileResult:
     """One tile: voxelise its box, weather it (phase 'weather') or take the given final voxels (phase
     'mesh'), mesh its cube's cells with their attributes; with ``labels`` also the fragment links."""
-    from ..material import materials
+    from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..weathering import opening as weathering
     from ..volume.morphology import squared_distance_to_background
@@ -384,8 +384,7 @@ def run_tile(job: TileJob) -> TileResult:
     occ, signed_distance = voxelise.solid_box(job.triangles, grid.shape, box_lo, box_hi)
     tile_grid = grid.crop(box_lo, box_hi)
     distance = squared_distance_to_background(occ)
-    field_ = materials.MaterialField(tile_grid, settings.material, seed=int(settings.seed),
-                                     image_box=job.image_box)
+    field_ = MaterialField(tile_grid, settings.material, seed=int(settings.seed), image_box=job.image_box)
     minerals = core_minerals(settings)
     result = TileResult(job.index, job.phase)
     result.voxels_before = int(np.count_nonzero(occ[core]))

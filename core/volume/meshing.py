@@ -24,7 +24,7 @@ from .grid import Grid
 from .morphology import edt_squared, bounding_box
 from ..parallel import THREADS, map_threads
 from .voxelise import SDF_BAND
-from ..weathering.opening import mineral_index
+from ..weathering.minerals import mineral_index
 
 
 # Marching cubes treats exact zeros at corners as surface points shared by several edges; the resulting
@@ -424,8 +424,8 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
                        normals=None, distance=None):
     """Per-vertex (mineral_index (V,) int32, depth (V,) float32 world units).
 
-    material: the material volume on ``grid``, or a ``core.material.materials.MaterialField`` on it, whose ``at`` reads
-    only the voxels the surface needs. minerals: the ``core.weathering.opening.Mineral`` table. distance:
+    material: the material volume on ``grid``, or a ``core.material.field.MaterialField`` on it, whose ``at`` reads
+    only the voxels the surface needs. minerals: the ``core.weathering.minerals.Mineral`` table. distance:
     ``squared_distance_to_background`` of the original solid (``original_sdf < 0``) if the caller has it,
     for depths beyond the stored band; otherwise it is computed here.
 

@@ -58,7 +58,7 @@ def radius_squared(radius: float) -> int:
 
 def dilation(volume, se) -> np.ndarray:
     """∪_{e∈E} trans(A; e): voxels x with x − e ∈ A for some e ∈ E."""
-    a = _as_volume(volume)
+    a = as_volume(volume)
     offsets = _as_se(se)
     r2 = _ball_radius_squared(offsets)
     if r2 is not None and len(offsets) > SHIFT_LIMIT:
@@ -76,7 +76,7 @@ def erosion(volume, se) -> np.ndarray:
 
     An empty SE gives the whole array, as the intersection of no sets is the universe.
     """
-    a = _as_volume(volume)
+    a = as_volume(volume)
     offsets = _as_se(se)
     r2 = _ball_radius_squared(offsets)
     if r2 is not None and len(offsets) > SHIFT_LIMIT:
@@ -100,7 +100,7 @@ def opening(volume, se) -> np.ndarray:
     outside the array whose dilation lands inside it, so the erosion is taken on an array grown by E's
     reach. An SE holding the origin (every ball) erodes A into itself and needs no margin.
     """
-    a = _as_volume(volume)
+    a = as_volume(volume)
     offsets = _as_se(se)
     if len(offsets) == 0 or np.any(np.all(offsets == 0, axis=1)):
         return dilation(erosion(a, offsets), offsets)
@@ -118,7 +118,7 @@ def squared_distance_to_background(volume: np.ndarray) -> np.ndarray:
     The array border counts as background, so a voxel on the edge of the array is at distance 1.
     Computed on A's bounding box only.
     """
-    a = _as_volume(volume)
+    a = as_volume(volume)
     out = np.zeros(a.shape, dtype=np.float32)
     box = bounding_box(a)
     if box is None:
@@ -216,7 +216,7 @@ def edt_squared(mask: np.ndarray, *, black_border: bool) -> np.ndarray:
 def label_pieces(volume: np.ndarray):
     """(labels, count): 26-connected pieces of a bool volume numbered 1..count (0 = background), so
     pieces touching at an edge or a corner count as one."""
-    a = np.ascontiguousarray(_as_volume(volume))
+    a = np.ascontiguousarray(as_volume(volume))
     if _cc3d is not None:
         labels, count = _cc3d.connected_components(a, connectivity=26, return_N=True)
         return labels, int(count)
@@ -297,7 +297,8 @@ def _shift(shape, d):
     return tuple(dst), tuple(src)
 
 
-def _as_volume(volume) -> np.ndarray:
+def as_volume(volume) -> np.ndarray:
+    """A shape volume as a 3-D bool array (0/1 numbers accepted), refused with a WeatheringError otherwise."""
     a = np.asarray(volume)
     if a.ndim != 3:
         raise WeatheringError(f"a volume must be a 3-D array, got {a.ndim}-D with shape {a.shape}")

@@ -43,7 +43,7 @@ from scipy import ndimage
 
 from ..errors import WeatheringError, positive_number
 from ..volume.grid import Grid
-from ..volume.morphology import _as_volume, bounding_box, edt_squared
+from ..volume.morphology import as_volume, bounding_box, edt_squared
 from ..parallel import THREADS, map_threads
 
 #: Variance (coarse voxels²) each slice of the shadow scan spreads the running sum by, across the line.
@@ -63,7 +63,7 @@ def directional_exposure(shape, direction, *, smoothing: float = 2.0, shelter: f
     of stone that let through 1/e of the weather. Values are meaningful on the surface (within about
     `smoothing` voxels of it) and 0 deep inside the stone and far out in the air.
     """
-    a = _as_volume(shape)
+    a = as_volume(shape)
     d = check_direction(direction)
     smoothing = positive_number("exposure smoothing (voxels)", smoothing)
     shelter = positive_number("shelter (voxels of stone)", shelter)
@@ -310,7 +310,7 @@ def accessibility(shape, *, max_radius: float = 16.0) -> np.ndarray:
     s from the apex along a face gets s · tan α (measured, like the slot, to the voxels' surface): a
     hollow is as accessible as the largest probe that reaches into it. Typical error: ¼ voxel.
     """
-    a = _as_volume(shape)
+    a = as_volume(shape)
     max_radius = positive_number("max radius (voxels)", max_radius)
     out = np.zeros(a.shape, np.float32)
     box = bounding_box(a)

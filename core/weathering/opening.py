@@ -10,127 +10,28 @@ eats deeper where fragile minerals sit, leaving the bumps and pits the plain ope
 Spatial coherence matters: where m and ε change independently from voxel to voxel, the dilation by E
 papers over the differences and the result is almost exactly the opening. Pits need regions several
 voxels wide that erode deeper together, so the material should have grains several voxels across (see
-core.materials) and ε is drawn from smooth noise with a ``correlation_length`` (0 = independent per voxel,
+core.material) and ε is drawn from smooth noise with a ``correlation_length`` (0 = independent per voxel,
 the literal reading of Eq. 1).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from ..errors import WeatheringError, distinct, finite_number, whole_number
-from ..volume.morphology import _as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces, label_sizes, near_blocks, radius_squared, squared_distance_to_background
+from ..errors import WeatheringError, finite_number, whole_number
+from ..volume.morphology import (as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces,
+                                 label_sizes, near_blocks, radius_squared, squared_distance_to_background)
 from ..material.noise import hash_uniform, value_noise_grid
 from ..parallel import THREADS, map_threads
+from .directing import check_intensity, surface_voxel
+from .minerals import Mineral, MineralTable
 
 # Value noise has a peaked distribution (std ≈ 0.37 on [-1, 1]); this gain brings its spread close to a
 # uniform's so that `spread` means what it says, and the clip keeps |ε| ≤ s exactly.
 _NOISE_GAIN = 1.55
 _EPSILON_STREAM = 0x5EED0000
 _SLAB_VOXELS = 1 << 21
-
-
-@dataclass(frozen=True)
-class Mineral:
-    """Material values m in [lower, upper) get SE radius W(m) = radius and perturbation width s(m) = spread
-    (voxels). In a table, the topmost interval also takes its upper bound, so [0, 1] can be covered exactly."""
-
-    name: str
-    lower: float
-    upper: float
-    radius: float
-    spread: float = 0.0
-
-    def __post_init__(self):
-        for label, v in (("lower", self.lower), ("upper", self.upper), ("radius", self.radius), ("spread", self.spread)):
-            if not np.isfinite(v):
-                raise WeatheringError(f"mineral {self.name!r}: {label} must be a finite number, got {v!r}")
-        if not self.lower < self.upper:
-            raise WeatheringError(
-                f"mineral {self.name!r}: its interval [{self.lower:g}, {self.upper:g}) is empty; lower must be below upper")
-        if self.radius < 0:
-            raise WeatheringError(f"mineral {self.name!r}: radius must be ≥ 0 voxels, got {self.radius:g}")
-        if self.spread < 0:
-            raise WeatheringError(f"mineral {self.name!r}: spread must be ≥ 0 voxels, got {self.spread:g}")
-
-
-class _Table:
-    """Minerals sorted by interval, checked for overlaps, with vectorised lookup."""
-
-    def __init__(self, minerals: Sequence[Mineral]):
-        minerals = list(minerals)
-        if not minerals:
-            raise WeatheringError("the mineral table is empty; give at least one mineral")
-        for m in minerals:
-            if not isinstance(m, Mineral):
-                raise WeatheringError(f"expected Mineral entries in the table, got {type(m).__name__}")
-        self.order = np.argsort([m.lower for m in minerals], kind="stable")
-        s = [minerals[i] for i in self.order]
-        for a, b in zip(s, s[1:]):
-            if b.lower < a.upper:
-                b_lower, a_upper = distinct(b.lower, a.upper)
-                raise WeatheringError(
-                    f"minerals {a.name!r} [{a.lower:g}, {a_upper}) and {b.name!r} [{b_lower}, {b.upper:g}) overlap; "
-                    "each material value must belong to one mineral")
-        self.sorted = s
-        self.lower = np.array([m.lower for m in s])
-        self.upper = np.array([m.upper for m in s])
-        self.radius = np.array([m.radius for m in s])
-        self.spread = np.array([m.spread for m in s])
-        self.contiguous = bool(np.all(self.lower[1:] == self.upper[:-1]))
-
-    def positions(self, values: np.ndarray, nearest: bool = False) -> np.ndarray:
-        """Index into the sorted table for each value, −1 where no interval covers it (with `nearest`,
-        the interval nearest to it instead, the lower of two at equal distance)."""
-        v = np.asarray(values)
-        pos = np.searchsorted(self.lower, v, side="right") - 1
-        safe = np.clip(pos, 0, None)
-        top = len(self.lower) - 1
-        ok = (pos >= 0) & ((v < self.upper[safe]) | ((safe == top) & (v == self.upper[top])))
-        if not nearest:
-            return np.where(ok, pos, -1)
-        outside = np.flatnonzero(~ok)
-        found = pos.copy().reshape(-1)
-        if outside.size:
-            w = v.reshape(-1)[outside, None]
-            gap = np.maximum(self.lower - w, 0.0) + np.maximum(w - self.upper, 0.0)
-            found[outside] = np.argmin(gap, axis=1)
-        return found.reshape(pos.shape)
-
-    def check_covers(self, material: np.ndarray) -> None:
-        if material.size == 0:
-            return
-        if np.isnan(material).any():
-            raise WeatheringError("the material volume contains NaN values; every voxel needs a material value")
-        lo, hi = float(material.min()), float(material.max())
-        if self.contiguous:
-            if lo >= self.lower[0] and hi <= self.upper[-1]:
-                return
-            bad = material[(material < self.lower[0]) | (material > self.upper[-1])]
-        else:
-            bad = material[self.positions(material) < 0]
-            if bad.size == 0:
-                return
-        raise WeatheringError(
-            f"material values from {float(bad.min()):g} to {float(bad.max()):g} are covered by no mineral "
-            f"(the minerals cover {self.describe()}); widen an interval or rescale the material")
-
-    def reach(self):
-        """The smallest and largest SE radius any mineral can draw: W(m) - s(m) (at least 0), W(m) + s(m)."""
-        return max(0.0, float(np.min(self.radius - self.spread))), float(np.max(self.radius + self.spread))
-
-    def describe(self) -> str:
-        return ", ".join(f"{m.name} [{m.lower:g}, {m.upper:g})" for m in self.sorted)
-
-
-def mineral_index(values, minerals: Sequence[Mineral], *, nearest: bool = False) -> np.ndarray:
-    """Index into `minerals` (as given) of the mineral each material value belongs to; −1 if none, or
-    with `nearest` the mineral whose interval is nearest (so every surface vertex gets a colour)."""
-    table = _Table(minerals)
-    pos = table.positions(values, nearest)
-    return np.where(pos >= 0, table.order[np.clip(pos, 0, None)], -1)
 
 
 def weather(
@@ -199,8 +100,8 @@ def weather(
     returns (the working array: copy what you keep). With an intensity every pass then keeps its distances
     and is blended on its own, which costs one blend per iteration instead of one.
     """
-    a = _as_volume(shape)
-    table = _Table(minerals)
+    a = as_volume(shape)
+    table = MineralTable(minerals)
     field = hasattr(material, "volume")
     if field:
         if tuple(material.grid.shape) != a.shape:
@@ -214,7 +115,7 @@ def weather(
     if distance is not None and np.shape(distance) != a.shape:
         raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     if intensity is not None:
-        intensity, lowest, highest = _check_intensity(intensity, a.shape)
+        intensity, lowest, highest = check_intensity(intensity, a.shape)
         if lowest < 1:
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
                                    seed, iterations, correlation_length, origin, on_iteration, distance, each_step)
@@ -244,26 +145,6 @@ def weather(
         if each_step is not None:
             each_step(it + 1, result)
     return result
-
-
-def _check_intensity(intensity, shape):
-    """(the intensity as an array, its smallest and largest value), refused unless numbers in [0, 1] of `shape`."""
-    v = np.asarray(intensity)
-    if v.shape != shape:
-        raise WeatheringError(f"the intensity volume's shape {v.shape} differs from the shape volume's {shape}; "
-                              "give one value from 0 to 1 per voxel")
-    if v.dtype == bool:
-        v = v.view(np.uint8)
-    if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
-        raise WeatheringError(f"the intensity volume must hold numbers from 0 to 1, got dtype {v.dtype}")
-    if v.size == 0:
-        return v, 1.0, 1.0
-    lo, hi = v.min(), v.max()  # NaN propagates through both
-    if not (lo >= 0 and hi <= 1):
-        bad = "NaN" if np.isnan(lo) or np.isnan(hi) else f"values from {float(lo):g} to {float(hi):g}"
-        raise WeatheringError(f"the intensity volume holds {bad}; every voxel needs a value from 0 "
-                              "(untouched) to 1 (fully weathered)")
-    return v, float(lo), float(hi)
 
 
 def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed, iterations, corr, origin,
@@ -332,7 +213,7 @@ def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
         return out
     where = np.unravel_index(flat, a.shape)
     d_air = np.sqrt(d2a.reshape(-1)[flat])
-    level = intensity[_surface_voxel(d2a, where, d_air)].astype(np.float32)
+    level = intensity[surface_voxel(d2a, where, d_air)].astype(np.float32)
     depth = d_air - np.float32(0.5)
     # > 0: a voxel outside a dilation lies beyond its radius
     to_w = np.maximum(_beyond(to_eroded_p, r2, where), _beyond(to_eroded, r2, where))
@@ -340,52 +221,6 @@ def _blend(a, w, d2a, to_eroded_p, to_eroded, r2, intensity):
         removed = (level >= 1) | ((level > 0) & (depth <= level * (depth + to_w)))
     out.reshape(-1)[flat[~removed]] = True
     return out
-
-
-def _surface_voxel(d2a, where, d_air):
-    """Index of the stone voxel one short of each voxel's nearest air voxel, along the gradient of d_A; the
-    voxel itself where that gradient vanishes. Within d_A(x) + ¾ of x (d_A − 1 along the gradient, then
-    at most √3 to a corner of that voxel cell, clipped to the box, which only brings it nearer). d2a is
-    C-contiguous, read through flat indices (several times faster than index tuples); it is > 0 exactly
-    on the stone."""
-    top = [n - 1 for n in d2a.shape]
-    stride = (d2a.shape[1] * d2a.shape[2], d2a.shape[2], 1)
-    flat_d = d2a.reshape(-1)
-    pos = [w.astype(np.int64) for w in where]
-    here = pos[0] * stride[0] + pos[1] * stride[1] + pos[2]
-    grad = []
-    for axis in range(3):
-        # beyond the box is air, at distance 0
-        d_up = np.where(pos[axis] < top[axis], np.sqrt(flat_d.take(np.minimum(here + stride[axis], flat_d.size - 1))), 0)
-        d_down = np.where(pos[axis] > 0, np.sqrt(flat_d.take(np.maximum(here - stride[axis], 0))), 0)
-        grad.append((d_up - d_down) * np.float32(0.5))
-    norm = np.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(norm > 1e-6, np.maximum(d_air - 1, 0) / norm, 0).astype(np.float32)
-    point = [p - g * scale for p, g in zip(pos, grad)]
-    # The voxel at that point, if it is stone next to the air; elsewhere, of the eight voxels around the
-    # point the stone one nearest the air (ties: nearest the point), so a voxel on the ridge of an edge,
-    # where the gradient runs along the bisector, still reads the face rather than a voxel under it.
-    near = [np.clip(np.rint(p).astype(np.int64), 0, t) for p, t in zip(point, top)]
-    target = near[0] * stride[0] + near[1] * stride[1] + near[2]
-    todo = np.flatnonzero(flat_d.take(target) != 1)
-    if todo.size:
-        point = [p[todo] for p in point]
-        base = [np.floor(p).astype(np.int64) for p in point]
-        choice = here[todo]
-        best = np.full(todo.shape, np.inf, np.float32)
-        for corner in np.ndindex(2, 2, 2):
-            c = [np.clip(b + o, 0, t) for b, o, t in zip(base, corner, top)]
-            index = c[0] * stride[0] + c[1] * stride[1] + c[2]
-            off = [ci - p for ci, p in zip(c, point)]
-            d2 = flat_d.take(index)
-            key = np.where(d2 > 0, d2 + np.float32(0.25) * (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]),
-                           np.float32(np.inf))
-            better = key < best
-            choice[better] = index[better]
-            best = np.minimum(best, key)
-        target[todo] = choice
-    return np.unravel_index(target, d2a.shape)
 
 
 def check_parameters(radius, iterations, correlation_length):
@@ -404,7 +239,7 @@ def check_fragment_fraction(min_fraction) -> float:
     return value
 
 
-def _check_material(material, shape, table: "_Table") -> np.ndarray:
+def _check_material(material, shape, table: "MineralTable") -> np.ndarray:
     """The material as an array, refused unless the table covers it."""
     m = np.asarray(material)
     if m.shape != shape:
@@ -418,8 +253,8 @@ def _check_material(material, shape, table: "_Table") -> np.ndarray:
 def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, iteration: int = 0,
               correlation_length: float = 8.0, lattice_origin=(0, 0, 0)) -> np.ndarray:
     """Eq. (1): voxels x whose ball of radius W(m(x)) + ε(x) lies inside A (the stochastic erosion alone)."""
-    a = _as_volume(shape)
-    table = _Table(minerals)
+    a = as_volume(shape)
+    table = MineralTable(minerals)
     m = _check_material(material, a.shape, table)
     d2 = squared_distance_to_background(a)
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
@@ -548,8 +383,8 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
     in one mesh) are judged each against itself, so a small pebble beside a big block survives.
     """
-    a = _as_volume(shape)
-    o = _as_volume(original)
+    a = as_volume(shape)
+    o = as_volume(original)
     if o.shape != a.shape:
         raise WeatheringError(f"the original volume's shape {o.shape} differs from the weathered one's {a.shape}")
     min_fraction = check_fragment_fraction(min_fraction)

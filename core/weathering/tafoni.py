@@ -29,9 +29,11 @@ import numpy as np
 import scipy.fft
 
 from ..errors import WeatheringError, finite_number, whole_number
-from ..volume.morphology import _as_volume, ball, bounding_box
+from ..volume.morphology import as_volume, ball, bounding_box
 from ..material.noise import hash_uniform
 from ..parallel import THREADS
+from .directing import check_intensity, surface_voxel
+from .minerals import MineralTable, mineral_index
 
 MODES = ("spheroidal", "cavernous")
 _JITTER_STREAM = 0x7AF0
@@ -63,9 +65,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     after step k (what ``steps=k`` returns; the working array of the stone's box placed in a full volume
     on request, so copy what you keep).
     """
-    from .opening import _check_intensity, _surface_voxel
-
-    a = _as_volume(shape)
+    a = as_volume(shape)
     mode, steps, bubble_radius = check_parameters(mode, steps, bubble_radius)
     flat_rate = finite_number("flat rate", flat_rate, minimum=0)
     jitter = finite_number("jitter", jitter, minimum=0)
@@ -86,7 +86,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     budget = np.ones(solid.shape, np.float32)
     level = d2a = None
     if intensity is not None:
-        level = np.ascontiguousarray(_check_intensity(intensity, a.shape)[0][box], dtype=np.float32)
+        level = np.ascontiguousarray(check_intensity(intensity, a.shape)[0][box], dtype=np.float32)
         if distance is None:
             from ..volume.morphology import squared_distance_to_background
 
@@ -107,7 +107,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
             spend = spend * (1.0 + jitter * xi)
         spend = spend * (inverse[where] if np.ndim(inverse) else inverse)
         if level is not None:
-            spend = spend * level[_surface_voxel(d2a, where, np.sqrt(d2a.reshape(-1)[surface]))]
+            spend = spend * level[surface_voxel(d2a, where, np.sqrt(d2a.reshape(-1)[surface]))]
         left = budget.reshape(-1)[surface] - spend.astype(np.float32)
         budget.reshape(-1)[surface] = left
         solid.reshape(-1)[surface[left <= 0]] = False
@@ -187,8 +187,8 @@ def durability_from_minerals(material, minerals: Sequence, *, durabilities: Opti
                              height_curve: Optional[Sequence[Sequence[float]]] = None, shape=None) -> np.ndarray:
     """float32 durability volume for :func:`tafoni` from a material volume and a mineral table.
 
-    material: a float volume (or a ``core.material.materials.MaterialField``) whose values the table's intervals
-    cover; minerals: ``core.weathering.opening.Mineral`` entries. Each mineral's durability is ``durabilities[i]``
+    material: a float volume (or a ``core.material.field.MaterialField``) whose values the table's intervals
+    cover; minerals: ``core.weathering.minerals.Mineral`` entries. Each mineral's durability is ``durabilities[i]``
     if given (in the table's order; inf never erodes), else the table's mean radius over its own W(m): a
     mineral the weathering operator erodes with a larger SE is that much less durable, and one of radius 0
     never erodes. height_curve: optional ``[(height, multiplier), ...]`` with heights from 0 (the bottom of
@@ -196,12 +196,10 @@ def durability_from_minerals(material, minerals: Sequence, *, durabilities: Opti
     durability is multiplied by the piecewise-linear curve through them (held flat beyond its ends), the
     artist's durability graph over height of Jones et al.
     """
-    from .opening import _Table, mineral_index
-
     values = material.volume() if hasattr(material, "volume") else np.asarray(material)
     if values.ndim != 3:
         raise WeatheringError(f"the material must be a 3-D volume, got shape {values.shape}")
-    table = _Table(minerals)
+    table = MineralTable(minerals)
     table.check_covers(values)
     radii = np.array([m.radius for m in minerals], dtype=np.float64)
     if durabilities is None:
@@ -233,7 +231,7 @@ def _height_multiplier(curve, volume_shape, shape):
     n = volume_shape[2]
     bottom, top = 0, n - 1
     if shape is not None:
-        s = _as_volume(shape)
+        s = as_volume(shape)
         if s.shape != tuple(volume_shape):
             raise WeatheringError(f"the shape's size {s.shape} differs from the material's {tuple(volume_shape)}")
         box = bounding_box(s)

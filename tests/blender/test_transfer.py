@@ -1,7 +1,7 @@
 """The source's UV maps, material slots and point attributes on the weathered result (issue 12), in bpy.
 
 References come from Blender itself: mathutils' BVH tree finds each nearest source point and
-barycentric_transform interpolates the source's UVs there, independently of core.transfer.
+barycentric_transform interpolates the source's UVs there, independently of core.surface.
 """
 from __future__ import annotations
 

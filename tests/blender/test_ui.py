@@ -127,9 +127,9 @@ def test_each_shipped_preset_weathers_visibly_beyond_the_opening(ext, name, sett
 def test_brick_wall_preset_gives_the_joints_to_the_mortar(ext, settings):
     apply_preset(preset_file("brick_wall"))
     s = ext.operators.properties.weather_settings(settings)
-    joint, brick = ext.core.material.materials.MORTAR_MAX / 2, 0.6
+    joint, brick = ext.core.material.procedural.MORTAR_MAX / 2, 0.6
     names = [m.name for m in s.minerals]
-    index = ext.core.weathering.opening.mineral_index(np.array([joint, brick]), ext.core.job.run.core_minerals(s))
+    index = ext.core.weathering.minerals.mineral_index(np.array([joint, brick]), ext.core.job.run.core_minerals(s))
     assert names[index[0]] == "mortar" and names[index[1]] != "mortar"
     mortar = next(m for m in s.minerals if m.name == "mortar")
     assert all(mortar.radius_scale > m.radius_scale for m in s.minerals if m is not mortar)

@@ -8,10 +8,11 @@ from scipy import ndimage
 
 from core.errors import WeatheringError
 from core.volume.grid import Grid
-from core.material.materials import MaterialField
+from core.material.field import MaterialField
 from core.material.noise import hash_uniform
 from core.settings import MaterialSource
-from core.weathering.opening import Mineral, weather
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
 
 THREE = [Mineral("hard", 0.0, 0.4, 3.0, 1.0), Mineral("mid", 0.4, 0.75, 4.0, 1.0), Mineral("soft", 0.75, 1.0, 6.0, 1.0)]
 RADIUS = 4.0

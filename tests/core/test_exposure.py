@@ -8,9 +8,10 @@ from scipy import ndimage
 from core.errors import WeatheringError
 from core.weathering.exposure import accessibility, accessibility_at, directional_exposure
 from core.volume.grid import Grid
-from core.material.materials import MaterialField
+from core.material.field import MaterialField
 from core.settings import MaterialSource
-from core.weathering.opening import Mineral, weather
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
 
 # the table: a base slab, a pillar, a top slab narrower than the base so the base keeps an open rim
 BASE = (slice(6, 58), slice(6, 58), slice(4, 12))

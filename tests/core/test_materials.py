@@ -1,4 +1,4 @@
-"""Material volumes (core.materials) against independent references."""
+"""Material volumes (core.material) against independent references."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core.material import materials as M
+from core.material import field, procedural
+from core.material.field import MaterialField
+from core.material.image_stack import image_stack
+from core.material.procedural import MORTAR_MAX, bricks, fbm, grain_features, grains, strata
 from core.errors import WeatheringError
 from core.volume.grid import Grid
 from core.settings import MaterialSource
@@ -21,11 +24,11 @@ SOURCES = {
 
 
 def material_volume(grid, source, *, seed=0, image_box=None, **volume_options):
-    return M.MaterialField(grid, source, seed=seed, image_box=image_box).volume(**volume_options)
+    return MaterialField(grid, source, seed=seed, image_box=image_box).volume(**volume_options)
 
 
 def material_at(grid, source, index, *, seed=0, image_box=None):
-    return M.MaterialField(grid, source, seed=seed, image_box=image_box).at(index)
+    return MaterialField(grid, source, seed=seed, image_box=image_box).at(index)
 
 
 def lattice_points(grid: Grid) -> np.ndarray:
@@ -39,10 +42,10 @@ def random_points(n, seed=0, lo=-3.0, hi=3.0):
 
 
 POINT_FUNCS = {
-    "grains": lambda p, seed: M.grains(p, 0.3, seed=seed),
-    "strata": lambda p, seed: M.strata(p, 0.25, normal=(0.3, -0.2, 1.0), jitter=0.4, seed=seed),
-    "bricks": lambda p, seed: M.bricks(p, (0.8, 0.8, 0.6), 0.1, seed=seed),
-    "fbm": lambda p, seed: M.fbm(p, 0.5, octaves=4, seed=seed),
+    "grains": lambda p, seed: grains(p, 0.3, seed=seed),
+    "strata": lambda p, seed: strata(p, 0.25, normal=(0.3, -0.2, 1.0), jitter=0.4, seed=seed),
+    "bricks": lambda p, seed: bricks(p, (0.8, 0.8, 0.6), 0.1, seed=seed),
+    "fbm": lambda p, seed: fbm(p, 0.5, octaves=4, seed=seed),
 }
 
 
@@ -146,7 +149,7 @@ def test_thin_masks_and_material_at_give_the_dense_values(kind):
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), axis=-1)
     r = np.linalg.norm(idx - np.array(grid.shape) / 2.0, axis=-1)
     shell = (r > 10) & (r <= 11)
-    assert M._POINT_COST * shell.sum() < shell[:, 2:-2, 2:-2].size  # the point path is the one taken
+    assert field._POINT_COST * shell.sum() < shell[:, 2:-2, 2:-2].size  # the point path is the one taken
     thin = material_volume(grid, source, seed=6, mask=shell, image_box=box)
     np.testing.assert_array_equal(thin[shell], dense[shell])
     assert np.all(thin[~shell] == 0)
@@ -177,7 +180,7 @@ def test_material_volume_strata_matches_point_function():
     pts = lattice_points(grid)
     src0 = MaterialSource(kind="strata", scale=0.25, normal=(0.3, -0.2, 1.0), jitter=0.0)
     np.testing.assert_array_equal(material_volume(grid, src0, seed=4),
-                                  M.strata(pts, 0.25, normal=(0.3, -0.2, 1.0), jitter=0.0, seed=4))
+                                  strata(pts, 0.25, normal=(0.3, -0.2, 1.0), jitter=0.0, seed=4))
     # With jitter the volume uses a separable evaluation of the same value noise: equal up to rounding,
     # which can only matter for a voxel lying within ~1e-12 of a layer boundary.
     vol = material_volume(grid, SOURCES["strata"], seed=4)
@@ -207,14 +210,14 @@ def brute_force_grains(points, grain_size, seed, reach=4):
     lo, hi = cells.min(0) - reach, cells.max(0) + reach
     all_cells = np.stack(np.meshgrid(*[np.arange(l, h + 1) for l, h in zip(lo, hi)], indexing="ij"),
                          axis=-1).reshape(-1, 3)
-    pos, val = M.grain_features(all_cells, grain_size, seed=seed)
+    pos, val = grain_features(all_cells, grain_size, seed=seed)
     d, idx = cKDTree(pos).query(points, k=2)
     return val[idx[:, 0]], d, all_cells[idx[:, 0]] - cells
 
 
 def test_grain_features_are_one_jittered_point_per_cell():
     cells = np.stack(np.meshgrid(np.arange(-5, 5), np.arange(-5, 5), np.arange(-5, 5), indexing="ij"), -1)
-    pos, val = M.grain_features(cells, 0.7, seed=3)
+    pos, val = grain_features(cells, 0.7, seed=3)
     assert np.all(np.floor(pos / 0.7).astype(int) == cells)  # each point lies in its own cell
     assert val.dtype == np.float32 and val.min() >= 0 and val.max() < 1
     assert len(np.unique(val)) == val.size
@@ -244,7 +247,7 @@ def test_grains_exact_where_nearest_feature_is_beyond_the_27_cells():
     far = np.abs(offset).max(axis=1) >= 2
     assert far.sum() >= 3  # the 27-cell search alone would get these wrong
     clear = (d[:, 1] - d[:, 0]) > 1e-5
-    got = M.grains(pts, g, seed=4)
+    got = grains(pts, g, seed=4)
     np.testing.assert_array_equal(got[clear], ref[clear])
     np.testing.assert_array_equal(got[far], ref[far])
 
@@ -280,12 +283,12 @@ def test_strata_without_jitter_constant_on_planes_and_change_every_thickness():
     pts = np.empty((20, 50, 3))
     pts[..., 0:2] = xy[None]
     pts[..., 2] = z[:, None]
-    v = M.strata(pts, t, jitter=0.0, seed=3)
+    v = strata(pts, t, jitter=0.0, seed=3)
     assert np.all(v == v[:, :1])  # constant on each horizontal plane
     assert np.all(v[1:, 0] != v[:-1, 0])  # and different in the next layer
     # Inside one layer the value holds; crossing z = m * t it changes.
     zz = np.linspace(0.001, 3 * t - 0.001, 301)
-    line = M.strata(np.stack([np.zeros_like(zz), np.zeros_like(zz), zz], -1), t, jitter=0.0, seed=3)
+    line = strata(np.stack([np.zeros_like(zz), np.zeros_like(zz), zz], -1), t, jitter=0.0, seed=3)
     layer = np.floor(zz / t)
     for m in range(3):
         assert len(np.unique(line[layer == m])) == 1
@@ -303,11 +306,11 @@ def test_strata_follow_an_oblique_normal():
     s = (np.arange(-6, 6) + rng.uniform(0.05, 0.95, 12)) * t
     st = rng.uniform(-4, 4, size=(40, 2))
     pts = s[:, None, None] * u + st[None, :, 0, None] * a + st[None, :, 1, None] * b
-    v = M.strata(pts, t, normal=tuple(n), jitter=0.0, seed=5)
+    v = strata(pts, t, normal=tuple(n), jitter=0.0, seed=5)
     assert np.all(v == v[:, :1])
     assert len(np.unique(v[:, 0])) == 12
     # scaling the normal does not matter
-    np.testing.assert_array_equal(v, M.strata(pts, t, normal=tuple(3 * n), jitter=0.0, seed=5))
+    np.testing.assert_array_equal(v, strata(pts, t, normal=tuple(3 * n), jitter=0.0, seed=5))
 
 
 def test_strata_jitter_displaces_boundaries_by_at_most_jitter_times_thickness():
@@ -316,16 +319,16 @@ def test_strata_jitter_displaces_boundaries_by_at_most_jitter_times_thickness():
     pts = rng.uniform(-3, 3, size=(20000, 3))
     # Points within (0.5 - jitter) * t of a layer centre never leave their layer...
     pts[:, 2] = (np.floor(pts[:, 2] / t) + 0.5 + rng.uniform(-0.1, 0.1, 20000)) * t
-    ref = M.strata(pts, t, jitter=0.0, seed=6)
-    np.testing.assert_array_equal(M.strata(pts, t, jitter=0.35, seed=6), ref)
+    ref = strata(pts, t, jitter=0.0, seed=6)
+    np.testing.assert_array_equal(strata(pts, t, jitter=0.35, seed=6), ref)
     # ...while points near boundaries do change layer somewhere.
     pts[:, 2] = np.floor(pts[:, 2] / t) * t + rng.uniform(-0.05, 0.05, 20000) * t
-    assert np.mean(M.strata(pts, t, jitter=0.35, seed=6) != M.strata(pts, t, jitter=0.0, seed=6)) > 0.2
+    assert np.mean(strata(pts, t, jitter=0.35, seed=6) != strata(pts, t, jitter=0.0, seed=6)) > 0.2
 
 
 def test_strata_layer_shares_equal_interval_widths():
     s = (np.arange(-20000, 20000) + 0.5) * 0.1
-    v = M.strata(np.stack([np.zeros_like(s), np.zeros_like(s), s], -1), 0.1, jitter=0.0, seed=1)
+    v = strata(np.stack([np.zeros_like(s), np.zeros_like(s), s], -1), 0.1, jitter=0.0, seed=1)
     for lo, hi in [(0.0, 0.3), (0.3, 0.9), (0.9, 1.0)]:
         assert abs(np.mean((v >= lo) & (v < hi)) - (hi - lo)) < 0.01
 
@@ -336,21 +339,21 @@ def test_bricks_mortar_fraction_matches_joint_volume():
     rng = np.random.default_rng(3)
     pts = rng.uniform(-10, 10, size=(400_000, 3))
     for size, m in [((8.0, 8.0, 6.0), 1.0), ((0.4, 0.2, 0.15), 0.03), ((1.0, 2.0, 0.5), 0.0)]:
-        v = M.bricks(pts * (np.array(size) / 8.0 * 4), size, m, seed=1)
+        v = bricks(pts * (np.array(size) / 8.0 * 4), size, m, seed=1)
         expected = 1 - np.prod([1 - m / b for b in size])
-        assert abs(np.mean(v < M.MORTAR_MAX) - expected) < 0.005
+        assert abs(np.mean(v < MORTAR_MAX) - expected) < 0.005
 
 
 def test_bricks_values_mortar_low_bricks_high_and_constant_per_brick():
     size, m = (0.4, 0.2, 0.15), 0.03
     rng = np.random.default_rng(4)
-    v = M.bricks(rng.uniform(-2, 2, size=(100_000, 3)), size, m, seed=2)
+    v = bricks(rng.uniform(-2, 2, size=(100_000, 3)), size, m, seed=2)
     mortar = v < 0.2
     assert v[mortar].min() >= 0 and v[mortar].max() < 0.2
     assert v[~mortar].min() >= np.float32(0.2) and v[~mortar].max() < 1
     # Interior of one brick (course 0, brick 0 spans x in [0, 0.4), y in [0, 0.2), z in [0, 0.15)).
     inner = rng.uniform([0.02, 0.02, 0.02], [0.38, 0.18, 0.13], size=(500, 3))
-    vb = M.bricks(inner, size, m, seed=2)
+    vb = bricks(inner, size, m, seed=2)
     assert np.all(vb == vb[0]) and vb[0] >= 0.2
 
 
@@ -358,16 +361,16 @@ def test_bricks_running_bond_shifts_alternate_courses():
     size, m, off = (0.4, 0.2, 0.15), 0.03, 0.5
     rng = np.random.default_rng(5)
     pts = rng.uniform(-2, 2, size=(50_000, 3))
-    joint = M.bricks(pts, size, m, bond_offset=off, seed=0) < 0.2
+    joint = bricks(pts, size, m, bond_offset=off, seed=0) < 0.2
     # One course up and bond_offset bricks along x: the same joint pattern.
     up = pts + [off * size[0], 0.0, size[2]]
-    np.testing.assert_array_equal(joint, M.bricks(up, size, m, bond_offset=off, seed=0) < 0.2)
+    np.testing.assert_array_equal(joint, bricks(up, size, m, bond_offset=off, seed=0) < 0.2)
     # A vertical joint at x = 0 in course 0 meets brick middles in course 1 and joints again in course 2.
     line = np.array([[0.0, 0.1, (k + 0.5) * size[2]] for k in range(4)])
-    vals = M.bricks(line, size, m, bond_offset=off, seed=0)
+    vals = bricks(line, size, m, bond_offset=off, seed=0)
     assert list(vals < 0.2) == [True, False, True, False]
     # Without offset, joints line up in every course.
-    vals0 = M.bricks(line, size, m, bond_offset=0.0, seed=0)
+    vals0 = bricks(line, size, m, bond_offset=0.0, seed=0)
     assert np.all(vals0 < 0.2)
 
 
@@ -384,8 +387,8 @@ def test_bricks_castle_size_on_voxel_grid():
 
 def test_fbm_is_smooth_and_spans_values():
     p = random_points(20_000, seed=6)
-    v = M.fbm(p, 1.0, octaves=3, seed=1)
-    w = M.fbm(p + 1e-4, 1.0, octaves=3, seed=1)
+    v = fbm(p, 1.0, octaves=3, seed=1)
+    w = fbm(p + 1e-4, 1.0, octaves=3, seed=1)
     assert np.max(np.abs(v - w)) < 0.01
     assert v.std() > 0.05
     assert 0.4 < v.mean() < 0.6
@@ -394,8 +397,8 @@ def test_fbm_is_smooth_and_spans_values():
 def test_fbm_single_octave_is_rescaled_core_value_noise():
     from core.material.noise import value_noise
     p = random_points(1000, seed=7)
-    ref = 0.5 + 0.5 * value_noise(p, 0.8, seed=3, stream=M._S_FBM)
-    np.testing.assert_allclose(M.fbm(p, 0.8, octaves=1, seed=3), ref, atol=1e-6)
+    ref = 0.5 + 0.5 * value_noise(p, 0.8, seed=3, stream=procedural._S_FBM)
+    np.testing.assert_allclose(fbm(p, 0.8, octaves=1, seed=3), ref, atol=1e-6)
 
 
 # ------------------------------------------------------------------------------------------ image stack
@@ -407,7 +410,7 @@ def matching_grid(S, H, W, h=0.1):
 def test_image_stack_round_trip_reproduces_pixels():
     rng = np.random.default_rng(8)
     imgs = [rng.integers(0, 256, size=(7, 6), dtype=np.uint8) for _ in range(5)]
-    vol = M.image_stack(imgs, matching_grid(5, 7, 6))
+    vol = image_stack(imgs, matching_grid(5, 7, 6))
     assert vol.shape == (6, 7, 5) and vol.dtype == np.float32
     for k in range(5):
         for j in range(7):
@@ -422,12 +425,12 @@ def test_image_stack_through_material_volume_and_box():
     grid = Grid((0.0, 0.0, 0.0), 0.1, (6, 8, 4))  # twice the resolution of the stack
     src = MaterialSource(kind="image_stack", images=imgs)
     vol = material_volume(grid, src, seed=0)
-    np.testing.assert_array_equal(vol, M.image_stack(imgs, grid))
+    np.testing.assert_array_equal(vol, image_stack(imgs, grid))
     expect = np.repeat(np.repeat(np.repeat(np.stack(imgs)[:, ::-1, :], 2, 0), 2, 1), 2, 2).transpose(2, 1, 0)
     np.testing.assert_array_equal(vol, expect.astype(np.float32))
     # An explicit box covering the lower half in x: columns stretch over that half, clamped beyond it.
     lo, hi = (-0.05, -0.05, -0.05), (0.25, 0.75, 0.35)
-    vb = M.image_stack(imgs, grid, box_lower=lo, box_upper=hi)
+    vb = image_stack(imgs, grid, box_lower=lo, box_upper=hi)
     np.testing.assert_array_equal(vb[0:3], expect[0::2].astype(np.float32))
     np.testing.assert_array_equal(vb[3:], np.repeat(vb[2:3], 3, axis=0))
     np.testing.assert_array_equal(vb, material_volume(grid, src, image_box=(lo, hi)))
@@ -439,19 +442,19 @@ def test_image_stack_rgb_luminance_and_normalisation():
     rgb[0, 1] = (0, 255, 0)
     rgb[1, 0] = (0, 0, 255)
     rgb[1, 1] = (255, 255, 255)
-    vol = M.image_stack([rgb], matching_grid(1, 2, 2))
+    vol = image_stack([rgb], matching_grid(1, 2, 2))
     # y flipped: image row 0 is at j = 1
     assert vol[0, 1, 0] == pytest.approx(0.2126, abs=1e-6)
     assert vol[1, 1, 0] == pytest.approx(0.7152, abs=1e-6)
     assert vol[0, 0, 0] == pytest.approx(0.0722, abs=1e-6)
     assert vol[1, 0, 0] == pytest.approx(1.0, abs=1e-6)
     rgba = np.concatenate([rgb, np.zeros((2, 2, 1), np.uint8)], axis=2)
-    np.testing.assert_array_equal(M.image_stack([rgba], matching_grid(1, 2, 2)), vol)
+    np.testing.assert_array_equal(image_stack([rgba], matching_grid(1, 2, 2)), vol)
     u16 = np.array([[0, 65535], [32768, 13107]], dtype=np.uint16)
-    v16 = M.image_stack([u16], matching_grid(1, 2, 2))
+    v16 = image_stack([u16], matching_grid(1, 2, 2))
     assert v16[1, 1, 0] == pytest.approx(1.0) and v16[1, 0, 0] == pytest.approx(0.2, abs=1e-6)
     fl = np.array([[-0.5, 0.25], [1.5, np.inf]])
-    vf = M.image_stack([fl], matching_grid(1, 2, 2))
+    vf = image_stack([fl], matching_grid(1, 2, 2))
     assert vf[0, 1, 0] == 0.0 and vf[1, 1, 0] == 0.25 and vf[0, 0, 0] == 1.0 and vf[1, 0, 0] == 1.0
 
 
@@ -460,15 +463,15 @@ def test_image_stack_permutation_keeps_histogram_and_changes_arrangement():
     img = rng.integers(0, 256, size=(16, 12), dtype=np.uint8)
     imgs = [img, img, img]
     grid = matching_grid(3, 16, 12)
-    plain = M.image_stack(imgs, grid)
-    perm = M.image_stack(imgs, grid, permute=True, seed=4)
+    plain = image_stack(imgs, grid)
+    perm = image_stack(imgs, grid, permute=True, seed=4)
     for k in range(3):
         np.testing.assert_array_equal(np.sort(perm[:, :, k], axis=None), np.sort(plain[:, :, k], axis=None))
         assert np.mean(perm[:, :, k] != plain[:, :, k]) > 0.8
     # per slice index: identical slices get different permutations
     assert np.mean(perm[:, :, 0] != perm[:, :, 1]) > 0.8
-    np.testing.assert_array_equal(perm, M.image_stack(imgs, grid, permute=True, seed=4))
-    assert np.mean(perm != M.image_stack(imgs, grid, permute=True, seed=5)) > 0.8
+    np.testing.assert_array_equal(perm, image_stack(imgs, grid, permute=True, seed=4))
+    assert np.mean(perm != image_stack(imgs, grid, permute=True, seed=5)) > 0.8
     src = MaterialSource(kind="image_stack", images=imgs, permute=True)
     np.testing.assert_array_equal(perm, material_volume(grid, src, seed=4))
 
@@ -484,7 +487,7 @@ def test_a_permuted_stack_of_fewer_images_than_layers_piles_up_fresh_permutation
     rng = np.random.default_rng(11)
     imgs = [rng.integers(0, 16, size=(32, 32), dtype=np.uint8) * 17 for _ in range(4)]
     grid = matching_grid(32, 32, 32)
-    vol = M.image_stack(imgs, grid, permute=True, seed=2)
+    vol = image_stack(imgs, grid, permute=True, seed=2)
     along_x, along_z = neighbour_equality(vol, 0), neighbour_equality(vol, 2)
     assert along_x > 0.03  # 16 grey levels: about 1/16 of neighbours are equal by chance
     assert along_z <= 2 * along_x
@@ -495,7 +498,7 @@ def test_a_permuted_stack_of_fewer_images_than_layers_piles_up_fresh_permutation
         np.testing.assert_array_equal(np.sort(vol[:, :, k], axis=None), np.sort(stack[k // 8], axis=None))
     assert np.mean(vol[:, :, 0] != vol[:, :, 1]) > 0.8
     # Without permute, the nearest slice repeats, as a CT stack is read.
-    plain = M.image_stack(imgs, grid)
+    plain = image_stack(imgs, grid)
     np.testing.assert_array_equal(plain[:, :, 8:16], np.repeat(plain[:, :, 8:9], 8, axis=2))
 
 
@@ -520,7 +523,7 @@ def test_interpolated_stack_blends_the_slices_that_bracket_each_layer():
     rng = np.random.default_rng(13)
     imgs = [rng.random((5, 4)) for _ in range(3)]
     grid = Grid((0.0, 0.0, 0.0), 0.1, (4, 5, 12))  # 4 layers per slice
-    vol = M.image_stack(imgs, grid, interpolate=True)
+    vol = image_stack(imgs, grid, interpolate=True)
     stack = np.stack(imgs)[:, ::-1, :]  # (S, H, W), row 0 at the bottom
     lower, upper = -0.05, 1.15
     centres = lower + (np.arange(3) + 0.5) * (upper - lower) / 3
@@ -529,10 +532,10 @@ def test_interpolated_stack_blends_the_slices_that_bracket_each_layer():
         for j in range(5):
             np.testing.assert_allclose(vol[i, j], np.interp(z, centres, stack[:, j, i]), rtol=0, atol=1e-6)
     # Between slices it is neither: the nearest-slice volume is a different thing.
-    assert np.abs(vol - M.image_stack(imgs, grid)).max() > 0.05
+    assert np.abs(vol - image_stack(imgs, grid)).max() > 0.05
     assert vol.min() >= 0.0 and vol.max() <= 1.0
     # Interpolated then permuted per layer: each layer keeps the histogram of its blended slice.
-    perm = M.image_stack(imgs, grid, interpolate=True, permute=True, seed=3)
+    perm = image_stack(imgs, grid, interpolate=True, permute=True, seed=3)
     for k in range(12):
         np.testing.assert_array_equal(np.sort(perm[:, :, k], axis=None), np.sort(vol[:, :, k], axis=None))
     src = MaterialSource(kind="image_stack", images=imgs, interpolate=True)
@@ -562,23 +565,23 @@ def test_image_stack_errors():
     grid = matching_grid(2, 4, 4)
     good = np.zeros((4, 4), np.uint8)
     with pytest.raises(WeatheringError, match="empty"):
-        M.image_stack([], grid)
+        image_stack([], grid)
     with pytest.raises(WeatheringError, match="empty"):
         material_volume(grid, MaterialSource(kind="image_stack", images=None))
     with pytest.raises(WeatheringError, match=r"slice 2 is 5x4 .* slice 0 is 4x4"):
-        M.image_stack([good, good, np.zeros((5, 4), np.uint8)], grid)
+        image_stack([good, good, np.zeros((5, 4), np.uint8)], grid)
     with pytest.raises(WeatheringError, match="slice 1 has shape"):
-        M.image_stack([good, np.zeros((4, 4, 2, 2))], grid)
+        image_stack([good, np.zeros((4, 4, 2, 2))], grid)
     with pytest.raises(WeatheringError, match="slice 0 has shape"):
-        M.image_stack([np.zeros(4)], grid)
+        image_stack([np.zeros(4)], grid)
     bad = np.zeros((4, 4))
     bad[1, 2] = np.nan
     with pytest.raises(WeatheringError, match="slice 1 contains NaN"):
-        M.image_stack([good, bad], grid)
+        image_stack([good, bad], grid)
     with pytest.raises(WeatheringError, match="pixel type"):
-        M.image_stack([np.zeros((4, 4), np.complex64)], grid)
+        image_stack([np.zeros((4, 4), np.complex64)], grid)
     with pytest.raises(WeatheringError, match="positive size"):
-        M.image_stack([good], grid, box_lower=(0, 0, 0), box_upper=(1, 0, 1))
+        image_stack([good], grid, box_lower=(0, 0, 0), box_upper=(1, 0, 1))
 
 
 # ------------------------------------------------------------------------------------------------ errors
@@ -605,9 +608,9 @@ def test_material_volume_bad_parameters(source, message):
 def test_bad_arguments_of_point_functions():
     p = np.zeros((3, 3))
     with pytest.raises(WeatheringError, match="points must have shape"):
-        M.grains(np.zeros((3, 2)), 1.0)
+        grains(np.zeros((3, 2)), 1.0)
     with pytest.raises(WeatheringError, match="seed"):
-        M.fbm(p, 1.0, seed=1.5)
+        fbm(p, 1.0, seed=1.5)
     with pytest.raises(WeatheringError, match="mask shape"):
         material_volume(Grid((0, 0, 0), 0.1, (4, 4, 4)), MaterialSource(), mask=np.ones((4, 4, 3), bool))
     with pytest.raises(WeatheringError, match="chunk_voxels"):
@@ -617,14 +620,14 @@ def test_bad_arguments_of_point_functions():
 def test_grains_smaller_than_a_voxel_stay_bounded_and_consistent():
     grid = Grid((0.0, 0.0, 0.0), 0.1, (6, 5, 4))
     vol = material_volume(grid, MaterialSource(kind="grains", scale=0.004), seed=2)
-    np.testing.assert_array_equal(vol, M.grains(lattice_points(grid), 0.004, seed=2))
+    np.testing.assert_array_equal(vol, grains(lattice_points(grid), 0.004, seed=2))
 
 
 def test_noise_octaves_finer_than_half_a_voxel_are_left_out():
     grid = Grid((0.0, 0.0, 0.0), 0.1, (12, 10, 8))
     # feature sizes 0.7, 0.35, 0.175, 0.0875, then 0.04375 < half a voxel: four octaves resolvable
     vol = material_volume(grid, MaterialSource(kind="noise", scale=0.7, octaves=6), seed=2)
-    ref = M.fbm(lattice_points(grid), 0.7, octaves=4, seed=2)
+    ref = fbm(lattice_points(grid), 0.7, octaves=4, seed=2)
     np.testing.assert_allclose(vol, ref, atol=1e-6)
     with pytest.raises(WeatheringError, match="below half a voxel"):
         material_volume(grid, MaterialSource(kind="noise", scale=0.01), seed=2)

@@ -11,7 +11,7 @@ from core.errors import WeatheringError
 from core.volume.grid import Grid
 from core.volume.meshing import mesh_volume, mineral_colours, surface_attributes
 from core.volume.voxelise import SDF_BAND, voxelise
-from core.weathering.opening import Mineral
+from core.weathering.minerals import Mineral
 
 
 def centres(grid):

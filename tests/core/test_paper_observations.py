@@ -27,7 +27,8 @@ from scipy import ndimage as ndi
 from core.volume.grid import Grid
 from core.volume.morphology import ball, opening
 from core.volume.shapes import bell
-from core.weathering.opening import Mineral, weather
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
 
 N = 128
 S = N / 230.0
@@ -41,12 +42,12 @@ TOP, BOTTOM = 175 * S, 20 * S  # core.volume.shapes.bell's crown and lip heights
 def _grains(shape, feature_voxels=12.0 * S, seed=0):
     """The bell's material: mineral grains 12 voxels across at 230³ (two SE radii, as the main job uses:
     grains much smaller than the SE are papered over by the dilation), values in [0, 1]."""
-    from core.material import materials
+    from core.material.field import MaterialField
     from core.settings import MaterialSource
 
     grid = Grid((0.0, 0.0, 0.0), 1.0, shape)
     source = MaterialSource(kind="grains", scale=feature_voxels)
-    m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
+    m = np.asarray(MaterialField(grid, source).volume(), dtype=np.float32)
     assert m.shape == tuple(shape)
     return m
 
@@ -193,7 +194,7 @@ def test_each_iteration_removes_more(bell_volumes):
 
 def _castle(brick=(8, 8, 6), mortar=2.0):
     """A wall 96 voxels long, 26 deep, 80 tall with a window and four merlons; bricks 8×8×6 voxels."""
-    from core.material import materials
+    from core.material.field import MaterialField
     from core.settings import MaterialSource
 
     nx, ny, nz = 104, 34, 92
@@ -206,13 +207,13 @@ def _castle(brick=(8, 8, 6), mortar=2.0):
     grid = Grid((0.0, 0.0, 0.0), 1.0, a.shape)
     source = MaterialSource(kind="bricks", brick_size=tuple(float(b) for b in brick),
                                      mortar=float(mortar), bond_offset=0.5)
-    m = np.asarray(materials.MaterialField(grid, source).volume(), dtype=np.float32)
+    m = np.asarray(MaterialField(grid, source).volume(), dtype=np.float32)
     return a, m, window
 
 
 def test_castle_mortar_recedes_more_than_bricks():
     a, m, window = _castle()
-    from core.material.materials import MORTAR_MAX
+    from core.material.procedural import MORTAR_MAX
 
     # As the main job: the SE radius is the bricks', mortar erodes with 2.5 times that, both ± 0.3 ×.
     radius = 2.0

@@ -115,11 +115,11 @@ def test_empty_mesh_is_refused():
 def test_an_image_stack_is_prepared_once_per_job(box, monkeypatch):
     """The weathering asks for the material once per iteration and the attributes once more; an image
     stack must be loaded (converted to grey and checked) once for all of them."""
-    from core.material import materials
+    from core.material import field
 
     calls = []
-    real = materials._prepare_stack
-    monkeypatch.setattr(materials, "_prepare_stack", lambda *a: calls.append(1) or real(*a))
+    real = field.prepare_stack
+    monkeypatch.setattr(field, "prepare_stack", lambda *a: calls.append(1) or real(*a))
     images = list(np.random.default_rng(2).random((5, 12, 16)).astype(np.float32))
     s = WeatherSettings(resolution=40, radius=3, iterations=3, seed=1,
                         material=MaterialSource("image_stack", images=images, permute=True))

@@ -10,7 +10,8 @@ import trimesh
 
 from core.job import process as jobs, run as pipeline
 from core.settings import MaterialSource, WeatherSettings
-from core.weathering.opening import Mineral, weather
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
 
 SETTINGS = WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
                                     material=MaterialSource("grains", scale=0.25))

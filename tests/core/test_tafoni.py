@@ -10,7 +10,7 @@ from core.volume import morphology as mo
 from core.weathering import tafoni as T
 from core.errors import WeatheringError
 from core.weathering.tafoni import durability_from_minerals, tafoni
-from core.weathering.opening import Mineral
+from core.weathering.minerals import Mineral
 
 
 def sphericity(volume):

@@ -1,10 +1,13 @@
-"""core.transfer: nearest points, interpolation and UV islands, each against a brute-force reference."""
+"""core.surface: nearest points, interpolation and UV islands, each against a brute-force reference."""
 import numpy as np
 import pytest
 import trimesh
 
 from core.errors import WeatheringError
-from core.surface.transfer import SurfaceIndex, closest_on_triangles, map_surface, uv_islands
+from core.surface.nearest import SurfaceIndex
+from core.surface.surface_map import map_surface
+from core.surface.triangles import closest_on_triangles
+from core.surface.uv import uv_islands
 
 
 def reference_closest(p, a, b, c):

@@ -8,14 +8,15 @@ from hypothesis import given, settings, strategies as st
 from scipy import ndimage
 
 from core.volume import morphology as mo
-from core.weathering import opening as W
+from core.weathering import opening
 from core.errors import WeatheringError
 from core.volume.grid import Grid
-from core.material.materials import MaterialField
+from core.material.field import MaterialField
 from core.settings import MaterialSource
 from core.material.noise import hash_uniform
 from core.volume.shapes import bell
-from core.weathering.opening import Mineral, erosion_p, mineral_index, weather
+from core.weathering.minerals import Mineral, mineral_index
+from core.weathering.opening import erosion_p, weather
 
 
 def blocky_material(shape, grain, seed=7, offset=(0, 0, 0)):
@@ -73,7 +74,7 @@ def reference_epsilon(shape, offset, seed, iteration, corr):
     """ε / s as the weathering builds it (§5: hashed, not drawn): a hash of (seed, world lattice index,
     iteration) per voxel, or with a correlation length value noise of those hashes (smoothstep blend of
     the lattice values every `corr` voxels), scaled by the gain and clipped to [-1, 1]."""
-    stream = W._EPSILON_STREAM + iteration
+    stream = opening._EPSILON_STREAM + iteration
     g = [np.arange(n)[tuple(slice(None) if a == b else None for b in range(3))] + o
          for a, (n, o) in enumerate(zip(shape, offset))]
     if corr < 0.5:
@@ -88,7 +89,7 @@ def reference_epsilon(shape, offset, seed, iteration, corr):
             weight = weight * (w[a] if c else 1 - w[a])
         lattice = 2.0 * hash_uniform(*(b + c for b, c in zip(base, corner)), seed=seed, stream=stream) - 1.0
         noise += weight * lattice
-    return np.clip(W._NOISE_GAIN * noise, -1.0, 1.0)
+    return np.clip(opening._NOISE_GAIN * noise, -1.0, 1.0)
 
 
 @pytest.mark.parametrize("corr", [0, 3.5])
@@ -119,7 +120,7 @@ def test_erosion_p_with_spread_matches_equation_1(corr):
 def test_epsilon_stays_within_the_spread_and_uses_most_of_it(corr):
     shape, offset = (96, 96, 40), np.array([5, -3, 11])
     where = np.nonzero(np.ones(shape, bool))
-    unit = W._epsilon(where, (0, shape[0]), shape, 9, 0, corr, offset).reshape(shape)  # ε / s
+    unit = opening._epsilon(where, (0, shape[0]), shape, 9, 0, corr, offset).reshape(shape)  # ε / s
     np.testing.assert_allclose(unit, reference_epsilon(shape, offset, 9, 0, corr), rtol=0, atol=1e-6)
     assert np.abs(unit).max() <= 1.0  # |ε| ≤ s(m), Eq. 1
     # A good part of [-s, s]: spread like a uniform's (std 0.58), both ends reached, little piled on the clip.
@@ -148,7 +149,7 @@ def test_weathering_matches_its_definition_through_scipys_morphology(small_bell,
     ball[tuple((mo.ball(radius) + radius).T)] = True
     expected = small_bell
     for it in range(iterations):
-        eroded_p = W.erosion_p(expected, m, THREE, seed=3, iteration=it, correlation_length=4)
+        eroded_p = opening.erosion_p(expected, m, THREE, seed=3, iteration=it, correlation_length=4)
         opened = ndimage.binary_opening(expected, structure=ball)
         expected = ndimage.binary_dilation(eroded_p, structure=ball) & opened
     got = weather(small_bell, m, THREE, radius, seed=3, iterations=iterations, correlation_length=4)

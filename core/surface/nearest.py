@@ -1,7 +1,4 @@
-"""Carrying a source mesh's surface data onto a weathered result: nearest points, weights, UV islands.
-
-The result is a new surface (marching cubes) near the source's, so every value the source holds per vertex
-or per corner is read at the nearest point of the source surface and interpolated there barycentrically.
+"""Nearest points on a triangle mesh (:class:`SurfaceIndex`), exact, for many query points at once.
 
 Nearest points come from one structure, :class:`SurfaceIndex`, by one of two exact searches. For a
 source of few, wide triangles (a low-poly asset: many result points per triangle) cells of the points'
@@ -14,10 +11,6 @@ approximate: a triangle nearer than the best one found so far has a sample withi
 which it does not get their neighbourhood searched again with more samples. Sampling at a common spacing
 instead of indexing triangle centres keeps that bound tight when triangle sizes differ by orders of
 magnitude (a cube's twelve faces beside a detailed bust).
-
-UV maps need care at seams: a result face whose corners fall on both sides of a seam would, taken corner
-by corner, span the texture between two islands. :func:`corner_uvs` takes such a face's corners from the
-chart of the face's own nearest source triangle instead (its affine map extended a little past the seam).
 """
 from __future__ import annotations
 
@@ -27,9 +20,9 @@ import numpy as np
 
 from ..errors import WeatheringError
 from ..parallel import THREADS, map_threads
+from .triangles import closest_on_triangles, gram, take_rows
 
-# UVs closer than this are the same UV vertex (Blender's own limit for connecting UVs, STD_UV_CONNECT_LIMIT).
-UV_CONNECT_LIMIT = 1e-4
+
 # The exact search by cells (SurfaceIndex._nearest_by_cells) instead of the tree: for at least this many
 # points, this many points per source triangle, at most this many (cell, triangle) pairs per point at any
 # level, and a bounding grid of at most this many cells.
@@ -45,79 +38,8 @@ CELL_MAX_GRID = 1 << 26
 # Pieces the default spacing aims at, and the most any spacing may cut a surface into.
 SAMPLE_BUDGET = 1 << 14
 MAX_SAMPLES = 1 << 22
-
-
-def closest_on_triangles(points, a, b, c):
-    """Closest point of triangle (a[i], b[i], c[i]) to points[i], for each row.
-
-    Returns (closest (n, 3), weights (n, 3)) with closest = w0 a + w1 b + w2 c, weights ≥ 0 summing to 1.
-    Ericson's region tests (Real-Time Collision Detection, 5.1.5), with degenerate triangles (segments or
-    points) falling back to the nearest of their three edges.
-    """
-    p = np.asarray(points, dtype=np.float64)
-    a, b, c = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
-    if len(p) <= _CHUNK:
-        return _closest(p, a, b, c)
-    # In pieces that stay in the cache: the work is some forty passes over each row.
-    closest, weights = np.empty_like(p), np.empty_like(p)
-    for start in range(0, len(p), _CHUNK):
-        part = slice(start, start + _CHUNK)
-        closest[part], weights[part] = _closest(p[part], a[part], b[part], c[part])
-    return closest, weights
-
-
-_CHUNK = 1 << 14
 # Rows SurfaceIndex.project and distance2 take at a time.
 _ROWS = 1 << 16
-
-
-def _closest(p, a, b, c):
-    ab, ac = b - a, c - a
-    ap = p - a
-
-    def dot(x, y):
-        return np.einsum("ij,ij->i", x, y)
-
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    abab, abac, acac = dot(ab, ab), dot(ab, ac), dot(ac, ac)
-    # The other four of Ericson's dot products follow from these: bp = ap - ab, cp = ap - ac.
-    d3, d4 = d1 - abab, d2 - abac
-    d5, d6 = d1 - abac, d2 - acac
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-
-    def ratio(num, den):
-        ok = den != 0
-        return np.clip(np.divide(num, den, out=np.zeros_like(num), where=ok), 0.0, 1.0)
-
-    total = va + vb + vc
-    flat = np.abs(total) <= 1e-12 * np.maximum(abab * acac, 1e-300)  # degenerate: no interior
-    safe = np.where(flat, 1.0, total)
-    s, t = vb / safe, vc / safe  # the interior, then Ericson's regions in reverse order of precedence
-    t_bc = ratio(d4 - d3, (d4 - d3) + (d5 - d6))
-    for mask, ss, tt in (((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), 1.0 - t_bc, t_bc),
-                         ((vb <= 0) & (d2 >= 0) & (d6 <= 0), 0.0, ratio(d2, d2 - d6)),
-                         ((d6 >= 0) & (d5 <= d6), 0.0, 1.0),
-                         ((vc <= 0) & (d1 >= 0) & (d3 <= 0), ratio(d1, d1 - d3), 0.0),
-                         ((d3 >= 0) & (d4 <= d3), 1.0, 0.0),
-                         ((d1 <= 0) & (d2 <= 0), 0.0, 0.0)):
-        s, t = np.where(mask, ss, s), np.where(mask, tt, t)
-    if flat.any():
-        # A degenerate triangle's interior test means nothing: take its nearest edge.
-        f = np.flatnonzero(flat)
-        best = np.full(len(f), np.inf)
-        for u, e, su, tu, sv, tv in ((a, ab, 0, 0, 1, 0), (a, ac, 0, 0, 0, 1), (b, c - b, 1, 0, 0, 1)):
-            e = e[f]
-            x = ratio(dot(p[f] - u[f], e), dot(e, e))
-            q = u[f] + x[:, None] * e
-            d = dot(p[f] - q, p[f] - q)
-            better = d < best
-            best = np.where(better, d, best)
-            s[f] = np.where(better, su + x * (sv - su), s[f])
-            t[f] = np.where(better, tu + x * (tv - tu), t[f])
-    closest = a + s[:, None] * ab + t[:, None] * ac
-    return closest, np.stack([1.0 - s - t, s, t], axis=1)
 
 
 @dataclass
@@ -152,7 +74,7 @@ class SurfaceIndex:
         if t.min() < 0 or t.max() >= len(v):
             raise WeatheringError(f"source triangle indices must lie in 0..{len(v) - 1}")
         self.vertices, self.triangles = v, t
-        self.a, self.b, self.c = (_take(v, np.ascontiguousarray(t[:, k])) for k in range(3))
+        self.a, self.b, self.c = (take_rows(v, np.ascontiguousarray(t[:, k])) for k in range(3))
         if not (np.isfinite(self.a).all() and np.isfinite(self.b).all() and np.isfinite(self.c).all()):
             raise WeatheringError("the source mesh has non-finite vertex coordinates; fix them first")
         # Per triangle, column by column (a gather of each is contiguous and fast).
@@ -216,7 +138,7 @@ class SurfaceIndex:
         its own samples."""
         small = np.maximum(np.maximum(edges[:, 0], edges[:, 1]), edges[:, 2]) <= spacing
         which = np.flatnonzero(small)
-        a, b, c = (_take(x, which) for x in (self.a, self.b, self.c))
+        a, b, c = (take_rows(x, which) for x in (self.a, self.b, self.c))
         centre = (a + b + c) / 3.0
         cover = 0.0
         if len(which):
@@ -283,7 +205,7 @@ class SurfaceIndex:
         tri = self.sample_triangle[index]
         # The projections in two halves on two threads (numpy releases the GIL on arrays this long).
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
-        answers = map_threads(lambda rows: self._project_candidates(_take(p, rows), _take(tri, rows)), parts)
+        answers = map_threads(lambda rows: self._project_candidates(take_rows(p, rows), take_rows(tri, rows)), parts)
         triangle, point, weights, best = (np.concatenate(x) for x in zip(*answers)) if len(parts) > 1 \
             else answers[0]
         certified = (found[:, -1] >= np.sqrt(best) + self.cover) | (k >= len(self.samples))
@@ -339,7 +261,7 @@ class SurfaceIndex:
         for level in range(len(levels) - 1, -1, -1):
             size = leaf * 2.0 ** level
             centres = lo + (levels[level] + 0.5) * size
-            d = np.sqrt(self._distance2_threads(_take(centres, cell), tri))
+            d = np.sqrt(self._distance2_threads(take_rows(centres, cell), tri))
             count = np.bincount(cell, minlength=len(centres))
             start = np.cumsum(count) - count
             nearest = np.minimum.reduceat(d, start)
@@ -369,8 +291,8 @@ class SurfaceIndex:
         tri, d = tri[order], d[order]
 
         def solve(rows):
-            at, own = _take(p, rows), point_cell[rows]
-            offset = at - _take(centres, own)
+            at, own = take_rows(p, rows), point_cell[rows]
+            offset = at - take_rows(centres, own)
             from_centre = np.sqrt(np.einsum("ij,ij->i", offset, offset)) + slack
             begin, many = start[own], count[own]
             triangle = tri[begin]
@@ -387,10 +309,10 @@ class SurfaceIndex:
                     break
                 t = tri[pair]
                 # The candidate's plane, a lower bound of its distance, rules out most (a tie too).
-                q = _take(at, todo)
+                q = take_rows(at, todo)
                 near = np.flatnonzero(self.plane_distance2(q, t) < found[todo])
                 rows, t = todo[near], t[near]
-                d2 = self.distance2(_take(q, near), t)
+                d2 = self.distance2(take_rows(q, near), t)
                 better = d2 < found[rows]
                 r = rows[better]
                 found[r], won[r] = d2[better], t[better]
@@ -399,12 +321,12 @@ class SurfaceIndex:
             # Where another candidate may beat the first (distance2's rounding aside), or the first was
             # left (its foot outside): the winner projected exactly.
             r = np.flatnonzero((won != triangle) | left)
-            q, w, e2 = self.project(_take(at, r), won[r])
+            q, w, e2 = self.project(take_rows(at, r), won[r])
             take = (won[r] == triangle[r]) | (e2 < best[r])
             rt = r[take]
             triangle[rt], point[rt], weights[rt], best[rt] = won[rt], q[take], w[take], e2[take]
             r = r[~take & left[r]]  # the first was nearer after all
-            point[r], weights[r], best[r] = self.project(_take(at, r), triangle[r])
+            point[r], weights[r], best[r] = self.project(take_rows(at, r), triangle[r])
             return triangle, point, weights, best
 
         parts = np.array_split(np.arange(n), THREADS) if n >= 1 << 15 else [np.arange(n)]
@@ -415,7 +337,7 @@ class SurfaceIndex:
         if len(p) < 1 << 15 or THREADS == 1:
             return self.distance2(p, t)
         parts = np.array_split(np.arange(len(p)), THREADS)
-        return np.concatenate(map_threads(lambda rows: self.distance2(_take(p, rows), t[rows]), parts))
+        return np.concatenate(map_threads(lambda rows: self.distance2(take_rows(p, rows), t[rows]), parts))
 
     def distance2(self, points, triangles):
         """Squared distance of points[i] to triangle triangles[i], without the closest point: the plane's
@@ -492,11 +414,11 @@ class SurfaceIndex:
         d2 = h * h
         out = np.flatnonzero(~inside)
         if defer:
-            d2[out] = self.distance2(_take(p, out), t[out])
+            d2[out] = self.distance2(take_rows(p, out), t[out])
             return closest, weights, d2, ~inside
         if len(out):
-            at, tri = _take(p, out), t[out]
-            q, w = closest_on_triangles(at, _take(self.a, tri), _take(self.b, tri), _take(self.c, tri))
+            at, tri = take_rows(p, out), t[out]
+            q, w = closest_on_triangles(at, take_rows(self.a, tri), take_rows(self.b, tri), take_rows(self.c, tri))
             closest[out], weights[out] = q, w
             e = q - at
             d2[out] = np.einsum("ij,ij->i", e, e)
@@ -515,7 +437,7 @@ class SurfaceIndex:
                 fresh &= tri[:, j] != tri[:, i]
             rows = np.flatnonzero(fresh)
             t = tri[rows, j]
-            at = _take(p, rows)
+            at = take_rows(p, rows)
             near = self.plane_distance2(at, t) < best[rows]
             rows, t = rows[near], t[near]
             q, w, d2 = self.project(at[near], t)
@@ -582,11 +504,6 @@ def _column_max(a):
     return np.array([a[:, k].max() for k in range(a.shape[1])])
 
 
-def _take(a, index):
-    """a[index] along the first axis: np.take, several times faster than indexing for rows."""
-    return a.take(index, axis=0)
-
-
 def _occupied(key, size):
     """(the distinct keys in order, each key's position among them) for keys in 0..size-1, by marking."""
     mark = np.zeros(size, dtype=bool)
@@ -597,23 +514,12 @@ def _occupied(key, size):
     return cells, lookup[key]
 
 
-def _gram(e1, e2):
-    """(g11, g12, g22, 1/det, ok) of each triangle's edge Gram matrix; ok false (and 1/det 0) where the
-    edges are parallel within rounding: a segment or a point, which has no plane chart."""
-    g11 = np.einsum("ij,ij->i", e1, e1)
-    g12 = np.einsum("ij,ij->i", e1, e2)
-    g22 = np.einsum("ij,ij->i", e2, e2)
-    det = g11 * g22 - g12 * g12
-    ok = det > 1e-12 * np.maximum(g11 * g22, 1e-300)
-    return g11, g12, g22, np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0), ok
-
-
 def _plane_data(a, b, c):
     """Per triangle, what ``SurfaceIndex.project`` needs in one row: a, ab, ac (0–8), the inverse Gram
     matrix of ab, ac (9, 10, 14: entries 00, 01, 11), the unit normal (11–13) and 1 for a triangle with an
     interior (15; 0 for a segment or a point, whose inverse and normal are zero) and |ab × ac| (16)."""
     ab, ac = b - a, c - a
-    g11, g12, g22, inv, ok = _gram(ab, ac)
+    g11, g12, g22, inv, ok = gram(ab, ac)
     normal = np.cross(ab, ac)
     length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     normal = np.where(ok[:, None], normal / np.where(ok, length, 1.0)[:, None], 0.0)
@@ -640,396 +546,3 @@ def _sample_count(edges, spacing) -> int:
     rows, _ = _rows(big, apex, spacing)
     widest = np.ceil(big[np.arange(len(big)), apex] / spacing) + 1
     return int(small.sum() + ((rows + 1) * (widest + 2) / 2).sum())
-
-
-def uv_islands(triangles, corner_uvs, limit: float = UV_CONNECT_LIMIT) -> np.ndarray:
-    """Island number of each triangle: triangles sharing an edge whose two ends have the same UVs (within
-    `limit`) on both sides are in one island.
-
-    triangles: (T, 3) vertex indices; corner_uvs: (T, 3, 2), the UV at each triangle corner.
-    """
-    t = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    uv = np.asarray(corner_uvs, dtype=np.float64).reshape(-1, 3, 2)
-    count = len(t)
-    if count == 0:
-        return np.zeros(0, dtype=np.int64)
-    v0, v1 = t.ravel(), t[:, [1, 2, 0]].ravel()  # edges 01, 12, 20 of each triangle
-    # Orient each edge from its lower vertex, so the UVs of its two ends compare end to end; sort by one key.
-    swap = v0 > v1
-    key = np.where(swap, v1, v0) * (int(t.max()) + 1) + np.where(swap, v0, v1)
-    order = np.argsort(key, kind="stable")
-    key = key[order]
-    same = key[1:] == key[:-1]
-    starts = np.flatnonzero(np.concatenate([[True], ~same]))
-    sizes = np.diff(np.append(starts, len(key)))
-    # A manifold edge joins two triangles; an edge with more (non-manifold) compares every pair.
-    i, j = starts[sizes == 2], starts[sizes == 2] + 1
-    more = [(s + x, s + y) for s, size in zip(starts[sizes > 2], sizes[sizes > 2])
-            for x in range(size) for y in range(x + 1, size)]
-    if more:
-        i = np.concatenate([i, [x for x, _ in more]]).astype(np.int64)
-        j = np.concatenate([j, [y for _, y in more]]).astype(np.int64)
-    i, j = order[i], order[j]  # the edges (3 · triangle + side) of each pair
-    u0, u1 = uv.reshape(-1, 2), uv[:, [1, 2, 0]].reshape(-1, 2)
-
-    def ends(e):
-        flip = swap[e][:, None]
-        first, second = _take(u0, e), _take(u1, e)
-        return np.where(flip, second, first), np.where(flip, first, second)
-
-    (lo_i, hi_i), (lo_j, hi_j) = ends(i), ends(j)
-    match = (_apart(lo_i, lo_j) <= limit) & (_apart(hi_i, hi_j) <= limit)
-    i, j = i[match] // 3, j[match] // 3
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(count, count))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
-
-
-class SurfaceMap:
-    """Where a result mesh lies on a source surface: each result vertex at its nearest source point, and
-    each result face on its nearest source triangle. Built by :func:`map_surface`.
-
-    A face's own triangle (``face_triangle``) is decided only where it matters: where its corners' nearest
-    triangles differ, and, for ``face_values`` and ``corner_uvs``, only for the faces whose corners' values
-    or charts disagree (every other face takes the same answer from any of its corners).
-    """
-
-    def __init__(self, vertex: Nearest, positions, corner_vertices, corner_faces, face_count: int,
-                 source: SurfaceIndex):
-        self.vertex = vertex
-        self.positions = positions  # the result's vertices (world)
-        self.corner_vertices = corner_vertices
-        self.corner_faces = corner_faces
-        self.face_count = int(face_count)
-        self.source = source
-        self.corner_triangle = np.take(vertex.triangle, corner_vertices)  # each corner's vertex's nearest triangle
-        n = len(corner_faces)
-        # Every face a triangle (marching cubes' and Blender's results): corner 3f + i of face f.
-        self._triangles = None
-        if n == 3 * self.face_count and (n == 0 or (np.array_equal(corner_faces[0::3], np.arange(face_count))
-                                                     and np.array_equal(corner_faces[2::3], np.arange(face_count)))):
-            self._triangles = self.corner_triangle.reshape(-1, 3)
-            t = self._triangles
-            self._mixed = (t[:, 0] != t[:, 1]) | (t[:, 1] != t[:, 2])
-        else:
-            same_face = np.zeros(n, dtype=bool)
-            same_face[1:] = corner_faces[1:] == corner_faces[:-1]
-            changes = same_face & np.concatenate([[False], self.corner_triangle[1:] != self.corner_triangle[:-1]])
-            self._mixed = np.zeros(self.face_count, dtype=bool)
-            self._mixed[corner_faces[changes]] = True
-        self._face_triangle = None
-        self._shared = None  # for corner_uvs: the mixed faces, and whether their triangles touch pairwise
-
-    @property
-    def face_triangle(self) -> np.ndarray:
-        """(F,) the source triangle nearest each face's centre, among its corners' triangles (-1 for a face
-        without corners)."""
-        if self._face_triangle is None:
-            face_triangle = np.full(self.face_count, -1, dtype=np.int64)
-            face_triangle[self.corner_faces] = self.corner_triangle  # any corner's, kept where they all agree
-            mixed = np.flatnonzero(self._mixed)
-            face_triangle[mixed] = self._decide(mixed)
-            self._face_triangle = face_triangle
-        return self._face_triangle
-
-    def _corners(self, faces):
-        """(the corner indices of `faces` (sorted face ids), face by face; how many each has)."""
-        if self._triangles is not None:
-            return (3 * faces[:, None] + np.arange(3)).ravel(), np.full(len(faces), 3, dtype=np.int64)
-        starts = np.searchsorted(self.corner_faces, faces)
-        count = np.searchsorted(self.corner_faces, faces, side="right") - starts
-        offsets = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-        return np.repeat(starts, count) + offsets, count
-
-    def _face_triangles_of(self, faces) -> np.ndarray:
-        """face_triangle[faces] (sorted face ids, each with corners), deciding only these faces."""
-        if self._face_triangle is not None:
-            return self._face_triangle[faces]
-        if self._triangles is not None:
-            out = np.take(self.corner_triangle, 3 * faces)
-        else:
-            corners, count = self._corners(faces)
-            out = self.corner_triangle[corners[np.cumsum(count) - count]]
-        mixed = np.flatnonzero(self._mixed[faces])
-        out[mixed] = self._decide(faces[mixed])
-        return out
-
-    def _decide(self, faces) -> np.ndarray:
-        """The triangle nearest each face's centre among its corners' triangles, for `faces` (sorted ids).
-
-        A face of the result is small beside the source's triangles (a voxel or so across), so its centre's
-        nearest triangle is found among those its corners found: the one nearest the centre, projected
-        exactly; the first of ties wins."""
-        if not len(faces):
-            return np.zeros(0, dtype=np.int64)
-        if self._triangles is not None:
-            return self._decide_triangles(faces)
-        corners, count = self._corners(faces)
-        t = self.corner_triangle[corners]
-        which = np.repeat(np.arange(len(faces)), count)
-        starts = np.cumsum(count) - count
-        centres = np.add.reduceat(_take(self.positions, self.corner_vertices[corners]), starts, axis=0) / count[:, None]
-        # Each triangle once per run of corners (a face's corners mostly come in runs on one triangle).
-        keep = np.ones(len(t), dtype=bool)
-        keep[1:] = (which[1:] != which[:-1]) | (t[1:] != t[:-1])
-        which, t = which[keep], t[keep]
-        d2 = self.source.distance2(_take(centres, which), t)
-        starts = np.flatnonzero(np.concatenate([[True], which[1:] != which[:-1]]))
-        lowest = np.repeat(np.minimum.reduceat(d2, starts), np.diff(np.append(starts, len(which))))
-        win = np.flatnonzero(d2 == lowest)[::-1]  # the first of ties wins: assigned last
-        out = np.empty(len(faces), dtype=np.int64)
-        out[which[win]] = t[win]
-        return out
-
-    def _decide_triangles(self, faces) -> np.ndarray:
-        """_decide for triangle faces: each corner's triangle in turn, where it differs from those before."""
-        if len(faces) >= 1 << 15 and THREADS > 1:
-            return np.concatenate(map_threads(self._decide_part, np.array_split(faces, THREADS)))
-        return self._decide_part(faces)
-
-    def _decide_part(self, faces) -> np.ndarray:
-        t = [np.take(self.corner_triangle, 3 * faces + i) for i in range(3)]
-        centres = sum(_take(self.positions, np.take(self.corner_vertices, 3 * faces + i)) for i in range(3)) / 3.0
-        out = t[0].copy()
-        best = self.source.distance2(centres, out)
-        for j, fresh in ((1, t[1] != t[0]), (2, (t[2] != t[0]) & (t[2] != t[1]))):
-            rows = np.flatnonzero(fresh)
-            # The triangle's plane first: no nearer than it (a tie keeps the first).
-            rows = rows[self.source.plane_distance2(_take(centres, rows), t[j][rows]) < best[rows]]
-            d2 = self.source.distance2(_take(centres, rows), t[j][rows])
-            better = d2 < best[rows]
-            rows = rows[better]
-            out[rows], best[rows] = t[j][rows], d2[better]
-        return out
-
-    def point_values(self, values) -> np.ndarray:
-        """Per-vertex source values (V_source, ...) interpolated at each result vertex."""
-        values = np.asarray(values)
-        w = self.vertex.weights
-        shape = (-1,) + (1,) * (values.ndim - 1)
-        out = None
-        for k in range(3):
-            corner = np.ascontiguousarray(self.source.triangles[:, k])
-            term = w[:, k].reshape(shape) * _take(values, _take(corner, self.vertex.triangle))
-            out = term if out is None else out + term
-        return out
-
-    def face_values(self, values) -> np.ndarray:
-        """Per-triangle source values, taken by each result face from its nearest source triangle
-        (``values[face_triangle]``; decided only for the faces whose corners' triangles hold different values)."""
-        values = np.asarray(values)
-        if self._face_triangle is not None or self.face_count == 0:
-            return values[self.face_triangle]
-        if self._triangles is not None:
-            at = [_take(values, self._triangles[:, i]) for i in range(3)]
-            out = at[0].copy()
-
-            def differ(x, y):
-                return (x != y).reshape(len(x), -1).any(axis=1) if values.ndim > 1 else x != y
-
-            faces = np.flatnonzero(differ(at[0], at[1]) | differ(at[1], at[2]))
-            out[faces] = _take(values, self._face_triangles_of(faces))
-            return out
-        at = values[self.corner_triangle]
-        out = np.empty((self.face_count,) + values.shape[1:], dtype=values.dtype)
-        out[...] = values[-1]  # a face without corners: face_triangle -1
-        out[self.corner_faces] = at
-        if len(at) > 1:
-            differs = (at[1:] != at[:-1]).reshape(len(at) - 1, -1).any(axis=1)
-            cf = self.corner_faces
-            faces = np.unique(cf[1:][differs & (cf[1:] == cf[:-1])])
-            out[faces] = values[self._face_triangles_of(faces)]
-        return out
-
-    def corner_uvs(self, corner_uvs, islands=None) -> tuple[np.ndarray, int]:
-        """UVs of the result's corners from the source's per-triangle-corner UVs (T, 3, 2); returns (uvs (L, 2),
-        how many faces straddled a seam and took every corner from their own triangle's island).
-
-        A corner keeps the UV at its vertex's nearest source point when that point lies on the island of
-        the face's own nearest triangle and its UV continues that triangle's chart. Otherwise the face
-        straddles a seam (between islands, or where one island wraps round and meets itself, as on a
-        cylinder or the default cube), and every corner of it takes the UV the chart of the face's own
-        nearest triangle gives at the corner: the face keeps its shape in one island.
-
-        Only faces whose corners lie on different triangles are checked, and of those only the ones whose
-        triangles do not plainly continue one chart (each pair sharing a vertex, all in one island, every
-        vertex of them with one UV): for the others any choice of the face's own triangle keeps every corner.
-        """
-        uv = np.asarray(corner_uvs, dtype=np.float64).reshape(-1, 3, 2)
-        if islands is None:
-            islands = uv_islands(self.source.triangles, uv)
-        islands = np.asarray(islands)
-        src, cv = self.source, self.corner_vertices
-        vt = self.vertex.triangle
-        w = self.vertex.weights
-        corner = [np.ascontiguousarray(uv[:, k]) for k in range(3)]
-        own = _take(w[:, 0:1] * _take(corner[0], vt) + w[:, 1:2] * _take(corner[1], vt)
-                    + w[:, 2:3] * _take(corner[2], vt), cv)
-        hard = self._hard_faces(uv, islands)
-        if not len(hard):
-            return own, 0
-        corners, count = self._corners(hard)
-        ft = np.repeat(self._face_triangles_of(hard), count)  # the face's own triangle, at each of its corners
-        ct = self.corner_triangle[corners]
-        check = np.flatnonzero(ct != ft)  # a corner on the face's own triangle is in its chart
-        stays = np.ones(len(corners), dtype=bool)
-        if len(check):
-            c, f = ct[check], ft[check]
-            # Neighbouring triangles continue one chart when every vertex they share has one UV in both.
-            shared = np.zeros(len(check), dtype=bool)
-            agree = islands[c] == islands[f]
-            for i in range(3):
-                for j in range(3):
-                    on = src.triangles[c, i] == src.triangles[f, j]
-                    shared |= on
-                    agree &= ~on | (_apart(uv[c, i], uv[f, j]) <= UV_CONNECT_LIMIT)
-            stays[check] = shared & agree
-            apart = check[~shared & (islands[c] == islands[f])]
-            if len(apart):
-                # Triangles apart from each other: the face's triangle's chart, extended to the corner's
-                # point, differs from the corner's own UV by at most the change in slope times the way from
-                # that triangle to the point, unless a seam lies between.
-                at = self.vertex.point[cv[corners[apart]]]
-                f, c = ft[apart], ct[apart]
-                chart, slope = _chart(src, uv, f, at)
-                _, own_slope = _chart(src, uv, c, at)
-                nearest, _, _ = src.project(at, f)
-                gap = np.linalg.norm(at - nearest, axis=1)
-                stays[apart] = np.linalg.norm(own[corners[apart]] - chart, axis=1) \
-                    <= 2.0 * gap * (slope + own_slope) + UV_CONNECT_LIMIT
-        if stays.all():
-            return own, 0
-        bad = np.zeros(len(hard), dtype=bool)
-        bad[np.repeat(np.arange(len(hard)), count)[~stays]] = True
-        whole = np.repeat(bad, count)
-        at = corners[whole]
-        own[at], _ = _chart(src, uv, ft[whole], self.positions[cv[at]])
-        return own, int(bad.sum())
-
-    def _hard_faces(self, uv, islands) -> np.ndarray:
-        """The faces corner_uvs checks corner by corner (sorted ids): those on more than one triangle, less
-        the triangles whose corners' triangles plainly continue one chart: they touch pairwise, lie in one
-        island and have the same UVs (within the connect limit) at every vertex they share."""
-        mixed = np.flatnonzero(self._mixed)
-        if self._triangles is None or not len(mixed):
-            return mixed
-        triangles = self.source.triangles
-        t = [np.take(self.corner_triangle, 3 * mixed + i) for i in range(3)]
-        if self._shared is None:
-            # Depends on the geometry alone: computed once for every UV map. Column by column (contiguous
-            # int32): at[i][a] is vertex a of corner i's triangle.
-            columns = [np.ascontiguousarray(triangles[:, a], dtype=np.int32) for a in range(3)]
-            at = [[columns[a][t[i]] for a in range(3)] for i in range(3)]
-            touch = np.ones(len(mixed), dtype=bool)
-            for i, j in _PAIRS:
-                on = np.zeros(len(mixed), dtype=bool)
-                for a in range(3):
-                    for b in range(3):
-                        on |= at[i][a] == at[j][b]
-                touch &= on
-            self._shared = at, touch
-        at, touch = self._shared
-        # Where every vertex of the three triangles has one UV in their island, they agree wherever they meet:
-        # one label per triangle, its island where it is clean, its own (negative) where not.
-        clean = _clean_triangles(triangles, uv, islands, len(self.source.vertices))
-        label = np.where(clean, islands, -1 - np.arange(len(triangles)))
-        first = label.take(t[0])
-        plain = touch & (first == label.take(t[1])) & (first == label.take(t[2])) & (first >= 0)
-        rest = np.flatnonzero(touch & ~plain)
-        rest = rest[(islands.take(t[0][rest]) == islands.take(t[1][rest]))
-                    & (islands.take(t[1][rest]) == islands.take(t[2][rest]))]
-        if len(rest):
-            # Elsewhere compare the UVs at the vertices each pair shares.
-            where = [[at[i][a][rest] for a in range(3)] for i in range(3)]
-            corner = [[_take(uv[:, a], t[i][rest]) for a in range(3)] for i in range(3)]  # (R, 2) each
-            agree = np.ones(len(rest), dtype=bool)
-            for i, j in _PAIRS:
-                for a in range(3):
-                    for b in range(3):
-                        on = where[i][a] == where[j][b]
-                        agree &= ~on | (_apart(corner[i][a], corner[j][b]) <= UV_CONNECT_LIMIT)
-            plain[rest] = agree
-        return mixed[~plain]
-
-
-_PAIRS = ((0, 1), (1, 2), (2, 0))
-
-
-def _clean_triangles(triangles, uv, islands, vertex_count):
-    """Per triangle: every vertex of it has one UV in the triangle's island (each corner there within half
-    the connect limit of one of them), so any two triangles of that island agree wherever they meet."""
-    tv = triangles.ravel()
-    flat = uv.reshape(-1, 2)
-    reference = np.zeros((vertex_count, 2))
-    reference[tv] = flat
-    dirty = _apart(flat, _take(reference, tv)) > 0.5 * UV_CONNECT_LIMIT
-    if dirty.any():
-        # A vertex on a seam: look again island by island (a cylinder's rim vertex has one UV on the
-        # side and another on the cap).
-        seam = np.zeros(vertex_count, dtype=bool)
-        seam[tv[dirty]] = True
-        at = np.flatnonzero(seam[tv])  # the corners at seam vertices
-        key = islands[at // 3] * vertex_count + tv[at]
-        order = np.argsort(key, kind="stable")
-        at, key = at[order], key[order]
-        start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
-        group = np.repeat(start, np.diff(np.append(start, len(at))))
-        off = _apart(_take(flat, at), _take(flat, at[group])) > 0.5 * UV_CONNECT_LIMIT
-        bad = np.zeros(len(start), dtype=bool)
-        bad[np.searchsorted(start, group[off])] = True
-        dirty = np.zeros(len(tv), dtype=bool)
-        dirty[at] = np.repeat(bad, np.diff(np.append(start, len(at))))
-    dirty = dirty.reshape(-1, 3)
-    return ~(dirty[:, 0] | dirty[:, 1] | dirty[:, 2])
-
-
-def _apart(x, y):
-    """Largest coordinate difference of UV pairs (n, 2), by column: a reduction along a short axis is slow."""
-    return np.maximum(np.abs(x[:, 0] - y[:, 0]), np.abs(x[:, 1] - y[:, 1]))
-
-
-def _chart(src: SurfaceIndex, uv, triangles, points):
-    """(UV of each point in the affine chart of its triangle, projected onto the triangle's plane; the
-    chart's slope, the Frobenius norm of d(uv)/d(position))."""
-    a, b, c = src.a[triangles], src.b[triangles], src.c[triangles]
-    ua, ub, uc = uv[triangles, 0], uv[triangles, 1], uv[triangles, 2]
-    e1, e2 = b - a, c - a
-    g11, g12, g22, inv, ok = _gram(e1, e2)
-    points = np.asarray(points, dtype=np.float64)
-    x = points - a
-    r1, r2 = np.einsum("ij,ij->i", e1, x), np.einsum("ij,ij->i", e2, x)
-    s = (g22 * r1 - g12 * r2) * inv
-    t = (g11 * r2 - g12 * r1) * inv
-    du, dv = ub - ua, uc - ua
-    chart = ua + s[:, None] * du + t[:, None] * dv
-    if not ok.all():
-        # A degenerate triangle has no chart: the UV at the nearest point on it.
-        bad = ~ok
-        _, w = closest_on_triangles(points[bad], a[bad], b[bad], c[bad])
-        chart[bad] = w[:, :1] * ua[bad] + w[:, 1:2] * ub[bad] + w[:, 2:] * uc[bad]
-    # |J|_F² = trace(D G⁻¹ Dᵀ), D = [du dv], G the Gram matrix of the edges (EᵀE).
-    trace = (g22 * np.einsum("ij,ij->i", du, du) - 2 * g12 * np.einsum("ij,ij->i", du, dv)
-             + g11 * np.einsum("ij,ij->i", dv, dv)) * inv
-    return chart, np.sqrt(np.maximum(trace, 0.0))
-
-
-def map_surface(source: SurfaceIndex, vertices, corner_vertices, corner_faces, face_count: int,
-                k: int = 2, exact: bool = False) -> SurfaceMap:
-    """Map a result mesh (world vertices (V, 3); its corners as vertex and face indices (L,), each face's
-    corners next to each other) onto `source`.
-
-    One nearest-point query, for the vertices. A face of the result is small beside the source's
-    triangles (a voxel or so across), so its centre's nearest triangle is found among those its corners
-    found: the one nearest the centre, projected exactly (the only one when they agree), when it is asked for.
-    """
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    cv = np.asarray(corner_vertices, dtype=np.int64).ravel()
-    cf = np.asarray(corner_faces, dtype=np.int64).ravel()
-    if len(cv) != len(cf):
-        raise WeatheringError("corner vertex and face indices differ in length")
-    if len(cf) and (np.any(cf[1:] < cf[:-1]) or cf.max() >= face_count):
-        raise WeatheringError("corners must be grouped by face, in face order")
-    near = source.nearest(v, k=k, exact=exact)
-    return SurfaceMap(near, v, cv, cf, face_count, source)
