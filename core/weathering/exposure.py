@@ -1,7 +1,7 @@
 """Where the weather reaches the stone: exposure to rain and wind, and accessibility (§4.3, Miller 1994).
 
 Both are volumes on the shape's grid, meant as inputs to the directable operator
-(``weathering.weather(..., intensity=...)``) or as surface attributes (moss in the hollows).
+(``opening.weather(..., intensity=...)``) or as surface attributes (moss in the hollows).
 
 **Directional exposure.** Rain and wind come from one direction d. A surface point gets
 

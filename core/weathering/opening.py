@@ -51,7 +51,7 @@ def weather(
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
-    shape: 3-D bool volume A. material: float volume M of the same shape, or a ``core.material.materials.MaterialField``
+    shape: 3-D bool volume A. material: float volume M of the same shape, or a ``core.material.field.MaterialField``
     on A's grid, which is evaluated only where an iteration reads it: in the band r_lo < d ≤ r_hi of distances to
     the background, between the smallest and largest W(m) ± s(m), within the stone's bounding box. minerals: the transfer-function
     table (radii and spreads in voxels). radius: the averaged SE E = ball(radius), in voxels.

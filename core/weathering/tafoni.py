@@ -59,7 +59,7 @@ def tafoni(shape, durability, *, mode: str, steps: int, bubble_radius: float, se
     `lattice_origin` (the lattice index of voxel (0, 0, 0)) so crops and neighbours agree.
 
     intensity: a [0, 1] volume on the shape's grid that directs it (a painted mask, exposure), read, as
-    ``weathering.weather`` reads it, at each voxel's nearest place on the original surface: a voxel spends
+    ``opening.weather`` reads it, at each voxel's nearest place on the original surface: a voxel spends
     its rate times that value, so 0 leaves the stone untouched there and 1 changes nothing. distance:
     ``squared_distance_to_background(shape)`` if the caller has it. each_step(k, volume): hears the stone
     after step k (what ``steps=k`` returns; the working array of the stone's box placed in a full volume
