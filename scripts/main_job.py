@@ -184,11 +184,11 @@ def bell_object(n: int, collection):
     The volume is the same one the core tests use, meshed with the engine's own marching cubes and
     lightly smoothed so the operator re-voxelises a clean CSG surface rather than voxel steps.
     """
-    volume = ext("core.shapes").bell(n)
+    volume = ext("core.volume.shapes").bell(n)
     h = 1.0 / n  # the bell grid spans 1 world unit
     centre = (n - 1) / 2.0
-    from_grid = ext("core.grid").Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
-    vertices, faces = ext("core.meshing").mesh_volume(volume, from_grid, smoothing=1.0)
+    from_grid = ext("core.volume.grid").Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
+    vertices, faces = ext("core.volume.meshing").mesh_volume(volume, from_grid, smoothing=1.0)
     obj = mesh_object("Bell", vertices, faces, collection)
     obj.location.z -= float(vertices[:, 2].min())  # stand on the ground
     return obj
