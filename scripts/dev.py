@@ -5,7 +5,7 @@
                                                         all of it on the newest (bpy 5.3, Python 3.13)
                                                         and on the oldest LTS (bpy 4.2, numpy 1.26), the
                                                         Blender tests again on 5.2 LTS and 5.0
-    python3.11 scripts/dev.py test --real-blender       ... and then scripts/real_blender.py: Debian's
+    python3.11 scripts/dev.py test --real-blender       ... and then scripts/real_blender: Debian's
                                                         Blender binary, headless and in a window
 
 Each Blender line gets its own venv beside the checkout (.venv-bpy53, .venv-bpy52, .venv-bpy50,
@@ -125,7 +125,7 @@ def test(rest: list[str]) -> int:
         code = run([pythons[line], "-m", "pytest", *line.tests, *rest], env=env)
         outcomes.append((f"bpy {line.name} (Python {line.python}, {line.numpy}) in {time.monotonic() - t0:.0f} s", code))
     if real_blender:
-        outcomes.append(("real Blender", run([pythons[NEWEST], ROOT / "scripts" / "real_blender.py"], env=env)))
+        outcomes.append(("real Blender", run([pythons[NEWEST], ROOT / "scripts" / "real_blender"], env=env)))
     for label, code in outcomes:
         # pytest's exit 5 means it collected nothing: a suite that ran no test has not passed.
         print(f"[dev] {label}: {'passed' if code == 0 else f'FAILED (exit {code})'}")

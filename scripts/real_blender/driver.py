@@ -1,0 +1,362 @@
+"""The script Blender runs in the window (`blender --python driver.py -- config.json`).
+
+It talks to the harness through two JSON files: it writes its state (phase, times, scene snapshots,
+status texts) to cfg["state"], and waits for commands in cfg["command"]. Copied into the run's scratch
+space and run by the Blender inside the root, never imported by the harness.
+"""
+import array, hashlib, json, os, sys, time
+import bpy
+
+cfg = json.load(open(sys.argv[sys.argv.index("--") + 1]))
+state = {"phase": "loading", "status": [], "ticks_max_gap": 0.0}
+
+
+def save():
+    tmp = cfg["state"] + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(state, f)
+    os.replace(tmp, cfg["state"])
+
+
+def command():
+    try:
+        with open(cfg["command"]) as f:
+            return json.load(f).get("do")
+    except (OSError, ValueError):
+        return None
+
+
+# Spy on the status bar: the operator's progress text is what the artist sees.
+_status_text_set = bpy.types.WorkSpace.status_text_set
+
+
+def status_text_set(self, text):
+    if not state["status"] or state["status"][-1][1] != text:
+        state["status"].append([time.time(), text])
+    return _status_text_set(self, text)
+
+
+bpy.types.WorkSpace.status_text_set = status_text_set
+
+
+def reported(fn):
+    """A timer that fails records why, so the harness stops waiting at once and says what broke."""
+    def timer():
+        try:
+            return fn()
+        except Exception:
+            import traceback
+            state.update(phase="error", error=traceback.format_exc())
+            save()
+            bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+            return None
+    timer.__name__ = fn.__name__
+    return timer
+
+
+def snapshot():
+    cube = bpy.data.objects.get("Cube")
+    out = {"objects": sorted(o.name for o in bpy.data.objects),
+           "meshes": sorted(m.name for m in bpy.data.meshes),
+           "materials": sorted(m.name for m in bpy.data.materials)}
+    if cube is not None and cube.type == "MESH":
+        co = array.array("f", [0.0]) * (3 * len(cube.data.vertices))
+        cube.data.vertices.foreach_get("co", co)
+        out["cube_vertices"] = len(cube.data.vertices)
+        out["cube_hash"] = hashlib.sha256(co.tobytes()).hexdigest()
+    return out
+
+
+def view3d():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    return win, area, region
+
+
+def running(win):
+    return any(op.bl_idname in ("OBJECT_OT_weather_stone", "object.weather_stone", "OBJECT_OT_weather_stone_bake",
+                                "object.weather_stone_bake")
+               for op in win.modal_operators)
+
+
+def bake_event(kind):
+    """A handler noting when Blender says a bake job completed or was cancelled."""
+    def handler(*_args):
+        state.setdefault("bake_events", []).append([time.time(), kind])
+    return handler
+
+
+bpy.app.handlers.object_bake_complete.append(bake_event("complete"))
+bpy.app.handlers.object_bake_cancel.append(bake_event("cancel"))
+
+
+def spy_on_bake_steps():
+    """How the operator's bake ended (operators.bake.ModalBake.step): 'FINISHED', 'CANCELLED' and whether
+    Blender's job was stopped (Esc reached Blender's bake) or the operator saw Esc itself, or the error."""
+    cls = bake_module().ModalBake
+    step = cls.step
+
+    def spy(self):
+        try:
+            outcome = step(self)
+        except Exception as e:
+            state["bake_end"] = ["error", str(e)]
+            raise
+        if outcome != "RUNNING":
+            state["bake_end"] = [outcome, {"job_stopped": self.stopped, "operator_saw_esc": self.cancelling}]
+        return outcome
+
+    cls.step = spy
+
+
+def bake_module():
+    """The installed extension's operators.bake, for what the panel's bake bar shows."""
+    return next((m for name, m in sys.modules.items() if name.endswith(".stone_weathering.operators.bake")), None)
+
+
+def bake_snapshot():
+    """What a bake that was cancelled must leave as it found it: the data-blocks, the selection, the
+    render settings, each mesh object's materials and the maps folder."""
+    scene = bpy.context.scene
+    active = bpy.context.view_layer.objects.active
+    folder = cfg["bake"]["directory"]
+    out = snapshot()
+    out.update(images=sorted(i.name for i in bpy.data.images), node_groups=sorted(g.name for g in bpy.data.node_groups),
+               selected=sorted(o.name for o in bpy.context.selected_objects), active=active.name if active else None,
+               engine=scene.render.engine, samples=scene.cycles.samples,
+               hide_render=sorted(o.name for o in scene.objects if o.hide_render),
+               slots={o.name: [s.material.name if s.material else None for s in o.material_slots]
+                      for o in scene.objects if o.type == "MESH"},
+               files=sorted(os.listdir(folder)) if os.path.isdir(folder) else None)
+    return out
+
+
+t_loaded = time.time()
+
+
+def wait_ready():
+    wm = bpy.context.window_manager
+    if not wm.windows or time.time() - t_loaded < 2.0:
+        return 0.1
+    win, area, region = view3d()
+    prefs = bpy.context.preferences
+    prefs.view.use_save_prompt = False
+    state.update(phase="ready", window_height=win.height,
+                 view3d_centre=[area.x + area.width // 2, win.height - (area.y + area.height // 2)])
+    save()
+    bpy.app.timers.register(reported(wait_go), first_interval=0.02)
+    return None
+
+
+def wait_go():
+    # Also the interface's stalls with nothing running, to tell the job's own from this machine's.
+    now = time.time()
+    if "t_idle_tick" in state:
+        state["idle_max_gap"] = max(state.get("idle_max_gap", 0.0), now - state["t_idle_tick"])
+    state["t_idle_tick"] = now
+    if command() != "go":
+        return 0.02
+    if cfg["mode"].startswith("bake"):
+        return start_bake()
+    win, area, region = view3d()
+    scene = bpy.context.scene
+    cube = bpy.data.objects["Cube"]
+    settings = scene.stone_weathering
+    settings.resolution = cfg["resolution"]
+    settings.iterations = cfg["iterations"]
+    state["before"] = snapshot()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        # What one redraw of the 3D view costs here (software GL): the floor of any UI stall.
+        t = time.perf_counter()
+        bpy.ops.wm.redraw_timer(type="DRAW", iterations=5)
+        state["view3d_redraw_s"] = (time.perf_counter() - t) / 5
+        bpy.ops.object.select_all(action="DESELECT")
+        cube.select_set(True)
+        bpy.context.view_layer.objects.active = cube
+        state["t_start"] = time.time()
+        state["invoke"] = sorted(bpy.ops.object.weather_stone("INVOKE_DEFAULT"))
+    state["running_after_invoke"] = running(win)
+    state["phase"] = "running"
+    state["t_last_tick"] = time.time()
+    save()
+    bpy.app.timers.register(reported(poll), first_interval=0.02)
+    return None
+
+
+def start_bake():
+    # A small weathered result, made at once (execute), then the sidebar opened on the extension's tab,
+    # so the screenshots show the panel's bake bar beside Blender's own in the status bar.
+    win, area, region = view3d()
+    spy_on_bake_steps()
+    settings = bpy.context.scene.stone_weathering
+    settings.resolution = cfg["resolution"]
+    settings.iterations = cfg["iterations"]
+    cube = bpy.data.objects["Cube"]
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.object.select_all(action="DESELECT")
+        cube.select_set(True)
+        bpy.context.view_layer.objects.active = cube
+        state["weather"] = sorted(bpy.ops.object.weather_stone())
+    state["result"] = bpy.context.view_layer.objects.active.name
+    area.spaces.active.show_region_ui = True
+    area.tag_redraw()
+    bpy.app.timers.register(reported(bake_tab), first_interval=0.3)
+    return None
+
+
+def bake_tab():
+    win, area, region = view3d()
+    ui = next(r for r in area.regions if r.type == "UI")
+    try:
+        ui.active_panel_category = cfg["category"]
+    except AttributeError:  # the sidebar has not been drawn yet
+        state["tab_tries"] = state.get("tab_tries", 0) + 1
+        if state["tab_tries"] < 50:
+            area.tag_redraw()
+            return 0.1
+        raise
+    area.tag_redraw()
+    bpy.app.timers.register(reported(bake_invoke), first_interval=1.0)
+    return None
+
+
+def bake_invoke():
+    win, area, region = view3d()
+    state["before"] = bake_snapshot()
+    bake = cfg["bake"]
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        state["t_start"] = time.time()
+        state["invoke"] = sorted(bpy.ops.object.weather_stone_bake(
+            "INVOKE_DEFAULT", size=bake["size"], samples=bake["samples"], directory=bake["directory"]))
+    state["running_after_invoke"] = running(win)
+    state["phase"] = "running"
+    state["t_last_tick"] = time.time()
+    save()
+    bpy.app.timers.register(reported(poll), first_interval=0.02)
+    return None
+
+
+def watch_bake(now):
+    """Blender's bake job and the panel's bar (operators.bake.running_bake) as the artist would see them."""
+    state["job_now"] = bpy.app.is_job_running("OBJECT_BAKE")
+    if state["job_now"]:
+        state.setdefault("t_job", now)
+    module = bake_module()
+    run = module.running_bake() if module is not None else None
+    if run is not None:
+        seen = [round(run.fraction, 3), run.message]
+        bars = state.setdefault("bake_bars", [])
+        if not bars or bars[-1][1:] != seen:
+            bars.append([now] + seen)
+
+
+def poll():
+    win, area, region = view3d()
+    now = time.time()
+    if cfg["mode"].startswith("bake"):
+        watch_bake(now)
+    gap = now - state["t_last_tick"]
+    state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
+    if gap > 0.25:  # the interface froze: when, and for how long
+        state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
+    state["t_last_tick"] = now
+    if running(win):
+        if now - state.get("t_saved", 0) > 0.1:
+            state["t_saved"] = now
+            save()
+        return 0.02
+    state["t_left"] = now
+    state["at_leave"] = bake_snapshot() if cfg["mode"].startswith("bake") else snapshot()
+    state["phase"] = "left"
+    save()
+    bpy.app.timers.register(reported(after), first_interval=1.0)
+    return None
+
+
+def after():
+    state["after"] = bake_snapshot() if cfg["mode"].startswith("bake") else snapshot()
+    if cfg["mode"] == "finish":
+        show_result()
+        bpy.app.timers.register(reported(open_tab), first_interval=0.3)
+    else:
+        state["phase"] = "done"
+        save()
+        bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+    return None
+
+
+def show_result():
+    win, area, region = view3d()
+    result = bpy.data.objects.get("Cube_weathered")
+    if result is None:
+        return
+    bpy.data.objects["Cube"].hide_set(True)
+    space = area.spaces.active
+    space.shading.type = "SOLID"
+    space.shading.color_type = "VERTEX"  # "Attribute" in the UI: the mineral colours
+    space.shading.show_cavity = True
+    space.show_region_ui = True
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.object.select_all(action="DESELECT")
+        result.select_set(True)
+        bpy.context.view_layer.objects.active = result
+        bpy.ops.view3d.view_selected()
+    space.region_3d.view_distance *= 1.5  # view_selected fills the view edge to edge
+    state["result_faces"] = len(result.data.polygons)
+    area.tag_redraw()
+
+
+def open_tab():
+    # The sidebar's tabs exist only once it has been drawn; until then the category cannot be set.
+    win, area, region = view3d()
+    ui = next(r for r in area.regions if r.type == "UI")
+    try:
+        ui.active_panel_category = cfg["category"]
+    except AttributeError:
+        state["tab_tries"] = state.get("tab_tries", 0) + 1
+        if state["tab_tries"] < 50:
+            area.tag_redraw()
+            return 0.1
+        raise
+    state["t_tab"] = time.time()
+    state["ui_region"] = [ui.x, win.height - ui.y - ui.height, ui.width, ui.height]
+    for kind in ("UI", "WINDOW"):
+        handles.append((bpy.types.SpaceView3D.draw_handler_add(drawn, (kind,), kind, "POST_PIXEL"), kind))
+    area.tag_redraw()
+    bpy.app.timers.register(reported(wait_drawn), first_interval=0.1)
+    return None
+
+
+handles = []
+
+
+def drawn(kind):
+    state["drawn_" + kind] = time.time()
+    if kind == "UI":
+        state["panel_category"] = bpy.context.region.active_panel_category
+
+
+def wait_drawn():
+    # A big result takes seconds to draw in software GL; the screenshot must wait for the new frame.
+    if min(state.get("drawn_UI", 0), state.get("drawn_WINDOW", 0)) < state["t_tab"]:
+        if time.time() - state["t_tab"] < 60:
+            return 0.1
+    for handle, kind in handles:
+        bpy.types.SpaceView3D.draw_handler_remove(handle, kind)
+    state["phase"] = "shot"
+    save()
+    bpy.app.timers.register(reported(wait_quit), first_interval=1.0)
+    return None
+
+
+def wait_quit():
+    if command() != "quit":
+        return 0.05
+    win, area, region = view3d()
+    with bpy.context.temp_override(window=win):
+        bpy.ops.wm.quit_blender()
+    return None
+
+
+bpy.app.timers.register(reported(wait_ready), first_interval=0.5)
