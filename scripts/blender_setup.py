@@ -43,6 +43,14 @@ def extension_module():
     return importlib.import_module(enable_extension())
 
 
+def ext(name: str):
+    """A module of the enabled extension, e.g. ``core.volume.shapes``, imported under the package path Blender
+    gives an installed extension (so a script runs the code users run)."""
+    import importlib
+
+    return importlib.import_module(f"{enable_extension()}.{name}")
+
+
 def script_argv(argv: list[str]) -> list[str]:
     """A script's own arguments: those after ``--`` when Blender runs it (``blender --python S -- ...``),
     none when Blender was given only its own, and all but the script's name under the bpy module."""

@@ -264,20 +264,6 @@ def _stats(ext, obj) -> str:
             f"{mesh_io.surface_area(obj.data):.4f}, depth mean {d.mean():.4f} max {d.max():.4f}")
 
 
-def render_alone(scene, obj, path: Path, *, ground: bool = True) -> Path:
-    """Render only `obj` (and the stage, the ground too unless `ground` is False) with the camera as it is."""
-    import bpy
-
-    stage = bpy.data.collections.get("Stage")
-    staged = {o.name for o in stage.objects} if stage else set()
-    for other in scene.objects:
-        other.hide_render = other != obj and (other.name not in staged or (other.name == "Ground" and not ground))
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    scene.objects["Ground"].hide_render = False
-    return path
-
-
 def render_scene(R, scene, mine: dict, renders: Path, out: Path, timer) -> dict:
     """The two bells with one camera (framed on the bell without exposure: both stand where the bell
     does), from above and, without the ground, from below towards the band and the lip; the block and
@@ -287,15 +273,15 @@ def render_scene(R, scene, mine: dict, renders: Path, out: Path, timer) -> dict:
     R.frame_camera(scene, [plain], azimuth=-35.0, elevation=30.0, margin=0.8)
     for key in ("rain_none", "rain"):
         with timer.step(f"render directed_{key}"):
-            pictures[f"directed_{key}"] = render_alone(scene, mine[key], renders / f"directed_{key}.png")
+            pictures[f"directed_{key}"] = R.render_alone(scene, mine[key], renders / f"directed_{key}.png")
     lo, hi = R.bounds([plain])
     height = hi[2] - lo[2]
     below = ((lo[0], lo[1], lo[2]), (hi[0], hi[1], lo[2] + 0.45 * height))
     R.frame_camera(scene, [plain], box=below, azimuth=-35.0, elevation=-28.0, margin=0.85)
     for key in ("rain_none", "rain"):
         with timer.step(f"render directed_{key}_below"):
-            pictures[f"directed_{key}_below"] = render_alone(scene, mine[key], renders / f"directed_{key}_below.png",
-                                                             ground=False)
+            pictures[f"directed_{key}_below"] = R.render_alone(
+                scene, mine[key], renders / f"directed_{key}_below.png", ground=False)
     with timer.step("render directed_tafoni"):
         pictures["directed_tafoni"] = R.render_objects(scene, [mine["tafoni"]], renders / "directed_tafoni.png",
                                                        azimuth=-30.0, elevation=22.0, margin=0.9)

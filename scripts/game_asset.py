@@ -132,19 +132,6 @@ def plain_mineral_material():
     return material
 
 
-def render_alone(scene, obj, path: Path) -> Path:
-    """Render only `obj` (and the stage) with the camera as it is."""
-    import bpy
-
-    stage = bpy.data.collections.get("Stage")
-    staged = {o.name for o in stage.objects} if stage else set()
-    for other in scene.objects:
-        other.hide_render = other != obj and other.name not in staged
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    return path
-
-
 def difference(a: Path, b: Path) -> tuple[float, float]:
     """(mean absolute difference of two renders over every pixel, and over the pixels where either shows
     something other than the background), in 0–255 units per channel."""
@@ -209,19 +196,19 @@ def compare(R, scene, column, high, low, renders: Path, timer, notes: list) -> t
     pictures = {}
     R.frame_camera(scene, [low], azimuth=-30.0, elevation=12.0, margin=0.9)
     with timer.step("render asset_source"):
-        pictures["asset_source"] = render_alone(scene, column, renders / "asset_source.png")
+        pictures["asset_source"] = R.render_alone(scene, column, renders / "asset_source.png")
     with timer.step("render asset_high_textured"):
-        pictures["asset_high_textured"] = render_alone(scene, high, renders / "asset_high_textured.png")
+        pictures["asset_high_textured"] = R.render_alone(scene, high, renders / "asset_high_textured.png")
     kept = [slot.material for slot in high.material_slots]
     plain = plain_mineral_material()
     for slot in high.material_slots:
         slot.material = plain
     with timer.step("render asset_high"):
-        pictures["asset_high"] = render_alone(scene, high, renders / "asset_high.png")
+        pictures["asset_high"] = R.render_alone(scene, high, renders / "asset_high.png")
     for slot, material in zip(high.material_slots, kept):
         slot.material = material
     with timer.step("render asset_low"):
-        pictures["asset_low"] = render_alone(scene, low, renders / "asset_low.png")
+        pictures["asset_low"] = R.render_alone(scene, low, renders / "asset_low.png")
     whole, stone = difference(pictures["asset_high"], pictures["asset_low"])
     notes.append(f"asset: mean absolute difference, high-poly (mineral colours) vs low-poly with its maps, same "
                  f"camera and lights: {whole:.2f} of 255 over the picture, {stone:.2f} over the stone")
@@ -239,7 +226,7 @@ def aging_strip(R, scene, steps, renders: Path, out: Path, timer, pictures: dict
             # The step's own frame: its keyframed visibility shows it and hides the others.
             scene.frame_set(scene.frame_start + k - 1)
             with timer.step(f"render aging_{k} (frame {scene.frame_current})"):
-                pictures[f"aging_{k}"] = render_alone(scene, step, renders / f"aging_{k}.png")
+                pictures[f"aging_{k}"] = R.render_alone(scene, step, renders / f"aging_{k}.png")
     finally:
         scene.render.resolution_x = scene.render.resolution_y = size
         scene.frame_set(scene.frame_start)

@@ -272,6 +272,20 @@ def render_objects(scene, objects: Sequence, path, **camera) -> Path:
     return path
 
 
+def render_alone(scene, obj, path: Path, *, ground: bool = True) -> Path:
+    """Render only `obj` (and the stage, the ground too unless `ground` is False) with the camera as it is."""
+    import bpy
+
+    stage = bpy.data.collections.get(STAGE_COLLECTION)
+    staged = {o.name for o in stage.objects} if stage else set()
+    for other in scene.objects:
+        other.hide_render = other != obj and (other.name not in staged or (other.name == "Ground" and not ground))
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    scene.objects["Ground"].hide_render = False
+    return path
+
+
 # ------------------------------------------------------------------------------------ contact sheet
 
 def contact_sheet(images: Sequence, captions: Sequence[str], path, *, columns: Optional[int] = None,
