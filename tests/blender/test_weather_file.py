@@ -156,7 +156,7 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):
-    return ext.core.options
+    return ext.command.options
 
 
 def test_defaults_are_the_operators(ext, scene):
