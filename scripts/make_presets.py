@@ -10,18 +10,15 @@ exits 1 when a shipped file differs from what the table gives.
 """
 from __future__ import annotations
 
+import os
 import sys
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-for p in (str(HERE), str(ROOT)):
-    if p not in sys.path:
-        sys.path.insert(0, p)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # Blender's --python puts no folder on sys.path
+import bootstrap  # noqa: E402  (first: the checkout's root and scripts/ on sys.path)
 
 import blender_setup  # noqa: E402
 
-PRESET_DIR = ROOT / "presets" / "stone_weathering"
+PRESET_DIR = bootstrap.ROOT / "presets" / "stone_weathering"
 
 # Per preset: the settings that differ from the defaults, and the mineral table as
 # (name, lower, upper, radius ×, spread ×, colour).

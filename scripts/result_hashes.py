@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # Blender's --python puts no folder on sys.path
+import bootstrap  # noqa: E402  (first: the checkout's root and scripts/ on sys.path)
 
+ROOT = bootstrap.ROOT
 HASHES = ROOT / "benchmarks" / "result_hashes.json"
 
 

@@ -38,11 +38,9 @@ import time
 from concurrent.futures import as_completed
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
-
-import weather_file  # noqa: E402  (needs the folder on sys.path)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # Blender's --python puts no folder on sys.path
+import bootstrap  # noqa: E402,F401  (first: the checkout's root and scripts/ on sys.path)
+import weather_file  # noqa: E402
 
 PROG = "weather_batch.py"
 EXIT_FAILED, EXIT_USAGE = 1, 2

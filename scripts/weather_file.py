@@ -27,12 +27,10 @@ import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # Blender's --python puts no folder on sys.path
+import bootstrap  # noqa: E402,F401  (first: the checkout's root and scripts/ on sys.path)
 
-import blender_setup  # noqa: E402  (needs the folder on sys.path)
+import blender_setup  # noqa: E402
 
 PROG = "weather_file.py"
 
@@ -63,9 +61,7 @@ def main() -> None:
 
 def core_modules():
     """(options, pipeline, errors) of this checkout's core, imported as the top-level package ``core``
-    (it uses relative imports only, so it needs no extension around it)."""
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
+    (it uses relative imports only, so it needs no extension around it; bootstrap put the root on sys.path)."""
     from core import errors
     from command import options
     from core.job import run as pipeline
