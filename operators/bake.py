@@ -34,8 +34,10 @@ from bpy.props import BoolProperty, IntProperty, StringProperty
 
 from ..core.errors import WeatheringError
 from ..core.job.process import NAVIGATION_EVENTS
-from . import mesh_io
-from .weather_stone import _redraw_panels, progress_printer
+from . import checks, mesh_io
+from .nodes import node_tree, socket
+from .progress import end_modal, progress, progress_printer, show_status
+from .scene import beside
 
 MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
@@ -105,10 +107,7 @@ def baked_copy(context, source, smart_uv: bool):
     copy.data = source.data.copy()
     copy.name = copy.data.name = f"{source.name}_baked"
     copy.animation_data_clear()
-    in_scene = set(context.scene.collection.children_recursive)
-    collection = next((c for c in source.users_collection if c.library is None and c in in_scene),
-                      context.scene.collection)
-    collection.objects.link(copy)
+    beside(context, source).objects.link(copy)
     copy.data.materials.clear()
     if not copy.data.uv_layers:
         _smart_uv(context, copy)
@@ -145,15 +144,9 @@ def _new_image(name: str, size: int, colour: bool):
 
 
 def _nodes(material):
-    if bpy.app.version < (5, 0, 0):
-        material.use_nodes = True
-    tree = material.node_tree
+    tree = node_tree(material)
     tree.nodes.clear()
     return tree.nodes, tree.links
-
-
-def _socket(sockets, identifier):
-    return next(s for s in sockets if s.identifier == identifier)
 
 
 def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
@@ -165,8 +158,8 @@ def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
     output.location = (700, 0)
     bsdf = nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.location = (400, 0)
-    _socket(bsdf.inputs, "Roughness").default_value = 0.85
-    links.new(_socket(bsdf.outputs, "BSDF"), _socket(output.inputs, "Surface"))
+    socket(bsdf.inputs, "Roughness").default_value = 0.85
+    links.new(socket(bsdf.outputs, "BSDF"), socket(output.inputs, "Surface"))
     uv = nodes.new("ShaderNodeUVMap")
     uv.uv_map = uv_map
     uv.location = (-900, 0)
@@ -176,28 +169,28 @@ def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
         node.name = node.label = f"Baked {key}"
         node.image = images[key]
         node.location = (-600, 300 - 280 * row)
-        links.new(_socket(uv.outputs, "UV"), _socket(node.inputs, "Vector"))
+        links.new(socket(uv.outputs, "UV"), socket(node.inputs, "Vector"))
         textures[key] = node
     shade = nodes.new("ShaderNodeMix")
     shade.data_type = 'RGBA'
     shade.blend_type = 'MULTIPLY'
     shade.name = shade.label = "Colour × occlusion"
     shade.location = (-250, 300)
-    _socket(shade.inputs, "Factor_Float").default_value = 1.0
-    links.new(_socket(textures["colour"].outputs, "Color"), _socket(shade.inputs, "A_Color"))
-    links.new(_socket(textures["occlusion"].outputs, "Color"), _socket(shade.inputs, "B_Color"))
-    links.new(_socket(shade.outputs, "Result_Color"), _socket(bsdf.inputs, "Base Color"))
+    socket(shade.inputs, "Factor_Float").default_value = 1.0
+    links.new(socket(textures["colour"].outputs, "Color"), socket(shade.inputs, "A_Color"))
+    links.new(socket(textures["occlusion"].outputs, "Color"), socket(shade.inputs, "B_Color"))
+    links.new(socket(shade.outputs, "Result_Color"), socket(bsdf.inputs, "Base Color"))
     normal = nodes.new("ShaderNodeNormalMap")
     normal.space = 'TANGENT'
     normal.uv_map = uv_map
     normal.location = (-250, -300)
-    links.new(_socket(textures["normal"].outputs, "Color"), _socket(normal.inputs, "Color"))
-    links.new(_socket(normal.outputs, "Normal"), _socket(bsdf.inputs, "Normal"))
+    links.new(socket(textures["normal"].outputs, "Color"), socket(normal.inputs, "Color"))
+    links.new(socket(normal.outputs, "Normal"), socket(bsdf.inputs, "Normal"))
     depth = nodes.new("ShaderNodeMapRange")
     depth.name = depth.label = f"Weathering depth (0 to {max_depth:.4g} world units)"
     depth.location = (-250, -650)
-    _socket(depth.inputs, "To Max").default_value = float(max_depth)
-    links.new(_socket(textures["depth"].outputs, "Color"), _socket(depth.inputs, "Value"))
+    socket(depth.inputs, "To Max").default_value = float(max_depth)
+    links.new(socket(textures["depth"].outputs, "Color"), socket(depth.inputs, "Value"))
     # glTF keeps occlusion as a map of its own (the exporter reads a "glTF Material Output" group's
     # Occlusion input), so an exported asset shades colour × occlusion as the material here does.
     gltf = nodes.new("ShaderNodeGroup")
@@ -205,8 +198,8 @@ def baked_material(name: str, images: dict, uv_map: str, max_depth: float):
     gltf.location = (400, -500)
     split = nodes.new("ShaderNodeSeparateColor")
     split.location = (100, -500)
-    links.new(_socket(textures["occlusion"].outputs, "Color"), _socket(split.inputs, "Color"))
-    links.new(_socket(split.outputs, "Red"), gltf.inputs["Occlusion"])
+    links.new(socket(textures["occlusion"].outputs, "Color"), socket(split.inputs, "Color"))
+    links.new(socket(split.outputs, "Red"), gltf.inputs["Occlusion"])
     material["weathering_depth_max"] = float(max_depth)  # for scripts that read the depth map
     return material
 
@@ -233,7 +226,7 @@ def _emission_material(name: str, attribute: str, scale: float = 1.0):
     output = nodes.new("ShaderNodeOutputMaterial")
     if not attribute:
         diffuse = nodes.new("ShaderNodeBsdfDiffuse")
-        links.new(_socket(diffuse.outputs, "BSDF"), _socket(output.inputs, "Surface"))
+        links.new(socket(diffuse.outputs, "BSDF"), socket(output.inputs, "Surface"))
         return material
     read = nodes.new("ShaderNodeAttribute")
     read.attribute_type = 'GEOMETRY'
@@ -242,12 +235,12 @@ def _emission_material(name: str, attribute: str, scale: float = 1.0):
     if scale != 1.0:
         divide = nodes.new("ShaderNodeMath")
         divide.operation = 'MULTIPLY'
-        _socket(divide.inputs, "Value_001").default_value = scale
-        links.new(_socket(read.outputs, "Fac"), _socket(divide.inputs, "Value"))
-        links.new(_socket(divide.outputs, "Value"), _socket(emission.inputs, "Color"))
+        socket(divide.inputs, "Value_001").default_value = scale
+        links.new(socket(read.outputs, "Fac"), socket(divide.inputs, "Value"))
+        links.new(socket(divide.outputs, "Value"), socket(emission.inputs, "Color"))
     else:
-        links.new(_socket(read.outputs, "Color"), _socket(emission.inputs, "Color"))
-    links.new(_socket(emission.outputs, "Emission"), _socket(output.inputs, "Surface"))
+        links.new(socket(read.outputs, "Color"), socket(emission.inputs, "Color"))
+    links.new(socket(emission.outputs, "Emission"), socket(output.inputs, "Surface"))
     return material
 
 
@@ -645,39 +638,24 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if running_bake() is not None:
-            cls.poll_message_set("A bake onto the original is running; wait for it or press Esc to cancel it")
-            return False
-        if bpy.app.is_job_running('OBJECT_BAKE'):
-            cls.poll_message_set("Blender is baking; wait for that bake to finish")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode to bake")
-            return False
-        obj = context.active_object
-        if obj is None or not obj.stone_weathering.source:
-            cls.poll_message_set("Make a weathered result the active object to bake it onto its original")
-            return False
-        return True
+        return (checks.idle(cls, running_bake(),
+                            "A bake onto the original is running; wait for it or press Esc to cancel it")
+                and checks.no_bake_job(cls, "Blender is baking; wait for that bake to finish")
+                and checks.object_mode(cls, context, "bake")
+                and checks.active_result(cls, context,
+                                         "Make a weathered result the active object to bake it onto its original"))
 
     def _options(self) -> dict:
         return dict(size=self.size, directory=self.directory, samples=self.samples, margin=self.margin,
                     smart_uv=self.smart_uv)
 
     def execute(self, context):
-        show = progress_printer("Stone Weathering bake") if bpy.app.background else None
-        wm = context.window_manager
-        if not bpy.app.background:
-            wm.progress_begin(0, 100)
-            show = (lambda fraction, _message: wm.progress_update(fraction * 100))
         try:
-            done = bake(context, context.active_object, progress=show, **self._options())
+            with progress(context, "Stone Weathering bake") as show:
+                done = bake(context, context.active_object, progress=show, **self._options())
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
-        finally:
-            if not bpy.app.background:
-                wm.progress_end()
         self.report({'INFO'}, summary(done))
         return {'FINISHED'}
 
@@ -739,9 +717,7 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
         text = f"Baking {modal_bake.message}   (Esc to cancel)"
         if modal_bake.cancelling or modal_bake.stopped:
             text = "Baking: cancelling…"
-        if context.workspace is not None:
-            context.workspace.status_text_set(text)
-        _redraw_panels(context)
+        show_status(context, text)
 
     def _stop(self, context):
         global _RUNNING
@@ -749,14 +725,8 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
             _RUNNING = None
         with contextlib.suppress(ValueError):
             bpy.app.handlers.object_bake_cancel.remove(self._bake.on_cancel)
-        _redraw_panels(context)
-        wm = context.window_manager
-        if getattr(self, "_timer", None) is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        end_modal(context, getattr(self, "_timer", None))
+        self._timer = None
 
     def draw(self, _context):
         layout = self.layout

@@ -9,6 +9,7 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from . import mesh_io
 from .properties import copy_settings
+from .scene import beside
 from .shader import result_material
 
 
@@ -114,10 +115,7 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         mesh.materials.append(material)
         obj = bpy.data.objects.new(name, mesh)
         obj.matrix_world = Matrix(item.matrix.tolist())
-        in_scene = set(context.scene.collection.children_recursive)
-        collection = next((c for c in original.users_collection if c.library is None and c in in_scene),
-                          context.scene.collection)
-        collection.objects.link(obj)
+        beside(context, original).objects.link(obj)
         if getattr(item, "note", ""):
             notes.append(item.note)
         target_faces = int(props.target_faces)

@@ -13,6 +13,7 @@ import bpy
 
 from .properties import settings_holder
 from .results import write_results
+from .scene import beside
 
 
 def step_frames(scene, count: int) -> list:
@@ -33,10 +34,7 @@ def write_sequence(context, job, props, notes: list | None = None) -> list:
             continue
         steps = [*result.steps, result]
         collection = bpy.data.collections.new(f"{item.name}_aging")
-        in_scene = set(scene.collection.children_recursive)
-        parent = next((c for c in original.users_collection if c.library is None and c in in_scene),
-                      scene.collection)
-        parent.children.link(collection)
+        beside(context, original).children.link(collection)
         frames = step_frames(scene, len(steps))
         objects = []
         for k, step in enumerate(steps, start=1):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import bpy
 
 from . import mesh_io
+from .nodes import input_socket, node_tree, output_socket
 
 MATERIAL_NAME = "StoneWeathering"
 # The nodes an artist rewires to use the attributes differently (their names are also their labels).
@@ -43,23 +44,13 @@ def result_material(depth_scale: float, feature_size: float | None = None, hollo
     return material
 
 
-def _input(node, identifier):
-    # By identifier: names changed across versions (Fac → Factor in 5.x) and the Mix node has several
-    # inputs called "A" (one per data type).
-    return next(s for s in node.inputs if s.identifier == identifier)
-
-
-def _output(node, identifier):
-    return next(s for s in node.outputs if s.identifier == identifier)
-
-
 def _node(nodes, kind, location, label="", **inputs):
     node = nodes.new(kind)
     node.location = location
     if label:
         node.name = node.label = label
     for identifier, value in inputs.items():
-        _input(node, identifier).default_value = value
+        input_socket(node, identifier).default_value = value
     return node
 
 
@@ -67,7 +58,7 @@ def _map_range(nodes, location, label, source, target):
     node = _node(nodes, "ShaderNodeMapRange", location, label)
     node.clamp = True
     for name, value in zip(("From Min", "From Max", "To Min", "To Max"), (*source, *target)):
-        _input(node, name).default_value = value
+        input_socket(node, name).default_value = value
     return node
 
 
@@ -97,17 +88,16 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
     only a ball smaller than that touches the surface there) the colour darkens or turns to moss, fully at
     0; vertices without a value (0 where nothing was measured, or no attribute) are left alone.
     """
-    if bpy.app.version < (5, 0, 0):  # always on, and deprecated, from 5.0
-        material.use_nodes = True
-    nodes, links = material.node_tree.nodes, material.node_tree.links
+    tree = node_tree(material)
+    nodes, links = tree.nodes, tree.links
     nodes.clear()
     link = links.new
     crystal = 1.0 / max(feature_size, 1e-6)
 
     output = _node(nodes, "ShaderNodeOutputMaterial", (900, 0))
     bsdf = _node(nodes, "ShaderNodeBsdfPrincipled", (600, 0), Roughness=roughness)
-    _input(bsdf, "Specular IOR Level").default_value = 0.25  # dull stone, not wet
-    link(_output(bsdf, "BSDF"), _input(output, "Surface"))
+    input_socket(bsdf, "Specular IOR Level").default_value = 0.25  # dull stone, not wet
+    link(output_socket(bsdf, "BSDF"), input_socket(output, "Surface"))
 
     colour = _node(nodes, "ShaderNodeAttribute", (-600, 250), COLOUR_NODE)
     colour.attribute_type = 'GEOMETRY'
@@ -117,53 +107,53 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
     depth.attribute_name = mesh_io.DEPTH_ATTRIBUTE
 
     has_colour = _math(nodes, (-380, 400), "Has the colour attribute", 'GREATER_THAN')
-    _input(has_colour, "Value_001").default_value = 0.0
-    link(_output(colour, "Fac"), _input(has_colour, "Value"))
+    input_socket(has_colour, "Value_001").default_value = 0.0
+    link(output_socket(colour, "Fac"), input_socket(has_colour, "Value"))
     base = _mix_colour(nodes, (-180, 300), "Mineral colour or fallback")
-    _input(base, "A_Color").default_value = (*fallback_colour, 1.0)
-    link(_output(has_colour, "Value"), _input(base, "Factor_Float"))
-    link(_output(colour, "Color"), _input(base, "B_Color"))
+    input_socket(base, "A_Color").default_value = (*fallback_colour, 1.0)
+    link(output_socket(has_colour, "Value"), input_socket(base, "Factor_Float"))
+    link(output_socket(colour, "Color"), input_socket(base, "B_Color"))
 
     # A random brightness per crystal (a Voronoi cell about feature_size across), times a mottling a few
     # crystals across.
     coords = _node(nodes, "ShaderNodeTexCoord", (-1200, -450))
     crystals = _node(nodes, "ShaderNodeTexVoronoi", (-980, -600), "Crystals", Scale=crystal)
-    link(_output(coords, "Object"), _input(crystals, "Vector"))
+    link(output_socket(coords, "Object"), input_socket(crystals, "Vector"))
     crystal_value = _node(nodes, "ShaderNodeSeparateColor", (-780, -650))
-    link(_output(crystals, "Color"), _input(crystal_value, "Color"))
+    link(output_socket(crystals, "Color"), input_socket(crystal_value, "Color"))
     speckle = _map_range(nodes, (-580, -600), "Crystal speckle", (0.0, 1.0), (0.7, 1.2))
-    link(_output(crystal_value, "Red"), _input(speckle, "Value"))
+    link(output_socket(crystal_value, "Red"), input_socket(speckle, "Value"))
     noise = _node(nodes, "ShaderNodeTexNoise", (-980, -300), "Mottling noise", Scale=0.25 * crystal,
                   Detail=4.0, Roughness=0.6)
-    link(_output(coords, "Object"), _input(noise, "Vector"))
+    link(output_socket(coords, "Object"), input_socket(noise, "Vector"))
     mottle = _map_range(nodes, (-580, -350), "Mottling", (0.3, 0.7), (0.85, 1.1))
-    link(_output(noise, "Fac"), _input(mottle, "Value"))
+    link(output_socket(noise, "Fac"), input_socket(mottle, "Value"))
     grain = _math(nodes, (-380, -450), "Grain", 'MULTIPLY')
-    link(_output(speckle, "Result"), _input(grain, "Value"))
-    link(_output(mottle, "Result"), _input(grain, "Value_001"))
+    link(output_socket(speckle, "Result"), input_socket(grain, "Value"))
+    link(output_socket(mottle, "Result"), input_socket(grain, "Value_001"))
 
     dirt = _map_range(nodes, (-380, -150), "Dirt in hollows (depth → brightness)",
                       (0.0, max(depth_scale, 1e-6)), (1.0, 0.72))
-    link(_output(depth, "Fac"), _input(dirt, "Value"))
+    link(output_socket(depth, "Fac"), input_socket(dirt, "Value"))
     shade = _math(nodes, (-180, -300), "Grain × dirt", 'MULTIPLY')
-    link(_output(grain, "Value"), _input(shade, "Value"))
-    link(_output(dirt, "Result"), _input(shade, "Value_001"))
+    link(output_socket(grain, "Value"), input_socket(shade, "Value"))
+    link(output_socket(dirt, "Result"), input_socket(shade, "Value_001"))
     grey = _node(nodes, "ShaderNodeCombineColor", (0, -300))
     for channel in ("Red", "Green", "Blue"):
-        link(_output(shade, "Value"), _input(grey, channel))
+        link(output_socket(shade, "Value"), input_socket(grey, channel))
     stone = _mix_colour(nodes, (200, 150), "Weathered colour", blend='MULTIPLY')
-    _input(stone, "Factor_Float").default_value = 1.0
-    link(_output(base, "Result_Color"), _input(stone, "A_Color"))
-    link(_output(grey, "Color"), _input(stone, "B_Color"))
-    surface = _output(stone, "Result_Color")
+    input_socket(stone, "Factor_Float").default_value = 1.0
+    link(output_socket(base, "Result_Color"), input_socket(stone, "A_Color"))
+    link(output_socket(grey, "Color"), input_socket(stone, "B_Color"))
+    surface = output_socket(stone, "Result_Color")
     if hollows != 'NONE':
         surface = _hollows(nodes, link, surface, hollows, hollow_size)
-    link(surface, _input(bsdf, "Base Color"))
+    link(surface, input_socket(bsdf, "Base Color"))
 
     bump = _node(nodes, "ShaderNodeBump", (380, -350), "Crystal bump", Strength=0.3,
                  Distance=0.5 * feature_size)
-    link(_output(crystals, "Distance"), _input(bump, "Height"))
-    link(_output(bump, "Normal"), _input(bsdf, "Normal"))
+    link(output_socket(crystals, "Distance"), input_socket(bump, "Height"))
+    link(output_socket(bump, "Normal"), input_socket(bsdf, "Normal"))
 
     material.diffuse_color = (*fallback_colour, 1.0)  # the viewport's solid mode
     material.roughness = roughness
@@ -176,16 +166,16 @@ def _hollows(nodes, link, colour, hollows: str, size: float):
     reach.attribute_name = mesh_io.ACCESSIBILITY_ATTRIBUTE
     enclosed = _map_range(nodes, (-380, -800), "Enclosed (accessibility → 1 in hollows)",
                           (0.0, max(size, 1e-6)), (1.0, 0.0))
-    link(_output(reach, "Fac"), _input(enclosed, "Value"))
+    link(output_socket(reach, "Fac"), input_socket(enclosed, "Value"))
     measured = _math(nodes, (-380, -1000), "Measured", 'GREATER_THAN')
-    _input(measured, "Value_001").default_value = 0.0
-    link(_output(reach, "Fac"), _input(measured, "Value"))
+    input_socket(measured, "Value_001").default_value = 0.0
+    link(output_socket(reach, "Fac"), input_socket(measured, "Value"))
     amount = _math(nodes, (-180, -900), "Hollow amount", 'MULTIPLY')
-    link(_output(enclosed, "Result"), _input(amount, "Value"))
-    link(_output(measured, "Value"), _input(amount, "Value_001"))
+    link(output_socket(enclosed, "Result"), input_socket(amount, "Value"))
+    link(output_socket(measured, "Value"), input_socket(amount, "Value_001"))
     mix = _mix_colour(nodes, (400, -100), "Moss in hollows" if hollows == 'MOSS' else "Dark hollows",
                       blend='MIX' if hollows == 'MOSS' else 'MULTIPLY')
-    link(_output(amount, "Value"), _input(mix, "Factor_Float"))
-    link(colour, _input(mix, "A_Color"))
-    _input(mix, "B_Color").default_value = (*MOSS_COLOUR, 1.0) if hollows == 'MOSS' else (0.35, 0.33, 0.3, 1.0)
-    return _output(mix, "Result_Color")
+    link(output_socket(amount, "Value"), input_socket(mix, "Factor_Float"))
+    link(colour, input_socket(mix, "A_Color"))
+    input_socket(mix, "B_Color").default_value = (*MOSS_COLOUR, 1.0) if hollows == 'MOSS' else (0.35, 0.33, 0.3, 1.0)
+    return output_socket(mix, "Result_Color")

@@ -12,7 +12,9 @@ import bpy
 
 from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob, modal_action
-from .inputs import prepare_job, selected_meshes
+from . import checks
+from .inputs import prepare_job
+from .progress import end_modal, progress, show_status
 from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
@@ -62,20 +64,10 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if running_job() is not None:
-            cls.poll_message_set("A weathering job is running; wait for it or press Esc to cancel it")
-            return False
-        if bpy.app.is_job_running('OBJECT_BAKE'):
-            # A bake onto the original (or Blender's own) holds the scene until it ends.
-            cls.poll_message_set("A bake is running; wait for it or press Esc to cancel it")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode to weather stones")
-            return False
-        if not selected_meshes(context):
-            cls.poll_message_set("Select one or more mesh objects to weather")
-            return False
-        return True
+        return (checks.idle(cls, running_job(), "A weathering job is running; wait for it or press Esc to cancel it")
+                and checks.no_bake_job(cls, "A bake is running; wait for it or press Esc to cancel it")
+                and checks.object_mode(cls, context, "weather stones")
+                and checks.selected_mesh(cls, context))
 
     def prepare(self, context, on_progress=None) -> WeatherJob:
         # What the caller left unset comes from the panel's settings, so a bare call does what the panel shows.
@@ -86,24 +78,18 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
         return job
 
     def execute(self, context):
-        wm = context.window_manager
-        show = progress_printer() if bpy.app.background else (lambda fraction, _message: wm.progress_update(fraction * 100))
-        if not bpy.app.background:
-            wm.progress_begin(0, 100)
         try:
-            job = self.prepare(context, on_progress=show)
-            job.run()
-            notes, info = [], []
-            written = write_all(context, job, self, self._surfaces, notes, info)
+            with progress(context) as show:
+                job = self.prepare(context, on_progress=show)
+                job.run()
+                notes, info = [], []
+                written = write_all(context, job, self, self._surfaces, notes, info)
         except WeatheringError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         except MemoryError:
             self.report({'ERROR'}, OUT_OF_MEMORY)
             return {'CANCELLED'}
-        finally:
-            if not bpy.app.background:
-                wm.progress_end()
         return self._finished(written, notes, info)
 
     def invoke(self, context, _event):
@@ -183,22 +169,14 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             text = "Weathering: cancelling…"
         else:
             text = f"Weathering {int(job.fraction * 100)}% — {job.message}   (Esc to cancel)"
-        if context.workspace is not None:
-            context.workspace.status_text_set(text)
-        _redraw_panels(context)
+        show_status(context, text)
 
     def _stop(self, context):
         global _RUNNING
         if _RUNNING is self._job:
             _RUNNING = None
-        _redraw_panels(context)
-        wm = context.window_manager
-        if getattr(self, "_timer", None) is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        end_modal(context, getattr(self, "_timer", None))
+        self._timer = None
 
     def draw(self, _context):
         draw_settings(self.layout, self)
@@ -209,26 +187,8 @@ _RUNNING: Optional[WeatherJob] = None
 
 
 def running_job() -> Optional[WeatherJob]:
+    """The job the interactive operator is running (``fraction``, ``message``), or None."""
     return _RUNNING
-
-
-def _redraw_panels(context):
-    screen = context.screen
-    for area in (screen.areas if screen is not None else ()):
-        if area.type == 'VIEW_3D':
-            area.tag_redraw()
-
-
-def progress_printer(prefix: str = "Stone Weathering"):
-    """Progress lines for background runs: one per stage, not one per callback."""
-    last = {"message": None}
-
-    def show(fraction: float, message: str) -> None:
-        if message != last["message"]:
-            last["message"] = message
-            print(f"{prefix}: {fraction * 100:5.1f}% {message}", flush=True)
-
-    return show
 
 
 classes = (OBJECT_OT_weather_stone,)
