@@ -11,7 +11,7 @@ minerals of bench_weather.py (radius 6, spread 2) on a dense grain material. Mea
 3. both together — the issue's budget: ≤ 1.5× the plain operator;
 4. for information, an oblique direction and a painted ramp mask, and the same with a ``MaterialField``
    (the pipeline's path, which evaluates the material only in the band);
-5. with ``--pipeline``, the whole ``pipeline.weather_mesh`` as the operator runs it on the bell's mesh at
+5. with ``--pipeline``, the whole ``core.weather_mesh`` as the operator runs it on the bell's mesh at
    resolution n: plain, against a painted per-vertex mask (a ramp up the bell, carried to the surface voxels
    by the nearest-surface query) with rain from above at strength 1 — voxelising and meshing included.
 
@@ -62,7 +62,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="128³ bell, best of 3")
     ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--pipeline", action="store_true", help="also time pipeline.weather_mesh with a mask and rain")
+    ap.add_argument("--pipeline", action="store_true", help="also time core.weather_mesh with a mask and rain")
     args = ap.parse_args()
     n = 128 if args.quick else 230
     reps = args.repeats or (3 if args.quick else 5)
@@ -156,7 +156,7 @@ def pipeline_budget(bell, n, reps):
 
     from skimage.measure import marching_cubes
 
-    from core.job import run as pipeline
+    import core
 
     from core.settings import MaterialSource, WeatherSettings
 
@@ -166,15 +166,15 @@ def pipeline_budget(bell, n, reps):
                                         material=MaterialSource("grains", scale=GRAIN / 230))
     directed = dataclasses.replace(settings, exposure_strength=1.0, exposure_direction=RAIN)
     mask = np.clip((verts[:, 2] - verts[:, 2].min()) / np.ptp(verts[:, 2]), 0, 1).astype(np.float32)
-    pipeline.weather_mesh(verts, faces, settings)  # warm-up
+    core.weather_mesh(verts, faces, settings)  # warm-up
     plain, both = [], []
     for _ in range(reps):
-        t, a = timed(lambda: pipeline.weather_mesh(verts, faces, settings))
+        t, a = timed(lambda: core.weather_mesh(verts, faces, settings))
         plain.append(t[0])
-        t, b = timed(lambda: pipeline.weather_mesh(verts, faces, directed, point_mask=mask))
+        t, b = timed(lambda: core.weather_mesh(verts, faces, directed, point_mask=mask))
         both.append(t[0])
     ratio = min(both) / min(plain)
-    print(f"\npipeline.weather_mesh on the bell's mesh ({len(faces)} triangles) at resolution {n}:")
+    print(f"\ncore.weather_mesh on the bell's mesh ({len(faces)} triangles) at resolution {n}:")
     print(f"{'plain (baseline)':46s} {min(plain):7.3f}s")
     print(f"{'painted mask + rain from above':46s} {min(both):7.3f}s {ratio:7.2f}x "
           f"{float(np.median(np.array(both) / np.array(plain))):12.2f}x")

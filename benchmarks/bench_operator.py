@@ -36,7 +36,7 @@ Both are warmed up once at N = 40 first (the operator's first call in a session 
 imports; the warm-up prints it). Per N it prints both times (wall clock and process CPU), the ratio
 GN / operator against the target, face counts and volumes, then where the operator's time goes: the
 core pipeline's per-step timings (``WeatheredMesh.stats['timings']``, captured by wrapping
-``pipeline.weather_mesh`` for the call, and ``stats['tiles']``, tile size, halo and counts, when it ran
+``weather_mesh`` as the job module calls it, and ``stats['tiles']``, tile size, halo and counts, when it ran
 in tiles) and a direct call of ``core.weather_mesh`` on the same arrays, which separates
 Blender-side overhead.
 
@@ -289,7 +289,7 @@ def run_gn(source, group, peak=False):
 # --------------------------------------------------------------------------------------------- operator
 
 class Capture:
-    """Wraps pipeline.weather_mesh (as the operator's job calls it) to keep its inputs, result and inner time."""
+    """Wraps weather_mesh as the operator's job (core.job.process) calls it, to keep its inputs, result and inner time."""
 
     def __init__(self, operator_module):
         self.module = operator_module
@@ -331,7 +331,7 @@ def run_operator(source, n, operator_module, peak=False):
 
 
 def breakdown(call) -> dict:
-    """Where an operator run's time went, from its captured ``pipeline.weather_mesh`` call."""
+    """Where an operator run's time went, from its captured ``weather_mesh`` call."""
     result, inner = call[3], call[4]
     stats = result.stats
     return {"inner": inner, "timings": dict(stats["timings"]), "grid_shape": [int(x) for x in stats["grid_shape"]],
@@ -339,29 +339,30 @@ def breakdown(call) -> dict:
             "tiles": dict(stats["tiles"]) if stats.get("tiles") else None}
 
 
-def direct_call(pipeline, call) -> dict:
+def direct_call(job_module, call) -> dict:
     """``core.weather_mesh`` called again on the captured call's arrays, outside the operator."""
     vertices, triangles, settings = call[:3]
     with Clock() as clock:
-        again = pipeline.weather_mesh(vertices, triangles, settings)
+        again = job_module.weather_mesh(vertices, triangles, settings)
     return {"wall": clock.wall, "cpu": clock.cpu, "timings": dict(again.stats["timings"]), "faces": len(again.faces)}
 
 
 # --------------------------------------------------------------------------------------------- child processes
 
 def setup(mesh_kind: str):
-    """(the source object, the extension's core.job.run) in a freshly built scene."""
+    """(the source object, the extension's core.job.process, whose weather_mesh the job calls) in a freshly
+    built scene."""
     import importlib
 
     suzanne = build_scene(mesh_kind)
     ext = importlib.import_module(enable_extension())
-    return suzanne, importlib.import_module(ext.__name__ + ".core.job.run")
+    return suzanne, importlib.import_module(ext.__name__ + ".core.job.process")
 
 
 def child_main(kind: str, n: int, band: int, mesh_kind: str, direct: bool):
     """--isolate's child: the scene, a warm-up of its side at N = WARM, then one timed run with its peak RSS;
     the result is the last stdout line, RESULT {json}."""
-    suzanne, pipeline = setup(mesh_kind)
+    suzanne, job_module = setup(mesh_kind)
     extent = extent_of(suzanne)
     h = extent / n
     if kind == "gn":
@@ -371,12 +372,12 @@ def child_main(kind: str, n: int, band: int, mesh_kind: str, direct: bool):
         group, _ = opening_group(h, RADIUS_VOXELS * h, band)
         out = record(*run_gn(suzanne, group, peak=True))
     else:
-        warm = run_operator(suzanne, WARM, pipeline)[0].wall
-        clock, faces, vol, call = run_operator(suzanne, n, pipeline, peak=True)
+        warm = run_operator(suzanne, WARM, job_module)[0].wall
+        clock, faces, vol, call = run_operator(suzanne, n, job_module, peak=True)
         out = record(clock, faces, vol)
         out.update(breakdown(call))
         if direct:
-            out["direct"] = direct_call(pipeline, call)
+            out["direct"] = direct_call(job_module, call)
     out["warm"] = warm
     print("RESULT " + json.dumps(out, default=lambda x: x.item() if hasattr(x, "item") else str(x)), flush=True)
 
@@ -454,8 +455,8 @@ def main(argv=None):
           f"numpy {np.__version__}; cpus {os.cpu_count()}")
     print(f"load average at start: {load()}")
 
-    suzanne, pipeline = setup(args.mesh)
-    operator_module = pipeline  # the job calls pipeline.weather_mesh in this process when run headless
+    suzanne, job_module = setup(args.mesh)
+    operator_module = job_module  # the job calls weather_mesh in this process when run headless
 
     src_v, _ = extension_module().operators.mesh_io.mesh_arrays(suzanne.data)
     extent = extent_of(suzanne)
@@ -574,7 +575,7 @@ def main(argv=None):
             where = "in the last operator child, after its timed run"
         else:
             o.update(breakdown(o["call"]))
-            direct = direct_call(pipeline, o["call"])
+            direct = direct_call(job_module, o["call"])
             where = "on the same arrays"
         steps = ", ".join(f"{k} {v:.2f}" for k, v in o["timings"].items())
         print(f"    operator breakdown: core weather_mesh {o['inner']:.2f} s ({steps}); grid "

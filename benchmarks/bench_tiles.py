@@ -4,7 +4,7 @@
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --quick    # the 256 sections and the 512 pair
     .venv-bpy53/bin/python benchmarks/bench_tiles.py --only-big --big 1024 2048  # the big jobs (long)
 
-Jobs: ``core.weather_mesh`` (dense) and ``core.job.tiles.weather_tiled`` (tiles) with the default
+Jobs: ``core.weather_mesh`` (dense) and ``core.job.tiled.driver.weather_tiled`` (tiles) with the default
 settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration, seed 0, on
 
 * an icosphere (trimesh, 5 subdivisions: 20 480 faces, radius 1) at resolution 256, 1024, 2048;
@@ -13,7 +13,7 @@ settings (grains, three minerals, smoothing 1) at radius 4 voxels, one iteration
 * the paper's bell (``core.volume.shapes.bell(230)`` meshed by marching cubes, 2 units across) at resolution 230,
   tiled with skipping and with skipping turned off (every tile processed), which is what skipping gains;
 * two icospheres of radius 0.1 at opposite corners of a unit cube at 256 and 512: dense (the automatic
-  mode's sparse choice turned off) against automatic, which tiles them (``tiles.sparse_plan``).
+  mode's sparse choice turned off) against automatic, which tiles them (``core.job.plan.sparse_plan``).
 
 Each job runs in a child process that builds its mesh, resets its high-water mark (``/proc/self/clear_refs``
 = 5) and reads ``VmHWM`` after the job; ``MALLOC_MMAP_THRESHOLD_=131072`` gives every large array its own
@@ -78,9 +78,10 @@ def peak() -> int:
 
 
 def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> dict:
-    from core.job import tiles
-    from core.settings import WeatherSettings
+    import core.job.run
     from core.job.run import weather_mesh
+    from core.job.tiled.driver import weather_tiled
+    from core.settings import WeatherSettings
 
     vertices, faces = make_mesh(shape)
     settings = WeatherSettings(resolution=resolution, radius=4.0, iterations=1)
@@ -93,7 +94,7 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
     cpu = time.process_time()
     if tile == -1:
         # dense: the automatic mode's choice of tiles for a sparse scene turned off
-        tiles.sparse_plan = lambda *args, **kw: None
+        core.job.run.sparse_plan = lambda *args, **kw: None  # where weather_mesh looks it up
         result = weather_mesh(vertices, faces, settings)
     elif tile == -2:
         result = weather_mesh(vertices, faces, settings)  # automatic, as the operator runs it
@@ -103,8 +104,7 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
             print(f"{time.perf_counter() - start:8.1f} s {fraction:6.3f} {message} peak {peak() / 2**30:.2f} GiB",
                   file=sys.stderr, flush=True)
 
-        result = tiles.weather_tiled(vertices, faces, settings, progress, tile_size=tile, skip=skip,
-                                     budget=budget or None)
+        result = weather_tiled(vertices, faces, settings, progress, tile_size=tile, skip=skip, budget=budget or None)
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu
     return {"seconds": seconds, "cpu": cpu, "peak": peak(), "vertices": len(result.vertices),

@@ -3,7 +3,7 @@
     .venv-bpy53/bin/python benchmarks/bench_transfer.py [--resolution 256] [--repeat 3] [--blender]
         [--sources cube,column,sculpt]
 
-For each source, in one run: ``pipeline.weather_mesh`` at the resolution with the operator's defaults
+For each source, in one run: ``core.weather_mesh`` at the resolution with the operator's defaults
 (radius 4, one iteration, grains), then everything ``core.transfer`` does for the result, as the operator
 calls it: the index over the source (``SurfaceIndex``), the nearest-point query (``map_surface``: the
 vertices), the UV islands and corner UVs of one UV map, one point attribute (a colour) and the faces'

@@ -9,8 +9,8 @@ from __future__ import annotations
 import importlib
 
 _PUBLIC = {
-    "weather_mesh": ".job.run", "WeatheredMesh": ".job.run", "estimate": ".job.run", "Estimate": ".job.run",
-    "face_bounds": ".job.run",
+    "weather_mesh": ".job.run", "estimate": ".job.run", "WeatheredMesh": ".job.result", "Estimate": ".job.costs",
+    "face_bounds": ".job.units",
     "WeatherSettings": ".settings", "MaterialSource": ".settings", "MineralSpec": ".settings",
     "DEFAULT_MINERALS": ".settings", "check_settings": ".settings", "settings_from_dict": ".settings",
     "WeatheringError": ".errors", "Cancelled": ".errors",

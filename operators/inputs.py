@@ -10,7 +10,9 @@ from typing import Optional
 
 import numpy as np
 
-from ..core.job import run as pipeline
+from ..core.job.costs import Estimate
+from ..core.job.run import estimate
+from ..core.job.units import face_bounds, voxel_size_for
 
 from ..core.settings import MIN_RESOLUTION, WeatherSettings, check_settings
 from ..core.errors import WeatheringError
@@ -30,7 +32,7 @@ class ObjectInput:
     vertices: np.ndarray
     triangles: np.ndarray
     matrix: np.ndarray  # world matrix when read; results go back into this object's local space
-    estimate: pipeline.Estimate
+    estimate: Estimate
     bounds: tuple  # (lower, upper) world bounds of the vertices its faces use
     voxel_size: Optional[float] = None  # its own, when the shared one is too coarse for it
     point_mask: Optional[np.ndarray] = None  # per vertex, from the Mask vertex group or attribute
@@ -55,7 +57,7 @@ def read_objects(context, objects, settings, mask: str = "", budget: Optional[in
                                   "location, rotation or scale); fix its transform first")
         if abs(np.linalg.det(matrix[:3, :3])) < 1e-12:
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
-        bounds = named(obj.name, pipeline.face_bounds, vertices, triangles)
+        bounds = named(obj.name, face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
                                   named(obj.name, _estimate, *bounds, settings, budget), bounds,
                                   point_mask=point_mask))
@@ -79,7 +81,7 @@ def exposure_direction(name: str) -> tuple:
 
 def _estimate(lower, upper, settings, budget):
     # The budget decides whether the job runs in tiles, whose figures the memory check then compares.
-    return pipeline.estimate(lower, upper, settings, budget=budget)
+    return estimate(lower, upper, settings, budget=budget)
 
 
 def named(name: str, check, *args):
@@ -102,13 +104,13 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: WeatherSettings,
     """
     if len(inputs) < 2 or settings.voxel_size is not None:
         return settings
-    largest = max(inputs, key=lambda i: pipeline.voxel_size_for(*i.bounds, settings))
-    size = pipeline.voxel_size_for(*largest.bounds, settings)
+    largest = max(inputs, key=lambda i: voxel_size_for(*i.bounds, settings))
+    size = voxel_size_for(*largest.bounds, settings)
     shared = dataclasses.replace(settings, voxel_size=size)
     for item in inputs:
         across = float(np.max(item.bounds[1] - item.bounds[0])) / size
         if across < MIN_RESOLUTION:
-            item.voxel_size = pipeline.voxel_size_for(*item.bounds, settings)
+            item.voxel_size = voxel_size_for(*item.bounds, settings)
             item.estimate = _estimate(*item.bounds, settings, budget)
             item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
                          f"one it would share with '{largest.name}' ({size:.3g}) it would be only "
@@ -152,7 +154,7 @@ def active_estimate(context):
     bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
     settings = weather_settings(context.scene.stone_weathering)
     budget = memory_budget(context)
-    return pipeline.estimate(bounds[0], bounds[1], settings, budget=budget), budget
+    return estimate(bounds[0], bounds[1], settings, budget=budget), budget
 
 
 def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.job import run as pipeline
+from ..core.job.units import face_bounds
 from ..core.errors import WeatheringError
 
 COLOUR_ATTRIBUTE = "mineral_colour"
@@ -70,7 +70,7 @@ def world_bounds(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
         corners = np.empty(len(mesh.loops), dtype=np.int32)
         mesh.attributes[".corner_vert"].data.foreach_get("value", corners)
         try:
-            found = pipeline.face_bounds(co.reshape(-1, 3), corners.reshape(-1, 1))
+            found = face_bounds(co.reshape(-1, 3), corners.reshape(-1, 1))
         except WeatheringError as e:
             found = WeatheringError(f"'{obj.name}': {e}")
         _face_bounds_cache.clear()

@@ -83,12 +83,12 @@ def _digest(result) -> str:
 
 
 def compute() -> dict[str, str]:
-    from core.job import run as pipeline
+    import core
 
     out = {}
     for name, ((v, t), settings, mask) in _jobs().items():
         # The memory budget is fixed so "automatic" decides the same way on every machine.
-        result = pipeline.weather_mesh(v, t, settings, point_mask=mask, memory_budget=8 * 2**30)
+        result = core.weather_mesh(v, t, settings, point_mask=mask, memory_budget=8 * 2**30)
         out[name] = _digest(result)
     return out
 

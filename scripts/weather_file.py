@@ -62,15 +62,16 @@ def main() -> None:
 # --------------------------------------------------------------------------------------- no Blender
 
 def core_modules():
-    """(options, pipeline, errors) of this checkout's core, imported as the top-level package ``core``
-    (it uses relative imports only, so it needs no extension around it)."""
+    """(options, engine, errors) of this checkout: the file command's front end, the engine's public
+    facade (the top-level package ``core``: ``weather_mesh``, ``estimate``, ``face_bounds``; it uses
+    relative imports only, so it needs no extension around it) and its errors."""
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
+    import core as engine
     from core import errors
     from command import options
-    from core.job import run as pipeline
 
-    return options, pipeline, errors
+    return options, engine, errors
 
 
 def run_without_blender(argv, prog: str = PROG, executor=None) -> int:
@@ -87,17 +88,17 @@ def command(argv, prog: str = PROG, executor=None, say=None) -> tuple[int, str, 
     summary: ``outputs`` (paths written) and ``meshes`` (per mesh: name, vertices, faces, voxels before
     and after, seconds). executor: handed to ``weather_mesh`` for the tiles of each mesh when it takes one.
     """
-    options, pipeline, errors = core_modules()
+    options, engine, errors = core_modules()
     summary = {"outputs": [], "meshes": []}
     closers = []
     try:
-        return _command(options, pipeline, errors, argv, prog, executor, say, summary, closers)
+        return _command(options, engine, errors, argv, prog, executor, say, summary, closers)
     finally:
         for close in closers:
             close()
 
 
-def _command(options, pipeline, errors, argv, prog, executor, say, summary, closers):
+def _command(options, engine, errors, argv, prog, executor, say, summary, closers):
     try:
         args = options.parse_args(argv, prog)
     except SystemExit as exit_:  # --help, or argparse's own usage error (exit 2, already printed)
@@ -135,7 +136,7 @@ def _command(options, pipeline, errors, argv, prog, executor, say, summary, clos
         results = []
         for name, vertices, triangles in meshes:
             started = time.perf_counter()
-            result = weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor)
+            result = weather_one(options, engine, errors, name, vertices, triangles, settings, executor)
             seconds = time.perf_counter() - started
             say(f"  {name}_weathered: {len(result.vertices)} vertices, {len(result.faces)} faces")
             summary["meshes"].append({
@@ -324,14 +325,14 @@ def read_meshes(options, path: Path) -> list:
     return meshes
 
 
-def check_memory(options, pipeline, errors, name, vertices, triangles, settings):
+def check_memory(options, engine, errors, name, vertices, triangles, settings):
     """Refuse a mesh whose job would not fit, before anything big is allocated, as Blender's path does;
     the budget (bytes, None for no limit), which also decides whether the job runs in tiles."""
     from core.job import memory
 
     limit = memory.memory_limit(0.0)
     try:
-        estimate = pipeline.estimate(*pipeline.face_bounds(vertices, triangles), settings, budget=limit)
+        estimate = engine.estimate(*engine.face_bounds(vertices, triangles), settings, budget=limit)
     except errors.WeatheringError as exc:
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
     if limit is not None and estimate.peak_bytes > limit:
@@ -343,13 +344,13 @@ def check_memory(options, pipeline, errors, name, vertices, triangles, settings)
     return limit
 
 
-def weather_one(options, pipeline, errors, name, vertices, triangles, settings, executor=None):
+def weather_one(options, engine, errors, name, vertices, triangles, settings, executor=None):
     """One mesh through ``core.weather_mesh``, its refusal as the Blender path words it."""
-    budget = check_memory(options, pipeline, errors, name, vertices, triangles, settings)
+    budget = check_memory(options, engine, errors, name, vertices, triangles, settings)
     try:
         # The tiles of this mesh on the caller's executor, in tiles when the dense job would not fit the
         # budget it was checked against.
-        return pipeline.weather_mesh(vertices, triangles, settings, executor=executor, memory_budget=budget)
+        return engine.weather_mesh(vertices, triangles, settings, executor=executor, memory_budget=budget)
     except errors.WeatheringError as exc:
         raise options.Failure(options.EXIT_WEATHER, f"weathering '{name}' failed: {exc}") from None
     except MemoryError:

@@ -34,6 +34,13 @@ def available_bytes() -> int | None:
     return None
 
 
+def default_budget() -> int:
+    """Bytes a job may use when the caller gives no budget: the memory available now, 8 GiB where the
+    platform does not say."""
+    available = available_bytes()
+    return 8 * 2**30 if available is None else int(available)
+
+
 def _windows_available() -> int | None:
     import ctypes
 

@@ -1,4 +1,4 @@
-"""A weathering job that the caller can watch and stop at once: ``pipeline.weather_mesh`` for each input.
+"""A weathering job that the caller can watch and stop at once: ``weather_mesh`` for each input.
 
 ``run()`` works in this process (headless scripts, the operator's execute). ``start()`` runs the same work
 in a child Python process that the main thread polls (``done``, ``fraction``, ``message``) and may
@@ -21,14 +21,13 @@ import sys
 import threading
 from collections import deque
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
-from . import run as pipeline
-
-from ..settings import WeatherSettings, settings_from_dict
 from ..errors import Cancelled, WeatheringError
+from ..settings import ProgressFn, WeatherSettings, settings_from_dict
+from .result import WeatheredMesh
+from .run import weather_mesh
 
-ProgressFn = Callable[[float, str], None]
 # The child loads the whole engine package (core), of which this module is core.job.process.
 CORE_DIR = Path(__file__).resolve().parent.parent
 CORE_PACKAGE = __name__.rsplit(".", 2)[0]
@@ -83,7 +82,7 @@ class WeatherJob:
         self.settings = settings
         self.memory_budget = memory_budget
         self.cluster = cluster
-        self.results: list[Optional[pipeline.WeatheredMesh]] = [None] * len(self.inputs)
+        self.results: list[Optional[WeatheredMesh]] = [None] * len(self.inputs)
         self.error: Optional[BaseException] = None
         self.cancelled = False
         self.on_progress = on_progress
@@ -226,7 +225,7 @@ class WeatherJob:
                 self._set_progress(*body)
             elif kind == "result":
                 index, fields = body
-                self.results[index] = pipeline.WeatheredMesh(**fields)
+                self.results[index] = WeatheredMesh(**fields)
             elif kind == "error":
                 error_type, message = body
                 self.error = {"WeatheringError": WeatheringError, "MemoryError": MemoryError}.get(
@@ -257,12 +256,12 @@ def modal_action(job: "WeatherJob", event_type: str, event_value: str, cancellin
 
 def weather_input(name: str, vertices, triangles, settings: WeatherSettings,
                   progress: Optional[ProgressFn] = None, hint: str = "", point_mask=None, *, executor=None,
-                  memory_budget: Optional[int] = None) -> pipeline.WeatheredMesh:
-    """``pipeline.weather_mesh`` for one input of a job; a refusal's message says which input it is about
+                  memory_budget: Optional[int] = None) -> WeatheredMesh:
+    """``weather_mesh`` for one input of a job; a refusal's message says which input it is about
     (the engine sees only arrays), and ends with the input's `hint` if it has one."""
     try:
-        return pipeline.weather_mesh(vertices, triangles, settings, progress=progress, point_mask=point_mask,
-                                     executor=executor, memory_budget=memory_budget)
+        return weather_mesh(vertices, triangles, settings, progress=progress, point_mask=point_mask,
+                            executor=executor, memory_budget=memory_budget)
     except WeatheringError as e:
         raise WeatheringError(f"'{name}': {e}" + (f"; {hint}" if hint else "")) from None
 

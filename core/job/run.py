@@ -1,185 +1,38 @@
-"""Mesh in, weathered mesh out: the one plain function the Blender operator and the file command call.
+"""Mesh in, weathered mesh out: the one plain function the Blender operator and the file command call
+(``weather_mesh``), and its figures before it runs (``estimate``).
 
-Everything here is in world units except where a name says voxels. Minerals in the settings are given
-*relative* to the averaged radius (``radius_scale`` 1.0 = the average SE), the way the paper describes its
-experiments ("the averaged size of the used SE is the same as in the opening"), so a preset keeps its
-character when the artist turns the overall radius up or down.
+It decides dense or tiled (``plan``) and hands the job to ``dense.weather_dense`` or
+``tiled.driver.weather_tiled``; both give the same ``WeatheredMesh``.
 """
 from __future__ import annotations
 
-import dataclasses
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from ..errors import WeatheringError
-from ..settings import (ACCESSIBILITY_VOXELS, MAX_RESOLUTION, ProgressFn, WeatherSettings,
-                        check_settings)
-
-
-
-
-
-
-
-
-
-
-
-
-
-@dataclass(frozen=True)
-class Estimate:
-    grid_shape: tuple[int, int, int]
-    voxel_size: float
-    peak_bytes: int
-    seconds: float
-
-
-@dataclass
-class WeatheredMesh:
-    """Result in world space. colours are linear RGBA per vertex; depth is how far the surface receded
-    from the original, in world units (0 on untouched surface)."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    mineral_index: np.ndarray
-    colours: np.ndarray
-    depth: np.ndarray
-    mineral_names: tuple[str, ...]
-    stats: dict
-    steps: tuple = ()  # with settings.keep_steps: the results of 1 … iterations − 1 iterations
-    accessibility: Optional[np.ndarray] = None  # with settings.accessibility: (V,) float32, world units
-
-
-# Peak memory of a job: bytes per voxel of the grid (occupancy, sub-voxel distance, the distance transform,
-# the weathering working set, the meshing field) plus a fixed part. Measured with VmHWM on Suzanne from 127
-# to 407 voxels along its length, 1 and 3 iterations: 26-32 B/voxel; 48 keeps the refusal on the safe side.
-BYTES_PER_VOXEL = 48
-FIXED_BYTES = 64 * 2**20
-# Seconds per voxel on the reference 2-core machine: voxelise, meshing and the first distance transform
-# once, then per iteration (the remeshed Suzanne of bench_operator: 1.2 s for 8 M voxels and one
-# iteration, 5.0 s for 30 M and three, 4.5 s for 62 M and one, 12.3 s for 62 M and three).
-SECONDS_PER_VOXEL = 6e-8
-SECONDS_PER_VOXEL_ITERATION = 6e-8
-# A spheroidal or cavernous step is one FFT convolution of the stone's box (bench_tafoni: 30 steps on
-# 128³ in 0.6-0.9 s).
-SECONDS_PER_VOXEL_STEP = 2e-8
-
-
-
-
-
-
-
-
-def face_bounds(vertices, triangles) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) world bounds of the vertices the faces use (`triangles`: their corner indices, in
-    any shape).
-
-    Loose vertices (construction points, strays left by modelling, importers' extras) are never voxelised,
-    so they must not size the grid either: one far away would make every voxel too coarse.
-    """
-    from ..volume.voxelise import check_indexed
-
-    v, t = check_indexed(vertices, triangles)
-    used = np.zeros(len(v), dtype=bool)
-    used[t.ravel()] = True
-    points = v[used]
-    bad = int(np.count_nonzero(~np.isfinite(points).all(axis=1)))
-    if bad:
-        raise WeatheringError(
-            f"the mesh has non-finite vertex coordinates (NaN or infinity) at {bad} of the {len(points)} "
-            "vertices its faces use; delete or fix them, or the modifier or transform that made them")
-    return points.min(axis=0), points.max(axis=0)
-
-
-def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
-    if settings.voxel_size is not None:
-        return float(settings.voxel_size)
-    extent = float(np.max(np.asarray(upper, float) - np.asarray(lower, float)))
-    if not np.isfinite(extent):
-        raise WeatheringError("the mesh is too large: its size is not a finite number; scale it down")
-    if extent <= 0:
-        raise WeatheringError("the mesh has no size: its bounding box is a point")
-    return extent / int(settings.resolution)
+from ..settings import ProgressFn, WeatherSettings, check_settings
+from .costs import Estimate, dense_estimate
+from .dense import weather_dense
+from .plan import estimate_tiled, sparse_plan, use_tiles
+from .result import WeatheredMesh
+from .tiled.driver import weather_tiled
+from .units import face_bounds, voxel_size_for
 
 
 def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None) -> Estimate:
     """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated;
-    the tiled figures when the job runs in tiles (``core.job.tiles.use_tiles`` with this memory budget in
-    bytes, default the memory available)."""
+    the tiled figures when the job runs in tiles (``plan.use_tiles`` with this memory budget in bytes,
+    default the memory available)."""
     check_settings(settings)
-    from . import tiles
     from ..volume.voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
-    if tiles.use_tiles(grid.shape, settings, budget):
-        tiled = tiles.estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
+    if use_tiles(grid.shape, settings, budget):
+        tiled = estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
         return Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
-    n = grid.voxel_count
-    if settings.mode == "morphological":
-        work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
-    else:
-        work = SECONDS_PER_VOXEL_STEP * int(settings.steps)
-    seconds = n * (SECONDS_PER_VOXEL + work)
-    # Each kept step holds its stone as bits until it is meshed.
-    kept = n * (int(settings.iterations) - 1) // 8 if settings.keep_steps else 0
-    return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES + kept), float(seconds))
-
-
-def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
-    """Why weathering removed everything, and what to change.
-
-    An opening removes every part thinner than its ball. When the whole stone is that thin, fewer
-    iterations cannot help, and for a stone under a voxel thick no radius that erodes at all can: the
-    resolution is the limit, and the message says by how much it must at least grow.
-    """
-    from ..volume.voxelise import SDF_BAND
-
-    deepest = float(-sdf.min())  # depth of the deepest voxel centre, exact within the band
-    if deepest >= SDF_BAND - 0.5:
-        deepest = float(np.sqrt(distance.max())) - 0.5
-    radius = float(settings.radius)
-    if deepest >= radius:
-        return ("weathering removed the whole object; lower the radius or the iterations, "
-                "or raise the resolution")
-    # The surface may lie up to half a voxel beyond the deepest centre (a slab whose faces lie on voxel
-    # centres reads 0 deep), so half the thickness is at most deepest + 0.5: the factor is a lower bound.
-    half = deepest + 0.5
-    factor = max(2, int(np.floor(radius / half)) + 1)
-    advice = f"raise the resolution at least {factor}×"
-    if settings.resolution * factor > MAX_RESOLUTION:
-        advice = f"even the highest resolution ({MAX_RESOLUTION}) is too coarse; give it thickness (Solidify)"
-    if deepest >= 1.0:
-        advice += f", or lower the radius below {deepest:.2g}"
-    return (f"weathering removed the whole object: it is at most about {2 * half:.2g} voxels thick, and an "
-            f"erosion radius of {radius:g} voxels wears away anything thinner than {2 * radius:g}; {advice}")
-
-
-def core_minerals(settings: WeatherSettings):
-    """The artist's relative mineral table as the engine's transfer functions, in voxels."""
-    from ..weathering.opening import Mineral
-
-    r = float(settings.radius)
-    return [Mineral(m.name, m.lower, m.upper, m.radius_scale * r, m.spread_scale * r) for m in settings.minerals]
-
-
-def correlation_voxels(settings: WeatherSettings, voxel_size: float) -> float:
-    """ε's correlation length: the caller's, or the material's feature size (never below the radius)."""
-    if settings.correlation_length is not None:
-        return float(settings.correlation_length)
-    src = settings.material
-    if src.kind == "bricks":
-        feature = float(min(src.brick_size)) / voxel_size
-    elif src.kind == "image_stack":
-        feature = 0.0
-    else:
-        feature = float(src.scale) / voxel_size
-    return max(feature, float(settings.radius), 1.0)
+    return dense_estimate(grid, h, settings)
 
 
 def check_point_mask(point_mask, vertex_count: int) -> Optional[np.ndarray]:
@@ -250,152 +103,31 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
                  point_mask=None, executor=None, memory_budget: Optional[int] = None) -> WeatheredMesh:
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
 
-    In tiles (core.tiles) when ``settings.tile_size`` says so, or with 0 when the dense job would not fit
-    ``memory_budget`` (bytes; default the memory available): the same result. executor: any
+    In tiles (core.job.tiled) when ``settings.tile_size`` says so, or with 0 when the dense job would not
+    fit ``memory_budget`` (bytes; default the memory available): the same result. executor: any
     ``concurrent.futures.Executor`` the tiles run on (default: threads in this process).
 
     point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
     may weather: each surface voxel takes the value at its nearest point of the mesh; None weathers
     everywhere. With ``settings.invert_mask`` it is read as 1 − mask.
     """
-    import time
-
-    from ..material import materials
-    from ..volume import meshing, voxelise
-    from ..weathering import opening as weathering
+    from ..volume.voxelise import grid_for
 
     check_settings(settings)
-    report = progress or (lambda fraction, message: None)
-    timings = {}
-    clock = [time.perf_counter()]
-
-    def step(name, fraction):
-        now = time.perf_counter()
-        timings[name] = now - clock[0]
-        clock[0] = now
-        report(fraction, name)
-
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
     lower, upper = face_bounds(v, t)
     mask = check_point_mask(point_mask, len(v))
     h = voxel_size_for(lower, upper, settings)
-    from . import tiles
-
-    if tiles.use_tiles(voxelise.grid_for(lower, upper, h, 0).shape, settings, memory_budget,
-                       directed=mask is not None):
-        return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
-                                   budget=memory_budget)
+    if use_tiles(grid_for(lower, upper, h, 0).shape, settings, memory_budget, directed=mask is not None):
+        return weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
+                             budget=memory_budget)
     # Automatic, and the dense job fits: still tiles where the stone fills little of its grid.
-    plan = tiles.sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
+    plan = sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
     if plan is not None:
-        return tiles.weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
-    report(0.0, "voxelising")
-    # No padding beyond the voxeliser's own: the morphology counts the array border as background and
-    # the weathering never grows the stone, so extra background would only cost work.
-    occupancy, grid, signed_distance = voxelise.solid(v, t, voxel_size=h)
-    step("voxelise", 0.15)
+        return weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
 
-    minerals = core_minerals(settings)
-    iterations = int(settings.iterations)
-    morphological = settings.mode == "morphological"
-    weathers = settings.radius > 0 and iterations > 0 if morphological else int(settings.steps) > 0
-    from ..volume.morphology import squared_distance_to_background
+    def directing(occupancy, distance, grid):
+        return directing_intensity(occupancy, distance, grid, v, t, mask, settings)
 
-    # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        sdf = pool.submit(signed_distance, False)
-        # One distance transform serves the weathering's first erosion and the depth of deep hollows.
-        distance = squared_distance_to_background(occupancy)
-        # An image stack spans the object's bounds, as the paper stacks its slices.
-        material_field = materials.MaterialField(grid, settings.material, seed=int(settings.seed),
-                                        image_box=(lower, upper))
-        kept = {}
-        intensity = directing_intensity(occupancy, distance, grid, v, t, mask, settings) if weathers else None
-        if weathers and not morphological:
-            shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
-            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
-        elif weathers:
-            done = [0]
-
-            def on_iteration(k):
-                done[0] = k
-                report(0.15 + 0.6 * k / iterations, f"weathering {min(k + 1, iterations)}/{iterations}")
-
-            # The band's material is the slow part of an iteration: its slabs move the bar on big grids.
-            material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
-                                                      f"weathering {done[0] + 1}/{iterations}: material")
-
-            shape = weathering.weather(
-                occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
-                iterations=iterations, correlation_length=correlation_voxels(settings, h),
-                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
-                intensity=intensity, each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
-                if settings.keep_steps else None)
-            shape = weathering.drop_fragments(shape, occupancy, float(settings.drop_fragments))
-        else:
-            shape = occupancy
-        del intensity
-        sdf = sdf.result()
-    step("weather", 0.75)
-    if not shape.any():
-        raise WeatheringError(_worn_away(settings, sdf, distance))
-
-    def finish(shape, fraction):
-        # Each step is meshed on its own, so its surface is exactly what a run with that many iterations makes.
-        start = 0.75 + 0.25 * fraction[0]
-        span = 0.25 * (fraction[1] - fraction[0])
-        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf,
-                                                    smoothing=float(settings.smoothing), normals=True)
-        step("mesh", start + 0.6 * span)
-        index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
-                                                  distance=distance)
-        colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
-        reach = None
-        if settings.accessibility:
-            from ..weathering.exposure import accessibility, accessibility_at
-
-            reach = accessibility_at(verts, accessibility(shape, max_radius=ACCESSIBILITY_VOXELS), grid)
-        step("attributes", start + span)
-        stats = {
-            "grid_shape": grid.shape,
-            "voxel_size": h,
-            "voxels_before": int(occupancy.sum()),
-            "voxels_after": int(shape.sum()),
-            "timings": dict(timings),
-        }
-        return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
-                             accessibility=reach)
-
-    earlier = []
-    if settings.keep_steps and iterations > 1:
-        for k in range(1, iterations):
-            if not weathers:
-                break
-            # Every step is a superset of the last, which is not empty: none of them is.
-            stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
-            stone = weathering.drop_fragments(stone, occupancy, float(settings.drop_fragments))
-            earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
-    result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
-    if settings.keep_steps and iterations > 1 and not weathers:
-        earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
-    result.steps = tuple(earlier)
-    return result
-
-
-def _tafoni(occupancy, distance, grid, material_field, intensity, settings: WeatherSettings, report):
-    """Spheroidal or cavernous weathering of the voxelised stone, its durability from the mineral table."""
-    from ..weathering.tafoni import durability_from_minerals, tafoni
-
-    steps = int(settings.steps)
-    # A step removes at most the surface layer, so only voxels within `steps` of the air can go: only their
-    # material is evaluated. The radii are relative (durability is the table's mean radius over each
-    # mineral's), so radius 0 does not make the stone everlasting.
-    reach = occupancy & (distance <= (steps + 1) ** 2)
-    unit = [dataclasses.replace(m, radius=float(spec.radius_scale))
-            for m, spec in zip(core_minerals(settings), settings.minerals)]
-    durability = durability_from_minerals(material_field.volume(mask=reach), unit)
-    del reach
-    return tafoni(occupancy, durability, mode=settings.mode, steps=steps, bubble_radius=float(settings.bubble_radius),
-                  seed=int(settings.seed), lattice_origin=grid.lattice_origin, intensity=intensity, distance=distance,
-                  each_step=lambda k, _stone: report(0.15 + 0.6 * k / steps, f"{settings.mode} step {k}/{steps}"))
+    return weather_dense(v, t, settings, progress, bounds=(lower, upper), voxel_size=h, directing=directing)

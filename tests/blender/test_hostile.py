@@ -252,12 +252,11 @@ def test_loose_vertices_do_not_set_the_voxel_size(ext, settings, state, select, 
 
 
 def test_core_ignores_loose_vertices_too(ext):
-    pipeline = ext.core.job.run
     corners, quads = box((-1, -1, -1), (1, 1, 1))
     triangles = [(q[0], q[1], q[2]) for q in quads] + [(q[0], q[2], q[3]) for q in quads]
-    settings = pipeline.WeatherSettings(resolution=16, radius=0.0)
-    plain = pipeline.weather_mesh(np.array(corners), np.array(triangles), settings)
-    stray = pipeline.weather_mesh(np.array(corners + [(100, 0, 0), (np.nan, 0, 0)]), np.array(triangles), settings)
+    settings = ext.core.WeatherSettings(resolution=16, radius=0.0)
+    plain = ext.core.weather_mesh(np.array(corners), np.array(triangles), settings)
+    stray = ext.core.weather_mesh(np.array(corners + [(100, 0, 0), (np.nan, 0, 0)]), np.array(triangles), settings)
     np.testing.assert_array_equal(plain.vertices, stray.vertices)
     assert stray.stats["voxel_size"] == pytest.approx(CUBE_SIZE / 16)
 

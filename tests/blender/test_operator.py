@@ -456,17 +456,16 @@ def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, 
 
 def test_a_job_too_big_to_weather_at_once_runs_in_tiles_and_gives_the_same_stone(ext, settings, monkeypatch):
     # A budget the dense job exceeds but its tiles fit: the operator switches to tiles on its own.
-    pipeline = ext.core.job.run
     settings.resolution = 128  # below about 100 voxels the tiles' halos cost more memory than they save
     cube = bpy.data.objects["Cube"]
     lower, upper = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
     props = ext.operators.properties
-    dense = pipeline.estimate(lower, upper, props.weather_settings(settings), budget=2**40)
+    dense = ext.core.estimate(lower, upper, props.weather_settings(settings), budget=2**40)
     assert bpy.ops.object.weather_stone() == {'FINISHED'}
     whole = bpy.data.objects["Cube_weathered"]
     whole.name = "Cube_dense"
     budget = dense.peak_bytes - 1
-    tiled = pipeline.estimate(lower, upper, props.weather_settings(settings), budget=budget)
+    tiled = ext.core.estimate(lower, upper, props.weather_settings(settings), budget=budget)
     assert tiled.peak_bytes <= budget < dense.peak_bytes
     monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(budget))
     bpy.context.view_layer.objects.active = cube
@@ -493,7 +492,7 @@ def test_running_out_of_memory_mid_job_is_reported_and_changes_nothing(ext, sett
     def exhausted(*_args, **_kwargs):
         raise MemoryError()
 
-    monkeypatch.setattr(ext.core.job.run, "weather_mesh", exhausted)
+    monkeypatch.setattr(ext.core.job.process, "weather_mesh", exhausted)  # as the job calls it
     refused("Ran out of memory while weathering; nothing was changed", state)
 
 

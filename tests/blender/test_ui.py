@@ -129,7 +129,7 @@ def test_brick_wall_preset_gives_the_joints_to_the_mortar(ext, settings):
     s = ext.operators.properties.weather_settings(settings)
     joint, brick = ext.core.material.materials.MORTAR_MAX / 2, 0.6
     names = [m.name for m in s.minerals]
-    index = ext.core.weathering.opening.mineral_index(np.array([joint, brick]), ext.core.job.run.core_minerals(s))
+    index = ext.core.weathering.opening.mineral_index(np.array([joint, brick]), ext.core.job.units.core_minerals(s))
     assert names[index[0]] == "mortar" and names[index[1]] != "mortar"
     mortar = next(m for m in s.minerals if m.name == "mortar")
     assert all(mortar.radius_scale > m.radius_scale for m in s.minerals if m is not mortar)

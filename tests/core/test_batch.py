@@ -150,15 +150,15 @@ def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch
     from concurrent.futures import ThreadPoolExecutor
 
     weather_batch, weather_file = _scripts()
-    _, pipeline, _ = weather_file.core_modules()
-    plain = pipeline.weather_mesh
+    _, engine, _ = weather_file.core_modules()
+    plain = engine.weather_mesh
     given = {}
 
     def weather_mesh(vertices, triangles, settings, progress=None, executor=None, memory_budget=None):
         given[settings.resolution] = executor
         return plain(vertices, triangles, settings, progress, memory_budget=memory_budget)
 
-    monkeypatch.setattr(pipeline, "weather_mesh", weather_mesh)
+    monkeypatch.setattr(engine, "weather_mesh", weather_mesh)
     with ThreadPoolExecutor(max_workers=2) as pool:
         code, assets = weather_batch.run_batch(manifest, executor=pool, quiet=True, tiles_from=20)
     assert code == 1 and [a["status"] for a in assets] == ["done", "done", "FAILED"]
@@ -171,19 +171,18 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     rounding, the same faces (up to order)."""
     import dataclasses
 
-    from core.job import run as pipeline
-
+    from core.job.run import weather_mesh
     from core.settings import WeatherSettings
 
     distributed = pytest.importorskip("distributed")
     torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4)
     v, t = np.asarray(torus.vertices), np.asarray(torus.faces)
     settings = WeatherSettings(resolution=96, radius=3, iterations=2)
-    dense = pipeline.weather_mesh(v, t, settings)
+    dense = weather_mesh(v, t, settings)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         executor = client.get_executor(pure=False)
-        tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
+        tiled = weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
     assert len(tiled.vertices) == len(dense.vertices) and len(tiled.faces) == len(dense.faces)
     gap, index = cKDTree(dense.vertices).query(tiled.vertices)
     assert gap.max() < 1e-6 and len(set(index.tolist())) == len(index)

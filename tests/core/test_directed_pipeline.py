@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.job import process as jobs, run as pipeline
+from core.job.process import WeatherJob
+from core.job.run import weather_mesh
 from core.settings import ACCESSIBILITY_VOXELS, MaterialSource, WeatherSettings, check_settings, settings_from_dict
 from core.errors import WeatheringError
 
@@ -44,13 +45,13 @@ def eaten(result, where):
 
 def test_a_zero_mask_keeps_the_stone_and_a_full_one_changes_nothing(sphere):
     v, f = sphere
-    remeshed = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
-    plain = pipeline.weather_mesh(v, f, SETTINGS)
+    remeshed = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
+    plain = weather_mesh(v, f, SETTINGS)
     assert plain.stats["voxels_after"] < plain.stats["voxels_before"]
-    same(pipeline.weather_mesh(v, f, SETTINGS, point_mask=np.zeros(len(v))), remeshed)
-    same(pipeline.weather_mesh(v, f, SETTINGS, point_mask=np.ones(len(v))), plain)
+    same(weather_mesh(v, f, SETTINGS, point_mask=np.zeros(len(v))), remeshed)
+    same(weather_mesh(v, f, SETTINGS, point_mask=np.ones(len(v))), plain)
     # inverted, the two swap
-    same(pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=True), point_mask=np.ones(len(v))),
+    same(weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=True), point_mask=np.ones(len(v))),
          remeshed)
 
 
@@ -58,8 +59,8 @@ def test_a_zero_mask_keeps_the_stone_and_a_full_one_changes_nothing(sphere):
 def test_only_the_painted_half_weathers(sphere, invert):
     v, f = sphere
     mask = (v[:, 2] > 0).astype(np.float32)  # the top half painted
-    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=invert), point_mask=mask)
-    plain = pipeline.weather_mesh(v, f, SETTINGS)
+    out = weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=invert), point_mask=mask)
+    plain = weather_mesh(v, f, SETTINGS)
     painted, spared = (lambda p: p[:, 2] > 0.3), (lambda p: p[:, 2] < -0.3)
     if invert:
         painted, spared = spared, painted
@@ -72,14 +73,14 @@ def test_only_the_painted_half_weathers(sphere, invert):
 def test_rain_from_above_eats_the_top_and_wind_from_below_the_bottom(block):
     v, f = block
     top, bottom = (lambda p: p[:, 2] > 0.5), (lambda p: p[:, 2] < -0.5)
-    rain = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=1.0))
+    rain = weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=1.0))
     assert eaten(rain, top) >= 2 * eaten(rain, bottom)
-    up = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=1.0,
+    up = weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=1.0,
                                                          exposure_direction=(0.0, 0.0, -2.0)))
     assert eaten(up, bottom) >= 2 * eaten(up, top)
     # half strength lies between none and full
-    half = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=0.5))
-    plain = pipeline.weather_mesh(v, f, SETTINGS)
+    half = weather_mesh(v, f, dataclasses.replace(SETTINGS, exposure_strength=0.5))
+    plain = weather_mesh(v, f, SETTINGS)
     assert eaten(rain, bottom) < eaten(half, bottom) < eaten(plain, bottom)
 
 
@@ -87,19 +88,19 @@ def test_rain_from_above_eats_the_top_and_wind_from_below_the_bottom(block):
 def test_the_tafoni_modes_take_the_mask_too(block, mode):
     v, f = block
     settings = dataclasses.replace(SETTINGS, mode=mode, steps=30, bubble_radius=3.0)
-    out = pipeline.weather_mesh(v, f, settings)
+    out = weather_mesh(v, f, settings)
     assert out.stats["voxels_after"] < out.stats["voxels_before"]
-    remeshed = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
-    same(pipeline.weather_mesh(v, f, settings, point_mask=np.zeros(len(v))), remeshed)
-    half = pipeline.weather_mesh(v, f, settings, point_mask=(v[:, 0] > 0).astype(np.float32))
+    remeshed = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
+    same(weather_mesh(v, f, settings, point_mask=np.zeros(len(v))), remeshed)
+    half = weather_mesh(v, f, settings, point_mask=(v[:, 0] > 0).astype(np.float32))
     assert eaten(half, lambda p: p[:, 0] < -0.5) < 0.05 * eaten(out, lambda p: p[:, 0] < -0.5)
     assert eaten(half, lambda p: p[:, 0] > 0.5) == pytest.approx(eaten(out, lambda p: p[:, 0] > 0.5), rel=0.15)
 
 
 def test_accessibility_is_in_world_units_and_only_when_asked(block):
     v, f = block
-    assert pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0)).accessibility is None
-    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0, accessibility=True))
+    assert weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0)).accessibility is None
+    out = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0, accessibility=True))
     h = out.stats["voxel_size"]
     assert out.accessibility.shape == (len(out.vertices),)
     # the middle of an open face is as open as the probe goes
@@ -110,10 +111,10 @@ def test_accessibility_is_in_world_units_and_only_when_asked(block):
 def test_a_mask_reaches_a_job_in_a_child_process(sphere):
     v, f = sphere
     mask = (v[:, 0] > 0).astype(np.float32)
-    job = jobs.WeatherJob([SimpleNamespace(name="ball", vertices=v, triangles=f, point_mask=mask)], SETTINGS)
+    job = WeatherJob([SimpleNamespace(name="ball", vertices=v, triangles=f, point_mask=mask)], SETTINGS)
     job.start()
     assert job.wait(timeout=120) and job.error is None
-    same(job.results[0], pipeline.weather_mesh(v, f, SETTINGS, point_mask=mask))
+    same(job.results[0], weather_mesh(v, f, SETTINGS, point_mask=mask))
 
 
 @pytest.mark.parametrize("change, message", [
@@ -136,7 +137,7 @@ def test_settings_that_cannot_work_are_refused_before_any_voxel(change, message)
 def test_a_mask_that_does_not_fit_is_refused(sphere, mask, message):
     v, f = sphere
     with pytest.raises(WeatheringError, match=message):
-        pipeline.weather_mesh(v, f, SETTINGS, point_mask=mask)
+        weather_mesh(v, f, SETTINGS, point_mask=mask)
 
 
 def test_the_settings_survive_the_trip_to_a_child_process():

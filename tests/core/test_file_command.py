@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from command import options
-from core.job import run as pipeline
+from core.job.run import weather_mesh
 from core.settings import WeatherSettings
 from tests.blender.file_command import FAST, run_without_bpy, write_bad_files, write_inputs
 
@@ -65,7 +65,7 @@ def test_every_mesh_and_the_same_as_weather_mesh(inputs, tmp_path):
     box.apply_translation((2.5, 0.0, 0.0))
     z_up = box.vertices[:, [0, 2, 1]] * (1.0, -1.0, 1.0)
     values = options.resolve({"resolution": 28, "radius": 1.5, "smoothing": 0.5, "keep_original": True})
-    direct = pipeline.weather_mesh(z_up.astype(np.float32).astype(np.float64), box.faces,
+    direct = weather_mesh(z_up.astype(np.float32).astype(np.float64), box.faces,
                                    options.weather_settings(values))
     written = scene.geometry["box_weathered"].vertices
     assert len(written) == len(direct.vertices)
@@ -158,7 +158,7 @@ def test_unwritable_output_is_exit_5(inputs, tmp_path):
     """The writer failing after the weathering: here the name is taken by a folder the rename cannot replace,
     created once the paths were checked (a race a pipeline can hit)."""
     weather_file = _weather_file()
-    result = pipeline.weather_mesh(*_tetrahedron(), WeatherSettings(resolution=16, radius=0))
+    result = weather_mesh(*_tetrahedron(), WeatherSettings(resolution=16, radius=0))
     target = tmp_path / "taken.ply"
     (target / "inside").mkdir(parents=True)
     with pytest.raises(options.Failure) as refused:

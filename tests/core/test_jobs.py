@@ -1,4 +1,4 @@
-"""core.jobs: a job in a child process gives what the same job gives in this process, and stops at once."""
+"""core.job.process: a job in a child process gives what the same job gives in this process, and stops at once."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,7 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from core.job import process as jobs, run as pipeline
+from core.job.process import WeatherJob, python_executable
+from core.job.run import estimate, weather_mesh
+from core.job.units import face_bounds
 from core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, settings_from_dict
 from core.errors import WeatheringError
 
@@ -32,12 +34,12 @@ SMALL = WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
 def test_a_child_process_job_gives_exactly_the_in_process_result():
     inputs = [item("a"), item("b", (0, 0, 0), (1, 2, 1))]
     seen = []
-    job = jobs.WeatherJob(inputs, SMALL, on_progress=lambda f, m: seen.append((f, m)))
-    assert jobs.python_executable() is not None
+    job = WeatherJob(inputs, SMALL, on_progress=lambda f, m: seen.append((f, m)))
+    assert python_executable() is not None
     job.start()
     assert job.wait(timeout=120) and job.error is None and not job.cancelled
     for got, src in zip(job.results, inputs):
-        want = pipeline.weather_mesh(src.vertices, src.triangles, SMALL)
+        want = weather_mesh(src.vertices, src.triangles, SMALL)
         np.testing.assert_array_equal(got.vertices, want.vertices)
         np.testing.assert_array_equal(got.faces, want.faces)
         np.testing.assert_array_equal(got.mineral_index, want.mineral_index)
@@ -51,7 +53,7 @@ def test_a_child_process_job_gives_exactly_the_in_process_result():
 def test_cancel_stops_a_long_job_at_once_and_leaves_no_process():
     big = dataclasses.replace(SMALL, resolution=400, iterations=4)
     started = []
-    job = jobs.WeatherJob([item("big")], big, on_progress=lambda f, m: started.append(time.perf_counter()))
+    job = WeatherJob([item("big")], big, on_progress=lambda f, m: started.append(time.perf_counter()))
     job.start()
     deadline = time.perf_counter() + 60
     while not started and time.perf_counter() < deadline:  # the child is working
@@ -69,7 +71,7 @@ def test_cancel_stops_a_long_job_at_once_and_leaves_no_process():
 
 
 def test_cancel_before_start_does_no_work():
-    job = jobs.WeatherJob([item("a")], SMALL)
+    job = WeatherJob([item("a")], SMALL)
     job.cancel()
     job.start()
     assert job.wait(timeout=30)
@@ -79,12 +81,12 @@ def test_cancel_before_start_does_no_work():
 
 def test_a_refusal_in_the_child_comes_back_as_the_same_error():
     broken = SimpleNamespace(name="flat", vertices=np.zeros((3, 3)), triangles=np.array([[0, 1, 2]]))
-    job = jobs.WeatherJob([item("a"), broken], SMALL)
+    job = WeatherJob([item("a"), broken], SMALL)
     job.start()
     assert job.wait(timeout=120)
     assert isinstance(job.error, WeatheringError)
     with pytest.raises(WeatheringError) as direct:
-        pipeline.weather_mesh(broken.vertices, broken.triangles, SMALL)
+        weather_mesh(broken.vertices, broken.triangles, SMALL)
     # the same message, saying which input it is about
     assert str(job.error) == f"'flat': {direct.value}"
     assert job.results[0] is not None and job.results[1] is None
@@ -92,7 +94,7 @@ def test_a_refusal_in_the_child_comes_back_as_the_same_error():
 
 def test_a_child_killed_from_outside_is_reported_as_out_of_memory():
     big = dataclasses.replace(SMALL, resolution=300, iterations=4)
-    job = jobs.WeatherJob([item("big")], big, on_progress=lambda f, m: job._process.kill())
+    job = WeatherJob([item("big")], big, on_progress=lambda f, m: job._process.kill())
     job.start()
     assert job.wait(timeout=60)
     assert not job.cancelled and isinstance(job.error, MemoryError)
@@ -120,13 +122,13 @@ def test_an_inputs_own_voxel_size_and_hint_are_used_in_either_process(where):
     flat = SimpleNamespace(name="flat", vertices=np.zeros((3, 3)), triangles=np.array([[0, 1, 2]]),
                            hint="weather it on its own")
     shared = dataclasses.replace(SMALL, radius=0.0, voxel_size=0.5)
-    job = jobs.WeatherJob([tiny], shared)
+    job = WeatherJob([tiny], shared)
     job.start() if where == "child" else job._run_here()
     assert job.wait(timeout=120) and job.error is None
-    want = pipeline.weather_mesh(tiny.vertices, tiny.triangles, dataclasses.replace(shared, voxel_size=0.01 / 16))
+    want = weather_mesh(tiny.vertices, tiny.triangles, dataclasses.replace(shared, voxel_size=0.01 / 16))
     np.testing.assert_array_equal(job.results[0].vertices, want.vertices)
     assert job.results[0].stats["voxel_size"] == pytest.approx(0.01 / 16)
-    job = jobs.WeatherJob([flat], shared)
+    job = WeatherJob([flat], shared)
     job.start() if where == "child" else job._run_here()
     assert job.wait(timeout=120)
     assert str(job.error).startswith("'flat': ") and str(job.error).endswith("; weather it on its own")
@@ -140,10 +142,10 @@ def test_a_job_on_a_cluster_runs_its_tiles_there_and_gives_the_dense_stone():
     distributed = pytest.importorskip("distributed")
     src = item("a")
     settings = dataclasses.replace(SMALL, resolution=40, tile_size=16)
-    dense = pipeline.weather_mesh(src.vertices, src.triangles, dataclasses.replace(settings, tile_size=0))
+    dense = weather_mesh(src.vertices, src.triangles, dataclasses.replace(settings, tile_size=0))
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster:
-        job = jobs.WeatherJob([src], settings, cluster=cluster.scheduler_address)
+        job = WeatherJob([src], settings, cluster=cluster.scheduler_address)
         job.start()
         assert job.wait(timeout=300) and job.error is None, job.error
         with distributed.Client(cluster) as client:
@@ -160,7 +162,7 @@ def test_a_job_on_a_cluster_runs_its_tiles_there_and_gives_the_dense_stone():
     ("tcp://127.0.0.1:1", "cannot connect to the cluster at tcp://127.0.0.1:1"),
 ])
 def test_a_cluster_that_is_not_there_is_a_clear_refusal(address, message):
-    job = jobs.WeatherJob([item("a")], SMALL, cluster=address)
+    job = WeatherJob([item("a")], SMALL, cluster=address)
     with pytest.raises(WeatheringError, match=message):
         job.run()
 
@@ -168,13 +170,13 @@ def test_a_cluster_that_is_not_there_is_a_clear_refusal(address, message):
 def test_the_memory_budget_reaches_the_job_and_tiles_it():
     src = item("a")
     settings = dataclasses.replace(SMALL, resolution=128)
-    lower, upper = pipeline.face_bounds(src.vertices, src.triangles)
-    dense = pipeline.estimate(lower, upper, settings, budget=2**40)
+    lower, upper = face_bounds(src.vertices, src.triangles)
+    dense = estimate(lower, upper, settings, budget=2**40)
     budget = dense.peak_bytes - 1
-    assert pipeline.estimate(lower, upper, settings, budget=budget).peak_bytes <= budget
+    assert estimate(lower, upper, settings, budget=budget).peak_bytes <= budget
     seen = []
-    job = jobs.WeatherJob([src], settings, on_progress=lambda f, m: seen.append(m), memory_budget=budget)
+    job = WeatherJob([src], settings, on_progress=lambda f, m: seen.append(m), memory_budget=budget)
     job.run()
     assert any("tile" in m for m in seen)
-    want = pipeline.weather_mesh(src.vertices, src.triangles, settings, memory_budget=2**40)
+    want = weather_mesh(src.vertices, src.triangles, settings, memory_budget=2**40)
     assert len(job.results[0].vertices) == len(want.vertices)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from core.job import process as jobs, run as pipeline
+from core.job.process import WeatherJob
+from core.job.run import estimate, weather_mesh
 from core.settings import MaterialSource, WeatherSettings
 from core.weathering.opening import Mineral, weather
 
@@ -30,11 +31,11 @@ def same(a, b):
 def test_each_step_equals_a_run_with_that_many_iterations(box):
     v, f = box
     seen = []
-    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, keep_steps=True),
+    out = weather_mesh(v, f, dataclasses.replace(SETTINGS, keep_steps=True),
                                 progress=lambda fraction, message: seen.append(fraction))
     assert len(out.steps) == 2 and all(s.steps == () for s in out.steps)
     for k, step in enumerate((*out.steps, out), start=1):
-        same(step, pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=k)))
+        same(step, weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=k)))
     # The stone only loses voxels from step to step, and the steps differ.
     after = [s.stats["voxels_after"] for s in (*out.steps, out)]
     assert after[0] > after[1] > after[2]
@@ -43,13 +44,13 @@ def test_each_step_equals_a_run_with_that_many_iterations(box):
 
 def test_no_steps_unless_asked_and_none_for_one_iteration(box):
     v, f = box
-    assert pipeline.weather_mesh(v, f, SETTINGS).steps == ()
-    assert pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=1, keep_steps=True)).steps == ()
+    assert weather_mesh(v, f, SETTINGS).steps == ()
+    assert weather_mesh(v, f, dataclasses.replace(SETTINGS, iterations=1, keep_steps=True)).steps == ()
 
 
 def test_without_erosion_every_step_is_the_remeshed_original(box):
     v, f = box
-    out = pipeline.weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0, keep_steps=True))
+    out = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0, keep_steps=True))
     assert len(out.steps) == 2
     for step in out.steps:
         same(step, out)
@@ -58,19 +59,19 @@ def test_without_erosion_every_step_is_the_remeshed_original(box):
 def test_steps_come_back_from_a_child_process(box):
     v, f = box
     settings = dataclasses.replace(SETTINGS, iterations=2, keep_steps=True)
-    job = jobs.WeatherJob([SimpleNamespace(name="box", vertices=v, triangles=f)], settings)
+    job = WeatherJob([SimpleNamespace(name="box", vertices=v, triangles=f)], settings)
     job.start()
     assert job.wait(timeout=120) and job.error is None
     (result,) = job.results
-    want = pipeline.weather_mesh(v, f, settings)
+    want = weather_mesh(v, f, settings)
     same(result, want)
     same(result.steps[0], want.steps[0])
 
 
 def test_the_estimate_counts_the_kept_steps():
     lower, upper = np.zeros(3), np.ones(3)
-    plain = pipeline.estimate(lower, upper, SETTINGS)
-    kept = pipeline.estimate(lower, upper, dataclasses.replace(SETTINGS, keep_steps=True))
+    plain = estimate(lower, upper, SETTINGS)
+    kept = estimate(lower, upper, dataclasses.replace(SETTINGS, keep_steps=True))
     n = np.prod(plain.grid_shape)
     assert kept.peak_bytes - plain.peak_bytes == n * (SETTINGS.iterations - 1) // 8
 

@@ -8,10 +8,14 @@ import trimesh
 from skimage.measure import marching_cubes
 
 from core.volume import shapes, voxelise
-from core.job import tiles
 from core.errors import Cancelled, WeatheringError
 from core.settings import WeatherSettings
+import core.job.plan
+import core.job.run
+from core.job.plan import (SPARSE_TILES, cube_bounds, estimate_tiled, halo_widths, is_closed, sparse_plan,
+                           tile_counts)
 from core.job.run import weather_mesh
+from core.job.tiled.driver import weather_tiled
 
 
 def edge_keys(vertices, grid):
@@ -53,7 +57,7 @@ def assert_same_mesh(dense, tiled, mesh):
 
 def compare(mesh, settings, tile_size, **kw):
     dense = weather_mesh(mesh.vertices, mesh.faces, settings)
-    tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=tile_size, **kw)
+    tiled = weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=tile_size, **kw)
     assert_same_mesh(dense, tiled, mesh)
     return dense, tiled
 
@@ -108,10 +112,10 @@ def test_tiles_smaller_than_the_halo():
 @pytest.mark.parametrize("shape, tile, halo", [((263, 100, 40), 256, 25), ((300, 530, 513), 256, 25),
                                                ((50, 7, 1), 8, 20), ((64, 65, 96), 32, 0)])
 def test_the_cubes_cover_the_grid_once_and_no_last_one_is_a_sliver(shape, tile, halo):
-    counts = tiles.tile_counts(shape, tile, halo)
+    counts = tile_counts(shape, tile, halo)
     seen = np.zeros(shape, np.int32)
     for index in np.ndindex(*counts):
-        lo, hi = tiles.cube_bounds(index, tile, counts, shape)
+        lo, hi = cube_bounds(index, tile, counts, shape)
         last = np.asarray(index) == counts - 1
         width = hi - lo
         assert np.all(width[~last] == tile)
@@ -201,8 +205,8 @@ def test_any_executor_and_progress_per_tile_and_cancel():
     mesh = trimesh.creation.icosphere(2, 1.0)
     seen = []
     with ThreadPoolExecutor(max_workers=1) as pool:
-        tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, executor=pool,
-                                    progress=lambda f, m: seen.append((f, m)))
+        tiled = weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, executor=pool,
+                              progress=lambda f, m: seen.append((f, m)))
     assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
     assert sum("tile" in m for _, m in seen) == tiled.stats["tiles"]["processed"]
     assert [f for f, _ in seen] == sorted(f for f, _ in seen)
@@ -212,7 +216,7 @@ def test_any_executor_and_progress_per_tile_and_cancel():
             raise Cancelled()
 
     with pytest.raises(Cancelled):
-        tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, progress=cancel)
+        weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, progress=cancel)
 
 
 def test_the_tile_function_runs_in_another_process():
@@ -222,12 +226,12 @@ def test_the_tile_function_runs_in_another_process():
     settings = WeatherSettings(resolution=32, radius=2, iterations=1)
     mesh = trimesh.creation.icosphere(2, 1.0)
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        tiled = tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=24, executor=pool)
+        tiled = weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=24, executor=pool)
     assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
 
 
 def test_the_halo_covers_every_reach():
-    w = tiles.halo_widths(WeatherSettings(radius=3, iterations=2, smoothing=1.0), 0.01)
+    w = halo_widths(WeatherSettings(radius=3, iterations=2, smoothing=1.0), 0.01)
     # r = 3, widest mineral 1.5·3 + 0.33·3 = 5.49 → 6: 3 + 6 + 1 per iteration; blur 3 + 3 for the mesh
     assert (w["iteration"], w["mesh"]) == (10, 6)
     # the deepest vertex: 2 iterations of 6, what the blur moves the surface by, and 3 more
@@ -238,8 +242,8 @@ def test_the_halo_covers_every_reach():
 def test_an_open_mesh_runs_every_tile_and_still_matches():
     mesh = trimesh.creation.icosphere(3, 1.0)
     open_mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[5:], process=False)  # a few faces missing
-    assert tiles._closed(voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=0.05)[0])
-    assert not tiles._closed(voxelise.index_triangles(open_mesh.vertices, open_mesh.faces, voxel_size=0.05)[0])
+    assert is_closed(voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=0.05)[0])
+    assert not is_closed(voxelise.index_triangles(open_mesh.vertices, open_mesh.faces, voxel_size=0.05)[0])
     settings = WeatherSettings(resolution=40, radius=2, iterations=1)
     _, tiled = compare(open_mesh, settings, 12)
     assert tiled.stats["tiles"]["processed"] == tiled.stats["tiles"]["count"]
@@ -248,10 +252,10 @@ def test_an_open_mesh_runs_every_tile_and_still_matches():
 def test_what_tiles_cannot_do_is_refused_with_a_reason():
     mesh = trimesh.creation.icosphere(1, 1.0)
     with pytest.raises(WeatheringError, match="sequence"):
-        tiles.weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16, keep_steps=True,
-                                                                        iterations=2), tile_size=8)
+        weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16, keep_steps=True,
+                                                                  iterations=2), tile_size=8)
     with pytest.raises(WeatheringError, match="tile size"):
-        tiles.weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16), tile_size=2000)
+        weather_tiled(mesh.vertices, mesh.faces, WeatherSettings(resolution=16), tile_size=2000)
 
 
 def test_the_estimate_is_bounded_by_the_tile_not_the_grid():
@@ -259,10 +263,10 @@ def test_the_estimate_is_bounded_by_the_tile_not_the_grid():
 
     settings = WeatherSettings(resolution=1024, radius=4, iterations=1)
     grid = Grid((0.0, 0.0, 0.0), 1.0 / 1024, (1031, 1031, 1031))
-    est = tiles.estimate_tiled(grid, settings, budget=4 * 2**30, workers=2)
+    est = estimate_tiled(grid, settings, budget=4 * 2**30, workers=2)
     assert est.peak_bytes < 4 * 2**30
     assert (est.tile_size + 2 * est.halo) ** 3 <= voxelise.MAX_VOXELS
-    small = tiles.estimate_tiled(grid, settings, tile_size=64, budget=4 * 2**30, workers=2)
+    small = estimate_tiled(grid, settings, tile_size=64, budget=4 * 2**30, workers=2)
     assert small.tile_bytes < est.tile_bytes
 
 
@@ -288,7 +292,8 @@ def test_a_sub_box_voxelises_like_the_whole_grid():
 def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fit():
     from dataclasses import replace
 
-    from core.job.run import estimate, face_bounds
+    from core.job.run import estimate
+    from core.job.units import face_bounds
 
     mesh = torus()
     settings = WeatherSettings(resolution=48, radius=2, iterations=1)
@@ -305,9 +310,9 @@ def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fi
     lower, upper = face_bounds(mesh.vertices, mesh.faces)
     grid = voxelise.grid_for(lower, upper, dense.stats["voxel_size"], 0)
     assert (estimate(lower, upper, settings, budget=budget).peak_bytes
-            == tiles.estimate_tiled(grid, settings, budget=budget).peak_bytes)
+            == estimate_tiled(grid, settings, budget=budget).peak_bytes)
     assert estimate(lower, upper, settings).peak_bytes == estimate(lower, upper, settings, budget=2**40).peak_bytes
-    assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == tiles.estimate_tiled(
+    assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == estimate_tiled(
         grid, settings, tile_size=16).peak_bytes
     # what tiles cannot do keeps the automatic job dense, and is refused with an explicit tile size
     directed = replace(settings, exposure_strength=0.5)
@@ -327,7 +332,7 @@ def test_a_stone_worn_away_whole_is_told_the_same_in_tiles():
     with pytest.raises(WeatheringError) as dense:
         weather_mesh(slab.vertices, slab.faces, settings)
     with pytest.raises(WeatheringError) as tiled:
-        tiles.weather_tiled(slab.vertices, slab.faces, settings, tile_size=24)
+        weather_tiled(slab.vertices, slab.faces, settings, tile_size=24)
     assert str(tiled.value) == str(dense.value)
 
 
@@ -335,7 +340,7 @@ def test_the_automatic_mode_tiles_stones_scattered_over_a_big_grid(monkeypatch):
     # two stones at opposite corners of their grid: the tiles near their faces are a small share of it,
     # so the automatic mode runs in tiles and gives the dense mesh; one compact stone, an open mesh and a
     # painted mask stay dense (the size threshold is lowered so a small grid can show it)
-    monkeypatch.setattr(tiles, "SPARSE_FROM", 0)
+    monkeypatch.setattr(core.job.plan, "SPARSE_FROM", 0)
     a = trimesh.creation.icosphere(3, 0.1)
     b = a.copy()
     b.apply_translation((1.0, 1.0, 1.0))
@@ -343,15 +348,15 @@ def test_the_automatic_mode_tiles_stones_scattered_over_a_big_grid(monkeypatch):
     settings = WeatherSettings(resolution=128, radius=2, iterations=1)
     auto = weather_mesh(pair.vertices, pair.faces, settings)
     info = auto.stats["tiles"]
-    assert info["size"] in tiles.SPARSE_TILES and info["processed"] <= info["count"] // 2
+    assert info["size"] in SPARSE_TILES and info["processed"] <= info["count"] // 2
     h = auto.stats["voxel_size"]
     sphere = trimesh.creation.icosphere(3, 1.0)
-    assert tiles.sparse_plan(sphere.vertices, sphere.faces, 2.0 / 128, settings) is None
+    assert sparse_plan(sphere.vertices, sphere.faces, 2.0 / 128, settings) is None
     open_pair = trimesh.Trimesh(pair.vertices, pair.faces[3:], process=False)
-    assert tiles.sparse_plan(open_pair.vertices, open_pair.faces, h, settings) is None
+    assert sparse_plan(open_pair.vertices, open_pair.faces, h, settings) is None
     masked = weather_mesh(pair.vertices, pair.faces, settings, point_mask=np.ones(len(pair.vertices)))
     assert "tiles" not in masked.stats
-    monkeypatch.setattr(tiles, "sparse_plan", lambda *args, **kw: None)
+    monkeypatch.setattr(core.job.run, "sparse_plan", lambda *args, **kw: None)
     dense = weather_mesh(pair.vertices, pair.faces, settings)
     assert "tiles" not in dense.stats
     assert_same_mesh(dense, auto, pair)

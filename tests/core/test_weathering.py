@@ -296,7 +296,7 @@ def test_default_settings_depart_visibly_from_the_opening_on_the_bell(small_bell
     # At 230³ with radius 6 the same check gives 18,039 of 113,728 surface voxels (15.9 %).
     from core.volume.grid import Grid
     from core.settings import MaterialSource, WeatherSettings
-    from core.job.run import core_minerals
+    from core.job.units import core_minerals
 
     radius = 2.5  # 6 voxels at 230³, scaled to 96³
     material = MaterialField(Grid((0.0, 0.0, 0.0), 1.0, small_bell.shape), MaterialSource("grains", scale=4.0)).volume()

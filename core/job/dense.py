@@ -1,0 +1,151 @@
+"""The dense job: voxelise the whole grid, weather it, mesh it back with its attributes (and, with the
+aging sequence, every step)."""
+from __future__ import annotations
+
+import dataclasses
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..errors import WeatheringError
+from ..settings import ACCESSIBILITY_VOXELS, ProgressFn, WeatherSettings
+from .result import WeatheredMesh
+from .units import core_minerals, correlation_voxels
+from .worn_away import worn_away_message
+
+#: What directs the weathering: (occupancy, squared distance to the air, grid) -> the [0, 1] intensity on
+#: the stone's surface voxels, or None for "everywhere alike".
+DirectingFn = Callable[..., Optional[np.ndarray]]
+
+
+def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
+                  bounds, voxel_size: float, directing: DirectingFn) -> WeatheredMesh:
+    """``weather_mesh`` on the whole grid at once: the world-space mesh (`vertices` float64, `triangles`)
+    within `bounds` (``units.face_bounds``) at `voxel_size`, settings checked; `directing` gives the
+    intensity a painted mask and the exposure make."""
+    from ..material.materials import MaterialField
+    from ..volume import meshing, voxelise
+    from ..volume.morphology import squared_distance_to_background
+    from ..weathering.opening import drop_fragments, weather
+
+    report = progress or (lambda fraction, message: None)
+    timings = {}
+    clock = [time.perf_counter()]
+
+    def step(name, fraction):
+        now = time.perf_counter()
+        timings[name] = now - clock[0]
+        clock[0] = now
+        report(fraction, name)
+
+    v, t = vertices, triangles
+    lower, upper = bounds
+    h = voxel_size
+    report(0.0, "voxelising")
+    # No padding beyond the voxeliser's own: the morphology counts the array border as background and
+    # the weathering never grows the stone, so extra background would only cost work.
+    occupancy, grid, signed_distance = voxelise.solid(v, t, voxel_size=h)
+    step("voxelise", 0.15)
+
+    minerals = core_minerals(settings)
+    iterations = int(settings.iterations)
+    morphological = settings.mode == "morphological"
+    weathers = settings.radius > 0 and iterations > 0 if morphological else int(settings.steps) > 0
+    # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        sdf = pool.submit(signed_distance, False)
+        # One distance transform serves the weathering's first erosion and the depth of deep hollows.
+        distance = squared_distance_to_background(occupancy)
+        # An image stack spans the object's bounds, as the paper stacks its slices.
+        material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
+        kept = {}
+        intensity = directing(occupancy, distance, grid) if weathers else None
+        if weathers and not morphological:
+            shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
+            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
+        elif weathers:
+            done = [0]
+
+            def on_iteration(k):
+                done[0] = k
+                report(0.15 + 0.6 * k / iterations, f"weathering {min(k + 1, iterations)}/{iterations}")
+
+            # The band's material is the slow part of an iteration: its slabs move the bar on big grids.
+            material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
+                                                      f"weathering {done[0] + 1}/{iterations}: material")
+
+            shape = weather(
+                occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
+                iterations=iterations, correlation_length=correlation_voxels(settings, h),
+                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
+                intensity=intensity, each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
+                if settings.keep_steps else None)
+            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
+        else:
+            shape = occupancy
+        del intensity
+        sdf = sdf.result()
+    step("weather", 0.75)
+    if not shape.any():
+        raise WeatheringError(worn_away_message(settings, sdf, distance))
+
+    def finish(shape, fraction):
+        # Each step is meshed on its own, so its surface is exactly what a run with that many iterations makes.
+        start = 0.75 + 0.25 * fraction[0]
+        span = 0.25 * (fraction[1] - fraction[0])
+        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf,
+                                                    smoothing=float(settings.smoothing), normals=True)
+        step("mesh", start + 0.6 * span)
+        index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
+                                                  distance=distance)
+        colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
+        reach = None
+        if settings.accessibility:
+            from ..weathering.exposure import accessibility, accessibility_at
+
+            reach = accessibility_at(verts, accessibility(shape, max_radius=ACCESSIBILITY_VOXELS), grid)
+        step("attributes", start + span)
+        stats = {
+            "grid_shape": grid.shape,
+            "voxel_size": h,
+            "voxels_before": int(occupancy.sum()),
+            "voxels_after": int(shape.sum()),
+            "timings": dict(timings),
+        }
+        return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
+                             accessibility=reach)
+
+    earlier = []
+    if settings.keep_steps and iterations > 1:
+        for k in range(1, iterations):
+            if not weathers:
+                break
+            # Every step is a superset of the last, which is not empty: none of them is.
+            stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
+            stone = drop_fragments(stone, occupancy, float(settings.drop_fragments))
+            earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
+    result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
+    if settings.keep_steps and iterations > 1 and not weathers:
+        earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
+    result.steps = tuple(earlier)
+    return result
+
+
+def _tafoni(occupancy, distance, grid, material_field, intensity, settings: WeatherSettings, report):
+    """Spheroidal or cavernous weathering of the voxelised stone, its durability from the mineral table."""
+    from ..weathering.tafoni import durability_from_minerals, tafoni
+
+    steps = int(settings.steps)
+    # A step removes at most the surface layer, so only voxels within `steps` of the air can go: only their
+    # material is evaluated. The radii are relative (durability is the table's mean radius over each
+    # mineral's), so radius 0 does not make the stone everlasting.
+    reach = occupancy & (distance <= (steps + 1) ** 2)
+    unit = [dataclasses.replace(m, radius=float(spec.radius_scale))
+            for m, spec in zip(core_minerals(settings), settings.minerals)]
+    durability = durability_from_minerals(material_field.volume(mask=reach), unit)
+    del reach
+    return tafoni(occupancy, durability, mode=settings.mode, steps=steps, bubble_radius=float(settings.bubble_radius),
+                  seed=int(settings.seed), lattice_origin=grid.lattice_origin, intensity=intensity, distance=distance,
+                  each_step=lambda k, _stone: report(0.15 + 0.6 * k / steps, f"{settings.mode} step {k}/{steps}"))
