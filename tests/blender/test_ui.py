@@ -335,7 +335,7 @@ def test_disable_removes_everything_and_enable_brings_it_back(ext):
 
 
 def test_the_memory_preference_never_promises_more_than_is_available(ext, monkeypatch):
-    memory = ext.core.memory
+    memory = ext.core.job.memory
     free = 100 * memory.MIB
     assert memory.memory_limit(50, free) == 50 * memory.MIB
     assert memory.memory_limit(500, free) == free
