@@ -1,4 +1,5 @@
-"""The one memory and time model of a job, dense or in tiles: its figures from the grid alone, before anything is allocated.
+"""The one memory and time model of a job, dense or in tiles: its figures from the grid alone, before
+anything is allocated.
 
 Memory: a dense job's peak is about ``BYTES_PER_VOXEL`` per voxel of its grid plus ``FIXED_BYTES``; a tile's
 working set is the same per voxel of its grown box (the cap of ``voxelise.MAX_VOXELS`` applies per tile), and

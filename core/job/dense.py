@@ -80,7 +80,8 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
-                intensity=intensity, each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
+                intensity=intensity,
+                each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:

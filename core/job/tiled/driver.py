@@ -21,9 +21,9 @@ from .task import TileTask, run_tile
 from .weld import weld
 
 
-def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *, executor: Optional[Executor] = None,
-                  tile_size: int = 0, budget: Optional[int] = None, skip: bool = True,
-                  plan: Optional[SparsePlan] = None) -> WeatheredMesh:
+def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
+                  executor: Optional[Executor] = None, tile_size: int = 0, budget: Optional[int] = None,
+                  skip: bool = True, plan: Optional[SparsePlan] = None) -> WeatheredMesh:
     """``weather_mesh`` in tiles: the same WeatheredMesh (vertices after welding within float32
     rounding of the dense ones, the same faces and attributes). tile_size 0 picks one for the budget
     (bytes; default the memory available); ``skip=False`` runs every tile (what skipping gains, for the
