@@ -184,11 +184,11 @@ def bell_object(n: int, collection):
     The volume is the same one the core tests use, meshed with the engine's own marching cubes and
     lightly smoothed so the operator re-voxelises a clean CSG surface rather than voxel steps.
     """
-    volume = ext("core.shapes").bell(n)
+    volume = ext("core.volume.shapes").bell(n)
     h = 1.0 / n  # the bell grid spans 1 world unit
     centre = (n - 1) / 2.0
-    from_grid = ext("core.grid").Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
-    vertices, faces = ext("core.meshing").mesh_volume(volume, from_grid, smoothing=1.0)
+    from_grid = ext("core.volume.grid").Grid((-centre * h, -centre * h, 0.0), h, volume.shape)
+    vertices, faces = ext("core.volume.meshing").mesh_volume(volume, from_grid, smoothing=1.0)
     obj = mesh_object("Bell", vertices, faces, collection)
     obj.location.z -= float(vertices[:, 2].min())  # stand on the ground
     return obj
@@ -533,7 +533,7 @@ def main(argv=None) -> int:
         bricks = dict(material_source="BRICKS", brick_size=tuple(v * h for v in plan.brick_voxels),
                       mortar=plan.mortar_voxels * h, bond_offset=0.5)
         castle_common = dict(common, resolution=plan.castle_resolution, smoothing=min(plan.smoothing, 0.7))
-        # core.material.materials.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
+        # core.material.procedural.bricks: mortar values in [0, 0.2), bricks in [0.2, 1). The SE radius is the
         # bricks'; the mortar erodes with 2.5 times that, both perturbed by ± 0.3 × (tests/core check
         # that the mortar recedes more than the bricks).
         castle_minerals = [

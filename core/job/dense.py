@@ -5,27 +5,24 @@ from __future__ import annotations
 import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
 from ..errors import WeatheringError
 from ..settings import ACCESSIBILITY_VOXELS, ProgressFn, WeatherSettings
+from ..weathering.directing import directing_intensity
 from .result import WeatheredMesh
 from .units import core_minerals, correlation_voxels
 from .worn_away import worn_away_message
 
-#: What directs the weathering: (occupancy, squared distance to the air, grid) -> the [0, 1] intensity on
-#: the stone's surface voxels, or None for "everywhere alike".
-DirectingFn = Callable[..., Optional[np.ndarray]]
-
 
 def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
-                  bounds, voxel_size: float, directing: DirectingFn) -> WeatheredMesh:
+                  bounds, voxel_size: float, point_mask: Optional[np.ndarray] = None) -> WeatheredMesh:
     """``weather_mesh`` on the whole grid at once: the world-space mesh (`vertices` float64, `triangles`)
-    within `bounds` (``units.face_bounds``) at `voxel_size`, settings checked; `directing` gives the
-    intensity a painted mask and the exposure make."""
-    from ..material.materials import MaterialField
+    within `bounds` (``units.face_bounds``) at `voxel_size`, the settings checked; `point_mask` the checked
+    per-vertex mask (``directing.check_point_mask``) or None."""
+    from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..volume.morphology import squared_distance_to_background
     from ..weathering.opening import drop_fragments, weather
@@ -61,7 +58,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
-        intensity = directing(occupancy, distance, grid) if weathers else None
+        intensity = directing_intensity(occupancy, distance, grid, v, t, point_mask, settings) if weathers else None
         if weathers and not morphological:
             shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))

@@ -48,7 +48,7 @@ def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
 
 def core_minerals(settings: WeatherSettings):
     """The artist's relative mineral table as the engine's transfer functions, in voxels."""
-    from ..weathering.opening import Mineral
+    from ..weathering.minerals import Mineral
 
     r = float(settings.radius)
     return [Mineral(m.name, m.lower, m.upper, m.radius_scale * r, m.spread_scale * r) for m in settings.minerals]

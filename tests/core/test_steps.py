@@ -11,7 +11,8 @@ import trimesh
 from core.job.process import WeatherJob
 from core.job.run import estimate, weather_mesh
 from core.settings import MaterialSource, WeatherSettings
-from core.weathering.opening import Mineral, weather
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
 
 SETTINGS = WeatherSettings(resolution=36, radius=2.5, iterations=3, seed=4, smoothing=0.7,
                                     material=MaterialSource("grains", scale=0.25))

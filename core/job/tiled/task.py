@@ -65,7 +65,7 @@ class TileResult:
 def run_tile(task: TileTask) -> TileResult:
     """One tile: voxelise its box, weather it (phase 'weather') or take the given final voxels (phase
     'mesh'), mesh its cube's cells with their attributes; with ``labels`` also the fragment links."""
-    from ...material.materials import MaterialField
+    from ...material.field import MaterialField
     from ...volume import meshing, voxelise
     from ...volume.morphology import squared_distance_to_background
     from ...weathering.opening import weather
