@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import bpy
 
+from . import checks
 from .properties import SETTING_NAMES, copy_settings
 
 
@@ -15,11 +16,7 @@ class STONE_WEATHERING_OT_use_recorded_settings(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or not obj.stone_weathering.source:
-            cls.poll_message_set("The active object was not made by Weather Stone")
-            return False
-        return True
+        return checks.active_result(cls, context, "The active object was not made by Weather Stone")
 
     def execute(self, context):
         copy_settings(context.active_object.stone_weathering, context.scene.stone_weathering, SETTING_NAMES)

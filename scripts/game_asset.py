@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from blender_setup import ext
+
 # (radius, height) from the bottom centre up, in a column 2 units tall.
 PROFILE = [(0.0, 0.0), (0.46, 0.0), (0.46, 0.12), (0.42, 0.14), (0.40, 0.20), (0.36, 0.24), (0.34, 0.30),
            (0.345, 0.7), (0.34, 1.1), (0.32, 1.5), (0.29, 1.76), (0.30, 1.78), (0.36, 1.84), (0.42, 1.89),
@@ -99,9 +101,8 @@ def limestone_material(size: int):
     image.pixels.foreach_set(limestone_texture(size).ravel())
     image.pack()
     material = bpy.data.materials.new("Column limestone")
-    if bpy.app.version < (5, 0, 0):
-        material.use_nodes = True
-    nodes, links = material.node_tree.nodes, material.node_tree.links
+    tree = ext("operators.nodes").node_tree(material)
+    nodes, links = tree.nodes, tree.links
     bsdf = next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 0.85
     texture = nodes.new("ShaderNodeTexImage")
@@ -117,9 +118,8 @@ def plain_mineral_material():
     import bpy
 
     material = bpy.data.materials.get("Mineral colour (plain)") or bpy.data.materials.new("Mineral colour (plain)")
-    if bpy.app.version < (5, 0, 0):
-        material.use_nodes = True
-    nodes, links = material.node_tree.nodes, material.node_tree.links
+    tree = ext("operators.nodes").node_tree(material)
+    nodes, links = tree.nodes, tree.links
     nodes.clear()
     output = nodes.new("ShaderNodeOutputMaterial")
     bsdf = nodes.new("ShaderNodeBsdfPrincipled")

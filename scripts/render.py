@@ -22,6 +22,17 @@ from typing import Iterable, Optional, Sequence
 STAGE_COLLECTION = "Stage"
 
 
+def extension():
+    """The enabled extension (its operators' shader and node helpers), whether this module was imported from
+    scripts/ or as scripts.render (the tests)."""
+    try:
+        import blender_setup
+    except ImportError:
+        from scripts import blender_setup
+
+    return blender_setup.extension_module()
+
+
 # --------------------------------------------------------------------------------------------- scene
 
 def reset_scene():
@@ -108,12 +119,7 @@ def stone_material(name: str = "Stone (render)", *, feature_size: float = 0.02,
     """
     import bpy
 
-    try:
-        import blender_setup
-    except ImportError:  # imported as scripts.render (the tests), not run from scripts/
-        from scripts import blender_setup
-
-    shader = blender_setup.extension_module().operators.shader
+    shader = extension().operators.shader
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
     shader.build_stone_nodes(mat, feature_size=feature_size, depth_scale=depth_scale,
                              fallback_colour=fallback_colour)
@@ -124,8 +130,8 @@ def plain_material(name: str, colour, roughness: float = 0.9):
     import bpy
 
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
-    mat.use_nodes = True
-    bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    tree = extension().operators.nodes.node_tree(mat)
+    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
     bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     bsdf.inputs["Roughness"].default_value = roughness
     return mat
@@ -166,9 +172,7 @@ def build_stage(scene, *, ground_colour=(0.32, 0.32, 0.31)):
     if scene.world is None:
         scene.world = bpy.data.worlds.new("World")
     world = scene.world
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
-    bg = next(n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground")
+    bg = next(n for n in extension().operators.nodes.node_tree(world).nodes if n.bl_idname == "ShaderNodeBackground")
     bg.inputs["Color"].default_value = (0.50, 0.56, 0.65, 1.0)
     bg.inputs["Strength"].default_value = 0.35
 
