@@ -26,7 +26,7 @@ def progress_printer(prefix: str = "Stone Weathering"):
 
 
 @contextlib.contextmanager
-def progress(context, prefix: str = "Stone Weathering"):
+def work_progress(context, prefix: str = "Stone Weathering"):
     """A progress(fraction, message) callback for work done now, in this call: printed lines in the
     background, the window manager's progress in the interface (ended however the work ends)."""
     if bpy.app.background:

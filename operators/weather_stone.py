@@ -14,7 +14,7 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob, modal_action
 from . import checks
 from .inputs import prepare_job
-from .progress import end_modal, progress, show_status
+from .progress import end_modal, show_status, work_progress
 from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
@@ -79,7 +79,7 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
 
     def execute(self, context):
         try:
-            with progress(context) as show:
+            with work_progress(context) as show:
                 job = self.prepare(context, on_progress=show)
                 job.run()
                 notes, info = [], []

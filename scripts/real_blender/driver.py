@@ -92,9 +92,9 @@ bpy.app.handlers.object_bake_cancel.append(bake_event("cancel"))
 
 
 def spy_on_bake_steps():
-    """How the operator's bake ended (operators.bake.ModalBake.step): 'FINISHED', 'CANCELLED' and whether
-    Blender's job was stopped (Esc reached Blender's bake) or the operator saw Esc itself, or the error."""
-    cls = bake_module().ModalBake
+    """How the operator's bake ended (operators.bake_modal.ModalBake.step): 'FINISHED', 'CANCELLED' and
+    whether Blender's job was stopped (Esc reached Blender's bake) or the operator saw Esc itself, or the error."""
+    cls = extension_module("operators.bake_modal").ModalBake
     step = cls.step
 
     def spy(self):
@@ -110,9 +110,9 @@ def spy_on_bake_steps():
     cls.step = spy
 
 
-def bake_module():
-    """The installed extension's operators.bake, for what the panel's bake bar shows."""
-    return next((m for name, m in sys.modules.items() if name.endswith(".stone_weathering.operators.bake")), None)
+def extension_module(name):
+    """A module of the installed extension (e.g. operators.bake), or None before it is loaded."""
+    return next((m for key, m in sys.modules.items() if key.endswith(".stone_weathering." + name)), None)
 
 
 def bake_snapshot():
@@ -242,7 +242,7 @@ def watch_bake(now):
     state["job_now"] = bpy.app.is_job_running("OBJECT_BAKE")
     if state["job_now"]:
         state.setdefault("t_job", now)
-    module = bake_module()
+    module = extension_module("operators.bake")
     run = module.running_bake() if module is not None else None
     if run is not None:
         seen = [round(run.fraction, 3), run.message]

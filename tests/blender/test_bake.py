@@ -204,7 +204,7 @@ def test_an_aging_step_bakes_like_the_single_run_it_equals(select, settings, tmp
 
 
 # The UI path (invoke) is modal, one map per Blender bake job. In the bpy module there is no window, so the
-# operator's invoke runs execute; these tests drive the same steps (bake.ModalBake over a bake.BakeRun)
+# operator's invoke runs execute; these tests drive the same steps (bake_modal.ModalBake over a bake_run.BakeRun)
 # with Blender's INVOKE_DEFAULT bake, which without a window bakes at once, or with a stand-in job.
 
 def bake_module(ext):
@@ -223,10 +223,9 @@ def everything(state):
 
 
 def modal_run(ext, result, folder, size=32, **kw):
-    bake = bake_module(ext)
-    run = bake.BakeRun(bpy.context, result, size=size, directory=str(folder))
+    run = ext.operators.bake_run.BakeRun(bpy.context, result, size=size, directory=str(folder))
     run.begin()
-    return bake.ModalBake(run, **kw)
+    return ext.operators.bake_modal.ModalBake(run, **kw)
 
 
 def test_the_modal_steps_write_the_four_maps_as_execute_does(ext, select, tmp_path):
@@ -303,17 +302,17 @@ def test_a_failed_bake_in_execute_leaves_no_file_and_restores_the_selection(ext,
     cube, result = weathered_cube(select, resolution=32)
     bpy.data.objects["Light"].select_set(True)  # selection beside the active result
     before = everything(state)
-    bake = bake_module(ext)
+    run_module = ext.operators.bake_run
     calls = []
-    real = bake.BakeRun.save_map
+    real = run_module.BakeRun.save_map
 
     def save_map(self, key, **kw):
         calls.append(key)
         if len(calls) == 3:
-            raise bake.WeatheringError("disk full")
+            raise run_module.WeatheringError("disk full")
         return real(self, key, **kw)
 
-    monkeypatch.setattr(bake.BakeRun, "save_map", save_map)
+    monkeypatch.setattr(run_module.BakeRun, "save_map", save_map)
     with pytest.raises(RuntimeError, match="disk full"):
         bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path))
     assert everything(state) == before and not os.listdir(tmp_path)
