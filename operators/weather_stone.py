@@ -1,6 +1,6 @@
 """``bpy.ops.object.weather_stone``: selected meshes in, weathered meshes out.
 
-A thin adapter: operators.inputs reads the meshes, core.jobs runs ``core.weather_mesh`` (in a
+A thin adapter: operators.inputs reads the meshes, core.job.process runs ``core.weather_mesh`` (in a
 child process when the artist started it from the interface), operators.results writes what came back.
 All Blender data is read on the main thread before any work starts and all results are written on the
 main thread after every object has finished, so a cancelled or failed job leaves the scene exactly as it
