@@ -194,10 +194,16 @@ def check_settings(settings: WeatherSettings) -> None:
     if strength > 0:
         exposure.check_direction(settings.exposure_direction)
     if settings.voxel_size is None:
-        resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
+        # The operator's resolution has no hard range (a script's 100000 would be clamped without a word):
+        # this is where it is refused, in the file command's terms.
+        in_range = (f"resolution must be a whole number from {MIN_RESOLUTION} to {MAX_RESOLUTION} voxels, "
+                    f"got {settings.resolution!r}")
+        try:
+            resolution = whole_number("resolution", settings.resolution, minimum=MIN_RESOLUTION)
+        except WeatheringError:
+            raise WeatheringError(in_range) from None
         if resolution > MAX_RESOLUTION:
-            raise WeatheringError(f"resolution must be a whole number from {MIN_RESOLUTION} to "
-                                  f"{MAX_RESOLUTION} voxels, got {settings.resolution!r}")
+            raise WeatheringError(in_range)
     else:
         voxelise.check_voxel_size(settings.voxel_size)
     weathering.check_parameters(settings.radius, settings.iterations, settings.correlation_length or 0.0)

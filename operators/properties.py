@@ -98,14 +98,18 @@ class STONE_WEATHERING_PG_mineral(bpy.types.PropertyGroup):
     )
 
 
+def _resolution(**hard_range):
+    return IntProperty(
+        name="Resolution",
+        description="Voxels along the object's longest axis. Memory and time grow with its cube",
+        default=128, soft_min=pipeline.MIN_RESOLUTION, soft_max=512, **hard_range,
+    )
+
+
 class WeatherProperties:
     """Annotations shared by the scene settings, the result record and the operator."""
 
-    resolution: IntProperty(
-        name="Resolution",
-        description="Voxels along the object's longest axis. Memory and time grow with its cube",
-        default=128, min=8, soft_max=512, max=pipeline.MAX_RESOLUTION,
-    )
+    resolution: _resolution(min=pipeline.MIN_RESOLUTION, max=pipeline.MAX_RESOLUTION)
     radius: FloatProperty(
         name="Radius",
         description="Averaged erosion radius in voxels (the size of the structuring element). "
@@ -282,6 +286,15 @@ class WeatherProperties:
                     "only on its own frame, so scrubbing the timeline ages the stone (one weathering pass)",
         default=False,
     )
+
+
+class OperatorProperties(WeatherProperties):
+    """WeatherProperties as the operator declares them. Its resolution has no hard range: Blender would
+    clamp a script's ``resolution=100000`` to 2048 without a word and start a 2048³ job, where
+    ``core.pipeline.check_settings`` refuses it naming the range, as the file command does. The slider
+    keeps the panel's range."""
+
+    resolution: _resolution()
 
 
 # The fields each material kind uses, for the panel and the redo panel.

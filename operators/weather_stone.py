@@ -13,7 +13,7 @@ import bpy
 from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
-from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
+from .properties import OperatorProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
 from .transfer import carry_over_results, read_sources
@@ -53,7 +53,7 @@ def write_all(context, job, props, surfaces, notes: Optional[list] = None, info:
 
 
 
-class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
+class OBJECT_OT_weather_stone(OperatorProperties, bpy.types.Operator):
     """Weather the selected stones: erode them with the minerals' structuring elements and remesh"""
 
     bl_idname = "object.weather_stone"

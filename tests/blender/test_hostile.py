@@ -374,6 +374,26 @@ def test_a_mineral_overlap_is_shown_with_digits_that_tell_its_ends_apart(setting
     assert "'a' [0, 0.5000001) and 'b' [0.5, 1) overlap" in message
 
 
+# --- 9. a resolution out of range from a script (issue 19, item 15) -----------------------------------------
+
+@pytest.mark.parametrize("resolution", [100000, 2049, 7, 0, -5])
+def test_a_resolution_out_of_range_from_a_script_is_refused_naming_the_range(settings, state, monkeypatch,
+                                                                            resolution):
+    """Not clamped to the nearest end: 100000 would start a 2048³ job, 7 would weather at 8 without a word.
+    (The budget makes a clamped 2048 a memory refusal in a moment rather than a job of half an hour.)"""
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(256 * 2**20))
+    message = refused(state, "resolution", resolution=resolution)
+    assert message == f"resolution must be a whole number from 8 to 2048 voxels, got {resolution}"
+
+
+def test_the_operators_resolution_slider_keeps_the_panels_range(scene):
+    operator = bpy.ops.object.weather_stone.get_rna_type().properties["resolution"]
+    panel = scene.stone_weathering.bl_rna.properties["resolution"]
+    assert (operator.soft_min, operator.soft_max, operator.default) == (panel.soft_min, panel.soft_max,
+                                                                      panel.default) == (8, 512, 128)
+    assert (panel.hard_min, panel.hard_max) == (8, 2048)  # the panel cannot even hold a value out of range
+
+
 # --- the file command ----------------------------------------------------------------------------------------
 
 def weather_file(*args, timeout=180):
