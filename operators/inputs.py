@@ -60,15 +60,22 @@ def read_objects(context, objects, settings, mask: str = "", budget: Optional[in
     return inputs
 
 
-def exposure_direction(name: str) -> tuple:
+def exposure_direction(name: str, scene=None) -> tuple:
     """The way the weather comes from, for an object whose -Z axis points the way it goes (a Sun lamp
-    shines along its -Z): the object's world +Z."""
+    shines along its -Z): the object's world +Z. scene: the one being weathered, which the object must be in."""
     import bpy
 
     obj = bpy.data.objects.get(name)
     if obj is None:
         raise WeatheringError(f"the Weather Object '{name}' is gone (deleted or renamed); pick another, or clear "
                               "it to use Weather From")
+    if scene is not None and scene.objects.get(name) != obj:
+        # Only this scene is evaluated: another scene's object has a stale transform (identity, weather
+        # from above, when it is new) that would be read without a word.
+        others = [s.name for s in bpy.data.scenes if s.objects.get(name) == obj]
+        where = ("it is in scene " + ", ".join(f"'{n}'" for n in others) if others else "it is in no scene")
+        raise WeatheringError(f"the Weather Object '{name}' is not in this scene ('{scene.name}'; {where}); link "
+                              "it into this scene, pick another, or clear it to use Weather From")
     z = mesh_io.matrix_to_numpy(obj.matrix_world)[:3, 2]
     if not np.isfinite(z).all() or float(np.linalg.norm(z)) < 1e-12:
         raise WeatheringError(f"the Weather Object '{name}' is scaled to zero or not finite; it points nowhere")
@@ -169,7 +176,8 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
                                   "turn Keep Original on")
     settings = weather_settings(props)
     if props.exposure_object and props.exposure_strength > 0:
-        settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
+        direction = exposure_direction(props.exposure_object, context.scene)
+        settings = dataclasses.replace(settings, exposure_direction=direction)
     pipeline.check_settings(settings)
     budget = memory_budget(context)
     inputs = read_objects(context, objects, settings, props.mask, budget)

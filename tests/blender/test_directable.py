@@ -112,6 +112,32 @@ def test_a_weather_object_that_is_gone_is_refused(cube, state):
     assert state() == before
 
 
+@pytest.mark.parametrize("where", ["new", "turned", "nowhere"])
+def test_a_weather_object_in_another_scene_is_refused_naming_that_scene(cube, state, where):
+    """Issue 19, item 11: only this scene is evaluated, so another scene's lamp has a stale transform (a new
+    one's reads as rain from above); it is refused before anything is read, saying where it is."""
+    other = bpy.data.scenes.new("Elsewhere")
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    if where != "nowhere":
+        other.collection.objects.link(sun)
+    if where == "turned":
+        sun.rotation_euler = Euler((np.pi, 0.0, 0.0))  # shines up: rain from below
+        other.view_layers[0].update()
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(exposure_strength=1.0, exposure_object="Sun")
+    message = str(caught.value).strip()
+    assert "\n" not in message
+    assert message.startswith("Error: the Weather Object 'Sun' is not in this scene ('Scene'; "), message
+    assert ("it is in no scene)" if where == "nowhere" else "it is in scene 'Elsewhere')") in message, message
+    assert state() == before
+    # linked into this scene too, it is used, turned as it is
+    bpy.context.scene.collection.objects.link(sun)
+    assert bpy.ops.object.weather_stone(exposure_strength=1.0, exposure_object="Sun") == {'FINISHED'}
+    top, bottom = depth_by_height(bpy.context.active_object)
+    assert bottom >= 2 * top if where == "turned" else top >= 2 * bottom
+
+
 @pytest.mark.parametrize("mode", ['SPHEROIDAL', 'CAVERNOUS'])
 def test_the_tafoni_modes_run_from_the_operator(cube, mode):
     assert bpy.ops.object.weather_stone(mode=mode, steps=30, bubble_radius=3.0) == {'FINISHED'}
