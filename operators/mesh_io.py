@@ -167,28 +167,40 @@ def surface_area(mesh) -> float:
     return float(areas.sum(dtype=np.float64))
 
 
+# What a mask may be besides a vertex group: a per-vertex number, or a colour read by its brightness.
+MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
+
+
+def is_mask_attribute(attribute) -> bool:
+    return attribute is not None and attribute.domain == 'POINT' and attribute.data_type in MASK_ATTRIBUTE_TYPES
+
+
 def point_mask(obj, depsgraph, name: str) -> np.ndarray:
     """(V,) float32 of the evaluated object's vertices: the weights of vertex group `name` (0 where a
     vertex is not in it), or the point attribute `name` (a float, or a colour by its luminance).
 
-    Raises WeatheringError naming what the object does have when it has neither.
+    Raises WeatheringError naming what the object does have when it has neither, and what the attribute
+    is when it is not a point float or colour.
     """
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
         count = len(mesh.vertices)
         attribute = mesh.attributes.get(name)
-        if attribute is not None and attribute.domain == 'POINT' and attribute.data_type in {'FLOAT', 'FLOAT_COLOR',
-                                                                                            'BYTE_COLOR'}:
+        if is_mask_attribute(attribute):
             values = read_attribute(mesh, name)
             if values.ndim == 2:  # colours: their luminance, as Blender's Color → BW node (Rec. 709)
                 values = values[:, :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
             return values.astype(np.float32)
         group = obj.vertex_groups.get(name)
         if group is None:
+            if attribute is not None:
+                raise WeatheringError(
+                    f"'{obj.name}': the mask '{name}' is {_attribute_kind(attribute)}; a mask must be a point-domain "
+                    "float or colour attribute, or a vertex group: convert it (Attributes ▸ Convert Attribute), "
+                    "or paint a vertex group")
             groups = [g.name for g in obj.vertex_groups]
-            points = [a.name for a in mesh.attributes if a.domain == 'POINT' and not a.name.startswith(".")
-                      and a.data_type in {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'} and a.name != "position"]
+            points = [a.name for a in mesh.attributes if is_mask_attribute(a) and not a.name.startswith(".")]
             have = ", ".join(repr(n) for n in groups + points) or "none"
             raise WeatheringError(f"'{obj.name}' has no vertex group or point attribute '{name}' to mask with "
                                   f"(it has: {have}); paint one in Weight Paint, or clear Mask")
@@ -203,3 +215,11 @@ def point_mask(obj, depsgraph, name: str) -> np.ndarray:
         return weights
     finally:
         evaluated.to_mesh_clear()
+
+
+def _attribute_kind(attribute) -> str:
+    """'a Face attribute of type Boolean', in the names Blender's Attributes panel shows."""
+    properties = attribute.bl_rna.properties
+    domain = properties["domain"].enum_items[attribute.domain].name
+    data_type = properties["data_type"].enum_items[attribute.data_type].name
+    return f"{'an' if domain[0] in 'AEIOU' else 'a'} {domain} attribute of type {data_type}"

@@ -18,6 +18,7 @@ from bpy.props import (
 )
 
 from ..core import options, pipeline
+from .mesh_io import is_mask_attribute
 
 # AddonPreferences must be keyed by the add-on's own package, which is one level above this module.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
@@ -44,8 +45,7 @@ def _mask_names(_self, context, edit_text):
         return []
     names = [(g.name, "Vertex group") for g in obj.vertex_groups]
     names += [(a.name, "Point attribute") for a in obj.data.attributes
-              if a.domain == 'POINT' and a.data_type in MASK_ATTRIBUTE_TYPES and not a.name.startswith(".")
-              and a.name != "position"]
+              if is_mask_attribute(a) and not a.name.startswith(".")]
     text = edit_text.lower()
     return [n for n in names if text in n[0].lower()]
 
@@ -54,8 +54,6 @@ def _exposure_objects(_self, context, edit_text):
     text = edit_text.lower()
     return [(o.name, o.type.title()) for o in context.scene.objects if text in o.name.lower()]
 
-
-MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
 
 MATERIAL_KINDS = (
     ('GRAINS', "Grains", "Voronoi mineral grains, like sandstone or granite"),

@@ -84,6 +84,27 @@ def test_a_missing_mask_is_refused_naming_what_there_is(cube, state):
     assert state() == before
 
 
+@pytest.mark.parametrize("domain, data_type, what", [
+    ('FACE', 'FLOAT', "a Face attribute of type Float"),
+    ('EDGE', 'FLOAT', "an Edge attribute of type Float"),
+    ('CORNER', 'FLOAT_COLOR', "a Face Corner attribute of type Color"),
+    ('POINT', 'INT', "a Point attribute of type Integer"),
+    ('POINT', 'BOOLEAN', "a Point attribute of type Boolean"),
+    ('POINT', 'FLOAT_VECTOR', "a Point attribute of type Vector"),
+])
+def test_a_mask_attribute_of_the_wrong_kind_is_refused_saying_what_it_is(cube, state, domain, data_type, what):
+    """Issue 19, item 12: it was reported as missing, beside a list of what there is that left it out."""
+    cube.data.attributes.new("wet", data_type, domain)
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(mask="wet")
+    message = str(caught.value).strip()
+    assert message == (f"Error: 'Cube': the mask 'wet' is {what}; a mask must be a point-domain float or colour "
+                       "attribute, or a vertex group: convert it (Attributes ▸ Convert Attribute), or paint a "
+                       "vertex group")
+    assert state() == before
+
+
 def test_rain_from_a_sun_lamp_wears_the_side_it_shines_on(cube):
     bpy.ops.object.light_add(type='SUN')
     sun = bpy.context.active_object
