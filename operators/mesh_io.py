@@ -179,13 +179,13 @@ def point_mask(obj, depsgraph, name: str) -> np.ndarray:
     """(V,) float32 of the evaluated object's vertices: the weights of vertex group `name` (0 where a
     vertex is not in it), or the point attribute `name` (a float, or a colour by its luminance).
 
-    Raises WeatheringError naming what the object does have when it has neither, and what the attribute
-    is when it is not a point float or colour.
+    Raises WeatheringError naming what the object does have when it has neither, what the attribute is
+    when it is not a point float or colour, and the modifier that drops it when the object has it but the
+    evaluated mesh (what is weathered) does not: weights that vanish read as 0, which weathers nothing.
     """
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        count = len(mesh.vertices)
         attribute = mesh.attributes.get(name)
         if is_mask_attribute(attribute):
             values = read_attribute(mesh, name)
@@ -193,10 +193,18 @@ def point_mask(obj, depsgraph, name: str) -> np.ndarray:
                 values = values[:, :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
             return values.astype(np.float32)
         group = obj.vertex_groups.get(name)
-        if group is None:
-            if attribute is not None:
+        if group is not None:
+            weights, members = _group_weights(mesh, group.index)
+            if members or not _in_group(obj.data, group.index):
+                return weights
+            kind = "vertex group"
+        elif is_mask_attribute(obj.data.attributes.get(name)):
+            kind = "point attribute"
+        else:
+            wrong = attribute if attribute is not None else obj.data.attributes.get(name)
+            if wrong is not None:
                 raise WeatheringError(
-                    f"'{obj.name}': the mask '{name}' is {_attribute_kind(attribute)}; a mask must be a point-domain "
+                    f"'{obj.name}': the mask '{name}' is {_attribute_kind(wrong)}; a mask must be a point-domain "
                     "float or colour attribute, or a vertex group: convert it (Attributes ▸ Convert Attribute), "
                     "or paint a vertex group")
             groups = [g.name for g in obj.vertex_groups]
@@ -204,17 +212,38 @@ def point_mask(obj, depsgraph, name: str) -> np.ndarray:
             have = ", ".join(repr(n) for n in groups + points) or "none"
             raise WeatheringError(f"'{obj.name}' has no vertex group or point attribute '{name}' to mask with "
                                   f"(it has: {have}); paint one in Weight Paint, or clear Mask")
-        weights = np.zeros(count, np.float32)
-        index = group.index
-        # Vertex groups have no buffer access; a vertex lists only the groups it belongs to.
-        for vertex in mesh.vertices:
-            for membership in vertex.groups:
-                if membership.group == index:
-                    weights[vertex.index] = membership.weight
-                    break
-        return weights
     finally:
         evaluated.to_mesh_clear()
+    # The object has the mask and the evaluated mesh lost it (a Remesh rebuilds every vertex): say which
+    # modifier, found once the mesh above is let go, since finding it evaluates the object again.
+    if kind == "vertex group":
+        def present(mesh):
+            return _group_weights(mesh, group.index)[1]
+    else:
+        def present(mesh):
+            return is_mask_attribute(mesh.attributes.get(name))
+    raise WeatheringError(
+        f"'{obj.name}': the mask {kind} '{name}' is on the object, but {_dropping_modifier(obj, depsgraph, present)} "
+        "removes it from the evaluated mesh that is weathered; apply the modifier and paint the mask on the "
+        "result, or turn the modifier off")
+
+
+def _group_weights(mesh, index: int) -> tuple[np.ndarray, bool]:
+    """(the weights of vertex group `index` per vertex, whether any vertex is in the group at all)."""
+    weights = np.zeros(len(mesh.vertices), np.float32)
+    members = False
+    # Vertex groups have no buffer access; a vertex lists only the groups it belongs to.
+    for vertex in mesh.vertices:
+        for membership in vertex.groups:
+            if membership.group == index:
+                weights[vertex.index] = membership.weight
+                members = True
+                break
+    return weights, members
+
+
+def _in_group(mesh, index: int) -> bool:
+    return any(membership.group == index for vertex in mesh.vertices for membership in vertex.groups)
 
 
 def _attribute_kind(attribute) -> str:
@@ -223,3 +252,34 @@ def _attribute_kind(attribute) -> str:
     domain = properties["domain"].enum_items[attribute.domain].name
     data_type = properties["data_type"].enum_items[attribute.data_type].name
     return f"{'an' if domain[0] in 'AEIOU' else 'a'} {domain} attribute of type {data_type}"
+
+
+def _dropping_modifier(obj, depsgraph, present) -> str:
+    """Which of obj's modifiers makes `present(evaluated mesh)` false, as "its modifier 'Remesh'": the first
+    whose result lacks it, found by evaluating the stack up to each one in turn (the viewport switches
+    are put back as they were). A linked object's stack cannot be switched: all its modifiers are named."""
+    enabled = [m for m in obj.modifiers if m.show_viewport]
+    if len(enabled) == 1:
+        return f"its modifier '{enabled[0].name}'"
+    if not enabled or obj.library is not None or obj.override_library is not None:
+        names = ", ".join(f"'{m.name}'" for m in enabled)
+        return f"one of its modifiers ({names})" if enabled else "its evaluation"
+    try:
+        for k, modifier in enumerate(enabled[:-1]):
+            for later in enabled[k + 1:]:
+                later.show_viewport = False
+            depsgraph.update()
+            evaluated = obj.evaluated_get(depsgraph)
+            mesh = evaluated.to_mesh()
+            try:
+                if not present(mesh):
+                    return f"its modifier '{modifier.name}'"
+            finally:
+                evaluated.to_mesh_clear()
+            for later in enabled[k + 1:]:
+                later.show_viewport = True
+        return f"its modifier '{enabled[-1].name}'"
+    finally:
+        for modifier in enabled:
+            modifier.show_viewport = True
+        depsgraph.update()

@@ -84,6 +84,54 @@ def test_a_missing_mask_is_refused_naming_what_there_is(cube, state):
     assert state() == before
 
 
+def all_one_mask(obj, kind):
+    """The whole stone painted (weight 1 everywhere): a mask that changes nothing, unless it is lost."""
+    if kind == "group":
+        obj.vertex_groups.new(name="all").add(range(len(obj.data.vertices)), 1.0, 'REPLACE')
+    else:
+        attribute = obj.data.attributes.new("all", 'FLOAT', 'POINT')
+        attribute.data.foreach_set("value", np.ones(len(obj.data.vertices), np.float32))
+
+
+@pytest.mark.parametrize("kind", ["group", "attribute"])
+@pytest.mark.parametrize("stack, culprit", [(("REMESH",), "Remesh"),
+                                            (("BEVEL", "REMESH", "TRIANGULATE"), "Remesh"),
+                                            (("TRIANGULATE", "REMESH"), "Remesh")])
+def test_a_mask_a_modifier_drops_is_refused_naming_the_modifier(cube, state, kind, stack, culprit):
+    """Issue 19, item 5: a Remesh under the stone rebuilds every vertex without the painted weights, which
+    then read as 0: an all-one mask weathered nothing and reported success."""
+    all_one_mask(cube, kind)
+    for kind_of_modifier in stack:
+        cube.modifiers.new(kind_of_modifier.title(), kind_of_modifier)
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(mask="all")
+    message = str(caught.value).strip()
+    what = "vertex group" if kind == "group" else "point attribute"
+    assert message == (f"Error: 'Cube': the mask {what} 'all' is on the object, but its modifier '{culprit}' "
+                       "removes it from the evaluated mesh that is weathered; apply the modifier and paint the "
+                       "mask on the result, or turn the modifier off")
+    assert state() == before
+    assert all(m.show_viewport for m in cube.modifiers)  # the stack was switched back as it was
+
+
+@pytest.mark.parametrize("kind", ["group", "attribute"])
+def test_a_mask_the_modifiers_keep_still_says_where(cube, kind):
+    """No false alarm: Bevel and Triangulate carry the weights over to the vertices they make."""
+    if kind == "group":
+        top_half_group(cube, "top")
+    else:
+        co = np.empty(len(cube.data.vertices) * 3, np.float32)
+        cube.data.vertices.foreach_get("co", co)
+        top = (co.reshape(-1, 3)[:, 2] > 0).astype(np.float32)
+        cube.data.attributes.new("top", 'FLOAT', 'POINT').data.foreach_set("value", top)
+    cube.modifiers.new("Bevel", 'BEVEL')
+    cube.modifiers.new("Triangulate", 'TRIANGULATE')
+    assert bpy.ops.object.weather_stone(mask="top") == {'FINISHED'}
+    top, bottom = depth_by_height(bpy.data.objects["Cube_weathered"])
+    assert top > 0.003 and bottom < 0.1 * top
+
+
 @pytest.mark.parametrize("domain, data_type, what", [
     ('FACE', 'FLOAT', "a Face attribute of type Float"),
     ('EDGE', 'FLOAT', "an Edge attribute of type Float"),
