@@ -15,7 +15,7 @@ from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob
 from ..core import memory
 from . import image_stack, mesh_io
-from .properties import preferences, weather_settings
+from .properties import HOLLOWS, preferences, weather_settings
 
 
 def selected_meshes(context) -> list:
@@ -160,6 +160,25 @@ def active_estimate(context):
     return pipeline.estimate(bounds[0], bounds[1], settings, budget=budget), budget
 
 
+def check_hollows(objects, props) -> None:
+    """Hollows are drawn by the StoneWeathering material, which Materials: Source replaces with the
+    source's own wherever it has one: refused then, rather than computed and dropped without a word.
+
+    (Refused, not painted into copies of the source's materials: their node trees are the artist's, any
+    shape at all, and a result whose materials differ from its source's is not what Source promises.)
+    """
+    if props.hollows == 'NONE' or props.materials != 'SOURCE':
+        return
+    for obj in objects:
+        names = [slot.material.name for slot in obj.material_slots if slot.material is not None]
+        if names:
+            hollows = next(name for key, name, _ in HOLLOWS if key == props.hollows)
+            raise WeatheringError(
+                f"'{obj.name}': Hollows ({hollows}) needs Materials: Minerals: it is drawn by the StoneWeathering "
+                f"material, and Materials: Source gives the result the source's own "
+                f"({', '.join(repr(n) for n in names)}); set Materials to Minerals, or Hollows to None")
+
+
 def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
     """Read everything a job needs from Blender (meshes, images) and refuse what cannot work.
 
@@ -174,6 +193,7 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
         if linked is not None:
             raise WeatheringError(f"'{linked.name}' is linked from another file and cannot be replaced; "
                                   "turn Keep Original on")
+    check_hollows(objects, props)
     settings = weather_settings(props)
     if props.exposure_object and props.exposure_strength > 0:
         direction = exposure_direction(props.exposure_object, context.scene)

@@ -265,7 +265,7 @@ class WeatherProperties:
     hollows: EnumProperty(
         name="Hollows",
         description="What the StoneWeathering material does where the accessibility is small (turns "
-                    "Accessibility on)",
+                    "Accessibility on). Needs Materials: Minerals when the source has materials of its own",
         items=HOLLOWS, default='NONE',
     )
     materials: EnumProperty(

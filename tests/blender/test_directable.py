@@ -240,6 +240,30 @@ def test_moss_in_the_hollows_reads_a_labelled_accessibility_attribute(ext, cube)
     assert principled.inputs["Base Color"].links[0].from_node.name == "Moss in hollows"
 
 
+@pytest.mark.parametrize("hollows", ['MOSS', 'DARKEN'])
+def test_hollows_with_the_sources_materials_are_refused_and_leave_nothing(cube, state, hollows):
+    """Issue 19, item 6: Materials: Source puts the source's materials on the result, so the StoneWeathering
+    variant that draws the hollows went unused: the job reported success, the hollows were nowhere and
+    "StoneWeathering Moss" was left in the file. Refused, naming the fix, with nothing made."""
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(hollows=hollows, materials='SOURCE')
+    name = hollows.title()
+    assert str(caught.value).strip() == (
+        f"Error: 'Cube': Hollows ({name}) needs Materials: Minerals: it is drawn by the StoneWeathering material, "
+        "and Materials: Source gives the result the source's own ('Material'); set Materials to Minerals, or "
+        "Hollows to None")
+    assert state() == before  # no "StoneWeathering Moss" (state() lists every material)
+
+
+def test_hollows_with_materials_source_on_a_source_without_materials_get_the_stone_material(cube):
+    """A source with no material gives StoneWeathering under Materials: Source too: its hollows work."""
+    cube.data.materials.clear()
+    assert bpy.ops.object.weather_stone(hollows='MOSS', materials='SOURCE') == {'FINISHED'}
+    result = bpy.context.active_object
+    assert [slot.material.name for slot in result.material_slots] == ["StoneWeathering Moss"]
+
+
 def test_no_accessibility_unless_asked(cube):
     assert bpy.ops.object.weather_stone() == {'FINISHED'}
     assert "accessibility" not in bpy.context.active_object.data.attributes
