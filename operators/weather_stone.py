@@ -45,8 +45,14 @@ def write_all(context, job, props, surfaces, notes: Optional[list] = None, info:
     sequence = props.sequence
     if sequence and not props.keep_original:
         notes.append("The aging sequence adds its steps beside the original; Keep Original off was ignored")
+    materials = set(bpy.data.materials)
     written = (write_sequence if sequence else write_results)(context, job, props, notes)
     lines = carry_over_results(written, surfaces, job.inputs, props.materials)
+    # Every result is written with StoneWeathering, then Materials: Source gives those whose source has
+    # materials the source's own: one made here that no result kept would only be left over in the file.
+    for material in set(bpy.data.materials) - materials:
+        if material.users == 0:
+            bpy.data.materials.remove(material)
     if info is not None:
         info.extend(lines)
     return written

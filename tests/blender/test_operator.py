@@ -407,6 +407,22 @@ def test_weathering_errors_on_the_worker_reach_the_main_thread(ext, settings):
     assert isinstance(job.error, ext.core.errors.WeatheringError)
 
 
+def test_materials_source_leaves_no_unused_stone_material(settings, select):
+    """Issue 19, item 6 (what it left behind): results are written with StoneWeathering and then take their
+    source's materials; one no result kept is not left in bpy.data. A source without materials keeps it."""
+    settings.materials = 'SOURCE'
+    cube = bpy.data.objects["Cube"]
+    assert bpy.ops.object.weather_stone() == {'FINISHED'}
+    assert [s.material.name for s in bpy.data.objects["Cube_weathered"].material_slots] == ["Material"]
+    assert not any(m.name.startswith("StoneWeathering") for m in bpy.data.materials)
+    bpy.ops.mesh.primitive_ico_sphere_add(location=(4, 0, 0))
+    bare = bpy.context.active_object
+    select(cube, bare)
+    assert bpy.ops.object.weather_stone() == {'FINISHED'}
+    assert [s.material.name for s in bpy.data.objects[f"{bare.name}_weathered"].material_slots] == ["StoneWeathering"]
+    assert [s.material.name for s in bpy.data.objects["Cube_weathered.001"].material_slots] == ["Material"]
+
+
 # --- refusals -------------------------------------------------------------------------------------------
 
 def test_poll_explains_an_empty_selection(select):
