@@ -5,6 +5,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from ..core import pipeline
 from ..core.errors import WeatheringError
 from ..core.jobs import WeatherJob
 from . import mesh_io
@@ -92,7 +93,7 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
     # Every check before the first write, so a refusal never leaves half the selection weathered.
     for item, result in zip(job.inputs, job.results):
         if result is not None and len(result.faces) == 0:
-            raise WeatheringError(f"Weathering removed all of '{item.name}'; lower the radius or iterations")
+            raise WeatheringError(f"Weathering removed all of '{item.name}'; {pipeline.worn_advice(props.mode)}")
     active = context.view_layer.objects.active
     active_name = active.name if active is not None else None
     written = []

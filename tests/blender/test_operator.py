@@ -423,6 +423,23 @@ def test_materials_source_leaves_no_unused_stone_material(settings, select):
     assert [s.material.name for s in bpy.data.objects["Cube_weathered.001"].material_slots] == ["Material"]
 
 
+@pytest.mark.parametrize("mode, advice", [('MORPHOLOGICAL', "lower the radius or the iterations"),
+                                          ('SPHEROIDAL', "lower the steps or make its minerals more durable "
+                                                         "(a lower radius ×)")])
+def test_a_result_with_no_faces_is_refused_in_its_modes_terms(ext, settings, state, mode, advice):
+    """Issue 19, item 10: the last check before anything is written names what that mode has."""
+    settings.mode = mode
+    job = ext.operators.inputs.prepare_job(bpy.context, settings)
+    job.run()
+    result = job.results[0]
+    result.faces = result.faces[:0]  # what core never hands back, and the writer refuses all the same
+    before = state()
+    with pytest.raises(ext.core.errors.WeatheringError) as caught:
+        ext.operators.weather_stone.write_all(bpy.context, job, settings, {})
+    assert str(caught.value) == f"Weathering removed all of 'Cube'; {advice}"
+    assert state() == before
+
+
 # --- refusals -------------------------------------------------------------------------------------------
 
 def test_poll_explains_an_empty_selection(select):

@@ -1,4 +1,7 @@
 """weather_mesh and estimate: what the operator and the file command rely on."""
+import dataclasses
+import re
+
 import numpy as np
 import pytest
 import trimesh
@@ -104,6 +107,65 @@ def test_whole_object_eroded_away_is_refused(box):
     v, f = box
     with pytest.raises(WeatheringError, match="removed the whole object"):
         weather_mesh(v, f, WeatherSettings(resolution=24, radius=9))
+
+
+# Issue 19, item 10: the spheroidal and cavernous modes have steps, a bubble radius and durability, not an
+# erosion radius and iterations; a stone they wear away is told what to change in those terms.
+
+def plate(thickness):
+    m = trimesh.creation.box(extents=(1.0, 1.0, thickness))
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def worn_away(v, f, settings):
+    with pytest.raises(WeatheringError, match="weathering removed the whole object") as caught:
+        weather_mesh(v, f, settings)
+    message = str(caught.value)
+    assert "iterations" not in message and "erosion radius" not in message and "lower the radius" not in message
+    return message
+
+
+def test_a_plate_spheroidal_steps_wear_away_is_told_its_steps_and_bubble_radius():
+    v, f = plate(0.2)  # 8 voxels at resolution 32
+    settings = WeatherSettings(resolution=32, mode="spheroidal", steps=60, bubble_radius=4)
+    message = worn_away(v, f, settings)
+    assert "60 spheroidal steps wear up to 60 voxel layers from every side" in message
+    assert "make its minerals more durable (a lower radius ×)" in message
+    assert "lower the bubble radius (4 voxels" in message  # the ball is as wide as the plate is thick
+    factor, below = (int(x) for x in re.search(r"at least (\d+)×, lower the steps below (\d+),", message).groups())
+    assert factor * 4 > 60  # a lower bound: the plate is at most 8 voxels thick, 4 a side
+    # the advice holds: that many steps fewer leave a stone (each wears at most a layer)
+    out = weather_mesh(v, f, dataclasses.replace(settings, steps=below - 1))
+    assert len(out.faces) > 0 and out.stats["voxels_after"] > 0
+
+
+def test_a_thick_stone_worn_away_by_its_steps_is_told_to_lower_them():
+    # The morphological message's "thick enough" branch said "lower the radius or the iterations" here.
+    v, f = plate(1.0)
+    message = worn_away(v, f, WeatherSettings(resolution=24, mode="spheroidal", steps=200, bubble_radius=4))
+    assert "200 spheroidal steps wear up to 200 voxel layers" in message
+    assert "lower the steps below 12," in message  # the cube's centre is 12 voxels from its faces
+    assert "bubble radius" not in message  # the ball is smaller than the stone: it is not what wears it all
+
+
+def test_pieces_dropped_after_the_steps_are_told_as_drop_fragments():
+    parts = [trimesh.creation.box((0.3, 0.3, 0.3)), trimesh.creation.box((0.3, 0.3, 0.3)),
+             trimesh.creation.box((0.6, 0.05, 0.05))]  # a dumbbell: the bar wears through first
+    parts[0].apply_translation((-0.35, 0, 0))
+    parts[1].apply_translation((0.35, 0, 0))
+    m = trimesh.util.concatenate(parts)
+    # (no smoothing, so the mesh's pieces are the voxels' pieces: a blur may bridge a one-voxel gap)
+    settings = WeatherSettings(resolution=40, mode="spheroidal", steps=2, bubble_radius=3, drop_fragments=0.6,
+                               smoothing=0.0)
+    message = worn_away(m.vertices, m.faces, settings)
+    assert message.endswith("its 2 spheroidal steps left only pieces smaller than Drop Fragments (0.6 of the stone), "
+                            "which were dropped; lower the steps or Drop Fragments, or make its minerals more durable "
+                            "(a lower radius ×)")
+    kept = weather_mesh(m.vertices, m.faces, dataclasses.replace(settings, drop_fragments=0.0))
+    pieces = trimesh.Trimesh(kept.vertices, kept.faces).split(only_watertight=False)
+    assert len(pieces) == 2  # what the message says: the steps left the two ends, each under 0.6 of it
+    stone = 2 * 0.3 ** 3 + 0.4 * 0.05 ** 2  # the two ends and the bar between them
+    assert all(0 < p.volume < 0.6 * stone for p in pieces)
 
 
 def test_empty_mesh_is_refused():
