@@ -57,12 +57,27 @@ def _windows_available() -> int | None:
     return int(status.ullAvailPhys)
 
 
+# What set a job's budget (memory_limit's three sources), for a refusal to name.
+FROM_VARIABLE, FROM_PREFERENCE, FROM_AVAILABLE = "variable", "preference", "available"
+
+
 def memory_limit(preference_mib: float = 0.0, available: int | None = ...) -> int | None:
     """The byte budget for one job, or None for no limit.
 
     The environment variable wins outright (it may knowingly allow swapping); the preference can only
     lower the budget below what is available, never promise memory the machine does not have.
     """
+    return _budget(preference_mib, available)[0]
+
+
+def limit_source(preference_mib: float = 0.0, available: int | None = ...) -> str | None:
+    """What set ``memory_limit``'s budget with the same arguments: FROM_VARIABLE, FROM_PREFERENCE (it is
+    below what is available) or FROM_AVAILABLE; None when there is no limit but an infinite variable's or
+    an unknown amount."""
+    return _budget(preference_mib, available)[1]
+
+
+def _budget(preference_mib: float, available) -> tuple[int | None, str | None]:
     override = os.environ.get(LIMIT_ENV, "").strip()
     if override:
         try:
@@ -70,15 +85,29 @@ def memory_limit(preference_mib: float = 0.0, available: int | None = ...) -> in
         except ValueError:
             value = math.nan
         if value == math.inf:
-            return None  # "as much as you like": no job is refused for its size
+            return None, None  # "as much as you like": no job is refused for its size
         if math.isfinite(value):
-            return int(value)
+            return int(value), FROM_VARIABLE
     if available is ...:
         available = available_bytes()
     if 0 < preference_mib < math.inf:  # an infinite preference caps nothing below what is available
         preferred = int(preference_mib * MIB)
-        return preferred if available is None else min(preferred, available)
-    return available
+        if available is None or preferred <= available:
+            return preferred, FROM_PREFERENCE
+    return available, None if available is None else FROM_AVAILABLE
+
+
+def over_budget(needed: int, limit: int, source: str | None, detail: str = "") -> str:
+    """The words of a refusal for a job of `needed` bytes over the budget `limit` that `source` set (as
+    ``limit_source`` says), naming that source and what to change; detail follows the figure (the grid)."""
+    if source == FROM_VARIABLE:
+        budget, fix = f"the {LIMIT_ENV} variable allows only {format_bytes(limit)}", f"or raise {LIMIT_ENV}"
+    elif source == FROM_PREFERENCE:
+        budget = f"the add-on's Memory Limit preference allows only {format_bytes(limit)}"
+        fix = "or raise Memory Limit (Preferences ▸ Add-ons ▸ Stone Weathering)"
+    else:
+        budget, fix = f"only {format_bytes(limit)} is available now", "or close other programs"
+    return f"would need about {format_bytes(needed)}{detail} but {budget}; lower the resolution, {fix}"
 
 
 def format_bytes(n: int) -> str:

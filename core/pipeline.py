@@ -276,19 +276,22 @@ def voxel_size_for(lower, upper, settings: WeatherSettings) -> float:
     return extent / int(settings.resolution)
 
 
-def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None) -> Estimate:
-    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated;
-    the tiled figures when the job runs in tiles (``core.tiles.use_tiles`` with this memory budget in
-    bytes, default the memory available)."""
+def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None,
+             directed: bool = False) -> Estimate:
+    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated:
+    of the plan ``weather_mesh`` runs with this memory budget in bytes (default the memory available), the
+    tiled figures when it runs in tiles (``tiled_plan``). directed: a painted mask is given (it runs dense)."""
     check_settings(settings)
-    from . import tiles
     from .voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
-    if tiles.use_tiles(grid.shape, settings, budget):
-        tiled = tiles.estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
-        return Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
+    dense = _dense_estimate(grid, h, settings)
+    tiled = tiled_plan(grid, settings, budget, directed=directed, dense=dense)
+    return dense if tiled is None else Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
+
+
+def _dense_estimate(grid, h: float, settings: WeatherSettings) -> Estimate:
     n = grid.voxel_count
     if settings.mode == "morphological":
         work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
@@ -298,6 +301,28 @@ def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] =
     # Each kept step holds its stone as bits until it is meshed.
     kept = n * (int(settings.iterations) - 1) // 8 if settings.keep_steps else 0
     return Estimate(grid.shape, h, int(n * BYTES_PER_VOXEL + FIXED_BYTES + kept), float(seconds))
+
+
+def tiled_plan(grid, settings: WeatherSettings, budget: Optional[int] = None, *, directed: bool = False,
+               dense: Optional[Estimate] = None):
+    """The tiled estimate (``core.tiles.TiledEstimate``) when the job on `grid` runs in tiles, None when it
+    runs dense: what ``estimate`` reports and ``weather_mesh`` runs.
+
+    In tiles when ``core.tiles.use_tiles`` says so (an explicit tile size, or automatic and the dense job
+    would not fit the budget), except that automatic keeps a job dense that the tiles would need more
+    memory for than it (a small grid under a budget below the fixed part, where halos and the tiles' own
+    machinery cost more than they save): either is refused then, and the refusal quotes the smaller.
+    """
+    from . import tiles
+    from .voxelise import MAX_VOXELS
+
+    if not tiles.use_tiles(grid.shape, settings, budget, directed=directed):
+        return None
+    tiled = tiles.estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
+    dense = _dense_estimate(grid, grid.voxel_size, settings) if dense is None else dense
+    if not int(settings.tile_size) and grid.voxel_count <= MAX_VOXELS and tiled.peak_bytes >= dense.peak_bytes:
+        return None
+    return tiled
 
 
 def _worn_away(settings: WeatherSettings, sdf, distance) -> str:
@@ -463,7 +488,8 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
 
     In tiles (core.tiles) when ``settings.tile_size`` says so, or with 0 when the dense job would not fit
-    ``memory_budget`` (bytes; default the memory available): the same result. executor: any
+    ``memory_budget`` (bytes; default the memory available) and the tiles need less (``tiled_plan``, which
+    ``estimate`` reports): the same result. executor: any
     ``concurrent.futures.Executor`` the tiles run on (default: threads in this process).
 
     point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
@@ -492,11 +518,12 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     h = voxel_size_for(lower, upper, settings)
     from . import tiles
 
-    if tiles.use_tiles(voxelise.grid_for(lower, upper, h, 0).shape, settings, memory_budget,
-                       directed=mask is not None):
+    if tiled_plan(voxelise.grid_for(lower, upper, h, 0), settings, memory_budget,
+                  directed=mask is not None) is not None:
         return tiles.weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
                                    budget=memory_budget)
-    # Automatic, and the dense job fits: still tiles where the stone fills little of its grid.
+    # Automatic, and dense (it fits, or tiles would need more): still tiles where the stone fills little of
+    # its grid.
     plan = tiles.sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
     if plan is not None:
         return tiles.weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)

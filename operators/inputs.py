@@ -55,8 +55,8 @@ def read_objects(context, objects, settings, mask: str = "", budget: Optional[in
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
         bounds = named(obj.name, pipeline.face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
-                                  named(obj.name, _estimate, *bounds, settings, budget), bounds,
-                                  point_mask=point_mask))
+                                  named(obj.name, _estimate, *bounds, settings, budget, point_mask is not None),
+                                  bounds, point_mask=point_mask))
     return inputs
 
 
@@ -82,9 +82,10 @@ def exposure_direction(name: str, scene=None) -> tuple:
     return tuple(float(x) for x in z / np.linalg.norm(z))
 
 
-def _estimate(lower, upper, settings, budget):
-    # The budget decides whether the job runs in tiles, whose figures the memory check then compares.
-    return pipeline.estimate(lower, upper, settings, budget=budget)
+def _estimate(lower, upper, settings, budget, directed=False):
+    # The budget (and a mask, which keeps it dense) decides whether the job runs in tiles, whose figures the
+    # memory check then compares.
+    return pipeline.estimate(lower, upper, settings, budget=budget, directed=directed)
 
 
 def named(name: str, check, *args):
@@ -114,34 +115,39 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: pipeline.WeatherSetti
         across = float(np.max(item.bounds[1] - item.bounds[0])) / size
         if across < pipeline.MIN_RESOLUTION:
             item.voxel_size = pipeline.voxel_size_for(*item.bounds, settings)
-            item.estimate = _estimate(*item.bounds, settings, budget)
+            item.estimate = _estimate(*item.bounds, settings, budget, item.point_mask is not None)
             item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
                          f"one it would share with '{largest.name}' ({size:.3g}) it would be only "
                          f"{across:.2g} voxels across")
         else:
-            item.estimate = _estimate(*item.bounds, shared, budget)
+            item.estimate = _estimate(*item.bounds, shared, budget, item.point_mask is not None)
             if item is not largest:
                 item.hint = (f"it shares the voxel size of '{largest.name}' ({size:.3g}); weathered on its own "
                              "it gets a finer one")
     return shared
 
 
-def check_memory(inputs: list[ObjectInput], limit: Optional[int]) -> None:
-    """Refuse before allocating: objects run one after another, so the biggest one sets the peak."""
+def check_memory(inputs: list[ObjectInput], limit: Optional[int], source: Optional[str] = None) -> None:
+    """Refuse before allocating: objects run one after another, so the biggest one sets the peak. source:
+    what set the limit (``core.memory.limit_source``), which the refusal names."""
     if limit is None or not inputs:
         return
     worst = max(inputs, key=lambda i: i.estimate.peak_bytes)
     if worst.estimate.peak_bytes > limit:
         shape = "×".join(str(n) for n in worst.estimate.grid_shape)
-        raise WeatheringError(
-            f"'{worst.name}' would need about {memory.format_bytes(worst.estimate.peak_bytes)} "
-            f"(grid {shape}) but only {memory.format_bytes(limit)} is available; lower the resolution"
-        )
+        raise WeatheringError(f"'{worst.name}' "
+                              + memory.over_budget(worst.estimate.peak_bytes, limit, source, f" (grid {shape})"))
 
 
 def memory_budget(context) -> Optional[int]:
     prefs = preferences(context)
     return memory.memory_limit(prefs.memory_limit if prefs else 0.0)
+
+
+def budget_source(context) -> Optional[str]:
+    """What set memory_budget's figure (``core.memory.limit_source``)."""
+    prefs = preferences(context)
+    return memory.limit_source(prefs.memory_limit if prefs else 0.0)
 
 
 def active_estimate(context):
@@ -157,7 +163,9 @@ def active_estimate(context):
     bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
     settings = weather_settings(context.scene.stone_weathering)
     budget = memory_budget(context)
-    return pipeline.estimate(bounds[0], bounds[1], settings, budget=budget), budget
+    # A mask keeps the job dense, as the operator's estimate knows from the mask it reads.
+    directed = bool(context.scene.stone_weathering.mask)
+    return pipeline.estimate(bounds[0], bounds[1], settings, budget=budget, directed=directed), budget
 
 
 def check_hollows(objects, props) -> None:
@@ -202,7 +210,7 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
     budget = memory_budget(context)
     inputs = read_objects(context, objects, settings, props.mask, budget)
     settings = shared_voxel_size(inputs, settings, budget)
-    check_memory(inputs, budget)
+    check_memory(inputs, budget, budget_source(context))
     if props.material_source == 'IMAGE_STACK':
         images = image_stack.load_images(props.image_folder)
         settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))

@@ -470,13 +470,64 @@ def refused(match, state, **props):
 
 def test_a_job_too_big_for_memory_is_refused(settings, state, monkeypatch):
     monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(1024 * 1024))
-    refused("would need about .* but only 1.0 MiB is available; lower the resolution", state)
+    # Issue 19, item 13: the refusal names what set the budget, and how to raise it.
+    refused(r"would need about .* but the STONE_WEATHERING_MEMORY_LIMIT variable allows only 1\.0 MiB; lower the "
+            "resolution, or raise STONE_WEATHERING_MEMORY_LIMIT$", state)
 
 
 def test_the_memory_limit_preference_refuses_too(ext, settings, state):
     prefs = bpy.context.preferences.addons[ext.__name__].preferences
     prefs.memory_limit = 0.5
-    refused("lower the resolution", state)
+    refused(r"but the add-on's Memory Limit preference allows only 512\.0 KiB; lower the resolution, or raise "
+            r"Memory Limit \(Preferences ▸ Add-ons ▸ Stone Weathering\)$", state)
+
+
+def refusal(state, **props):
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(**props)
+    assert state() == before
+    return str(caught.value).strip()
+
+
+def test_the_memory_refusal_quotes_the_plan_that_would_run(ext, settings, state, monkeypatch):
+    """Issue 19, item 13: under a budget below the fixed part the dense job does not fit, and its tiles
+    need more still (halos and their machinery on a small grid). The refusal, and the panel, quoted the
+    tiles' figure; the job that needs least is the dense one, and either is refused."""
+    pipeline, tiles, memory = ext.core.pipeline, ext.core.tiles, ext.core.memory
+    budget = pipeline.FIXED_BYTES - 4 * memory.MIB
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(budget))
+    core_settings = ext.operators.properties.weather_settings(settings)
+    lower, upper = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
+    dense = pipeline.estimate(lower, upper, core_settings, budget=2**40)  # it fits there: the dense figures
+    grid = ext.core.voxelise.grid_for(lower, upper, dense.voxel_size, 0)
+    tiled = tiles.estimate_tiled(grid, core_settings, budget=budget)
+    assert budget < dense.peak_bytes < tiled.peak_bytes  # the case: neither fits, the tiles need more
+    message = refusal(state)
+    assert f"would need about {memory.format_bytes(dense.peak_bytes)} (grid " in message, message
+    panel, panel_budget = ext.operators.inputs.active_estimate(bpy.context)
+    assert (panel.peak_bytes, panel_budget) == (dense.peak_bytes, budget)
+
+
+def test_a_masked_job_the_tiles_would_fit_is_refused_for_its_dense_figure(ext, settings, state, monkeypatch):
+    """A mask keeps a job dense (tiles refuse it): a budget only its tiles would fit was passed on their
+    figure, and the dense job then ran over it. It is refused with the dense figure, as the panel says."""
+    pipeline, memory = ext.core.pipeline, ext.core.memory
+    settings.resolution = 128  # the tiles fit a budget below the dense job (as in the test below)
+    cube = bpy.data.objects["Cube"]
+    cube.vertex_groups.new(name="all").add(range(len(cube.data.vertices)), 1.0, 'REPLACE')
+    lower, upper = np.array([-1.0, -1, -1]), np.array([1.0, 1, 1])
+    core_settings = ext.operators.properties.weather_settings(settings)
+    dense = pipeline.estimate(lower, upper, core_settings, budget=2**40)
+    tiled = pipeline.estimate(lower, upper, core_settings, budget=dense.peak_bytes - 1)
+    budget = (tiled.peak_bytes + dense.peak_bytes) // 2
+    assert tiled.peak_bytes <= budget < dense.peak_bytes  # its tiles would fit
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(budget))
+    message = refusal(state, mask="all")
+    shape = "×".join(str(n) for n in dense.grid_shape)
+    assert f"would need about {memory.format_bytes(dense.peak_bytes)} (grid {shape}) but the " in message
+    settings.mask = "all"
+    assert ext.operators.inputs.active_estimate(bpy.context)[0].peak_bytes == dense.peak_bytes
 
 
 def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, state, monkeypatch):

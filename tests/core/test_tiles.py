@@ -294,19 +294,31 @@ def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fi
     asked = weather_mesh(mesh.vertices, mesh.faces, replace(settings, tile_size=16))
     assert asked.stats["tiles"]["size"] == 16
     assert_same_mesh(dense, asked, mesh)
-    # automatic: a budget the dense grid does not fit sends the job to tiles that do
-    budget = 40 * 2**20
-    auto = weather_mesh(mesh.vertices, mesh.faces, settings, memory_budget=budget)
-    assert "tiles" in auto.stats
-    assert_same_mesh(dense, auto, mesh)
-    # the estimate gives the figures of the job that runs: tiled under that budget, dense under a large one
     lower, upper = face_bounds(mesh.vertices, mesh.faces)
     grid = voxelise.grid_for(lower, upper, dense.stats["voxel_size"], 0)
-    assert (estimate(lower, upper, settings, budget=budget).peak_bytes
-            == tiles.estimate_tiled(grid, settings, budget=budget).peak_bytes)
+    # automatic: a budget the dense grid does not fit sends the job to tiles that do (a grid big enough for
+    # its tiles to need less than it)
+    big = replace(settings, resolution=192)
+    big_grid = voxelise.grid_for(lower, upper, (upper - lower).max() / 192, 0)
+    whole = estimate(lower, upper, big, budget=2**40).peak_bytes
+    budget = (whole + tiles.estimate_tiled(big_grid, big, budget=whole - 1).peak_bytes) // 2
+    assert tiles.estimate_tiled(big_grid, big, budget=budget).peak_bytes <= budget < whole
+    auto = weather_mesh(mesh.vertices, mesh.faces, big, memory_budget=budget)
+    assert "tiles" in auto.stats
+    assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, big), auto, mesh)
+    # the estimate gives the figures of the job that runs: tiled under that budget, dense under a large one
+    assert (estimate(lower, upper, big, budget=budget).peak_bytes
+            == tiles.estimate_tiled(big_grid, big, budget=budget).peak_bytes)
     assert estimate(lower, upper, settings).peak_bytes == estimate(lower, upper, settings, budget=2**40).peak_bytes
     assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == tiles.estimate_tiled(
         grid, settings, tile_size=16).peak_bytes
+    # a budget below the fixed part neither fits, and the small grid's tiles would need more than it: the
+    # job (and its estimate) stays dense (issue 19, item 13: the smaller plan is quoted, and runs)
+    budget = 40 * 2**20
+    assert tiles.estimate_tiled(grid, settings, budget=budget).peak_bytes > estimate(
+        lower, upper, settings, budget=2**40).peak_bytes > budget
+    assert "tiles" not in weather_mesh(mesh.vertices, mesh.faces, settings, memory_budget=budget).stats
+    assert estimate(lower, upper, settings, budget=budget) == estimate(lower, upper, settings, budget=2**40)
     # what tiles cannot do keeps the automatic job dense, and is refused with an explicit tile size
     directed = replace(settings, exposure_strength=0.5)
     assert "tiles" not in weather_mesh(mesh.vertices, mesh.faces, directed, memory_budget=budget).stats

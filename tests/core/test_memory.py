@@ -1,0 +1,74 @@
+"""core.memory's budget and where it comes from, and the plan a budget picks (issue 19, item 13)."""
+import numpy as np
+import pytest
+import trimesh
+
+from core import memory, pipeline, tiles
+from core.voxelise import grid_for
+
+MIB = memory.MIB
+
+
+@pytest.fixture(autouse=True)
+def no_variable(monkeypatch):
+    monkeypatch.delenv(memory.LIMIT_ENV, raising=False)
+
+
+@pytest.mark.parametrize("variable, preference, available, budget, source", [
+    (None, 0, 100 * MIB, 100 * MIB, memory.FROM_AVAILABLE),
+    (None, 50, 100 * MIB, 50 * MIB, memory.FROM_PREFERENCE),
+    (None, 500, 100 * MIB, 100 * MIB, memory.FROM_AVAILABLE),  # the preference never promises more
+    (None, 50, None, 50 * MIB, memory.FROM_PREFERENCE),  # the platform cannot say: trust the preference
+    (None, 0, None, None, None),
+    (str(300 * MIB), 50, 100 * MIB, 300 * MIB, memory.FROM_VARIABLE),  # it wins outright
+    ("inf", 50, 100 * MIB, None, None),
+    ("lots", 50, 100 * MIB, 50 * MIB, memory.FROM_PREFERENCE),  # not a number: ignored
+])
+def test_the_budget_says_what_set_it(monkeypatch, variable, preference, available, budget, source):
+    if variable is not None:
+        monkeypatch.setenv(memory.LIMIT_ENV, variable)
+    assert memory.memory_limit(preference, available) == budget
+    assert memory.limit_source(preference, available) == source
+
+
+@pytest.mark.parametrize("source, words", [
+    (memory.FROM_VARIABLE, "but the STONE_WEATHERING_MEMORY_LIMIT variable allows only 63.9 MiB; lower the "
+                           "resolution, or raise STONE_WEATHERING_MEMORY_LIMIT"),
+    (memory.FROM_PREFERENCE, "but the add-on's Memory Limit preference allows only 63.9 MiB; lower the resolution, "
+                             "or raise Memory Limit (Preferences ▸ Add-ons ▸ Stone Weathering)"),
+    (memory.FROM_AVAILABLE, "but only 63.9 MiB is available now; lower the resolution, or close other programs"),
+])
+def test_a_refusal_names_the_source_of_the_budget(source, words):
+    limit = int(63.9 * MIB)
+    text = memory.over_budget(int(84.6 * MIB), limit, source, " (grid 26×26×26)")
+    assert text == "would need about 84.6 MiB (grid 26×26×26) " + words
+
+
+def test_a_budget_neither_plan_fits_quotes_and_runs_the_smaller():
+    """Under a budget below the fixed part a small job fits neither dense nor in tiles, whose halos and
+    machinery need more: the estimate (what the refusal and the panel quote) is the dense one, and the
+    job, run anyway (a caller that does not check), runs dense too, not in tiles."""
+    box = trimesh.creation.box((2.0, 2.0, 2.0))
+    settings = pipeline.WeatherSettings(resolution=24, radius=1.5)
+    lower, upper = pipeline.face_bounds(box.vertices, box.faces)
+    budget = pipeline.FIXED_BYTES - 4 * MIB
+    dense = pipeline.estimate(lower, upper, settings, budget=2**40)
+    tiled = tiles.estimate_tiled(grid_for(lower, upper, dense.voxel_size, 0), settings, budget=budget)
+    assert budget < dense.peak_bytes < tiled.peak_bytes
+    assert pipeline.estimate(lower, upper, settings, budget=budget) == dense
+    out = pipeline.weather_mesh(box.vertices, box.faces, settings, memory_budget=budget)
+    assert "tiles" not in out.stats and len(out.faces) > 0
+    # An explicit tile size is what the caller asked for: tiles, and their figures.
+    sized = pipeline.WeatherSettings(resolution=24, radius=1.5, tile_size=16)
+    assert pipeline.estimate(lower, upper, sized, budget=budget).peak_bytes > dense.peak_bytes
+
+
+def test_a_masked_job_is_estimated_dense_as_it_runs():
+    box = trimesh.creation.box((2.0, 2.0, 2.0))
+    settings = pipeline.WeatherSettings(resolution=128, radius=1.5)
+    lower, upper = pipeline.face_bounds(box.vertices, box.faces)
+    dense = pipeline.estimate(lower, upper, settings, budget=2**40)
+    budget = dense.peak_bytes - 1
+    assert pipeline.estimate(lower, upper, settings, budget=budget).peak_bytes <= budget  # tiles, unmasked
+    assert pipeline.estimate(lower, upper, settings, budget=budget, directed=True) == dense
+    assert np.prod(dense.grid_shape) > 128 ** 3
