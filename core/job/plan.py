@@ -47,7 +47,7 @@ import numpy as np
 from ..errors import WeatheringError
 from ..settings import WeatherSettings
 from ..volume.grid import Grid
-from .costs import TiledEstimate, dense_fits, tiled_figures
+from .costs import Estimate, TiledEstimate, dense_estimate, dense_fits, tiled_figures
 from .memory import default_budget
 from .units import core_minerals, face_bounds
 
@@ -93,6 +93,27 @@ def use_tiles(grid_shape, settings: WeatherSettings, budget: Optional[int] = Non
     except WeatheringError:
         return False
     return not dense_fits(grid_shape, default_budget() if budget is None else int(budget))
+
+
+def tiled_plan(grid, settings: WeatherSettings, budget: Optional[int] = None, *, directed: bool = False,
+               dense: Optional[Estimate] = None) -> Optional[TiledEstimate]:
+    """The tiled estimate (``TiledEstimate``) when the job on `grid` runs in tiles, None when it
+    runs dense: what ``estimate`` reports and ``weather_mesh`` runs.
+
+    In tiles when ``use_tiles`` says so (an explicit tile size, or automatic and the dense job
+    would not fit the budget), except that automatic keeps a job dense that the tiles would need more
+    memory for than it (a small grid under a budget below the fixed part, where halos and the tiles' own
+    machinery cost more than they save): either is refused then, and the refusal quotes the smaller.
+    """
+    from ..volume.voxelise import MAX_VOXELS
+
+    if not use_tiles(grid.shape, settings, budget, directed=directed):
+        return None
+    tiled = estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
+    dense = dense_estimate(grid, grid.voxel_size, settings) if dense is None else dense
+    if not int(settings.tile_size) and grid.voxel_count <= MAX_VOXELS and tiled.peak_bytes >= dense.peak_bytes:
+        return None
+    return tiled
 
 
 #: The automatic mode also tiles a job whose stone fills so little of its grid that the tiles near its
