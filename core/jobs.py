@@ -13,8 +13,10 @@ only plain data crosses the pipe (dicts, tuples, arrays), so no Blender module i
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import os
 import pickle
+import re
 import struct
 import subprocess
 import sys
@@ -70,7 +72,8 @@ class WeatherJob:
 
     memory_budget: bytes a job may use (None: the memory available), which also decides when a job runs
     in tiles; cluster: a Dask scheduler address (``tcp://host:8786``) whose workers run the tiles of a
-    tiled job, from the process that weathers (see :func:`cluster_executor`).
+    tiled job, from the process that weathers (see :func:`cluster_executor`); one that is not a
+    scheduler address is a WeatheringError here, before any work.
     """
 
     def __init__(self, inputs: Sequence, settings: pipeline.WeatherSettings,
@@ -79,7 +82,7 @@ class WeatherJob:
         self.inputs = list(inputs)
         self.settings = settings
         self.memory_budget = memory_budget
-        self.cluster = cluster
+        self.cluster = check_cluster_address(cluster)  # a typo is refused before any work
         self.results: list[Optional[pipeline.WeatheredMesh]] = [None] * len(self.inputs)
         self.error: Optional[BaseException] = None
         self.cancelled = False
@@ -282,14 +285,78 @@ def _receive(stream):
     return pickle.loads(data)
 
 
+# The schemes of Dask's connections over TCP; inproc:// is one process's own, and a job runs in a child
+# process.
+CLUSTER_SCHEMES = ("tcp", "tls", "ws", "wss")
+_HOST_NAME = re.compile(r"[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?(\.[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?)*\.?")
+
+
+def check_cluster_address(address) -> str:
+    """The address stripped ("" for none), or a WeatheringError unless it is a Dask scheduler's,
+    ``[scheme://]host:port``: checked before any work, so a typo is one line, not Dask's traceback."""
+    text = (address or "").strip()
+    if text:
+        _endpoint(text)
+    return text
+
+
+def _endpoint(text: str) -> tuple[str, int]:
+    """(host, port) of a cluster address; a WeatheringError that says what is wrong with it."""
+
+    def refuse(why):
+        raise WeatheringError(f"the cluster address {text!r} is not a Dask scheduler address: {why}; give "
+                              "scheme://host:port (tcp://127.0.0.1:8786 is a scheduler on this machine), or "
+                              "clear it to run here")
+
+    if any(c.isspace() for c in text):
+        refuse("it has spaces in it")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text  # Dask's default scheme
+    if scheme.lower() in ("http", "https"):
+        refuse(f"{scheme}:// is a web page's (the dashboard's, port 8787 by default); the scheduler's is "
+               "tcp://, port 8786 by default")
+    if scheme not in CLUSTER_SCHEMES:
+        refuse(f"the scheme {scheme!r} is not one Dask connects to here ({', '.join(CLUSTER_SCHEMES)})")
+    if any(c in rest for c in "/?#@"):
+        refuse("only host:port may follow the scheme")
+    if rest.startswith("["):
+        host, bracket, tail = rest[1:].partition("]")
+        if not bracket:
+            refuse("the [ of an IPv6 address has no ]")
+        try:
+            ipaddress.IPv6Address(host)
+        except ValueError:
+            refuse(f"[{host}] is not an IPv6 address")
+        if tail and not tail.startswith(":"):
+            refuse("only :port may follow the ] of an IPv6 address")
+        port = tail[1:]
+    else:
+        host, colon, port = rest.rpartition(":")
+        if not colon:
+            host, port = rest, None
+        if ":" in host:
+            refuse("an IPv6 address goes in brackets: tcp://[::1]:8786")
+        if not host:
+            refuse("it has no host")
+        if not _HOST_NAME.fullmatch(host):
+            refuse(f"{host!r} is not a host name or an IP address")
+    if not port:
+        refuse("it has no port (a scheduler listens on 8786 unless told otherwise)")
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        refuse(f"the port {port!r} is not a whole number from 1 to 65535")
+    return host, int(port)
+
+
 def cluster_executor(address: str):
     """(executor, close) for the tiles of a job: a Dask cluster's (``Client(address).get_executor()``) when
     an address is given, else (None, a no-op): the tiles then run on threads here.
 
     Dask (``distributed``) is not shipped with the extension: Blender's Python must have it installed for
-    a cluster to be used, and the message says so.
+    a cluster to be used, and the message says so. An address that is not a scheduler's is a
+    WeatheringError before anything connects.
     """
-    address = (address or "").strip()
+    address = check_cluster_address(address)
     if not address:
         return None, lambda: None
     try:

@@ -17,7 +17,7 @@ once core tiles a job on an executor, one task per tile on that same executor): 
 ``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
 the others complete (when a worker process dies, the assets its pool took with it run again one by one, so
 only the one that kills its worker fails); the exit status is 1 if any asset failed, 2 if the manifest
-cannot be used, else 0.
+cannot be used (or ``--scheduler`` is not a scheduler's address, or none answers there), else 0.
 
 Re-running skips finished assets. An asset is finished when its output exists and is not older than its
 input (with ``sequence``, every step's file). The file command writes each output under a temporary name and
@@ -194,6 +194,19 @@ def make_executor(workers: int | None, scheduler: str | None):
         raise ManifestError(str(exc)) from None
 
 
+def check_scheduler(address: str) -> None:
+    """Refuse a --scheduler that is not a scheduler's address before the manifest is read or anything runs
+    (also when every asset is finished and the batch would not connect)."""
+    weather_file.core_modules()
+    from core.errors import WeatheringError
+    from core.jobs import check_cluster_address
+
+    try:
+        check_cluster_address(address)
+    except WeatheringError as exc:
+        raise ManifestError(f"--scheduler: {exc}") from None
+
+
 class Progress:
     """A tqdm bar with ETA on stderr, or a line per asset without tqdm (or when quiet, nothing)."""
 
@@ -256,6 +269,8 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
     An asset is one task on the executor. When core.pipeline tiles a job on an executor, an asset at
     `tiles_from` voxels across or more is run from here instead, its tiles going to the same executor,
     so one big asset spreads over every worker while the small ones keep theirs busy."""
+    if scheduler:
+        check_scheduler(scheduler)
     folder = manifest.resolve().parent
     rows = read_manifest(manifest)
     assets = []

@@ -1,0 +1,135 @@
+"""The Cluster Address (the add-on preference) and --scheduler (the file command, the batch), as a hostile
+user gives them: an address that is not a scheduler's is refused in one line before any work.
+
+Only loopback addresses: a port nothing listens on (bound, read and closed).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from core import jobs, pipeline
+from core.errors import WeatheringError
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = pipeline.WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
+
+MALFORMED = [
+    ("tcp://127.0.0.1:notaport", "the port 'notaport' is not a whole number from 1 to 65535"),
+    ("not a url", "it has spaces in it"),
+    ("tcp://127.0.0.1", "it has no port"),
+    ("tcp://127.0.0.1:", "it has no port"),
+    ("tcp://127.0.0.1:0", "the port '0' is not a whole number from 1 to 65535"),
+    ("tcp://127.0.0.1:65536", "the port '65536' is not a whole number from 1 to 65535"),
+    ("tcp://:8786", "it has no host"),
+    ("http://127.0.0.1:8787", "http:// is a web page's (the dashboard's"),
+    ("udp://127.0.0.1:8786", "the scheme 'udp' is not one Dask connects to here"),
+    ("tcp://::1:8786", "an IPv6 address goes in brackets"),
+    ("tcp://[::1:8786", "the [ of an IPv6 address has no ]"),
+    ("tcp://[::g]:8786", "[::g] is not an IPv6 address"),
+    ("tcp://127.0.0.1:8786/status", "only host:port may follow the scheme"),
+    ("tcp://sched!:8786", "'sched!' is not a host name or an IP address"),
+]
+
+
+def box_item(name="a"):
+    v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    t = np.array([tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))])
+    return SimpleNamespace(name=name, vertices=v, triangles=t)
+
+
+def one_line(exc) -> str:
+    message = str(exc)
+    assert "\n" not in message and "Traceback" not in message, message
+    return message
+
+
+# --- item 7: an address that is not a scheduler's -----------------------------------------------------------
+
+@pytest.mark.parametrize("address, why", MALFORMED)
+def test_an_address_that_is_not_a_schedulers_is_refused_in_one_line_before_any_work(address, why):
+    want = (f"the cluster address {address!r} is not a Dask scheduler address: {why}")
+    # the job: refused as it is made (the operator's prepare_job), before anything runs
+    with pytest.raises(WeatheringError) as made:
+        jobs.WeatherJob([box_item()], SMALL, cluster=address)
+    assert one_line(made.value).startswith(want), made.value
+    assert one_line(made.value).endswith("give scheme://host:port (tcp://127.0.0.1:8786 is a scheduler on this "
+                                         "machine), or clear it to run here")
+    # the file command's and the batch's executor
+    with pytest.raises(WeatheringError) as direct:
+        jobs.cluster_executor(address)
+    assert one_line(direct.value).startswith(want)
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "127.0.0.1:8786", "  tcp://localhost:8786 ",
+                                     "tcp://[::1]:8786", "tls://scheduler:8786", "ws://10.0.0.5:8786",
+                                     "tcp://dask_scheduler:8786", ""])
+def test_what_dask_connects_to_is_not_refused(address):
+    assert jobs.check_cluster_address(address) == address.strip()
+    jobs.WeatherJob([box_item()], SMALL, cluster=address)
+
+
+def file_command(*args, timeout=120):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    code = ("import runpy, sys; sys.modules['bpy'] = None; sys.argv = sys.argv[1:]; "
+            "runpy.run_path(sys.argv[0], run_name='__main__')")
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT / "scripts" / "weather_file.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=str(ROOT), env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def batch(*args, timeout=300):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "weather_batch.py"), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=str(ROOT), env=env)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def only_error(prog, stdout, stderr) -> str:
+    assert "Traceback" not in stdout + stderr, stdout[-2000:] + stderr[-2000:]
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{prog}: error: "), stderr
+    return lines[0].removeprefix(f"{prog}: error: ")
+
+
+@pytest.mark.parametrize("address, why", [MALFORMED[0], MALFORMED[1]])
+def test_the_file_command_refuses_a_bad_scheduler_with_exit_2_before_reading(tmp_path, address, why):
+    # Not a mesh: read, it would be exit 3. The address is refused first.
+    garbage = tmp_path / "garbage.obj"
+    garbage.write_text("this is not a mesh\n")
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = file_command(garbage, out, "--scheduler", address)
+    assert code == 2 and not out.exists(), stdout + stderr
+    assert only_error("weather_file.py", stdout, stderr).startswith(
+        f"--scheduler: the cluster address {address!r} is not a Dask scheduler address: {why}")
+
+
+@pytest.fixture
+def one_asset(tmp_path):
+    trimesh = pytest.importorskip("trimesh")  # the batch's reader and writer
+    trimesh.creation.box((1.0, 0.6, 0.4)).export(tmp_path / "box.stl")
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text("input,output,resolution,radius\nbox.stl,box_out.ply,16,1\n")
+    return manifest
+
+
+@pytest.mark.parametrize("address, why", [MALFORMED[0], MALFORMED[1]])
+def test_the_batch_refuses_a_bad_scheduler_with_exit_2_before_any_work(one_asset, address, why):
+    out = one_asset.parent / "box_out.ply"
+    code, stdout, stderr = batch(one_asset, "--scheduler", address, "--quiet")
+    assert code == 2 and not out.exists(), stdout + stderr
+    assert only_error("weather_batch.py", stdout, stderr).startswith(
+        f"--scheduler: the cluster address {address!r} is not a Dask scheduler address: {why}")
+    # also when every asset is finished, so the batch would connect to nothing
+    assert batch(one_asset, "--workers", "1", "--quiet")[0] == 0 and out.is_file()
+    code, stdout, stderr = batch(one_asset, "--scheduler", address, "--quiet")
+    assert code == 2 and only_error("weather_batch.py", stdout, stderr).startswith("--scheduler: ")
