@@ -12,16 +12,19 @@ only plain data crosses the pipe (dicts, tuples, arrays), so no Blender module i
 """
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import ipaddress
 import os
 import pickle
 import re
+import socket
 import struct
 import subprocess
 import sys
 import threading
 from collections import deque
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
@@ -285,8 +288,11 @@ def _receive(stream):
     return pickle.loads(data)
 
 
-# The schemes of Dask's connections over TCP; inproc:// is one process's own, and a job runs in a child
-# process.
+# Seconds one connection to a cluster may take, the probe's and the Client's each: a scheduler that does not
+# answer is refused after this, never waited for.
+CONNECT_TIMEOUT = 20.0
+# The schemes of Dask's connections over TCP (the probe's); inproc:// is one process's own, and a job runs
+# in a child process.
 CLUSTER_SCHEMES = ("tcp", "tls", "ws", "wss")
 _HOST_NAME = re.compile(r"[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?(\.[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?)*\.?")
 
@@ -348,29 +354,169 @@ def _endpoint(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _cannot_connect(address: str, why: str) -> WeatheringError:
+    return WeatheringError(f"cannot connect to the cluster at {address}: {why}; check the address and that its "
+                           "scheduler runs, or clear it to run here")
+
+
+class ClusterExecutor(Executor):
+    """The tiles' executor on a Dask cluster, ``Client(address).get_executor()``, which connects at the
+    first task it is given (or at ``connect()``).
+
+    The Client runs on an event loop of this executor's own, on a thread it stops with it. It is
+    connected there under a timeout that covers the whole of it (Dask's own bounds the TCP connection
+    only, and waits for ever for a port that accepts and never answers), and closed by ``shutdown()``,
+    or at once when its connection fails: never by the garbage collector, whose ``__del__`` closing a
+    failed Client while the next one started has hung a job.
+    """
+
+    def __init__(self, address: str, timeout: Optional[float] = None):
+        self.address = check_cluster_address(address)
+        self.timeout = float(CONNECT_TIMEOUT if timeout is None else timeout)
+        self._lock = threading.Lock()
+        self._client = None
+        self._executor = None
+        self._loop: Optional[_LoopThread] = None
+        self._shut = False
+
+    def connect(self):
+        """The cluster's executor, connecting on the first call; a WeatheringError when it cannot."""
+        with self._lock:
+            if self._shut:
+                raise RuntimeError("cannot schedule new futures after shutdown")
+            if self._executor is None:
+                self._open()
+            return self._executor
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self.connect().submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Close the Client (its tasks with it) and stop its loop; each bounded by the timeout."""
+        with self._lock:
+            self._shut = True
+            client, loop = self._client, self._loop
+            self._client = self._executor = self._loop = None
+        if client is not None:
+            try:
+                client.close(timeout=self.timeout)
+            except Exception:  # noqa: BLE001 — a scheduler gone mid-close: stopping the loop ends the rest
+                pass
+        if loop is not None:
+            loop.stop(self.timeout)
+
+    def _open(self) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise WeatheringError(f"the cluster address {self.address!r} needs Dask, which is not installed in "
+                                  "this Python: pip install distributed into it, or clear the address to run "
+                                  "here") from None
+        _probe(self.address, self.timeout)
+        address, timeout = self.address, self.timeout
+
+        async def open_client():
+            # Made on its loop, so this coroutine holds it from the start and closes it on any failure.
+            client = Client(address, asynchronous=True, timeout=timeout, set_as_default=False)
+            try:
+                await asyncio.wait_for(client, timeout)
+            except BaseException:
+                await client.close(timeout=timeout)
+                raise
+            return client
+
+        loop = _LoopThread()
+        try:
+            # From any other thread the Client works synchronously, as Dask's clients on workers do.
+            self._client = loop.run(open_client(), 2 * timeout + 5)
+        except Exception as exc:  # noqa: BLE001 — whatever Dask raises, the user gets one line and nothing stays open
+            loop.stop(timeout)
+            why = f"no answer from a scheduler within {timeout:g} s" if isinstance(exc, TimeoutError) else _first_line(exc)
+            raise _cannot_connect(self.address, why) from None
+        self._loop = loop
+        self._executor = self._client.get_executor(pure=False)
+
+
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Refuse at once an address where nothing listens: Dask's Client retries a refused connection until
+    its timeout, so an artist would wait that long to read that no scheduler runs there."""
+    host, port = _endpoint(address)
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except socket.gaierror:
+        raise _cannot_connect(address, f"the host name {host!r} is not known") from None
+    except ConnectionRefusedError:
+        raise _cannot_connect(address, f"nothing listens on port {port} there (connection refused)") from None
+    except TimeoutError:
+        raise _cannot_connect(address, f"no answer within {timeout:g} s") from None
+    except OSError as exc:
+        raise _cannot_connect(address, exc.strerror or _first_line(exc)) from None
+
+
+class _LoopThread:
+    """An asyncio loop on a thread of its own, for one Client."""
+
+    def __init__(self):
+        started = threading.Event()
+        self.loop: Optional[asyncio.AbstractEventLoop] = None
+
+        async def main():
+            self.loop = asyncio.get_running_loop()
+            self._stop = asyncio.Event()
+            started.set()
+            await self._stop.wait()
+
+        def run():
+            try:
+                asyncio.run(main())
+            finally:
+                started.set()
+
+        self._thread = threading.Thread(target=run, name="stone-weathering Dask loop", daemon=True)
+        self._thread.start()
+        started.wait()
+
+    def run(self, coroutine, timeout: float):
+        """The coroutine's result, run on this loop; TimeoutError (the coroutine cancelled) after `timeout`."""
+        if self.loop is None:
+            coroutine.close()
+            raise RuntimeError("the event loop did not start")
+        future = asyncio.run_coroutine_threadsafe(coroutine, self.loop)
+        try:
+            return future.result(timeout)
+        except BaseException:
+            future.cancel()
+            raise
+
+    def stop(self, timeout: float) -> None:
+        if self._thread.is_alive() and self.loop is not None:
+            self.loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout)
+
+
 def cluster_executor(address: str):
-    """(executor, close) for the tiles of a job: a Dask cluster's (``Client(address).get_executor()``) when
-    an address is given, else (None, a no-op): the tiles then run on threads here.
+    """(executor, close) for the tiles of a job: a :class:`ClusterExecutor`, connected now, when an address
+    is given, else (None, a no-op): the tiles then run on threads here. A WeatheringError for an address
+    that is not a scheduler's (before anything connects), or one that cannot be reached.
 
     Dask (``distributed``) is not shipped with the extension: Blender's Python must have it installed for
-    a cluster to be used, and the message says so. An address that is not a scheduler's is a
-    WeatheringError before anything connects.
+    a cluster to be used, and the message says so.
     """
     address = check_cluster_address(address)
     if not address:
         return None, lambda: None
+    executor = ClusterExecutor(address)
     try:
-        from distributed import Client
-    except ImportError:
-        raise WeatheringError(f"the cluster address {address!r} needs Dask, which is not installed in this "
-                              "Python: pip install distributed into it, or clear the address to run here") from None
-    try:
-        client = Client(address, timeout="20s")
-    except (OSError, TimeoutError) as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise WeatheringError(f"cannot connect to the cluster at {address}: {first}; check the address and "
-                              "that its scheduler runs, or clear it to run here") from None
-    return client.get_executor(pure=False), client.close
+        executor.connect()
+    except BaseException:
+        executor.shutdown()
+        raise
+    return executor, executor.shutdown
 
 
 def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:

@@ -1,13 +1,18 @@
 """The Cluster Address (the add-on preference) and --scheduler (the file command, the batch), as a hostile
-user gives them: an address that is not a scheduler's is refused in one line before any work.
+user gives them: an address that is not a scheduler's is refused in one line before any work; connections
+that fail leave no Client open and no thread behind, and never hang.
 
-Only loopback addresses: a port nothing listens on (bound, read and closed).
+Only loopback addresses: a port nothing listens on (bound, read and closed), or one this test listens on
+and never answers.
 """
 from __future__ import annotations
 
+import json
 import os
+import socket
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -43,6 +48,13 @@ def box_item(name="a"):
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     t = np.array([tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))])
     return SimpleNamespace(name=name, vertices=v, triangles=t)
+
+
+def free_port() -> int:
+    """A loopback port nothing listens on (the system's choice, so no other test holds it)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def one_line(exc) -> str:
@@ -113,6 +125,17 @@ def test_the_file_command_refuses_a_bad_scheduler_with_exit_2_before_reading(tmp
         f"--scheduler: the cluster address {address!r} is not a Dask scheduler address: {why}")
 
 
+def test_the_file_command_refuses_a_scheduler_nobody_runs_with_exit_2(tmp_path):
+    garbage = tmp_path / "garbage.obj"
+    garbage.write_text("this is not a mesh\n")
+    port = free_port()
+    code, stdout, stderr = file_command(garbage, tmp_path / "out.ply", "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert code == 2
+    assert only_error("weather_file.py", stdout, stderr) == (
+        f"--scheduler: cannot connect to the cluster at tcp://127.0.0.1:{port}: nothing listens on port {port} "
+        "there (connection refused); check the address and that its scheduler runs, or clear it to run here")
+
+
 @pytest.fixture
 def one_asset(tmp_path):
     trimesh = pytest.importorskip("trimesh")  # the batch's reader and writer
@@ -133,3 +156,93 @@ def test_the_batch_refuses_a_bad_scheduler_with_exit_2_before_any_work(one_asset
     assert batch(one_asset, "--workers", "1", "--quiet")[0] == 0 and out.is_file()
     code, stdout, stderr = batch(one_asset, "--scheduler", address, "--quiet")
     assert code == 2 and only_error("weather_batch.py", stdout, stderr).startswith("--scheduler: ")
+
+
+# --- item 8: failed connections close what they opened, within a bound, and never hang ----------------------
+
+ROUNDS = textwrap.dedent("""
+    import dataclasses, gc, json, socket, sys, threading
+    sys.path.insert(0, sys.argv[1])
+    import numpy as np
+    from types import SimpleNamespace
+    from core import jobs, pipeline
+    from core.errors import WeatheringError
+
+    def port():
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    t = np.array([tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))])
+    box = SimpleNamespace(name="a", vertices=v, triangles=t)
+    tiled = pipeline.WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5, tile_size=16)
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(64)
+    quiet = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+
+    def left_open():
+        # Threads beyond Dask's one shared offload pool, and Clients the collector would still close.
+        import distributed
+        threads = sorted(t.name for t in threading.enumerate()
+                         if t is not threading.main_thread() and not t.name.startswith("Dask-Offload"))
+        clients = [c.status for c in gc.get_objects() if isinstance(c, distributed.Client) and c.status != "closed"]
+        return threads, clients
+
+    seen = []
+    for round_ in range(int(sys.argv[2])):
+        unreachable = f"tcp://127.0.0.1:{port()}"
+        attempts = [("job", a) for a in ("tcp://127.0.0.1:notaport", "not a url", unreachable)]
+        attempts += [("executor", a) for a in ("tcp://127.0.0.1:notaport", "not a url", unreachable)]
+        attempts += [("silent", quiet)]
+        for how, address in attempts:
+            try:
+                if how == "job":
+                    jobs.WeatherJob([box], tiled, cluster=address).run()
+                elif how == "executor":
+                    jobs.cluster_executor(address)
+                else:  # accepts and never answers: Dask's own timeout does not cover that
+                    jobs.ClusterExecutor(address, timeout=2).connect()
+                outcome = "connected"
+            except WeatheringError as exc:
+                outcome = str(exc)
+            threads, clients = left_open()
+            seen.append({"how": how, "address": address, "outcome": outcome, "threads": threads,
+                         "clients": clients})
+            if threads or clients or outcome == "connected":
+                break
+        else:
+            continue
+        break
+    print(json.dumps(seen))
+""")
+
+
+def test_malformed_then_unreachable_addresses_round_after_round_all_refuse_promptly_and_leave_nothing_open():
+    """The issue's hang: a failed Client closed by the collector while the next one started. Each attempt
+    must end in a one-line refusal with no Client left for the collector and no thread left running;
+    the child's generous overall timeout turns a hang into a failure."""
+    rounds = 4
+    try:
+        proc = subprocess.run([sys.executable, "-c", ROUNDS, str(ROOT), str(rounds)], capture_output=True,
+                              text=True, timeout=600, cwd=str(ROOT))
+    except subprocess.TimeoutExpired as hung:
+        pytest.fail(f"the attempts hung: {hung.stdout!r} {hung.stderr[-3000:] if hung.stderr else ''}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(seen) == 7 * rounds, seen[-1]
+    for attempt in seen:
+        assert attempt["threads"] == [] and attempt["clients"] == [], attempt
+        outcome = attempt["outcome"]
+        assert "\n" not in outcome
+        if attempt["address"] in ("tcp://127.0.0.1:notaport", "not a url"):
+            assert outcome.startswith(f"the cluster address {attempt['address']!r} is not a Dask scheduler address")
+        elif attempt["how"] == "silent":
+            assert outcome == (f"cannot connect to the cluster at {attempt['address']}: no answer from a scheduler "
+                               "within 2 s; check the address and that its scheduler runs, or clear it to run here")
+        else:
+            port = attempt["address"].rpartition(":")[2]
+            assert f"cannot connect to the cluster at {attempt['address']}: nothing listens on port {port} there" \
+                   " (connection refused)" in outcome, outcome
