@@ -75,7 +75,8 @@ class WeatherJob:
 
     memory_budget: bytes a job may use (None: the memory available), which also decides when a job runs
     in tiles; cluster: a Dask scheduler address (``tcp://host:8786``) whose workers run the tiles of a
-    tiled job, from the process that weathers (see :func:`cluster_executor`); one that is not a
+    tiled job, from the process that weathers (see :func:`cluster_executor`): connected to only when a job
+    runs in tiles, so a dense one runs here whether or not the cluster is there; one that is not a
     scheduler address is a WeatheringError here, before any work.
     """
 
@@ -113,7 +114,7 @@ class WeatherJob:
 
     def run(self) -> None:
         """Weather every input in this process; raises WeatheringError, MemoryError or Cancelled."""
-        executor, close = cluster_executor(self.cluster)
+        executor, close = cluster_executor(self.cluster, lazy=True)  # connected only if a job runs in tiles
         try:
             for index, item in enumerate(self.inputs):
                 if self._cancel.is_set():
@@ -361,7 +362,7 @@ def _cannot_connect(address: str, why: str) -> WeatheringError:
 
 class ClusterExecutor(Executor):
     """The tiles' executor on a Dask cluster, ``Client(address).get_executor()``, which connects at the
-    first task it is given (or at ``connect()``).
+    first task it is given (or at ``connect()``): a job that runs dense here never connects.
 
     The Client runs on an event loop of this executor's own, on a thread it stops with it. It is
     connected there under a timeout that covers the whole of it (Dask's own bounds the TCP connection
@@ -499,10 +500,11 @@ class _LoopThread:
         self._thread.join(timeout)
 
 
-def cluster_executor(address: str):
-    """(executor, close) for the tiles of a job: a :class:`ClusterExecutor`, connected now, when an address
-    is given, else (None, a no-op): the tiles then run on threads here. A WeatheringError for an address
-    that is not a scheduler's (before anything connects), or one that cannot be reached.
+def cluster_executor(address: str, *, lazy: bool = False):
+    """(executor, close) for the tiles of a job: a :class:`ClusterExecutor` when an address is given (with
+    ``lazy``, connected at the first tile, so a dense job never connects; else now), else (None, a no-op):
+    the tiles then run on threads here. A WeatheringError for an address that is not a scheduler's (before
+    anything connects), or, when it connects, for one it cannot reach.
 
     Dask (``distributed``) is not shipped with the extension: Blender's Python must have it installed for
     a cluster to be used, and the message says so.
@@ -511,11 +513,12 @@ def cluster_executor(address: str):
     if not address:
         return None, lambda: None
     executor = ClusterExecutor(address)
-    try:
-        executor.connect()
-    except BaseException:
-        executor.shutdown()
-        raise
+    if not lazy:
+        try:
+            executor.connect()
+        except BaseException:
+            executor.shutdown()
+            raise
     return executor, executor.shutdown
 
 
@@ -539,7 +542,7 @@ def child_main(stdin, out) -> None:
     inputs = request["inputs"]
     close = lambda: None  # noqa: E731
     try:
-        executor, close = cluster_executor(request.get("cluster", ""))
+        executor, close = cluster_executor(request.get("cluster", ""), lazy=True)
         for index, (name, vertices, triangles, voxel_size, hint, point_mask) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)

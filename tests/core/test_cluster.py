@@ -1,12 +1,13 @@
 """The Cluster Address (the add-on preference) and --scheduler (the file command, the batch), as a hostile
 user gives them: an address that is not a scheduler's is refused in one line before any work; connections
-that fail leave no Client open and no thread behind, and never hang.
+that fail leave no Client open and no thread behind, and never hang; a dense job never connects.
 
 Only loopback addresses: a port nothing listens on (bound, read and closed), or one this test listens on
-and never answers.
+and never answers (so any attempt to reach a scheduler there is seen, and none can succeed).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import socket
@@ -24,6 +25,7 @@ from core.errors import WeatheringError
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = pipeline.WeatherSettings(resolution=24, radius=1.5, iterations=2, smoothing=0.5)
+TILED = dataclasses.replace(SMALL, tile_size=16)
 
 MALFORMED = [
     ("tcp://127.0.0.1:notaport", "the port 'notaport' is not a whole number from 1 to 65535"),
@@ -57,10 +59,47 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+class Silent:
+    """A loopback port that takes connections and never answers: no scheduler is there, and every
+    attempt to reach one is counted (the kernel completes each connection into the backlog)."""
+
+    def __init__(self):
+        self.socket = socket.socket()
+        self.socket.bind(("127.0.0.1", 0))
+        self.socket.listen(64)
+        self.address = f"tcp://127.0.0.1:{self.socket.getsockname()[1]}"
+
+    def attempts(self) -> int:
+        self.socket.setblocking(False)
+        count = 0
+        while True:
+            try:
+                connection, _ = self.socket.accept()
+            except BlockingIOError:
+                return count
+            connection.close()
+            count += 1
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *_):
+        self.socket.close()
+
+
 def one_line(exc) -> str:
     message = str(exc)
     assert "\n" not in message and "Traceback" not in message, message
     return message
+
+
+def run_job(job, where):
+    if where == "child":
+        job.start()
+        assert job.wait(timeout=300)
+    else:
+        job._run_here()
+    return job
 
 
 # --- item 7: an address that is not a scheduler's -----------------------------------------------------------
@@ -246,3 +285,41 @@ def test_malformed_then_unreachable_addresses_round_after_round_all_refuse_promp
             port = attempt["address"].rpartition(":")[2]
             assert f"cannot connect to the cluster at {attempt['address']}: nothing listens on port {port} there" \
                    " (connection refused)" in outcome, outcome
+            assert outcome.startswith("'a': ") == (attempt["how"] == "job"), outcome
+
+
+# --- item 9: a dense job runs here without connecting; a tiled one connects --------------------------------
+
+@pytest.mark.parametrize("where", ["here", "child"])
+def test_a_dense_job_with_an_unreachable_cluster_runs_here_and_never_tries_to_connect(where):
+    src = box_item()
+    want = pipeline.weather_mesh(src.vertices, src.triangles, SMALL)
+    with Silent() as silent:
+        for address in (silent.address, f"tcp://127.0.0.1:{free_port()}"):
+            job = run_job(jobs.WeatherJob([src], SMALL, cluster=address), where)
+            assert job.error is None and not job.cancelled, job.error
+            np.testing.assert_array_equal(job.results[0].vertices, want.vertices)
+            np.testing.assert_array_equal(job.results[0].faces, want.faces)
+        assert silent.attempts() == 0  # not even the TCP connection a scheduler's handshake starts with
+
+
+@pytest.mark.parametrize("where", ["here", "child"])
+def test_a_tiled_job_with_the_same_unreachable_cluster_is_refused_in_one_line(where):
+    port = free_port()
+    job = run_job(jobs.WeatherJob([box_item()], TILED, cluster=f"tcp://127.0.0.1:{port}"), where)
+    assert isinstance(job.error, WeatheringError) and job.results == [None]
+    assert one_line(job.error) == (
+        f"'a': cannot connect to the cluster at tcp://127.0.0.1:{port}: nothing listens on port {port} there "
+        "(connection refused); check the address and that its scheduler runs, or clear it to run here")
+
+
+def test_a_tiled_job_reaches_for_the_cluster_and_gives_up_within_the_bound(monkeypatch):
+    # What the dense job's silence is measured against: a tiled job's attempt is seen, and a port that
+    # never answers is refused after the connection's bound rather than waited on.
+    monkeypatch.setattr(jobs, "CONNECT_TIMEOUT", 2.0)
+    with Silent() as silent:
+        job = run_job(jobs.WeatherJob([box_item()], TILED, cluster=silent.address), "here")
+        assert silent.attempts() >= 1
+    assert one_line(job.error) == (
+        f"'a': cannot connect to the cluster at {silent.address}: no answer from a scheduler within 2 s; check "
+        "the address and that its scheduler runs, or clear it to run here")

@@ -159,7 +159,8 @@ def test_a_job_on_a_cluster_runs_its_tiles_there_and_gives_the_dense_stone():
     ("tcp://127.0.0.1:1", "cannot connect to the cluster at tcp://127.0.0.1:1"),
 ])
 def test_a_cluster_that_is_not_there_is_a_clear_refusal(address, message):
-    job = jobs.WeatherJob([item("a")], SMALL, cluster=address)
+    # in tiles: a dense job runs here and never connects (tests/core/test_cluster.py)
+    job = jobs.WeatherJob([item("a")], dataclasses.replace(SMALL, tile_size=16), cluster=address)
     with pytest.raises(WeatheringError, match=message):
         job.run()
 
