@@ -18,7 +18,8 @@ from bpy.props import (
 )
 
 from ..command import options
-from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, WeatherSettings
+from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MIN_RESOLUTION, WeatherSettings
+from .mesh_io import is_mask_attribute
 
 # AddonPreferences must be keyed by the add-on's own package, which is one level above this module.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
@@ -45,8 +46,7 @@ def _mask_names(_self, context, edit_text):
         return []
     names = [(g.name, "Vertex group") for g in obj.vertex_groups]
     names += [(a.name, "Point attribute") for a in obj.data.attributes
-              if a.domain == 'POINT' and a.data_type in MASK_ATTRIBUTE_TYPES and not a.name.startswith(".")
-              and a.name != "position"]
+              if is_mask_attribute(a) and not a.name.startswith(".")]
     text = edit_text.lower()
     return [n for n in names if text in n[0].lower()]
 
@@ -55,8 +55,6 @@ def _exposure_objects(_self, context, edit_text):
     text = edit_text.lower()
     return [(o.name, o.type.title()) for o in context.scene.objects if text in o.name.lower()]
 
-
-MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
 
 MATERIAL_KINDS = (
     ('GRAINS', "Grains", "Voronoi mineral grains, like sandstone or granite"),
@@ -99,14 +97,18 @@ class STONE_WEATHERING_PG_mineral(bpy.types.PropertyGroup):
     )
 
 
+def _resolution(**hard_range):
+    return IntProperty(
+        name="Resolution",
+        description="Voxels along the object's longest axis. Memory and time grow with its cube",
+        default=128, soft_min=MIN_RESOLUTION, soft_max=512, **hard_range,
+    )
+
+
 class WeatherProperties:
     """Annotations shared by the scene settings, the result record and the operator."""
 
-    resolution: IntProperty(
-        name="Resolution",
-        description="Voxels along the object's longest axis. Memory and time grow with its cube",
-        default=128, min=8, soft_max=512, max=MAX_RESOLUTION,
-    )
+    resolution: _resolution(min=MIN_RESOLUTION, max=MAX_RESOLUTION)
     radius: FloatProperty(
         name="Radius",
         description="Averaged erosion radius in voxels (the size of the structuring element). "
@@ -264,7 +266,7 @@ class WeatherProperties:
     hollows: EnumProperty(
         name="Hollows",
         description="What the StoneWeathering material does where the accessibility is small (turns "
-                    "Accessibility on)",
+                    "Accessibility on). Needs Materials: Minerals when the source has materials of its own",
         items=HOLLOWS, default='NONE',
     )
     materials: EnumProperty(
@@ -283,6 +285,15 @@ class WeatherProperties:
                     "only on its own frame, so scrubbing the timeline ages the stone (one weathering pass)",
         default=False,
     )
+
+
+class OperatorProperties(WeatherProperties):
+    """WeatherProperties as the operator declares them. Its resolution has no hard range: Blender would
+    clamp a script's ``resolution=100000`` to 2048 without a word and start a 2048³ job, where
+    ``core.settings.check_settings`` refuses it naming the range, as the file command does. The slider
+    keeps the panel's range."""
+
+    resolution: _resolution()
 
 
 # The fields each material kind uses, for the panel and the redo panel.

@@ -15,7 +15,7 @@ from ..core.job.process import WeatherJob, modal_action
 from . import checks
 from .inputs import prepare_job
 from .progress import end_modal, show_status, work_progress
-from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
+from .properties import OperatorProperties, copy_settings, draw_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
 from .transfer import carry_over_results, read_sources
@@ -47,15 +47,21 @@ def write_all(context, job, props, surfaces, notes: Optional[list] = None, info:
     sequence = props.sequence
     if sequence and not props.keep_original:
         notes.append("The aging sequence adds its steps beside the original; Keep Original off was ignored")
+    materials = set(bpy.data.materials)
     written = (write_sequence if sequence else write_results)(context, job, props, notes)
     lines = carry_over_results(written, surfaces, job.inputs, props.materials)
+    # Every result is written with StoneWeathering, then Materials: Source gives those whose source has
+    # materials the source's own: one made here that no result kept would only be left over in the file.
+    for material in set(bpy.data.materials) - materials:
+        if material.users == 0:
+            bpy.data.materials.remove(material)
     if info is not None:
         info.extend(lines)
     return written
 
 
 
-class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
+class OBJECT_OT_weather_stone(OperatorProperties, bpy.types.Operator):
     """Weather the selected stones: erode them with the minerals' structuring elements and remesh"""
 
     bl_idname = "object.weather_stone"
