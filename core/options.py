@@ -180,15 +180,21 @@ def _mineral(text: str) -> dict:
     return row
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
+    """An option parser whose every error is one line (docs/main_job.md), exit 2; argparse's own would
+    print the whole usage first. The file command's and the batch's."""
+
+    def __init__(self, *args, synopsis: str = "INPUT OUTPUT [options]", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.synopsis = synopsis
+
     def error(self, message):
-        # Every error is one line (docs/main_job.md); argparse's own would print the whole usage first.
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}; usage: {self.prog} INPUT OUTPUT [options] "
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}; usage: {self.prog} {self.synopsis} "
                               "(--help lists them)\n")
 
 
 def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog=prog,
         description="Weather every mesh of an OBJ/PLY/STL/glTF file with the Stone Weathering operator "
                     "and write the weathered meshes to a new file. Unset options take the operator's "
@@ -308,6 +314,12 @@ def check_ranges(props: dict) -> None:
         if name in RANGES:
             whole = isinstance(DEFAULTS.get(name, COMMAND_ONLY.get(name)), int)
             _check_range(f"--{name.replace('_', '-')}", RANGES[name], whole, value)
+    tile = props.get("tile_size", 0)
+    if 0 < tile < pipeline.MIN_TILE:
+        # Not one interval: 0 asks for the automatic choice, a tile smaller than MIN_TILE is the pipeline's
+        # refusal, which would otherwise come only once the file is read.
+        raise Failure(EXIT_USAGE, f"--tile-size must be 0 (automatic) or a whole number ≥ {pipeline.MIN_TILE}, "
+                                  f"got {tile}")
     for row in props.get("minerals", ()):
         for field, shown in (("lower", "LOWER"), ("upper", "UPPER"), ("radius_scale", "RADIUS_SCALE"),
                              ("spread_scale", "SPREAD_SCALE"), ("colour", "R,G,B")):
@@ -330,6 +342,10 @@ def _check_range(option: str, limits, whole: bool, value) -> None:
 
 
 def check_paths(args) -> tuple[Path, Path]:
+    # Path("") is ".", which would be refused as a file without an extension.
+    for what, given in (("INPUT", args.input), ("OUTPUT", args.output)):
+        if not given.strip():
+            raise Failure(EXIT_USAGE, f"{what} is empty; give a mesh file ({' '.join(FORMATS)})")
     src, dst = Path(args.input), Path(args.output)
     if src.suffix.lower() not in FORMATS:
         raise Failure(EXIT_USAGE, f"input {src}: unknown extension {src.suffix or '(none)'!r}; "

@@ -30,7 +30,6 @@ them. Without tqdm the progress is printed one line per asset.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
@@ -85,8 +84,12 @@ def read_manifest(path: Path) -> list[dict]:
 
 def asset_argv(row: dict, folder: Path) -> list[str]:
     """The file command's arguments for one manifest row."""
-    argv = [str(folder / row["input"]) if row.get("input") else "",
-            str(folder / row["output"]) if row.get("output") else ""]
+    empty = [c for c in ("input", "output") if not row.get(c)]
+    if empty:  # folder / "" would be the folder itself, refused as a file without an extension
+        cells = " and ".join(empty)
+        raise ManifestError(f"the {cells} cell{'s are' if len(empty) > 1 else ' is'} empty; every row needs "
+                            "an input and an output file")
+    argv = [str(folder / row["input"]), str(folder / row["output"])]
     for column, value in row.items():
         if column in ("_line", "input", "output") or value == "":
             continue
@@ -240,7 +243,9 @@ def summary_table(assets: list[dict]) -> str:
     failed = [a for a in assets if a["status"] == "FAILED"]
     if failed:
         lines.append("")
-        lines += [f"{a['name']}: {a['reason']}" for a in failed]
+        # A row without an output is named by its line, which its reason starts with already.
+        lines += [a["reason"] if a["reason"].startswith(f"{a['name']}:") else f"{a['name']}: {a['reason']}"
+                  for a in failed]
     return "\n".join(lines)
 
 
@@ -353,7 +358,9 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    options, _, _ = weather_file.core_modules()
+    parser = options.OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                   synopsis="MANIFEST [--workers N | --scheduler ADDRESS] [--force]")
     parser.add_argument("manifest", help="CSV with input, output and file-command option columns")
     parser.add_argument("--workers", type=int, help="worker processes on this machine (default: one per core)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
@@ -364,8 +371,11 @@ def main(argv=None) -> int:
                              "(once core tiles on an executor; default 512)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar; the summary and errors only")
     args = parser.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        parser.error("--workers must be at least 1")
+    try:
+        options.check_executor_options(args)  # the file command's rule and words, before the manifest is read
+    except options.Failure as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
     manifest = Path(args.manifest)
     try:
         code, assets = run_batch(manifest, workers=args.workers, scheduler=args.scheduler, force=args.force,

@@ -153,6 +153,24 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
     assert ext.operators.command_line.execute([str(inputs["stl"]), str(tmp_path / "x.txt")]) == 2
 
 
+def test_range_errors_exit_2_before_reading_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 16, on Blender's path: a tile size the pipeline refuses is a range error like any
+    other, exit 2 before the file is read (this path used to drop --tile-size and exit 0), and an empty
+    INPUT or OUTPUT says it is empty."""
+    run_command = ext.operators.command_line.run
+    out = tmp_path / "o.ply"
+    for tile in ("3", "7"):
+        code = run_command([str(inputs["stl"]), str(out), *FAST, "--tile-size", tile])
+        said = capsys.readouterr()
+        assert code == 2, (tile, said.out, said.err)
+        assert said.err == f"stone_weathering: error: --tile-size must be 0 (automatic) or a whole number ≥ 8, " \
+                           f"got {tile}\n" and "reading" not in said.out, said
+    for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT")):
+        assert run_command(argv) == 2
+        assert capsys.readouterr().err.startswith(f"stone_weathering: error: {what} is empty")
+    assert not out.exists() and not [o for o in bpy.data.objects if o.name.startswith("stone")]
+
+
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):

@@ -224,3 +224,43 @@ def test_a_dead_worker_fails_only_its_asset(manifest):
     assert status["out/sphere.ply"] == ("FAILED", weather_batch.DIED)
     assert status["out/missing.ply"][0] == "FAILED" and "no such file" in status["out/missing.ply"][1]
     assert made == [None, 1]  # the batch's pool, then one of its own for the sphere
+
+
+def test_bad_command_lines_are_one_line(manifest):
+    """Issue 19, item 16: the batch's own options are refused in one line, exit 2, before any asset runs,
+    as the file command's are (argparse printed its three-line usage for --workers 0)."""
+    for args, message in ((["--workers", "0"], "--workers must be a whole number ≥ 1, got 0"),
+                          (["--workers", "two"], "argument --workers: invalid int value"),
+                          (["--workers", "1", "--scheduler", "tcp://127.0.0.1:1"], "not both")):
+        code, stdout, stderr = _batch(manifest, *args, timeout=60)
+        assert code == 2 and stderr.startswith("weather_batch.py: error: ") and message in stderr, (args, stderr)
+        assert len(stderr.strip().splitlines()) == 1 and not stdout, (args, stderr)
+    assert not any((manifest.parent / "out").iterdir())
+
+
+def test_an_empty_cell_names_its_row(tmp_path):
+    """Issue 19, item 16: a row with an empty input or output cell (a spreadsheet's blank row `,,`) says so
+    and names its line; it used to be read as the manifest's folder (`input .: unknown extension`)."""
+    weather_batch, _ = _scripts()
+    trimesh.creation.icosphere(subdivisions=1).export(tmp_path / "s.stl")
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("input,output,resolution\n,,\ns.stl,,16\n,o.ply,16\n")
+    code, assets = weather_batch.run_batch(manifest, quiet=True, executor=_no_executor())
+    assert code == 1 and [a["status"] for a in assets] == ["FAILED"] * 3
+    assert [a["reason"] for a in assets] == [
+        "line 2: the input and output cells are empty; every row needs an input and an output file",
+        "line 3: the output cell is empty; every row needs an input and an output file",
+        "line 4: the input cell is empty; every row needs an input and an output file"]
+    code, stdout, _ = _batch(manifest, "--quiet", timeout=60)
+    assert code == 1 and "line 2: the input and output cells are empty" in stdout and "unknown extension" not in stdout
+
+
+def _no_executor():
+    """An executor that no asset may reach: the rows above are refused before any work."""
+    from concurrent.futures import Executor
+
+    class Refuse(Executor):
+        def submit(self, *args, **kwargs):
+            raise AssertionError("an asset was submitted")
+
+    return Refuse()

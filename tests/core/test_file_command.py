@@ -263,3 +263,46 @@ def test_executor_options(inputs, tmp_path):
     assert code == 2 and "--workers must be a whole number ≥ 1" in stderr
     code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2", "--scheduler", "tcp://x:1")
     assert code == 2 and "not both" in stderr
+
+
+def _out_of_range():
+    """(option's arguments, its name) for a value just outside each range core.options declares that the
+    command line can reach, and the tile sizes the pipeline refuses between 0 (automatic) and its minimum."""
+    flags = {a.dest: a.option_strings[0] for a in options.build_parser()._actions if a.option_strings}
+    cases = []
+    for name, (low, high) in options.RANGES.items():
+        if name not in flags:
+            continue
+        default = options.DEFAULTS.get(name, options.COMMAND_ONLY.get(name))
+        whole = isinstance(default, int)
+        count = len(default) if isinstance(default, tuple) else 1
+        outside = []
+        if low > (options.INT_MIN if whole else -options.FLT_MAX):
+            outside.append(low - 1 if whole or low >= 1 else (-1.0 if low == 0 else 0.0))
+        if high < (options.INT_MAX if whole else options.FLT_MAX):
+            outside.append(high + 1)
+        for value in outside:
+            cases.append(([flags[name], *[f"{value:g}"] * count], flags[name]))
+    for tile in (1, pipeline.MIN_TILE - 1):
+        cases.append((["--tile-size", str(tile)], "--tile-size"))
+    return cases
+
+
+def test_range_errors_exit_2_before_the_file_is_read(inputs, tmp_path):
+    """Issue 19, item 16: every value outside its range is refused with exit 2 and one line naming the
+    option, before the input is read (a tile size of 3 used to be refused by the pipeline: exit 4, after
+    reading); an empty INPUT or OUTPUT says it is empty."""
+    weather_file = _weather_file()
+    out = tmp_path / "out.ply"
+    cases = _out_of_range()
+    assert {"--resolution", "--radius", "--iterations", "--smoothing", "--tile-size"} <= {c[1] for c in cases}
+    for extra, flag in cases:
+        said = []
+        code, error, _ = weather_file.command([str(inputs["stl"]), str(out), *extra],
+                                              say=lambda *a: said.append(" ".join(map(str, a))))
+        assert code == 2 and error.startswith(f"{flag} must be") and "\n" not in error, (extra, code, error)
+        assert not any(line.startswith("reading") for line in said), (extra, said)
+    assert not out.exists()
+    for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT"), (["  ", str(out)], "INPUT")):
+        code, error, _ = weather_file.command(argv, say=lambda *_: None)
+        assert code == 2 and error.startswith(f"{what} is empty"), (argv, code, error)
