@@ -388,6 +388,17 @@ def sequence_paths(dst: Path, iterations: int) -> list[Path]:
     return [dst.with_name(f"{dst.stem}_{k}{dst.suffix}") for k in range(1, int(iterations) + 1)]
 
 
+def check_outputs(src: Path, dst: Path, values: dict) -> None:
+    """Refuse a --sequence whose step file is the input (check_paths compares OUTPUT itself): the step
+    would replace the file it was made from. Needs the resolved values (a preset may set the iterations)."""
+    if not values.get("sequence"):
+        return
+    for k, path in enumerate(sequence_paths(dst, values["iterations"]), start=1):
+        if path.resolve() == src.resolve():
+            raise Failure(EXIT_USAGE, f"output {dst}: --sequence would write step {k} to {path}, which is the "
+                                      "input; write to a new name")
+
+
 # ------------------------------------------------------------------------------------------ presets
 
 def preset_folders(extra=()) -> list[Path]:

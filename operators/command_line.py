@@ -209,6 +209,7 @@ def run(argv, prog: str = COMMAND) -> int:
             preset = read_preset(path)
             say(f"preset {path.stem}")
         values = resolve(props, preset)
+        options.check_outputs(src, dst, values)
         say(f"reading {src}")
         objects = import_file(src)
         say(f"weathering {len(objects)} mesh(es): {', '.join(o.name for o in objects)}")

@@ -17,7 +17,8 @@ once core tiles a job on an executor, one task per tile on that same executor): 
 ``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
 the others complete (when a worker process dies, the assets its pool took with it run again one by one, so
 only the one that kills its worker fails); the exit status is 1 if any asset failed, 2 if the manifest
-cannot be used, else 0.
+cannot be used (unreadable, an unknown column, filled cells beyond the header, rows that write one file or
+an input), else 0.
 
 Re-running skips finished assets. An asset is finished when its output exists and is not older than its
 input (with ``sequence``, every step's file). The file command writes each output under a temporary name and
@@ -61,10 +62,19 @@ def read_manifest(path: Path) -> list[dict]:
         with open(path, newline="", encoding="utf-8-sig") as handle:
             reader = csv.DictReader(handle)
             columns = [c.strip() for c in (reader.fieldnames or [])]
-            rows = [{"_line": reader.line_num, **{k.strip(): (v or "").strip() for k, v in row.items()
-                                                  if k is not None}} for row in reader]
+            rows, beyond = [], []
+            for row in reader:
+                # csv puts the cells beyond the header under None: a value no column names would be lost.
+                if any((cell or "").strip() for cell in row.get(None, ())):
+                    beyond.append(reader.line_num)
+                rows.append({"_line": reader.line_num, **{k.strip(): (v or "").strip() for k, v in row.items()
+                                                          if k is not None}})
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ManifestError(f"manifest {path}: cannot be read: {exc}") from None
+    if beyond:
+        raise ManifestError(f"manifest {path}: {_lines(beyond)} {'has' if len(beyond) == 1 else 'have'} cells "
+                            f"beyond the header's {len(columns)} columns ({', '.join(columns)}); name them in the "
+                            "header, or remove them")
     missing = [c for c in ("input", "output") if c not in columns]
     if missing:
         raise ManifestError(f"manifest {path}: no {' or '.join(missing)} column; the header row needs "
@@ -118,6 +128,53 @@ def asset_argv(row: dict, folder: Path) -> list[str]:
             argv += [flag, value]
     argv.append("--quiet")
     return argv
+
+
+def _lines(numbers) -> str:
+    numbers = sorted(set(numbers))
+    if len(numbers) == 1:
+        return f"line {numbers[0]}"
+    return f"lines {', '.join(map(str, numbers[:-1]))} and {numbers[-1]}"
+
+
+def _same(path) -> str:
+    """A key equal for two names of one file (relative parts, symlinked folders, case where the system
+    ignores it)."""
+    return os.path.normcase(os.path.realpath(path))
+
+
+def check_clashes(manifest: Path, assets: list[dict]) -> None:
+    """Refuse a manifest whose rows would write one file twice, overwrite an input, or read what another
+    row writes: the assets run at once, so which row wins, or what a row reads, would be chance (and a
+    re-run would call every such asset finished)."""
+    writers, readers = {}, {}
+    for asset in assets:
+        argv = asset.get("argv")
+        if not argv:
+            continue
+        readers.setdefault(_same(argv[0]), []).append(asset["line"])
+        try:
+            outputs = expected_outputs(argv)
+        except (Exception, SystemExit):  # an unusable row (its run says why): at least its OUTPUT
+            outputs = [Path(argv[1])]
+        for path in outputs:
+            writers.setdefault(_same(path), (path, []))[1].append(asset["line"])
+    folder = manifest.resolve().parent
+    problems = []
+    for key, (path, lines) in writers.items():
+        shown = os.path.relpath(path, folder) if Path(path).is_relative_to(folder) else str(path)
+        if len(lines) > 1:
+            problems.append(f"{_lines(lines)} write the same file {shown}")
+        read_by = readers.get(key, [])
+        for line in sorted(set(read_by) & set(lines)):
+            problems.append(f"line {line} writes its own input {shown}")
+        others = sorted(set(read_by) - set(lines))
+        if others:
+            problems.append(f"{_lines(lines)} {'writes' if len(lines) == 1 else 'write'} {shown}, which "
+                            f"{_lines(others)} {'reads' if len(others) == 1 else 'read'}")
+    if problems:
+        raise ManifestError(f"manifest {manifest}: {'; '.join(problems)}; give every row an output of its own, "
+                            "apart from every input (nothing was run)")
 
 
 def check_row(argv: list[str]) -> None:
@@ -273,6 +330,7 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
         except ManifestError as exc:
             asset.update(status="FAILED", reason=f"line {row['_line']}: {exc}")
         assets.append(asset)
+    check_clashes(manifest, assets)
     todo = []
     for asset in assets:
         if asset["status"]:

@@ -121,6 +121,7 @@ def _command(options, pipeline, errors, argv, prog, executor, say, summary, clos
             preset = options.read_preset(path)
             say(f"preset {path.stem}")
         values = options.resolve(props, preset)
+        options.check_outputs(src, dst, values)
         refuse_blender_only(options, args, values)
         settings = options.weather_settings(values)
         if "tile_size" in values and not hasattr(settings, "tile_size"):

@@ -171,6 +171,17 @@ def test_range_errors_exit_2_before_reading_with_blender(ext, inputs, tmp_path, 
     assert not out.exists() and not [o for o in bpy.data.objects if o.name.startswith("stone")]
 
 
+def test_a_sequence_step_that_is_the_input_is_refused_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 17, on Blender's path: a step file of --sequence that is the input is refused before
+    reading (it replaced the input with step 1)."""
+    src = tmp_path / "stone_1.stl"
+    src.write_bytes(inputs["stl"].read_bytes())
+    code = ext.operators.command_line.run([str(src), str(tmp_path / "stone.stl"), *FAST, "--sequence"])
+    said = capsys.readouterr()
+    assert code == 2 and "--sequence would write step 1 to" in said.err and "reading" not in said.out, said
+    assert src.read_bytes() == inputs["stl"].read_bytes()
+
+
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):

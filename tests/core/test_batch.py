@@ -264,3 +264,65 @@ def _no_executor():
             raise AssertionError("an asset was submitted")
 
     return Refuse()
+
+
+@pytest.mark.parametrize("rows, message", [
+    (["s.stl,out/a.ply,16", "t.stl,out/./a.ply,16"], "lines 2 and 3 write the same file out/a.ply"),
+    (["s.stl,out/a.ply,16", "s.stl,s.stl,16"], "line 3 writes its own input s.stl"),
+    (["s.stl,out/a.ply,16", "out/a.ply,out/b.ply,16"], "line 2 writes out/a.ply, which line 3 reads"),
+    (["s.stl,out/a.ply,16", "t.stl,out/b.ply,16,32"], "line 3 has cells beyond the header's 3 columns"),
+], ids=["same output", "output is input", "output is another input", "cells beyond the header"])
+def test_clashing_rows_refuse_the_manifest(tmp_path, rows, message):
+    """Issue 19, item 17: a manifest whose rows clash is refused whole, exit 2 in one line naming the rows,
+    before any asset runs (two rows writing one file exited 0 with one file; an output equal to its input
+    was "skipped (finished)"; a cell beyond the header was dropped without a word)."""
+    weather_batch, _ = _scripts()
+    for name in ("s.stl", "t.stl"):
+        trimesh.creation.icosphere(subdivisions=1).export(tmp_path / name)
+    before = (tmp_path / "s.stl").read_bytes()
+    (tmp_path / "out").mkdir()
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("\n".join(["input,output,resolution", *rows]) + "\n")
+    with pytest.raises(weather_batch.ManifestError, match=message):
+        weather_batch.run_batch(manifest, quiet=True, executor=_no_executor())
+    code, stdout, stderr = _batch(manifest, "--workers", "1", timeout=60)
+    assert code == 2 and not stdout, stdout + stderr
+    assert stderr.startswith(f"weather_batch.py: error: manifest {manifest}: ") and message in stderr, stderr
+    assert len(stderr.strip().splitlines()) == 1, stderr
+    assert not any((tmp_path / "out").iterdir()) and (tmp_path / "s.stl").read_bytes() == before
+
+
+def test_sequence_steps_count_as_outputs(tmp_path):
+    """Issue 19, item 17: a sequence writes OUTPUT_1 … OUTPUT_N (N from the options or the preset): another
+    row's output, or the row's own input, among them is a clash too. Empty cells beyond the header (a
+    trailing comma) carry nothing and are accepted."""
+    weather_batch, _ = _scripts()
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("input,output,resolution,sequence,iterations\n"
+                        "s.stl,q.ply,16,true,3\nt.stl,q_2.ply,16,,,\n")
+    with pytest.raises(weather_batch.ManifestError, match="lines 2 and 3 write the same file q_2.ply"):
+        weather_batch.run_batch(manifest, quiet=True, executor=_no_executor())
+    manifest.write_text("input,output,preset,sequence\nq_3.ply,q.ply,limestone,yes\n")
+    options = _scripts()[1].core_modules()[0]
+    # The preset, not the options, sets how many steps there are.
+    assert options.read_preset(options.find_preset("limestone"))["iterations"] == 3
+    with pytest.raises(weather_batch.ManifestError, match="line 2 writes its own input q_3.ply"):
+        weather_batch.run_batch(manifest, quiet=True, executor=_no_executor())
+    manifest.write_text("input,output,resolution,sequence,iterations\n"
+                        "s.stl,q.ply,16,true,3\nt.stl,q_4.ply,16,,,\n")
+    code, assets = weather_batch.run_batch(manifest, quiet=True, executor=_no_executor_but_fails())
+    assert [a["status"] for a in assets] == ["FAILED", "FAILED"]  # no clash: both reach the executor
+
+
+def _no_executor_but_fails():
+    """An executor whose every asset fails at once: for manifests that must get as far as running."""
+    from concurrent.futures import Executor, Future
+
+    class Fails(Executor):
+        def submit(self, fn, *args, **kwargs):
+            future = Future()
+            future.set_result({"code": 4, "error": "not run here", "seconds": 0.0, "faces": 0,
+                               "voxels_before": 0, "voxels_after": 0, "outputs": []})
+            return future
+
+    return Fails()

@@ -306,3 +306,18 @@ def test_range_errors_exit_2_before_the_file_is_read(inputs, tmp_path):
     for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT"), (["  ", str(out)], "INPUT")):
         code, error, _ = weather_file.command(argv, say=lambda *_: None)
         assert code == 2 and error.startswith(f"{what} is empty"), (argv, code, error)
+
+
+def test_a_sequence_step_that_is_the_input_is_refused(inputs, tmp_path):
+    """Issue 19, item 17's file-command half: --sequence writes OUTPUT_1 … OUTPUT_N, so `a_1.ply a.ply
+    --sequence` would replace its input with step 1. Refused with exit 2 before reading; the input stays."""
+    weather_file = _weather_file()
+    src = tmp_path / "stone_2.ply"
+    src.write_bytes(inputs["ply"].read_bytes())
+    said = []
+    code, error, _ = weather_file.command([str(src), str(tmp_path / "stone.ply"), *FAST, "--iterations", "3",
+                                           "--sequence"], say=lambda *a: said.append(" ".join(map(str, a))))
+    assert code == 2 and error == (f"output {tmp_path / 'stone.ply'}: --sequence would write step 2 to {src}, "
+                                   "which is the input; write to a new name"), error
+    assert not any(line.startswith("reading") for line in said)
+    assert src.read_bytes() == inputs["ply"].read_bytes() and not (tmp_path / "stone_1.ply").exists()
