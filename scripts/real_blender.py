@@ -1,6 +1,6 @@
 """Check the extension in a real Blender binary (Debian 13's blender 4.3), headless and in a window.
 
-    python scripts/real_blender.py [--zip PATH] [--keep-root] [--only a,b,c,d,e]   (as root)
+    python scripts/real_blender.py [--zip PATH] [--keep-root] [--only a,b,h,c,d,e,f,g]   (as root)
 
 See docs/real_blender.md. Builds (once) a Debian 13 root with debootstrap outside the checkout, then
 runs Blender inside it with chroot and prints one "PASS ..."/"FAIL ..." line per check.
@@ -34,7 +34,7 @@ SUITE = "trixie"
 PACKAGES = ["blender", "python3-numpy", "xvfb", "xdotool", "imagemagick", "libgl1-mesa-dri",
             "fonts-dejavu-core"]
 STAMP = ".stone-weathering-root-complete"
-CHECKS = ("a", "b", "c", "d", "e", "f", "g")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g")
 # Where the checkout and the run's scratch space appear inside the root.
 IN_CHECKOUT = "/mnt/checkout"
 IN_WORK = "/mnt/work"
@@ -668,10 +668,11 @@ class Session:
             return IN_WORK + "/" + str(path.relative_to(self.work.resolve()))
         return IN_CHECKOUT + "/" + str(path.relative_to(CHECKOUT))
 
-    def blender(self, args: list[str], log_name: str, timeout: float = 900) -> tuple[int, str, float]:
+    def blender(self, args: list[str], log_name: str, timeout: float = 900,
+                env: dict[str, str] | None = None) -> tuple[int, str, float]:
         t0 = time.monotonic()
         try:
-            out = in_root(self.root, ["blender"] + args, env=self.env, capture_output=True, text=True,
+            out = in_root(self.root, ["blender"] + args, env=env or self.env, capture_output=True, text=True,
                           timeout=timeout, cwd="/")
             code, text = out.returncode, out.stdout + out.stderr
         except subprocess.TimeoutExpired as e:
@@ -743,12 +744,47 @@ class Session:
                                f"(Python {m.group(2)}, numpy {m.group(3)}, scipy {m.group(4)} from the zip's wheels)")
         return True
 
-    # -- b, e -------------------------------------------------------------------------------------
+    # -- b, h, e ----------------------------------------------------------------------------------
+    def clean_checkout(self) -> Path:
+        """The checkout as a fresh clone has it (tracked files and new ones, nothing gitignored: no wheels/,
+        dist/ or venvs, which this run's zip build fills) in the work dir, so b and h run what the README
+        runs. Without git: a copy leaving out what .gitignore names."""
+        target = self.work / "checkout"
+        shutil.rmtree(target, ignore_errors=True)
+        listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+                                cwd=CHECKOUT, capture_output=True)
+        if listed.returncode == 0:
+            for name in filter(None, listed.stdout.decode().split("\0")):
+                src = CHECKOUT / name
+                if src.is_file() and not src.is_symlink():
+                    (target / name).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy2(src, target / name)
+        else:
+            shutil.copytree(CHECKOUT, target, symlinks=True, ignore=shutil.ignore_patterns(
+                ".git", ".venv*", "wheels", "dist", "build", "out", "__pycache__", "*.pyc", ".pytest_cache"))
+        return target
+
+    def check_checkout_without_extension(self, script: str, stl: Path, output: Path) -> None:
+        """h: the checkout's command in a Blender without the extension installed (so no wheels for it
+        anywhere): refused in one line that says what to run, exit 2, no traceback, nothing written."""
+        output.unlink(missing_ok=True)
+        env = dict(self.env, BLENDER_USER_RESOURCES=f"{IN_WORK}/blender-user-none")
+        args = ["--background", "--python", script, "--", self.inside(stl), self.inside(output), "--resolution", "48"]
+        code, text, took = self.blender(args, "h_no_extension", env=env)
+        errors = [line for line in text.splitlines() if "error:" in line]
+        ok = (code == 2 and len(errors) == 1 and errors[0].startswith("weather_file.py: error: this Blender cannot "
+              "import scipy") and "blender -c stone_weathering" in errors[0] and "Traceback" not in text
+              and not output.exists())
+        self.report("h", ok, f"`blender --background --python weather_file.py -- in.stl {output.name} --resolution 48`"
+                             f" without the extension installed exited {code} in {took:.1f} s: "
+                             + (errors[0] if len(errors) == 1 else last_lines(text)))
+
     def weather_file(self, name: str, args: list[str], output: Path) -> None:
         output.unlink(missing_ok=True)
         code, text, took = self.blender(args, name)
         faces = ply_faces(output) if output.is_file() else 0
-        ok = code == 0 and faces >= 1000
+        # Blender's --python exits 0 after a script's traceback: the file and the log tell.
+        ok = code == 0 and faces >= 1000 and "Traceback" not in text
         what = " ".join(a if not a.startswith(IN_WORK) else Path(a).name for a in args)
         detail = f"{output.name}: {faces} faces" if output.is_file() else f"no {output.name}"
         self.report(name, ok, f"`blender {what}` exited {code} in {took:.1f} s, {detail}"
@@ -1127,10 +1163,15 @@ def main(argv: list[str] | None = None) -> int:
             if installed:
                 stl = work_inside / "in.stl"
                 write_sphere_stl(stl)
+                if "b" in only or "h" in only:
+                    script = session.inside(session.clean_checkout() / "scripts" / "weather_file.py")
                 if "b" in only:
-                    session.weather_file("b", ["--background", "--python", f"{IN_CHECKOUT}/scripts/weather_file.py",
-                                               "--", session.inside(stl), session.inside(work_inside / "out.ply")],
+                    # The README's command on a fresh clone: its wheels are the installed extension's.
+                    session.weather_file("b", ["--background", "--python", script, "--", session.inside(stl),
+                                               session.inside(work_inside / "out.ply"), "--resolution", "48"],
                                          work_inside / "out.ply")
+                if "h" in only:
+                    session.check_checkout_without_extension(script, stl, work_inside / "out_h.ply")
                 try:
                     if "c" in only:
                         session.check_cancel("c@1.5s", 1.5, args.resolution, 3)

@@ -49,7 +49,22 @@ def main() -> None:
         sys.stderr.flush()
         sys.exit(code)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    code = blender_setup.extension_module().operators.command_line.run(argv, prog=PROG)
+    try:
+        extension = blender_setup.extension_module()
+    except RuntimeError as exc:  # Blender's `--python` would print the traceback and still exit 0
+        code, error = 2, f"the checkout could not be enabled as an extension: {exc}"
+    else:
+        missing = blender_setup.missing_import()
+        if missing:
+            # A fresh clone brings no wheels, and no installed extension lent them (or not for this Python).
+            code, error = 2, (f"this Blender cannot import {missing}, which the checkout needs: run the installed "
+                              "extension instead (blender -c stone_weathering INPUT OUTPUT [options]), or install "
+                              "the extension's zip so that the checkout borrows its wheels, or fill the checkout's "
+                              "wheels/ with scripts/build_extension.py (docs/packaging.md)")
+        else:
+            code, error = extension.operators.command_line.run(argv, prog=PROG), ""
+    if error:
+        print(f"{PROG}: error: {error}", file=sys.stderr, flush=True)
     sys.stdout.flush()
     sys.stderr.flush()
     if not bpy.app.binary_path:

@@ -73,3 +73,49 @@ def _child(cmd, timeout):
     env.pop("PYTHONPATH", None)
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(ROOT), env=env)
     return proc.returncode, proc.stdout, proc.stderr
+
+
+def fresh_clone(folder: Path) -> Path:
+    """The checkout's files as a fresh clone has them, in `folder`: tracked and new files, nothing
+    gitignored (no wheels/, dist/, venvs); without git, a copy leaving those out."""
+    import shutil
+
+    listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                            capture_output=True)
+    if listed.returncode != 0:
+        shutil.copytree(ROOT, folder, symlinks=True, ignore=shutil.ignore_patterns(
+            ".git", ".venv*", "wheels", "dist", "build", "out", "__pycache__", "*.pyc", ".pytest_cache"))
+        return folder
+    for name in filter(None, listed.stdout.decode().split("\0")):
+        src = ROOT / name
+        if src.is_file() and not src.is_symlink():
+            (folder / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, folder / name)
+    return folder
+
+
+# A child that sees only the standard library, bpy and numpy (`-I -S`, then one folder of links to this
+# interpreter's two), as a real Blender sees its own Python: this venv's scipy and scikit-image are gone.
+ISOLATED = ("import runpy, sys; sys.path.insert(0, sys.argv[1]); sys.argv = sys.argv[2:]; "
+            "runpy.run_path(sys.argv[0], run_name='__main__')")
+
+
+def run_isolated(script: Path, *args, user: Path, timeout=300):
+    """(exit code, stdout, stderr) of `script ARGS` in a child that cannot import this venv's packages but
+    bpy and numpy, with Blender's user folder (extensions, their wheels) at `user`."""
+    import importlib.util
+
+    allowed = user.parent / "isolated_path"
+    if not allowed.exists():
+        allowed.mkdir(parents=True)
+        for name in ("bpy", "numpy"):
+            package = Path(importlib.util.find_spec(name).origin).parent
+            (allowed / name).symlink_to(package, target_is_directory=True)
+            libs = package.parent / f"{name}.libs"  # the shared libraries of manylinux wheels
+            if libs.is_dir():
+                (allowed / libs.name).symlink_to(libs, target_is_directory=True)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "BLENDER_"))}
+    env.update(HOME=str(user.parent / "home"), BLENDER_USER_RESOURCES=str(user))
+    proc = subprocess.run([sys.executable, "-I", "-S", "-c", ISOLATED, str(allowed), str(script), *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=str(user.parent), env=env)
+    return proc.returncode, proc.stdout, proc.stderr

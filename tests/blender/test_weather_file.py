@@ -7,13 +7,15 @@ pipeline would. Inputs are written by trimesh, an independent writer, and output
 from __future__ import annotations
 
 import json
+import sys
 
 import bpy
 import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run, run_without_bpy, write_bad_files, write_inputs
+from tests.blender.file_command import (FAST, ROOT, fresh_clone, run, run_isolated, run_without_bpy,
+                                        write_bad_files, write_inputs)
 
 
 @pytest.fixture(scope="module")
@@ -180,6 +182,56 @@ def test_a_sequence_step_that_is_the_input_is_refused_with_blender(ext, inputs, 
     said = capsys.readouterr()
     assert code == 2 and "--sequence would write step 1 to" in said.err and "reading" not in said.out, said
     assert src.read_bytes() == inputs["stl"].read_bytes()
+
+
+# ------------------------------------------------------ a fresh clone in a Blender that has no scipy of its own
+
+def test_a_fresh_clone_without_wheels_is_refused_in_one_line(inputs, tmp_path):
+    """Issue 19, item 18: the checkout's script in a Blender that cannot import scipy (a fresh clone brings no
+    wheels/, and no extension is installed) says in one line what to run instead, exit 2; it stopped with
+    `ModuleNotFoundError: No module named 'scipy'` from core/exposure.py (which Blender's --python follows
+    with exit 0). A real Blender runs the same case: scripts/real_blender.py's check h."""
+    clone = fresh_clone(tmp_path / "clone")
+    assert not (clone / "wheels").exists()
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST,
+                                        user=tmp_path / "user")
+    lines = stderr.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in stdout + stderr, (code, stdout[-2000:], stderr[-3000:])
+    assert lines[0].startswith("weather_file.py: error: this Blender cannot import scipy (No module named 'scipy')")
+    assert "blender -c stone_weathering INPUT OUTPUT" in lines[0] and not out.exists()
+
+
+def test_a_fresh_clone_borrows_the_installed_extensions_wheels(inputs, tmp_path):
+    """Issue 19, item 18: with the extension installed (here its files, wheels included, in the user's
+    user_default repository, where `blender --command extension install-file -r user_default` puts them),
+    the checkout's script on a fresh clone runs with the installed copy's wheels: Blender unpacks them for
+    the checkout's extension. A real Blender with the real zip runs it too: scripts/real_blender.py's check b."""
+    wheels = [w.removeprefix("./") for w in blender_manifest()["wheels"]]
+    have = [w for w in wheels if (ROOT / w).is_file()]
+    if len(have) != len(wheels):
+        pytest.skip(f"wheels/ holds {len(have)} of the manifest's {len(wheels)} wheels; "
+                    "run scripts/build_extension.py once")
+    user = tmp_path / "user"
+    installed = fresh_clone(user / "extensions" / "user_default" / "stone_weathering")
+    (installed / "wheels").mkdir()
+    for wheel in have:
+        (installed / wheel).symlink_to(ROOT / wheel)
+    clone = fresh_clone(tmp_path / "clone")
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST, user=user)
+    assert code == 0, (stdout[-2000:], stderr[-3000:])
+    mesh = trimesh.load(out, process=False)
+    assert mesh.is_watertight and len(mesh.faces) > 1000
+    site = user / "extensions" / ".local" / "lib" / "python{}.{}".format(*sys.version_info[:2]) / "site-packages"
+    assert (site / "scipy").is_dir() and (site / "skimage").is_dir(), sorted(p.name for p in site.parent.rglob("*"))
+
+
+def blender_manifest():
+    import tomllib
+
+    with open(ROOT / "blender_manifest.toml", "rb") as f:
+        return tomllib.load(f)
 
 
 # ------------------------------------------------------------- one set of options, with and without Blender
