@@ -32,9 +32,9 @@ from types import SimpleNamespace
 # The engine is this package's sibling: `core` in a checkout (tests, scripts, the batch), the extension's
 # own `core` inside Blender.
 if "." in __package__:
-    from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MODES, MaterialSource, MineralSpec, WeatherSettings
+    from ..core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MIN_TILE, MODES, MaterialSource, MineralSpec, WeatherSettings
 else:
-    from core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MODES, MaterialSource, MineralSpec, WeatherSettings
+    from core.settings import DEFAULT_MINERALS, MAX_RESOLUTION, MIN_TILE, MODES, MaterialSource, MineralSpec, WeatherSettings
 
 COMMAND = "stone_weathering"
 FORMATS = (".obj", ".ply", ".stl", ".gltf", ".glb")
@@ -186,15 +186,21 @@ def _mineral(text: str) -> dict:
     return row
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
+    """An option parser whose every error is one line (docs/main_job.md), exit 2; argparse's own would
+    print the whole usage first. The file command's and the batch's."""
+
+    def __init__(self, *args, synopsis: str = "INPUT OUTPUT [options]", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.synopsis = synopsis
+
     def error(self, message):
-        # Every error is one line (docs/main_job.md); argparse's own would print the whole usage first.
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}; usage: {self.prog} INPUT OUTPUT [options] "
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}; usage: {self.prog} {self.synopsis} "
                               "(--help lists them)\n")
 
 
 def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog=prog,
         description="Weather every mesh of an OBJ/PLY/STL/glTF file with the Stone Weathering operator "
                     "and write the weathered meshes to a new file. Unset options take the operator's "
@@ -314,6 +320,12 @@ def check_ranges(props: dict) -> None:
         if name in RANGES:
             whole = isinstance(DEFAULTS.get(name, COMMAND_ONLY.get(name)), int)
             _check_range(f"--{name.replace('_', '-')}", RANGES[name], whole, value)
+    tile = props.get("tile_size", 0)
+    if 0 < tile < MIN_TILE:
+        # Not one interval: 0 asks for the automatic choice, a tile smaller than MIN_TILE is the pipeline's
+        # refusal, which would otherwise come only once the file is read.
+        raise Failure(EXIT_USAGE, f"--tile-size must be 0 (automatic) or a whole number ≥ {MIN_TILE}, "
+                                  f"got {tile}")
     for row in props.get("minerals", ()):
         for field, shown in (("lower", "LOWER"), ("upper", "UPPER"), ("radius_scale", "RADIUS_SCALE"),
                              ("spread_scale", "SPREAD_SCALE"), ("colour", "R,G,B")):
@@ -336,6 +348,10 @@ def _check_range(option: str, limits, whole: bool, value) -> None:
 
 
 def check_paths(args) -> tuple[Path, Path]:
+    # Path("") is ".", which would be refused as a file without an extension.
+    for what, given in (("INPUT", args.input), ("OUTPUT", args.output)):
+        if not given.strip():
+            raise Failure(EXIT_USAGE, f"{what} is empty; give a mesh file ({' '.join(FORMATS)})")
     src, dst = Path(args.input), Path(args.output)
     if src.suffix.lower() not in FORMATS:
         raise Failure(EXIT_USAGE, f"input {src}: unknown extension {src.suffix or '(none)'!r}; "
@@ -376,6 +392,17 @@ def check_bake_option(args, dst: Path) -> None:
 def sequence_paths(dst: Path, iterations: int) -> list[Path]:
     """Where --sequence writes step k (1 … iterations): OUTPUT's name with _k."""
     return [dst.with_name(f"{dst.stem}_{k}{dst.suffix}") for k in range(1, int(iterations) + 1)]
+
+
+def check_outputs(src: Path, dst: Path, values: dict) -> None:
+    """Refuse a --sequence whose step file is the input (check_paths compares OUTPUT itself): the step
+    would replace the file it was made from. Needs the resolved values (a preset may set the iterations)."""
+    if not values.get("sequence"):
+        return
+    for k, path in enumerate(sequence_paths(dst, values["iterations"]), start=1):
+        if path.resolve() == src.resolve():
+            raise Failure(EXIT_USAGE, f"output {dst}: --sequence would write step {k} to {path}, which is the "
+                                      "input; write to a new name")
 
 
 # ------------------------------------------------------------------------------------------ presets

@@ -14,7 +14,7 @@ import pytest
 
 from command import options
 from core.job.run import weather_mesh
-from core.settings import WeatherSettings
+from core.settings import MIN_TILE, WeatherSettings
 from tests.blender.file_command import FAST, run_without_bpy, write_bad_files, write_inputs
 
 trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
@@ -265,3 +265,61 @@ def test_executor_options(inputs, tmp_path):
     assert code == 2 and "--workers must be a whole number ≥ 1" in stderr
     code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2", "--scheduler", "tcp://x:1")
     assert code == 2 and "not both" in stderr
+
+
+def _out_of_range():
+    """(option's arguments, its name) for a value just outside each range core.options declares that the
+    command line can reach, and the tile sizes the pipeline refuses between 0 (automatic) and its minimum."""
+    flags = {a.dest: a.option_strings[0] for a in options.build_parser()._actions if a.option_strings}
+    cases = []
+    for name, (low, high) in options.RANGES.items():
+        if name not in flags:
+            continue
+        default = options.DEFAULTS.get(name, options.COMMAND_ONLY.get(name))
+        whole = isinstance(default, int)
+        count = len(default) if isinstance(default, tuple) else 1
+        outside = []
+        if low > (options.INT_MIN if whole else -options.FLT_MAX):
+            outside.append(low - 1 if whole or low >= 1 else (-1.0 if low == 0 else 0.0))
+        if high < (options.INT_MAX if whole else options.FLT_MAX):
+            outside.append(high + 1)
+        for value in outside:
+            cases.append(([flags[name], *[f"{value:g}"] * count], flags[name]))
+    for tile in (1, MIN_TILE - 1):
+        cases.append((["--tile-size", str(tile)], "--tile-size"))
+    return cases
+
+
+def test_range_errors_exit_2_before_the_file_is_read(inputs, tmp_path):
+    """Issue 19, item 16: every value outside its range is refused with exit 2 and one line naming the
+    option, before the input is read (a tile size of 3 used to be refused by the pipeline: exit 4, after
+    reading); an empty INPUT or OUTPUT says it is empty."""
+    weather_file = _weather_file()
+    out = tmp_path / "out.ply"
+    cases = _out_of_range()
+    assert {"--resolution", "--radius", "--iterations", "--smoothing", "--tile-size"} <= {c[1] for c in cases}
+    for extra, flag in cases:
+        said = []
+        code, error, _ = weather_file.command([str(inputs["stl"]), str(out), *extra],
+                                              say=lambda *a: said.append(" ".join(map(str, a))))
+        assert code == 2 and error.startswith(f"{flag} must be") and "\n" not in error, (extra, code, error)
+        assert not any(line.startswith("reading") for line in said), (extra, said)
+    assert not out.exists()
+    for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT"), (["  ", str(out)], "INPUT")):
+        code, error, _ = weather_file.command(argv, say=lambda *_: None)
+        assert code == 2 and error.startswith(f"{what} is empty"), (argv, code, error)
+
+
+def test_a_sequence_step_that_is_the_input_is_refused(inputs, tmp_path):
+    """Issue 19, item 17's file-command half: --sequence writes OUTPUT_1 … OUTPUT_N, so `a_1.ply a.ply
+    --sequence` would replace its input with step 1. Refused with exit 2 before reading; the input stays."""
+    weather_file = _weather_file()
+    src = tmp_path / "stone_2.ply"
+    src.write_bytes(inputs["ply"].read_bytes())
+    said = []
+    code, error, _ = weather_file.command([str(src), str(tmp_path / "stone.ply"), *FAST, "--iterations", "3",
+                                           "--sequence"], say=lambda *a: said.append(" ".join(map(str, a))))
+    assert code == 2 and error == (f"output {tmp_path / 'stone.ply'}: --sequence would write step 2 to {src}, "
+                                   "which is the input; write to a new name"), error
+    assert not any(line.startswith("reading") for line in said)
+    assert src.read_bytes() == inputs["ply"].read_bytes() and not (tmp_path / "stone_1.ply").exists()
