@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.strict import STRICT
+
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -21,7 +23,7 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="stone_w
 try:
     import bpy
 except ImportError:
-    if os.environ.get("STONE_WEATHERING_STRICT") == "1" or os.environ.get("CI", "").lower() == "true":
+    if STRICT:
         raise  # a Blender venv whose bpy does not import must fail the run, not pass on core alone
     collect_ignore_glob = ["test_*.py"]
     bpy = None

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.strict import STRICT
+
 ROOT = Path(__file__).resolve().parents[2]
 BUILD_SCRIPT = ROOT / "scripts" / "build_extension.py"
 EXTENSION_ID = "stone_weathering"
@@ -39,8 +41,6 @@ PLATFORM = "linux-x64"
 # CPython lines of the Blender releases the manifest admits, and the wheel tag of each.
 PYTHON_LINES = {"3.11": "cp311", "3.13": "cp313"}
 RUNNING = "%d.%d" % sys.version_info[:2]
-STRICT = (os.environ.get("CI", "").strip().lower() in {"1", "true", "yes"}
-          or os.environ.get("STONE_WEATHERING_STRICT", "").strip() == "1")
 
 # `slow` is the registered marker for heavier tests; the network need is documented above and the
 # tests skip instead of failing when the index cannot be reached (except in strict mode).
