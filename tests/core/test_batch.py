@@ -196,26 +196,40 @@ def _rows(faces):
 
 def test_a_dead_worker_fails_only_its_asset(manifest):
     """A process pool whose worker dies breaks for every asset queued on it: those run again one by one in
-    pools of their own, and only the asset whose worker dies again fails. (Here a thread pool stands in,
-    raising BrokenProcessPool for the sphere as a dead worker's pool does.)"""
-    from concurrent.futures import ThreadPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
+    pools of their own, and only the asset whose worker dies again fails. Real worker processes (spawned,
+    as the batch's own pool) killed with SIGKILL, as the out-of-memory killer does: the batch's pool once
+    every asset is on it, and the sphere's own pool on each of its runs."""
+    import multiprocessing
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
 
     weather_batch, _ = _scripts()
-    made = []
+    made, killed = [], []
 
-    class Dying(ThreadPoolExecutor):
+    class Killed(ProcessPoolExecutor):
+        """A real pool whose worker is killed once the asset that kills it is on it (the batch's pool: once
+        all three are)."""
+
+        def __init__(self, workers, deadly):
+            super().__init__(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+            self.deadly, self.queued = deadly, 0
+
         def submit(self, fn, argv, *rest):
-            def run():
-                if argv[0].endswith("sphere.stl"):
-                    raise BrokenProcessPool("a child process terminated abruptly")
-                return fn(argv, *rest)
-            return super().submit(run)
+            future = super().submit(fn, argv, *rest)
+            self.queued += 1
+            if self.deadly(argv, self.queued):
+                pid = next(iter(self._processes))  # started by submit: the pool's first worker
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            return future
 
     def new_executor(workers):
-        pool = Dying(max_workers=workers or 2)
         made.append(workers)
-        return pool, "a dying pool", pool.shutdown
+        if workers is None:  # the batch's pool: it dies with every asset queued on it
+            pool = Killed(2, lambda argv, queued: queued == 3)
+        else:  # a pool for one asset: its worker dies only under the sphere
+            pool = Killed(workers, lambda argv, queued: argv[0].endswith("sphere.stl"))
+        return pool, "a pool whose worker is killed", lambda: pool.shutdown(wait=True, cancel_futures=True)
 
     code, assets = weather_batch.run_batch(manifest, quiet=True, new_executor=new_executor)
     assert code == 1
@@ -223,4 +237,10 @@ def test_a_dead_worker_fails_only_its_asset(manifest):
     assert status["out/box.glb"] == ("done", "")
     assert status["out/sphere.ply"] == ("FAILED", weather_batch.DIED)
     assert status["out/missing.ply"][0] == "FAILED" and "no such file" in status["out/missing.ply"][1]
-    assert made == [None, 1]  # the batch's pool, then one of its own for the sphere
+    out = manifest.parent / "out"
+    assert trimesh.load(out / "box.glb", force="mesh").is_watertight and not (out / "sphere.ply").exists()
+    # the batch's pool, then one of its own for each asset it took with it (the sphere's worker killed)
+    assert made == [None, 1, 1, 1] and len(killed) == 2
+    for pid in killed:  # reaped by the pools' shutdown: not left as zombies
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
