@@ -16,6 +16,37 @@ WITHOUT_BPY = ("import runpy, sys; sys.modules['bpy'] = None; sys.argv = sys.arg
                "runpy.run_path(sys.argv[0], run_name='__main__')")
 
 
+# The same child with a probe on its process pools: every task submitted to a ProcessPoolExecutor (its
+# function, the pool's worker PIDs, whether it finished there without an error) is written as JSON to the
+# file named by STONE_WEATHERING_TASKS when the command exits. A ProcessPoolExecutor runs a task in one of
+# its workers only, so a finished task there is work a worker did.
+COUNTING_POOL_TASKS = r"""
+import json, os, runpy, sys
+from concurrent.futures import process
+if sys.argv[1] == "--without-bpy":
+    sys.modules["bpy"] = None
+    del sys.argv[1]
+tasks = []
+submit = process.ProcessPoolExecutor.submit
+
+def counted(self, fn, /, *args, **kwargs):
+    future = submit(self, fn, *args, **kwargs)
+    task = {"function": f"{fn.__module__}.{fn.__qualname__}", "workers": sorted(self._processes),
+            "finished": False}
+    tasks.append(task)
+    future.add_done_callback(lambda f: task.update(finished=not f.cancelled() and f.exception() is None))
+    return future
+
+process.ProcessPoolExecutor.submit = counted
+sys.argv = sys.argv[1:]
+try:
+    runpy.run_path(sys.argv[0], run_name="__main__")
+finally:
+    with open(os.environ["STONE_WEATHERING_TASKS"], "w", encoding="utf-8") as out:
+        json.dump({"pid": os.getpid(), "tasks": tasks}, out)
+"""
+
+
 def write_inputs(folder: Path) -> dict:
     """The test inputs of the file command in `folder`: one file per format holding a sphere and a box as one
     mesh (``stone.<ext>``), a GLB with them as two separate meshes (``two``), and the one mesh's bounds."""
@@ -68,8 +99,30 @@ def run_without_bpy(*args, timeout=300, script=SCRIPT):
     return _child([sys.executable, "-c", WITHOUT_BPY, str(script), *map(str, args)], timeout)
 
 
-def _child(cmd, timeout):
-    env = dict(os.environ)
+def run_counting_pool_tasks(*args, tasks: Path, without_bpy: bool, timeout=300, script=SCRIPT):
+    """(exit code, stdout, stderr, {"pid": the command's, "tasks": [...]}) of ``weather_file.py ARGS`` with
+    the probe on its process pools (COUNTING_POOL_TASKS), writing to `tasks`."""
+    import json
+
+    cmd = [sys.executable, "-c", COUNTING_POOL_TASKS, *(["--without-bpy"] if without_bpy else []), str(script),
+           *map(str, args)]
+    code, stdout, stderr = _child(cmd, timeout, STONE_WEATHERING_TASKS=str(tasks))
+    return code, stdout, stderr, json.loads(tasks.read_text(encoding="utf-8"))
+
+
+def _child(cmd, timeout, **extra):
+    env = dict(os.environ, **extra)
     env.pop("PYTHONPATH", None)
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(ROOT), env=env)
     return proc.returncode, proc.stdout, proc.stderr
+
+
+def assert_tiles_ran_on_the_workers(ran: dict, workers: int) -> None:
+    """What COUNTING_POOL_TASKS saw: the tile function, a task per tile (more than one), each finished in
+    the pool, whose workers (at most `workers`) are processes other than the command's."""
+    tasks = ran["tasks"]
+    assert len(tasks) > 1, ran
+    assert {t["function"] for t in tasks} == {"core.tiles.run_tile"}, ran
+    assert all(t["finished"] for t in tasks), ran
+    pids = {pid for t in tasks for pid in t["workers"]}
+    assert 1 <= len(pids) <= workers and ran["pid"] not in pids, ran

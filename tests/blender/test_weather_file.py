@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run, run_without_bpy, write_bad_files, write_inputs
+from tests.blender.file_command import (FAST, assert_tiles_ran_on_the_workers, run, run_counting_pool_tasks,
+                                        run_without_bpy, write_bad_files, write_inputs)
 
 
 @pytest.fixture(scope="module")
@@ -261,13 +262,17 @@ def test_the_trimesh_path_gives_blenders_mesh(ext, inputs, slices, tmp_path, src
 
 
 def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
-    """With bpy importable, --no-blender takes the trimesh path (where --workers applies); Blender's own path
-    refuses the executor options."""
+    """With bpy importable, --no-blender takes the trimesh path, where --workers applies: with tiles of 8
+    every tile is a task that finishes in the worker process; Blender's own path refuses the executor
+    options."""
     out = tmp_path / "o.ply"
     code, stdout, stderr = run(inputs["stl"], out, *FAST, "--workers", "1", timeout=60)
     assert code == 2 and "--workers: only without Blender" in stderr, stderr
-    code, stdout, stderr = run(inputs["stl"], out, *FAST, "--no-blender", "--workers", "1")
-    assert code == 0 and "worker process(es)" in stdout, stdout + stderr
+    code, stdout, stderr, ran = run_counting_pool_tasks(inputs["stl"], out, *FAST, "--resolution", "40",
+                                                        "--tile-size", "8", "--no-blender", "--workers", "1",
+                                                        tasks=tmp_path / "tasks.json", without_bpy=False)
+    assert code == 0 and "tiles on 1 worker process(es)" in stdout, stdout + stderr
+    assert_tiles_ran_on_the_workers(ran, workers=1)
     assert trimesh.load(out, process=False).is_watertight
 
 

@@ -115,22 +115,32 @@ def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
     """Two Dask worker processes weather the assets, the sphere in tiles of 8 voxels spread over them
     (driven from the batch: --tiles-from 20) and the box as one task; each mesh is the one this process
     makes itself, densely: the same vertices (within float32 rounding) and faces. The file command's own
-    --scheduler gives the same."""
+    --scheduler gives the same. The scheduler's task stream shows where the work ran: the box and the
+    missing file as one task each, the sphere's tiles on both workers."""
     distributed = pytest.importorskip("distributed")
     weather_batch, weather_file = _scripts()
     lines = manifest.read_text().splitlines()
     manifest.write_text("\n".join([lines[0] + ",tile_size", lines[1] + ",8", lines[2] + ",", lines[3] + ","]) + "\n")
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                                  dashboard_address=":0") as cluster:
-        code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True,
-                                               tiles_from=20)
+                                  dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
+        with distributed.get_task_stream(client=client) as batch_tasks:
+            code, assets = weather_batch.run_batch(manifest, scheduler=cluster.scheduler_address, quiet=True,
+                                                   tiles_from=20)
         sphere = assets[0]["argv"]
         by_cli = manifest.parent / "out" / "cli.ply"
         argv = [sphere[0], str(by_cli), *sphere[2:], "--scheduler", cluster.scheduler_address]
-        assert weather_file.command(argv, say=lambda *_: None)[0] == 0
+        with distributed.get_task_stream(client=client) as cli_tasks:
+            assert weather_file.command(argv, say=lambda *_: None)[0] == 0
+        workers = set(client.scheduler_info()["workers"])
     assert code == 1
     status = {a["name"]: a["status"] for a in assets}
     assert status == {"out/sphere.ply": "done", "out/box.glb": "done", "out/missing.ply": "FAILED"}
+    ran = finished_tasks(batch_tasks.data)
+    assert set(ran) == {"run_asset", "run_tile"}, ran
+    assert sum(ran["run_asset"].values()) == 2  # the box and the missing file; the sphere's driver runs here
+    assert set(ran["run_tile"]) == workers and sum(ran["run_tile"].values()) > 2, ran
+    ran = finished_tasks(cli_tasks.data)
+    assert set(ran) == {"run_tile"} and set(ran["run_tile"]) == workers, ran
     for written in (assets[0]["argv"][1], assets[1]["argv"][1], by_cli):
         asset = assets[1] if str(written).endswith(".glb") else assets[0]
         here = Path(written).with_name("here" + Path(written).suffix)
@@ -144,31 +154,47 @@ def test_dask_local_cluster_gives_the_in_process_mesh(manifest):
         np.testing.assert_array_equal(_rows(index[a.faces]), _rows(b.faces))
 
 
-def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest, monkeypatch):
+def finished_tasks(records) -> dict:
+    """{task name (the function's): {worker address: tasks that finished there}} of a Dask task stream."""
+    from collections import Counter
+
+    from dask.utils import key_split
+
+    out = {}
+    for record in records:
+        if record["status"] == "OK":
+            out.setdefault(key_split(record["key"]), Counter())[record["worker"]] += 1
+    return out
+
+
+def test_big_assets_hand_their_tiles_to_the_batch_executor(manifest):
     """An asset at --tiles-from or more is driven from the batch and its tiles given the batch's executor;
-    the others are one task each on it."""
+    the others are one task each on it. The executor is a thread pool that records what it is given."""
     from concurrent.futures import ThreadPoolExecutor
 
-    weather_batch, weather_file = _scripts()
-    _, pipeline, _ = weather_file.core_modules()
-    plain = pipeline.weather_mesh
-    given = {}
+    weather_batch, _ = _scripts()
+    lines = manifest.read_text().splitlines()
+    manifest.write_text("\n".join([lines[0] + ",tile_size", lines[1] + ",8", lines[2] + ",", lines[3] + ","]) + "\n")
+    given = []
 
-    def weather_mesh(vertices, triangles, settings, progress=None, executor=None, memory_budget=None):
-        given[settings.resolution] = executor
-        return plain(vertices, triangles, settings, progress, memory_budget=memory_budget)
+    class Recording(ThreadPoolExecutor):
+        def submit(self, fn, /, *args, **kwargs):
+            given.append((fn.__name__, args[0][0] if fn.__name__ == "run_asset" else None))
+            return super().submit(fn, *args, **kwargs)
 
-    monkeypatch.setattr(pipeline, "weather_mesh", weather_mesh)
-    with ThreadPoolExecutor(max_workers=2) as pool:
+    with Recording(max_workers=2) as pool:
         code, assets = weather_batch.run_batch(manifest, executor=pool, quiet=True, tiles_from=20)
     assert code == 1 and [a["status"] for a in assets] == ["done", "done", "FAILED"]
-    assert given == {20: pool, 16: None}
+    assets_given = sorted(Path(src).name for name, src in given if name == "run_asset")
+    assert assets_given == ["box.obj", "missing.ply"]  # the sphere (20 across) is not one task
+    assert sum(name == "run_tile" for name, _ in given) > 2, given  # its tiles are
+    assert {name for name, _ in given} == {"run_asset", "run_tile"}
 
 
 def test_torus_tiles_on_a_two_worker_local_cluster():
     """The issue's case: a torus at resolution 96, radius 3, 2 iterations, in tiles of 24 on a 2-worker Dask
     LocalCluster (Client.get_executor) gives the dense job's mesh: the same vertices within float32
-    rounding, the same faces (up to order)."""
+    rounding, the same faces (up to order); the tiles ran on the workers."""
     import dataclasses
 
     from core import pipeline
@@ -181,7 +207,14 @@ def test_torus_tiles_on_a_two_worker_local_cluster():
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=":0") as cluster, distributed.Client(cluster) as client:
         executor = client.get_executor(pure=False)
-        tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
+        with distributed.get_task_stream(client=client) as stream:
+            tiled = pipeline.weather_mesh(v, t, dataclasses.replace(settings, tile_size=24), executor=executor)
+        workers = set(client.scheduler_info()["workers"])
+    # every tile (and every tile meshed again) a task on the cluster, and both workers had some
+    ran = finished_tasks(stream.data)
+    info = tiled.stats["tiles"]
+    assert set(ran) == {"run_tile"} and set(ran["run_tile"]) == workers, ran
+    assert sum(ran["run_tile"].values()) == info["processed"] + info["remeshed"] > 8
     assert len(tiled.vertices) == len(dense.vertices) and len(tiled.faces) == len(dense.faces)
     gap, index = cKDTree(dense.vertices).query(tiled.vertices)
     assert gap.max() < 1e-6 and len(set(index.tolist())) == len(index)

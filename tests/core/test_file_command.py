@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from core import options, pipeline
-from tests.blender.file_command import FAST, run_without_bpy, write_bad_files, write_inputs
+from tests.blender.file_command import (FAST, assert_tiles_ran_on_the_workers, run_counting_pool_tasks,
+                                        run_without_bpy, write_bad_files, write_inputs)
 
 trimesh = pytest.importorskip("trimesh")  # a development requirement: the file command's reader and writer
 
@@ -250,15 +251,24 @@ def test_image_stack(inputs, tmp_path):
 
 
 def test_executor_options(inputs, tmp_path):
-    """--workers / --scheduler give each mesh's tiles an executor without Blender (used once core tiles on
-    one; the mesh is the same either way); they are refused where they cannot apply."""
+    """--workers gives each mesh's tiles worker processes without Blender: with tiles of 8 every tile is a
+    task that finishes in one of the two workers, and the mesh is the dense job's; the options are
+    refused where they cannot apply."""
+    from scipy.spatial import cKDTree
+
     out, plain = tmp_path / "pool.ply", tmp_path / "plain.ply"
-    code, stdout, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2")
+    options = ["--resolution", "40", "--radius", "1.5", "--smoothing", "0.5"]
+    code, stdout, stderr, ran = run_counting_pool_tasks(inputs["stl"], out, *options, "--tile-size", "8",
+                                                        "--workers", "2", tasks=tmp_path / "tasks.json",
+                                                        without_bpy=True)
     assert code == 0, stdout[-2000:] + stderr[-2000:]
-    assert "worker process(es)" in stdout
-    assert run_without_bpy(inputs["stl"], plain, *FAST)[0] == 0
-    np.testing.assert_array_equal(trimesh.load(out, process=False).vertices,
-                                  trimesh.load(plain, process=False).vertices)
+    assert "tiles on 2 worker process(es)" in stdout
+    assert_tiles_ran_on_the_workers(ran, workers=2)
+    assert run_without_bpy(inputs["stl"], plain, *options)[0] == 0  # dense (automatic), in the command's process
+    a, b = trimesh.load(out, process=False), trimesh.load(plain, process=False)
+    assert len(a.vertices) == len(b.vertices) and len(a.faces) == len(b.faces)
+    gap, twin = cKDTree(b.vertices).query(a.vertices)
+    assert gap.max() < 1e-6 and len(np.unique(twin)) == len(twin)
     code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "0")
     assert code == 2 and "--workers must be a whole number ≥ 1" in stderr
     code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2", "--scheduler", "tcp://x:1")
