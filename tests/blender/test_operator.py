@@ -676,10 +676,21 @@ def test_escape_in_the_modal_loop_while_the_worker_runs_writes_nothing(ext, sett
     modal, reports = _driven_operator(ext, job)
     assert modal('TIMER') == {'RUNNING_MODAL'} and not job.done
     assert modal('LEFTMOUSE', 'PRESS') == {'RUNNING_MODAL'}  # no editing mid-job
+    process = job._process
+    assert process is not None and process.poll() is None  # the child is at work when Esc comes
     assert modal('ESC', 'PRESS') == {'CANCELLED'}  # at once: the child process is killed
     assert job.cancelled and ws.running_job() is None
     assert reports == [({'INFO'}, "Weathering cancelled; nothing was changed")]
-    assert job.wait(30)
+    # The kill happened: the child ended by SIGKILL (not by finishing the job) within a few seconds, was
+    # reaped, and gave back nothing.
+    assert job.wait(5), "the job's thread still waits for its child 5 s after Esc"
+    if os.name == "posix":
+        import signal
+
+        assert process.returncode == -signal.SIGKILL, process.returncode
+    with pytest.raises(ProcessLookupError):
+        os.kill(process.pid, 0)
+    assert job.results == [None] and job.error is None
     assert state() == before
 
 

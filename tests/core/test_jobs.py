@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 import time
 from types import SimpleNamespace
 
@@ -47,7 +49,19 @@ def test_a_child_process_job_gives_exactly_the_in_process_result():
     assert any(m.startswith("b: ") for _, m in seen)
 
 
+def gone(pid: int) -> bool:
+    """Whether no process has this PID any more (killed and reaped: not even a zombie)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
 def test_cancel_stops_a_long_job_at_once_and_leaves_no_process():
+    """Cancel while the child weathers a job that runs for many seconds: the child is killed (SIGKILL, the
+    signal cancel sends, not an exit of its own) and reaped within a few seconds, and nothing of the job
+    comes back. Each of these is what the process did, not the flag cancel() sets."""
     big = dataclasses.replace(SMALL, resolution=400, iterations=4)
     started = []
     job = jobs.WeatherJob([item("big")], big, on_progress=lambda f, m: started.append(time.perf_counter()))
@@ -58,13 +72,16 @@ def test_cancel_stops_a_long_job_at_once_and_leaves_no_process():
     assert started, "the child never reported progress"
     time.sleep(0.5)
     assert not job.done
+    process = job._process
+    assert process.poll() is None and not gone(process.pid)
     t0 = time.perf_counter()
     job.cancel()
-    assert job.done and job.cancelled  # at once, whatever the child was doing
-    print(f"cancel answered after {1000 * (time.perf_counter() - t0):.1f} ms")
-    assert job.wait(timeout=30)
-    assert job._process.poll() is not None  # killed, not left running in the background
-    assert job.results == [None] and job.error is None
+    assert job.wait(timeout=5), "the job's thread still waits for its child 5 s after cancel"
+    print(f"cancel stopped the child after {1000 * (time.perf_counter() - t0):.1f} ms")
+    if os.name == "posix":
+        assert process.returncode == -signal.SIGKILL
+    assert gone(process.pid)
+    assert job.done and job.cancelled and job.results == [None] and job.error is None
 
 
 def test_cancel_before_start_does_no_work():
@@ -73,7 +90,7 @@ def test_cancel_before_start_does_no_work():
     job.start()
     assert job.wait(timeout=30)
     assert job.cancelled and job.results == [None]
-    assert job._process is None or job._process.poll() is not None
+    assert job._process is None  # no child was even started
 
 
 def test_a_refusal_in_the_child_comes_back_as_the_same_error():

@@ -194,7 +194,7 @@ def _mesh(m):
     return m.vertices, m.faces
 
 
-def test_any_executor_and_progress_per_tile_and_cancel():
+def test_any_executor_and_progress_per_tile():
     settings = WeatherSettings(resolution=40, radius=2, iterations=1)
     mesh = trimesh.creation.icosphere(2, 1.0)
     seen = []
@@ -205,12 +205,53 @@ def test_any_executor_and_progress_per_tile_and_cancel():
     assert sum("tile" in m for _, m in seen) == tiled.stats["tiles"]["processed"]
     assert [f for f, _ in seen] == sorted(f for f, _ in seen)
 
+
+
+def test_a_cancel_cancels_the_tiles_not_yet_started_on_the_callers_executor():
+    """Cancelled from the progress callback after the first tile: the tiles still queued on the caller's
+    executor are cancelled and never run, nothing more is submitted, and the call returns at once.
+
+    The executor is the caller's (weather_tiled does not shut it down, so only its own cancel stops the
+    queue): two threads, and every tile after the first waits at its start until the test lets it go,
+    so when the callback raises, two tiles are running and the others of the window wait in the queue."""
+    import threading
+    import time
+
+    settings = WeatherSettings(resolution=40, radius=2, iterations=1)
+    mesh = trimesh.creation.icosphere(2, 1.0)
+    go = threading.Event()
+    started, submitted = [], []
+
+    class Gated(ThreadPoolExecutor):
+        def submit(self, fn, /, *args, **kwargs):
+            def run():
+                started.append(args[0].index)
+                if len(started) > 1:
+                    go.wait(60)
+                return fn(*args, **kwargs)
+
+            future = super().submit(run)
+            submitted.append(future)
+            return future
+
     def cancel(fraction, message):
         if message.startswith("tile"):
             raise Cancelled()
 
-    with pytest.raises(Cancelled):
-        tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, progress=cancel)
+    pool = Gated(max_workers=2)
+    try:
+        clock = time.perf_counter()
+        with pytest.raises(Cancelled):
+            tiles.weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, executor=pool, progress=cancel)
+        seconds = time.perf_counter() - clock
+    finally:
+        go.set()
+        pool.shutdown(wait=True)
+    queued = [f for f in submitted if f.cancelled()]
+    # the window is two tiles per worker: one finished, two held at their start, at least one queued
+    assert len(submitted) == 2 * tiles.workers_for(pool) == 4
+    assert len(queued) >= 1 and len(started) == len(submitted) - len(queued) <= 3
+    assert seconds < 10, seconds  # it did not wait for the held tiles (a loose bound, not a timing race)
 
 
 def test_the_tile_function_runs_in_another_process():
