@@ -66,12 +66,20 @@ def test_steps_come_back_from_a_child_process(box):
     same(result.steps[0], want.steps[0])
 
 
-def test_the_estimate_counts_the_kept_steps():
-    lower, upper = np.zeros(3), np.ones(3)
-    plain = pipeline.estimate(lower, upper, SETTINGS)
-    kept = pipeline.estimate(lower, upper, dataclasses.replace(SETTINGS, keep_steps=True))
-    n = np.prod(plain.grid_shape)
-    assert kept.peak_bytes - plain.peak_bytes == n * (SETTINGS.iterations - 1) // 8
+def test_the_estimate_counts_the_kept_steps(box):
+    """Each step the job hands back is kept as its stone's bits (np.packbits) until it is meshed: the
+    estimate grows by that much for the steps the job really returns, on the job's real grid (within a
+    byte per step: the estimate rounds the bits down once, packbits each step up). The peak memory of a job that keeps steps is measured against its
+    estimate in test_memory_estimate.py."""
+    v, f = box
+    settings = dataclasses.replace(SETTINGS, keep_steps=True)
+    out = pipeline.weather_mesh(v, f, settings)
+    lower, upper = pipeline.face_bounds(v, f)
+    plain, kept = pipeline.estimate(lower, upper, SETTINGS), pipeline.estimate(lower, upper, settings)
+    assert kept.grid_shape == plain.grid_shape == out.stats["grid_shape"]
+    bits = sum(np.packbits(np.zeros(s.stats["grid_shape"], bool)).nbytes for s in out.steps)
+    assert len(out.steps) == SETTINGS.iterations - 1 and bits > 0
+    assert 0 <= bits - (kept.peak_bytes - plain.peak_bytes) <= len(out.steps)
 
 
 def block_and_minerals(seed):

@@ -265,13 +265,69 @@ def test_the_tile_function_runs_in_another_process():
     assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
 
 
-def test_the_halo_covers_every_reach():
-    w = tiles.halo_widths(WeatherSettings(radius=3, iterations=2, smoothing=1.0), 0.01)
-    # r = 3, widest mineral 1.5·3 + 0.33·3 = 5.49 → 6: 3 + 6 + 1 per iteration; blur 3 + 3 for the mesh
-    assert (w["iteration"], w["mesh"]) == (10, 6)
-    # the deepest vertex: 2 iterations of 6, what the blur moves the surface by, and 3 more
-    assert w["depth"] == 2 * 6 + 3 + 3
-    assert w["halo"] == max(6 + 2 * 10, max(6, w["depth"] + 1) + voxelise.SDF_REACH)
+def lattice_corners(keys, shape):
+    """The lower corner of each vertex's lattice edge, from edge_keys / TileResult.keys."""
+    c = np.asarray(keys) // 3
+    return np.stack([c // (shape[1] * shape[2]), (c // shape[2]) % shape[1], c % shape[2]], axis=1)
+
+
+def tile_alone_is_dense(mesh, settings, dense, lo, hi, halo) -> bool:
+    """Whether one tile, cube lo..hi, run alone (tiles.run_tile on the TileJob weather_tiled would make, its
+    box grown by `halo`) gives the dense job's vertices, minerals and depths on the lattice edges whose
+    lower corner lies in its cube (the cube's own; a tile also makes the edges on its upper faces)."""
+    h = dense.stats["voxel_size"]
+    p, grid = voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=h)
+    shape = np.asarray(grid.shape)
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    box_lo, box_hi = np.maximum(lo - halo, 0), np.minimum(hi + halo, shape)
+    near = voxelise.triangles_near(p, box_lo, box_hi)
+    lower, upper = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    job = tiles.TileJob(tuple(int(x) for x in lo // 8), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                        tuple(int(x) for x in box_lo), tuple(int(x) for x in box_hi), grid, p[near], settings,
+                        (tuple(map(float, lower)), tuple(map(float, upper))), tiles.halo_widths(settings, h), False)
+    got = tiles.run_tile(job)
+
+    def own(keys):
+        corner = lattice_corners(keys, shape)
+        return np.all((corner >= lo) & (corner < hi), axis=1)
+
+    kd = edge_keys(dense.vertices, grid)
+    want = own(kd)
+    assert want.sum() > 20, "the cube must hold surface for the comparison to mean anything"
+    if got.keys is None:
+        return False
+    mine = own(got.keys)
+    if not np.array_equal(np.sort(kd[want]), np.sort(got.keys[mine])):
+        return False
+    od, ot = np.argsort(kd[want]), np.argsort(got.keys[mine])
+    return bool(np.abs(dense.vertices[want][od] - got.vertices[mine][ot]).max() <= 1e-6
+                and np.array_equal(dense.mineral_index[want][od], got.mineral[mine][ot])
+                and np.abs(dense.depth[want][od] - got.depth[mine][ot]).max() <= 1e-6)
+
+
+@pytest.mark.parametrize("radius, iterations, smoothing", [(1.5, 1, 0.5), (2, 3, 0.5), (3, 2, 1.0)])
+def test_the_halo_holds_what_a_tile_needs(radius, iterations, smoothing):
+    """The halo against what a tile needs, found by trying: a tile of 8 where a sphere's surface crosses it
+    (its box stays inside the grid on every side but +x, beyond the surface) is run alone with halos
+    from 0 up until its part of the mesh is the dense job's. That halo is the independent figure:
+    the tile needs one (with a voxel less it differs from the dense mesh), and halo_widths' is at least
+    it, and gives the dense mesh too.
+
+    halo_widths bounds each reach for every shape and random field, so on this sphere it is 3-4 times what
+    the tile needs (19 for 6, 28 for 7, 29 for 8 when this was written); the whole tiled jobs against the
+    dense ones are the tests above."""
+    mesh = trimesh.creation.icosphere(4, 1.0)
+    settings = WeatherSettings(resolution=64, radius=radius, iterations=iterations, smoothing=smoothing,
+                               drop_fragments=0.0, seed=1)
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)
+    assert dense.stats["grid_shape"] == (71, 71, 71)
+    lo, hi = (60, 30, 30), (68, 38, 38)
+    halo = tiles.halo_widths(settings, dense.stats["voxel_size"])["halo"]
+    needed = next((k for k in range(halo + 1) if tile_alone_is_dense(mesh, settings, dense, lo, hi, k)), None)
+    assert needed is not None, f"even halo_widths' halo of {halo} does not give the dense mesh"
+    print(f"halo {halo}, needed {needed}")
+    assert needed > 0  # the case needs a halo: with needed - 1 the tile's mesh is not the dense one
+    assert tile_alone_is_dense(mesh, settings, dense, lo, hi, halo)
 
 
 def test_an_open_mesh_runs_every_tile_and_still_matches():
@@ -340,14 +396,10 @@ def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fi
     auto = weather_mesh(mesh.vertices, mesh.faces, settings, memory_budget=budget)
     assert "tiles" in auto.stats
     assert_same_mesh(dense, auto, mesh)
-    # the estimate gives the figures of the job that runs: tiled under that budget, dense under a large one
+    # the estimate is of the job's own grid; the memory dense and tiled jobs really use (under a budget too)
+    # is measured against their estimates in test_memory_estimate.py
     lower, upper = face_bounds(mesh.vertices, mesh.faces)
-    grid = voxelise.grid_for(lower, upper, dense.stats["voxel_size"], 0)
-    assert (estimate(lower, upper, settings, budget=budget).peak_bytes
-            == tiles.estimate_tiled(grid, settings, budget=budget).peak_bytes)
-    assert estimate(lower, upper, settings).peak_bytes == estimate(lower, upper, settings, budget=2**40).peak_bytes
-    assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == tiles.estimate_tiled(
-        grid, settings, tile_size=16).peak_bytes
+    assert estimate(lower, upper, settings, budget=budget).grid_shape == dense.stats["grid_shape"]
     # what tiles cannot do keeps the automatic job dense, and is refused with an explicit tile size
     directed = replace(settings, exposure_strength=0.5)
     assert "tiles" not in weather_mesh(mesh.vertices, mesh.faces, directed, memory_budget=budget).stats
