@@ -6,13 +6,14 @@ Each job runs in a child Python of its own: the imports and a small warm-up job 
 resident set is reset (``/proc/self/clear_refs``) and the job's peak measured as VmHWM less the VmRSS at
 its start. Peak RSS is the memory the machine really had to give, whatever numpy allocated lazily.
 
-The factors, from measuring these jobs on the reference 2-core machine (Python 3.13, numpy 2.5, under
-load): the estimate was 1.17 to 3.2 times the measured peak: 1.17-1.33 over 11 runs for the box at
-radius 3 with three iterations, the hungriest per voxel found (its peak varies by 15 % from run to run
-with how the sub-voxel distance's thread overlaps the weathering); 1.4-2.2 for the sphere and the kept
-steps; 2.1-3.2 for the tiled torus, whose boxes are counted whole and whose fixed 64 MiB dominates.
-Required: estimate >= LOWER (1) × measured, an upper bound as the refusal needs, and estimate <=
-UPPER (4) × measured.
+The factors, from measuring these jobs on the reference 2-core machine under load (bpy 5.3: Python
+3.13, numpy 2.5; bpy 4.2: Python 3.11, numpy 1.26): the estimate was 1.17 to 3.8 times the measured
+peak: 1.17-1.33 over 14 runs for the box at radius 3 with three iterations, the hungriest per voxel
+found (its peak varies by 15 % from run to run with how the sub-voxel distance's thread overlaps the
+weathering; one run on numpy 1.26 measured every job a quarter lower, the box at 1.64); 1.4-2.7 for the
+sphere and the kept steps; 2.1-3.8 for the tiled torus, whose boxes are counted whole and whose fixed
+64 MiB dominates. Required: estimate >= LOWER (1) × measured, an upper bound as the refusal needs, and
+estimate <= UPPER (5) × measured.
 
 The tiled figures count two tiles at once (``pipeline.estimate`` gives ``estimate_tiled`` its default
 of two workers) while the job runs ``core.parallel.THREADS`` (up to 8) tiles at once: on a machine
@@ -34,7 +35,7 @@ import trimesh
 from core import pipeline
 
 ROOT = Path(__file__).resolve().parents[2]
-LOWER, UPPER = 1.0, 4.0
+LOWER, UPPER = 1.0, 5.0
 MIB = 2**20
 
 CHILD = r"""
