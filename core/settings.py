@@ -3,7 +3,8 @@
 Everything here is in world units except where a name says voxels. Minerals are given *relative* to the
 averaged radius (``radius_scale`` 1.0 = the average SE), the way the paper describes its experiments ("the
 averaged size of the used SE is the same as in the opening"), so a preset keeps its character when the
-artist turns the overall radius up or down. Imports no scipy at module level: Blender's start-up reads it.
+artist turns the overall radius up or down. Every default and limit is core.schema's. Imports no scipy at
+module level: Blender's start-up reads it.
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from . import schema
 from .errors import WeatheringError, distinct, finite_number, whole_number
 
 ProgressFn = Callable[[float, str], None]
@@ -29,9 +31,9 @@ class MineralSpec:
     name: str
     lower: float
     upper: float
-    radius_scale: float = 1.0
-    spread_scale: float = 0.33
-    colour: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    radius_scale: float = schema.mineral_field("radius_scale").default
+    spread_scale: float = schema.mineral_field("spread_scale").default
+    colour: tuple[float, float, float] = schema.mineral_field("colour").default
 
 
 @dataclass(frozen=True)
@@ -45,24 +47,21 @@ class MaterialSource:
     paper's per-slice random pixel permutation ``permute``).
     """
 
-    kind: str = "grains"
-    scale: float = 0.08
-    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    jitter: float = 0.3
-    brick_size: tuple[float, float, float] = (0.4, 0.2, 0.15)
-    mortar: float = 0.03
-    bond_offset: float = 0.5
-    octaves: int = 4
+    kind: str = schema.default("material_source").lower()
+    scale: float = schema.default("scale")
+    normal: tuple[float, float, float] = schema.default("normal")
+    jitter: float = schema.default("jitter")
+    brick_size: tuple[float, float, float] = schema.default("brick_size")
+    mortar: float = schema.default("mortar")
+    bond_offset: float = schema.default("bond_offset")
+    octaves: int = schema.default("octaves")
     images: Optional[Sequence[np.ndarray]] = None
-    permute: bool = False
-    interpolate: bool = False  # blend the two nearest slices along z instead of taking the nearest
+    permute: bool = schema.default("permute")
+    # Blend the two nearest slices along z instead of taking the nearest.
+    interpolate: bool = schema.default("interpolate")
 
 
-DEFAULT_MINERALS = (
-    MineralSpec("hard", 0.0, 0.45, 0.9, 0.33, (0.55, 0.52, 0.47)),
-    MineralSpec("medium", 0.45, 0.8, 1.0, 0.33, (0.45, 0.40, 0.34)),
-    MineralSpec("fragile", 0.8, 1.0, 1.5, 0.33, (0.30, 0.27, 0.23)),
-)
+DEFAULT_MINERALS = tuple(MineralSpec(**row) for row in schema.DEFAULT_MINERALS)
 
 
 @dataclass(frozen=True)
@@ -77,39 +76,39 @@ class WeatherSettings:
     (0 keeps every piece, as the paper's operator does).
     """
 
-    resolution: int = 128
+    resolution: int = schema.default("resolution")
     voxel_size: Optional[float] = None
-    radius: float = 4.0
-    iterations: int = 1
-    seed: int = 0
+    radius: float = schema.default("radius")
+    iterations: int = schema.default("iterations")
+    seed: int = schema.default("seed")
     minerals: tuple[MineralSpec, ...] = DEFAULT_MINERALS
     material: MaterialSource = field(default_factory=MaterialSource)
     correlation_length: Optional[float] = None
-    smoothing: float = 1.0
-    drop_fragments: float = 0.01
+    smoothing: float = schema.default("smoothing")
+    drop_fragments: float = schema.default("drop_fragments")
     # Also hand back the stone after each of iterations 1 … n − 1 (WeatheredMesh.steps), each exactly what
     # that many iterations give, from the one weathering pass (the aging sequence).
-    keep_steps: bool = False
+    keep_steps: bool = schema.default("sequence")
     # How the stone wears: the paper's operator ('morphological'), or Jones et al.'s curvature-driven
     # 'spheroidal' (rounding) and 'cavernous' (tafoni) weathering, `steps` steps with a ball of
     # `bubble_radius` voxels; those two use the mineral table as durability, not radius and iterations.
-    mode: str = "morphological"
-    steps: int = 30
-    bubble_radius: float = 4.0
+    mode: str = schema.default("mode").lower()
+    steps: int = schema.default("steps")
+    bubble_radius: float = schema.default("bubble_radius")
     # Rain and wind from `exposure_direction` (world; (0, 0, 1) is from above): 0 weathers every surface
     # alike, 1 weathers each as much as it is exposed (core.exposure.directional_exposure).
-    exposure_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    exposure_strength: float = 0.0
+    exposure_direction: tuple[float, float, float] = schema.default("exposure_direction")
+    exposure_strength: float = schema.default("exposure_strength")
     # weather_mesh's point_mask read the other way round: 1 − mask.
-    invert_mask: bool = False
+    invert_mask: bool = schema.default("invert_mask")
     # Per result vertex, the radius (world units) of the largest air ball touching the surface there
     # (WeatheredMesh.accessibility; the paper's §4.3: moss and dirt in what rain cannot reach).
-    accessibility: bool = False
+    accessibility: bool = schema.default("accessibility")
     # Voxels along a tile's edge: the job in cubes with halos (core.tiles), equal to the dense job in memory
     # bounded by the tile; 0 picks for itself: dense while the dense job fits the memory available, tiles
     # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
     # that the tiles near its faces are much less work (tiles.sparse_plan).
-    tile_size: int = 0
+    tile_size: int = schema.default("tile_size")
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -126,16 +125,10 @@ def settings_from_dict(data: dict) -> WeatherSettings:
     return WeatherSettings(**data)
 
 
-MIN_RESOLUTION = 8
-
-
-MIN_TILE = 8
-
-
-MAX_RESOLUTION = 2048
-
-
-MODES = ("morphological", "spheroidal", "cavernous")
+MIN_RESOLUTION = schema.setting("resolution").min
+MAX_RESOLUTION = schema.setting("resolution").max
+MIN_TILE = schema.MIN_TILE
+MODES = tuple(mode.lower() for mode in schema.setting("mode").ids)
 
 
 # Accessibility is measured up to this radius in voxels: a face more open than that reads as open.

@@ -1,11 +1,11 @@
 """Blender operators: thin adapters that read Blender data, call core.job.run and write results."""
 import bpy
 
-from . import bake, command_line, minerals, presets, properties, record, weather_stone
+from . import bake, command_line, minerals, preferences, presets, properties, record, weather_stone
 
 # Property groups first: the operators' annotations refer to them.
-classes = (properties.classes + minerals.classes + presets.classes + record.classes + weather_stone.classes
-           + bake.classes)
+classes = (properties.classes + preferences.classes + minerals.classes + presets.classes + record.classes
+           + weather_stone.classes + bake.classes)
 
 
 _command = None

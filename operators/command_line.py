@@ -4,7 +4,7 @@ The same command serves ``scripts/weather_file.py`` in a checkout. INPUT and OUT
 .gltf or .glb (they may differ: stl in, glb out is fine). The file is read with Blender's own importer, every
 mesh in it is weathered on its own with the operator's default settings (a preset's, with ``--preset``) and
 the options on top, and only the weathered objects are written with Blender's exporter. The options, the
-presets and those defaults are ``core.options``'s, which the same command without Blender
+presets and those defaults are ``command/``'s, which the same command without Blender
 (``scripts/weather_file.py`` with trimesh) uses too. Colours (the
 ``mineral_colour`` attribute) go into formats that carry vertex colours (OBJ, PLY, glTF); STL keeps only the
 shape.
@@ -26,28 +26,18 @@ import bpy
 
 from ..core.errors import WeatheringError
 # The parser, the ranges, the presets and the defaults are Blender's and the trimesh path's alike.
-from ..command.options import (  # noqa: F401  (COMMAND, FORMATS, ... are this module's names too)
+from ..command import presets as preset_files
+from ..command.options import (
     COMMAND,
-    EXIT_READ,
-    EXIT_USAGE,
-    EXIT_WEATHER,
-    EXIT_WRITE,
-    FORMATS,
-    MATERIALS,
-    TEXTURED,
-    Failure,
-    build_parser,
     check_bake_option,
     check_paths,
     check_ranges,
-    first_line,
     operator_properties,
     parse_args,
-    preset_folders,
-    read_preset,
-    resolve,
+    refuse_executor_options,
 )
-from ..command import options
+from ..command.refusals import EXIT_READ, EXIT_WEATHER, EXIT_WRITE, Failure, first_line
+from ..command.values import resolve
 from .bake import bake_results
 from .properties import SETTING_NAMES
 from .weather_stone import OUT_OF_MEMORY, weather_objects
@@ -118,20 +108,20 @@ def export_file(path: Path, objects, textured: bool = False) -> None:
 
 def folders() -> list[Path]:
     """Where presets are looked for: the shipped ones, then Blender's preset paths (the user's saved ones)."""
-    return preset_folders(bpy.utils.preset_paths("stone_weathering"))
+    return preset_files.preset_folders(bpy.utils.preset_paths("stone_weathering"))
 
 
 def find_preset(name: str) -> Path:
-    return options.find_preset(name, folders())
+    return preset_files.find_preset(name, folders())
 
 
 def list_presets() -> list[str]:
-    return options.list_presets(folders())
+    return preset_files.list_presets(folders())
 
 
 def weather(objects, props: dict, notes: list | None = None) -> list:
     """Each object on its own, so --resolution counts along each one's longest axis."""
-    # core.options may know a setting this Blender build's properties do not declare (or the reverse):
+    # command/ may know a setting this Blender build's properties do not declare (or the reverse):
     # the operator gets the ones it has, the rest stay its own.
     props = {name: value for name, value in props.items() if name in SETTING_NAMES}
     results = []
@@ -187,7 +177,7 @@ def run(argv, prog: str = COMMAND) -> int:
     """The whole command: arguments in, files out, an exit code back. The extension must be enabled;
     the objects of the current file are left alone (only imported objects are weathered and written).
 
-    Every setting comes from core.options (its defaults, the preset's, the options'), not from the scene:
+    Every setting comes from command/ (its defaults, the preset's, the options'), not from the scene:
     the trimesh path (scripts/weather_file.py without Blender) builds the same values."""
     try:
         args = parse_args(argv, prog)
@@ -198,7 +188,7 @@ def run(argv, prog: str = COMMAND) -> int:
         if args.list_presets:
             print("\n".join(list_presets()))
             return 0
-        options.refuse_executor_options(args)
+        refuse_executor_options(args)
         props = operator_properties(args)
         check_ranges(props)
         src, dst = check_paths(args)
@@ -206,7 +196,7 @@ def run(argv, prog: str = COMMAND) -> int:
         preset = None
         if args.preset:
             path = find_preset(args.preset)
-            preset = read_preset(path)
+            preset = preset_files.read_preset(path)
             say(f"preset {path.stem}")
         values = resolve(props, preset)
         say(f"reading {src}")

@@ -17,7 +17,8 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from ..core.job import memory
 from . import image_stack, mesh_io
-from .properties import preferences, weather_settings
+from .preferences import preferences
+from .properties import weather_settings
 
 
 def selected_meshes(context) -> list:

@@ -2,7 +2,8 @@
 
 A preset records the stone's character (material, minerals, erosion) but not job or scene specifics such
 as resolution, seed, the image folder or whether to keep the original, so picking "granite" never makes a
-job eight times bigger or points it at someone else's folder.
+job eight times bigger or points it at someone else's folder. Which settings a preset sets is core.schema's
+(``Setting.preset``).
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import struct
 import bpy
 from bl_operators.presets import AddPresetBase
 
+from ..core import schema
 from .properties import MINERAL_FIELDS, SETTING_NAMES, plain_value
 
 PRESET_SUBDIR = "stone_weathering"
@@ -19,10 +21,10 @@ PRESET_MENU = "STONE_WEATHERING_MT_presets"
 # Blender looks for "<path>/presets/<subdir>"; the shipped presets live next to the package's __init__.
 PRESET_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# Also what belongs to one object or scene (its mask, the lamp the weather comes from) and the output's look.
-NOT_IN_PRESETS = {"resolution", "seed", "keep_original", "image_folder", "target_faces", "materials",
-                  "sequence", "mask", "invert_mask", "exposure_object", "accessibility", "hollows"}
-PRESET_NAMES = tuple(n for n in SETTING_NAMES if n not in NOT_IN_PRESETS and n != "minerals")
+# Besides the job's specifics also what belongs to one object or scene (its mask, the lamp the weather comes
+# from) and the output's look.
+NOT_IN_PRESETS = {name for name in SETTING_NAMES if not schema.setting(name).preset}
+PRESET_NAMES = schema.preset_names()
 
 
 def _literal(value) -> str:

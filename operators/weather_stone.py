@@ -13,7 +13,7 @@ import bpy
 from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob, modal_action
 from .inputs import prepare_job, selected_meshes
-from .properties import WeatherProperties, copy_settings, draw_settings, settings_holder
+from .properties import WeatherProperties, copy_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
 from .transfer import carry_over_results, read_sources
@@ -201,7 +201,19 @@ class OBJECT_OT_weather_stone(WeatherProperties, bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def draw(self, _context):
-        draw_settings(self.layout, self)
+        if _draw_redo is not None:
+            _draw_redo(self.layout, self)
+
+
+# What draws the settings in the redo panel: ui.settings.draw_settings, the sidebar's drawing, handed in by
+# ui.register (dependencies point ui → operators, so the operator cannot import it).
+_draw_redo = None
+
+
+def set_redo_drawing(draw) -> None:
+    """The function `draw(layout, operator)` that draws the redo panel's settings (None: nothing)."""
+    global _draw_redo
+    _draw_redo = draw
 
 
 # The job the interactive operator is running, for the panel's progress bar and the poll; None when idle.

@@ -4,8 +4,9 @@
     blender --background --python scripts/make_presets.py -- [--check]
 
 Each preset starts from the settings' defaults, takes its row of PRESETS on top and is written by
-``operators.presets.preset_text``, so a shipped preset sets exactly what a saved one does (a setting added
-later is written too, instead of keeping whatever the artist had before). ``--check`` writes nothing and
+``operators.presets.preset_text``, so a shipped preset sets exactly what a saved one does: the settings
+core.schema marks as a preset's (``Setting.preset``; a setting added later is written too, instead of
+keeping whatever the artist had before). A row may set only those. ``--check`` writes nothing and
 exits 1 when a shipped file differs from what the table gives.
 """
 from __future__ import annotations
@@ -92,6 +93,11 @@ def preset_texts() -> dict[str, str]:
 
     ext = blender_setup.extension_module()
     presets = ext.operators.presets
+    schema = ext.core.schema
+    for name, row in PRESETS.items():
+        stray = sorted(set(row) - {*schema.preset_names(), "minerals"})
+        if stray:
+            raise SystemExit(f"make_presets: {name} sets {', '.join(stray)}, which no preset sets (core.schema)")
     scene = bpy.data.scenes.new("make_presets scratch")
     try:
         settings = scene.stone_weathering
@@ -105,7 +111,7 @@ def preset_texts() -> dict[str, str]:
                     setattr(settings, setting, value)
             for fields in row["minerals"]:
                 mineral = settings.minerals.add()
-                for field, value in zip(ext.operators.properties.MINERAL_FIELDS, fields):
+                for field, value in zip(schema.MINERAL_FIELDS, fields):
                     setattr(mineral, field, value)
             texts[name] = presets.preset_text(settings)
         return texts

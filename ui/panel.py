@@ -8,9 +8,9 @@ from ..core.job import memory
 from ..operators.bake import running_bake
 from ..operators.inputs import active_estimate, selected_meshes
 from ..operators.presets import PRESET_MENU
-from ..operators.properties import draw_settings
 from ..operators.weather_stone import OBJECT_OT_weather_stone, running_job
 from .lists import STONE_WEATHERING_UL_minerals
+from .settings import draw_settings
 
 
 class VIEW3D_PT_stone_weathering(bpy.types.Panel):

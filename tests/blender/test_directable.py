@@ -70,10 +70,10 @@ def test_the_mask_search_lists_groups_and_attributes(ext, cube):
     top_half_group(cube, "rim")
     cube.data.attributes.new("wet", 'FLOAT', 'POINT')
     cube.data.attributes.new("per_face", 'FLOAT', 'FACE')
-    found = ext.operators.properties._mask_names(None, bpy.context, "")
+    found = ext.operators.properties.mask_names(None, bpy.context, "")
     names = [n for n, _ in found]
     assert "rim" in names and "wet" in names and "per_face" not in names and "position" not in names
-    assert [n for n, _ in ext.operators.properties._mask_names(None, bpy.context, "RI")] == ["rim"]
+    assert [n for n, _ in ext.operators.properties.mask_names(None, bpy.context, "RI")] == ["rim"]
 
 
 def test_a_missing_mask_is_refused_naming_what_there_is(cube, state):

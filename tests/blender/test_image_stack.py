@@ -94,7 +94,7 @@ def test_interpolate_slices_reaches_the_material_and_the_panel(ext, settings, tm
     assert ops.properties.weather_settings(settings).material.interpolate is False
     settings.interpolate = True
     assert ops.properties.weather_settings(settings).material.interpolate is True
-    assert "interpolate" in ops.properties.MATERIAL_FIELDS['IMAGE_STACK']
+    assert "interpolate" in ext.ui.settings.MATERIAL_FIELDS['IMAGE_STACK']
     # Two slices over the cube, one black, one white: interpolated, the middle height reads grey.
     write_png(tmp_path / "s1.png", np.zeros((4, 4, 3), np.uint8))
     write_png(tmp_path / "s2.png", np.full((4, 4, 3), 255, np.uint8))

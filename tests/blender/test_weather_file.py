@@ -156,40 +156,99 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):
-    return ext.core.options
+    import importlib
+
+    return importlib.import_module(f"{ext.__name__}.command.options")
 
 
 def test_defaults_are_the_operators(ext, scene):
-    """What core.options builds with no option is what the operator builds from a fresh scene's settings."""
+    """What the file command builds with no option is what the operator builds from a fresh scene's settings."""
     options = _options(ext)
     properties = ext.operators.properties
-    assert set(options.DEFAULTS) == set(properties.SETTING_NAMES)
     assert properties.weather_settings(scene.stone_weathering) == options.weather_settings(options.resolve())
 
 
-def test_ranges_and_defaults_are_the_properties(ext, scene):
-    options = _options(ext)
-    rna = scene.stone_weathering.bl_rna.properties
-    for name, (low, high) in options.RANGES.items():
-        if name in options.COMMAND_ONLY and name not in rna:
-            continue  # the command's own (how a job is split), not an operator property
-        assert (rna[name].hard_min, rna[name].hard_max) == (low, high), name
-    for name, default in options.DEFAULTS.items():
-        if name == "minerals":
+def test_the_schemas_defaults_are_a_fresh_scenes(ext, scene):
+    """core.schema's defaults are what Blender's properties hold on a fresh scene, the operator, a new
+    mineral row and the preferences, as Blender stores them (floats in single precision)."""
+    import importlib
+
+    schema, values = ext.core.schema, importlib.import_module(f"{ext.__name__}.command.values")
+    plain = ext.operators.properties.plain_value
+    settings = scene.stone_weathering
+    operator = bpy.ops.object.weather_stone.get_rna_type().properties
+    for s in (*schema.WEATHER, *schema.SCENE):
+        if s.type == schema.COLLECTION:
             continue
-        value = getattr(scene.stone_weathering, name)
-        assert ext.operators.properties.plain_value(value) == default, name
-        if name in options.ENUMS:
-            assert {i.identifier for i in rna[name].enum_items} == set(options.ENUMS[name]), name
-    mineral = ext.operators.properties.STONE_WEATHERING_PG_mineral.bl_rna.properties
-    for name, (low, high) in options.MINERAL_RANGES.items():
-        assert (mineral[name].hard_min, mineral[name].hard_max) == (low, high), name
+        assert plain(getattr(settings, s.name)) == values.stored(s, s.default), s.name
+        if s in schema.WEATHER:
+            rna = operator[s.name]
+            default = tuple(rna.default_array) if getattr(rna, "is_array", False) else rna.default
+            assert default == values.stored(s, s.default), s.name
+    rows = [{f: plain(getattr(m, f)) for f in schema.MINERAL_FIELDS} for m in settings.minerals]
+    assert rows == [dict(r) for r in values.DEFAULTS["minerals"]]
+    row = settings.minerals.add()
+    assert {f.name: plain(getattr(row, f.name)) for f in schema.MINERAL} == values.MINERAL_DEFAULTS
+    prefs = bpy.context.preferences.addons[ext.operators.preferences.ADDON_PACKAGE].preferences
+    for s in schema.PREFERENCES:  # the fixture sets the memory limit to 0, its default
+        assert getattr(prefs, s.name) == values.stored(s, s.default), s.name
+
+
+def test_every_setting_is_a_property_and_an_option(ext, scene):
+    """Each schema row is a property of the right holder, and the file command's option unless marked as
+    needing Blender (or as the command's own decision); no property is outside the schema."""
+    schema, options = ext.core.schema, _options(ext)
+    flags = {flag for action in options.build_parser()._actions for flag in action.option_strings}
+    settings = {p.identifier for p in scene.stone_weathering.bl_rna.properties} - {"rna_type", "name"}
+    operator = {p.identifier for p in bpy.ops.object.weather_stone.get_rna_type().properties} - {"rna_type"}
+    mineral = {p.identifier for p in ext.operators.properties.STONE_WEATHERING_PG_mineral.bl_rna.properties}
+    prefs = {p.identifier for p in ext.operators.preferences.STONE_WEATHERING_preferences.bl_rna.properties}
+    assert operator == set(schema.WEATHER_NAMES)
+    assert settings == {*schema.WEATHER_NAMES, *(s.name for s in schema.SCENE)} - {"name"}
+    assert mineral - {"rna_type"} == set(schema.MINERAL_FIELDS)
+    assert prefs - {"rna_type", "bl_idname"} == {s.name for s in schema.PREFERENCES}
+    for s in (*schema.WEATHER, *schema.COMMAND):
+        if s.command in (schema.OPTION, schema.COMMAND_ONLY):
+            assert s.flag in flags and {*s.aliases} <= flags, s.name
+            assert s.type == schema.COLLECTION or s.flag == "--" + s.name.replace("_", "-"), s.name
+        else:
+            assert s.command in (schema.BLENDER_ONLY, schema.NOT_AN_OPTION) and s.note, s.name
+            assert "--" + s.name.replace("_", "-") not in flags, s.name
+    for s in schema.COMMAND:
+        assert s.name not in operator
+    # What the issue lists as Blender-free reaches the command line.
+    for name in ("mode", "steps", "bubble_radius", "exposure_direction", "exposure_strength", "accessibility",
+                 "hollows", "materials", "interpolate", "tile_size"):
+        assert schema.setting(name).flag in flags, name
+
+
+def test_directable_options_give_the_presets_mesh(ext, inputs, tmp_path, capsys):
+    """--mode cavernous --steps 5 ... on the command line weather as the same settings from a preset do."""
+    common = [*FAST, "--seed", "2", "--quiet"]
+    directed = ["--mode", "cavernous", "--steps", "5", "--bubble-radius", "3", "--exposure-strength", "0.5",
+                "--exposure-direction", "1", "0", "0", "--hollows", "darken"]
+    preset = tmp_path / "directed.py"
+    preset.write_text("\n".join([
+        "import bpy", "settings = bpy.context.scene.stone_weathering", "settings.mode = 'CAVERNOUS'",
+        "settings.steps = 5", "settings.bubble_radius = 3.0", "settings.exposure_strength = 0.5",
+        "settings.exposure_direction = (1.0, 0.0, 0.0)", "settings.hollows = 'DARKEN'", ""]), encoding="utf-8")
+    by_options, by_preset = tmp_path / "options.ply", tmp_path / "preset.ply"
+    run_ = ext.operators.command_line.run
+    assert run_([str(inputs["ply"]), str(by_options), *common, *directed]) == 0, capsys.readouterr().err
+    assert run_([str(inputs["ply"]), str(by_preset), *common, "--preset", str(preset)]) == 0, capsys.readouterr().err
+    plain = tmp_path / "plain.ply"
+    assert run_([str(inputs["ply"]), str(plain), *common]) == 0
+    a, b, c = (trimesh.load(str(p), process=False) for p in (by_options, by_preset, plain))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    assert "accessibility" in a.metadata["_ply_raw"]["vertex"]["data"].dtype.names  # hollows ask for it
+    assert len(a.vertices) != len(c.vertices) or not np.array_equal(a.vertices, c.vertices)
 
 
 @pytest.mark.parametrize("preset", ["brick_wall", "granite", "limestone", "marble", "sandstone",
                                     "desert_tafoni", "sea_cliff"])
 def test_presets_are_the_operators(ext, scene, preset):
-    """A preset run by Blender's preset menu on the scene, and the same file read by core.options, give the
+    """A preset run by Blender's preset menu on the scene, and the same file read by command/, give the
     same settings; so do command-line options on top of it."""
     options = _options(ext)
     path = options.PRESET_FOLDER / f"{preset}.py"
@@ -272,7 +331,7 @@ def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
 
 
 def test_a_saved_preset_reads_as_its_settings(ext, scene, tmp_path):
-    """What the preset menu saves (operators.presets.preset_text) core.options reads back as those settings:
+    """What the preset menu saves (operators.presets.preset_text) command/ reads back as those settings:
     the writer and the ast reader agree on every line."""
     options = _options(ext)
     s = scene.stone_weathering
