@@ -41,7 +41,7 @@ def test_every_property_has_a_tooltip(ext):
     structs = [
         properties.STONE_WEATHERING_PG_settings.bl_rna,
         properties.STONE_WEATHERING_PG_mineral.bl_rna,
-        properties.STONE_WEATHERING_preferences.bl_rna,
+        ext.operators.preferences.STONE_WEATHERING_preferences.bl_rna,
         bpy.ops.object.weather_stone.get_rna_type(),
     ]
     missing = [f"{s.identifier}.{p.identifier}" for s in structs for p in rna_properties(s)
@@ -335,7 +335,7 @@ def test_disable_removes_everything_and_enable_brings_it_back(ext):
 
 
 def test_the_memory_preference_never_promises_more_than_is_available(ext, monkeypatch):
-    memory = ext.core.memory
+    memory = ext.core.job.memory
     free = 100 * memory.MIB
     assert memory.memory_limit(50, free) == 50 * memory.MIB
     assert memory.memory_limit(500, free) == free
@@ -399,5 +399,44 @@ def test_the_redo_panel_offers_every_setting_the_sidebar_does(ext, kind, setting
         lambda layout: bpy.types.OBJECT_OT_weather_stone.draw(setattr(operator, "layout", layout) or operator,
                                                                bpy.context), operator)
     assert {"radius", "material_source", "auto_correlation", "correlation_length", "drop_fragments"} <= sidebar
-    assert set(ext.operators.properties.MATERIAL_FIELDS[kind]) <= sidebar
+    assert set(ext.ui.settings.MATERIAL_FIELDS[kind]) <= sidebar
     assert redo == sidebar
+
+
+class SectionLayout(RecordingLayout):
+    """A RecordingLayout that also notes the collapsible section each setting is drawn in."""
+
+    def __init__(self, drawn=None, section="job"):
+        super().__init__(drawn)
+        self.section = section
+
+    def prop(self, holder, name, **_kw):
+        self.drawn.append((self.section, name))
+
+    def panel(self, idname, **_kw):
+        inner = SectionLayout(self.drawn, idname.removeprefix("stone_weathering_").replace("direct", "where"))
+        return inner, inner
+
+    def __getattr__(self, _name):
+        return lambda *_a, **_kw: SectionLayout(self.drawn, self.section)
+
+
+@pytest.mark.parametrize("mode", ['MORPHOLOGICAL', 'SPHEROIDAL', 'CAVERNOUS'])
+def test_each_setting_is_drawn_in_its_schema_section(ext, settings, mode):
+    """Over every material and mode, the sidebar draws each setting once, in the section core.schema gives it
+    (docs/settings.md says which), and only where its mode or material uses it."""
+    schema = ext.core.schema
+    settings.mode = mode
+    seen = {}
+    for kind in schema.setting("material_source").ids:
+        settings.material_source = kind
+        layout = SectionLayout()
+        bpy.types.VIEW3D_PT_stone_weathering.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+        drawn = [(section, name) for section, name in layout.drawn if name in schema.WEATHER_NAMES]
+        names = [name for _section, name in drawn]
+        assert len(names) == len(set(names)), names
+        shown = {name for name in schema.WEATHER_NAMES if schema.setting(name).shown_for is None
+                 or getattr(settings, schema.setting(name).shown_for[0]) in schema.setting(name).shown_for[1]}
+        assert set(names) == shown - {"minerals"}, kind  # the table is drawn as a list
+        seen.update(drawn and {name: section for section, name in drawn})
+    assert seen == {name: schema.setting(name).section for name in seen}

@@ -265,3 +265,55 @@ def test_executor_options(inputs, tmp_path):
     assert code == 2 and "--workers must be a whole number ≥ 1" in stderr
     code, _, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--workers", "2", "--scheduler", "tcp://x:1")
     assert code == 2 and "not both" in stderr
+
+
+# ------------------------------------------------------------------- every Blender-free setting an option
+
+def _settings(*argv):
+    props = options.operator_properties(options.parse_args(["in.ply", "out.ply", *argv]))
+    options.check_ranges(props)
+    return props, options.weather_settings(options.resolve(props))
+
+
+def test_every_blender_free_setting_reaches_the_settings():
+    """Each directable option sets its operator property and the engine's setting (the same name with
+    dashes); the older --material and --correlation-length still do what they did."""
+    props, s = _settings("--mode", "cavernous", "--steps", "5", "--bubble-radius", "3", "--exposure-strength",
+                         "0.5", "--exposure-direction", "1", "0", "0", "--interpolate", "--tile-size", "16")
+    assert (s.mode, s.steps, s.bubble_radius, s.exposure_strength) == ("cavernous", 5, 3.0, 0.5)
+    assert s.exposure_direction == (1.0, 0.0, 0.0) and s.material.interpolate and s.tile_size == 16
+    assert _settings("--mode", "SPHEROIDAL")[1].mode == "spheroidal"  # either case
+    assert _settings("--accessibility")[1].accessibility
+    assert _settings("--hollows", "moss")[1].accessibility  # the hollows read the attribute
+    assert _settings("--materials", "minerals")[0]["materials"] == "MINERALS"
+    assert _settings("--material", "strata")[1].material.kind == "strata"
+    assert _settings("--material-source", "bricks")[1].material.kind == "bricks"
+    props, s = _settings("--correlation-length", "3")
+    assert props["auto_correlation"] is False and s.correlation_length == 3.0
+    assert _settings("--no-auto-correlation")[1].correlation_length == options.DEFAULTS["correlation_length"]
+    assert _settings()[1] == options.weather_settings(options.resolve())
+    for argv, message in ((["--steps", "-1"], "--steps must be a whole number from 0 to 10000"),
+                          (["--exposure-strength", "2"], "--exposure-strength must be a number from 0 to 1"),
+                          (["--bubble-radius", "0.5"], "--bubble-radius must be a number from 1 to 128")):
+        with pytest.raises(options.Failure, match=message):
+            _settings(*argv)
+
+
+def test_directable_options_weather_as_the_preset_does(inputs, tmp_path):
+    """Without Blender too: --mode cavernous --steps 5 ... writes the mesh a preset of the same settings does."""
+    preset = tmp_path / "directed.py"
+    preset.write_text("\n".join([
+        "import bpy", "settings = bpy.context.scene.stone_weathering", "settings.mode = 'CAVERNOUS'",
+        "settings.steps = 5", "settings.bubble_radius = 3.0", "settings.exposure_strength = 0.5",
+        "settings.exposure_direction = (1.0, 0.0, 0.0)", ""]), encoding="utf-8")
+    by_options, by_preset, plain = tmp_path / "options.ply", tmp_path / "preset.ply", tmp_path / "plain.ply"
+    directed = ["--mode", "cavernous", "--steps", "5", "--bubble-radius", "3", "--exposure-strength", "0.5",
+                "--exposure-direction", "1", "0", "0"]
+    weather_file = _weather_file()
+    for out, extra in ((by_options, directed), (by_preset, ["--preset", str(preset)]), (plain, [])):
+        code, error, _ = weather_file.command([str(inputs["ply"]), str(out), *FAST, "--quiet", *extra])
+        assert code == 0, error
+    a, b, c = (trimesh.load(p, process=False) for p in (by_options, by_preset, plain))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    assert len(a.vertices) != len(c.vertices) or not np.array_equal(a.vertices, c.vertices)
