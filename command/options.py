@@ -139,6 +139,29 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
     return p
 
 
+def manifest_columns(parser=None) -> dict:
+    """Every option as a batch manifest column (its name with underscores, each alias too): column →
+    (option, kind). kind: 'switch' (a true/false cell; false is nothing), 'negatable' (false is --no-…),
+    'numbers' (several values split by spaces), 'rows' (repeated, split by ';') or 'value'."""
+    columns = {}
+    for action in (parser or build_parser())._actions:
+        for flag in action.option_strings:
+            if not flag.startswith("--") or flag.startswith("--no-") or flag == "--help":
+                continue
+            if isinstance(action, argparse.BooleanOptionalAction):
+                kind = "negatable"
+            elif action.nargs == 0:
+                kind = "switch"
+            elif isinstance(action.nargs, int) and action.nargs > 1:
+                kind = "numbers"
+            elif isinstance(action, argparse._AppendAction):
+                kind = "rows"
+            else:
+                kind = "value"
+            columns[flag[2:].replace("-", "_")] = (flag, kind)
+    return columns
+
+
 def parse_args(argv, prog: str = COMMAND):
     """The parsed command line; INPUT and OUTPUT are required unless --list-presets."""
     parser = build_parser(prog)

@@ -3,11 +3,12 @@
     python scripts/weather_batch.py manifest.csv [--workers N] [--scheduler tcp://host:8786] [--force]
 
 The manifest has a header row. ``input`` and ``output`` are required; every other column is an option of the
-file command (``scripts/weather_file.py --help``), named with ``_`` or ``-``: ``preset``, ``seed``,
-``resolution``, ``radius``, ``iterations``, ``material``, ``scale``, ``smoothing``, ... An empty cell leaves
-the option unset. ``normal`` and ``brick_size`` take three numbers separated by spaces, ``mineral`` one or
-more rows separated by ``;``, ``sequence`` and ``permute`` true/false. Relative paths are relative to the
-manifest's folder.
+file command (``scripts/weather_file.py --help``; docs/settings.md), named with ``_`` or ``-``: ``preset``,
+``seed``, ``resolution``, ``radius``, ``iterations``, ``material``, ``scale``, ``smoothing``, ``mode``,
+``steps``, ``exposure_strength``, ... An empty cell leaves the option unset. ``normal``, ``brick_size`` and
+``exposure_direction`` take three numbers separated by spaces, ``mineral`` one or more rows separated by
+``;``, the switches (``sequence``, ``permute``, ``accessibility`` ...) true/false. Relative paths are relative
+to the manifest's folder.
 
 Each asset is one task: the file command's Blender-free path (trimesh in, ``core.weather_mesh``,
 trimesh out) on a ``concurrent.futures`` executor (or, for an asset ``--tiles-from`` voxels across or more
@@ -46,10 +47,11 @@ import weather_file  # noqa: E402  (needs the folder on sys.path)
 
 PROG = "weather_batch.py"
 EXIT_FAILED, EXIT_USAGE = 1, 2
-# Manifest values that are switches of the file command, and the words that turn them on or off.
-SWITCHES = ("sequence", "permute", "quiet", "list_presets")
+# The words that turn a switch of the file command on or off.
 TRUE, FALSE = ("1", "true", "yes", "on", "y"), ("0", "false", "no", "off", "n")
-LISTS = {"normal": " ", "brick_size": " ", "mineral": ";"}
+# The file command's options as columns (command.options.manifest_columns): which take true/false, which
+# several numbers or several mineral rows.
+ROW_SEPARATOR = ";"
 
 
 class ManifestError(Exception):
@@ -72,8 +74,7 @@ def read_manifest(path: Path) -> list[dict]:
                             "input and output (then any file-command options)")
     options, _, _ = weather_file.core_modules()
     # The batch's own executor runs the assets: a row cannot ask for another.
-    known = {a.dest for a in options.build_parser()._actions} - {"help", "input", "output", "workers",
-                                                                   "scheduler", "no_blender", "list_presets"}
+    known = set(options.manifest_columns()) - {"workers", "scheduler", "no_blender", "list_presets"}
     unknown = [c for c in columns if c.replace("-", "_") not in known and c not in ("input", "output")]
     if unknown:
         raise ManifestError(f"manifest {path}: unknown column(s) {', '.join(unknown)}; columns are input, "
@@ -87,26 +88,26 @@ def asset_argv(row: dict, folder: Path) -> list[str]:
     """The file command's arguments for one manifest row."""
     argv = [str(folder / row["input"]) if row.get("input") else "",
             str(folder / row["output"]) if row.get("output") else ""]
+    options, _, _ = weather_file.core_modules()
+    columns = options.manifest_columns()
     for column, value in row.items():
         if column in ("_line", "input", "output") or value == "":
             continue
         name = column.replace("-", "_")
-        flag = "--" + name.replace("_", "-")
-        if name in SWITCHES:
+        flag, kind = columns.get(name, ("--" + name.replace("_", "-"), "value"))
+        if kind in ("switch", "negatable"):
             word = value.lower()
             if word not in TRUE + FALSE:
                 raise ManifestError(f"{column}: {value!r} is not true or false")
             if word in TRUE:
                 argv.append(flag)
-            elif name == "permute":
-                argv.append("--no-permute")
-        elif name in LISTS:
-            parts = [p.strip() for p in value.split(LISTS[name]) if p.strip()]
-            if name == "mineral":
-                for part in parts:
-                    argv += [flag, part]
-            else:
-                argv += [flag, *parts]
+            elif kind == "negatable":
+                argv.append("--no-" + flag[2:])
+        elif kind == "rows":
+            for part in (p.strip() for p in value.split(ROW_SEPARATOR) if p.strip()):
+                argv += [flag, part]
+        elif kind == "numbers":
+            argv += [flag, *value.split()]
         elif name == "image_folder":
             argv += [flag, str(folder / value)]
         elif name == "preset" and value.endswith(".py"):

@@ -226,3 +226,22 @@ def test_a_dead_worker_fails_only_its_asset(manifest):
     assert status["out/sphere.ply"] == ("FAILED", weather_batch.DIED)
     assert status["out/missing.ply"][0] == "FAILED" and "no such file" in status["out/missing.ply"][1]
     assert made == [None, 1]  # the batch's pool, then one of its own for the sphere
+
+
+def test_every_option_is_a_column(tmp_path):
+    """The manifest's columns are the file command's options, the directable ones included, each cell turned
+    into the option as the command line would give it."""
+    weather_batch, _ = _scripts()
+    row = {"_line": 2, "input": "a.ply", "output": "b.ply", "mode": "cavernous", "steps": "5",
+           "exposure_direction": "1 0 0", "exposure-strength": "0.5", "accessibility": "yes", "interpolate": "no",
+           "material": "strata", "hollows": "moss", "tile_size": "16", "mineral": "a:0:0.5:1; b:0.5:1:2",
+           "sequence": "false"}
+    argv = weather_batch.asset_argv(row, tmp_path)
+    assert argv[2:] == ["--mode", "cavernous", "--steps", "5", "--exposure-direction", "1", "0", "0",
+                        "--exposure-strength", "0.5", "--accessibility", "--no-interpolate", "--material", "strata",
+                        "--hollows", "moss", "--tile-size", "16", "--mineral", "a:0:0.5:1", "--mineral", "b:0.5:1:2",
+                        "--no-sequence", "--quiet"]
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("input,output," + ",".join(k for k in row if k not in ("_line", "input", "output"))
+                        + "\na.ply,b.ply," + ",".join("x" for _ in range(len(row) - 3)) + "\n", encoding="utf-8")
+    assert len(weather_batch.read_manifest(manifest)) == 1  # every column known
