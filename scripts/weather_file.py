@@ -9,7 +9,7 @@ With Blender (the bpy module importable, or run by Blender) it is the same comma
 
 Without Blender it reads and writes OBJ/PLY/STL/glTF/GLB with trimesh and needs only numpy, scipy,
 scikit-image, trimesh (and, optionally, edt and cc3d): the mesh a cluster worker weathers. The options,
-presets and defaults are the same (``core.options``), every mesh goes through the same
+presets and defaults are the same (``command/``), every mesh goes through the same
 ``core.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
 glTF importers turn those Y-up files to Z-up and back on export, and Blender keeps positions in single
 precision, so this path does both too. Colours go to PLY and OBJ as sRGB (Blender's exporters' choice) and
