@@ -48,7 +48,6 @@ Y_UP = (".obj", ".gltf", ".glb")
 
 # The settings the command takes, each with its option: the operator's and the command's own.
 OPTION_SETTINGS = tuple(s for s in (*schema.WEATHER, *schema.COMMAND) if s.flag)
-MINERAL_FIELDS = schema.MINERAL_FIELDS
 
 
 # ---------------------------------------------------------------------------------------- arguments

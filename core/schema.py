@@ -356,21 +356,6 @@ def preset_names() -> tuple:
     return tuple(s.name for s in WEATHER if s.preset and s.type != COLLECTION)
 
 
-def shown_for(section: str, holder) -> tuple:
-    """The names of the settings `section` of the panel shows for `holder`'s values (the mode's settings
-    only for that mode, the material's only for that material)."""
-    names = []
-    for s in WEATHER:
-        if s.section != section:
-            continue
-        if s.shown_for is not None:
-            other, values = s.shown_for
-            if getattr(holder, other) not in values:
-                continue
-        names.append(s.name)
-    return tuple(names)
-
-
 def showing(name: str, value) -> tuple:
     """The names of the settings shown only when setting `name` is `value` (e.g. the material's fields)."""
     return tuple(s.name for s in WEATHER if s.shown_for is not None and s.shown_for[0] == name

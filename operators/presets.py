@@ -14,7 +14,7 @@ import bpy
 from bl_operators.presets import AddPresetBase
 
 from ..core import schema
-from .properties import MINERAL_FIELDS, SETTING_NAMES, plain_value
+from .properties import plain_value
 
 PRESET_SUBDIR = "stone_weathering"
 PRESET_MENU = "STONE_WEATHERING_MT_presets"
@@ -23,7 +23,7 @@ PRESET_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Besides the job's specifics also what belongs to one object or scene (its mask, the lamp the weather comes
 # from) and the output's look.
-NOT_IN_PRESETS = {name for name in SETTING_NAMES if not schema.setting(name).preset}
+NOT_IN_PRESETS = {name for name in schema.WEATHER_NAMES if not schema.setting(name).preset}
 PRESET_NAMES = schema.preset_names()
 
 
@@ -52,7 +52,7 @@ def preset_text(settings) -> str:
     lines += ["", "settings.minerals.clear()"]
     for mineral in settings.minerals:
         lines.append("mineral = settings.minerals.add()")
-        lines += [f"mineral.{f} = {_literal(plain_value(getattr(mineral, f)))}" for f in MINERAL_FIELDS]
+        lines += [f"mineral.{f} = {_literal(plain_value(getattr(mineral, f)))}" for f in schema.MINERAL_FIELDS]
     lines += ["settings.active_mineral_index = 0", ""]
     return "\n".join(lines)
 
