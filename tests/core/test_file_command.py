@@ -1,5 +1,5 @@
 """The file command without Blender: scripts/weather_file.py with trimesh, in a child where `import bpy`
-fails (even in a venv that has the bpy module), and core.options' presets and settings.
+fails (even in a venv that has the bpy module), and command/'s options, presets and settings.
 
 The same command with Blender, and the two giving the same mesh, are tests/blender/test_weather_file.py's.
 """
