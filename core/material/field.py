@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 
+from .. import schema
 from ..errors import WeatheringError, finite_number, positive_number
 from ..parallel import THREADS
 from ..volume.grid import Grid
@@ -21,8 +22,8 @@ from .procedural import (STRATA_NOISE_SCALE, bricks, bricks_on_axes, check_brick
                          fbm_on_axes, grains, grains_on_axes, resolvable_octaves, strata, strata_on_axes)
 
 
-# The material kinds a source may name (MaterialSource.kind).
-KINDS = ("grains", "strata", "bricks", "noise", "image_stack")
+# The material kinds a source may name (MaterialSource.kind): the schema's material_source, in lower case.
+KINDS = tuple(kind.lower() for kind in schema.setting("material_source").ids)
 
 
 def _attr(source, name):
