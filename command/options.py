@@ -269,11 +269,12 @@ def check_paths(args) -> tuple[Path, Path]:
 
 
 def check_bake_option(args, dst: Path) -> None:
-    """Refuse a --bake size outside 8–16384 and an output that cannot carry maps."""
+    """Refuse a --bake size outside the bake operator's range and an output that cannot carry maps."""
     if args.bake is None:
         return
-    if args.bake < 8 or args.bake > 16384:
-        raise Failure(EXIT_USAGE, f"--bake {args.bake}: the map size must be from 8 to 16384 pixels")
+    size = schema.bake_setting("size")
+    if not size.min <= args.bake <= size.max:
+        raise Failure(EXIT_USAGE, f"--bake {args.bake}: the map size must be from {size.min} to {size.max} pixels")
     if dst.suffix.lower() not in TEXTURED:
         raise Failure(EXIT_USAGE, f"output {dst}: --bake writes maps, which {dst.suffix} cannot carry; "
                                   f"write {' '.join(TEXTURED)}")

@@ -31,6 +31,7 @@ SECTIONS = {
     "minerals": "Minerals",
     "output": "Output",
     "record": "Made from … (on a result)",
+    "bake": "Bake onto Original (its redo panel)",
     "preferences": "Add-on preferences",
     "hidden": "not drawn",
 }
@@ -315,6 +316,26 @@ DEFAULT_MINERALS = (
      "colour": (0.30, 0.27, 0.23)},
 )
 
+# The bake operator's properties (object.weather_stone_bake, operators/bake.py): maps of a result baked onto
+# a copy of its source. The file command's --bake SIZE is `size`; the rest it leaves at their defaults.
+BAKE = (
+    Setting("size", INT, 2048, "Size", "Width and height of each map in pixels", "bake", min=8, soft_max=8192,
+            max=16384, command=NOT_AN_OPTION, note="the file command's --bake SIZE"),
+    Setting("directory", STRING, "//textures/", "Folder",
+            "Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
+            "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+            "bake", subtype='DIR_PATH', command=NOT_AN_OPTION,
+            note="the file command writes them beside OUTPUT, in <name>_maps/"),
+    Setting("samples", INT, 16, "Samples", "Cycles samples per texel (the occlusion map's noise)", "bake",
+            min=1, soft_max=256, command=NOT_AN_OPTION, note="the file command uses the default"),
+    Setting("margin", INT, 16, "Margin", "Pixels each UV island's colours spread beyond it, so "
+                                         "filtering at seams does not pick up the background",
+            "bake", min=0, soft_max=64, command=NOT_AN_OPTION, note="the file command uses the default"),
+    Setting("smart_uv", BOOL, False, "Smart UV Project",
+            "Unwrap the baked copy with Smart UV Project when the source has no UV map (the source keeps none)",
+            "bake", command=NOT_AN_OPTION, note="the file command uses the default"),
+)
+
 # The add-on's preferences (operators.preferences): this machine's, not a job's.
 PREFERENCES = (
     Setting("memory_limit", FLOAT, 0.0, "Memory Limit (MiB)",
@@ -330,6 +351,7 @@ PREFERENCES = (
 
 _BY_NAME = {s.name: s for s in (*WEATHER, *SCENE, *COMMAND)}
 _MINERAL_BY_NAME = {s.name: s for s in MINERAL}
+_BAKE_BY_NAME = {s.name: s for s in BAKE}
 
 # The operator's property names, in order; the mineral table's fields.
 WEATHER_NAMES = tuple(s.name for s in WEATHER)
@@ -344,6 +366,11 @@ def setting(name: str) -> Setting:
 def mineral_field(name: str) -> Setting:
     """The mineral table's field called `name`."""
     return _MINERAL_BY_NAME[name]
+
+
+def bake_setting(name: str) -> Setting:
+    """The bake operator's property called `name`."""
+    return _BAKE_BY_NAME[name]
 
 
 def default(name: str):

@@ -60,9 +60,9 @@ def _range(setting: schema.Setting) -> str:
 
 def _option(setting: schema.Setting) -> str:
     if setting.command == schema.BLENDER_ONLY:
-        return f"— (needs Blender: {setting.note})"
+        return _cell(f"— (needs Blender: {setting.note})")
     if not setting.flag:
-        return f"— ({setting.note})" if setting.note else "—"
+        return _cell(f"— ({setting.note})" if setting.note else "—")
     names = [setting.flag, *setting.aliases]
     if setting.type == schema.BOOL:
         text = " / ".join(f"`{n}`" for n in names) + f" / `--no-{setting.flag[2:]}`"
@@ -77,6 +77,11 @@ def _option(setting: schema.Setting) -> str:
     return text + (f"; {setting.note}" if setting.note else "")
 
 
+def _cell(text: str) -> str:
+    """Text safe in a Markdown table cell."""
+    return text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+
+
 def _what(setting: schema.Setting) -> str:
     text = setting.description.rstrip(".") + "."
     if setting.items:
@@ -86,7 +91,7 @@ def _what(setting: schema.Setting) -> str:
         text += f" Shown for {other} {', '.join(f'`{v}`' for v in values)}."
     if setting.preset:
         text += " Set by a preset."
-    return text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+    return _cell(text)
 
 
 def _table(settings) -> list[str]:
@@ -106,7 +111,7 @@ def _own_options() -> list[str]:
         if not action.option_strings or action.dest in taken or action.dest == "help":
             continue
         metavar = f" {action.metavar}" if action.metavar else (" " + action.dest.upper() if action.nargs != 0 else "")
-        lines.append(f"| `{', '.join(action.option_strings)}{metavar}` | {action.help} |")
+        lines.append(f"| `{', '.join(action.option_strings)}{metavar}` | {_cell(action.help)} |")
     return lines
 
 
@@ -156,6 +161,10 @@ def render() -> str:
         "Its other options:",
         "",
         *_own_options(),
+        "",
+        "## Baking (Bake onto Original, `bpy.ops.object.weather_stone_bake`)",
+        "",
+        *_table(schema.BAKE),
         "",
         "## Add-on preferences",
         "",

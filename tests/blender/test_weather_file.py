@@ -222,6 +222,21 @@ def test_every_setting_is_a_property_and_an_option(ext, scene):
         assert schema.setting(name).flag in flags, name
 
 
+def test_the_bake_operator_is_the_schemas(ext):
+    """The bake operator's properties are core.schema.BAKE's (the file command's --bake range and
+    docs/settings.md read them there); operators/bake.py still declares them itself, so this checks the two
+    agree until it builds them with operators.properties.annotations(schema.BAKE)."""
+    schema = ext.core.schema
+    rna = bpy.ops.object.weather_stone_bake.get_rna_type().properties
+    assert {p.identifier for p in rna} - {"rna_type"} == {s.name for s in schema.BAKE}
+    for s in schema.BAKE:
+        p = rna[s.name]
+        assert (p.name, p.description, p.default) == (s.label, s.description, s.default), s.name
+        if s.type == schema.INT:
+            assert (p.hard_min, p.soft_max) == (s.min, s.soft_max), s.name
+            assert p.hard_max == (s.max if s.max is not None else 2**31 - 1), s.name
+
+
 def test_directable_options_give_the_presets_mesh(ext, inputs, tmp_path, capsys):
     """--mode cavernous --steps 5 ... on the command line weather as the same settings from a preset do."""
     common = [*FAST, "--seed", "2", "--quiet"]
