@@ -78,6 +78,9 @@ class Setting:
     note: str = ""
     search: str = ""
     hidden: bool = False
+    # The operator's property declares no hard range: a value outside it is refused by core.settings'
+    # check with a message rather than clamped by Blender without a word (the scene's keeps the range).
+    refused_not_clamped: bool = False
 
     @property
     def flag(self) -> str:
@@ -105,7 +108,8 @@ def _material(*kinds):
 WEATHER = (
     Setting("resolution", INT, 128, "Resolution",
             "Voxels along the object's longest axis. Memory and time grow with its cube",
-            "job", min=8, soft_max=512, max=2048, help="voxels along each object's longest axis"),
+            "job", min=8, soft_max=512, max=2048, refused_not_clamped=True,
+            help="voxels along each object's longest axis"),
     Setting("radius", FLOAT, 4.0, "Radius",
             "Averaged erosion radius in voxels (the size of the structuring element). "
             "0 means no erosion: the result is the voxelised, remeshed original",
@@ -236,7 +240,7 @@ WEATHER = (
             "output", help="give each result vertex an accessibility attribute (written to PLY; with Blender to glTF too)"),
     Setting("hollows", ENUM, "NONE", "Hollows",
             "What the StoneWeathering material does where the accessibility is small (turns "
-            "Accessibility on)",
+            "Accessibility on). Needs Materials: Minerals when the source has materials of its own",
             "output", items=(
                 Choice("NONE", "None", "The plain stone material"),
                 Choice("DARKEN", "Darken", "Darken the places a large ball of air cannot reach (dirt, soot)"),

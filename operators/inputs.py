@@ -19,6 +19,7 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from ..core.job import memory
 from . import image_stack, mesh_io
+from ..core import schema
 from .preferences import preferences
 from .properties import weather_settings
 
@@ -60,29 +61,37 @@ def read_objects(context, objects, settings, mask: str = "", budget: Optional[in
             raise WeatheringError(f"'{obj.name}' is scaled to zero along an axis; fix its scale first")
         bounds = named(obj.name, face_bounds, vertices, triangles)
         inputs.append(ObjectInput(obj.name, vertices, triangles, matrix,
-                                  named(obj.name, _estimate, *bounds, settings, budget), bounds,
-                                  point_mask=point_mask))
+                                  named(obj.name, _estimate, *bounds, settings, budget, point_mask is not None),
+                                  bounds, point_mask=point_mask))
     return inputs
 
 
-def exposure_direction(name: str) -> tuple:
+def exposure_direction(name: str, scene=None) -> tuple:
     """The way the weather comes from, for an object whose -Z axis points the way it goes (a Sun lamp
-    shines along its -Z): the object's world +Z."""
+    shines along its -Z): the object's world +Z. scene: the one being weathered, which the object must be in."""
     import bpy
 
     obj = bpy.data.objects.get(name)
     if obj is None:
         raise WeatheringError(f"the Weather Object '{name}' is gone (deleted or renamed); pick another, or clear "
                               "it to use Weather From")
+    if scene is not None and scene.objects.get(name) != obj:
+        # Only this scene is evaluated: another scene's object has a stale transform (identity, weather
+        # from above, when it is new) that would be read without a word.
+        others = [s.name for s in bpy.data.scenes if s.objects.get(name) == obj]
+        where = ("it is in scene " + ", ".join(f"'{n}'" for n in others) if others else "it is in no scene")
+        raise WeatheringError(f"the Weather Object '{name}' is not in this scene ('{scene.name}'; {where}); link "
+                              "it into this scene, pick another, or clear it to use Weather From")
     z = mesh_io.matrix_to_numpy(obj.matrix_world)[:3, 2]
     if not np.isfinite(z).all() or float(np.linalg.norm(z)) < 1e-12:
         raise WeatheringError(f"the Weather Object '{name}' is scaled to zero or not finite; it points nowhere")
     return tuple(float(x) for x in z / np.linalg.norm(z))
 
 
-def _estimate(lower, upper, settings, budget):
-    # The budget decides whether the job runs in tiles, whose figures the memory check then compares.
-    return estimate(lower, upper, settings, budget=budget)
+def _estimate(lower, upper, settings, budget, directed=False):
+    # The budget (and a mask, which keeps it dense) decides whether the job runs in tiles, whose figures the
+    # memory check then compares.
+    return estimate(lower, upper, settings, budget=budget, directed=directed)
 
 
 def named(name: str, check, *args):
@@ -112,34 +121,39 @@ def shared_voxel_size(inputs: list[ObjectInput], settings: WeatherSettings,
         across = float(np.max(item.bounds[1] - item.bounds[0])) / size
         if across < MIN_RESOLUTION:
             item.voxel_size = voxel_size_for(*item.bounds, settings)
-            item.estimate = _estimate(*item.bounds, settings, budget)
+            item.estimate = _estimate(*item.bounds, settings, budget, item.point_mask is not None)
             item.note = (f"'{item.name}' was weathered at its own voxel size ({item.voxel_size:.3g}): at the "
                          f"one it would share with '{largest.name}' ({size:.3g}) it would be only "
                          f"{across:.2g} voxels across")
         else:
-            item.estimate = _estimate(*item.bounds, shared, budget)
+            item.estimate = _estimate(*item.bounds, shared, budget, item.point_mask is not None)
             if item is not largest:
                 item.hint = (f"it shares the voxel size of '{largest.name}' ({size:.3g}); weathered on its own "
                              "it gets a finer one")
     return shared
 
 
-def check_memory(inputs: list[ObjectInput], limit: Optional[int]) -> None:
-    """Refuse before allocating: objects run one after another, so the biggest one sets the peak."""
+def check_memory(inputs: list[ObjectInput], limit: Optional[int], source: Optional[str] = None) -> None:
+    """Refuse before allocating: objects run one after another, so the biggest one sets the peak. source:
+    what set the limit (``core.job.memory.limit_source``), which the refusal names."""
     if limit is None or not inputs:
         return
     worst = max(inputs, key=lambda i: i.estimate.peak_bytes)
     if worst.estimate.peak_bytes > limit:
         shape = "×".join(str(n) for n in worst.estimate.grid_shape)
-        raise WeatheringError(
-            f"'{worst.name}' would need about {memory.format_bytes(worst.estimate.peak_bytes)} "
-            f"(grid {shape}) but only {memory.format_bytes(limit)} is available; lower the resolution"
-        )
+        raise WeatheringError(f"'{worst.name}' "
+                              + memory.over_budget(worst.estimate.peak_bytes, limit, source, f" (grid {shape})"))
 
 
 def memory_budget(context) -> Optional[int]:
     prefs = preferences(context)
     return memory.memory_limit(prefs.memory_limit if prefs else 0.0)
+
+
+def budget_source(context) -> Optional[str]:
+    """What set memory_budget's figure (``core.job.memory.limit_source``)."""
+    prefs = preferences(context)
+    return memory.limit_source(prefs.memory_limit if prefs else 0.0)
 
 
 def active_estimate(context):
@@ -155,7 +169,28 @@ def active_estimate(context):
     bounds = mesh_io.world_bounds(obj, context.view_layer.depsgraph)
     settings = weather_settings(context.scene.stone_weathering)
     budget = memory_budget(context)
-    return estimate(bounds[0], bounds[1], settings, budget=budget), budget
+    # A mask keeps the job dense, as the operator's estimate knows from the mask it reads.
+    directed = bool(context.scene.stone_weathering.mask)
+    return estimate(bounds[0], bounds[1], settings, budget=budget, directed=directed), budget
+
+
+def check_hollows(objects, props) -> None:
+    """Hollows are drawn by the StoneWeathering material, which Materials: Source replaces with the
+    source's own wherever it has one: refused then, rather than computed and dropped without a word.
+
+    (Refused, not painted into copies of the source's materials: their node trees are the artist's, any
+    shape at all, and a result whose materials differ from its source's is not what Source promises.)
+    """
+    if props.hollows == 'NONE' or props.materials != 'SOURCE':
+        return
+    for obj in objects:
+        names = [slot.material.name for slot in obj.material_slots if slot.material is not None]
+        if names:
+            hollows = next(c.label for c in schema.setting("hollows").items if c.id == props.hollows)
+            raise WeatheringError(
+                f"'{obj.name}': Hollows ({hollows}) needs Materials: Minerals: it is drawn by the StoneWeathering "
+                f"material, and Materials: Source gives the result the source's own "
+                f"({', '.join(repr(n) for n in names)}); set Materials to Minerals, or Hollows to None")
 
 
 def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
@@ -172,14 +207,16 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
         if linked is not None:
             raise WeatheringError(f"'{linked.name}' is linked from another file and cannot be replaced; "
                                   "turn Keep Original on")
+    check_hollows(objects, props)
     settings = weather_settings(props)
     if props.exposure_object and props.exposure_strength > 0:
-        settings = dataclasses.replace(settings, exposure_direction=exposure_direction(props.exposure_object))
+        direction = exposure_direction(props.exposure_object, context.scene)
+        settings = dataclasses.replace(settings, exposure_direction=direction)
     check_settings(settings)
     budget = memory_budget(context)
     inputs = read_objects(context, objects, settings, props.mask, budget)
     settings = shared_voxel_size(inputs, settings, budget)
-    check_memory(inputs, budget)
+    check_memory(inputs, budget, budget_source(context))
     if props.material_source == 'IMAGE_STACK':
         images = image_stack.load_images(props.image_folder)
         settings = dataclasses.replace(settings, material=dataclasses.replace(settings.material, images=images))

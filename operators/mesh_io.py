@@ -167,39 +167,119 @@ def surface_area(mesh) -> float:
     return float(areas.sum(dtype=np.float64))
 
 
+# What a mask may be besides a vertex group: a per-vertex number, or a colour read by its brightness.
+MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
+
+
+def is_mask_attribute(attribute) -> bool:
+    return attribute is not None and attribute.domain == 'POINT' and attribute.data_type in MASK_ATTRIBUTE_TYPES
+
+
 def point_mask(obj, depsgraph, name: str) -> np.ndarray:
     """(V,) float32 of the evaluated object's vertices: the weights of vertex group `name` (0 where a
     vertex is not in it), or the point attribute `name` (a float, or a colour by its luminance).
 
-    Raises WeatheringError naming what the object does have when it has neither.
+    Raises WeatheringError naming what the object does have when it has neither, what the attribute is
+    when it is not a point float or colour, and the modifier that drops it when the object has it but the
+    evaluated mesh (what is weathered) does not: weights that vanish read as 0, which weathers nothing.
     """
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        count = len(mesh.vertices)
         attribute = mesh.attributes.get(name)
-        if attribute is not None and attribute.domain == 'POINT' and attribute.data_type in {'FLOAT', 'FLOAT_COLOR',
-                                                                                            'BYTE_COLOR'}:
+        if is_mask_attribute(attribute):
             values = read_attribute(mesh, name)
             if values.ndim == 2:  # colours: their luminance, as Blender's Color → BW node (Rec. 709)
                 values = values[:, :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
             return values.astype(np.float32)
         group = obj.vertex_groups.get(name)
-        if group is None:
+        if group is not None:
+            weights, members = _group_weights(mesh, group.index)
+            if members or not _in_group(obj.data, group.index):
+                return weights
+            kind = "vertex group"
+        elif is_mask_attribute(obj.data.attributes.get(name)):
+            kind = "point attribute"
+        else:
+            wrong = attribute if attribute is not None else obj.data.attributes.get(name)
+            if wrong is not None:
+                raise WeatheringError(
+                    f"'{obj.name}': the mask '{name}' is {_attribute_kind(wrong)}; a mask must be a point-domain "
+                    "float or colour attribute, or a vertex group: convert it (Attributes ▸ Convert Attribute), "
+                    "or paint a vertex group")
             groups = [g.name for g in obj.vertex_groups]
-            points = [a.name for a in mesh.attributes if a.domain == 'POINT' and not a.name.startswith(".")
-                      and a.data_type in {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'} and a.name != "position"]
+            points = [a.name for a in mesh.attributes if is_mask_attribute(a) and not a.name.startswith(".")]
             have = ", ".join(repr(n) for n in groups + points) or "none"
             raise WeatheringError(f"'{obj.name}' has no vertex group or point attribute '{name}' to mask with "
                                   f"(it has: {have}); paint one in Weight Paint, or clear Mask")
-        weights = np.zeros(count, np.float32)
-        index = group.index
-        # Vertex groups have no buffer access; a vertex lists only the groups it belongs to.
-        for vertex in mesh.vertices:
-            for membership in vertex.groups:
-                if membership.group == index:
-                    weights[vertex.index] = membership.weight
-                    break
-        return weights
     finally:
         evaluated.to_mesh_clear()
+    # The object has the mask and the evaluated mesh lost it (a Remesh rebuilds every vertex): say which
+    # modifier, found once the mesh above is let go, since finding it evaluates the object again.
+    if kind == "vertex group":
+        def present(mesh):
+            return _group_weights(mesh, group.index)[1]
+    else:
+        def present(mesh):
+            return is_mask_attribute(mesh.attributes.get(name))
+    raise WeatheringError(
+        f"'{obj.name}': the mask {kind} '{name}' is on the object, but {_dropping_modifier(obj, depsgraph, present)} "
+        "removes it from the evaluated mesh that is weathered; apply the modifier and paint the mask on the "
+        "result, or turn the modifier off")
+
+
+def _group_weights(mesh, index: int) -> tuple[np.ndarray, bool]:
+    """(the weights of vertex group `index` per vertex, whether any vertex is in the group at all)."""
+    weights = np.zeros(len(mesh.vertices), np.float32)
+    members = False
+    # Vertex groups have no buffer access; a vertex lists only the groups it belongs to.
+    for vertex in mesh.vertices:
+        for membership in vertex.groups:
+            if membership.group == index:
+                weights[vertex.index] = membership.weight
+                members = True
+                break
+    return weights, members
+
+
+def _in_group(mesh, index: int) -> bool:
+    return any(membership.group == index for vertex in mesh.vertices for membership in vertex.groups)
+
+
+def _attribute_kind(attribute) -> str:
+    """'a Face attribute of type Boolean', in the names Blender's Attributes panel shows."""
+    properties = attribute.bl_rna.properties
+    domain = properties["domain"].enum_items[attribute.domain].name
+    data_type = properties["data_type"].enum_items[attribute.data_type].name
+    return f"{'an' if domain[0] in 'AEIOU' else 'a'} {domain} attribute of type {data_type}"
+
+
+def _dropping_modifier(obj, depsgraph, present) -> str:
+    """Which of obj's modifiers makes `present(evaluated mesh)` false, as "its modifier 'Remesh'": the first
+    whose result lacks it, found by evaluating the stack up to each one in turn (the viewport switches
+    are put back as they were). A linked object's stack cannot be switched: all its modifiers are named."""
+    enabled = [m for m in obj.modifiers if m.show_viewport]
+    if len(enabled) == 1:
+        return f"its modifier '{enabled[0].name}'"
+    if not enabled or obj.library is not None or obj.override_library is not None:
+        names = ", ".join(f"'{m.name}'" for m in enabled)
+        return f"one of its modifiers ({names})" if enabled else "its evaluation"
+    try:
+        for k, modifier in enumerate(enabled[:-1]):
+            for later in enabled[k + 1:]:
+                later.show_viewport = False
+            depsgraph.update()
+            evaluated = obj.evaluated_get(depsgraph)
+            mesh = evaluated.to_mesh()
+            try:
+                if not present(mesh):
+                    return f"its modifier '{modifier.name}'"
+            finally:
+                evaluated.to_mesh_clear()
+            for later in enabled[k + 1:]:
+                later.show_viewport = True
+        return f"its modifier '{enabled[-1].name}'"
+    finally:
+        for modifier in enabled:
+            modifier.show_viewport = True
+        depsgraph.update()

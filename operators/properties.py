@@ -22,8 +22,7 @@ from bpy.props import (
 from ..command.values import settings_from_holder
 from ..core import schema
 from ..core.settings import DEFAULT_MINERALS, WeatherSettings
-
-MASK_ATTRIBUTE_TYPES = {'FLOAT', 'FLOAT_COLOR', 'BYTE_COLOR'}
+from .mesh_io import is_mask_attribute
 
 
 def mask_names(_self, context, edit_text):
@@ -33,8 +32,7 @@ def mask_names(_self, context, edit_text):
         return []
     names = [(g.name, "Vertex group") for g in obj.vertex_groups]
     names += [(a.name, "Point attribute") for a in obj.data.attributes
-              if a.domain == 'POINT' and a.data_type in MASK_ATTRIBUTE_TYPES and not a.name.startswith(".")
-              and a.name != "position"]
+              if is_mask_attribute(a) and not a.name.startswith(".")]
     text = edit_text.lower()
     return [n for n in names if text in n[0].lower()]
 
@@ -51,8 +49,9 @@ PROPERTY_TYPES = {schema.INT: IntProperty, schema.FLOAT: FloatProperty, schema.B
                   schema.ENUM: EnumProperty, schema.STRING: StringProperty, schema.VECTOR: FloatVectorProperty}
 
 
-def blender_property(setting: schema.Setting, collection_type=None):
-    """The bpy.props property of one schema setting (a CollectionProperty of `collection_type` for a table)."""
+def blender_property(setting: schema.Setting, collection_type=None, *, clamped=True):
+    """The bpy.props property of one schema setting (a CollectionProperty of `collection_type` for a table);
+    with clamped False without its hard range."""
     keywords = {"name": setting.label, "description": setting.description}
     if setting.type == schema.COLLECTION:
         return CollectionProperty(type=collection_type, **keywords)
@@ -60,6 +59,10 @@ def blender_property(setting: schema.Setting, collection_type=None):
     for key in ("min", "max", "soft_min", "soft_max", "precision"):
         if getattr(setting, key) is not None:
             keywords[key] = getattr(setting, key)
+    if not clamped:  # the slider keeps the hard range where it has no soft one
+        for hard, soft in (("min", "soft_min"), ("max", "soft_max")):
+            if hard in keywords:
+                keywords.setdefault(soft, keywords.pop(hard))
     for key in ("subtype", "unit"):
         if getattr(setting, key):
             keywords[key] = getattr(setting, key)
@@ -92,6 +95,15 @@ class WeatherProperties:
     """Annotations shared by the scene settings, the result record and the operator."""
 
     __annotations__ = annotations(schema.WEATHER, STONE_WEATHERING_PG_mineral)
+
+
+class OperatorProperties(WeatherProperties):
+    """WeatherProperties as the operator declares them. What the schema marks ``refused_not_clamped`` (the
+    resolution) has no hard range here: Blender would clamp a script's ``resolution=100000`` to 2048 without
+    a word and start a 2048³ job, where ``core.settings.check_settings`` refuses it naming the range, as the
+    file command does. The slider keeps the panel's range."""
+
+    __annotations__ = {s.name: blender_property(s, clamped=False) for s in schema.WEATHER if s.refused_not_clamped}
 
 
 # Everything the operator may take from the scene when the caller did not set it, in a stable order.

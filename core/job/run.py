@@ -14,25 +14,26 @@ from ..settings import ProgressFn, WeatherSettings, check_settings
 from ..weathering.directing import check_point_mask
 from .costs import Estimate, dense_estimate
 from .dense import weather_dense
-from .plan import estimate_tiled, sparse_plan, use_tiles
+from .plan import sparse_plan, tiled_plan
 from .result import WeatheredMesh
 from .tiled.driver import weather_tiled
 from .units import face_bounds, voxel_size_for
 
 
-def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None) -> Estimate:
-    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated;
-    the tiled figures when the job runs in tiles (``plan.use_tiles`` with this memory budget in bytes,
-    default the memory available)."""
+def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] = None,
+             directed: bool = False) -> Estimate:
+    """Grid size, peak memory and time of a job from the mesh bounds alone, before anything is allocated:
+    of the plan ``weather_mesh`` runs with this memory budget in bytes (default the memory available), the
+    tiled figures when it runs in tiles (``plan.tiled_plan``). directed: a painted mask is given (it runs
+    dense)."""
     check_settings(settings)
     from ..volume.voxelise import grid_for
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
-    if use_tiles(grid.shape, settings, budget):
-        tiled = estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
-        return Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
-    return dense_estimate(grid, h, settings)
+    dense = dense_estimate(grid, h, settings)
+    tiled = tiled_plan(grid, settings, budget, directed=directed, dense=dense)
+    return dense if tiled is None else Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
 
 
 def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
@@ -40,7 +41,8 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
 
     In tiles (core.job.tiled) when ``settings.tile_size`` says so, or with 0 when the dense job would not
-    fit ``memory_budget`` (bytes; default the memory available): the same result. executor: any
+    fit ``memory_budget`` (bytes; default the memory available) and the tiles need less (``plan.tiled_plan``,
+    which ``estimate`` reports): the same result. executor: any
     ``concurrent.futures.Executor`` the tiles run on (default: threads in this process).
 
     point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
@@ -55,10 +57,11 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     lower, upper = face_bounds(v, t)
     mask = check_point_mask(point_mask, len(v))
     h = voxel_size_for(lower, upper, settings)
-    if use_tiles(grid_for(lower, upper, h, 0).shape, settings, memory_budget, directed=mask is not None):
+    if tiled_plan(grid_for(lower, upper, h, 0), settings, memory_budget, directed=mask is not None) is not None:
         return weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
                              budget=memory_budget)
-    # Automatic, and the dense job fits: still tiles where the stone fills little of its grid.
+    # Automatic, and dense (it fits, or tiles would need more): still tiles where the stone fills little of
+    # its grid.
     plan = sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
     if plan is not None:
         return weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
