@@ -138,26 +138,21 @@ def build_parser(prog: str = COMMAND) -> argparse.ArgumentParser:
     return p
 
 
-def manifest_columns(parser=None) -> dict:
+def manifest_columns() -> dict:
     """Every option as a batch manifest column (its name with underscores, each alias too): column →
     (option, kind). kind: 'switch' (a true/false cell; false is nothing), 'negatable' (false is --no-…),
     'numbers' (several values split by spaces), 'rows' (repeated, split by ';') or 'value'."""
+    kinds = {schema.BOOL: "negatable", schema.VECTOR: "numbers", schema.COLLECTION: "rows"}
     columns = {}
-    for action in (parser or build_parser())._actions:
-        for flag in action.option_strings:
-            if not flag.startswith("--") or flag.startswith("--no-") or flag == "--help":
-                continue
-            if isinstance(action, argparse.BooleanOptionalAction):
-                kind = "negatable"
-            elif action.nargs == 0:
-                kind = "switch"
-            elif isinstance(action.nargs, int) and action.nargs > 1:
-                kind = "numbers"
-            elif isinstance(action, argparse._AppendAction):
-                kind = "rows"
-            else:
-                kind = "value"
-            columns[flag[2:].replace("-", "_")] = (flag, kind)
+    for setting in OPTION_SETTINGS:
+        for flag in (setting.flag, *setting.aliases):
+            columns[flag[2:].replace("-", "_")] = (setting.flag, kinds.get(setting.type, "value"))
+    settings = {dest(s) for s in OPTION_SETTINGS}
+    for action in build_parser()._actions:  # the command's own: --preset, --bake, --quiet ...
+        if action.dest in settings or action.dest == "help" or not action.option_strings:
+            continue
+        flag = action.option_strings[-1]
+        columns[flag[2:].replace("-", "_")] = (flag, "switch" if action.nargs == 0 else "value")
     return columns
 
 

@@ -237,7 +237,7 @@ def test_every_option_is_a_column(tmp_path):
            "sequence": "false"}
     argv = weather_batch.asset_argv(row, tmp_path)
     assert argv[2:] == ["--mode", "cavernous", "--steps", "5", "--exposure-direction", "1", "0", "0",
-                        "--exposure-strength", "0.5", "--accessibility", "--no-interpolate", "--material", "strata",
+                        "--exposure-strength", "0.5", "--accessibility", "--no-interpolate", "--material-source", "strata",
                         "--hollows", "moss", "--tile-size", "16", "--mineral", "a:0:0.5:1", "--mineral", "b:0.5:1:2",
                         "--no-sequence", "--quiet"]
     manifest = tmp_path / "m.csv"
