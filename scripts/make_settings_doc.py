@@ -89,6 +89,8 @@ def _what(setting: schema.Setting) -> str:
     if setting.shown_for is not None:
         other, values = setting.shown_for
         text += f" Shown for {other} {', '.join(f'`{v}`' for v in values)}."
+    if setting.refused_not_clamped:
+        text += " The operator refuses a value outside the range (from a script) instead of clamping it."
     if setting.preset:
         text += " Set by a preset."
     return _cell(text)
