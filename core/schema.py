@@ -50,8 +50,11 @@ class Choice:
 class Setting:
     """One setting. ``min``/``max`` are the hard limits (None: the type's own), ``soft_min``/``soft_max``
     the slider's. ``shown_for`` limits the panel to some values of another setting, e.g.
-    ``("material_source", ("STRATA",))``. ``option`` is the file command's option (``--`` + the name with
-    dashes unless given); ``aliases`` older option names that keep working."""
+    ``("material_source", ("STRATA",))``. ``command`` says how the file command takes it (OPTION,
+    BLENDER_ONLY, NOT_AN_OPTION, COMMAND_ONLY; ``note`` says why when it is no option); ``option`` is its
+    option (``--`` + the name with dashes unless given), ``aliases`` older option names that keep working,
+    ``help`` the option's short help (the description otherwise). ``search`` names the Blender search
+    callback operators/properties.py supplies; ``hidden`` hides the property from Blender's UI."""
 
     name: str
     type: str
