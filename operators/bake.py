@@ -10,6 +10,12 @@ give). The copy gets a material wired to the maps; the source and the result are
 Rays start outside the low-poly by the largest weathering depth plus a margin (cage extrusion) and reach
 as far again (max ray distance), so the deepest pit is found from wherever the original surface was.
 
+A bake whose rays find nothing is not a success: Blender would write its clear colours (a flat normal map,
+zero depth) and say nothing. So before baking the two meshes must meet (``check_reach``: at least half of
+the points sampled on each lie within the cage extrusion of the other), and after baking the maps must
+hold something for at least half of the texels sampled over the UV islands; otherwise the run is
+refused and leaves nothing behind.
+
 Two ways to run the same steps (``BakeRun``): ``execute`` (scripts, ``blender --background``, the file
 command's ``--bake``) bakes the four maps one after another in this process and returns when they are
 written. ``invoke`` (the menu, the panel's button) is modal: each map is Blender's own bake job
@@ -41,6 +47,19 @@ MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
 # to a voxel, and the cage of a low-poly is its surface pushed out along smoothed normals.
 MARGIN_VOXELS = 2.0
+# A bake whose rays find nothing writes Blender's clear colours, which are also what an untouched flat
+# face bakes to (flat normal, zero depth): it cannot be told from a good bake by looking at one map.
+# So the two meshes must meet before the bake (at least this share of points sampled on each within the
+# cage's reach of the other; weathering that wore a fin away or dropped fragments misses a little), and
+# after it at least this share of texels sampled on the UV islands must hold something other than the
+# clear colour in some map (a few texels on an island's border are filled by the margin, not the rays).
+MIN_REACHED = 0.5
+MIN_COVERED = 0.5
+REACH_SAMPLES = 2048
+COVER_SAMPLES = 4096
+# What Blender clears each map to before it bakes (tangent normals to a flat (0, 0, 1), the rest black).
+CLEAR = {"normal": (0.5, 0.5, 1.0), "occlusion": (0.0, 0.0, 0.0), "colour": (0.0, 0.0, 0.0),
+         "depth": (0.0, 0.0, 0.0)}
 
 
 def output_directory(directory: str) -> str:
@@ -80,6 +99,9 @@ def check_bake(result, smart_uv: bool = False):
                               "not a mesh; bake onto a mesh")
     if len(source.data.polygons) == 0:
         raise WeatheringError(f"'{source.name}' has no faces to bake onto")
+    if len(result.data.polygons) == 0:
+        raise WeatheringError(f"'{result.name}' has no faces to bake (its geometry was deleted); weather "
+                              f"'{source.name}' again")
     if not source.data.uv_layers and not smart_uv:
         raise WeatheringError(f"'{source.name}' has no UV map to bake into; unwrap it, or turn on Smart UV "
                               "Project to unwrap the baked copy (the source stays as it is)")
@@ -96,6 +118,116 @@ def _vector(c):
     from mathutils import Vector
 
     return Vector(c)
+
+
+def _surface_points(vertices, triangles, count: int, rng) -> np.ndarray:
+    """`count` points on a triangle mesh, spread by area."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if not len(area) or not area.sum() > 0:
+        return np.empty((0, 3))
+    pick = rng.choice(len(area), size=count, p=area / area.sum())
+    root, t = np.sqrt(rng.random(count))[:, None], rng.random(count)[:, None]
+    return (1 - root) * a[pick] + root * (1 - t) * b[pick] + root * t * c[pick]
+
+
+def _share_within(points: np.ndarray, vertices, triangles, distance: float) -> float:
+    """The share of `points` within `distance` of a triangle mesh, exactly.
+
+    A point is within `distance` of a triangle only if within `distance` plus the triangle's radius
+    (centre to farthest corner) of its centre, so the triangles are grouped by radius (doubling), each
+    group with a tree of its centres: a point's few nearest centres answer almost every point, and those
+    whose nearest few are all in reach but none near are searched over every centre in reach."""
+    from scipy.spatial import cKDTree
+
+    from ..core.transfer import closest_on_triangles
+
+    if not len(points) or not len(triangles):
+        return 0.0
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    centre = (a + b + c) / 3.0
+    radius = np.sqrt(np.max([np.einsum("ij,ij->i", x - centre, x - centre) for x in (a, b, c)], axis=0))
+    group = np.floor(np.log2(np.maximum(radius / max(distance, 1e-30), 1.0))).astype(np.int64)
+    near = np.zeros(len(points), dtype=bool)
+
+    def close(p, tri):
+        closest, _ = closest_on_triangles(p, a[tri], b[tri], c[tri])
+        return np.linalg.norm(closest - p, axis=1) <= distance
+
+    for g in np.unique(group):
+        todo = np.flatnonzero(~near)
+        if not len(todo):
+            break
+        members = np.flatnonzero(group == g)
+        reach = distance + float(radius[members].max())
+        tree = cKDTree(centre[members])
+        k = min(8, len(members))
+        _, index = tree.query(points[todo], k=k, distance_upper_bound=reach)
+        index = index.reshape(len(todo), k)
+        valid = index < len(members)
+        rows, cols = np.nonzero(valid)
+        hit = close(points[todo[rows]], members[index[rows, cols]])
+        near[todo[rows[hit]]] = True
+        if k < len(members):
+            for i in todo[valid.all(axis=1) & ~near[todo]]:
+                candidates = members[tree.query_ball_point(points[i], reach)]
+                near[i] = bool(close(np.repeat(points[i][None], len(candidates), axis=0), candidates).any())
+    return float(near.mean())
+
+
+def check_reach(context, result, source, extrusion: float) -> None:
+    """Refuse, before anything is baked, a result and a source that do not meet within the cage: the
+    rays would find nothing (the result or the source moved, the name now another mesh's, geometry
+    deleted) and every map would come out blank."""
+    depsgraph = context.evaluated_depsgraph_get()
+    rng = np.random.default_rng(0)
+    low, high = mesh_io.world_mesh(source, depsgraph), mesh_io.world_mesh(result, depsgraph)
+    low_share = _share_within(_surface_points(*low, REACH_SAMPLES, rng), *high, extrusion)
+    high_share = _share_within(_surface_points(*high, REACH_SAMPLES, rng), *low, extrusion)
+    if min(low_share, high_share) >= MIN_REACHED:
+        return
+    if not np.allclose(np.array(result.matrix_world), np.array(source.matrix_world), atol=1e-5):
+        why = ("their transforms differ: one of them was moved, rotated or scaled after weathering; put it back "
+               f"(a result is made where its source is), or weather '{source.name}' again")
+    else:
+        why = (f"'{source.name}' is not the mesh '{result.name}' was made from (its mesh changed, or the name now "
+               f"belongs to another object); weather '{source.name}' again")
+    raise WeatheringError(
+        f"'{result.name}' and its source '{source.name}' do not meet: only {100 * low_share:.0f}% of "
+        f"'{source.name}' and {100 * high_share:.0f}% of '{result.name}' lie within the bake's reach "
+        f"({extrusion:.3g}) of the other, so the maps would be blank; {why}")
+
+
+def island_texels(mesh, uv_map: str, size: int, count: int, rng) -> np.ndarray:
+    """Indices into a `size`² image's pixels of `count` texels sampled over `mesh`'s UV faces, by UV
+    area; -1 for a sample outside the 0–1 square, which a bake into one image never writes."""
+    layer = mesh.uv_layers[uv_map]
+    mesh.calc_loop_triangles()
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    layer.uv.foreach_get("vector", uv)
+    uv = uv.reshape(-1, 2).astype(np.float64)
+    loops = np.empty(len(mesh.loop_triangles) * 3, np.int32)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    a, b, c = (uv[loops.reshape(-1, 3)[:, k]] for k in range(3))
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+    if not len(area) or not area.sum() > 0:
+        return np.full(0, -1, np.int64)
+    pick = rng.choice(len(area), size=count, p=area / area.sum())
+    root, t = np.sqrt(rng.random(count))[:, None], rng.random(count)[:, None]
+    point = (1 - root) * a[pick] + root * (1 - t) * b[pick] + root * t * c[pick]
+    texel = np.floor(point * size).astype(np.int64)
+    inside = np.all((texel >= 0) & (texel < size), axis=1)
+    return np.where(inside, texel[:, 1] * size + texel[:, 0], -1)
+
+
+def baked_texels(image, texels: np.ndarray, clear) -> np.ndarray:
+    """Which of `texels` (island_texels) the bake wrote into `image`: anything but its clear colour."""
+    size = image.size[0] * image.size[1]
+    pixels = np.empty(size * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    rgb = pixels.reshape(-1, 4)[np.maximum(texels, 0), :3]
+    del pixels
+    return (np.abs(rgb - np.asarray(clear, np.float32)).max(axis=1) > 1e-4) & (texels >= 0)
 
 
 def baked_copy(context, source, smart_uv: bool):
@@ -280,6 +412,13 @@ class BakeRun:
         self.source = check_bake(result, smart_uv)
         if int(size) < 8:
             raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
+        self.context, self.result = context, result
+        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
+        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
+        self.max_depth = float(depth.max()) if len(depth) else 0.0
+        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        check_reach(context, result, self.source, self.extrusion)
+        # The folder last: a refusal above must not leave one behind.
         self.folder = folder = output_directory(directory)
         # The folders this run makes, deepest last, so a cancelled run can take them away again if empty.
         self.made_folders = []
@@ -295,14 +434,10 @@ class BakeRun:
             raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
         if not os.access(folder, os.W_OK):
             raise WeatheringError(f"the folder {folder} is not writable; choose another")
-        self.context, self.result = context, result
-        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
-        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
-        self.max_depth = float(depth.max()) if len(depth) else 0.0
-        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
         self.copy = self.material = self.target = self.uv_map = None
         self.images, self.stand_ins, self.partials, self.paths = {}, {}, {}, {}
         self.saved = None
+        self.texels = self.baked = None  # island texels sampled on the copy's UV map; which a map wrote
 
     def begin(self) -> None:
         context, result = self.context, self.result
@@ -326,6 +461,8 @@ class BakeRun:
         scene = context.scene
         self.copy = copy = baked_copy(context, source, self.smart_uv)
         self.uv_map = copy.data.uv_layers.active.name
+        self.texels = island_texels(copy.data, self.uv_map, self.size, COVER_SAMPLES, np.random.default_rng(0))
+        self.baked = np.zeros(len(self.texels), dtype=bool)
         self.images = {key: _new_image(f"{source.name}_{key}", self.size, key == "colour") for key in MAPS}
         self.material = baked_material(f"{source.name}_baked", self.images, self.uv_map, self.max_depth)
         # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
@@ -380,6 +517,7 @@ class BakeRun:
         if check and not image.is_dirty:
             raise WeatheringError(f"Blender's bake of the {key} map ended without baking it (its reason is in "
                                   "the Info editor); nothing was changed")
+        self.baked |= baked_texels(image, self.texels, CLEAR[key])
         partial = partial_path(self.folder, self.source.name, key)
         image.filepath_raw = partial
         image.file_format = 'PNG'
@@ -393,7 +531,15 @@ class BakeRun:
 
     def finish(self) -> dict:
         """The finished bake: the maps under their names, the copy wired to them and active; returns
-        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map"}."""
+        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map", "covered"}; refuses
+        (and aborts) a bake that found nothing for most of the UV islands."""
+        covered = float(self.baked.mean()) if len(self.baked) else 0.0
+        if covered < MIN_COVERED:
+            self.abort()
+            raise WeatheringError(
+                f"the bake found '{self.result.name}' for only {100 * covered:.0f}% of the UV islands of "
+                f"'{self.source.name}' (UV map '{self.uv_map}'), so the maps would be blank; the islands must lie "
+                f"inside the 0–1 UV square, and '{self.result.name}' on '{self.source.name}'; nothing was changed")
         try:
             for key in MAPS:
                 os.replace(self.partials[key], self.paths[key])
@@ -418,7 +564,8 @@ class BakeRun:
         copy.select_set(True)
         context.view_layer.objects.active = copy
         return {"object": copy, "paths": dict(self.paths), "cage_extrusion": self.extrusion,
-                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map}
+                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map,
+                "covered": covered}
 
     def abort(self) -> None:
         """Everything as it was before ``begin()``: no copy, images, materials or partial files of this run."""

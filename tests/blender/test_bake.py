@@ -362,3 +362,99 @@ def test_invoke_without_a_window_bakes_at_once_as_execute_does(ext, select, tmp_
     assert bpy.ops.object.weather_stone_bake('INVOKE_DEFAULT', size=32, directory=str(tmp_path)) == {'FINISHED'}
     assert len(os.listdir(tmp_path)) == 4 and "Cube_baked" in bpy.data.objects
     assert bake_module(ext).running_bake() is None
+
+
+# --- issue 19: a bake that would find nothing is refused, not reported as a success with blank maps ---
+
+def _delete_faces(obj, keep_share):
+    """Delete obj's faces but the first `keep_share` of them (with their vertices)."""
+    import bmesh
+
+    mesh = obj.data
+    bm = bmesh.new()
+    bm.from_mesh(mesh)
+    bm.faces.ensure_lookup_table()
+    keep = int(len(bm.faces) * keep_share)
+    bmesh.ops.delete(bm, geom=list(bm.faces)[keep:], context='FACES')
+    bm.to_mesh(mesh)
+    bm.free()
+
+
+def _unrelated_mesh_named_cube(cube):
+    bpy.data.objects.remove(cube)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.5, segments=16, ring_count=8)
+    sphere = bpy.context.active_object
+    sphere.name = "Cube"
+    return sphere
+
+
+HOSTILE_MOVES = {
+    "the result moved": lambda cube, result: setattr(result, "location", (4.0, 0.0, 0.0)),
+    "the source moved": lambda cube, result: setattr(cube, "location", (0.0, -3.0, 1.0)),
+    "the source's name belongs to an unrelated mesh": lambda cube, result: _unrelated_mesh_named_cube(cube),
+    "most of the result deleted": lambda cube, result: _delete_faces(result, 0.1),
+    "the result's geometry deleted": lambda cube, result: _delete_faces(result, 0.0),
+}
+
+
+@pytest.mark.parametrize("what", list(HOSTILE_MOVES))
+def test_a_result_that_does_not_meet_its_source_is_refused_before_baking(select, state, tmp_path, what):
+    # Before issue 19 each of these baked 'Cube_baked' with a normal map of one colour and a depth map of
+    # zeros, and reported success.
+    cube, result = weathered_cube(select, resolution=32)
+    HOSTILE_MOVES[what](cube, result)
+    bpy.context.view_layer.update()
+    select(result)
+    before = everything(state)
+    message = "has no faces to bake" if what == "the result's geometry deleted" else "do not meet.*blank"
+    with pytest.raises(RuntimeError, match=message) as refused:
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path / "maps"))
+    assert len(str(refused.value).strip().splitlines()) == 1
+    assert everything(state) == before and not (tmp_path / "maps").exists()
+
+
+def test_the_reach_check_names_a_moved_transform_or_a_changed_mesh(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    result.location.x += 4
+    with pytest.raises(RuntimeError, match="transforms differ.*put it back"):
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path))
+    result.location.x -= 4
+    _unrelated_mesh_named_cube(cube)
+    select(result)
+    with pytest.raises(RuntimeError, match="'Cube' is not the mesh 'Cube_weathered' was made from"):
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path))
+
+
+def test_a_result_moved_a_little_still_bakes(select, tmp_path):
+    # Within the cage's reach the rays still find the stone: no refusal for a nudge of a fraction of it.
+    cube, result = weathered_cube(select, resolution=32)
+    result.location.x += 0.05
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+
+
+def test_islands_outside_the_uv_square_bake_nothing_and_are_refused_after_the_bake(select, state, tmp_path):
+    # The meshes meet, so the bake runs; but a single image is baked only inside the 0-1 UV square, so
+    # every map came out as Blender's clear colour. The check after the bake sees it.
+    cube, result = weathered_cube(select, resolution=32)
+    uv = cube.data.uv_layers.active.uv
+    for corner in uv:
+        corner.vector = (corner.vector.x + 2.0, corner.vector.y)
+    select(result)
+    before = everything(state)
+    with pytest.raises(RuntimeError, match="found 'Cube_weathered' for only 0% of the UV islands.*0–1 UV square"):
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path))
+    assert everything(state) == before and not os.listdir(tmp_path)
+
+
+def test_a_good_bake_covers_its_islands(ext, select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    done = ext.operators.bake.bake(bpy.context, result, size=64, samples=1, directory=str(tmp_path))
+    assert done["covered"] > 0.97
+    # The same share from the files, by an island mask drawn independently: texels inside the islands
+    # that hold something other than the clear colour in some map.
+    inside = island_mask(cube, size=64)
+    blank = np.ones((64, 64), dtype=bool)
+    for key, clear in (("normal", (0.5, 0.5, 1.0)), ("occlusion", (0, 0, 0)), ("depth", (0, 0, 0))):
+        values = load16(done["paths"][key])
+        blank &= np.abs(values - np.array(clear)).max(axis=-1) < 1e-3
+    assert blank[inside].mean() < 0.03
