@@ -60,6 +60,9 @@ COVER_SAMPLES = 4096
 # What Blender clears each map to before it bakes (tangent normals to a flat (0, 0, 1), the rest black).
 CLEAR = {"normal": (0.5, 0.5, 1.0), "occlusion": (0.0, 0.0, 0.0), "colour": (0.0, 0.0, 0.0),
          "depth": (0.0, 0.0, 0.0)}
+# A UV map with no area on more of the surface than this is refused like a missing one (faces with
+# none bake into no texel; a few slivers are an unwrap's business, most of the surface is a broken map).
+MAX_FLAT_UV = 0.5
 
 
 def output_directory(directory: str) -> str:
@@ -105,7 +108,41 @@ def check_bake(result, smart_uv: bool = False):
     if not source.data.uv_layers and not smart_uv:
         raise WeatheringError(f"'{source.name}' has no UV map to bake into; unwrap it, or turn on Smart UV "
                               "Project to unwrap the baked copy (the source stays as it is)")
+    flat = uv_without_area(source.data)
+    if flat > MAX_FLAT_UV and not smart_uv:
+        raise WeatheringError(
+            f"'{source.name}''s UV map '{source.data.uv_layers.active.name}' has no area on {100 * flat:.0f}% of its "
+            "surface (the faces' UV corners meet at a point or lie on a line), so nothing can be baked there; "
+            "unwrap it, or turn on Smart UV Project to unwrap the baked copy (the source stays as it is)")
     return source
+
+
+def uv_without_area(mesh) -> float:
+    """The share of `mesh`'s surface whose faces have no area in its active UV map (0 with no UV map).
+
+    A face counts when its UV area is below a millionth of its UV perimeter squared: corners at one point
+    or on one line, to the rounding of single-precision UVs, whatever the face's size."""
+    layer = mesh.uv_layers.active
+    if layer is None or not len(mesh.polygons):
+        return 0.0
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    layer.uv.foreach_get("vector", uv)
+    uv = uv.reshape(-1, 2).astype(np.float64)
+    start, total = (np.empty(len(mesh.polygons), np.int32) for _ in range(2))
+    mesh.polygons.foreach_get("loop_start", start)
+    mesh.polygons.foreach_get("loop_total", total)
+    area3d = np.empty(len(mesh.polygons), np.float32)
+    mesh.polygons.foreach_get("area", area3d)
+    face = np.repeat(np.arange(len(start)), total)
+    following = np.arange(len(uv)) + 1
+    following[start + total - 1] = start
+    step = uv[following] - uv
+    cross = uv[:, 0] * uv[following, 1] - uv[following, 0] * uv[:, 1]
+    area = 0.5 * np.abs(np.bincount(face, cross, minlength=len(start)))
+    perimeter = np.bincount(face, np.hypot(step[:, 0], step[:, 1]), minlength=len(start))
+    flat = area <= 1e-6 * perimeter ** 2
+    weight = area3d.astype(np.float64) if area3d.sum() > 0 else np.ones(len(start))
+    return float(weight[flat].sum() / weight.sum())
 
 
 def _voxel_size(result, source) -> float:
@@ -232,7 +269,8 @@ def baked_texels(image, texels: np.ndarray, clear) -> np.ndarray:
 
 def baked_copy(context, source, smart_uv: bool):
     """``<source>_baked``: the source object and mesh copied (modifiers, transform, UV maps), in its
-    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map."""
+    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map or one with no
+    area (only with smart_uv; check_bake refuses those otherwise)."""
     copy = source.copy()
     copy.data = source.data.copy()
     copy.name = copy.data.name = f"{source.name}_baked"
@@ -242,7 +280,7 @@ def baked_copy(context, source, smart_uv: bool):
                       context.scene.collection)
     collection.objects.link(copy)
     copy.data.materials.clear()
-    if not copy.data.uv_layers:
+    if not copy.data.uv_layers or smart_uv and uv_without_area(copy.data) > MAX_FLAT_UV:
         _smart_uv(context, copy)
     return copy
 

@@ -458,3 +458,56 @@ def test_a_good_bake_covers_its_islands(ext, select, tmp_path):
         values = load16(done["paths"][key])
         blank &= np.abs(values - np.array(clear)).max(axis=-1) < 1e-3
     assert blank[inside].mean() < 0.03
+
+
+def _set_uvs(obj, uv_of):
+    for corner in obj.data.uv_layers.active.uv:
+        corner.vector = uv_of(corner.vector.x, corner.vector.y)
+
+
+def uv_areas(mesh):
+    """Each face's area in the active UV map, by the shoelace formula over its corners."""
+    uv = mesh.uv_layers.active.uv
+    areas = []
+    for poly in mesh.polygons:
+        p = [tuple(uv[i].vector) for i in poly.loop_indices]
+        areas.append(0.5 * abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(p, p[1:] + p[:1]))))
+    return np.array(areas)
+
+
+DEGENERATE_UVS = {
+    "every corner at (0, 0)": lambda u, v: (0.0, 0.0),
+    "each island squashed onto a horizontal line": lambda u, v: (u, 0.5),
+    "each island squashed onto a slanted line": lambda u, v: (0.1234567 + 0.5 * (u + 0.37 * v),
+                                                             0.2 + 0.3141593 * (u + 0.37 * v)),
+}
+
+
+@pytest.mark.parametrize("what", list(DEGENERATE_UVS))
+def test_a_uv_map_without_area_is_refused_like_a_missing_one_unless_smart_uv_project_is_on(select, state, tmp_path,
+                                                                                             what):
+    # Before issue 19 these baked a normal map of one colour without a word.
+    cube, result = weathered_cube(select, resolution=32)
+    _set_uvs(cube, DEGENERATE_UVS[what])
+    assert uv_areas(cube.data).max() < 1e-6
+    select(result)
+    before = everything(state)
+    with pytest.raises(RuntimeError, match="UV map 'UVMap' has no area on 100% .*turn on Smart UV Project"):
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path))
+    assert everything(state) == before and not os.listdir(tmp_path)
+    source_uvs = [tuple(c.vector) for c in cube.data.uv_layers.active.uv]
+
+    assert bpy.ops.object.weather_stone_bake(size=64, samples=1, directory=str(tmp_path), smart_uv=True) == {'FINISHED'}
+    baked = bpy.data.objects["Cube_baked"]
+    assert uv_areas(baked.data).sum() > 0.3  # Smart UV Project filled a good part of the square
+    assert [tuple(c.vector) for c in cube.data.uv_layers.active.uv] == source_uvs  # the source as it was
+
+
+def test_a_uv_map_with_a_few_flat_faces_still_bakes(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    uv = cube.data.uv_layers.active.uv
+    first = cube.data.polygons[0]
+    for i in first.loop_indices:  # one face of six squashed to a point
+        uv[i].vector = (0.0, 0.0)
+    select(result)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
