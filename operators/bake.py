@@ -100,6 +100,13 @@ def check_bake(result, smart_uv: bool = False):
     if source.type != 'MESH':
         raise WeatheringError(f"'{source.name}', the source of '{result.name}', is a {source.type.lower()}, "
                               "not a mesh; bake onto a mesh")
+    # A run with Keep Original off leaves its result in the source object under the source's name, its
+    # record naming itself: a source like that is the original only if this result was made from it.
+    if source.stone_weathering.source == source.name and record.source_mesh != mesh_io.mesh_identity(source.data):
+        raise WeatheringError(
+            f"'{source.name}', the source of '{result.name}', was replaced by a later weathering run (Keep Original "
+            f"off): its mesh is that run's result now, not the mesh '{result.name}' was made from; undo that run, "
+            f"or weather the original again with Keep Original on to bake onto it")
     if len(source.data.polygons) == 0:
         raise WeatheringError(f"'{source.name}' has no faces to bake onto")
     if len(result.data.polygons) == 0:

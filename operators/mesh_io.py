@@ -154,6 +154,19 @@ def read_attribute(mesh, name: str) -> np.ndarray:
     return values
 
 
+def mesh_identity(mesh) -> str:
+    """A short fingerprint of a mesh's geometry (vertex positions and which vertex each face corner
+    uses): equal for the same mesh, different once it is replaced or edited. UVs and materials do not
+    count."""
+    import zlib
+
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    corners = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    return f"{len(mesh.vertices)}:{len(mesh.polygons)}:{zlib.crc32(corners.tobytes(), zlib.crc32(co.tobytes())):08x}"
+
+
 def local_vertices(mesh) -> np.ndarray:
     co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
     mesh.vertices.foreach_get("co", co)

@@ -369,6 +369,12 @@ class STONE_WEATHERING_PG_settings(WeatherProperties, bpy.types.PropertyGroup):
         description="Name of the object this result was made from (empty on the scene settings)",
         default="",
     )
+    source_mesh: StringProperty(
+        name="Source Mesh",
+        description="Fingerprint of the mesh this result was made from, so a bake can tell a source whose "
+                    "mesh a later run replaced (empty on the scene settings)",
+        default="", options={'HIDDEN'},
+    )
 
 
 class STONE_WEATHERING_preferences(bpy.types.AddonPreferences):

@@ -125,6 +125,8 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
             notes.append(f"'{item.name}': Target Faces {target_faces} is too few to keep it closed and inside "
                          f"the original; it has {len(obj.data.polygons)} faces instead")
 
+        # What the bake checks the source against: the mesh this result was made from.
+        source_mesh = mesh_io.mesh_identity(original.data)
         if props.keep_original:
             target = obj
         else:
@@ -141,6 +143,7 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
             target = original
         copy_settings(props, target.stone_weathering)
         target.stone_weathering.source = item.name
+        target.stone_weathering.source_mesh = source_mesh
         written.append(target)
         if item.name == active_name:
             new_active = target

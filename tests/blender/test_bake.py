@@ -511,3 +511,31 @@ def test_a_uv_map_with_a_few_flat_faces_still_bakes(select, tmp_path):
         uv[i].vector = (0.0, 0.0)
     select(result)
     assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+
+
+def test_a_source_replaced_by_a_later_run_is_refused(select, state, tmp_path):
+    # Weathered with Keep Original on, then the source weathered again with it off: 'Cube' is now that
+    # run's marching-cubes mesh. Before issue 19 the bake took it for the low-poly without a word.
+    cube, result = weathered_cube(select, resolution=32)
+    select(cube)
+    assert bpy.ops.object.weather_stone(resolution=32, seed=7, keep_original=False) == {'FINISHED'}
+    assert cube.stone_weathering.source == "Cube" and len(cube.data.polygons) > 1000
+    select(result)
+    before = everything(state)
+    with pytest.raises(RuntimeError, match="'Cube', the source of 'Cube_weathered', was replaced by a later "
+                                           "weathering run .*Keep Original on"):
+        bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path))
+    assert everything(state) == before and not os.listdir(tmp_path)
+
+
+def test_a_result_made_from_an_already_replaced_source_bakes_onto_it(select, tmp_path):
+    # The other order: the source's mesh was replaced first and this result made from it afterwards.
+    # That is the mesh it was made from, so it bakes (the record's fingerprint tells the two apart).
+    cube, _ = weathered_cube(select, resolution=32, keep_original=False)
+    select(cube)
+    assert bpy.ops.object.weather_stone(resolution=32, seed=7, keep_original=True) == {'FINISHED'}
+    result = bpy.context.active_object
+    assert result.stone_weathering.source == "Cube" and result != cube
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+    baked = bpy.context.active_object
+    assert len(baked.data.polygons) == len(cube.data.polygons)
