@@ -24,10 +24,13 @@ a timer polls ``bpy.app.is_job_running('OBJECT_BAKE')``, saves the map and start
 job stopped from the status bar) leaves the scene as it was before the operator: no copy, no images or
 materials of the run, the high-poly's materials, the selection and the active object restored.
 
-Files: each map is written under a hidden name beside its own,
-``.<source>_<key>.stone-weathering-partial.png``, and the four are renamed to ``<source>_<key>.png`` only
-when all have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as
-it found it, maps of an earlier run included (a folder it had to make is removed again when empty).
+Files are named after the baked object, ``<name>_<key>.png`` (``Cube_baked_normal.png``), so each baked
+object has maps of its own: a second bake of the same source makes ``Cube_baked.001`` with
+``Cube_baked.001_normal.png`` …, and a name whose maps in that folder an image of the file still reads
+(another baked object's, also one renamed since) is passed over. Each map is written under a hidden name
+beside its own, ``.<name>_<key>.stone-weathering-partial.png``, and the four are renamed only when all
+have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as it found
+it, maps of an earlier run included (a folder it had to make is removed again when empty).
 """
 from __future__ import annotations
 
@@ -274,13 +277,37 @@ def baked_texels(image, texels: np.ndarray, clear) -> np.ndarray:
     return (np.abs(rgb - np.asarray(clear, np.float32)).max(axis=1) > 1e-4) & (texels >= 0)
 
 
-def baked_copy(context, source, smart_uv: bool):
-    """``<source>_baked``: the source object and mesh copied (modifiers, transform, UV maps), in its
+def map_path(folder: str, name: str, key: str) -> str:
+    """Where the `key` map of the baked object `name` is written: named after the baked object, so each
+    baked object has files of its own."""
+    return os.path.join(folder, f"{name}_{key}.png")
+
+
+def baked_name(source, folder: str) -> str:
+    """The name for the copy a bake of `source` makes: ``<source>_baked``, or ``<source>_baked.001`` … when
+    an object has that name or an image in this file reads a map of that name in `folder` (another baked
+    object's maps, also one renamed since), so a bake never overwrites maps that something else uses."""
+    used = set()
+    for image in bpy.data.images:
+        if image.users and image.source == 'FILE' and image.filepath_raw:
+            used.add(os.path.normcase(os.path.abspath(bpy.path.abspath(image.filepath_raw, library=image.library))))
+    base = f"{source.name}_baked"
+    for n in range(1_000_000):
+        name = base if n == 0 else f"{base}.{n:03d}"
+        if name in bpy.data.objects:
+            continue
+        if not any(os.path.normcase(os.path.abspath(map_path(folder, name, key))) in used for key in MAPS):
+            return name
+    raise WeatheringError(f"no free name for a baked copy of '{source.name}'; rename or delete its earlier copies")
+
+
+def baked_copy(context, source, smart_uv: bool, name: str):
+    """`name` (``<source>_baked``): the source object and mesh copied (modifiers, transform, UV maps), in its
     collection, with no material yet; unwrapped with Smart UV Project when it has no UV map or one with no
     area (only with smart_uv; check_bake refuses those otherwise)."""
     copy = source.copy()
     copy.data = source.data.copy()
-    copy.name = copy.data.name = f"{source.name}_baked"
+    copy.name = copy.data.name = name
     copy.animation_data_clear()
     in_scene = set(context.scene.collection.children_recursive)
     collection = next((c for c in source.users_collection if c.library is None and c in in_scene),
@@ -433,10 +460,10 @@ KINDS = {"normal": ('NORMAL', "plain"), "occlusion": ('AO', "plain"), "colour": 
          "depth": ('EMIT', "depth")}
 
 
-def partial_path(folder: str, source_name: str, key: str) -> str:
+def partial_path(folder: str, name: str, key: str) -> str:
     """Where a map is written while the run lasts: hidden, beside its final name, so the rename at the end
     is atomic and a map an earlier run left under the final name survives a cancelled or failed run."""
-    return os.path.join(folder, f".{source_name}_{key}.stone-weathering-partial.png")
+    return os.path.join(folder, f".{name}_{key}.stone-weathering-partial.png")
 
 
 class BakeRun:
@@ -479,6 +506,7 @@ class BakeRun:
             raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
         if not os.access(folder, os.W_OK):
             raise WeatheringError(f"the folder {folder} is not writable; choose another")
+        self.name = baked_name(self.source, folder)  # the copy's, and its maps' <name>_<key>.png
         self.copy = self.material = self.target = self.uv_map = None
         self.images, self.stand_ins, self.partials, self.paths = {}, {}, {}, {}
         self.saved = None
@@ -504,12 +532,13 @@ class BakeRun:
     def _make(self) -> None:
         context, result, source = self.context, self.result, self.source
         scene = context.scene
-        self.copy = copy = baked_copy(context, source, self.smart_uv)
+        self.copy = copy = baked_copy(context, source, self.smart_uv, self.name)
+        self.name = copy.name  # as Blender has it (a name too long for it is cut short)
         self.uv_map = copy.data.uv_layers.active.name
         self.texels = island_texels(copy.data, self.uv_map, self.size, COVER_SAMPLES, np.random.default_rng(0))
         self.baked = np.zeros(len(self.texels), dtype=bool)
-        self.images = {key: _new_image(f"{source.name}_{key}", self.size, key == "colour") for key in MAPS}
-        self.material = baked_material(f"{source.name}_baked", self.images, self.uv_map, self.max_depth)
+        self.images = {key: _new_image(f"{self.name}_{key}", self.size, key == "colour") for key in MAPS}
+        self.material = baked_material(self.name, self.images, self.uv_map, self.max_depth)
         # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
         # which Blender would call a circular dependency while they are being written.
         self.target = target = bpy.data.materials.new("Stone Weathering bake: target")
@@ -563,7 +592,7 @@ class BakeRun:
             raise WeatheringError(f"Blender's bake of the {key} map ended without baking it (its reason is in "
                                   "the Info editor); nothing was changed")
         self.baked |= baked_texels(image, self.texels, CLEAR[key])
-        partial = partial_path(self.folder, self.source.name, key)
+        partial = partial_path(self.folder, self.name, key)
         image.filepath_raw = partial
         image.file_format = 'PNG'
         self.partials[key] = partial
@@ -571,7 +600,7 @@ class BakeRun:
             image.save()
         except RuntimeError as e:
             raise WeatheringError(f"cannot write the {key} map to {self.folder}: {str(e).strip()}") from None
-        self.paths[key] = path = os.path.join(self.folder, f"{self.source.name}_{key}.png")
+        self.paths[key] = path = map_path(self.folder, self.name, key)
         return path
 
     def finish(self) -> dict:
@@ -762,7 +791,7 @@ class ModalBake:
     def message(self) -> str:
         if self.cancelling or self.stopped:
             return "cancelling…"
-        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
+        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.name}'"
 
     def on_cancel(self, *_args) -> None:
         """bpy.app.handlers.object_bake_cancel: Blender's job was stopped before it finished its map."""
@@ -823,8 +852,8 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
                       soft_max=8192, max=16384)
     directory: StringProperty(
         name="Folder",
-        description="Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
-                    "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+        description="Where the maps are written, named after the baked object: <name>_normal.png, "
+                    "_occlusion.png, _colour.png and _depth.png; // is the .blend's folder (the current working directory for a file never saved)",
         default="//textures/", subtype='DIR_PATH')
     samples: IntProperty(name="Samples", description="Cycles samples per texel (the occlusion map's noise)",
                          default=16, min=1, soft_max=256)

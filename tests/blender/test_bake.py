@@ -58,7 +58,7 @@ def test_the_bake_writes_four_maps_and_a_wired_copy_of_the_source(select, state,
     before_result = state()["states"][result.name]
     engine = bpy.context.scene.render.engine
     assert bpy.ops.object.weather_stone_bake(size=SIZE, directory=str(tmp_path)) == {'FINISHED'}
-    names = {f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth")}
+    names = {f"Cube_baked_{k}.png" for k in ("normal", "occlusion", "colour", "depth")}
     assert names <= set(os.listdir(tmp_path))
     for name in names:
         with Image.open(tmp_path / name) as im:
@@ -67,12 +67,12 @@ def test_the_bake_writes_four_maps_and_a_wired_copy_of_the_source(select, state,
         assert head[24] == (8 if "colour" in name else 16)  # PNG bit depth: data maps in 16 bits
 
     # The normal map: tangent space, so untouched faces read (0, 0, 1); weathering bent it.
-    normal = load16(str(tmp_path / "Cube_normal.png")) * 2 - 1
+    normal = load16(str(tmp_path / "Cube_baked_normal.png")) * 2 - 1
     inside = island_mask(cube)
     angle = np.degrees(np.arccos(np.clip(normal[..., 2] / np.linalg.norm(normal, axis=-1), -1, 1)))
     assert (angle[inside] > 5).mean() >= 0.02
     # Flat where the depth map says the stone is untouched, bent where it was eaten.
-    depth = load16(str(tmp_path / "Cube_depth.png"))[..., 0]
+    depth = load16(str(tmp_path / "Cube_baked_depth.png"))[..., 0]
     untouched = inside & (depth < 0.01)
     eaten = inside & (depth > 0.25)
     assert untouched.sum() > 0.2 * inside.sum() and eaten.sum() > 0.02 * inside.sum()
@@ -101,18 +101,18 @@ def test_the_bake_writes_four_maps_and_a_wired_copy_of_the_source(select, state,
     bsdf = next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
     normal_map = bsdf.inputs["Normal"].links[0].from_node
     assert normal_map.bl_idname == "ShaderNodeNormalMap" and normal_map.space == 'TANGENT'
-    assert normal_map.inputs["Color"].links[0].from_node.image.name == "Cube_normal"
+    assert normal_map.inputs["Color"].links[0].from_node.image.name == "Cube_baked_normal"
     mix = bsdf.inputs["Base Color"].links[0].from_node
     assert mix.blend_type == 'MULTIPLY'
     fed = {link.from_node.image.name for s in mix.inputs for link in s.links}
-    assert fed == {"Cube_colour", "Cube_occlusion"}
+    assert fed == {"Cube_baked_colour", "Cube_baked_occlusion"}
     assert any(n.bl_idname == "ShaderNodeMapRange" and n.inputs["Value"].links for n in nodes)  # depth, for masks
 
 
 def test_the_colour_map_holds_the_mineral_colours(select, tmp_path):
     cube, result = weathered_cube(select, resolution=48)
     assert bpy.ops.object.weather_stone_bake(size=SIZE, directory=str(tmp_path)) == {'FINISHED'}
-    colour = pixels(tmp_path / "Cube_colour.png")[..., :3]
+    colour = pixels(tmp_path / "Cube_baked_colour.png")[..., :3]
     inside = island_mask(cube)
     # The minerals' colours (sRGB in the file). Texels blend the colours of the vertices around them, so
     # each lies within the range the minerals span, and on average they are the stone's average colour.
@@ -171,7 +171,7 @@ def test_an_unsaved_file_bakes_relative_folders_into_the_working_directory(selec
     monkeypatch.chdir(tmp_path)
     assert not bpy.data.filepath
     assert bpy.ops.object.weather_stone_bake(size=32) == {'FINISHED'}  # the default, //textures/
-    assert (tmp_path / "textures" / "Cube_normal.png").is_file()
+    assert (tmp_path / "textures" / "Cube_baked_normal.png").is_file()
 
 
 def test_an_aging_step_bakes_like_the_single_run_it_equals(select, settings, tmp_path):
@@ -197,9 +197,9 @@ def test_an_aging_step_bakes_like_the_single_run_it_equals(select, settings, tmp
     assert bpy.ops.object.weather_stone(sequence=False) == {'FINISHED'}
     assert bpy.ops.object.weather_stone_bake(size=64, directory=str(tmp_path / "single")) == {'FINISHED'}
     inside = island_mask(cube, size=64)
-    a, b = (load16(str(tmp_path / d / "Cube_occlusion.png"))[..., 0] for d in ("step", "single"))
+    a, b = (load16(str(tmp_path / d / "Cube_baked_occlusion.png"))[..., 0] for d in ("step", "single"))
     assert np.mean(np.abs(a - b)[inside] < 0.1) > 0.95
-    n1, n2 = (load16(str(tmp_path / d / "Cube_normal.png")) for d in ("step", "single"))
+    n1, n2 = (load16(str(tmp_path / d / "Cube_baked_normal.png")) for d in ("step", "single"))
     assert np.mean(np.abs(n1 - n2).max(axis=-1)[inside] < 0.05) > 0.95
 
 
@@ -240,7 +240,7 @@ def test_the_modal_steps_write_the_four_maps_as_execute_does(ext, select, tmp_pa
             break
     assert states == ['RUNNING'] * 4 + ['FINISHED']
     assert fractions == [0.0, 0.25, 0.5, 0.75, 1.0]
-    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
+    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_baked_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
     baked = bpy.data.objects["Cube_baked"]
     assert modal.done["object"] == baked and bpy.context.active_object == baked
     assert baked.data.materials[0].name == "Cube_baked"
@@ -250,7 +250,7 @@ def test_the_modal_steps_write_the_four_maps_as_execute_does(ext, select, tmp_pa
 @pytest.mark.parametrize("maps_done", [0, 2, 3])
 def test_esc_between_maps_leaves_the_scene_and_the_folder_as_they_were(ext, select, state, tmp_path, maps_done):
     cube, result = weathered_cube(select, resolution=32)
-    (tmp_path / "Cube_normal.png").write_bytes(b"an earlier run's map")  # must survive a cancelled run
+    (tmp_path / "Cube_baked_normal.png").write_bytes(b"an earlier run's map")  # must survive a cancelled run
     (tmp_path / "notes.txt").write_text("the artist's")
     before, files = everything(state), folder_state(tmp_path)
     modal = modal_run(ext, result, tmp_path)
@@ -321,12 +321,12 @@ def test_a_failed_bake_in_execute_leaves_no_file_and_restores_the_selection(ext,
 
 def test_the_bake_replaces_an_earlier_runs_maps_only_at_the_end(select, tmp_path):
     weathered_cube(select, resolution=32)
-    (tmp_path / "Cube_normal.png").write_bytes(b"old")
+    (tmp_path / "Cube_baked_normal.png").write_bytes(b"old")
     assert bpy.ops.object.weather_stone_bake(size=32, directory=str(tmp_path)) == {'FINISHED'}
-    assert (tmp_path / "Cube_normal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
-    image = bpy.data.images["Cube_normal"]
-    assert bpy.path.abspath(image.filepath) == str(tmp_path / "Cube_normal.png")
+    assert (tmp_path / "Cube_baked_normal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(os.listdir(tmp_path)) == sorted(f"Cube_baked_{k}.png" for k in ("normal", "occlusion", "colour", "depth"))
+    image = bpy.data.images["Cube_baked_normal"]
+    assert bpy.path.abspath(image.filepath) == str(tmp_path / "Cube_baked_normal.png")
 
 
 def test_while_a_bake_runs_the_button_says_why_it_is_greyed_out_and_the_panel_shows_it(ext, select, tmp_path,
@@ -539,3 +539,51 @@ def test_a_result_made_from_an_already_replaced_source_bakes_onto_it(select, tmp
     assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
     baked = bpy.context.active_object
     assert len(baked.data.polygons) == len(cube.data.polygons)
+
+
+def _maps_of(obj):
+    """The files the baked object's material reads, by map."""
+    nodes = obj.data.materials[0].node_tree.nodes
+    return {n.name[len("Baked "):]: bpy.path.abspath(n.image.filepath) for n in nodes
+            if n.bl_idname == "ShaderNodeTexImage"}
+
+
+def test_two_bakes_of_one_source_into_one_folder_keep_their_own_maps(select, tmp_path):
+    # Two results of one source (different seeds), baked into one folder. Before issue 19 both wrote
+    # Cube_normal.png ..., and the first Cube_baked then showed the second's maps.
+    cube, first = weathered_cube(select, resolution=32, seed=1)
+    select(cube)
+    second = weathered_cube(select, resolution=32, seed=2)[1]
+    assert first != second
+    select(first)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+    one = bpy.context.active_object
+    written = {p: open(p, "rb").read() for p in _maps_of(one).values()}
+    select(second)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+    two = bpy.context.active_object
+    assert (one.name, two.name) == ("Cube_baked", "Cube_baked.001")
+    keys = ("normal", "occlusion", "colour", "depth")
+    assert sorted(os.listdir(tmp_path)) == sorted(f"{n}_{k}.png" for n in (one.name, two.name) for k in keys)
+    assert _maps_of(one) == {k: str(tmp_path / f"Cube_baked_{k}.png") for k in keys}
+    assert _maps_of(two) == {k: str(tmp_path / f"Cube_baked.001_{k}.png") for k in keys}
+    assert {p: open(p, "rb").read() for p in _maps_of(one).values()} == written  # the first's maps untouched
+    # Different stones, different normal maps: each object shows its own.
+    a, b = (load16(_maps_of(obj)["normal"]) for obj in (one, two))
+    assert np.abs(a - b).max() > 0.05
+
+
+def test_a_bake_passes_over_a_name_whose_maps_a_renamed_copy_still_reads(select, tmp_path):
+    cube, result = weathered_cube(select, resolution=32)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+    rock = bpy.context.active_object
+    rock.name = "Rock"  # its maps are still Cube_baked_*.png
+    written = {p: open(p, "rb").read() for p in _maps_of(rock).values()}
+    select(result)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path)) == {'FINISHED'}
+    assert bpy.context.active_object.name == "Cube_baked.001"
+    assert {p: open(p, "rb").read() for p in _maps_of(rock).values()} == written
+    # Another folder has no maps of that name: the plain name is free there.
+    select(result)
+    assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path / "other")) == {'FINISHED'}
+    assert bpy.context.active_object.name == "Cube_baked"

@@ -31,12 +31,12 @@ def test_bake_writes_the_low_poly_with_its_maps_as_gltf(cube_obj, tmp_path):
     code, stdout, stderr = run(cube_obj, out, *FAST, "--bake", "64")
     assert code == 0, stdout + stderr
     maps = tmp_path / "stone_maps"
-    assert sorted(os.listdir(maps)) == sorted(f"Cube_{k}.png" for k in ("colour", "depth", "normal", "occlusion"))
+    assert sorted(os.listdir(maps)) == sorted(f"Cube_baked_{k}.png" for k in ("colour", "depth", "normal", "occlusion"))
     gltf = json.loads(out.read_text())
     (material,) = gltf["materials"]
     assert {"normalTexture", "occlusionTexture"} <= set(material)
     assert "baseColorTexture" in material["pbrMetallicRoughness"]
-    assert {image["uri"] for image in gltf["images"]} >= {"Cube_normal.png", "Cube_colour.png"}
+    assert {image["uri"] for image in gltf["images"]} >= {"Cube_baked_normal.png", "Cube_baked_colour.png"}
     mesh = trimesh.load(out, force="mesh")
     assert len(mesh.faces) == 12  # the source's six quads, not the weathered high-poly
     assert mesh.visual.uv is not None
@@ -58,7 +58,9 @@ def test_sequence_and_bake_give_each_step_its_maps(cube_obj, tmp_path):
     assert code == 0, stdout + stderr
     for k in (1, 2):
         assert (tmp_path / f"aged_{k}.glb").stat().st_size > 0
-        assert (tmp_path / f"aged_{k}_maps" / "Cube_normal.png").is_file()
+        # Each step baked onto a copy of its own, its maps named after it.
+        baked = "Cube_baked" if k == 1 else "Cube_baked.001"
+        assert (tmp_path / f"aged_{k}_maps" / f"{baked}_normal.png").is_file()
 
 
 @pytest.mark.parametrize("args, message", [
