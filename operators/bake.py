@@ -41,9 +41,11 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
+from ..core import memory
 from ..core.errors import WeatheringError
 from ..core.jobs import NAVIGATION_EVENTS
 from . import mesh_io
+from .inputs import memory_budget
 from .weather_stone import _redraw_panels, progress_printer
 
 MAPS = ("normal", "occlusion", "colour", "depth")
@@ -63,6 +65,47 @@ COVER_SAMPLES = 4096
 # What Blender clears each map to before it bakes (tangent normals to a flat (0, 0, 1), the rest black).
 CLEAR = {"normal": (0.5, 0.5, 1.0), "occlusion": (0.0, 0.0, 0.0), "colour": (0.0, 0.0, 0.0),
          "depth": (0.0, 0.0, 0.0)}
+# The map size (Size): from a script a value out of range is refused, not clamped, so the range is checked
+# here rather than by the property (core.options checks the file command's --bake against the same).
+MIN_SIZE, MAX_SIZE = 8, 16384
+# Memory a bake needs at its peak, refused before anything is allocated. Measured (peak RSS of a whole
+# four-map bake in a fresh process, Cycles on the CPU, bpy 5.3 and 4.2, 1024-4096 px): about 240 bytes
+# a texel (Blender's pixel arrays for the low- and the high-poly, the bake result, Cycles' render buffers,
+# the four images: three float, one byte), 60-120 MiB for the scene and Cycles, and about 240 bytes a
+# face of the high-poly (Cycles' copy and BVH); check_reach's arrays of both meshes come before Cycles.
+BYTES_PER_TEXEL = 256
+BYTES_PER_FACE = 512
+BAKE_OVERHEAD = 128 * memory.MIB
+
+
+def bake_bytes(size: int, faces: int) -> int:
+    """About the most memory a bake of `size`² maps from a result and onto a source of `faces` faces
+    (together) needs at once."""
+    return int(size) ** 2 * BYTES_PER_TEXEL + int(faces) * BYTES_PER_FACE + BAKE_OVERHEAD
+
+
+def largest_size(budget: int, faces: int) -> int:
+    """The largest Size whose bake_bytes fits in `budget` (below MIN_SIZE when none does)."""
+    room = budget - int(faces) * BYTES_PER_FACE - BAKE_OVERHEAD
+    return int(np.sqrt(room / BYTES_PER_TEXEL)) if room > 0 else 0
+
+
+def check_size(context, size, faces: int) -> int:
+    """`size` as a whole number of pixels, or a WeatheringError: out of range, or too big for memory."""
+    if int(size) != size or not MIN_SIZE <= size <= MAX_SIZE:
+        raise WeatheringError(f"Size must be a whole number from {MIN_SIZE} to {MAX_SIZE} pixels, got {size}")
+    size = int(size)
+    budget = memory_budget(context)
+    need = bake_bytes(size, faces)
+    if budget is not None and need > budget:
+        fits = min(largest_size(budget, faces), MAX_SIZE)
+        what = (f"use Size {fits} or less" if fits >= MIN_SIZE else
+                f"not even Size {MIN_SIZE} fits; close other programs")
+        raise WeatheringError(f"Size {size} would need about {memory.format_bytes(need)} for the four maps and "
+                              f"Cycles' bake, but only {memory.format_bytes(budget)} is available; {what}")
+    return size
+
+
 # A UV map with no area on more of the surface than this is refused like a missing one (faces with
 # none bake into no texel; a few slivers are an unwrap's business, most of the surface is a broken map).
 MAX_FLAT_UV = 0.5
@@ -482,10 +525,9 @@ class BakeRun:
     def __init__(self, context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
                  margin: int = 16, smart_uv: bool = False):
         self.source = check_bake(result, smart_uv)
-        if int(size) < 8:
-            raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
+        size = check_size(context, size, len(result.data.polygons) + len(self.source.data.polygons))
         self.context, self.result = context, result
-        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
+        self.size, self.samples, self.margin, self.smart_uv = size, int(samples), int(margin), smart_uv
         depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
         self.max_depth = float(depth.max()) if len(depth) else 0.0
         self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
@@ -848,8 +890,9 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
     bl_label = "Bake onto Original"
     bl_options = {'REGISTER', 'UNDO'}
 
-    size: IntProperty(name="Size", description="Width and height of each map in pixels", default=2048, min=8,
-                      soft_max=8192, max=16384)
+    # No hard limits: Blender would clamp a script's out-of-range Size without a word; check_size refuses it.
+    size: IntProperty(name="Size", description=f"Width and height of each map in pixels ({MIN_SIZE} to {MAX_SIZE})",
+                      default=2048, soft_min=MIN_SIZE, soft_max=8192)
     directory: StringProperty(
         name="Folder",
         description="Where the maps are written, named after the baked object: <name>_normal.png, "

@@ -587,3 +587,82 @@ def test_a_bake_passes_over_a_name_whose_maps_a_renamed_copy_still_reads(select,
     select(result)
     assert bpy.ops.object.weather_stone_bake(size=32, samples=1, directory=str(tmp_path / "other")) == {'FINISHED'}
     assert bpy.context.active_object.name == "Cube_baked"
+
+
+# --- issue 19 item 14: a Size too big for memory, or out of range, is refused before anything is allocated ---
+
+@pytest.mark.parametrize("size", [100000, 16385, 7, 0, -64])
+def test_a_size_out_of_range_is_refused_naming_the_range_not_clamped(select, state, tmp_path, size):
+    # Before issue 19 the property clamped 100000 to 16384 without a word, and a 16384 bake then needed
+    # some 13 GiB of images alone and failed inside Blender ("Uninitialized image").
+    cube, result = weathered_cube(select, resolution=32)
+    before = everything(state)
+    with pytest.raises(RuntimeError, match=f"Size must be a whole number from 8 to 16384 pixels, got {size}$"):
+        bpy.ops.object.weather_stone_bake(size=size, directory=str(tmp_path / "maps"))
+    assert everything(state) == before and not (tmp_path / "maps").exists()
+
+
+def test_a_size_too_big_for_memory_is_refused_naming_the_largest_that_fits(ext, select, state, tmp_path,
+                                                                          monkeypatch):
+    import re
+
+    cube, result = weathered_cube(select, resolution=32)
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(300 * 2 ** 20))
+    before = everything(state)
+    with pytest.raises(RuntimeError, match=r"Size 2048 would need about 1\.1 GiB for the four maps and Cycles' "
+                                           r"bake, but only 300\.0 MiB is available; use Size \d+ or less$") as refused:
+        bpy.ops.object.weather_stone_bake(size=2048, samples=1, directory=str(tmp_path / "maps"))
+    assert everything(state) == before and not (tmp_path / "maps").exists()
+    fits = int(re.search(r"use Size (\d+)", str(refused.value)).group(1))
+    assert 256 <= fits < 1024
+    # The largest Size named bakes; one more is refused.
+    with pytest.raises(RuntimeError, match=f"Size {fits + 1} would need"):
+        bpy.ops.object.weather_stone_bake(size=fits + 1, samples=1, directory=str(tmp_path / "maps"))
+    assert bpy.ops.object.weather_stone_bake(size=fits, samples=1, directory=str(tmp_path / "maps")) == {'FINISHED'}
+    # No limit at all ("inf"): nothing is refused for its size.
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", "inf")
+    select(result)
+    assert bpy.ops.object.weather_stone_bake(size=64, samples=1, directory=str(tmp_path / "maps")) == {'FINISHED'}
+
+
+MEASURE_BAKE = """
+import json, os, sys, tempfile
+sys.path.insert(0, os.getcwd())
+import bpy
+from scripts import blender_setup
+
+def rss(field):
+    with open("/proc/self/status") as status:
+        return next(int(line.split()[1]) * 1024 for line in status if line.startswith(field + ":"))
+
+bpy.ops.wm.read_homefile(app_template="")
+ext = blender_setup.extension_module()
+cube = bpy.data.objects["Cube"]
+bpy.context.view_layer.objects.active = cube
+cube.select_set(True)
+assert bpy.ops.object.weather_stone(resolution=32) == {'FINISHED'}
+result = bpy.context.active_object
+size = int(sys.argv[1])
+with open("/proc/self/clear_refs", "w") as clear:
+    clear.write("5")  # the peak (VmHWM) from here on
+start = rss("VmRSS")
+ext.operators.bake.bake(bpy.context, result, size=size, samples=1, directory=tempfile.mkdtemp())
+faces = len(result.data.polygons) + len(cube.data.polygons)
+print(json.dumps({"peak": rss("VmHWM") - start, "estimate": ext.operators.bake.bake_bytes(size, faces)}))
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/clear_refs"), reason="needs Linux's /proc to reset the peak RSS")
+def test_the_memory_estimate_bounds_a_measured_bake_within_a_factor_of_two():
+    # The estimate refuses bakes, so it must not be below what a bake really takes, nor far above it
+    # (it would refuse bakes that fit). Measured in a fresh process: its peak RSS over the whole bake.
+    import json
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    out = subprocess.run([sys.executable, "-c", MEASURE_BAKE, "1024"], cwd=root, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    measured = json.loads(out.stdout.strip().splitlines()[-1])
+    assert measured["peak"] <= measured["estimate"] <= 2 * measured["peak"], measured
