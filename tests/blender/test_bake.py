@@ -666,3 +666,17 @@ def test_the_memory_estimate_bounds_a_measured_bake_within_a_factor_of_two():
     assert out.returncode == 0, out.stderr[-2000:]
     measured = json.loads(out.stdout.strip().splitlines()[-1])
     assert measured["peak"] <= measured["estimate"] <= 2 * measured["peak"], measured
+
+
+def test_the_modal_steps_refuse_a_bake_that_found_nothing_and_leave_nothing(ext, select, state, tmp_path):
+    # The menu's path: the check after the last map refuses as execute's does, and the run is undone.
+    cube, result = weathered_cube(select, resolution=32)
+    _set_uvs(cube, lambda u, v: (u + 2.0, v))
+    select(result)
+    before, files = everything(state), folder_state(tmp_path)
+    modal = modal_run(ext, result, tmp_path)
+    states = [modal.step() for _ in range(4)]
+    assert states == ['RUNNING'] * 4
+    with pytest.raises(ext.core.errors.WeatheringError, match="for only 0% of the UV islands"):
+        modal.step()
+    assert everything(state) == before and folder_state(tmp_path) == files
