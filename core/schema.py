@@ -270,6 +270,10 @@ SCENE = (
     Setting("source", STRING, "", "Weathered From",
             "Name of the object this result was made from (empty on the scene settings)", "record",
             command=NOT_AN_OPTION, note="written on each result"),
+    Setting("source_mesh", STRING, "", "Source Mesh",
+            "Fingerprint of the mesh this result was made from, so a bake can tell a source whose mesh a later "
+            "run replaced (empty on the scene settings)", "hidden", hidden=True, command=NOT_AN_OPTION,
+            note="written on each result"),
 )
 
 # Settings of the file command that are no operator property.
