@@ -41,7 +41,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
-from ..core import memory
+from ..core.job import memory
 from ..core.errors import WeatheringError
 from ..core.job.process import NAVIGATION_EVENTS
 from . import mesh_io
@@ -230,7 +230,7 @@ def _share_within(points: np.ndarray, vertices, triangles, distance: float) -> f
     whose nearest few are all in reach but none near are searched over every centre in reach."""
     from scipy.spatial import cKDTree
 
-    from ..core.transfer import closest_on_triangles
+    from ..core.surface.triangles import closest_on_triangles
 
     if not len(points) or not len(triangles):
         return 0.0
