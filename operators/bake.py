@@ -10,6 +10,12 @@ give). The copy gets a material wired to the maps; the source and the result are
 Rays start outside the low-poly by the largest weathering depth plus a margin (cage extrusion) and reach
 as far again (max ray distance), so the deepest pit is found from wherever the original surface was.
 
+A bake whose rays find nothing is not a success: Blender would write its clear colours (a flat normal map,
+zero depth) and say nothing. So before baking the two meshes must meet (``check_reach``: at least half of
+the points sampled on each lie within the cage extrusion of the other), and after baking the maps must
+hold something for at least half of the texels sampled over the UV islands; otherwise the run is
+refused and leaves nothing behind.
+
 Two ways to run the same steps (``BakeRun``): ``execute`` (scripts, ``blender --background``, the file
 command's ``--bake``) bakes the four maps one after another in this process and returns when they are
 written. ``invoke`` (the menu, the panel's button) is modal: each map is Blender's own bake job
@@ -18,13 +24,16 @@ a timer polls ``bpy.app.is_job_running('OBJECT_BAKE')``, saves the map and start
 job stopped from the status bar) leaves the scene as it was before the operator: no copy, no images or
 materials of the run, the high-poly's materials, the selection and the active object restored.
 
-Files: each map is written under a hidden name beside its own,
-``.<source>_<key>.stone-weathering-partial.png``, and the four are renamed to ``<source>_<key>.png`` only
-when all have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as
-it found it, maps of an earlier run included (a folder it had to make is removed again when empty).
+Files are named after the baked object, ``<name>_<key>.png`` (``Cube_baked_normal.png``), so each baked
+object has maps of its own: a second bake of the same source makes ``Cube_baked.001`` with
+``Cube_baked.001_normal.png`` …, and a name whose maps in that folder an image of the file still reads
+(another baked object's, also one renamed since) is passed over. Each map is written under a hidden name
+beside its own, ``.<name>_<key>.stone-weathering-partial.png``, and the four are renamed only when all
+have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as it found
+it, maps of an earlier run included (a folder it had to make is removed again when empty).
 
 This module is the operator and the script API (``bake()``, ``bake_results()``); the steps are
-``operators.bake_run``'s, the modal runner ``operators.bake_modal``'s.
+``operators.bake_run``'s, what is refused ``operators.bake_checks``', the modal runner ``operators.bake_modal``'s.
 """
 from __future__ import annotations
 
@@ -37,6 +46,7 @@ from bpy.props import BoolProperty, IntProperty, StringProperty
 from ..core.errors import WeatheringError
 from ..core.job.process import NAVIGATION_EVENTS
 from . import checks
+from .bake_checks import MAX_SIZE, MIN_SIZE
 from .bake_modal import ModalBake
 from .bake_run import MAPS, BakeRun
 from .progress import end_modal, progress_printer, show_status, work_progress
@@ -73,7 +83,6 @@ def bake(context, result, *, size: int = 2048, directory: str = "//textures/", s
     return done
 
 
-
 # The bake the interactive operator is running, for the panel's progress bar and the polls; None when idle.
 _RUNNING = None
 
@@ -90,12 +99,13 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
     bl_label = "Bake onto Original"
     bl_options = {'REGISTER', 'UNDO'}
 
-    size: IntProperty(name="Size", description="Width and height of each map in pixels", default=2048, min=8,
-                      soft_max=8192, max=16384)
+    # No hard limits: Blender would clamp a script's out-of-range Size without a word; check_size refuses it.
+    size: IntProperty(name="Size", description=f"Width and height of each map in pixels ({MIN_SIZE} to {MAX_SIZE})",
+                      default=2048, soft_min=MIN_SIZE, soft_max=8192)
     directory: StringProperty(
         name="Folder",
-        description="Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
-                    "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+        description="Where the maps are written, named after the baked object: <name>_normal.png, "
+                    "_occlusion.png, _colour.png and _depth.png; // is the .blend's folder (the current working directory for a file never saved)",
         default="//textures/", subtype='DIR_PATH')
     samples: IntProperty(name="Samples", description="Cycles samples per texel (the occlusion map's noise)",
                          default=16, min=1, soft_max=256)

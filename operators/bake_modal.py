@@ -62,7 +62,7 @@ class ModalBake:
     def message(self) -> str:
         if self.cancelling or self.stopped:
             return "cancelling…"
-        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
+        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.name}'"
 
     def on_cancel(self, *_args) -> None:
         """bpy.app.handlers.object_bake_cancel: Blender's job was stopped before it finished its map."""

@@ -1,7 +1,7 @@
-"""One bake of a weathered result onto a copy of its source, as steps (``BakeRun``): the checks before
-anything changes, the baked copy (``<source>_baked``), the maps' images, the materials the high-poly shows
-while each map is baked and the one the copy gets, the partial files renamed when all four are written.
-``operators.bake`` runs the steps at once (``bake()``), ``operators.bake_modal`` one map per Blender job."""
+"""One bake of a weathered result onto a copy of its source, as steps (``BakeRun``): the baked copy and its
+name, the maps' images, the materials the high-poly shows while each map is baked and the one the copy gets,
+the partial files renamed when all four are written. ``operators.bake`` runs the steps at once (``bake()``),
+``operators.bake_modal`` one map per Blender job; ``operators.bake_checks`` says what is refused."""
 from __future__ import annotations
 
 import contextlib
@@ -12,8 +12,11 @@ import numpy as np
 
 from ..core.errors import WeatheringError
 from . import mesh_io
+from .bake_checks import (CLEAR, COVER_SAMPLES, MAX_FLAT_UV, MIN_COVERED, baked_texels, check_bake, check_reach,
+                          check_size, island_texels, uv_without_area)
 from .nodes import node_tree, socket
 from .scene import beside
+
 
 MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
@@ -36,34 +39,6 @@ def bake_reach(max_depth: float, voxel_size: float) -> tuple[float, float]:
     return extrusion, 2.0 * extrusion
 
 
-def check_bake(result, smart_uv: bool = False):
-    """The source object of `result`, or a WeatheringError saying why it cannot be baked."""
-    if result is None:
-        raise WeatheringError("Select a weathered result to bake")
-    record = result.stone_weathering
-    if not record.source:
-        raise WeatheringError(f"'{result.name}' was not made by Weather Stone (it has no record of its source); "
-                              "select a weathered result")
-    if result.type != 'MESH' or mesh_io.DEPTH_ATTRIBUTE not in result.data.attributes:
-        raise WeatheringError(f"'{result.name}' has no weathering depth; weather its source again")
-    source = bpy.data.objects.get(record.source)
-    if source is None:
-        raise WeatheringError(f"'{record.source}', the source of '{result.name}', is gone (deleted or renamed); "
-                              "bring it back, or weather a mesh again to bake onto it")
-    if source == result:
-        raise WeatheringError(f"'{result.name}' replaced its source's mesh (Keep Original was off): there is no "
-                              "original left to bake onto; weather with Keep Original on")
-    if source.type != 'MESH':
-        raise WeatheringError(f"'{source.name}', the source of '{result.name}', is a {source.type.lower()}, "
-                              "not a mesh; bake onto a mesh")
-    if len(source.data.polygons) == 0:
-        raise WeatheringError(f"'{source.name}' has no faces to bake onto")
-    if not source.data.uv_layers and not smart_uv:
-        raise WeatheringError(f"'{source.name}' has no UV map to bake into; unwrap it, or turn on Smart UV "
-                              "Project to unwrap the baked copy (the source stays as it is)")
-    return source
-
-
 def _voxel_size(result, source) -> float:
     """The voxel size the result was made at: its source's longest side over the recorded resolution."""
     corners = np.array([tuple(source.matrix_world @ _vector(c)) for c in source.bound_box])
@@ -76,16 +51,41 @@ def _vector(c):
     return Vector(c)
 
 
-def baked_copy(context, source, smart_uv: bool):
-    """``<source>_baked``: the source object and mesh copied (modifiers, transform, UV maps), in its
-    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map."""
+def map_path(folder: str, name: str, key: str) -> str:
+    """Where the `key` map of the baked object `name` is written: named after the baked object, so each
+    baked object has files of its own."""
+    return os.path.join(folder, f"{name}_{key}.png")
+
+
+def baked_name(source, folder: str) -> str:
+    """The name for the copy a bake of `source` makes: ``<source>_baked``, or ``<source>_baked.001`` … when
+    an object has that name or an image in this file reads a map of that name in `folder` (another baked
+    object's maps, also one renamed since), so a bake never overwrites maps that something else uses."""
+    used = set()
+    for image in bpy.data.images:
+        if image.users and image.source == 'FILE' and image.filepath_raw:
+            used.add(os.path.normcase(os.path.abspath(bpy.path.abspath(image.filepath_raw, library=image.library))))
+    base = f"{source.name}_baked"
+    for n in range(1_000_000):
+        name = base if n == 0 else f"{base}.{n:03d}"
+        if name in bpy.data.objects:
+            continue
+        if not any(os.path.normcase(os.path.abspath(map_path(folder, name, key))) in used for key in MAPS):
+            return name
+    raise WeatheringError(f"no free name for a baked copy of '{source.name}'; rename or delete its earlier copies")
+
+
+def baked_copy(context, source, smart_uv: bool, name: str):
+    """`name` (``<source>_baked``): the source object and mesh copied (modifiers, transform, UV maps), in its
+    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map or one with no
+    area (only with smart_uv; check_bake refuses those otherwise)."""
     copy = source.copy()
     copy.data = source.data.copy()
-    copy.name = copy.data.name = f"{source.name}_baked"
+    copy.name = copy.data.name = name
     copy.animation_data_clear()
     beside(context, source).objects.link(copy)
     copy.data.materials.clear()
-    if not copy.data.uv_layers:
+    if not copy.data.uv_layers or smart_uv and uv_without_area(copy.data) > MAX_FLAT_UV:
         _smart_uv(context, copy)
     return copy
 
@@ -225,10 +225,10 @@ KINDS = {"normal": ('NORMAL', "plain"), "occlusion": ('AO', "plain"), "colour": 
          "depth": ('EMIT', "depth")}
 
 
-def partial_path(folder: str, source_name: str, key: str) -> str:
+def partial_path(folder: str, name: str, key: str) -> str:
     """Where a map is written while the run lasts: hidden, beside its final name, so the rename at the end
     is atomic and a map an earlier run left under the final name survives a cancelled or failed run."""
-    return os.path.join(folder, f".{source_name}_{key}.stone-weathering-partial.png")
+    return os.path.join(folder, f".{name}_{key}.stone-weathering-partial.png")
 
 
 class BakeRun:
@@ -247,8 +247,14 @@ class BakeRun:
     def __init__(self, context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
                  margin: int = 16, smart_uv: bool = False):
         self.source = check_bake(result, smart_uv)
-        if int(size) < 8:
-            raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
+        size = check_size(context, size, len(result.data.polygons) + len(self.source.data.polygons))
+        self.context, self.result = context, result
+        self.size, self.samples, self.margin, self.smart_uv = size, int(samples), int(margin), smart_uv
+        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
+        self.max_depth = float(depth.max()) if len(depth) else 0.0
+        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        check_reach(context, result, self.source, self.extrusion)
+        # The folder last: a refusal above must not leave one behind.
         self.folder = folder = output_directory(directory)
         # The folders this run makes, deepest last, so a cancelled run can take them away again if empty.
         self.made_folders = []
@@ -264,14 +270,11 @@ class BakeRun:
             raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
         if not os.access(folder, os.W_OK):
             raise WeatheringError(f"the folder {folder} is not writable; choose another")
-        self.context, self.result = context, result
-        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
-        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
-        self.max_depth = float(depth.max()) if len(depth) else 0.0
-        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        self.name = baked_name(self.source, folder)  # the copy's, and its maps' <name>_<key>.png
         self.copy = self.material = self.target = self.uv_map = None
         self.images, self.stand_ins, self.partials, self.paths = {}, {}, {}, {}
         self.saved = None
+        self.texels = self.baked = None  # island texels sampled on the copy's UV map; which a map wrote
 
     def begin(self) -> None:
         context, result = self.context, self.result
@@ -293,10 +296,13 @@ class BakeRun:
     def _make(self) -> None:
         context, result, source = self.context, self.result, self.source
         scene = context.scene
-        self.copy = copy = baked_copy(context, source, self.smart_uv)
+        self.copy = copy = baked_copy(context, source, self.smart_uv, self.name)
+        self.name = copy.name  # as Blender has it (a name too long for it is cut short)
         self.uv_map = copy.data.uv_layers.active.name
-        self.images = {key: _new_image(f"{source.name}_{key}", self.size, key == "colour") for key in MAPS}
-        self.material = baked_material(f"{source.name}_baked", self.images, self.uv_map, self.max_depth)
+        self.texels = island_texels(copy.data, self.uv_map, self.size, COVER_SAMPLES, np.random.default_rng(0))
+        self.baked = np.zeros(len(self.texels), dtype=bool)
+        self.images = {key: _new_image(f"{self.name}_{key}", self.size, key == "colour") for key in MAPS}
+        self.material = baked_material(self.name, self.images, self.uv_map, self.max_depth)
         # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
         # which Blender would call a circular dependency while they are being written.
         self.target = target = bpy.data.materials.new("Stone Weathering bake: target")
@@ -349,7 +355,8 @@ class BakeRun:
         if check and not image.is_dirty:
             raise WeatheringError(f"Blender's bake of the {key} map ended without baking it (its reason is in "
                                   "the Info editor); nothing was changed")
-        partial = partial_path(self.folder, self.source.name, key)
+        self.baked |= baked_texels(image, self.texels, CLEAR[key])
+        partial = partial_path(self.folder, self.name, key)
         image.filepath_raw = partial
         image.file_format = 'PNG'
         self.partials[key] = partial
@@ -357,12 +364,20 @@ class BakeRun:
             image.save()
         except RuntimeError as e:
             raise WeatheringError(f"cannot write the {key} map to {self.folder}: {str(e).strip()}") from None
-        self.paths[key] = path = os.path.join(self.folder, f"{self.source.name}_{key}.png")
+        self.paths[key] = path = map_path(self.folder, self.name, key)
         return path
 
     def finish(self) -> dict:
         """The finished bake: the maps under their names, the copy wired to them and active; returns
-        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map"}."""
+        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map", "covered"}; refuses
+        (and aborts) a bake that found nothing for most of the UV islands."""
+        covered = float(self.baked.mean()) if len(self.baked) else 0.0
+        if covered < MIN_COVERED:
+            self.abort()
+            raise WeatheringError(
+                f"the bake found '{self.result.name}' for only {100 * covered:.0f}% of the UV islands of "
+                f"'{self.source.name}' (UV map '{self.uv_map}'), so the maps would be blank; the islands must lie "
+                f"inside the 0–1 UV square, and '{self.result.name}' on '{self.source.name}'; nothing was changed")
         try:
             for key in MAPS:
                 os.replace(self.partials[key], self.paths[key])
@@ -387,7 +402,8 @@ class BakeRun:
         copy.select_set(True)
         context.view_layer.objects.active = copy
         return {"object": copy, "paths": dict(self.paths), "cage_extrusion": self.extrusion,
-                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map}
+                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map,
+                "covered": covered}
 
     def abort(self) -> None:
         """Everything as it was before ``begin()``: no copy, images, materials or partial files of this run."""

@@ -19,7 +19,9 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from ..core.job import memory
 from . import image_stack, mesh_io
-from .properties import HOLLOWS, preferences, weather_settings
+from ..core import schema
+from .preferences import preferences
+from .properties import weather_settings
 
 
 def selected_meshes(context) -> list:
@@ -184,7 +186,7 @@ def check_hollows(objects, props) -> None:
     for obj in objects:
         names = [slot.material.name for slot in obj.material_slots if slot.material is not None]
         if names:
-            hollows = next(name for key, name, _ in HOLLOWS if key == props.hollows)
+            hollows = next(c.label for c in schema.setting("hollows").items if c.id == props.hollows)
             raise WeatheringError(
                 f"'{obj.name}': Hollows ({hollows}) needs Materials: Minerals: it is drawn by the StoneWeathering "
                 f"material, and Materials: Source gives the result the source's own "

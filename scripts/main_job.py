@@ -110,7 +110,6 @@ def parse_args(argv):
     return parser.parse_args(argv)
 
 
-
 def plan_for(args) -> Plan:
     """The paper's sizes (or --quick's) with the command line's on top; --resolution scales the bell's radii."""
     plan = Plan.quick() if args.quick else Plan()

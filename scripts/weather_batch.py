@@ -3,11 +3,12 @@
     python scripts/weather_batch.py manifest.csv [--workers N] [--scheduler tcp://host:8786] [--force]
 
 The manifest has a header row. ``input`` and ``output`` are required; every other column is an option of the
-file command (``scripts/weather_file.py --help``), named with ``_`` or ``-``: ``preset``, ``seed``,
-``resolution``, ``radius``, ``iterations``, ``material``, ``scale``, ``smoothing``, ... An empty cell leaves
-the option unset. ``normal`` and ``brick_size`` take three numbers separated by spaces, ``mineral`` one or
-more rows separated by ``;``, ``sequence`` and ``permute`` true/false. Relative paths are relative to the
-manifest's folder.
+file command (``scripts/weather_file.py --help``; docs/settings.md), named with ``_`` or ``-``: ``preset``,
+``seed``, ``resolution``, ``radius``, ``iterations``, ``material``, ``scale``, ``smoothing``, ``mode``,
+``steps``, ``exposure_strength``, ... An empty cell leaves the option unset. ``normal``, ``brick_size`` and
+``exposure_direction`` take three numbers separated by spaces, ``mineral`` one or more rows separated by
+``;``, the switches (``sequence``, ``permute``, ``accessibility`` ...) true/false. Relative paths are relative
+to the manifest's folder.
 
 Each asset is one task: the file command's Blender-free path (trimesh in, ``core.weather_mesh``,
 trimesh out) on a ``concurrent.futures`` executor (or, for an asset ``--tiles-from`` voxels across or more
@@ -17,7 +18,8 @@ once core tiles a job on an executor, one task per tile on that same executor): 
 ``PYTHONPATH``, and numpy, scipy, scikit-image, trimesh). A failing asset is reported with its reason and
 the others complete (when a worker process dies, the assets its pool took with it run again one by one, so
 only the one that kills its worker fails); the exit status is 1 if any asset failed, 2 if the manifest
-cannot be used (or ``--scheduler`` is not a scheduler's address, or none answers there), else 0.
+cannot be used (unreadable, an unknown column, filled cells beyond the header, rows that write one file or
+an input; or ``--scheduler`` is not a scheduler's address, or none answers there), else 0.
 
 Re-running skips finished assets. An asset is finished when its output exists and is not older than its
 input (with ``sequence``, every step's file). The file command writes each output under a temporary name and
@@ -30,7 +32,6 @@ them. Without tqdm the progress is printed one line per asset.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
@@ -44,10 +45,11 @@ import weather_file  # noqa: E402
 
 PROG = "weather_batch.py"
 EXIT_FAILED, EXIT_USAGE = 1, 2
-# Manifest values that are switches of the file command, and the words that turn them on or off.
-SWITCHES = ("sequence", "permute", "quiet", "list_presets")
+# The words that turn a switch of the file command on or off.
 TRUE, FALSE = ("1", "true", "yes", "on", "y"), ("0", "false", "no", "off", "n")
-LISTS = {"normal": " ", "brick_size": " ", "mineral": ";"}
+# The file command's options as columns (command.options.manifest_columns): which take true/false, which
+# several numbers or several mineral rows.
+ROW_SEPARATOR = ";"
 
 
 class ManifestError(Exception):
@@ -60,18 +62,26 @@ def read_manifest(path: Path) -> list[dict]:
         with open(path, newline="", encoding="utf-8-sig") as handle:
             reader = csv.DictReader(handle)
             columns = [c.strip() for c in (reader.fieldnames or [])]
-            rows = [{"_line": reader.line_num, **{k.strip(): (v or "").strip() for k, v in row.items()
-                                                  if k is not None}} for row in reader]
+            rows, beyond = [], []
+            for row in reader:
+                # csv puts the cells beyond the header under None: a value no column names would be lost.
+                if any((cell or "").strip() for cell in row.get(None, ())):
+                    beyond.append(reader.line_num)
+                rows.append({"_line": reader.line_num, **{k.strip(): (v or "").strip() for k, v in row.items()
+                                                          if k is not None}})
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise ManifestError(f"manifest {path}: cannot be read: {exc}") from None
+    if beyond:
+        raise ManifestError(f"manifest {path}: {_lines(beyond)} {'has' if len(beyond) == 1 else 'have'} cells "
+                            f"beyond the header's {len(columns)} columns ({', '.join(columns)}); name them in the "
+                            "header, or remove them")
     missing = [c for c in ("input", "output") if c not in columns]
     if missing:
         raise ManifestError(f"manifest {path}: no {' or '.join(missing)} column; the header row needs "
                             "input and output (then any file-command options)")
     options, _, _ = weather_file.core_modules()
     # The batch's own executor runs the assets: a row cannot ask for another.
-    known = {a.dest for a in options.build_parser()._actions} - {"help", "input", "output", "workers",
-                                                                   "scheduler", "no_blender", "list_presets"}
+    known = set(options.manifest_columns()) - {"workers", "scheduler", "no_blender", "list_presets"}
     unknown = [c for c in columns if c.replace("-", "_") not in known and c not in ("input", "output")]
     if unknown:
         raise ManifestError(f"manifest {path}: unknown column(s) {', '.join(unknown)}; columns are input, "
@@ -83,28 +93,32 @@ def read_manifest(path: Path) -> list[dict]:
 
 def asset_argv(row: dict, folder: Path) -> list[str]:
     """The file command's arguments for one manifest row."""
-    argv = [str(folder / row["input"]) if row.get("input") else "",
-            str(folder / row["output"]) if row.get("output") else ""]
+    empty = [c for c in ("input", "output") if not row.get(c)]
+    if empty:  # folder / "" would be the folder itself, refused as a file without an extension
+        cells = " and ".join(empty)
+        raise ManifestError(f"the {cells} cell{'s are' if len(empty) > 1 else ' is'} empty; every row needs "
+                            "an input and an output file")
+    argv = [str(folder / row["input"]), str(folder / row["output"])]
+    options, _, _ = weather_file.core_modules()
+    columns = options.manifest_columns()
     for column, value in row.items():
         if column in ("_line", "input", "output") or value == "":
             continue
         name = column.replace("-", "_")
-        flag = "--" + name.replace("_", "-")
-        if name in SWITCHES:
+        flag, kind = columns.get(name, ("--" + name.replace("_", "-"), "value"))
+        if kind in ("switch", "negatable"):
             word = value.lower()
             if word not in TRUE + FALSE:
                 raise ManifestError(f"{column}: {value!r} is not true or false")
             if word in TRUE:
                 argv.append(flag)
-            elif name == "permute":
-                argv.append("--no-permute")
-        elif name in LISTS:
-            parts = [p.strip() for p in value.split(LISTS[name]) if p.strip()]
-            if name == "mineral":
-                for part in parts:
-                    argv += [flag, part]
-            else:
-                argv += [flag, *parts]
+            elif kind == "negatable":
+                argv.append("--no-" + flag[2:])
+        elif kind == "rows":
+            for part in (p.strip() for p in value.split(ROW_SEPARATOR) if p.strip()):
+                argv += [flag, part]
+        elif kind == "numbers":
+            argv += [flag, *value.split()]
         elif name == "image_folder":
             argv += [flag, str(folder / value)]
         elif name == "preset" and value.endswith(".py"):
@@ -113,6 +127,53 @@ def asset_argv(row: dict, folder: Path) -> list[str]:
             argv += [flag, value]
     argv.append("--quiet")
     return argv
+
+
+def _lines(numbers) -> str:
+    numbers = sorted(set(numbers))
+    if len(numbers) == 1:
+        return f"line {numbers[0]}"
+    return f"lines {', '.join(map(str, numbers[:-1]))} and {numbers[-1]}"
+
+
+def _same(path) -> str:
+    """A key equal for two names of one file (relative parts, symlinked folders, case where the system
+    ignores it)."""
+    return os.path.normcase(os.path.realpath(path))
+
+
+def check_clashes(manifest: Path, assets: list[dict]) -> None:
+    """Refuse a manifest whose rows would write one file twice, overwrite an input, or read what another
+    row writes: the assets run at once, so which row wins, or what a row reads, would be chance (and a
+    re-run would call every such asset finished)."""
+    writers, readers = {}, {}
+    for asset in assets:
+        argv = asset.get("argv")
+        if not argv:
+            continue
+        readers.setdefault(_same(argv[0]), []).append(asset["line"])
+        try:
+            outputs = expected_outputs(argv)
+        except (Exception, SystemExit):  # an unusable row (its run says why): at least its OUTPUT
+            outputs = [Path(argv[1])]
+        for path in outputs:
+            writers.setdefault(_same(path), (path, []))[1].append(asset["line"])
+    folder = manifest.resolve().parent
+    problems = []
+    for key, (path, lines) in writers.items():
+        shown = os.path.relpath(path, folder) if Path(path).is_relative_to(folder) else str(path)
+        if len(lines) > 1:
+            problems.append(f"{_lines(lines)} write the same file {shown}")
+        read_by = readers.get(key, [])
+        for line in sorted(set(read_by) & set(lines)):
+            problems.append(f"line {line} writes its own input {shown}")
+        others = sorted(set(read_by) - set(lines))
+        if others:
+            problems.append(f"{_lines(lines)} {'writes' if len(lines) == 1 else 'write'} {shown}, which "
+                            f"{_lines(others)} {'reads' if len(others) == 1 else 'read'}")
+    if problems:
+        raise ManifestError(f"manifest {manifest}: {'; '.join(problems)}; give every row an output of its own, "
+                            "apart from every input (nothing was run)")
 
 
 def check_row(argv: list[str]) -> None:
@@ -251,7 +312,9 @@ def summary_table(assets: list[dict]) -> str:
     failed = [a for a in assets if a["status"] == "FAILED"]
     if failed:
         lines.append("")
-        lines += [f"{a['name']}: {a['reason']}" for a in failed]
+        # A row without an output is named by its line, which its reason starts with already.
+        lines += [a["reason"] if a["reason"].startswith(f"{a['name']}:") else f"{a['name']}: {a['reason']}"
+                  for a in failed]
     return "\n".join(lines)
 
 
@@ -281,6 +344,7 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
         except ManifestError as exc:
             asset.update(status="FAILED", reason=f"line {row['_line']}: {exc}")
         assets.append(asset)
+    check_clashes(manifest, assets)
     todo = []
     for asset in assets:
         if asset["status"]:
@@ -366,7 +430,9 @@ def run_batch(manifest: Path, *, workers=None, scheduler=None, force=False, quie
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    options, _, _ = weather_file.core_modules()
+    parser = options.OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                   synopsis="MANIFEST [--workers N | --scheduler ADDRESS] [--force]")
     parser.add_argument("manifest", help="CSV with input, output and file-command option columns")
     parser.add_argument("--workers", type=int, help="worker processes on this machine (default: one per core)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
@@ -377,8 +443,11 @@ def main(argv=None) -> int:
                              "(once core tiles on an executor; default 512)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar; the summary and errors only")
     args = parser.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        parser.error("--workers must be at least 1")
+    try:
+        options.check_executor_options(args)  # the file command's rule and words, before the manifest is read
+    except options.Failure as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
     manifest = Path(args.manifest)
     try:
         code, assets = run_batch(manifest, workers=args.workers, scheduler=args.scheduler, force=args.force,

@@ -9,7 +9,7 @@ With Blender (the bpy module importable, or run by Blender) it is the same comma
 
 Without Blender it reads and writes OBJ/PLY/STL/glTF/GLB with trimesh and needs only numpy, scipy,
 scikit-image, trimesh (and, optionally, edt and cc3d): the mesh a cluster worker weathers. The options,
-presets and defaults are the same (``core.options``), every mesh goes through the same
+presets and defaults are the same (``command/``), every mesh goes through the same
 ``core.weather_mesh``, and the result is the same as Blender's on the same file: Blender's OBJ and
 glTF importers turn those Y-up files to Z-up and back on export, and Blender keeps positions in single
 precision, so this path does both too. Colours go to PLY and OBJ as sRGB (Blender's exporters' choice) and
@@ -47,7 +47,22 @@ def main() -> None:
         sys.stderr.flush()
         sys.exit(code)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    code = blender_setup.extension_module().operators.command_line.run(argv, prog=PROG)
+    try:
+        extension = blender_setup.extension_module()
+    except RuntimeError as exc:  # Blender's `--python` would print the traceback and still exit 0
+        code, error = 2, f"the checkout could not be enabled as an extension: {exc}"
+    else:
+        missing = blender_setup.missing_import()
+        if missing:
+            # A fresh clone brings no wheels, and no installed extension lent them (or not for this Python).
+            code, error = 2, (f"this Blender cannot import {missing}, which the checkout needs: run the installed "
+                              "extension instead (blender -c stone_weathering INPUT OUTPUT [options]), or install "
+                              "the extension's zip so that the checkout borrows its wheels, or fill the checkout's "
+                              "wheels/ with scripts/build_extension.py (docs/packaging.md)")
+        else:
+            code, error = extension.operators.command_line.run(argv, prog=PROG), ""
+    if error:
+        print(f"{PROG}: error: {error}", file=sys.stderr, flush=True)
     sys.stdout.flush()
     sys.stderr.flush()
     if not bpy.app.binary_path:
@@ -121,6 +136,7 @@ def _command(options, engine, errors, argv, prog, executor, say, summary, closer
             preset = options.read_preset(path)
             say(f"preset {path.stem}")
         values = options.resolve(props, preset)
+        options.check_outputs(src, dst, values)
         refuse_blender_only(options, args, values)
         settings = options.weather_settings(values)
         if "tile_size" in values and not hasattr(settings, "tile_size"):

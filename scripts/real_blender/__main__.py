@@ -23,7 +23,7 @@ from real_blender.chroot import (CHECKOUT, DEFAULT_ROOT, IN_CHECKOUT, IN_WORK, R
 from real_blender.files import build_zip, write_sphere_stl  # noqa: E402
 from real_blender.session import Session  # noqa: E402
 
-CHECKS = ("a", "b", "c", "d", "e", "f", "g")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,10 +94,15 @@ def main(argv: list[str] | None = None) -> int:
             if installed:
                 stl = work_inside / "in.stl"
                 write_sphere_stl(stl)
+                if "b" in only or "h" in only:
+                    script = session.inside(session.clean_checkout() / "scripts" / "weather_file.py")
                 if "b" in only:
-                    session.weather_file("b", ["--background", "--python", f"{IN_CHECKOUT}/scripts/weather_file.py",
-                                               "--", session.inside(stl), session.inside(work_inside / "out.ply")],
+                    # The README's command on a fresh clone: its wheels are the installed extension's.
+                    session.weather_file("b", ["--background", "--python", script, "--", session.inside(stl),
+                                               session.inside(work_inside / "out.ply"), "--resolution", "48"],
                                          work_inside / "out.ply")
+                if "h" in only:
+                    session.check_checkout_without_extension(script, stl, work_inside / "out_h.ply")
                 try:
                     if "c" in only:
                         session.check_cancel("c@1.5s", 1.5, args.resolution, 3)

@@ -30,7 +30,6 @@ def log(msg: str) -> None:
     print(f"[real_blender {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
-
 # ----------------------------------------------------------------------------------------------
 # The Debian root
 
@@ -200,4 +199,3 @@ def build_root(root: Path) -> None:
     write_stamp(partial, version)
     partial.rename(root)
     log(f"Debian 13 root ready in {time.monotonic() - t0:.0f} s (blender {version})")
-

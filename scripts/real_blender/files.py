@@ -70,4 +70,3 @@ def png_header(path: Path) -> tuple[int, int, int]:
     head = path.read_bytes()[:26]
     width, height = struct.unpack(">II", head[16:24])
     return width, height, head[24]
-

@@ -7,13 +7,16 @@ pipeline would. Inputs are written by trimesh, an independent writer, and output
 from __future__ import annotations
 
 import json
+import sys
 
 import bpy
 import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run, run_without_bpy, write_bad_files, write_inputs
+from tests.blender.file_command import (FAST, ROOT, assert_tiles_ran_on_the_workers, fresh_clone, run,
+                                        run_counting_pool_tasks, run_isolated, run_without_bpy, write_bad_files,
+                                        write_inputs)
 
 
 @pytest.fixture(scope="module")
@@ -153,43 +156,196 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
     assert ext.operators.command_line.execute([str(inputs["stl"]), str(tmp_path / "x.txt")]) == 2
 
 
+def test_range_errors_exit_2_before_reading_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 16, on Blender's path: a tile size the pipeline refuses is a range error like any
+    other, exit 2 before the file is read (this path used to drop --tile-size and exit 0), and an empty
+    INPUT or OUTPUT says it is empty."""
+    run_command = ext.operators.command_line.run
+    out = tmp_path / "o.ply"
+    for tile in ("3", "7"):
+        code = run_command([str(inputs["stl"]), str(out), *FAST, "--tile-size", tile])
+        said = capsys.readouterr()
+        assert code == 2, (tile, said.out, said.err)
+        assert said.err == f"stone_weathering: error: --tile-size must be 0 (automatic) or a whole number ≥ 8, " \
+                           f"got {tile}\n" and "reading" not in said.out, said
+    for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT")):
+        assert run_command(argv) == 2
+        assert capsys.readouterr().err.startswith(f"stone_weathering: error: {what} is empty")
+    assert not out.exists() and not [o for o in bpy.data.objects if o.name.startswith("stone")]
+
+
+def test_a_sequence_step_that_is_the_input_is_refused_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 17, on Blender's path: a step file of --sequence that is the input is refused before
+    reading (it replaced the input with step 1)."""
+    src = tmp_path / "stone_1.stl"
+    src.write_bytes(inputs["stl"].read_bytes())
+    code = ext.operators.command_line.run([str(src), str(tmp_path / "stone.stl"), *FAST, "--sequence"])
+    said = capsys.readouterr()
+    assert code == 2 and "--sequence would write step 1 to" in said.err and "reading" not in said.out, said
+    assert src.read_bytes() == inputs["stl"].read_bytes()
+
+
+# ------------------------------------------------------ a fresh clone in a Blender that has no scipy of its own
+
+def test_a_fresh_clone_without_wheels_is_refused_in_one_line(inputs, tmp_path):
+    """Issue 19, item 18: the checkout's script in a Blender that cannot import scipy (a fresh clone brings no
+    wheels/, and no extension is installed) says in one line what to run instead, exit 2; it stopped with
+    `ModuleNotFoundError: No module named 'scipy'` from core/exposure.py (which Blender's --python follows
+    with exit 0). A real Blender runs the same case: scripts/real_blender.py's check h."""
+    clone = fresh_clone(tmp_path / "clone")
+    assert not (clone / "wheels").exists()
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST,
+                                        user=tmp_path / "user")
+    lines = stderr.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in stdout + stderr, (code, stdout[-2000:], stderr[-3000:])
+    assert lines[0].startswith("weather_file.py: error: this Blender cannot import scipy (No module named 'scipy')")
+    assert "blender -c stone_weathering INPUT OUTPUT" in lines[0] and not out.exists()
+
+
+def test_a_fresh_clone_borrows_the_installed_extensions_wheels(inputs, tmp_path):
+    """Issue 19, item 18: with the extension installed (here its files, wheels included, in the user's
+    user_default repository, where `blender --command extension install-file -r user_default` puts them),
+    the checkout's script on a fresh clone runs with the installed copy's wheels: Blender unpacks them for
+    the checkout's extension. A real Blender with the real zip runs it too: scripts/real_blender.py's check b."""
+    wheels = [w.removeprefix("./") for w in blender_manifest()["wheels"]]
+    have = [w for w in wheels if (ROOT / w).is_file()]
+    if len(have) != len(wheels):
+        pytest.skip(f"wheels/ holds {len(have)} of the manifest's {len(wheels)} wheels; "
+                    "run scripts/build_extension.py once")
+    user = tmp_path / "user"
+    installed = fresh_clone(user / "extensions" / "user_default" / "stone_weathering")
+    (installed / "wheels").mkdir()
+    for wheel in have:
+        (installed / wheel).symlink_to(ROOT / wheel)
+    clone = fresh_clone(tmp_path / "clone")
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST, user=user)
+    assert code == 0, (stdout[-2000:], stderr[-3000:])
+    mesh = trimesh.load(out, process=False)
+    assert mesh.is_watertight and len(mesh.faces) > 1000
+    site = user / "extensions" / ".local" / "lib" / "python{}.{}".format(*sys.version_info[:2]) / "site-packages"
+    assert (site / "scipy").is_dir() and (site / "skimage").is_dir(), sorted(p.name for p in site.parent.rglob("*"))
+
+
+def blender_manifest():
+    import tomllib
+
+    with open(ROOT / "blender_manifest.toml", "rb") as f:
+        return tomllib.load(f)
+
+
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):
-    return ext.command.options
+    import importlib
+
+    return importlib.import_module(f"{ext.__name__}.command.options")
 
 
 def test_defaults_are_the_operators(ext, scene):
-    """What core.options builds with no option is what the operator builds from a fresh scene's settings."""
+    """What the file command builds with no option is what the operator builds from a fresh scene's settings."""
     options = _options(ext)
     properties = ext.operators.properties
-    assert set(options.DEFAULTS) == set(properties.SETTING_NAMES)
     assert properties.weather_settings(scene.stone_weathering) == options.weather_settings(options.resolve())
 
 
-def test_ranges_and_defaults_are_the_properties(ext, scene):
-    options = _options(ext)
-    rna = scene.stone_weathering.bl_rna.properties
-    for name, (low, high) in options.RANGES.items():
-        if name in options.COMMAND_ONLY and name not in rna:
-            continue  # the command's own (how a job is split), not an operator property
-        assert (rna[name].hard_min, rna[name].hard_max) == (low, high), name
-    for name, default in options.DEFAULTS.items():
-        if name == "minerals":
+def test_the_schemas_defaults_are_a_fresh_scenes(ext, scene):
+    """core.schema's defaults are what Blender's properties hold on a fresh scene, the operator, a new
+    mineral row and the preferences, as Blender stores them (floats in single precision)."""
+    import importlib
+
+    schema, values = ext.core.schema, importlib.import_module(f"{ext.__name__}.command.values")
+    plain = ext.operators.properties.plain_value
+    settings = scene.stone_weathering
+    operator = bpy.ops.object.weather_stone.get_rna_type().properties
+    for s in (*schema.WEATHER, *schema.SCENE):
+        if s.type == schema.COLLECTION:
             continue
-        value = getattr(scene.stone_weathering, name)
-        assert ext.operators.properties.plain_value(value) == default, name
-        if name in options.ENUMS:
-            assert {i.identifier for i in rna[name].enum_items} == set(options.ENUMS[name]), name
-    mineral = ext.operators.properties.STONE_WEATHERING_PG_mineral.bl_rna.properties
-    for name, (low, high) in options.MINERAL_RANGES.items():
-        assert (mineral[name].hard_min, mineral[name].hard_max) == (low, high), name
+        assert plain(getattr(settings, s.name)) == values.stored(s, s.default), s.name
+        if s in schema.WEATHER:
+            rna = operator[s.name]
+            default = tuple(rna.default_array) if getattr(rna, "is_array", False) else rna.default
+            assert default == values.stored(s, s.default), s.name
+    rows = [{f: plain(getattr(m, f)) for f in schema.MINERAL_FIELDS} for m in settings.minerals]
+    assert rows == [dict(r) for r in values.DEFAULTS["minerals"]]
+    row = settings.minerals.add()
+    assert {f.name: plain(getattr(row, f.name)) for f in schema.MINERAL} == values.MINERAL_DEFAULTS
+    prefs = bpy.context.preferences.addons[ext.operators.preferences.ADDON_PACKAGE].preferences
+    for s in schema.PREFERENCES:  # the fixture sets the memory limit to 0, its default
+        assert getattr(prefs, s.name) == values.stored(s, s.default), s.name
+
+
+def test_every_setting_is_a_property_and_an_option(ext, scene):
+    """Each schema row is a property of the right holder, and the file command's option unless marked as
+    needing Blender (or as the command's own decision); no property is outside the schema."""
+    schema, options = ext.core.schema, _options(ext)
+    flags = {flag for action in options.build_parser()._actions for flag in action.option_strings}
+    settings = {p.identifier for p in scene.stone_weathering.bl_rna.properties} - {"rna_type", "name"}
+    operator = {p.identifier for p in bpy.ops.object.weather_stone.get_rna_type().properties} - {"rna_type"}
+    mineral = {p.identifier for p in ext.operators.properties.STONE_WEATHERING_PG_mineral.bl_rna.properties}
+    prefs = {p.identifier for p in ext.operators.preferences.STONE_WEATHERING_preferences.bl_rna.properties}
+    assert operator == set(schema.WEATHER_NAMES)
+    assert settings == {*schema.WEATHER_NAMES, *(s.name for s in schema.SCENE)} - {"name"}
+    assert mineral - {"rna_type"} == set(schema.MINERAL_FIELDS)
+    assert prefs - {"rna_type", "bl_idname"} == {s.name for s in schema.PREFERENCES}
+    for s in (*schema.WEATHER, *schema.COMMAND):
+        if s.command in (schema.OPTION, schema.COMMAND_ONLY):
+            assert s.flag in flags and {*s.aliases} <= flags, s.name
+            assert s.type == schema.COLLECTION or s.flag == "--" + s.name.replace("_", "-"), s.name
+        else:
+            assert s.command in (schema.BLENDER_ONLY, schema.NOT_AN_OPTION) and s.note, s.name
+            assert "--" + s.name.replace("_", "-") not in flags, s.name
+    for s in schema.COMMAND:
+        assert s.name not in operator
+    # What the issue lists as Blender-free reaches the command line.
+    for name in ("mode", "steps", "bubble_radius", "exposure_direction", "exposure_strength", "accessibility",
+                 "hollows", "materials", "interpolate", "tile_size"):
+        assert schema.setting(name).flag in flags, name
+
+
+def test_the_bake_operator_is_the_schemas(ext):
+    """The bake operator's properties are core.schema.BAKE's (the file command's --bake range and
+    docs/settings.md read them there); operators/bake.py still declares them itself, so this checks the two
+    agree until it builds them with operators.properties.annotations(schema.BAKE)."""
+    schema = ext.core.schema
+    rna = bpy.ops.object.weather_stone_bake.get_rna_type().properties
+    assert {p.identifier for p in rna} - {"rna_type"} == {s.name for s in schema.BAKE}
+    for s in schema.BAKE:
+        p = rna[s.name]
+        assert (p.name, p.description, p.default) == (s.label, s.description, s.default), s.name
+        if s.type == schema.INT:
+            assert (p.hard_min, p.soft_max) == (s.min, s.soft_max), s.name
+            assert p.hard_max == (s.max if s.max is not None else 2**31 - 1), s.name
+
+
+def test_directable_options_give_the_presets_mesh(ext, inputs, tmp_path, capsys):
+    """--mode cavernous --steps 5 ... on the command line weather as the same settings from a preset do."""
+    common = [*FAST, "--seed", "2", "--quiet"]
+    directed = ["--mode", "cavernous", "--steps", "5", "--bubble-radius", "3", "--exposure-strength", "0.5",
+                "--exposure-direction", "1", "0", "0", "--hollows", "darken"]
+    preset = tmp_path / "directed.py"
+    preset.write_text("\n".join([
+        "import bpy", "settings = bpy.context.scene.stone_weathering", "settings.mode = 'CAVERNOUS'",
+        "settings.steps = 5", "settings.bubble_radius = 3.0", "settings.exposure_strength = 0.5",
+        "settings.exposure_direction = (1.0, 0.0, 0.0)", "settings.hollows = 'DARKEN'", ""]), encoding="utf-8")
+    by_options, by_preset = tmp_path / "options.ply", tmp_path / "preset.ply"
+    run_ = ext.operators.command_line.run
+    assert run_([str(inputs["ply"]), str(by_options), *common, *directed]) == 0, capsys.readouterr().err
+    assert run_([str(inputs["ply"]), str(by_preset), *common, "--preset", str(preset)]) == 0, capsys.readouterr().err
+    plain = tmp_path / "plain.ply"
+    assert run_([str(inputs["ply"]), str(plain), *common]) == 0
+    a, b, c = (trimesh.load(str(p), process=False) for p in (by_options, by_preset, plain))
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    assert "accessibility" in a.metadata["_ply_raw"]["vertex"]["data"].dtype.names  # hollows ask for it
+    assert len(a.vertices) != len(c.vertices) or not np.array_equal(a.vertices, c.vertices)
 
 
 @pytest.mark.parametrize("preset", ["brick_wall", "granite", "limestone", "marble", "sandstone",
                                     "desert_tafoni", "sea_cliff"])
 def test_presets_are_the_operators(ext, scene, preset):
-    """A preset run by Blender's preset menu on the scene, and the same file read by core.options, give the
+    """A preset run by Blender's preset menu on the scene, and the same file read by command/, give the
     same settings; so do command-line options on top of it."""
     options = _options(ext)
     path = options.PRESET_FOLDER / f"{preset}.py"
@@ -261,18 +417,22 @@ def test_the_trimesh_path_gives_blenders_mesh(ext, inputs, slices, tmp_path, src
 
 
 def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
-    """With bpy importable, --no-blender takes the trimesh path (where --workers applies); Blender's own path
-    refuses the executor options."""
+    """With bpy importable, --no-blender takes the trimesh path, where --workers applies: with tiles of 8
+    every tile is a task that finishes in the worker process; Blender's own path refuses the executor
+    options."""
     out = tmp_path / "o.ply"
     code, stdout, stderr = run(inputs["stl"], out, *FAST, "--workers", "1", timeout=60)
     assert code == 2 and "--workers: only without Blender" in stderr, stderr
-    code, stdout, stderr = run(inputs["stl"], out, *FAST, "--no-blender", "--workers", "1")
-    assert code == 0 and "worker process(es)" in stdout, stdout + stderr
+    code, stdout, stderr, ran = run_counting_pool_tasks(inputs["stl"], out, *FAST, "--resolution", "40",
+                                                        "--tile-size", "8", "--no-blender", "--workers", "1",
+                                                        tasks=tmp_path / "tasks.json", without_bpy=False)
+    assert code == 0 and "tiles on 1 worker process(es)" in stdout, stdout + stderr
+    assert_tiles_ran_on_the_workers(ran, workers=1)
     assert trimesh.load(out, process=False).is_watertight
 
 
 def test_a_saved_preset_reads_as_its_settings(ext, scene, tmp_path):
-    """What the preset menu saves (operators.presets.preset_text) core.options reads back as those settings:
+    """What the preset menu saves (operators.presets.preset_text) command/ reads back as those settings:
     the writer and the ast reader agree on every line."""
     options = _options(ext)
     s = scene.stone_weathering
