@@ -7,16 +7,16 @@
 """
 from __future__ import annotations
 
+import os
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # Blender's --python puts no folder on sys.path
+import bootstrap  # noqa: E402  (first: the checkout's root and scripts/ on sys.path)
 
 from command import options  # noqa: E402
 from core import schema  # noqa: E402
 
+ROOT = bootstrap.ROOT
 DOC = ROOT / "docs" / "settings.md"
 
 TYPES = {schema.INT: "whole number", schema.FLOAT: "number", schema.BOOL: "on/off", schema.ENUM: "choice",
