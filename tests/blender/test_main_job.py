@@ -163,8 +163,9 @@ def test_blend_holds_every_result(job):
 
 def test_game_asset_is_baked_onto_its_low_poly_and_ages_along_the_timeline(job, paper):
     out, _ = job
+    # The maps are named after the baked object (operators.bake_run.map_path), not after its source.
     for key in ("normal", "occlusion", "colour", "depth"):
-        assert (out / "textures" / f"Column_{key}.png").is_file(), key
+        assert (out / "textures" / f"Column_baked_{key}.png").is_file(), key
     text = (out / "timings.txt").read_text()
     difference = [line for line in text.splitlines() if "mean absolute difference" in line]
     assert len(difference) == 1, text

@@ -191,7 +191,7 @@ def test_a_fresh_clone_without_wheels_is_refused_in_one_line(inputs, tmp_path):
     """Issue 19, item 18: the checkout's script in a Blender that cannot import scipy (a fresh clone brings no
     wheels/, and no extension is installed) says in one line what to run instead, exit 2; it stopped with
     `ModuleNotFoundError: No module named 'scipy'` from core/exposure.py (which Blender's --python follows
-    with exit 0). A real Blender runs the same case: scripts/real_blender.py's check h."""
+    with exit 0). A real Blender runs the same case: scripts/real_blender's check h."""
     clone = fresh_clone(tmp_path / "clone")
     assert not (clone / "wheels").exists()
     out = tmp_path / "out.ply"
@@ -207,7 +207,7 @@ def test_a_fresh_clone_borrows_the_installed_extensions_wheels(inputs, tmp_path)
     """Issue 19, item 18: with the extension installed (here its files, wheels included, in the user's
     user_default repository, where `blender --command extension install-file -r user_default` puts them),
     the checkout's script on a fresh clone runs with the installed copy's wheels: Blender unpacks them for
-    the checkout's extension. A real Blender with the real zip runs it too: scripts/real_blender.py's check b."""
+    the checkout's extension. A real Blender with the real zip runs it too: scripts/real_blender's check b."""
     wheels = [w.removeprefix("./") for w in blender_manifest()["wheels"]]
     have = [w for w in wheels if (ROOT / w).is_file()]
     if len(have) != len(wheels):
