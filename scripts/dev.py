@@ -7,6 +7,11 @@
                                                         Blender tests again on 5.2 LTS and 5.0
     python3.11 scripts/dev.py test --real-blender       ... and then scripts/real_blender.py: Debian's
                                                         Blender binary, headless and in a window
+    python3.11 scripts/dev.py build [--offline]         the extension's zips in dist/ (one per platform),
+                                                        built by scripts/build_extension.py with the
+                                                        newest line's venv, which has the bpy module
+
+Any python3 from 3.9 on may run this script: it finds the 3.11 and 3.13 interpreters itself.
 
 Each Blender line gets its own venv beside the checkout (.venv-bpy53, .venv-bpy52, .venv-bpy50,
 .venv-bpy42), made on first use from the matching Python and requirements-dev.txt, reused after.
@@ -134,13 +139,16 @@ def test(rest: list[str]) -> int:
 
 
 def main(argv) -> int:
-    if not argv or argv[0] not in ("demo", "test"):
+    if not argv or argv[0] not in ("demo", "test", "build"):
         print(__doc__)
         return 2
     command, rest = argv[0], argv[1:]
     try:
         if command == "demo":
             return run([venv_python(NEWEST), ROOT / "scripts" / "main_job.py", *rest])
+        if command == "build":
+            # build_extension.py needs bpy (it runs the extension tool that ships inside it).
+            return run([venv_python(NEWEST), ROOT / "scripts" / "build_extension.py", *rest])
         return test(rest)
     except Missing as e:
         print(f"[dev] {e}", file=sys.stderr)
