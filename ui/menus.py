@@ -9,7 +9,7 @@ from ..operators.weather_stone import OBJECT_OT_weather_stone
 
 
 class STONE_WEATHERING_MT_presets(bpy.types.Menu):
-    """Weathering presets: sandstone, granite, marble, limestone, brick wall and your own"""
+    """Weathering presets: sandstone, granite, marble, limestone, brick wall, sea cliff, desert tafoni and your own"""
 
     bl_idname = PRESET_MENU
     bl_label = "Weathering Presets"
