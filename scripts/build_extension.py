@@ -45,7 +45,7 @@ REQUIREMENTS = ROOT / "requirements-wheels.txt"
 WHEELS_DIR = ROOT / "wheels"
 DIST_DIR = ROOT / "dist"
 
-# Every CPython that a supported Blender runs (blender_version_min 4.2.0, no maximum): 4.2 to 5.0
+# Every CPython that a supported Blender runs (blender_version_min 4.2.0, max 5.4.0 exclusive): 4.2 to 5.0
 # embed 3.11; 5.1, 5.2 LTS and 5.3 embed 3.13, and so does Debian 13's blender 4.3 (the system Python).
 # Each platform's zip carries the wheels of every line: Blender unpacks only those whose tag matches the
 # running interpreter (bl_pkg/bl_extension_ops.py, _extensions_wheel_filter_for_this_system), and accepts

@@ -106,7 +106,10 @@ def test_manifest_declares_the_release_contract():
     assert set(manifest["platforms"]) == {"windows-x64", "linux-x64", "macos-arm64", "macos-x64"}
     assert manifest["permissions"]["files"]
     assert manifest["license"] and manifest["tagline"] and manifest["tags"]
-    assert "blender_version_max" not in manifest, "both Python lines ship in one zip; no upper bound"
+    # The exclusive maximum sits just above the newest line scripts/dev.py tests: bumping that line
+    # without the manifest (or the manifest past what is tested) fails here.
+    newest = re.search(r'Line\("(\d+)\.(\d+)"', (ROOT / "scripts" / "dev.py").read_text()).groups()
+    assert manifest["blender_version_max"] == f"{newest[0]}.{int(newest[1]) + 1}.0"
     names = [Path(w).name for w in manifest["wheels"]]
     assert len(set(names)) == len(names), "a wheel is listed twice"
     assert not any(n.startswith("numpy-") for n in names), "Blender ships numpy; never bundle it"
