@@ -9,6 +9,8 @@ in operators/properties.py) without the docs makes these tests fail, naming the 
 """
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests import doc_blocks as docs
@@ -93,3 +95,18 @@ def test_a_renamed_flag_is_caught():
     renamed = docs.command_flags() - {"--drop-fragments"}
     uses = docs.flag_uses("python scripts/weather_file.py a.stl b.ply --drop-fragments 0")
     assert [f for p, f in uses if f not in renamed] == ["--drop-fragments"]
+
+
+def test_pictures_exist_and_stay_small():
+    """Every picture the docs show is in the repository, a PNG under 300 KB (scripts/make_doc_images.py
+    writes them so), and every picture in docs/img is shown somewhere."""
+    shown = set()
+    for path in DOCS:
+        for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", path.read_text(encoding="utf-8")):
+            picture = (path.parent / target).resolve()
+            assert picture.is_file(), f"{path.relative_to(docs.ROOT)}: {target} does not exist"
+            assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f"{target} is not a PNG"
+            assert picture.stat().st_size < 300 * 1024, f"{target} is {picture.stat().st_size // 1024} KB"
+            shown.add(picture)
+    assert shown, "the README shows pictures"
+    assert set((docs.ROOT / "docs" / "img").glob("*.png")) <= shown, "a picture in docs/img is shown nowhere"
