@@ -12,14 +12,19 @@ only plain data crosses the pipe (dicts, tuples, arrays), so no Blender module i
 """
 from __future__ import annotations
 
+import asyncio
 import dataclasses
+import ipaddress
 import os
 import pickle
+import re
+import socket
 import struct
 import subprocess
 import sys
 import threading
 from collections import deque
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -72,7 +77,9 @@ class WeatherJob:
 
     memory_budget: bytes a job may use (None: the memory available), which also decides when a job runs
     in tiles; cluster: a Dask scheduler address (``tcp://host:8786``) whose workers run the tiles of a
-    tiled job, from the process that weathers (see :func:`cluster_executor`).
+    tiled job, from the process that weathers (see :func:`cluster_executor`): connected to only when a job
+    runs in tiles, so a dense one runs here whether or not the cluster is there; one that is not a
+    scheduler address is a WeatheringError here, before any work.
     """
 
     def __init__(self, inputs: Sequence, settings: WeatherSettings,
@@ -81,7 +88,7 @@ class WeatherJob:
         self.inputs = list(inputs)
         self.settings = settings
         self.memory_budget = memory_budget
-        self.cluster = cluster
+        self.cluster = check_cluster_address(cluster)  # a typo is refused before any work
         self.results: list[Optional[WeatheredMesh]] = [None] * len(self.inputs)
         self.error: Optional[BaseException] = None
         self.cancelled = False
@@ -109,7 +116,7 @@ class WeatherJob:
 
     def run(self) -> None:
         """Weather every input in this process; raises WeatheringError, MemoryError or Cancelled."""
-        executor, close = cluster_executor(self.cluster)
+        executor, close = cluster_executor(self.cluster, lazy=True)  # connected only if a job runs in tiles
         try:
             for index, item in enumerate(self.inputs):
                 if self._cancel.is_set():
@@ -284,28 +291,237 @@ def _receive(stream):
     return pickle.loads(data)
 
 
-def cluster_executor(address: str):
-    """(executor, close) for the tiles of a job: a Dask cluster's (``Client(address).get_executor()``) when
-    an address is given, else (None, a no-op): the tiles then run on threads here.
+# Seconds one connection to a cluster may take, the probe's and the Client's each: a scheduler that does not
+# answer is refused after this, never waited for.
+CONNECT_TIMEOUT = 20.0
+# The schemes of Dask's connections over TCP (the probe's); inproc:// is one process's own, and a job runs
+# in a child process.
+CLUSTER_SCHEMES = ("tcp", "tls", "ws", "wss")
+_HOST_NAME = re.compile(r"[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?(\.[A-Za-z0-9_]([A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?)*\.?")
+
+
+def check_cluster_address(address) -> str:
+    """The address stripped ("" for none), or a WeatheringError unless it is a Dask scheduler's,
+    ``[scheme://]host:port``: checked before any work, so a typo is one line, not Dask's traceback."""
+    text = (address or "").strip()
+    if text:
+        _endpoint(text)
+    return text
+
+
+def _endpoint(text: str) -> tuple[str, int]:
+    """(host, port) of a cluster address; a WeatheringError that says what is wrong with it."""
+
+    def refuse(why):
+        raise WeatheringError(f"the cluster address {text!r} is not a Dask scheduler address: {why}; give "
+                              "scheme://host:port (tcp://127.0.0.1:8786 is a scheduler on this machine), or "
+                              "clear it to run here")
+
+    if any(c.isspace() for c in text):
+        refuse("it has spaces in it")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text  # Dask's default scheme
+    if scheme.lower() in ("http", "https"):
+        refuse(f"{scheme}:// is a web page's (the dashboard's, port 8787 by default); the scheduler's is "
+               "tcp://, port 8786 by default")
+    if scheme not in CLUSTER_SCHEMES:
+        refuse(f"the scheme {scheme!r} is not one Dask connects to here ({', '.join(CLUSTER_SCHEMES)})")
+    if any(c in rest for c in "/?#@"):
+        refuse("only host:port may follow the scheme")
+    if rest.startswith("["):
+        host, bracket, tail = rest[1:].partition("]")
+        if not bracket:
+            refuse("the [ of an IPv6 address has no ]")
+        try:
+            ipaddress.IPv6Address(host)
+        except ValueError:
+            refuse(f"[{host}] is not an IPv6 address")
+        if tail and not tail.startswith(":"):
+            refuse("only :port may follow the ] of an IPv6 address")
+        port = tail[1:]
+    else:
+        host, colon, port = rest.rpartition(":")
+        if not colon:
+            host, port = rest, None
+        if ":" in host:
+            refuse("an IPv6 address goes in brackets: tcp://[::1]:8786")
+        if not host:
+            refuse("it has no host")
+        if not _HOST_NAME.fullmatch(host):
+            refuse(f"{host!r} is not a host name or an IP address")
+    if not port:
+        refuse("it has no port (a scheduler listens on 8786 unless told otherwise)")
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        refuse(f"the port {port!r} is not a whole number from 1 to 65535")
+    return host, int(port)
+
+
+def _cannot_connect(address: str, why: str) -> WeatheringError:
+    return WeatheringError(f"cannot connect to the cluster at {address}: {why}; check the address and that its "
+                           "scheduler runs, or clear it to run here")
+
+
+class ClusterExecutor(Executor):
+    """The tiles' executor on a Dask cluster, ``Client(address).get_executor()``, which connects at the
+    first task it is given (or at ``connect()``): a job that runs dense here never connects.
+
+    The Client runs on an event loop of this executor's own, on a thread it stops with it. It is
+    connected there under a timeout that covers the whole of it (Dask's own bounds the TCP connection
+    only, and waits for ever for a port that accepts and never answers), and closed by ``shutdown()``,
+    or at once when its connection fails: never by the garbage collector, whose ``__del__`` closing a
+    failed Client while the next one started has hung a job.
+    """
+
+    def __init__(self, address: str, timeout: Optional[float] = None):
+        self.address = check_cluster_address(address)
+        self.timeout = float(CONNECT_TIMEOUT if timeout is None else timeout)
+        self._lock = threading.Lock()
+        self._client = None
+        self._executor = None
+        self._loop: Optional[_LoopThread] = None
+        self._shut = False
+
+    def connect(self):
+        """The cluster's executor, connecting on the first call; a WeatheringError when it cannot."""
+        with self._lock:
+            if self._shut:
+                raise RuntimeError("cannot schedule new futures after shutdown")
+            if self._executor is None:
+                self._open()
+            return self._executor
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self.connect().submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Close the Client (its tasks with it) and stop its loop; each bounded by the timeout."""
+        with self._lock:
+            self._shut = True
+            client, loop = self._client, self._loop
+            self._client = self._executor = self._loop = None
+        if client is not None:
+            try:
+                client.close(timeout=self.timeout)
+            except Exception:  # noqa: BLE001 — a scheduler gone mid-close: stopping the loop ends the rest
+                pass
+        if loop is not None:
+            loop.stop(self.timeout)
+
+    def _open(self) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise WeatheringError(f"the cluster address {self.address!r} needs Dask, which is not installed in "
+                                  "this Python: pip install distributed into it, or clear the address to run "
+                                  "here") from None
+        _probe(self.address, self.timeout)
+        address, timeout = self.address, self.timeout
+
+        async def open_client():
+            # Made on its loop, so this coroutine holds it from the start and closes it on any failure.
+            client = Client(address, asynchronous=True, timeout=timeout, set_as_default=False)
+            try:
+                await asyncio.wait_for(client, timeout)
+            except BaseException:
+                await client.close(timeout=timeout)
+                raise
+            return client
+
+        loop = _LoopThread()
+        try:
+            # From any other thread the Client works synchronously, as Dask's clients on workers do.
+            self._client = loop.run(open_client(), 2 * timeout + 5)
+        except Exception as exc:  # noqa: BLE001 — whatever Dask raises, the user gets one line and nothing stays open
+            loop.stop(timeout)
+            why = f"no answer from a scheduler within {timeout:g} s" if isinstance(exc, TimeoutError) else _first_line(exc)
+            raise _cannot_connect(self.address, why) from None
+        self._loop = loop
+        self._executor = self._client.get_executor(pure=False)
+
+
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Refuse at once an address where nothing listens: Dask's Client retries a refused connection until
+    its timeout, so an artist would wait that long to read that no scheduler runs there."""
+    host, port = _endpoint(address)
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except socket.gaierror:
+        raise _cannot_connect(address, f"the host name {host!r} is not known") from None
+    except ConnectionRefusedError:
+        raise _cannot_connect(address, f"nothing listens on port {port} there (connection refused)") from None
+    except TimeoutError:
+        raise _cannot_connect(address, f"no answer within {timeout:g} s") from None
+    except OSError as exc:
+        raise _cannot_connect(address, exc.strerror or _first_line(exc)) from None
+
+
+class _LoopThread:
+    """An asyncio loop on a thread of its own, for one Client."""
+
+    def __init__(self):
+        started = threading.Event()
+        self.loop: Optional[asyncio.AbstractEventLoop] = None
+
+        async def main():
+            self.loop = asyncio.get_running_loop()
+            self._stop = asyncio.Event()
+            started.set()
+            await self._stop.wait()
+
+        def run():
+            try:
+                asyncio.run(main())
+            finally:
+                started.set()
+
+        self._thread = threading.Thread(target=run, name="stone-weathering Dask loop", daemon=True)
+        self._thread.start()
+        started.wait()
+
+    def run(self, coroutine, timeout: float):
+        """The coroutine's result, run on this loop; TimeoutError (the coroutine cancelled) after `timeout`."""
+        if self.loop is None:
+            coroutine.close()
+            raise RuntimeError("the event loop did not start")
+        future = asyncio.run_coroutine_threadsafe(coroutine, self.loop)
+        try:
+            return future.result(timeout)
+        except BaseException:
+            future.cancel()
+            raise
+
+    def stop(self, timeout: float) -> None:
+        if self._thread.is_alive() and self.loop is not None:
+            self.loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout)
+
+
+def cluster_executor(address: str, *, lazy: bool = False):
+    """(executor, close) for the tiles of a job: a :class:`ClusterExecutor` when an address is given (with
+    ``lazy``, connected at the first tile, so a dense job never connects; else now), else (None, a no-op):
+    the tiles then run on threads here. A WeatheringError for an address that is not a scheduler's (before
+    anything connects), or, when it connects, for one it cannot reach.
 
     Dask (``distributed``) is not shipped with the extension: Blender's Python must have it installed for
     a cluster to be used, and the message says so.
     """
-    address = (address or "").strip()
+    address = check_cluster_address(address)
     if not address:
         return None, lambda: None
-    try:
-        from distributed import Client
-    except ImportError:
-        raise WeatheringError(f"the cluster address {address!r} needs Dask, which is not installed in this "
-                              "Python: pip install distributed into it, or clear the address to run here") from None
-    try:
-        client = Client(address, timeout="20s")
-    except (OSError, TimeoutError) as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise WeatheringError(f"cannot connect to the cluster at {address}: {first}; check the address and "
-                              "that its scheduler runs, or clear it to run here") from None
-    return client.get_executor(pure=False), client.close
+    executor = ClusterExecutor(address)
+    if not lazy:
+        try:
+            executor.connect()
+        except BaseException:
+            executor.shutdown()
+            raise
+    return executor, executor.shutdown
 
 
 def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:
@@ -328,7 +544,7 @@ def child_main(stdin, out) -> None:
     inputs = request["inputs"]
     close = lambda: None  # noqa: E731
     try:
-        executor, close = cluster_executor(request.get("cluster", ""))
+        executor, close = cluster_executor(request.get("cluster", ""), lazy=True)
         for index, (name, vertices, triangles, voxel_size, hint, point_mask) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)

@@ -84,6 +84,75 @@ def test_a_missing_mask_is_refused_naming_what_there_is(cube, state):
     assert state() == before
 
 
+def all_one_mask(obj, kind):
+    """The whole stone painted (weight 1 everywhere): a mask that changes nothing, unless it is lost."""
+    if kind == "group":
+        obj.vertex_groups.new(name="all").add(range(len(obj.data.vertices)), 1.0, 'REPLACE')
+    else:
+        attribute = obj.data.attributes.new("all", 'FLOAT', 'POINT')
+        attribute.data.foreach_set("value", np.ones(len(obj.data.vertices), np.float32))
+
+
+@pytest.mark.parametrize("kind", ["group", "attribute"])
+@pytest.mark.parametrize("stack, culprit", [(("REMESH",), "Remesh"),
+                                            (("BEVEL", "REMESH", "TRIANGULATE"), "Remesh"),
+                                            (("TRIANGULATE", "REMESH"), "Remesh")])
+def test_a_mask_a_modifier_drops_is_refused_naming_the_modifier(cube, state, kind, stack, culprit):
+    """Issue 19, item 5: a Remesh under the stone rebuilds every vertex without the painted weights, which
+    then read as 0: an all-one mask weathered nothing and reported success."""
+    all_one_mask(cube, kind)
+    for kind_of_modifier in stack:
+        cube.modifiers.new(kind_of_modifier.title(), kind_of_modifier)
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(mask="all")
+    message = str(caught.value).strip()
+    what = "vertex group" if kind == "group" else "point attribute"
+    assert message == (f"Error: 'Cube': the mask {what} 'all' is on the object, but its modifier '{culprit}' "
+                       "removes it from the evaluated mesh that is weathered; apply the modifier and paint the "
+                       "mask on the result, or turn the modifier off")
+    assert state() == before
+    assert all(m.show_viewport for m in cube.modifiers)  # the stack was switched back as it was
+
+
+@pytest.mark.parametrize("kind", ["group", "attribute"])
+def test_a_mask_the_modifiers_keep_still_says_where(cube, kind):
+    """No false alarm: Bevel and Triangulate carry the weights over to the vertices they make."""
+    if kind == "group":
+        top_half_group(cube, "top")
+    else:
+        co = np.empty(len(cube.data.vertices) * 3, np.float32)
+        cube.data.vertices.foreach_get("co", co)
+        top = (co.reshape(-1, 3)[:, 2] > 0).astype(np.float32)
+        cube.data.attributes.new("top", 'FLOAT', 'POINT').data.foreach_set("value", top)
+    cube.modifiers.new("Bevel", 'BEVEL')
+    cube.modifiers.new("Triangulate", 'TRIANGULATE')
+    assert bpy.ops.object.weather_stone(mask="top") == {'FINISHED'}
+    top, bottom = depth_by_height(bpy.data.objects["Cube_weathered"])
+    assert top > 0.003 and bottom < 0.1 * top
+
+
+@pytest.mark.parametrize("domain, data_type, what", [
+    ('FACE', 'FLOAT', "a Face attribute of type Float"),
+    ('EDGE', 'FLOAT', "an Edge attribute of type Float"),
+    ('CORNER', 'FLOAT_COLOR', "a Face Corner attribute of type Color"),
+    ('POINT', 'INT', "a Point attribute of type Integer"),
+    ('POINT', 'BOOLEAN', "a Point attribute of type Boolean"),
+    ('POINT', 'FLOAT_VECTOR', "a Point attribute of type Vector"),
+])
+def test_a_mask_attribute_of_the_wrong_kind_is_refused_saying_what_it_is(cube, state, domain, data_type, what):
+    """Issue 19, item 12: it was reported as missing, beside a list of what there is that left it out."""
+    cube.data.attributes.new("wet", data_type, domain)
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(mask="wet")
+    message = str(caught.value).strip()
+    assert message == (f"Error: 'Cube': the mask 'wet' is {what}; a mask must be a point-domain float or colour "
+                       "attribute, or a vertex group: convert it (Attributes ▸ Convert Attribute), or paint a "
+                       "vertex group")
+    assert state() == before
+
+
 def test_rain_from_a_sun_lamp_wears_the_side_it_shines_on(cube):
     bpy.ops.object.light_add(type='SUN')
     sun = bpy.context.active_object
@@ -110,6 +179,32 @@ def test_a_weather_object_that_is_gone_is_refused(cube, state):
     with pytest.raises(RuntimeError, match="Weather Object 'Sun' is gone"):
         bpy.ops.object.weather_stone(exposure_strength=0.5, exposure_object="Sun")
     assert state() == before
+
+
+@pytest.mark.parametrize("where", ["new", "turned", "nowhere"])
+def test_a_weather_object_in_another_scene_is_refused_naming_that_scene(cube, state, where):
+    """Issue 19, item 11: only this scene is evaluated, so another scene's lamp has a stale transform (a new
+    one's reads as rain from above); it is refused before anything is read, saying where it is."""
+    other = bpy.data.scenes.new("Elsewhere")
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", 'SUN'))
+    if where != "nowhere":
+        other.collection.objects.link(sun)
+    if where == "turned":
+        sun.rotation_euler = Euler((np.pi, 0.0, 0.0))  # shines up: rain from below
+        other.view_layers[0].update()
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(exposure_strength=1.0, exposure_object="Sun")
+    message = str(caught.value).strip()
+    assert "\n" not in message
+    assert message.startswith("Error: the Weather Object 'Sun' is not in this scene ('Scene'; "), message
+    assert ("it is in no scene)" if where == "nowhere" else "it is in scene 'Elsewhere')") in message, message
+    assert state() == before
+    # linked into this scene too, it is used, turned as it is
+    bpy.context.scene.collection.objects.link(sun)
+    assert bpy.ops.object.weather_stone(exposure_strength=1.0, exposure_object="Sun") == {'FINISHED'}
+    top, bottom = depth_by_height(bpy.context.active_object)
+    assert bottom >= 2 * top if where == "turned" else top >= 2 * bottom
 
 
 @pytest.mark.parametrize("mode", ['SPHEROIDAL', 'CAVERNOUS'])
@@ -143,6 +238,30 @@ def test_moss_in_the_hollows_reads_a_labelled_accessibility_attribute(ext, cube)
     # the moss mix reaches the surface's colour
     principled = next(n for n in material.node_tree.nodes if n.type == 'BSDF_PRINCIPLED')
     assert principled.inputs["Base Color"].links[0].from_node.name == "Moss in hollows"
+
+
+@pytest.mark.parametrize("hollows", ['MOSS', 'DARKEN'])
+def test_hollows_with_the_sources_materials_are_refused_and_leave_nothing(cube, state, hollows):
+    """Issue 19, item 6: Materials: Source puts the source's materials on the result, so the StoneWeathering
+    variant that draws the hollows went unused: the job reported success, the hollows were nowhere and
+    "StoneWeathering Moss" was left in the file. Refused, naming the fix, with nothing made."""
+    before = state()
+    with pytest.raises(RuntimeError) as caught:
+        bpy.ops.object.weather_stone(hollows=hollows, materials='SOURCE')
+    name = hollows.title()
+    assert str(caught.value).strip() == (
+        f"Error: 'Cube': Hollows ({name}) needs Materials: Minerals: it is drawn by the StoneWeathering material, "
+        "and Materials: Source gives the result the source's own ('Material'); set Materials to Minerals, or "
+        "Hollows to None")
+    assert state() == before  # no "StoneWeathering Moss" (state() lists every material)
+
+
+def test_hollows_with_materials_source_on_a_source_without_materials_get_the_stone_material(cube):
+    """A source with no material gives StoneWeathering under Materials: Source too: its hollows work."""
+    cube.data.materials.clear()
+    assert bpy.ops.object.weather_stone(hollows='MOSS', materials='SOURCE') == {'FINISHED'}
+    result = bpy.context.active_object
+    assert [slot.material.name for slot in result.material_slots] == ["StoneWeathering Moss"]
 
 
 def test_no_accessibility_unless_asked(cube):
