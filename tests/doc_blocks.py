@@ -170,18 +170,17 @@ def program_flags(program: str) -> frozenset[str]:
 @lru_cache(maxsize=None)
 def properties() -> frozenset[str]:
     """Every property an operator, the scene or object settings, a mineral or the preferences declare
-    (class annotations ``name: SomethingProperty(...)`` in operators/)."""
+    (class annotations that are calls, ``name: SomethingProperty(...)``, in operators/)."""
     names = set()
     for path in sorted((ROOT / "operators").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ClassDef):
                 for item in node.body:
+                    # Blender's properties are the only annotations that are calls: `x: IntProperty(...)`,
+                    # or a helper that returns one (`resolution: _resolution(min=...)`).
                     if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name) \
                             and isinstance(item.annotation, ast.Call):
-                        func = item.annotation.func
-                        name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
-                        if name.endswith("Property"):
-                            names.add(item.target.id)
+                        names.add(item.target.id)
     return frozenset(names)
 
 
