@@ -2,6 +2,11 @@
 
     python3.11 scripts/dev.py demo --size 320 --samples 16 --scenes defaults,bell,fig8,fig10,doll,directed
     .venv-bpy53/bin/python scripts/make_doc_images.py [--renders out/paper/renders] [--out docs/img]
+                                                      [--panel out/real_blender/d_panel.png]
+
+The panel picture (docs/img/panel.png) comes from the real-window check instead (`scripts/dev.py test
+--real-blender`, check d: the sidebar of Debian's Blender after a job, cropped to the UI region); it is
+written only when that screenshot exists.
 
 Any Python with Pillow runs it (no Blender). The committed pictures come from exactly that demo run
 (320-px renders, 16 Cycles samples: the full demo's 480 px / 24 samples take twice as long and are
@@ -71,12 +76,24 @@ def main(argv=None) -> int:
     parser.add_argument("--renders", type=Path, default=ROOT / "out" / "paper" / "renders",
                         help="the demo's renders (default out/paper/renders)")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "img", help="default docs/img")
+    parser.add_argument("--panel", type=Path, default=ROOT / "out" / "real_blender" / "d_panel.png",
+                        help="the real-window check's sidebar screenshot (default out/real_blender/d_panel.png)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    for name, (tile, columns, cells) in SHEETS.items():
-        path = args.out / f"{name}.png"
-        picture = sheet(args.renders, tile, columns, cells)
-        picture.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.FLOYDSTEINBERG) \
+    dithered = Image.Dither.FLOYDSTEINBERG  # renders: smooth shading; the UI's flat colours need none
+    written = [(f"{name}.png", sheet(args.renders, tile, columns, cells), dithered)
+               for name, (tile, columns, cells) in SHEETS.items()]
+    if args.panel.is_file():
+        with Image.open(args.panel) as shot:
+            panel = shot.convert("RGB")
+        if panel.width > 360:  # Blender's UI at 1:1 reads well; only a wide sidebar is scaled down
+            panel = panel.resize((360, round(panel.height * 360 / panel.width)), Image.Resampling.LANCZOS)
+        written.append(("panel.png", panel, Image.Dither.NONE))
+    else:
+        print(f"make_doc_images: no {args.panel} (the real-window check makes it): panel.png left as it is")
+    for filename, picture, dither in written:
+        path = args.out / filename
+        picture.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=dither) \
             .save(path, optimize=True)
         size = path.stat().st_size
         if size > LIMIT:
