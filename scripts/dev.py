@@ -84,9 +84,14 @@ class Missing(Exception):
     pass
 
 
-def venv_python(line: Line) -> Path:
+def venv_path(line: Line) -> Path:
     venv = ROOT / f".venv-bpy{line.name.replace('.', '')}"
-    python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    return venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+
+
+def venv_python(line: Line) -> Path:
+    python = venv_path(line)
+    venv = python.parent.parent
     stamp = venv / "requirements.stamp"
     wanted = "\n".join((line.python, line.bpy, line.numpy, (ROOT / "requirements-dev.txt").read_text()))
     if python.exists() and stamp.exists() and stamp.read_text() == wanted:
@@ -123,6 +128,13 @@ def test(rest: list[str]) -> int:
     # Under the test command a skip that hides a broken set-up (no bpy, no package index) is a failure.
     env = dict(os.environ, STONE_WEATHERING_STRICT="1")
     started = time.monotonic()
+    # Say every missing interpreter before downloading anything (a venv is 0.5 GB of wheels).
+    missing = sorted({line.python for line in LINES if not venv_path(line).exists() and find_python(line.python) is None})
+    if missing:
+        raise Missing(f"the test command needs Python {' and '.join(missing)} and found no "
+                      f"{', '.join('python' + v for v in missing)} on PATH, in ~/.pyenv, ~/.local/share/uv or "
+                      f"~/.asdf. Install it (for example `uv python install {missing[0]}` or `pyenv install "
+                      f"{missing[0]}`) or point STONE_WEATHERING_PYTHON{missing[0].replace('.', '')} at it.")
     pythons = {line: venv_python(line) for line in LINES}
     outcomes = [("ruff", lint(pythons[NEWEST]))]
     for line in LINES:
