@@ -46,7 +46,9 @@ def scratch(tmp_path_factory):
     user = folder / "user"
     (user / "extensions" / "user_default").mkdir(parents=True)
     os.symlink(ROOT, user / "extensions" / "user_default" / "stone_weathering", target_is_directory=True)
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(user))
+    # PWD as a shell's `cd` sets it: Blender 4.2 resolves a relative path against $PWD, not the process's
+    # working directory, so without it `save_as_mainfile(filepath='scene.blend')` lands in pytest's folder.
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(user), PWD=str(folder))
     stone = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
     stone.export(folder / "statue.stl")
     stone.export(folder / "statue.obj")
@@ -54,7 +56,7 @@ def scratch(tmp_path_factory):
     trimesh.creation.box(extents=(2.0, 0.4, 1.2)).export(folder / "wall.obj")
     made = subprocess.run([sys.executable, "-c", "import bpy; bpy.ops.wm.save_as_mainfile(filepath='scene.blend')"],
                           cwd=folder, env=env, capture_output=True, text=True, timeout=300)
-    assert made.returncode == 0, made.stderr[-2000:]
+    assert made.returncode == 0 and (folder / "scene.blend").is_file(), made.stdout[-2000:] + made.stderr[-2000:]
     return folder, env
 
 
