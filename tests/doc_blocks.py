@@ -88,6 +88,23 @@ def prose(path: Path) -> list[tuple[int, str]]:
     return _split(path)[1]
 
 
+def prose_paragraphs(path: Path) -> list[tuple[int, str]]:
+    """Prose outside fences as (first line, text) per paragraph, so a code span broken over two lines
+    is read whole."""
+    out, start, lines, last = [], None, [], None
+    for number, line in prose(path):
+        if line.strip() and last is not None and number == last + 1:
+            lines.append(line)
+        else:
+            if lines:
+                out.append((start, " ".join(lines)))
+            start, lines = number, ([line] if line.strip() else [])
+        last = number
+    if lines:
+        out.append((start, " ".join(lines)))
+    return out
+
+
 def property_paragraphs(path: Path) -> list[tuple[int, str]]:
     return _split(path)[2]
 

@@ -37,7 +37,7 @@ def _flag_problems(path):
         if block.lang in ("sh", "bash", "shell", "console", "", "text", "powershell", "bat"):
             for k, line in enumerate(docs.shell_lines(block.text)):
                 check(f"{block.where()}+{k + 1}", line)
-    for number, line in docs.prose(path):
+    for number, line in docs.prose_paragraphs(path):
         where = f"{path.relative_to(docs.ROOT)}:{number}"
         for span in docs.inline_spans(line):
             check(where, span)
@@ -57,7 +57,7 @@ def _property_problems(path):
     known = docs.properties() | {i.split(".", 1)[1] for i in docs.operator_ids() if "." in i}
     problems = []
     texts = [(b.where(), b.text) for b in docs.blocks(path) if b.lang in ("python", "py", "sh", "bash", "")]
-    texts += [(f"{path.relative_to(docs.ROOT)}:{n}", span) for n, line in docs.prose(path)
+    texts += [(f"{path.relative_to(docs.ROOT)}:{n}", span) for n, line in docs.prose_paragraphs(path)
               for span in docs.inline_spans(line)]
     for where, text in texts:
         problems += [f"{where}: {name} is no operator or scene property" for name in docs.property_uses(text)
