@@ -120,6 +120,9 @@ BLENDER_FLAGS = {"--background", "--python", "--python-expr", "--command", "--fa
                  "--version", "--addons", "--python-exit-code", "--debug-python", "--online-mode",
                  "--offline-mode"}
 PYTEST_FLAGS = {"--lf", "--ff", "--maxfail", "--durations", "--collect-only", "--no-header"}
+# What the docs write for "the option of a setting" in general (docs/ARCHITECTURE.md).
+PLACEHOLDER_FLAGS = {"--name-with-dashes"}
+FILE_SUFFIXES = {"py", "md", "toml", "txt", "json", "png", "csv"}
 # Programs whose flags are theirs, not this project's: their lines are not checked.
 EXTERNAL = {"pip", "pip3", "apt", "apt-get", "debootstrap", "uv", "pyenv", "brew", "winget", "git",
             "chroot", "curl", "tar", "du", "blender_ext.py", "choco", "xcode-select", "mount"}
@@ -132,6 +135,10 @@ def _literal_flags(files) -> set[str]:
     for path in files:
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
+            # A flag a script reads by hand: `"--check" in argv`.
+            if isinstance(node, ast.Compare) and isinstance(node.left, ast.Constant) \
+                    and isinstance(node.left.value, str) and node.left.value.startswith("--"):
+                flags.add(node.left.value)
             if isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "add_argument":
                 names = [a.value for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
                 optional = any("BooleanOptionalAction" in ast.dump(k.value) for k in node.keywords
@@ -167,13 +174,13 @@ def command_flags() -> frozenset[str]:
 def all_flags() -> frozenset[str]:
     ours = _literal_flags(sorted((ROOT / "scripts").rglob("*.py")) + sorted((ROOT / "benchmarks").glob("*.py")))
     dev = set(re.findall(r'"(--[a-z][a-z0-9-]*)"', (ROOT / "scripts" / "dev.py").read_text(encoding="utf-8")))
-    return frozenset(ours | dev | command_flags() | BLENDER_FLAGS | PYTEST_FLAGS)
+    return frozenset(ours | dev | command_flags() | BLENDER_FLAGS | PYTEST_FLAGS | PLACEHOLDER_FLAGS)
 
 
 @lru_cache(maxsize=None)
 def program_flags(program: str) -> frozenset[str]:
     if program in ("command", "weather_file"):
-        return command_flags()
+        return command_flags() | PLACEHOLDER_FLAGS
     if program == "blender":
         return frozenset(BLENDER_FLAGS)
     if program == "pytest":
@@ -186,9 +193,13 @@ def program_flags(program: str) -> frozenset[str]:
 
 @lru_cache(maxsize=None)
 def properties() -> frozenset[str]:
-    """Every property an operator, the scene or object settings, a mineral or the preferences declare
-    (class annotations that are calls, ``name: SomethingProperty(...)``, in operators/)."""
-    names = set()
+    """Every property an operator, the scene or object settings, a mineral or the preferences declare:
+    the rows of core/schema.py that are Blender properties (not the command's own options), and any class
+    annotation in operators/ that is a call (``name: SomethingProperty(...)``)."""
+    from core import schema
+
+    names = {s.name for group in ("WEATHER", "SCENE", "MINERAL", "BAKE", "PREFERENCES")
+             for s in getattr(schema, group, ())}
     for path in sorted((ROOT / "operators").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ClassDef):
@@ -296,9 +307,9 @@ def property_uses(text: str) -> list[str]:
     names = []
     for call in ("weather_stone", "weather_stone_bake"):
         names += _call_keywords(text, call)
-    # (not a file name: core/settings.py)
+    # (not a file name: core/settings.py, docs/settings.md)
     names += [n for n in re.findall(r"(?<![\w\"'/])(?:stone_weathering|settings)\.([a-z_][a-z0-9_]*)(?![\w(])", text)
-              if n != "py"]
+              if n not in FILE_SUFFIXES]
     return names
 
 

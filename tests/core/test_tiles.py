@@ -15,7 +15,8 @@ import core.job.run
 from core.job.plan import (SPARSE_TILES, cube_bounds, estimate_tiled, halo_widths, is_closed, sparse_plan,
                            tile_counts)
 from core.job.run import weather_mesh
-from core.job.tiled.driver import weather_tiled
+from core.job.tiled.driver import weather_tiled, workers_for
+from core.job.tiled.task import TileTask, run_tile
 
 
 def edge_keys(vertices, grid):
@@ -200,7 +201,7 @@ def _mesh(m):
     return m.vertices, m.faces
 
 
-def test_any_executor_and_progress_per_tile_and_cancel():
+def test_any_executor_and_progress_per_tile():
     settings = WeatherSettings(resolution=40, radius=2, iterations=1)
     mesh = trimesh.creation.icosphere(2, 1.0)
     seen = []
@@ -211,12 +212,53 @@ def test_any_executor_and_progress_per_tile_and_cancel():
     assert sum("tile" in m for _, m in seen) == tiled.stats["tiles"]["processed"]
     assert [f for f, _ in seen] == sorted(f for f, _ in seen)
 
+
+
+def test_a_cancel_cancels_the_tiles_not_yet_started_on_the_callers_executor():
+    """Cancelled from the progress callback after the first tile: the tiles still queued on the caller's
+    executor are cancelled and never run, nothing more is submitted, and the call returns at once.
+
+    The executor is the caller's (weather_tiled does not shut it down, so only its own cancel stops the
+    queue): two threads, and every tile after the first waits at its start until the test lets it go,
+    so when the callback raises, two tiles are running and the others of the window wait in the queue."""
+    import threading
+    import time
+
+    settings = WeatherSettings(resolution=40, radius=2, iterations=1)
+    mesh = trimesh.creation.icosphere(2, 1.0)
+    go = threading.Event()
+    started, submitted = [], []
+
+    class Gated(ThreadPoolExecutor):
+        def submit(self, fn, /, *args, **kwargs):
+            def run():
+                started.append(args[0].index)
+                if len(started) > 1:
+                    go.wait(60)
+                return fn(*args, **kwargs)
+
+            future = super().submit(run)
+            submitted.append(future)
+            return future
+
     def cancel(fraction, message):
         if message.startswith("tile"):
             raise Cancelled()
 
-    with pytest.raises(Cancelled):
-        weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, progress=cancel)
+    pool = Gated(max_workers=2)
+    try:
+        clock = time.perf_counter()
+        with pytest.raises(Cancelled):
+            weather_tiled(mesh.vertices, mesh.faces, settings, tile_size=16, executor=pool, progress=cancel)
+        seconds = time.perf_counter() - clock
+    finally:
+        go.set()
+        pool.shutdown(wait=True)
+    queued = [f for f in submitted if f.cancelled()]
+    # the window is two tiles per worker: one finished, two held at their start, at least one queued
+    assert len(submitted) == 2 * workers_for(pool) == 4
+    assert len(queued) >= 1 and len(started) == len(submitted) - len(queued) <= 3
+    assert seconds < 10, seconds  # it did not wait for the held tiles (a loose bound, not a timing race)
 
 
 def test_the_tile_function_runs_in_another_process():
@@ -230,13 +272,69 @@ def test_the_tile_function_runs_in_another_process():
     assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, settings), tiled, mesh)
 
 
-def test_the_halo_covers_every_reach():
-    w = halo_widths(WeatherSettings(radius=3, iterations=2, smoothing=1.0), 0.01)
-    # r = 3, widest mineral 1.5·3 + 0.33·3 = 5.49 → 6: 3 + 6 + 1 per iteration; blur 3 + 3 for the mesh
-    assert (w["iteration"], w["mesh"]) == (10, 6)
-    # the deepest vertex: 2 iterations of 6, what the blur moves the surface by, and 3 more
-    assert w["depth"] == 2 * 6 + 3 + 3
-    assert w["halo"] == max(6 + 2 * 10, max(6, w["depth"] + 1) + voxelise.SDF_REACH)
+def lattice_corners(keys, shape):
+    """The lower corner of each vertex's lattice edge, from edge_keys / TileResult.keys."""
+    c = np.asarray(keys) // 3
+    return np.stack([c // (shape[1] * shape[2]), (c // shape[2]) % shape[1], c % shape[2]], axis=1)
+
+
+def tile_alone_is_dense(mesh, settings, dense, lo, hi, halo) -> bool:
+    """Whether one tile, cube lo..hi, run alone (run_tile on the TileTask weather_tiled would make, its
+    box grown by `halo`) gives the dense job's vertices, minerals and depths on the lattice edges whose
+    lower corner lies in its cube (the cube's own; a tile also makes the edges on its upper faces)."""
+    h = dense.stats["voxel_size"]
+    p, grid = voxelise.index_triangles(mesh.vertices, mesh.faces, voxel_size=h)
+    shape = np.asarray(grid.shape)
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    box_lo, box_hi = np.maximum(lo - halo, 0), np.minimum(hi + halo, shape)
+    near = voxelise.triangles_near(p, box_lo, box_hi)
+    lower, upper = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    job = TileTask(tuple(int(x) for x in lo // 8), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                        tuple(int(x) for x in box_lo), tuple(int(x) for x in box_hi), grid, p[near], settings,
+                        (tuple(map(float, lower)), tuple(map(float, upper))), halo_widths(settings, h), False)
+    got = run_tile(job)
+
+    def own(keys):
+        corner = lattice_corners(keys, shape)
+        return np.all((corner >= lo) & (corner < hi), axis=1)
+
+    kd = edge_keys(dense.vertices, grid)
+    want = own(kd)
+    assert want.sum() > 20, "the cube must hold surface for the comparison to mean anything"
+    if got.keys is None:
+        return False
+    mine = own(got.keys)
+    if not np.array_equal(np.sort(kd[want]), np.sort(got.keys[mine])):
+        return False
+    od, ot = np.argsort(kd[want]), np.argsort(got.keys[mine])
+    return bool(np.abs(dense.vertices[want][od] - got.vertices[mine][ot]).max() <= 1e-6
+                and np.array_equal(dense.mineral_index[want][od], got.mineral[mine][ot])
+                and np.abs(dense.depth[want][od] - got.depth[mine][ot]).max() <= 1e-6)
+
+
+@pytest.mark.parametrize("radius, iterations, smoothing", [(1.5, 1, 0.5), (2, 3, 0.5), (3, 2, 1.0)])
+def test_the_halo_holds_what_a_tile_needs(radius, iterations, smoothing):
+    """The halo against what a tile needs, found by trying: a tile of 8 where a sphere's surface crosses it
+    (its box stays inside the grid on every side but +x, beyond the surface) is run alone with halos
+    from 0 up until its part of the mesh is the dense job's. That halo is the independent figure:
+    the tile needs one (with a voxel less it differs from the dense mesh), and halo_widths' is at least
+    it, and gives the dense mesh too.
+
+    halo_widths bounds each reach for every shape and random field, so on this sphere it is 3-4 times what
+    the tile needs (19 for 6, 28 for 7, 29 for 8 when this was written); the whole tiled jobs against the
+    dense ones are the tests above."""
+    mesh = trimesh.creation.icosphere(4, 1.0)
+    settings = WeatherSettings(resolution=64, radius=radius, iterations=iterations, smoothing=smoothing,
+                               drop_fragments=0.0, seed=1)
+    dense = weather_mesh(mesh.vertices, mesh.faces, settings)
+    assert dense.stats["grid_shape"] == (71, 71, 71)
+    lo, hi = (60, 30, 30), (68, 38, 38)
+    halo = halo_widths(settings, dense.stats["voxel_size"])["halo"]
+    needed = next((k for k in range(halo + 1) if tile_alone_is_dense(mesh, settings, dense, lo, hi, k)), None)
+    assert needed is not None, f"even halo_widths' halo of {halo} does not give the dense mesh"
+    print(f"halo {halo}, needed {needed}")
+    assert needed > 0  # the case needs a halo: with needed - 1 the tile's mesh is not the dense one
+    assert tile_alone_is_dense(mesh, settings, dense, lo, hi, halo)
 
 
 def test_an_open_mesh_runs_every_tile_and_still_matches():
@@ -313,12 +411,9 @@ def test_weather_mesh_runs_in_tiles_when_asked_or_when_the_dense_job_does_not_fi
     auto = weather_mesh(mesh.vertices, mesh.faces, big, memory_budget=budget)
     assert "tiles" in auto.stats
     assert_same_mesh(weather_mesh(mesh.vertices, mesh.faces, big), auto, mesh)
-    # the estimate gives the figures of the job that runs: tiled under that budget, dense under a large one
-    assert (estimate(lower, upper, big, budget=budget).peak_bytes
-            == estimate_tiled(big_grid, big, budget=budget).peak_bytes)
-    assert estimate(lower, upper, settings).peak_bytes == estimate(lower, upper, settings, budget=2**40).peak_bytes
-    assert estimate(lower, upper, replace(settings, tile_size=16)).peak_bytes == estimate_tiled(
-        grid, settings, tile_size=16).peak_bytes
+    # the estimate is of the job's own grid; the memory dense and tiled jobs really use (under a budget too)
+    # is measured against their estimates in test_memory_estimate.py
+    assert estimate(lower, upper, settings).grid_shape == dense.stats["grid_shape"]
     # a budget below the fixed part neither fits, and the small grid's tiles would need more than it: the
     # job (and its estimate) stays dense (issue 19, item 13: the smaller plan is quoted, and runs)
     budget = 40 * 2**20
