@@ -330,11 +330,13 @@ DEFAULT_MINERALS = (
 # The bake operator's properties (object.weather_stone_bake, operators/bake.py): maps of a result baked onto
 # a copy of its source. The file command's --bake SIZE is `size`; the rest it leaves at their defaults.
 BAKE = (
-    Setting("size", INT, 2048, "Size", "Width and height of each map in pixels", "bake", min=8, soft_max=8192,
-            max=16384, command=NOT_AN_OPTION, note="the file command's --bake SIZE"),
+    Setting("size", INT, 2048, "Size", "Width and height of each map in pixels (8 to 16384)", "bake", min=8,
+            soft_max=8192, max=16384, refused_not_clamped=True, command=NOT_AN_OPTION,
+            note="the file command's --bake SIZE"),
     Setting("directory", STRING, "//textures/", "Folder",
-            "Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
-            "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+            "Where the maps are written, named after the baked object: <name>_normal.png, _occlusion.png, "
+            "_colour.png and _depth.png; // is the .blend's folder (the current working directory for a file "
+            "never saved)",
             "bake", subtype='DIR_PATH', command=NOT_AN_OPTION,
             note="the file command writes them beside OUTPUT, in <name>_maps/"),
     Setting("samples", INT, 16, "Samples", "Cycles samples per texel (the occlusion map's noise)", "bake",

@@ -314,7 +314,10 @@ def test_the_bake_operator_is_the_schemas(ext):
     for s in schema.BAKE:
         p = rna[s.name]
         assert (p.name, p.description, p.default) == (s.label, s.description, s.default), s.name
-        if s.type == schema.INT:
+        if s.type == schema.INT and s.refused_not_clamped:  # the operator refuses it, naming the range
+            assert (p.hard_min, p.hard_max) == (-2**31, 2**31 - 1), s.name
+            assert (p.soft_min, p.soft_max) == (s.min, s.soft_max), s.name
+        elif s.type == schema.INT:
             assert (p.hard_min, p.soft_max) == (s.min, s.soft_max), s.name
             assert p.hard_max == (s.max if s.max is not None else 2**31 - 1), s.name
 
