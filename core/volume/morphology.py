@@ -316,3 +316,127 @@ def _as_se(se) -> np.ndarray:
     if offsets.size and not np.all(np.asarray(offsets) == np.round(offsets)):
         raise WeatheringError("a structuring element's offsets must be whole voxels")
     return offsets.astype(np.int64)
+
+
+# --- Anisotropic structuring elements (issue 24): an ellipsoid elongated along the bedding planes ---------
+
+#: The largest anisotropy accepted either way (an ellipsoid up to 8 times longer along the bedding than
+#: across it, or across than along).
+MAX_ANISOTROPY = 8.0
+#: Relative slack on the squared radius of an ellipsoid: its squared lengths are not integers, and the
+#: distance transform's float32 sums must not flip an offset lying on the surface.
+_ELLIPSOID_SLACK = 1e-5
+
+
+class Ellipsoid:
+    """The metric of an ellipsoidal SE: q(v) = w_along² |v|² + (w_across² − w_along²)(v·n)², n the bedding
+    normal in the volume's axes (i, j, k). The SE of scale R is {v : q(v) ≤ R²}: semi-axes R / w_along along
+    the bedding planes and R / w_across across them. ``anisotropy`` is how many times longer the SE reaches
+    along the bedding than across it; the longer semi-axis is always R (the weights' smaller one is 1), so a
+    radius keeps its reach and every halo sized by the radius covers the ellipsoid.
+
+    ``axes``: the per-axis weights when n is a grid axis (the distance transform with scaled spacing is then
+    exact), else None (the brute-force transform over the SE's offsets, exact too, slower).
+    """
+
+    def __init__(self, anisotropy: float, bedding=(0.0, 0.0, 1.0)):
+        a = float(anisotropy)
+        if not (np.isfinite(a) and 1.0 / MAX_ANISOTROPY - 1e-12 <= a <= MAX_ANISOTROPY + 1e-12):
+            raise WeatheringError(f"anisotropy must be a number from {1 / MAX_ANISOTROPY:g} to {MAX_ANISOTROPY:g} "
+                                  f"(1 = a ball), got {anisotropy!r}")
+        n = np.asarray(bedding, dtype=np.float64).reshape(-1)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
+            raise WeatheringError(f"the bedding direction must be three finite numbers, not all 0, got {bedding!r}")
+        self.anisotropy = a
+        self.normal = n / np.linalg.norm(n)
+        self.along, self.across = (1.0, a) if a >= 1 else (1.0 / a, 1.0)
+        axis = int(np.argmax(np.abs(self.normal)))
+        self.axes = None
+        if abs(abs(self.normal[axis]) - 1.0) < 1e-9:
+            w = [self.along] * 3
+            w[axis] = self.across
+            self.axes = tuple(w)
+
+    def q(self, offsets) -> np.ndarray:
+        """q(v) for an (n, 3) array of offsets, float64."""
+        v = np.asarray(offsets, dtype=np.float64)
+        along = np.einsum("ij,ij->i", v, v)
+        across = v @ self.normal
+        return self.along ** 2 * along + (self.across ** 2 - self.along ** 2) * across * across
+
+    def threshold(self, radius: float) -> float:
+        """R² with the slack that keeps offsets on the surface inside."""
+        r2 = float(radius) ** 2
+        return r2 + _ELLIPSOID_SLACK * max(1.0, r2)
+
+    def offsets(self, radius: float) -> np.ndarray:
+        """The SE of scale `radius`: every integer offset with q(v) ≤ R², as an (n, 3) int array."""
+        r = int(np.floor(np.sqrt(self.threshold(radius)))) + 1
+        axis = np.arange(-r, r + 1)
+        grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+        return grid[self.q(grid) <= self.threshold(radius)].astype(np.int64)
+
+
+def ellipsoid(radius: float, anisotropy: float, bedding=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """The ellipsoidal SE as offsets, for :func:`erosion`, :func:`dilation` and :func:`opening`."""
+    return Ellipsoid(anisotropy, bedding).offsets(radius)
+
+
+def metric_edt_squared(mask: np.ndarray, metric: Ellipsoid, *, black_border: bool, reach2: float) -> np.ndarray:
+    """q of the offset from each True voxel of `mask` to the nearest False one under the ellipsoid's metric
+    (float32), exact up to `reach2` (the brute-force path gives inf beyond it; the axis path is exact everywhere)."""
+    mask = np.asarray(mask, dtype=bool)
+    if metric.axes is not None:
+        if mask.all() and not black_border:
+            return np.full(mask.shape, np.inf, dtype=np.float32)
+        if _edt is not None:
+            labels = np.ascontiguousarray(mask).view(np.uint8)
+            return _edt.edtsq(labels, anisotropy=metric.axes, black_border=black_border, parallel=_THREADS)
+        m = np.pad(mask, 1, constant_values=False) if black_border else mask
+        d = ndimage.distance_transform_edt(m, sampling=metric.axes)
+        if black_border:
+            d = d[1:-1, 1:-1, 1:-1]
+        return np.square(d).astype(np.float32)
+    # Any other direction: the nearest False voxel found offset by offset, nearest first (the SE's own
+    # definition, so exact): one pass over the volume per offset within reach.
+    offs = metric.offsets(np.sqrt(reach2))
+    qs = metric.q(offs)
+    order = np.argsort(qs, kind="stable")
+    offs, qs = offs[order], qs[order].astype(np.float32)
+    r = int(np.abs(offs).max()) if len(offs) else 0
+    padded = np.pad(~mask, r, constant_values=black_border)
+    out = np.full(mask.shape, np.inf, dtype=np.float32)
+    n0, n1, n2 = mask.shape
+    for (i, j, k), qv in zip(offs, qs):
+        hit = padded[r + i:r + i + n0, r + j:r + j + n1, r + k:r + k + n2]
+        np.putmask(out, hit & (out == np.inf), qv)
+    return out
+
+
+def metric_distance_to_background(volume: np.ndarray, metric: Ellipsoid, reach2: float) -> np.ndarray:
+    """:func:`squared_distance_to_background` under the ellipsoid's metric: float32 q to the nearest
+    background voxel (the array border counts as background), exact up to `reach2`; 0 off the stone."""
+    a = as_volume(volume)
+    out = np.zeros(a.shape, dtype=np.float32)
+    box = bounding_box(a)
+    if box is None:
+        return out
+    out[box] = metric_edt_squared(a[box], metric, black_border=True, reach2=reach2)
+    out[~a] = 0  # the brute-force path measures from every voxel
+    return out
+
+
+def dilate_ellipsoid(volume: np.ndarray, threshold: float, metric: Ellipsoid, *, near=None) -> np.ndarray:
+    """:func:`dilate_ball` for the ellipsoid {v : q(v) ≤ threshold}; its Euclidean reach is √threshold
+    (the longer semi-axis), so `near` and the box margin are those of the ball of that radius."""
+    b = np.asarray(volume, dtype=bool)
+    out = np.zeros(b.shape, dtype=bool)
+    box = bounding_box(b, margin=int(np.floor(np.sqrt(threshold))))
+    if box is None:
+        return out
+    measured = ~b[box]
+    if near is not None:
+        measured &= near[box]
+    np.less_equal(metric_edt_squared(measured, metric, black_border=False, reach2=threshold), threshold,
+                  out=out[box])
+    return out

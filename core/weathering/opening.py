@@ -20,8 +20,9 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..errors import WeatheringError, finite_number, whole_number
-from ..volume.morphology import (as_volume, bounding_box, dilate_ball, edt_squared, keep_labels, label_pieces,
-                                 label_sizes, near_blocks, radius_squared, squared_distance_to_background)
+from ..volume.morphology import (Ellipsoid, as_volume, bounding_box, dilate_ball, dilate_ellipsoid, edt_squared,
+                                 keep_labels, label_pieces, label_sizes, metric_distance_to_background,
+                                 metric_edt_squared, near_blocks, radius_squared, squared_distance_to_background)
 from ..material.noise import hash_uniform, value_noise_grid
 from ..parallel import THREADS, map_threads
 from .directing import check_intensity, surface_voxel
@@ -48,6 +49,8 @@ def weather(
     distance=None,
     intensity=None,
     each_step: Optional[Callable[[int, np.ndarray], None]] = None,
+    anisotropy: float = 1.0,
+    bedding=(0.0, 0.0, 1.0),
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
@@ -99,6 +102,12 @@ def weather(
     each_step(k, volume): called after iteration k with the stone so far, which is what ``iterations=k``
     returns (the working array: copy what you keep). With an intensity every pass then keeps its distances
     and is blended on its own, which costs one blend per iteration instead of one.
+
+    anisotropy, bedding: every SE (E and each W(m) + ε) an ellipsoid instead of a ball
+    (``core.volume.morphology.Ellipsoid``): `anisotropy` times longer along the bedding planes than across
+    them, `bedding` their normal in the volume's axes; the longer semi-axis is the radius, so the reaches above
+    hold. 1 is the ball, the same voxels as without it. With an intensity the blend's d_W is measured in the
+    ellipsoid's metric (voxels along the bedding).
     """
     a = as_volume(shape)
     table = MineralTable(minerals)
@@ -110,6 +119,10 @@ def weather(
     else:
         m = _check_material(material, a.shape, table)
     r2, iterations, correlation_length = check_parameters(radius, iterations, correlation_length)
+    metric = None if float(anisotropy) == 1.0 else Ellipsoid(anisotropy, bedding)
+    if metric is not None:
+        # the ellipsoid's q is no integer: the real radius, with its slack, is the threshold
+        r2 = metric.threshold(radius) if r2 else 0
     origin = np.asarray(lattice_origin, dtype=np.int64).reshape(3)
 
     if distance is not None and np.shape(distance) != a.shape:
@@ -118,7 +131,8 @@ def weather(
         intensity, lowest, highest = check_intensity(intensity, a.shape)
         if lowest < 1:
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
-                                   seed, iterations, correlation_length, origin, on_iteration, distance, each_step)
+                                   seed, iterations, correlation_length, origin, on_iteration, distance, each_step,
+                                   metric)
     result = a.copy()
     # Every pass's answer is wanted on A's voxels alone (the result never grows), so its dilations may take
     # the air far from A for part of the set they dilate: their distance transforms then skip it.
@@ -129,7 +143,9 @@ def weather(
             break
         sub = result[box]
         offset = origin + np.array([s.start for s in box])
-        d2 = np.asarray(distance, dtype=np.float32)[box] if it == 0 and distance is not None else None
+        # a Euclidean distance given by the caller serves the ball only
+        d2 = (np.asarray(distance, dtype=np.float32)[box] if it == 0 and distance is not None and metric is None
+              else None)
         if field:
             def fetch(band, box=box):
                 values = material.volume(mask=band, box=box)
@@ -139,7 +155,7 @@ def weather(
             def fetch(band, box=box):
                 return m[box]
         result[box] = _weather_once(sub, fetch, table, r2, seed, it, correlation_length, offset, d2,
-                                    near=None if near is None else near[box])
+                                    near=None if near is None else near[box], metric=metric)
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:
@@ -148,7 +164,7 @@ def weather(
 
 
 def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed, iterations, corr, origin,
-                    on_iteration, distance, each_step=None):
+                    on_iteration, distance, each_step=None, metric=None):
     """`weather` with an intensity that is not 1 everywhere (the blend of its docstring)."""
     full = bounding_box(a)
     if iterations == 0 or full is None or not anywhere:
@@ -186,8 +202,8 @@ def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed,
         else:
             def fetch(band, box=box):
                 return m[full][box]
-        out = _weather_once(sub[box], fetch, table, r2, seed, it, corr, offset, d2a[box] if it == 0 else None,
-                            keep_distances=last)
+        out = _weather_once(sub[box], fetch, table, r2, seed, it, corr, offset,
+                            d2a[box] if it == 0 and metric is None else None, keep_distances=last, metric=metric)
         if last:
             w, to_eroded_p, to_eroded = out
             sub = w
@@ -251,30 +267,46 @@ def _check_material(material, shape, table: "MineralTable") -> np.ndarray:
 
 
 def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, iteration: int = 0,
-              correlation_length: float = 8.0, lattice_origin=(0, 0, 0)) -> np.ndarray:
-    """Eq. (1): voxels x whose ball of radius W(m(x)) + ε(x) lies inside A (the stochastic erosion alone)."""
+              correlation_length: float = 8.0, lattice_origin=(0, 0, 0), anisotropy: float = 1.0,
+              bedding=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Eq. (1): voxels x whose ball (or ellipsoid, see `weather`) of radius W(m(x)) + ε(x) lies inside A
+    (the stochastic erosion alone)."""
     a = as_volume(shape)
     table = MineralTable(minerals)
     m = _check_material(material, a.shape, table)
-    d2 = squared_distance_to_background(a)
+    metric = None if float(anisotropy) == 1.0 else Ellipsoid(anisotropy, bedding)
+    d2 = _distance(a, metric, table, 0)
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
 
 
-def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, keep_distances=False, near=None):
+def _distance(a, metric, table, r2):
+    """The squared distance to the background every erosion of a pass thresholds: Euclidean for the ball,
+    else q under the ellipsoid's metric, exact as far as the largest radius."""
+    if metric is None:
+        return squared_distance_to_background(a)
+    return metric_distance_to_background(a, metric, max(r2, metric.threshold(table.reach()[1])))
+
+
+def _dilate(b, r2, metric, near=None):
+    return dilate_ball(b, r2, near=near) if metric is None else dilate_ellipsoid(b, r2, metric, near=near)
+
+
+def _weather_once(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, keep_distances=False, near=None,
+                  metric=None):
     """One pass of the operator on a cropped volume; with `keep_distances` also the squared distances to
     erosion_p and to the plain erosion (float32, the masked blend's d_W) that the dilations threshold.
     near: ``near_blocks`` of a superset of `a` (see ``dilate_ball``), not with `keep_distances`, whose
     distances must be exact beyond the radius too."""
     if keep_distances:
-        return _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2)
+        return _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2, metric)
     if d2 is None:
-        d2 = squared_distance_to_background(a)
+        d2 = _distance(a, metric, table, r2)
     # One step after another, each on every core: the distance transforms hold the GIL for long stretches,
     # so the band's material on a second thread beside one of them mostly waits (0.9 s of 1 s at 512).
     eroded_p = _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset)
-    w = dilate_ball(d2 > r2, r2, near=near)
+    w = _dilate(d2 > r2, r2, metric, near)
     del d2
-    w &= dilate_ball(eroded_p, r2, near=near)
+    w &= _dilate(eroded_p, r2, metric, near)
     if near is not None:
         w &= a  # the dilations are exact on a's voxels only
     return w
@@ -288,14 +320,14 @@ def _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset):
     return _erosion_p(d2, fetch(band), table, seed, iteration, corr, offset, kept, band)
 
 
-def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2=None):
+def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, offset, d2=None, metric=None):
     if d2 is None:
-        d2 = squared_distance_to_background(a)
+        d2 = _distance(a, metric, table, r2)
     # in sequence, as in _weather_once
     eroded_p = _erosion_p_of_band(d2, fetch, table, seed, iteration, corr, offset)
-    to_eroded = _distance_to(d2 > r2, r2)
+    to_eroded = _distance_to(d2 > r2, r2, metric)
     del d2
-    to_eroded_p = _distance_to(eroded_p, r2)
+    to_eroded_p = _distance_to(eroded_p, r2, metric)
     w = np.zeros(a.shape, bool)
     # The same voxels as dilate_ball(eroded_p, r2) & dilate_ball(eroded, r2).
     (f1, box1), (f2, box2) = to_eroded_p, to_eroded
@@ -307,12 +339,16 @@ def _weather_once_with_distances(a, fetch, table, r2, seed, iteration, corr, off
     return w, to_eroded_p, to_eroded
 
 
-def _distance_to(b, r2):
+def _distance_to(b, r2, metric=None):
     """(squared distances to b's voxels, the box they cover): b's box grown by the radius, which holds its
-    whole dilation, as `dilate_ball` computes them."""
+    whole dilation, as `dilate_ball` computes them. With an ellipsoid q in its metric; the brute-force path
+    (a bedding off the grid's axes) measures up to twice the radius and a voxel, inf beyond (the blend then
+    takes such a voxel for one far from W: it goes wherever the intensity is above 0)."""
     box = bounding_box(b, margin=int(np.floor(np.sqrt(r2))))
     if box is None:
         return None, None
+    if metric is not None:
+        return metric_edt_squared(~b[box], metric, black_border=False, reach2=(2 * np.sqrt(r2) + 1) ** 2), box
     return edt_squared(~b[box], black_border=False), box
 
 
