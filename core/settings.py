@@ -110,6 +110,29 @@ class WeatherSettings:
     # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
     # that the tiles near its faces are much less work (tiles.sparse_plan).
     tile_size: int = 0
+    # Bedding (issue 24): every SE an ellipsoid `anisotropy` times longer along the bedding planes than
+    # across them (1 = the paper's ball); the planes' normal is `bedding` (world) with bedding_source
+    # 'direction', or the strata material's own normal with 'strata'.
+    anisotropy: float = 1.0
+    bedding: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    bedding_source: str = "direction"
+    # Rain that runs (issue 24): the rain from exposure_direction runs down the surface, and the weathering
+    # grows with the water each place carries: intensity × (1 − runoff + runoff · wetness).
+    runoff: float = 0.0
+    # Per result vertex, the wetness in [0, 1] of the water running on the weathered surface
+    # (WeatheredMesh.wetness, for the material to streak and darken).
+    wetness: bool = False
+
+
+#: Where the bedding planes' normal comes from (WeatherSettings.bedding_source).
+BEDDING_SOURCES = ("direction", "strata")
+
+
+def bedding_normal(settings: "WeatherSettings"):
+    """The bedding planes' normal (world = the grid's axes) the settings name."""
+    if settings.bedding_source == "strata":
+        return tuple(float(v) for v in settings.material.normal)
+    return tuple(float(v) for v in settings.bedding)
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -121,8 +144,9 @@ def settings_from_dict(data: dict) -> WeatherSettings:
     material["normal"] = tuple(material["normal"])
     material["brick_size"] = tuple(material["brick_size"])
     data["material"] = MaterialSource(**material)
-    if "exposure_direction" in data:
-        data["exposure_direction"] = tuple(data["exposure_direction"])
+    for name in ("exposure_direction", "bedding"):
+        if name in data:
+            data[name] = tuple(data[name])
     return WeatherSettings(**data)
 
 
@@ -161,8 +185,15 @@ def check_settings(settings: WeatherSettings) -> None:
     strength = finite_number("exposure strength", settings.exposure_strength, minimum=0)
     if strength > 1:
         raise WeatheringError(f"exposure strength must be a number from 0 to 1, got {strength:g}")
-    if strength > 0:
+    from .weathering import runoff
+    from .volume.morphology import Ellipsoid
+
+    if strength > 0 or runoff.check_runoff(settings.runoff) > 0 or settings.wetness:
         exposure.check_direction(settings.exposure_direction)
+    if settings.bedding_source not in BEDDING_SOURCES:
+        raise WeatheringError(f"bedding source must be one of {', '.join(BEDDING_SOURCES)}, "
+                              f"got {settings.bedding_source!r}")
+    Ellipsoid(settings.anisotropy, bedding_normal(settings))
     if settings.voxel_size is None:
         # The operator's resolution has no hard range (a script's 100000 would be clamped without a word):
         # this is where it is refused, in the file command's terms.

@@ -10,7 +10,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import WeatheringError
-from ..settings import ACCESSIBILITY_VOXELS, ProgressFn, WeatherSettings
+from ..settings import ACCESSIBILITY_VOXELS, ProgressFn, WeatherSettings, bedding_normal
 from ..weathering.directing import directing_intensity
 from .result import WeatheredMesh
 from .units import core_minerals, correlation_voxels
@@ -77,7 +77,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
-                intensity=intensity,
+                intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
@@ -104,6 +104,13 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             from ..weathering.exposure import accessibility, accessibility_at
 
             reach = accessibility_at(verts, accessibility(shape, max_radius=ACCESSIBILITY_VOXELS), grid)
+        wet = None
+        if settings.wetness:
+            from ..weathering.exposure import values_at
+            from ..weathering.runoff import surface_flow, wetness
+
+            # the water runs on the weathered surface, whose grooves and ledges it follows
+            wet = values_at(verts, wetness(surface_flow(shape, rain_direction=settings.exposure_direction)), grid)
         step("attributes", start + span)
         stats = {
             "grid_shape": grid.shape,
@@ -113,7 +120,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             "timings": dict(timings),
         }
         return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
-                             accessibility=reach)
+                             accessibility=reach, wetness=wet)
 
     earlier = []
     if settings.keep_steps and iterations > 1:

@@ -222,6 +222,9 @@ def check_tileable(settings: WeatherSettings) -> None:
         raise WeatheringError("directional exposure casts shadows across the whole stone and is not "
                               "available in tiles; set Tile Size to 0 (automatic keeps it dense) or the "
                               "exposure strength to 0")
+    if float(settings.runoff) > 0 or settings.wetness:
+        raise WeatheringError("rain that runs follows the water over the whole stone and is not available in "
+                              "tiles; set Tile Size to 0 (automatic keeps it dense) or runoff to 0 and wetness off")
     if settings.accessibility:
         raise WeatheringError("accessibility per vertex is not available in tiles; set Tile Size to 0 or turn "
                               "accessibility off")

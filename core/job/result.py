@@ -21,3 +21,4 @@ class WeatheredMesh:
     stats: dict
     steps: tuple = ()  # with settings.keep_steps: the results of 1 … iterations − 1 iterations
     accessibility: Optional[np.ndarray] = None  # with settings.accessibility: (V,) float32, world units
+    wetness: Optional[np.ndarray] = None  # with settings.wetness: (V,) float32 in [0, 1]

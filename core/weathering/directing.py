@@ -104,15 +104,17 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
     ``core.settings.WeatherSettings`` (its exposure and mask options; not imported: the settings' checks
     import the weathering).
 
-    intensity = mask · (1 − strength + strength · exposure): the painted mask says where, the exposure how
-    much. The mask is carried to each surface voxel's centre from the nearest point of the mesh.
+    intensity = mask · (1 − strength + strength · exposure) · (1 − runoff + runoff · wetness): the painted
+    mask says where, the exposure how much, the runoff how much more where the water runs (core.weathering.runoff:
+    the exposure's rain accumulated downhill). The mask is carried to each surface voxel's centre from the nearest point of the mesh.
     """
     strength = float(settings.exposure_strength)
+    runoff = float(settings.runoff)
     if mask is not None and settings.invert_mask:
         mask = 1.0 - mask
     if mask is not None and mask.min() >= 1.0:
         mask = None  # everywhere: the same as no mask, without the surface query
-    if mask is None and strength <= 0:
+    if mask is None and strength <= 0 and runoff <= 0:
         return None
     surface = np.flatnonzero(occupancy.reshape(-1) & (distance.reshape(-1) <= _SURFACE_D2))
     level = np.ones(surface.size, np.float32)
@@ -131,11 +133,19 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
         found = SurfaceIndex.for_voxels(vertices, triangles, grid.voxel_size).nearest(centres)
         values = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]])
         level = values.astype(np.float32)[which.reshape(-1)]
-    if strength > 0 and level.max() > 0:
+    exposure = None
+    if (strength > 0 or runoff > 0) and level.max() > 0:
         from .exposure import directional_exposure
 
-        exposed = directional_exposure(occupancy, settings.exposure_direction).reshape(-1)[surface]
-        level *= np.float32(1.0 - strength) + np.float32(strength) * exposed
+        exposure = directional_exposure(occupancy, settings.exposure_direction)
+    if strength > 0 and level.max() > 0:
+        level *= np.float32(1.0 - strength) + np.float32(strength) * exposure.reshape(-1)[surface]
+    if runoff > 0 and level.max() > 0:
+        from .runoff import runoff_factor, surface_flow, wetness
+
+        # the rain is the exposure, then runs; the weathering grows with the water each voxel carries
+        wet = wetness(surface_flow(occupancy, rain=exposure)).reshape(-1)[surface]
+        level *= runoff_factor(wet, runoff)
     intensity = np.zeros(occupancy.shape, np.float32)
     intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)
     return intensity

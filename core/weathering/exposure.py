@@ -393,12 +393,18 @@ def _unit_gradient(field, where):
 
 def accessibility_at(vertices, volume, grid: Grid) -> np.ndarray:
     """Accessibility at mesh vertices in world units: (V,) float32, from an :func:`accessibility` volume on
-    `grid`. Each vertex averages the voxels around it that carry a value (trilinear weights over its cell,
-    or over the 4×4×4 voxels around it when its cell holds none), times the voxel size; 0 where none does.
+    `grid`: :func:`values_at` times the voxel size.
     """
+    return (values_at(vertices, volume, grid, name="accessibility") * float(grid.voxel_size)).astype(np.float32)
+
+
+def values_at(vertices, volume, grid: Grid, *, name: str = "surface") -> np.ndarray:
+    """A surface volume (values > 0 on surface voxels) at mesh vertices, (V,) float64: each vertex averages
+    the voxels around it that carry a value (trilinear weights over its cell, or over the 4×4×4 voxels around
+    it when its cell holds none); 0 where none does."""
     vol = np.asarray(volume, dtype=np.float32)
     if vol.shape != tuple(grid.shape):
-        raise WeatheringError(f"the accessibility volume has shape {vol.shape} but the grid is {tuple(grid.shape)}")
+        raise WeatheringError(f"the {name} volume has shape {vol.shape} but the grid is {tuple(grid.shape)}")
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise WeatheringError(f"vertices must be an (n, 3) array of world positions, got shape {v.shape}")
@@ -426,8 +432,7 @@ def accessibility_at(vertices, volume, grid: Grid) -> np.ndarray:
                     total[todo] += w * val
                     weight[todo] += w
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(weight > 0, total / weight, 0.0)
-    return (mean * float(grid.voxel_size)).astype(np.float32)
+        return np.where(weight > 0, total / weight, 0.0)
 
 
 def _tent(x, reach):

@@ -131,3 +131,34 @@ def test_strata_groove_deeper_along_the_bedding_with_anisotropy_3():
     # with the ball the two are alike: it is the ellipsoid that makes the difference
     along1, across1 = groove_depths(1.0)
     assert along1 < 2 * across1, (along1, across1)
+
+
+@pytest.mark.parametrize("anisotropy, bedding", [(3.0, (0, 0, 1)), (0.5, (1, 0, 0)), (2.0, (1, 1, 2))])
+def test_tiles_give_the_dense_result_with_an_ellipsoid(anisotropy, bedding):
+    """The halo is sized by the radius, the ellipsoid's longer semi-axis: tiles are exact with it."""
+    import trimesh
+    from dataclasses import replace
+
+    from core.settings import MaterialSource, WeatherSettings
+    from tests.core.test_tiles import compare
+
+    settings = WeatherSettings(resolution=40, radius=3.0, iterations=2, seed=3, anisotropy=anisotropy, bedding=bedding,
+                               material=MaterialSource("strata", scale=0.2, normal=bedding))
+    from core.job.run import weather_mesh
+
+    mesh = trimesh.creation.icosphere(3, 1.0)
+    dense, _ = compare(mesh, settings, 16)
+    ball = weather_mesh(mesh.vertices, mesh.faces, replace(settings, anisotropy=1.0))
+    assert len(ball.vertices) != len(dense.vertices) or not np.allclose(ball.vertices, dense.vertices)
+
+
+def test_the_bedding_can_follow_the_strata():
+    from core.settings import MaterialSource, WeatherSettings, bedding_normal, check_settings
+
+    s = WeatherSettings(anisotropy=2.0, bedding_source="strata", material=MaterialSource("strata", normal=(1, 0, 0)))
+    assert bedding_normal(s) == (1.0, 0.0, 0.0)
+    check_settings(s)
+    with pytest.raises(WeatheringError, match="bedding source"):
+        check_settings(WeatherSettings(bedding_source="north"))
+    with pytest.raises(WeatheringError, match="anisotropy"):
+        check_settings(WeatherSettings(anisotropy=0.0))

@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from ...settings import WeatherSettings
+from ...settings import WeatherSettings, bedding_normal
 from ...volume.grid import Grid
 from ..units import core_minerals, correlation_voxels
 from .fragments import fragment_links
@@ -96,7 +96,8 @@ def run_tile(task: TileTask) -> TileResult:
                     occ, field_, minerals, float(settings.radius), seed=int(settings.seed),
                     iterations=int(settings.iterations),
                     correlation_length=correlation_voxels(settings, grid.voxel_size),
-                    lattice_origin=tile_grid.lattice_origin, distance=distance)
+                    lattice_origin=tile_grid.lattice_origin, distance=distance,
+                    anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings))
             else:
                 shape = occ
             result.core = np.packbits(shape[core])

@@ -1,0 +1,192 @@
+"""Rain that runs down the stone (issue 24): flow accumulation on the surface voxels, drip lines, wetness.
+
+Rain lands on the surface voxels the weather reaches (``exposure.directional_exposure``: sheltered faces get
+none), then runs downhill along gravity, the volume's −k axis (the world's −z: grids are axis-aligned with
+the world). Each surface voxel (stone with a face-neighbour of air, or on the array's border) passes all its
+water on:
+
+* **downhill**, to the 26-neighbours on the surface whose height is lower along the steepest descent
+  (height drop over the step's length); neighbours equally steep (within a relative 1e-4) share it equally,
+  so the flow keeps the stone's symmetries. The height is the voxel centre's projection onto the smoothed
+  surface (one Newton step on a Gaussian of σ = 1 voxel of the stone), not the voxel's row, so a gentle slope
+  whose voxels make flat terraces still runs smoothly down;
+* **off a lip**: a surface voxel with air straight below drips. Its water falls down the column onto the first
+  stone below (or leaves the stone), and such a voxel takes water only from the one straight above it: a
+  drip line forms where the surface turns under, and the underside beyond it stays dry.
+
+Water is conserved (except what drips off the stone or runs off the array), so on a plane the flow grows
+linearly with the distance from the crest and, on a face of width w, the water leaving it is the rain on it.
+The accumulation runs as repeated passes of the (sparse) routing, exact once no water is left moving (a
+downhill route can't loop: every step lowers the height, and a drop lowers the row by at least two voxels).
+
+:func:`wetness` maps the flow to [0, 1] relative to the stone's own runoff (the flow over its 95th percentile
+on wet voxels, capped at 1), so it reads the same at any resolution; ``runoff_factor`` turns it into the
+weathering intensity's factor (``directing``): 1 − s + s · wetness for a runoff strength s.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+from scipy import ndimage, sparse
+
+from ..errors import WeatheringError, finite_number
+from ..volume.morphology import as_volume, bounding_box
+
+#: Relative slope difference within which two descents count as a tie (the water is split between them).
+_TIE = 1e-4
+#: The share of wet voxels whose flow is below the level that reads as fully wet.
+_WET_PERCENTILE = 95.0
+
+
+def check_runoff(strength) -> float:
+    """A runoff strength, refused unless a number from 0 to 1."""
+    value = finite_number("runoff", strength, minimum=0)
+    if value > 1:
+        raise WeatheringError(f"runoff must be a number from 0 (the rain does not run) to 1, got {strength!r}")
+    return value
+
+
+def surface_voxels(shape) -> np.ndarray:
+    """Stone voxels with a face-neighbour of air (the array's border counts as air)."""
+    a = as_volume(shape)
+    inner = ndimage.binary_erosion(a, structure=ndimage.generate_binary_structure(3, 1), border_value=0)
+    return a & ~inner
+
+
+def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """float32 volume: the water each surface voxel carries (its own rain plus all that runs into it), 0 off
+    the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels), or
+    None for the exposure to rain coming from `rain_direction` (``directional_exposure``)."""
+    a = as_volume(shape)
+    out = np.zeros(a.shape, np.float32)
+    box = bounding_box(a)
+    if box is None:
+        return out
+    # One voxel of air around the stone so every neighbour lookup stays inside.
+    lo = [max(0, s.start - 2) for s in box]
+    hi = [min(n, s.stop + 2) for s, n in zip(box, a.shape)]
+    crop = tuple(slice(p, q) for p, q in zip(lo, hi))
+    sub = np.pad(a[crop], 1, constant_values=False)
+    if rain is None:
+        from .exposure import directional_exposure
+
+        rain_sub = np.pad(directional_exposure(a, rain_direction)[crop], 1)
+    else:
+        rain_sub = np.asarray(rain, dtype=np.float32)
+        if rain_sub.shape != a.shape:
+            raise WeatheringError(f"the rain volume's shape {rain_sub.shape} differs from the shape volume's {a.shape}")
+        rain_sub = np.pad(rain_sub[crop], 1)
+    # A voxel on the array's border meets air beyond it: the padding's air says so.
+    flow = _flow(sub, rain_sub)
+    out[crop] = flow[1:-1, 1:-1, 1:-1]
+    return out
+
+
+_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
+
+
+def _flow(occ, rain):
+    """surface_flow on a padded box (air on every side)."""
+    surf = surface_voxels(occ)
+    shape = occ.shape
+    where = np.flatnonzero(surf)
+    n = where.size
+    if n == 0:
+        return np.zeros(shape, np.float32)
+    idx = np.unravel_index(where, shape)
+    ident = np.full(occ.size, -1, np.int64)
+    ident[where] = np.arange(n)
+    stride = np.array([shape[1] * shape[2], shape[2], 1])
+
+    height = _height(occ, idx)
+    # air straight below (the padding keeps k − 1 inside): this voxel drips
+    drips = ~occ.reshape(-1)[where - 1]
+    rows, cols, weights = [], [], []
+
+    # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
+    # from straight above (it is on an underside).
+    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
+    target = np.full((n, len(_OFFSETS)), -1, np.int64)
+    for c, off in enumerate(_OFFSETS):
+        other = ident[where + int(off @ stride)]
+        ok = other >= 0
+        if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
+            ok &= ~drips[np.maximum(other, 0)]
+        drop = height - height[np.maximum(other, 0)]
+        ok &= drop > 0
+        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
+        target[ok, c] = other[ok]
+    best = slope.max(axis=1)
+    runs = np.isfinite(best) & ~drips
+    chosen = (slope >= (best * np.float32(1 - _TIE))[:, None]) & np.isfinite(slope) & runs[:, None]
+    count = chosen.sum(axis=1)
+    src, col = np.nonzero(chosen)
+    rows.append(target[src, col])
+    cols.append(src)
+    weights.append(1.0 / count[src])
+
+    # Off a lip: down the column onto the first stone below, if any.
+    dripping = np.flatnonzero(drips)
+    if dripping.size:
+        # highest stone row at or below each voxel of the column (−1: none)
+        k = np.arange(shape[2])
+        below = np.maximum.accumulate(np.where(occ, k, -1), axis=2)
+        i, j, kk = (x[dripping] for x in idx)
+        land = below[i, j, kk - 1]
+        hit = land >= 0
+        rows.append(ident[(i[hit] * stride[0] + j[hit] * stride[1] + land[hit])])
+        cols.append(dripping[hit])
+        weights.append(np.ones(int(hit.sum())))
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    w = np.concatenate(weights)
+    keep = r >= 0
+    route = sparse.csr_matrix((w[keep], (r[keep], c[keep])), shape=(n, n))
+
+    moving = rain.reshape(-1)[where].astype(np.float64)
+    total = moving.copy()
+    # Every route goes down, so the water is gone after at most as many passes as there are surface
+    # voxels; in practice a few times the stone's height.
+    for _ in range(n):
+        moving = route @ moving
+        if not moving.any():
+            break
+        total += moving
+    out = np.zeros(shape, np.float32)
+    out.reshape(-1)[where] = total
+    return out
+
+
+def _height(occ, idx):
+    """Each surface voxel's height: its centre's row moved onto the smoothed surface (level ½ of a Gaussian
+    of σ = 1 voxel of the stone) by one Newton step along the gradient."""
+    lo = [max(0, int(x.min()) - 3) for x in idx]
+    hi = [min(n, int(x.max()) + 4) for x, n in zip(idx, occ.shape)]
+    region = occ[tuple(slice(p, q) for p, q in zip(lo, hi))].astype(np.float32)
+    f = ndimage.gaussian_filter(region, 1.0, mode="constant", truncate=3.0)
+    grad = np.gradient(f)
+    at = tuple(x - p for x, p in zip(idx, lo))
+    g = [x[at] for x in grad]
+    g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        step = np.where(g2 > 1e-8, (f[at] - np.float32(0.5)) / g2, 0).astype(np.float32)
+    step = np.clip(step, -1.5, 1.5)  # within the voxel's reach of the surface, however thin the feature
+    return (idx[2].astype(np.float32) - step * g[2]).astype(np.float64)
+
+
+def wetness(flow, *, reference: Optional[float] = None) -> np.ndarray:
+    """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its 95th percentile on
+    the wet voxels), capped at 1; 0 where no water runs."""
+    f = np.asarray(flow, dtype=np.float32)
+    wet = f[f > 0]
+    if wet.size == 0:
+        return np.zeros(f.shape, np.float32)
+    ref = float(np.percentile(wet, _WET_PERCENTILE)) if reference is None else float(reference)
+    return np.minimum(f / np.float32(max(ref, 1e-12)), 1.0).astype(np.float32)
+
+
+def runoff_factor(wet, strength: float) -> np.ndarray:
+    """The weathering intensity's runoff factor: 1 − s + s · wetness (s = 0: 1 everywhere)."""
+    s = np.float32(check_runoff(strength))
+    return (np.float32(1) - s) + s * np.asarray(wet, np.float32)

@@ -1,0 +1,146 @@
+"""Rain that runs (issue 24): flow accumulation on the surface voxels against conservation, symmetry and the
+drip line, and the runoff's place in the weathering intensity."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from core.errors import WeatheringError
+from core.job.run import weather_mesh
+from core.settings import MaterialSource, WeatherSettings, check_settings
+from core.volume.grid import Grid
+from core.volume.morphology import squared_distance_to_background
+from core.weathering.directing import directing_intensity
+from core.weathering.exposure import directional_exposure
+from core.weathering.runoff import surface_flow, wetness
+
+
+def top_voxels(a):
+    """Stone voxels with air straight above: where rain from above lands."""
+    above = np.zeros_like(a)
+    above[:, :, :-1] = a[:, :, 1:]
+    return a & ~above
+
+
+def test_flow_on_an_inclined_plane_grows_linearly_with_the_rain_upstream():
+    x, y, z = np.indices((64, 20, 48))
+    a = (x >= 4) & (x < 60) & (y >= 2) & (y < 18) & (z >= 2) & (z <= 40 - 0.5 * (x - 4))
+    flow = surface_flow(a)  # rain from above, from the exposure
+    rain = np.where(top_voxels(a), directional_exposure(a, (0, 0, 1)), 0)  # what lands on the plane
+    ym = 10
+    cols = range(10, 54)  # away from the crest and the foot
+    tops = [np.flatnonzero(a[i, ym]).max() for i in range(4, 60)]
+    carried = np.array([flow[i, ym, tops[i - 4]] for i in cols])
+    # conservation along the fall line: from one voxel to the next downhill the water grows by the rain
+    # that fell between them (the crest, where the water parts, is left out)
+    gained = np.cumsum([rain[i, ym].sum() for i in cols])
+    np.testing.assert_allclose(carried - carried[0], gained - gained[0], rtol=0.02, atol=0.01)
+    # and that is linear in the distance downhill
+    fit = np.polyfit(list(cols), carried, 1)
+    assert fit[0] > 0.5
+    np.testing.assert_allclose(carried, np.polyval(fit, list(cols)), rtol=0.10)
+
+
+def cone():
+    n, c = 49, 24
+    x, y, z = np.indices((n, n, 40))
+    return (z >= 2) & (z <= 36 - 1.2 * np.hypot(x - c, y - c))
+
+
+def test_flow_on_a_cone_is_symmetric_about_its_axis():
+    a = cone()
+    rain = top_voxels(a).astype(np.float32)
+    flow = surface_flow(a, rain=rain)
+    assert flow.max() > 10 * rain.max()  # the water gathers
+    # ties split equally: the grid's eight symmetries about the axis hold exactly (up to rounding)
+    for image in (np.rot90(flow, 1, (0, 1)), flow[::-1], flow[:, ::-1], flow.transpose(1, 0, 2)):
+        np.testing.assert_allclose(image, flow, rtol=1e-5, atol=1e-5)
+    # with the exposure's rain too, each quadrant carries the same water
+    flow = surface_flow(a)
+    quadrants = [flow[:24, :24].sum(), flow[25:, :24].sum(), flow[:24, 25:].sum(), flow[25:, 25:].sum()]
+    np.testing.assert_allclose(quadrants, np.mean(quadrants), rtol=0.02)
+    # and the water gathers downhill: through a ring at radius r passes the rain inside it (∝ r²) over
+    # voxels ∝ r, so a voxel's flow grows about as r
+    x, y, _ = np.indices(a.shape)
+    r = np.hypot(x - 24, y - 24)
+    top = top_voxels(a) & (np.indices(a.shape)[2] > 2)
+    inner, outer = flow[top & (r >= 5) & (r < 8)].mean(), flow[top & (r >= 20) & (r < 24)].mean()
+    assert 2.0 < outer / inner < 5.0, (inner, outer)
+
+
+def overhang():
+    a = np.zeros((48, 16, 48), bool)
+    a[4:20, 2:14, 2:44] = True  # a wall
+    a[20:36, 2:14, 34:40] = True  # a slab sticking out of it
+    a[4:44, 2:14, 2:6] = True  # the ground
+    return a
+
+
+def test_under_an_overhang_the_underside_beyond_the_drip_line_stays_dry():
+    a = overhang()
+    flow = surface_flow(a)
+    underside = flow[20:35, 3:13, 34]
+    assert np.all(underside == 0)
+    lip = flow[35, 3:13, 34]
+    assert np.all(lip > 1)  # the water of the slab's top leaves here
+    # it falls onto the ground straight below the lip: a drip line, wetter than the ground either side
+    ground = flow[:, 8, 5]
+    assert ground[35] > 3 * max(ground[30], ground[40])
+
+
+def test_runoff_zero_is_the_intensity_without_it():
+    a = cone()
+    d2 = squared_distance_to_background(a)
+    grid = Grid((0.0, 0.0, 0.0), 0.1, a.shape)
+    s = WeatherSettings(exposure_strength=0.6)
+    got = directing_intensity(a, d2, grid, None, None, None, dataclasses.replace(s, runoff=0.0))
+    exposure = directional_exposure(a, (0, 0, 1))
+    surface = a & (d2 <= 4)
+    expected = np.where(surface, np.clip(0.4 + 0.6 * exposure, 0, 1), 0).astype(np.float32)
+    np.testing.assert_array_equal(got, expected)
+    assert directing_intensity(a, d2, grid, None, None, None, WeatherSettings(runoff=0.0)) is None
+    # with runoff the wet voxels keep their level and the dry ones lose the runoff's share
+    wet = directing_intensity(a, d2, grid, None, None, None, WeatherSettings(runoff=0.8))
+    w = wetness(surface_flow(a, rain=exposure))
+    np.testing.assert_allclose(wet[surface], (0.2 + 0.8 * w)[surface], rtol=1e-6)
+
+
+def test_runoff_is_checked():
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(WeatheringError, match="runoff"):
+            check_settings(WeatherSettings(runoff=bad))
+    with pytest.raises(WeatheringError, match="tiles"):
+        weather_mesh(*box(), WeatherSettings(resolution=32, runoff=0.5, tile_size=16))
+
+
+def box():
+    m = trimesh.creation.box(extents=(1.0, 1.0, 2.0))
+    return np.asarray(m.vertices, np.float64), np.asarray(m.faces)
+
+
+def test_a_stone_under_runoff_weathers_where_the_water_runs_and_reports_its_wetness():
+    m = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v, f = np.asarray(m.vertices, np.float64), np.asarray(m.faces)
+    base = WeatherSettings(resolution=40, radius=3.0, seed=1, smoothing=0.5, material=MaterialSource("grains", 0.15))
+    runs = weather_mesh(v, f, dataclasses.replace(base, runoff=1.0, wetness=True))
+    plain = weather_mesh(v, f, base)
+    untouched = weather_mesh(v, f, dataclasses.replace(base, radius=0.0))  # the remeshed original
+    assert plain.wetness is None
+    wet = runs.wetness
+    assert wet.shape == (len(runs.vertices),) and wet.min() >= 0 and wet.max() <= 1
+
+    def depth(r, lo, hi):
+        z = r.vertices[:, 2]
+        return r.depth[(z > lo) & (z < hi)].mean()
+
+    # below the widest circle the water drips off: runoff 1 leaves the underside as it was, and dry
+    assert depth(runs, -2, -0.5) == pytest.approx(depth(untouched, -2, -0.5), abs=1e-6)
+    assert depth(plain, -2, -0.5) > 0.002
+    z = runs.vertices[:, 2]
+    assert np.all(wet[z < -0.5] == 0)
+    # above it the water gathers on its way down: wetter, and more weathered, low than at the crest
+    assert wet[(z > 0) & (z < 0.5)].mean() > 2 * wet[z > 0.9].mean()
+    assert depth(runs, 0, 0.5) > 2 * depth(runs, 0.9, 2)
