@@ -35,6 +35,19 @@ class MineralSpec:
 
 
 @dataclass(frozen=True)
+class JointSet:
+    """A family of parallel joints (fractures) laid over the material (core.material.joints): planes with
+    unit `normal` (world), `spacing` apart (world units), each shifted by up to ±jitter/2 of the spacing,
+    `width` wide (world units, at least a voxel); `seed` is added to the job's seed for this set."""
+
+    normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    spacing: float = 0.5
+    jitter: float = 0.3
+    width: float = 0.03
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class MaterialSource:
     """Which mineral sits where. Sizes are world units; values produced lie in [0, 1].
 
@@ -56,6 +69,10 @@ class MaterialSource:
     images: Optional[Sequence[np.ndarray]] = None
     permute: bool = False
     interpolate: bool = False  # blend the two nearest slices along z instead of taking the nearest
+    # Up to three joint sets over any kind; their voxels take `joint_value` (weak, like mortar: give it to
+    # the fragile mineral's interval).
+    joints: tuple[JointSet, ...] = ()
+    joint_value: float = 0.95
 
 
 DEFAULT_MINERALS = (
@@ -143,6 +160,7 @@ def settings_from_dict(data: dict) -> WeatherSettings:
     material = dict(data["material"])
     material["normal"] = tuple(material["normal"])
     material["brick_size"] = tuple(material["brick_size"])
+    material["joints"] = tuple(JointSet(**{**j, "normal": tuple(j["normal"])}) for j in material.get("joints", ()))
     data["material"] = MaterialSource(**material)
     for name in ("exposure_direction", "bedding"):
         if name in data:
@@ -194,6 +212,10 @@ def check_settings(settings: WeatherSettings) -> None:
         raise WeatheringError(f"bedding source must be one of {', '.join(BEDDING_SOURCES)}, "
                               f"got {settings.bedding_source!r}")
     Ellipsoid(settings.anisotropy, bedding_normal(settings))
+    from .material.joints import check_joint_sets, check_joint_value
+
+    check_joint_sets(getattr(settings.material, "joints", ()))
+    check_joint_value(getattr(settings.material, "joint_value", 0.95))
     if settings.voxel_size is None:
         # The operator's resolution has no hard range (a script's 100000 would be clamped without a word):
         # this is where it is refused, in the file command's terms.

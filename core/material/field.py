@@ -17,6 +17,7 @@ from ..parallel import THREADS
 from ..volume.grid import Grid
 from .coordinates import axes, check_seed, index_points
 from .image_stack import StackSampler, prepare_stack, stack_box
+from .joints import check_joint_sets, check_joint_value, with_joints
 from .procedural import (STRATA_NOISE_SCALE, bricks, bricks_on_axes, check_bricks, check_normal, check_octaves, fbm,
                          fbm_on_axes, grains, grains_on_axes, resolvable_octaves, strata, strata_on_axes)
 
@@ -34,7 +35,17 @@ def _attr(source, name):
 
 def _evaluators(grid: Grid, source, seed: int, image_box):
     """Validate a material source and return its evaluators on ``grid``: ``on_axes(xs, ys, zs)`` for a
-    tensor block of voxel centres and ``at_points(p)`` for (N, 3) voxel centres, bit-identical per voxel."""
+    tensor block of voxel centres and ``at_points(p)`` for (N, 3) voxel centres, bit-identical per voxel;
+    with the source's joint sets laid over them (core.material.joints)."""
+    on_axes, at_points = _kind_evaluators(grid, source, seed, image_box)
+    # Optional, so a source object written before joints existed reads as it did.
+    sets = check_joint_sets(getattr(source, "joints", ()), grid.voxel_size)
+    if not sets:
+        return on_axes, at_points
+    return with_joints(on_axes, at_points, sets, check_joint_value(getattr(source, "joint_value", 0.95)), seed)
+
+
+def _kind_evaluators(grid: Grid, source, seed: int, image_box):
     kind = _attr(source, "kind")
     if kind not in KINDS:
         raise WeatheringError(f"unknown material kind {kind!r}; choose one of {', '.join(KINDS)}")
