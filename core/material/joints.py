@@ -51,8 +51,9 @@ def _in_set(s, spacing, jitter, width, seed, index):
     base = np.floor(s / spacing).astype(np.int64)
     half = 0.5 * width
     hit = np.zeros(s.shape, bool)
-    # |δ| ≤ ½: plane k lies in [k − ½, k + ½] spacings, so the planes near s are those of base − 1 … base + 2
-    for dk in (-1, 0, 1, 2):
+    # |δ| < ½: plane k lies in (k − ½, k + ½) spacings and the width is below a spacing, so only the planes
+    # of base and base + 1 can be within width/2 of s (the others are over half a spacing away)
+    for dk in (0, 1):
         k = base + dk
         offset = jitter * (hash_uniform(k, seed=seed, stream=_S_JOINT + index) - 0.5)
         hit |= np.abs(s - (k + offset) * spacing) < half

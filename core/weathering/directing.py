@@ -144,7 +144,7 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
         from .runoff import runoff_factor, surface_flow, wetness
 
         # the rain is the exposure, then runs; the weathering grows with the water each voxel carries
-        wet = wetness(surface_flow(occupancy, rain=exposure)).reshape(-1)[surface]
+        wet = wetness(surface_flow(occupancy, rain=exposure, distance=distance)).reshape(-1)[surface]
         level *= runoff_factor(wet, runoff)
     intensity = np.zeros(occupancy.shape, np.float32)
     intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)

@@ -31,6 +31,7 @@ import numpy as np
 from scipy import ndimage, sparse
 
 from ..errors import WeatheringError, finite_number
+from ..parallel import THREADS, map_threads
 from ..volume.morphology import as_volume, bounding_box
 
 #: Relative slope difference within which two descents count as a tie (the water is split between them).
@@ -54,97 +55,95 @@ def surface_voxels(shape) -> np.ndarray:
     return a & ~inner
 
 
-def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0)) -> np.ndarray:
+def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None) -> np.ndarray:
     """float32 volume: the water each surface voxel carries (its own rain plus all that runs into it), 0 off
     the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels), or
-    None for the exposure to rain coming from `rain_direction` (``directional_exposure``)."""
+    None for the exposure to rain coming from `rain_direction` (``directional_exposure``). distance:
+    ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels)."""
     a = as_volume(shape)
     out = np.zeros(a.shape, np.float32)
-    box = bounding_box(a)
-    if box is None:
+    if bounding_box(a) is None:
         return out
-    # One voxel of air around the stone so every neighbour lookup stays inside.
-    lo = [max(0, s.start - 2) for s in box]
-    hi = [min(n, s.stop + 2) for s, n in zip(box, a.shape)]
-    crop = tuple(slice(p, q) for p, q in zip(lo, hi))
-    sub = np.pad(a[crop], 1, constant_values=False)
     if rain is None:
         from .exposure import directional_exposure
 
-        rain_sub = np.pad(directional_exposure(a, rain_direction)[crop], 1)
+        rain = directional_exposure(a, rain_direction)
+    elif np.shape(rain) != a.shape:
+        raise WeatheringError(f"the rain volume's shape {np.shape(rain)} differs from the shape volume's {a.shape}")
+    if distance is None:
+        surf = surface_voxels(a)
+    elif np.shape(distance) != a.shape:
+        raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
     else:
-        rain_sub = np.asarray(rain, dtype=np.float32)
-        if rain_sub.shape != a.shape:
-            raise WeatheringError(f"the rain volume's shape {rain_sub.shape} differs from the shape volume's {a.shape}")
-        rain_sub = np.pad(rain_sub[crop], 1)
-    # A voxel on the array's border meets air beyond it: the padding's air says so.
-    flow = _flow(sub, rain_sub)
-    out[crop] = flow[1:-1, 1:-1, 1:-1]
+        surf = a & (np.asarray(distance) == 1)  # nearest air a face away (the border counts as air)
+    where = np.flatnonzero(surf)
+    del surf
+    total = _flow(a, np.asarray(rain).reshape(-1)[where], where)
+    out.reshape(-1)[where] = total
     return out
 
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 
 
-def _flow(occ, rain):
-    """surface_flow on a padded box (air on every side)."""
-    surf = surface_voxels(occ)
+def _flow(occ, rain, where):
+    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain."""
     shape = occ.shape
-    where = np.flatnonzero(surf)
     n = where.size
-    if n == 0:
-        return np.zeros(shape, np.float32)
     idx = np.unravel_index(where, shape)
-    ident = np.full(occ.size, -1, np.int64)
-    ident[where] = np.arange(n)
+    flat = occ.reshape(-1)
+    height = _height(occ, idx)
+    # air straight below (or the array's floor): this voxel drips
+    drips = idx[2] == 0
+    drips[~drips] = ~flat[where[~drips] - 1]
     stride = np.array([shape[1] * shape[2], shape[2], 1])
 
-    height = _height(occ, idx)
-    # air straight below (the padding keeps k − 1 inside): this voxel drips
-    drips = ~occ.reshape(-1)[where - 1]
-    rows, cols, weights = [], [], []
-
     # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
-    # from straight above (it is on an underside).
+    # from straight above (it is on an underside). Neighbours are found among the sorted surface indices.
     slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
-    target = np.full((n, len(_OFFSETS)), -1, np.int64)
+    target = np.zeros((n, len(_OFFSETS)), np.int64)
     for c, off in enumerate(_OFFSETS):
-        other = ident[where + int(off @ stride)]
-        ok = other >= 0
+        inside = np.ones(n, bool)
+        for axis in range(3):
+            if off[axis] < 0:
+                inside &= idx[axis] > 0
+            elif off[axis] > 0:
+                inside &= idx[axis] < shape[axis] - 1
+        key = where + int(off @ stride)
+        pos = np.minimum(np.searchsorted(where, key), n - 1)
+        ok = inside & (where[pos] == key)
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
-            ok &= ~drips[np.maximum(other, 0)]
-        drop = height - height[np.maximum(other, 0)]
+            ok &= ~drips[pos]
+        drop = height - height[pos]
         ok &= drop > 0
         slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
-        target[ok, c] = other[ok]
+        target[:, c] = pos
     best = slope.max(axis=1)
     runs = np.isfinite(best) & ~drips
     chosen = (slope >= (best * np.float32(1 - _TIE))[:, None]) & np.isfinite(slope) & runs[:, None]
     count = chosen.sum(axis=1)
     src, col = np.nonzero(chosen)
-    rows.append(target[src, col])
-    cols.append(src)
-    weights.append(1.0 / count[src])
+    rows, cols, weights = [target[src, col]], [src], [1.0 / count[src]]
+    del slope, target, chosen
 
-    # Off a lip: down the column onto the first stone below, if any.
-    dripping = np.flatnonzero(drips)
+    # Off a lip: down the column onto the first stone below, if any (the voxel there has air above: it is
+    # on the surface).
+    dripping = np.flatnonzero(drips & (idx[2] > 0))
     if dripping.size:
-        # highest stone row at or below each voxel of the column (−1: none)
-        k = np.arange(shape[2])
-        below = np.maximum.accumulate(np.where(occ, k, -1), axis=2)
         i, j, kk = (x[dripping] for x in idx)
-        land = below[i, j, kk - 1]
-        hit = land >= 0
-        rows.append(ident[(i[hit] * stride[0] + j[hit] * stride[1] + land[hit])])
-        cols.append(dripping[hit])
-        weights.append(np.ones(int(hit.sum())))
-    r = np.concatenate(rows)
-    c = np.concatenate(cols)
-    w = np.concatenate(weights)
-    keep = r >= 0
-    route = sparse.csr_matrix((w[keep], (r[keep], c[keep])), shape=(n, n))
+        columns = occ[i, j, :]  # (drips, rows of the column)
+        below = columns & (np.arange(shape[2])[None, :] < (kk - 1)[:, None])
+        hit = below.any(axis=1)
+        land = shape[2] - 1 - np.argmax(below[:, ::-1], axis=1)
+        key = i[hit] * stride[0] + j[hit] * stride[1] + land[hit]
+        pos = np.minimum(np.searchsorted(where, key), n - 1)
+        found = where[pos] == key
+        rows.append(pos[found])
+        cols.append(dripping[hit][found])
+        weights.append(np.ones(int(found.sum())))
+    route = sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
-    moving = rain.reshape(-1)[where].astype(np.float64)
+    moving = np.asarray(rain, np.float64)
     total = moving.copy()
     # Every route goes down, so the water is gone after at most as many passes as there are surface
     # voxels; in practice a few times the stone's height.
@@ -153,9 +152,7 @@ def _flow(occ, rain):
         if not moving.any():
             break
         total += moving
-    out = np.zeros(shape, np.float32)
-    out.reshape(-1)[where] = total
-    return out
+    return total.astype(np.float32)
 
 
 def _height(occ, idx):
@@ -163,11 +160,26 @@ def _height(occ, idx):
     of σ = 1 voxel of the stone) by one Newton step along the gradient."""
     lo = [max(0, int(x.min()) - 3) for x in idx]
     hi = [min(n, int(x.max()) + 4) for x, n in zip(idx, occ.shape)]
-    region = occ[tuple(slice(p, q) for p, q in zip(lo, hi))].astype(np.float32)
-    f = ndimage.gaussian_filter(region, 1.0, mode="constant", truncate=3.0)
-    grad = np.gradient(f)
-    at = tuple(x - p for x, p in zip(idx, lo))
-    g = [x[at] for x in grad]
+    region = np.pad(occ[tuple(slice(p, q) for p, q in zip(lo, hi))].view(np.uint8), 1)  # beyond the array: air
+    f = np.empty(region.shape, np.float32)
+    halo = 3
+
+    def slab(rows):
+        # slabs along axis 0 on every thread (scipy's filters release the GIL), each with the blur's reach
+        a0, a1 = max(0, rows[0] - halo), min(region.shape[0], rows[-1] + 1 + halo)
+        part = ndimage.gaussian_filter(region[a0:a1], 1.0, mode="constant", truncate=2.0, output=np.float32)
+        f[rows[0]:rows[-1] + 1] = part[rows[0] - a0:rows[-1] + 1 - a0]
+
+    map_threads(slab, [r for r in np.array_split(np.arange(region.shape[0]), THREADS) if r.size])
+    at = tuple(x - p + 1 for x, p in zip(idx, lo))
+    # central differences at the surface voxels only
+    g = []
+    for axis in range(3):
+        up = list(at)
+        down = list(at)
+        up[axis] = at[axis] + 1
+        down[axis] = at[axis] - 1
+        g.append((f[tuple(up)] - f[tuple(down)]) * np.float32(0.5))
     g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
     with np.errstate(invalid="ignore", divide="ignore"):
         step = np.where(g2 > 1e-8, (f[at] - np.float32(0.5)) / g2, 0).astype(np.float32)
