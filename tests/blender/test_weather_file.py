@@ -7,13 +7,16 @@ pipeline would. Inputs are written by trimesh, an independent writer, and output
 from __future__ import annotations
 
 import json
+import sys
 
 import bpy
 import numpy as np
 import pytest
 import trimesh  # a development requirement: the independent reader of what Blender wrote
 
-from tests.blender.file_command import FAST, run, run_without_bpy, write_bad_files, write_inputs
+from tests.blender.file_command import (FAST, ROOT, assert_tiles_ran_on_the_workers, fresh_clone, run,
+                                        run_counting_pool_tasks, run_isolated, run_without_bpy, write_bad_files,
+                                        write_inputs)
 
 
 @pytest.fixture(scope="module")
@@ -153,6 +156,85 @@ def test_the_installed_command_is_the_same_command(ext, inputs, tmp_path, capsys
     assert ext.operators.command_line.execute([str(inputs["stl"]), str(tmp_path / "x.txt")]) == 2
 
 
+def test_range_errors_exit_2_before_reading_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 16, on Blender's path: a tile size the pipeline refuses is a range error like any
+    other, exit 2 before the file is read (this path used to drop --tile-size and exit 0), and an empty
+    INPUT or OUTPUT says it is empty."""
+    run_command = ext.operators.command_line.run
+    out = tmp_path / "o.ply"
+    for tile in ("3", "7"):
+        code = run_command([str(inputs["stl"]), str(out), *FAST, "--tile-size", tile])
+        said = capsys.readouterr()
+        assert code == 2, (tile, said.out, said.err)
+        assert said.err == f"stone_weathering: error: --tile-size must be 0 (automatic) or a whole number ≥ 8, " \
+                           f"got {tile}\n" and "reading" not in said.out, said
+    for argv, what in (([str(inputs["stl"]), ""], "OUTPUT"), (["", str(out)], "INPUT")):
+        assert run_command(argv) == 2
+        assert capsys.readouterr().err.startswith(f"stone_weathering: error: {what} is empty")
+    assert not out.exists() and not [o for o in bpy.data.objects if o.name.startswith("stone")]
+
+
+def test_a_sequence_step_that_is_the_input_is_refused_with_blender(ext, inputs, tmp_path, capsys):
+    """Issue 19, item 17, on Blender's path: a step file of --sequence that is the input is refused before
+    reading (it replaced the input with step 1)."""
+    src = tmp_path / "stone_1.stl"
+    src.write_bytes(inputs["stl"].read_bytes())
+    code = ext.operators.command_line.run([str(src), str(tmp_path / "stone.stl"), *FAST, "--sequence"])
+    said = capsys.readouterr()
+    assert code == 2 and "--sequence would write step 1 to" in said.err and "reading" not in said.out, said
+    assert src.read_bytes() == inputs["stl"].read_bytes()
+
+
+# ------------------------------------------------------ a fresh clone in a Blender that has no scipy of its own
+
+def test_a_fresh_clone_without_wheels_is_refused_in_one_line(inputs, tmp_path):
+    """Issue 19, item 18: the checkout's script in a Blender that cannot import scipy (a fresh clone brings no
+    wheels/, and no extension is installed) says in one line what to run instead, exit 2; it stopped with
+    `ModuleNotFoundError: No module named 'scipy'` from core/exposure.py (which Blender's --python follows
+    with exit 0). A real Blender runs the same case: scripts/real_blender.py's check h."""
+    clone = fresh_clone(tmp_path / "clone")
+    assert not (clone / "wheels").exists()
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST,
+                                        user=tmp_path / "user")
+    lines = stderr.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in stdout + stderr, (code, stdout[-2000:], stderr[-3000:])
+    assert lines[0].startswith("weather_file.py: error: this Blender cannot import scipy (No module named 'scipy')")
+    assert "blender -c stone_weathering INPUT OUTPUT" in lines[0] and not out.exists()
+
+
+def test_a_fresh_clone_borrows_the_installed_extensions_wheels(inputs, tmp_path):
+    """Issue 19, item 18: with the extension installed (here its files, wheels included, in the user's
+    user_default repository, where `blender --command extension install-file -r user_default` puts them),
+    the checkout's script on a fresh clone runs with the installed copy's wheels: Blender unpacks them for
+    the checkout's extension. A real Blender with the real zip runs it too: scripts/real_blender.py's check b."""
+    wheels = [w.removeprefix("./") for w in blender_manifest()["wheels"]]
+    have = [w for w in wheels if (ROOT / w).is_file()]
+    if len(have) != len(wheels):
+        pytest.skip(f"wheels/ holds {len(have)} of the manifest's {len(wheels)} wheels; "
+                    "run scripts/build_extension.py once")
+    user = tmp_path / "user"
+    installed = fresh_clone(user / "extensions" / "user_default" / "stone_weathering")
+    (installed / "wheels").mkdir()
+    for wheel in have:
+        (installed / wheel).symlink_to(ROOT / wheel)
+    clone = fresh_clone(tmp_path / "clone")
+    out = tmp_path / "out.ply"
+    code, stdout, stderr = run_isolated(clone / "scripts" / "weather_file.py", inputs["stl"], out, *FAST, user=user)
+    assert code == 0, (stdout[-2000:], stderr[-3000:])
+    mesh = trimesh.load(out, process=False)
+    assert mesh.is_watertight and len(mesh.faces) > 1000
+    site = user / "extensions" / ".local" / "lib" / "python{}.{}".format(*sys.version_info[:2]) / "site-packages"
+    assert (site / "scipy").is_dir() and (site / "skimage").is_dir(), sorted(p.name for p in site.parent.rglob("*"))
+
+
+def blender_manifest():
+    import tomllib
+
+    with open(ROOT / "blender_manifest.toml", "rb") as f:
+        return tomllib.load(f)
+
+
 # ------------------------------------------------------------- one set of options, with and without Blender
 
 def _options(ext):
@@ -261,13 +343,17 @@ def test_the_trimesh_path_gives_blenders_mesh(ext, inputs, slices, tmp_path, src
 
 
 def test_executor_options_are_the_trimesh_paths(inputs, tmp_path):
-    """With bpy importable, --no-blender takes the trimesh path (where --workers applies); Blender's own path
-    refuses the executor options."""
+    """With bpy importable, --no-blender takes the trimesh path, where --workers applies: with tiles of 8
+    every tile is a task that finishes in the worker process; Blender's own path refuses the executor
+    options."""
     out = tmp_path / "o.ply"
     code, stdout, stderr = run(inputs["stl"], out, *FAST, "--workers", "1", timeout=60)
     assert code == 2 and "--workers: only without Blender" in stderr, stderr
-    code, stdout, stderr = run(inputs["stl"], out, *FAST, "--no-blender", "--workers", "1")
-    assert code == 0 and "worker process(es)" in stdout, stdout + stderr
+    code, stdout, stderr, ran = run_counting_pool_tasks(inputs["stl"], out, *FAST, "--resolution", "40",
+                                                        "--tile-size", "8", "--no-blender", "--workers", "1",
+                                                        tasks=tmp_path / "tasks.json", without_bpy=False)
+    assert code == 0 and "tiles on 1 worker process(es)" in stdout, stdout + stderr
+    assert_tiles_ran_on_the_workers(ran, workers=1)
     assert trimesh.load(out, process=False).is_watertight
 
 

@@ -10,6 +10,7 @@ import trimesh
 
 from core.job.process import WeatherJob
 from core.job.run import estimate, weather_mesh
+from core.job.units import face_bounds
 from core.settings import MaterialSource, WeatherSettings
 from core.weathering.minerals import Mineral
 from core.weathering.opening import weather
@@ -69,12 +70,20 @@ def test_steps_come_back_from_a_child_process(box):
     same(result.steps[0], want.steps[0])
 
 
-def test_the_estimate_counts_the_kept_steps():
-    lower, upper = np.zeros(3), np.ones(3)
-    plain = estimate(lower, upper, SETTINGS)
-    kept = estimate(lower, upper, dataclasses.replace(SETTINGS, keep_steps=True))
-    n = np.prod(plain.grid_shape)
-    assert kept.peak_bytes - plain.peak_bytes == n * (SETTINGS.iterations - 1) // 8
+def test_the_estimate_counts_the_kept_steps(box):
+    """Each step the job hands back is kept as its stone's bits (np.packbits) until it is meshed: the
+    estimate grows by that much for the steps the job really returns, on the job's real grid (within a
+    byte per step: the estimate rounds the bits down once, packbits each step up). The peak memory of a job that keeps steps is measured against its
+    estimate in test_memory_estimate.py."""
+    v, f = box
+    settings = dataclasses.replace(SETTINGS, keep_steps=True)
+    out = weather_mesh(v, f, settings)
+    lower, upper = face_bounds(v, f)
+    plain, kept = estimate(lower, upper, SETTINGS), estimate(lower, upper, settings)
+    assert kept.grid_shape == plain.grid_shape == out.stats["grid_shape"]
+    bits = sum(np.packbits(np.zeros(s.stats["grid_shape"], bool)).nbytes for s in out.steps)
+    assert len(out.steps) == SETTINGS.iterations - 1 and bits > 0
+    assert 0 <= bits - (kept.peak_bytes - plain.peak_bytes) <= len(out.steps)
 
 
 def block_and_minerals(seed):
