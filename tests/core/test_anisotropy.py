@@ -162,3 +162,15 @@ def test_the_bedding_can_follow_the_strata():
         check_settings(WeatherSettings(bedding_source="north"))
     with pytest.raises(WeatheringError, match="anisotropy"):
         check_settings(WeatherSettings(anisotropy=0.0))
+
+
+def test_without_edt_scipy_gives_the_same_ellipsoid(monkeypatch):
+    """The extension runs without the edt wheel too: scipy's transform with per-axis sampling."""
+    a = blob(24, seed=9)
+    metric = mo.Ellipsoid(2.5, (0, 1, 0))
+    t = metric.threshold(3.0)
+    with_edt = mo.metric_distance_to_background(a, metric, t)
+    monkeypatch.setattr(mo, "_edt", None)
+    np.testing.assert_allclose(mo.metric_distance_to_background(a, metric, t), with_edt, rtol=1e-5)
+    assert np.array_equal(mo.metric_distance_to_background(a, metric, t) > t,
+                          mo.erosion(a, reference_offsets(3.0, 2.5, (0, 1, 0))))
