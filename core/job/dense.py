@@ -107,10 +107,12 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         wet = None
         if settings.wetness:
             from ..weathering.exposure import values_at
-            from ..weathering.runoff import surface_flow, wetness
+            from ..weathering.runoff import surface_flow, surface_voxels, wetness
 
-            # the water runs on the weathered surface, whose grooves and ledges it follows
-            wet = values_at(verts, wetness(surface_flow(shape, rain_direction=settings.exposure_direction)), grid)
+            # the water runs on the weathered surface, whose grooves and ledges it follows; its dry voxels
+            # count as 0, not as no value
+            wet = values_at(verts, wetness(surface_flow(shape, rain_direction=settings.exposure_direction)), grid,
+                            name="wetness", defined=surface_voxels(shape)).astype(np.float32)
         step("attributes", start + span)
         stats = {
             "grid_shape": grid.shape,

@@ -398,11 +398,15 @@ def accessibility_at(vertices, volume, grid: Grid) -> np.ndarray:
     return (values_at(vertices, volume, grid, name="accessibility") * float(grid.voxel_size)).astype(np.float32)
 
 
-def values_at(vertices, volume, grid: Grid, *, name: str = "surface") -> np.ndarray:
-    """A surface volume (values > 0 on surface voxels) at mesh vertices, (V,) float64: each vertex averages
-    the voxels around it that carry a value (trilinear weights over its cell, or over the 4×4×4 voxels around
-    it when its cell holds none); 0 where none does."""
+def values_at(vertices, volume, grid: Grid, *, name: str = "surface", defined=None) -> np.ndarray:
+    """A surface volume at mesh vertices, (V,) float64: each vertex averages the voxels around it that carry
+    a value (trilinear weights over its cell, or over the 4×4×4 voxels around it when its cell holds none); 0
+    where none does. defined: the voxels that carry a value (a bool volume; default those > 0), so a value of
+    0 can be one (a dry voxel of the surface, say)."""
     vol = np.asarray(volume, dtype=np.float32)
+    carries = None if defined is None else np.asarray(defined, dtype=bool)
+    if carries is not None and carries.shape != vol.shape:
+        raise WeatheringError(f"the {name} volume's defined voxels have shape {carries.shape}, not {vol.shape}")
     if vol.shape != tuple(grid.shape):
         raise WeatheringError(f"the {name} volume has shape {vol.shape} but the grid is {tuple(grid.shape)}")
     v = np.asarray(vertices, dtype=np.float64)
@@ -428,7 +432,12 @@ def values_at(vertices, volume, grid: Grid, *, name: str = "surface") -> np.ndar
                     inside = np.all((idx >= 0) & (idx < vol.shape), axis=1)
                     val = np.zeros(todo.size, np.float32)
                     val[inside] = vol[tuple(idx[inside].T)]
-                    w = np.where(val > 0, w, 0.0)
+                    if carries is None:
+                        w = np.where(val > 0, w, 0.0)
+                    else:
+                        has = np.zeros(todo.size, bool)
+                        has[inside] = carries[tuple(idx[inside].T)]
+                        w = np.where(has, w, 0.0)
                     total[todo] += w * val
                     weight[todo] += w
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -144,3 +144,16 @@ def test_a_stone_under_runoff_weathers_where_the_water_runs_and_reports_its_wetn
     # above it the water gathers on its way down: wetter, and more weathered, low than at the crest
     assert wet[(z > 0) & (z < 0.5)].mean() > 2 * wet[z > 0.9].mean()
     assert depth(runs, 0, 0.5) > 2 * depth(runs, 0.9, 2)
+
+
+def test_a_vertex_between_a_wet_and_a_dry_voxel_reads_half_wet():
+    from core.weathering.exposure import values_at
+
+    grid = Grid((0.0, 0.0, 0.0), 0.5, (4, 4, 4))
+    wet = np.zeros((4, 4, 4), np.float32)
+    wet[1, 1, 1] = 1.0
+    defined = np.zeros((4, 4, 4), bool)
+    defined[1:3, 1, 1] = True  # a wet and a dry surface voxel side by side
+    vertex = np.array([[0.75, 0.5, 0.5]])  # halfway between their centres
+    assert values_at(vertex, wet, grid, defined=defined)[0] == pytest.approx(0.5)
+    assert values_at(vertex, wet, grid)[0] == pytest.approx(1.0)  # without: the dry voxel carries nothing
