@@ -212,6 +212,9 @@ def check_settings(settings: WeatherSettings) -> None:
         raise WeatheringError(f"bedding source must be one of {', '.join(BEDDING_SOURCES)}, "
                               f"got {settings.bedding_source!r}")
     Ellipsoid(settings.anisotropy, bedding_normal(settings))
+    if settings.mode != "morphological" and float(settings.anisotropy) != 1.0:
+        raise WeatheringError(f"anisotropy shapes the morphological operator's structuring elements; the "
+                              f"{settings.mode} mode grows its own bubbles: set Anisotropy to 1 or use Morphological")
     from .material.joints import check_joint_sets, check_joint_value
 
     check_joint_sets(getattr(settings.material, "joints", ()))

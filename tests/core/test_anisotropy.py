@@ -174,3 +174,22 @@ def test_without_edt_scipy_gives_the_same_ellipsoid(monkeypatch):
     np.testing.assert_allclose(mo.metric_distance_to_background(a, metric, t), with_edt, rtol=1e-5)
     assert np.array_equal(mo.metric_distance_to_background(a, metric, t) > t,
                           mo.erosion(a, reference_offsets(3.0, 2.5, (0, 1, 0))))
+
+
+def test_anisotropy_is_refused_in_the_tafoni_modes_and_runs_with_every_material():
+    import trimesh
+
+    from core.job.run import weather_mesh
+    from core.settings import JointSet, MaterialSource, WeatherSettings, check_settings
+
+    with pytest.raises(WeatheringError, match="anisotropy"):
+        check_settings(WeatherSettings(mode="cavernous", anisotropy=2.0))
+    mesh = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces)
+    for material in (MaterialSource("grains", 0.1), MaterialSource("bricks"), MaterialSource("noise", 0.2),
+                     MaterialSource("strata", 0.1, joints=(JointSet((1, 0, 0), 0.3, 0.2, 0.05),))):
+        for steps in (False, True):
+            r = weather_mesh(v, f, WeatherSettings(resolution=24, radius=2.0, iterations=2, anisotropy=2.0,
+                                                   material=material, keep_steps=steps, exposure_strength=0.5))
+            assert r.stats["voxels_after"] < r.stats["voxels_before"]
+            assert len(r.steps) == (1 if steps else 0)
