@@ -47,6 +47,30 @@ class JointSet:
     seed: int = 0
 
 
+def standard_joints(count: int, *, strike: float = 0.0, spacing: float = 0.5, width: float = 0.03,
+                    jitter: float = 0.3, bedding=(0.0, 0.0, 1.0)) -> tuple:
+    """The panel's joint sets: up to three families as jointed rock usually has them, the first two across
+    the bedding and at right angles to each other (the first's normal turned `strike` degrees from world X
+    about the bedding normal), the third along the bedding planes; one spacing, width and jitter for all,
+    each set its own seed (1, 2, 3) so their jitter differs."""
+    count = whole_number("joint sets", count, minimum=0)
+    if count > 3:
+        raise WeatheringError(f"joint sets are 0 to 3 families, got {count}")
+    n = np.asarray(bedding, dtype=np.float64)
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        raise WeatheringError(f"the bedding direction must be three finite numbers, not all 0, got {bedding!r}")
+    n = n / np.linalg.norm(n)
+    # a direction in the bedding plane: world X projected onto it (world Y when X is the normal)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = ref - n * (ref @ n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    a = np.radians(finite_number("joint strike (degrees)", strike))
+    first = np.cos(a) * u + np.sin(a) * v
+    normals = (first, np.cross(n, first), n)
+    return tuple(JointSet(tuple(float(x) for x in normals[i]), spacing, jitter, width, i + 1) for i in range(count))
+
+
 @dataclass(frozen=True)
 class MaterialSource:
     """Which mineral sits where. Sizes are world units; values produced lie in [0, 1].

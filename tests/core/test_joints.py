@@ -104,3 +104,20 @@ def test_settings_with_joints_survive_plain_data():
     s = WeatherSettings(material=MaterialSource(joints=(JointSet((0, 1, 0), 0.4, 0.1, 0.05, 2),)), anisotropy=2.0,
                         bedding=(0, 1, 0), runoff=0.3)
     assert settings_from_dict(dataclasses.asdict(s)) == s
+
+
+def test_the_panels_joint_sets_cross_at_right_angles_and_the_third_follows_the_bedding():
+    from core.settings import standard_joints
+
+    assert standard_joints(0) == ()
+    sets = standard_joints(3, strike=30.0, spacing=0.4, width=0.05, jitter=0.2, bedding=(0, 0, 2))
+    n = np.array([s.normal for s in sets])
+    np.testing.assert_allclose(n @ n.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(n[0], (np.cos(np.radians(30)), np.sin(np.radians(30)), 0), atol=1e-12)
+    np.testing.assert_allclose(n[2], (0, 0, 1), atol=1e-12)
+    assert {s.seed for s in sets} == {1, 2, 3} and all(s.spacing == 0.4 and s.width == 0.05 for s in sets)
+    tilted = standard_joints(2, bedding=(1, 0, 1))
+    for s in tilted:  # across the bedding
+        assert abs(np.dot(s.normal, (1 / np.sqrt(2), 0, 1 / np.sqrt(2)))) < 1e-12
+    with pytest.raises(WeatheringError, match="0 to 3"):
+        standard_joints(4)
