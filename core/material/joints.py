@@ -25,7 +25,8 @@ _S_JOINT = 0x4D40  # + set index
 
 def check_joint_sets(joints, voxel_size=None):
     """Each set as (unit normal, spacing, jitter, width, seed), refused with a WeatheringError otherwise;
-    with `voxel_size`, a width under a voxel (the voxel centres would miss the joint) is refused too."""
+    with `voxel_size`, a width under a voxel is widened to one voxel (the voxel centres would miss a thinner
+    joint, and a preset's joints should show at any resolution)."""
     joints = tuple(joints or ())
     if len(joints) > MAX_JOINT_SETS:
         raise WeatheringError(f"at most {MAX_JOINT_SETS} joint sets, got {len(joints)}")
@@ -39,9 +40,11 @@ def check_joint_sets(joints, voxel_size=None):
         width = positive_number(f"joint set {i}: width", j.width)
         if width >= spacing:
             raise WeatheringError(f"joint set {i}: the width {width:g} must be below the spacing {spacing:g}")
-        if voxel_size is not None and width < voxel_size:
-            raise WeatheringError(f"joint set {i}: the width {width:g} is below the voxel size {voxel_size:g}, "
-                                  "so the voxels would miss the joints; widen them or raise the resolution")
+        if voxel_size is not None:
+            width = max(width, float(voxel_size))
+            if width >= spacing:
+                raise WeatheringError(f"joint set {i}: the joints, at least a voxel ({voxel_size:g}) wide, fill "
+                                      f"their spacing {spacing:g}; space them wider or raise the resolution")
         out.append((n, spacing, jitter, width, int(j.seed)))
     return tuple(out)
 

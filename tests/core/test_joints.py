@@ -96,8 +96,18 @@ def test_bad_joint_sets_are_refused():
             check_settings(WeatherSettings(material=MaterialSource(joints=(bad,))))
     with pytest.raises(WeatheringError, match="at most 3"):
         check_settings(WeatherSettings(material=MaterialSource(joints=(JointSet(),) * 4)))
-    with pytest.raises(WeatheringError, match="voxel size"):
-        field(MaterialSource(joints=(JointSet(width=0.01),)))
+    with pytest.raises(WeatheringError, match="raise the resolution"):
+        field(MaterialSource(joints=(JointSet(spacing=0.04, width=0.01),)))
+
+
+def test_joints_thinner_than_a_voxel_are_one_voxel_wide():
+    thin = MaterialSource("grains", 0.3, joints=(JointSet((0, 0, 1), 0.5, 0.0, 0.001),))
+    v = field(thin).volume()
+    layers = np.flatnonzero((v == np.float32(0.95)).all(axis=(0, 1)))
+    z = layers * H
+    # every joint plane (z = 0, 0.5, 1.0, 1.5) shows, as one voxel layer (two where a plane falls midway)
+    assert set(np.round(z / 0.5).astype(int)) == {0, 1, 2, 3}
+    assert len(layers) <= 8
 
 
 def test_settings_with_joints_survive_plain_data():
