@@ -10,6 +10,12 @@ give). The copy gets a material wired to the maps; the source and the result are
 Rays start outside the low-poly by the largest weathering depth plus a margin (cage extrusion) and reach
 as far again (max ray distance), so the deepest pit is found from wherever the original surface was.
 
+A bake whose rays find nothing is not a success: Blender would write its clear colours (a flat normal map,
+zero depth) and say nothing. So before baking the two meshes must meet (``check_reach``: at least half of
+the points sampled on each lie within the cage extrusion of the other), and after baking the maps must
+hold something for at least half of the texels sampled over the UV islands; otherwise the run is
+refused and leaves nothing behind.
+
 Two ways to run the same steps (``BakeRun``): ``execute`` (scripts, ``blender --background``, the file
 command's ``--bake``) bakes the four maps one after another in this process and returns when they are
 written. ``invoke`` (the menu, the panel's button) is modal: each map is Blender's own bake job
@@ -18,10 +24,13 @@ a timer polls ``bpy.app.is_job_running('OBJECT_BAKE')``, saves the map and start
 job stopped from the status bar) leaves the scene as it was before the operator: no copy, no images or
 materials of the run, the high-poly's materials, the selection and the active object restored.
 
-Files: each map is written under a hidden name beside its own,
-``.<source>_<key>.stone-weathering-partial.png``, and the four are renamed to ``<source>_<key>.png`` only
-when all have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as
-it found it, maps of an earlier run included (a folder it had to make is removed again when empty).
+Files are named after the baked object, ``<name>_<key>.png`` (``Cube_baked_normal.png``), so each baked
+object has maps of its own: a second bake of the same source makes ``Cube_baked.001`` with
+``Cube_baked.001_normal.png`` …, and a name whose maps in that folder an image of the file still reads
+(another baked object's, also one renamed since) is passed over. Each map is written under a hidden name
+beside its own, ``.<name>_<key>.stone-weathering-partial.png``, and the four are renamed only when all
+have been baked, so a cancelled or failed run deletes its partial files and leaves the folder as it found
+it, maps of an earlier run included (a folder it had to make is removed again when empty).
 """
 from __future__ import annotations
 
@@ -32,15 +41,74 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
+from ..core.job import memory
 from ..core.errors import WeatheringError
 from ..core.job.process import NAVIGATION_EVENTS
 from . import mesh_io
+from .inputs import memory_budget
 from .weather_stone import _redraw_panels, progress_printer
 
 MAPS = ("normal", "occlusion", "colour", "depth")
 # Rays start this many voxels beyond the largest depth: a result may stand proud of its original by up
 # to a voxel, and the cage of a low-poly is its surface pushed out along smoothed normals.
 MARGIN_VOXELS = 2.0
+# A bake whose rays find nothing writes Blender's clear colours, which are also what an untouched flat
+# face bakes to (flat normal, zero depth): it cannot be told from a good bake by looking at one map.
+# So the two meshes must meet before the bake (at least this share of points sampled on each within the
+# cage's reach of the other; weathering that wore a fin away or dropped fragments misses a little), and
+# after it at least this share of texels sampled on the UV islands must hold something other than the
+# clear colour in some map (a few texels on an island's border are filled by the margin, not the rays).
+MIN_REACHED = 0.5
+MIN_COVERED = 0.5
+REACH_SAMPLES = 2048
+COVER_SAMPLES = 4096
+# What Blender clears each map to before it bakes (tangent normals to a flat (0, 0, 1), the rest black).
+CLEAR = {"normal": (0.5, 0.5, 1.0), "occlusion": (0.0, 0.0, 0.0), "colour": (0.0, 0.0, 0.0),
+         "depth": (0.0, 0.0, 0.0)}
+# The map size (Size): from a script a value out of range is refused, not clamped, so the range is checked
+# here rather than by the property (core.options checks the file command's --bake against the same).
+MIN_SIZE, MAX_SIZE = 8, 16384
+# Memory a bake needs at its peak, refused before anything is allocated. Measured (peak RSS of a whole
+# four-map bake in a fresh process, Cycles on the CPU, bpy 5.3 and 4.2, 1024-4096 px): about 240 bytes
+# a texel (Blender's pixel arrays for the low- and the high-poly, the bake result, Cycles' render buffers,
+# the four images: three float, one byte), 60-120 MiB for the scene and Cycles, and about 240 bytes a
+# face of the high-poly (Cycles' copy and BVH); check_reach's arrays of both meshes come before Cycles.
+BYTES_PER_TEXEL = 256
+BYTES_PER_FACE = 512
+BAKE_OVERHEAD = 128 * memory.MIB
+
+
+def bake_bytes(size: int, faces: int) -> int:
+    """About the most memory a bake of `size`² maps from a result and onto a source of `faces` faces
+    (together) needs at once."""
+    return int(size) ** 2 * BYTES_PER_TEXEL + int(faces) * BYTES_PER_FACE + BAKE_OVERHEAD
+
+
+def largest_size(budget: int, faces: int) -> int:
+    """The largest Size whose bake_bytes fits in `budget` (below MIN_SIZE when none does)."""
+    room = budget - int(faces) * BYTES_PER_FACE - BAKE_OVERHEAD
+    return int(np.sqrt(room / BYTES_PER_TEXEL)) if room > 0 else 0
+
+
+def check_size(context, size, faces: int) -> int:
+    """`size` as a whole number of pixels, or a WeatheringError: out of range, or too big for memory."""
+    if int(size) != size or not MIN_SIZE <= size <= MAX_SIZE:
+        raise WeatheringError(f"Size must be a whole number from {MIN_SIZE} to {MAX_SIZE} pixels, got {size}")
+    size = int(size)
+    budget = memory_budget(context)
+    need = bake_bytes(size, faces)
+    if budget is not None and need > budget:
+        fits = min(largest_size(budget, faces), MAX_SIZE)
+        what = (f"use Size {fits} or less" if fits >= MIN_SIZE else
+                f"not even Size {MIN_SIZE} fits; close other programs")
+        raise WeatheringError(f"Size {size} would need about {memory.format_bytes(need)} for the four maps and "
+                              f"Cycles' bake, but only {memory.format_bytes(budget)} is available; {what}")
+    return size
+
+
+# A UV map with no area on more of the surface than this is refused like a missing one (faces with
+# none bake into no texel; a few slivers are an unwrap's business, most of the surface is a broken map).
+MAX_FLAT_UV = 0.5
 
 
 def output_directory(directory: str) -> str:
@@ -78,12 +146,56 @@ def check_bake(result, smart_uv: bool = False):
     if source.type != 'MESH':
         raise WeatheringError(f"'{source.name}', the source of '{result.name}', is a {source.type.lower()}, "
                               "not a mesh; bake onto a mesh")
+    # A run with Keep Original off leaves its result in the source object under the source's name, its
+    # record naming itself: a source like that is the original only if this result was made from it.
+    if source.stone_weathering.source == source.name and record.source_mesh != mesh_io.mesh_identity(source.data):
+        raise WeatheringError(
+            f"'{source.name}', the source of '{result.name}', was replaced by a later weathering run (Keep Original "
+            f"off): its mesh is that run's result now, not the mesh '{result.name}' was made from; undo that run, "
+            f"or weather the original again with Keep Original on to bake onto it")
     if len(source.data.polygons) == 0:
         raise WeatheringError(f"'{source.name}' has no faces to bake onto")
+    if len(result.data.polygons) == 0:
+        raise WeatheringError(f"'{result.name}' has no faces to bake (its geometry was deleted); weather "
+                              f"'{source.name}' again")
     if not source.data.uv_layers and not smart_uv:
         raise WeatheringError(f"'{source.name}' has no UV map to bake into; unwrap it, or turn on Smart UV "
                               "Project to unwrap the baked copy (the source stays as it is)")
+    flat = uv_without_area(source.data)
+    if flat > MAX_FLAT_UV and not smart_uv:
+        raise WeatheringError(
+            f"'{source.name}''s UV map '{source.data.uv_layers.active.name}' has no area on {100 * flat:.0f}% of its "
+            "surface (the faces' UV corners meet at a point or lie on a line), so nothing can be baked there; "
+            "unwrap it, or turn on Smart UV Project to unwrap the baked copy (the source stays as it is)")
     return source
+
+
+def uv_without_area(mesh) -> float:
+    """The share of `mesh`'s surface whose faces have no area in its active UV map (0 with no UV map).
+
+    A face counts when its UV area is below a millionth of its UV perimeter squared: corners at one point
+    or on one line, to the rounding of single-precision UVs, whatever the face's size."""
+    layer = mesh.uv_layers.active
+    if layer is None or not len(mesh.polygons):
+        return 0.0
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    layer.uv.foreach_get("vector", uv)
+    uv = uv.reshape(-1, 2).astype(np.float64)
+    start, total = (np.empty(len(mesh.polygons), np.int32) for _ in range(2))
+    mesh.polygons.foreach_get("loop_start", start)
+    mesh.polygons.foreach_get("loop_total", total)
+    area3d = np.empty(len(mesh.polygons), np.float32)
+    mesh.polygons.foreach_get("area", area3d)
+    face = np.repeat(np.arange(len(start)), total)
+    following = np.arange(len(uv)) + 1
+    following[start + total - 1] = start
+    step = uv[following] - uv
+    cross = uv[:, 0] * uv[following, 1] - uv[following, 0] * uv[:, 1]
+    area = 0.5 * np.abs(np.bincount(face, cross, minlength=len(start)))
+    perimeter = np.bincount(face, np.hypot(step[:, 0], step[:, 1]), minlength=len(start))
+    flat = area <= 1e-6 * perimeter ** 2
+    weight = area3d.astype(np.float64) if area3d.sum() > 0 else np.ones(len(start))
+    return float(weight[flat].sum() / weight.sum())
 
 
 def _voxel_size(result, source) -> float:
@@ -98,19 +210,154 @@ def _vector(c):
     return Vector(c)
 
 
-def baked_copy(context, source, smart_uv: bool):
-    """``<source>_baked``: the source object and mesh copied (modifiers, transform, UV maps), in its
-    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map."""
+def _surface_points(vertices, triangles, count: int, rng) -> np.ndarray:
+    """`count` points on a triangle mesh, spread by area."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if not len(area) or not area.sum() > 0:
+        return np.empty((0, 3))
+    pick = rng.choice(len(area), size=count, p=area / area.sum())
+    root, t = np.sqrt(rng.random(count))[:, None], rng.random(count)[:, None]
+    return (1 - root) * a[pick] + root * (1 - t) * b[pick] + root * t * c[pick]
+
+
+def _share_within(points: np.ndarray, vertices, triangles, distance: float) -> float:
+    """The share of `points` within `distance` of a triangle mesh, exactly.
+
+    A point is within `distance` of a triangle only if within `distance` plus the triangle's radius
+    (centre to farthest corner) of its centre, so the triangles are grouped by radius (doubling), each
+    group with a tree of its centres: a point's few nearest centres answer almost every point, and those
+    whose nearest few are all in reach but none near are searched over every centre in reach."""
+    from scipy.spatial import cKDTree
+
+    from ..core.surface.triangles import closest_on_triangles
+
+    if not len(points) or not len(triangles):
+        return 0.0
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    centre = (a + b + c) / 3.0
+    radius = np.sqrt(np.max([np.einsum("ij,ij->i", x - centre, x - centre) for x in (a, b, c)], axis=0))
+    group = np.floor(np.log2(np.maximum(radius / max(distance, 1e-30), 1.0))).astype(np.int64)
+    near = np.zeros(len(points), dtype=bool)
+
+    def close(p, tri):
+        closest, _ = closest_on_triangles(p, a[tri], b[tri], c[tri])
+        return np.linalg.norm(closest - p, axis=1) <= distance
+
+    for g in np.unique(group):
+        todo = np.flatnonzero(~near)
+        if not len(todo):
+            break
+        members = np.flatnonzero(group == g)
+        reach = distance + float(radius[members].max())
+        tree = cKDTree(centre[members])
+        k = min(8, len(members))
+        _, index = tree.query(points[todo], k=k, distance_upper_bound=reach)
+        index = index.reshape(len(todo), k)
+        valid = index < len(members)
+        rows, cols = np.nonzero(valid)
+        hit = close(points[todo[rows]], members[index[rows, cols]])
+        near[todo[rows[hit]]] = True
+        if k < len(members):
+            for i in todo[valid.all(axis=1) & ~near[todo]]:
+                candidates = members[tree.query_ball_point(points[i], reach)]
+                near[i] = bool(close(np.repeat(points[i][None], len(candidates), axis=0), candidates).any())
+    return float(near.mean())
+
+
+def check_reach(context, result, source, extrusion: float) -> None:
+    """Refuse, before anything is baked, a result and a source that do not meet within the cage: the
+    rays would find nothing (the result or the source moved, the name now another mesh's, geometry
+    deleted) and every map would come out blank."""
+    depsgraph = context.evaluated_depsgraph_get()
+    rng = np.random.default_rng(0)
+    low, high = mesh_io.world_mesh(source, depsgraph), mesh_io.world_mesh(result, depsgraph)
+    low_share = _share_within(_surface_points(*low, REACH_SAMPLES, rng), *high, extrusion)
+    high_share = _share_within(_surface_points(*high, REACH_SAMPLES, rng), *low, extrusion)
+    if min(low_share, high_share) >= MIN_REACHED:
+        return
+    if not np.allclose(np.array(result.matrix_world), np.array(source.matrix_world), atol=1e-5):
+        why = ("their transforms differ: one of them was moved, rotated or scaled after weathering; put it back "
+               f"(a result is made where its source is), or weather '{source.name}' again")
+    else:
+        why = (f"'{source.name}' is not the mesh '{result.name}' was made from (its mesh changed, or the name now "
+               f"belongs to another object); weather '{source.name}' again")
+    raise WeatheringError(
+        f"'{result.name}' and its source '{source.name}' do not meet: only {100 * low_share:.0f}% of "
+        f"'{source.name}' and {100 * high_share:.0f}% of '{result.name}' lie within the bake's reach "
+        f"({extrusion:.3g}) of the other, so the maps would be blank; {why}")
+
+
+def island_texels(mesh, uv_map: str, size: int, count: int, rng) -> np.ndarray:
+    """Indices into a `size`² image's pixels of `count` texels sampled over `mesh`'s UV faces, by UV
+    area; -1 for a sample outside the 0–1 square, which a bake into one image never writes."""
+    layer = mesh.uv_layers[uv_map]
+    mesh.calc_loop_triangles()
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    layer.uv.foreach_get("vector", uv)
+    uv = uv.reshape(-1, 2).astype(np.float64)
+    loops = np.empty(len(mesh.loop_triangles) * 3, np.int32)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    a, b, c = (uv[loops.reshape(-1, 3)[:, k]] for k in range(3))
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+    if not len(area) or not area.sum() > 0:
+        return np.full(0, -1, np.int64)
+    pick = rng.choice(len(area), size=count, p=area / area.sum())
+    root, t = np.sqrt(rng.random(count))[:, None], rng.random(count)[:, None]
+    point = (1 - root) * a[pick] + root * (1 - t) * b[pick] + root * t * c[pick]
+    texel = np.floor(point * size).astype(np.int64)
+    inside = np.all((texel >= 0) & (texel < size), axis=1)
+    return np.where(inside, texel[:, 1] * size + texel[:, 0], -1)
+
+
+def baked_texels(image, texels: np.ndarray, clear) -> np.ndarray:
+    """Which of `texels` (island_texels) the bake wrote into `image`: anything but its clear colour."""
+    size = image.size[0] * image.size[1]
+    pixels = np.empty(size * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    rgb = pixels.reshape(-1, 4)[np.maximum(texels, 0), :3]
+    del pixels
+    return (np.abs(rgb - np.asarray(clear, np.float32)).max(axis=1) > 1e-4) & (texels >= 0)
+
+
+def map_path(folder: str, name: str, key: str) -> str:
+    """Where the `key` map of the baked object `name` is written: named after the baked object, so each
+    baked object has files of its own."""
+    return os.path.join(folder, f"{name}_{key}.png")
+
+
+def baked_name(source, folder: str) -> str:
+    """The name for the copy a bake of `source` makes: ``<source>_baked``, or ``<source>_baked.001`` … when
+    an object has that name or an image in this file reads a map of that name in `folder` (another baked
+    object's maps, also one renamed since), so a bake never overwrites maps that something else uses."""
+    used = set()
+    for image in bpy.data.images:
+        if image.users and image.source == 'FILE' and image.filepath_raw:
+            used.add(os.path.normcase(os.path.abspath(bpy.path.abspath(image.filepath_raw, library=image.library))))
+    base = f"{source.name}_baked"
+    for n in range(1_000_000):
+        name = base if n == 0 else f"{base}.{n:03d}"
+        if name in bpy.data.objects:
+            continue
+        if not any(os.path.normcase(os.path.abspath(map_path(folder, name, key))) in used for key in MAPS):
+            return name
+    raise WeatheringError(f"no free name for a baked copy of '{source.name}'; rename or delete its earlier copies")
+
+
+def baked_copy(context, source, smart_uv: bool, name: str):
+    """`name` (``<source>_baked``): the source object and mesh copied (modifiers, transform, UV maps), in its
+    collection, with no material yet; unwrapped with Smart UV Project when it has no UV map or one with no
+    area (only with smart_uv; check_bake refuses those otherwise)."""
     copy = source.copy()
     copy.data = source.data.copy()
-    copy.name = copy.data.name = f"{source.name}_baked"
+    copy.name = copy.data.name = name
     copy.animation_data_clear()
     in_scene = set(context.scene.collection.children_recursive)
     collection = next((c for c in source.users_collection if c.library is None and c in in_scene),
                       context.scene.collection)
     collection.objects.link(copy)
     copy.data.materials.clear()
-    if not copy.data.uv_layers:
+    if not copy.data.uv_layers or smart_uv and uv_without_area(copy.data) > MAX_FLAT_UV:
         _smart_uv(context, copy)
     return copy
 
@@ -256,10 +503,10 @@ KINDS = {"normal": ('NORMAL', "plain"), "occlusion": ('AO', "plain"), "colour": 
          "depth": ('EMIT', "depth")}
 
 
-def partial_path(folder: str, source_name: str, key: str) -> str:
+def partial_path(folder: str, name: str, key: str) -> str:
     """Where a map is written while the run lasts: hidden, beside its final name, so the rename at the end
     is atomic and a map an earlier run left under the final name survives a cancelled or failed run."""
-    return os.path.join(folder, f".{source_name}_{key}.stone-weathering-partial.png")
+    return os.path.join(folder, f".{name}_{key}.stone-weathering-partial.png")
 
 
 class BakeRun:
@@ -278,8 +525,14 @@ class BakeRun:
     def __init__(self, context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
                  margin: int = 16, smart_uv: bool = False):
         self.source = check_bake(result, smart_uv)
-        if int(size) < 8:
-            raise WeatheringError(f"the map size must be at least 8 pixels, got {size}")
+        size = check_size(context, size, len(result.data.polygons) + len(self.source.data.polygons))
+        self.context, self.result = context, result
+        self.size, self.samples, self.margin, self.smart_uv = size, int(samples), int(margin), smart_uv
+        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
+        self.max_depth = float(depth.max()) if len(depth) else 0.0
+        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        check_reach(context, result, self.source, self.extrusion)
+        # The folder last: a refusal above must not leave one behind.
         self.folder = folder = output_directory(directory)
         # The folders this run makes, deepest last, so a cancelled run can take them away again if empty.
         self.made_folders = []
@@ -295,14 +548,11 @@ class BakeRun:
             raise WeatheringError(f"cannot make the folder {folder} for the maps: {e.strerror}; choose another") from None
         if not os.access(folder, os.W_OK):
             raise WeatheringError(f"the folder {folder} is not writable; choose another")
-        self.context, self.result = context, result
-        self.size, self.samples, self.margin, self.smart_uv = int(size), int(samples), int(margin), smart_uv
-        depth = mesh_io.read_attribute(result.data, mesh_io.DEPTH_ATTRIBUTE)
-        self.max_depth = float(depth.max()) if len(depth) else 0.0
-        self.extrusion, self.reach = bake_reach(self.max_depth, _voxel_size(result, self.source))
+        self.name = baked_name(self.source, folder)  # the copy's, and its maps' <name>_<key>.png
         self.copy = self.material = self.target = self.uv_map = None
         self.images, self.stand_ins, self.partials, self.paths = {}, {}, {}, {}
         self.saved = None
+        self.texels = self.baked = None  # island texels sampled on the copy's UV map; which a map wrote
 
     def begin(self) -> None:
         context, result = self.context, self.result
@@ -324,10 +574,13 @@ class BakeRun:
     def _make(self) -> None:
         context, result, source = self.context, self.result, self.source
         scene = context.scene
-        self.copy = copy = baked_copy(context, source, self.smart_uv)
+        self.copy = copy = baked_copy(context, source, self.smart_uv, self.name)
+        self.name = copy.name  # as Blender has it (a name too long for it is cut short)
         self.uv_map = copy.data.uv_layers.active.name
-        self.images = {key: _new_image(f"{source.name}_{key}", self.size, key == "colour") for key in MAPS}
-        self.material = baked_material(f"{source.name}_baked", self.images, self.uv_map, self.max_depth)
+        self.texels = island_texels(copy.data, self.uv_map, self.size, COVER_SAMPLES, np.random.default_rng(0))
+        self.baked = np.zeros(len(self.texels), dtype=bool)
+        self.images = {key: _new_image(f"{self.name}_{key}", self.size, key == "colour") for key in MAPS}
+        self.material = baked_material(self.name, self.images, self.uv_map, self.max_depth)
         # The bakes write into image nodes of a material that reads nothing: the final one reads the maps,
         # which Blender would call a circular dependency while they are being written.
         self.target = target = bpy.data.materials.new("Stone Weathering bake: target")
@@ -380,7 +633,8 @@ class BakeRun:
         if check and not image.is_dirty:
             raise WeatheringError(f"Blender's bake of the {key} map ended without baking it (its reason is in "
                                   "the Info editor); nothing was changed")
-        partial = partial_path(self.folder, self.source.name, key)
+        self.baked |= baked_texels(image, self.texels, CLEAR[key])
+        partial = partial_path(self.folder, self.name, key)
         image.filepath_raw = partial
         image.file_format = 'PNG'
         self.partials[key] = partial
@@ -388,12 +642,20 @@ class BakeRun:
             image.save()
         except RuntimeError as e:
             raise WeatheringError(f"cannot write the {key} map to {self.folder}: {str(e).strip()}") from None
-        self.paths[key] = path = os.path.join(self.folder, f"{self.source.name}_{key}.png")
+        self.paths[key] = path = map_path(self.folder, self.name, key)
         return path
 
     def finish(self) -> dict:
         """The finished bake: the maps under their names, the copy wired to them and active; returns
-        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map"}."""
+        {"object", "paths", "cage_extrusion", "max_ray_distance", "max_depth", "uv_map", "covered"}; refuses
+        (and aborts) a bake that found nothing for most of the UV islands."""
+        covered = float(self.baked.mean()) if len(self.baked) else 0.0
+        if covered < MIN_COVERED:
+            self.abort()
+            raise WeatheringError(
+                f"the bake found '{self.result.name}' for only {100 * covered:.0f}% of the UV islands of "
+                f"'{self.source.name}' (UV map '{self.uv_map}'), so the maps would be blank; the islands must lie "
+                f"inside the 0–1 UV square, and '{self.result.name}' on '{self.source.name}'; nothing was changed")
         try:
             for key in MAPS:
                 os.replace(self.partials[key], self.paths[key])
@@ -418,7 +680,8 @@ class BakeRun:
         copy.select_set(True)
         context.view_layer.objects.active = copy
         return {"object": copy, "paths": dict(self.paths), "cage_extrusion": self.extrusion,
-                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map}
+                "max_ray_distance": self.reach, "max_depth": self.max_depth, "uv_map": self.uv_map,
+                "covered": covered}
 
     def abort(self) -> None:
         """Everything as it was before ``begin()``: no copy, images, materials or partial files of this run."""
@@ -570,7 +833,7 @@ class ModalBake:
     def message(self) -> str:
         if self.cancelling or self.stopped:
             return "cancelling…"
-        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.source.name}_baked'"
+        return f"{self.key} map ({self.number} of {len(MAPS)}) onto '{self.run.name}'"
 
     def on_cancel(self, *_args) -> None:
         """bpy.app.handlers.object_bake_cancel: Blender's job was stopped before it finished its map."""
@@ -627,12 +890,13 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
     bl_label = "Bake onto Original"
     bl_options = {'REGISTER', 'UNDO'}
 
-    size: IntProperty(name="Size", description="Width and height of each map in pixels", default=2048, min=8,
-                      soft_max=8192, max=16384)
+    # No hard limits: Blender would clamp a script's out-of-range Size without a word; check_size refuses it.
+    size: IntProperty(name="Size", description=f"Width and height of each map in pixels ({MIN_SIZE} to {MAX_SIZE})",
+                      default=2048, soft_min=MIN_SIZE, soft_max=8192)
     directory: StringProperty(
         name="Folder",
-        description="Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
-                    "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+        description="Where the maps are written, named after the baked object: <name>_normal.png, "
+                    "_occlusion.png, _colour.png and _depth.png; // is the .blend's folder (the current working directory for a file never saved)",
         default="//textures/", subtype='DIR_PATH')
     samples: IntProperty(name="Samples", description="Cycles samples per texel (the occlusion map's noise)",
                          default=16, min=1, soft_max=256)

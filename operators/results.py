@@ -109,9 +109,11 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         mesh = mesh_io.build_mesh(
             name, result.vertices, result.faces, colours=result.colours, mineral_index=result.mineral_index,
             depth=result.depth, inverse_matrix=np.linalg.inv(item.matrix))
-        if getattr(result, "accessibility", None) is not None:
-            attribute = mesh.attributes.new(mesh_io.ACCESSIBILITY_ATTRIBUTE, 'FLOAT', 'POINT')
-            attribute.data.foreach_set("value", np.asarray(result.accessibility, np.float32))
+        for key, values in ((mesh_io.ACCESSIBILITY_ATTRIBUTE, getattr(result, "accessibility", None)),
+                            (mesh_io.WETNESS_ATTRIBUTE, getattr(result, "wetness", None))):
+            if values is not None:
+                attribute = mesh.attributes.new(key, 'FLOAT', 'POINT')
+                attribute.data.foreach_set("value", np.asarray(values, np.float32))
         mesh.materials.append(material)
         obj = bpy.data.objects.new(name, mesh)
         obj.matrix_world = Matrix(item.matrix.tolist())
@@ -126,6 +128,8 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
             notes.append(f"'{item.name}': Target Faces {target_faces} is too few to keep it closed and inside "
                          f"the original; it has {len(obj.data.polygons)} faces instead")
 
+        # What the bake checks the source against: the mesh this result was made from.
+        source_mesh = mesh_io.mesh_identity(original.data)
         if props.keep_original:
             target = obj
         else:
@@ -142,6 +146,7 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
             target = original
         copy_settings(props, target.stone_weathering)
         target.stone_weathering.source = item.name
+        target.stone_weathering.source_mesh = source_mesh
         written.append(target)
         if item.name == active_name:
             new_active = target

@@ -4,8 +4,9 @@
     blender --background --python scripts/make_presets.py -- [--check]
 
 Each preset starts from the settings' defaults, takes its row of PRESETS on top and is written by
-``operators.presets.preset_text``, so a shipped preset sets exactly what a saved one does (a setting added
-later is written too, instead of keeping whatever the artist had before). ``--check`` writes nothing and
+``operators.presets.preset_text``, so a shipped preset sets exactly what a saved one does: the settings
+core.schema marks as a preset's (``Setting.preset``; a setting added later is written too, instead of
+keeping whatever the artist had before). A row may set only those. ``--check`` writes nothing and
 exits 1 when a shipped file differs from what the table gives.
 """
 from __future__ import annotations
@@ -82,6 +83,27 @@ PRESETS = {
             ("sandstone", 0.25, 0.8, 1.0, 0.3, (0.8, 0.6, 0.4)),
             ("friable sand", 0.8, 1.0, 1.6, 0.4, (0.86, 0.7, 0.5)),
         ]),
+    # Bedded sandstone in a cliff (issue 24): the weathering reaches three times farther along the beds than
+    # across them, so the clay bands cut back into grooves under hard ledges.
+    "bedded_sandstone_cliff": dict(
+        material_source='STRATA', scale=0.1, jitter=0.3, smoothing=1.0, radius=5.0, iterations=2,
+        anisotropy=3.0, bedding_source='STRATA', joint_sets=2, joint_spacing=0.6, joint_width=0.03,
+        joint_jitter=0.3, joint_value=0.9,
+        minerals=[
+            ("quartz", 0.0, 0.35, 0.9, 0.3, (0.76, 0.62, 0.42)),
+            ("cemented sand", 0.35, 0.75, 1.0, 0.4, (0.7, 0.52, 0.33)),
+            ("clay band", 0.75, 1.0, 2.0, 0.5, (0.58, 0.38, 0.22)),
+        ]),
+    # A limestone block under rain (issue 24): the rain runs off the top and down the faces, and the stone
+    # wears where the water runs; undersides beyond the drip lines stay crisp.
+    "limestone_under_runoff": dict(
+        material_source='NOISE', scale=0.15, octaves=4, smoothing=1.0, radius=5.0, iterations=3,
+        exposure_direction=(0.0, 0.0, 1.0), runoff=0.8,
+        minerals=[
+            ("micrite", 0.0, 0.5, 0.8, 0.33, (0.8, 0.77, 0.68)),
+            ("shelly bed", 0.5, 0.85, 1.1, 0.4, (0.72, 0.68, 0.58)),
+            ("marl parting", 0.85, 1.0, 2.0, 0.5, (0.55, 0.52, 0.45)),
+        ]),
 }
 
 
@@ -92,6 +114,11 @@ def preset_texts() -> dict[str, str]:
 
     ext = blender_setup.extension_module()
     presets = ext.operators.presets
+    schema = ext.core.schema
+    for name, row in PRESETS.items():
+        stray = sorted(set(row) - {*schema.preset_names(), "minerals"})
+        if stray:
+            raise SystemExit(f"make_presets: {name} sets {', '.join(stray)}, which no preset sets (core.schema)")
     scene = bpy.data.scenes.new("make_presets scratch")
     try:
         settings = scene.stone_weathering
@@ -105,7 +132,7 @@ def preset_texts() -> dict[str, str]:
                     setattr(settings, setting, value)
             for fields in row["minerals"]:
                 mineral = settings.minerals.add()
-                for field, value in zip(ext.operators.properties.MINERAL_FIELDS, fields):
+                for field, value in zip(schema.MINERAL_FIELDS, fields):
                     setattr(mineral, field, value)
             texts[name] = presets.preset_text(settings)
         return texts
