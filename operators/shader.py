@@ -14,6 +14,10 @@ MATERIAL_NAME = "StoneWeathering"
 COLOUR_NODE = "Mineral colour"
 DEPTH_NODE = "Weathering depth (world units)"
 ACCESSIBILITY_NODE = "Accessibility (world units)"
+WETNESS_NODE = "Wetness (0 to 1)"
+# Where the most water runs the stone is this much darker (the multiply colour) and this much less rough.
+WET_COLOUR = (0.55, 0.52, 0.5)
+WET_GLOSS = 0.35
 # Hollows where no ball of air wider than this many voxels reaches get the full moss or darkening.
 HOLLOW_VOXELS = 3.0
 MOSS_COLOUR = (0.10, 0.16, 0.04)
@@ -89,7 +93,8 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
                       hollow_size: float = 0.0) -> None:
     """Replace `material`'s nodes with the stone shader: a rough Principled BSDF whose colour is the
     ``mineral_colour`` attribute times a per-crystal speckle and a softer mottling (so mineral zones read
-    as granular stone, not flat paint), darkened by ``weathering_depth`` (dirt in the pits), with a faint
+    as granular stone, not flat paint), darkened by ``weathering_depth`` (dirt in the pits), darker and
+    glossier with the ``wetness`` attribute where it is there (streaks where the rain runs), with a faint
     bump from the crystals (the geometry carries the real relief).
 
     Objects without the colour attribute get `fallback_colour`: Cycles gives black for a missing one.
@@ -156,6 +161,7 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
     link(_output(base, "Result_Color"), _input(stone, "A_Color"))
     link(_output(grey, "Color"), _input(stone, "B_Color"))
     surface = _output(stone, "Result_Color")
+    surface = _wet(nodes, link, surface, bsdf, roughness)
     if hollows != 'NONE':
         surface = _hollows(nodes, link, surface, hollows, hollow_size)
     link(surface, _input(bsdf, "Base Color"))
@@ -167,6 +173,23 @@ def build_stone_nodes(material, *, feature_size: float, depth_scale: float,
 
     material.diffuse_color = (*fallback_colour, 1.0)  # the viewport's solid mode
     material.roughness = roughness
+
+
+def _wet(nodes, link, colour, bsdf, roughness: float):
+    """`colour` darkened, and the stone made glossier, in proportion to the ``wetness`` attribute (issue 24:
+    streaks where the rain runs). A mesh without the attribute reads 0 there: nothing changes."""
+    wet = _node(nodes, "ShaderNodeAttribute", (-600, -1200), WETNESS_NODE)
+    wet.attribute_type = 'GEOMETRY'
+    wet.attribute_name = mesh_io.WETNESS_ATTRIBUTE
+    mix = _mix_colour(nodes, (300, -150), "Wet streaks", blend='MULTIPLY')
+    link(_output(wet, "Fac"), _input(mix, "Factor_Float"))
+    link(colour, _input(mix, "A_Color"))
+    _input(mix, "B_Color").default_value = (*WET_COLOUR, 1.0)
+    gloss = _map_range(nodes, (300, -450), "Wet gloss (wetness → roughness)", (0.0, 1.0),
+                       (roughness, max(0.0, roughness - WET_GLOSS)))
+    link(_output(wet, "Fac"), _input(gloss, "Value"))
+    link(_output(gloss, "Result"), _input(bsdf, "Roughness"))
+    return _output(mix, "Result_Color")
 
 
 def _hollows(nodes, link, colour, hollows: str, size: float):

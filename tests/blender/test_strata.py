@@ -63,3 +63,23 @@ def test_joint_sets_open_the_stone_along_them(cube):
     cube.select_set(True)
     with pytest.raises(RuntimeError, match="joint set 1"):
         bpy.ops.object.weather_stone(joint_sets=1, joint_spacing=0.05, joint_width=0.04)
+
+
+def test_the_stone_material_streaks_with_the_wetness(ext, cube):
+    shader = ext.operators.shader
+    assert bpy.ops.object.weather_stone(runoff=0.5, wetness=True) == {'FINISHED'}
+    result = bpy.context.active_object
+    material = result.data.materials[0]
+    wet = material.node_tree.nodes[shader.WETNESS_NODE]
+    assert wet.label == shader.WETNESS_NODE and wet.attribute_name == "wetness"
+    assert "wetness" in result.data.attributes
+    output = next(n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    found, todo = set(), [output.inputs["Surface"]]
+    while todo:
+        for link in todo.pop().links:
+            if link.from_node not in found:
+                found.add(link.from_node)
+                todo.extend(link.from_node.inputs)
+    assert wet in found  # it reaches the shading: colour and roughness
+    bsdf = next(n for n in found if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    assert bsdf.inputs["Roughness"].is_linked
