@@ -213,6 +213,11 @@ WEATHER = (
             "World normal of the bedding planes; (0, 0, 1) is horizontal beds",
             "material", size=3, subtype='DIRECTION', shown_for=("bedding_source", ("DIRECTION",)), preset=True,
             metavar=("X", "Y", "Z"), help="world normal of the bedding planes ((0, 0, 1): horizontal)"),
+    Setting("bedding_object", STRING, "", "Bedding Object",
+            "An object whose Z axis is the bedding planes' normal (an Empty laid in the beds); overrides "
+            "Bedding Normal, for the anisotropy and the joint sets",
+            "material", command=BLENDER_ONLY, search="exposure_objects", shown_for=("bedding_source", ("DIRECTION",)),
+            note="names a Blender object; give --bedding instead"),
     Setting("minerals", COLLECTION, (), "Minerals",
             "Mineral table: value intervals, erosion radii and colours. Empty uses the defaults",
             "minerals", preset=True, option="--mineral", metavar="NAME:LO:HI:RADIUS[:SPREAD[:R,G,B]]",

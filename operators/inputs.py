@@ -14,7 +14,7 @@ from ..core.job.costs import Estimate
 from ..core.job.run import estimate
 from ..core.job.units import face_bounds, voxel_size_for
 
-from ..core.settings import MIN_RESOLUTION, WeatherSettings, check_settings
+from ..core.settings import MIN_RESOLUTION, WeatherSettings, check_settings, standard_joints
 from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from ..core.job import memory
@@ -69,22 +69,28 @@ def read_objects(context, objects, settings, mask: str = "", budget: Optional[in
 def exposure_direction(name: str, scene=None) -> tuple:
     """The way the weather comes from, for an object whose -Z axis points the way it goes (a Sun lamp
     shines along its -Z): the object's world +Z. scene: the one being weathered, which the object must be in."""
+    return object_z(name, scene, "Weather Object", "Weather From")
+
+
+def object_z(name: str, scene=None, label: str = "Weather Object", instead: str = "Weather From") -> tuple:
+    """The world +Z of the object `name` as a unit vector, refused (naming the setting `label` and what
+    clearing it falls back to, `instead`) when it is gone, in another scene or scaled to nothing."""
     import bpy
 
     obj = bpy.data.objects.get(name)
     if obj is None:
-        raise WeatheringError(f"the Weather Object '{name}' is gone (deleted or renamed); pick another, or clear "
-                              "it to use Weather From")
+        raise WeatheringError(f"the {label} '{name}' is gone (deleted or renamed); pick another, or clear "
+                              f"it to use {instead}")
     if scene is not None and scene.objects.get(name) != obj:
         # Only this scene is evaluated: another scene's object has a stale transform (identity, weather
         # from above, when it is new) that would be read without a word.
         others = [s.name for s in bpy.data.scenes if s.objects.get(name) == obj]
         where = ("it is in scene " + ", ".join(f"'{n}'" for n in others) if others else "it is in no scene")
-        raise WeatheringError(f"the Weather Object '{name}' is not in this scene ('{scene.name}'; {where}); link "
-                              "it into this scene, pick another, or clear it to use Weather From")
+        raise WeatheringError(f"the {label} '{name}' is not in this scene ('{scene.name}'; {where}); link "
+                              f"it into this scene, pick another, or clear it to use {instead}")
     z = mesh_io.matrix_to_numpy(obj.matrix_world)[:3, 2]
     if not np.isfinite(z).all() or float(np.linalg.norm(z)) < 1e-12:
-        raise WeatheringError(f"the Weather Object '{name}' is scaled to zero or not finite; it points nowhere")
+        raise WeatheringError(f"the {label} '{name}' is scaled to zero or not finite; it points nowhere")
     return tuple(float(x) for x in z / np.linalg.norm(z))
 
 
@@ -212,6 +218,14 @@ def prepare_job(context, props, on_progress=None, objects=None) -> WeatherJob:
     if props.exposure_object and props.exposure_strength > 0:
         direction = exposure_direction(props.exposure_object, context.scene)
         settings = dataclasses.replace(settings, exposure_direction=direction)
+    if props.bedding_object and props.bedding_source == 'DIRECTION':
+        bedding = object_z(props.bedding_object, context.scene, "Bedding Object", "Bedding Normal")
+        # the joint sets are laid out about the bedding too
+        joints = standard_joints(int(props.joint_sets), strike=float(props.joint_strike),
+                                 spacing=float(props.joint_spacing), width=float(props.joint_width),
+                                 jitter=float(props.joint_jitter), bedding=bedding)
+        settings = dataclasses.replace(settings, bedding=bedding,
+                                       material=dataclasses.replace(settings.material, joints=joints))
     check_settings(settings)
     budget = memory_budget(context)
     inputs = read_objects(context, objects, settings, props.mask, budget)

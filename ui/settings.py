@@ -64,7 +64,10 @@ def draw_settings(layout, holder, *, after_job=None, minerals=None):
         sub.active = holder.anisotropy != 1.0
         sub.prop(holder, "bedding_source")
         if holder.bedding_source == 'DIRECTION':
-            sub.prop(holder, "bedding")
+            sub.prop(holder, "bedding_object", icon='EMPTY_AXIS')
+            row = sub.row()
+            row.active = not holder.bedding_object
+            row.prop(holder, "bedding")
 
     if minerals is not None:
         header, body = layout.panel("stone_weathering_minerals", default_closed=False)

@@ -83,3 +83,25 @@ def test_the_stone_material_streaks_with_the_wetness(ext, cube):
     assert wet in found  # it reaches the shading: colour and roughness
     bsdf = next(n for n in found if n.bl_idname == "ShaderNodeBsdfPrincipled")
     assert bsdf.inputs["Roughness"].is_linked
+
+
+def test_an_objects_z_can_be_the_bedding(cube):
+    from mathutils import Euler
+
+    empty = bpy.data.objects.new("Beds", None)
+    bpy.context.scene.collection.objects.link(empty)
+    empty.rotation_euler = Euler((np.pi / 2, 0.0, 0.0))  # its Z along world -Y: vertical beds facing Y
+    bpy.context.view_layer.update()
+    kw = dict(anisotropy=3.0, material_source='STRATA', normal=(0.0, 1.0, 0.0))
+    assert bpy.ops.object.weather_stone(bedding=(0.0, 1.0, 0.0), **kw) == {'FINISHED'}
+    by_normal = attribute(bpy.context.active_object, "weathering_depth")
+    bpy.context.view_layer.objects.active = cube
+    cube.select_set(True)
+    assert bpy.ops.object.weather_stone(bedding_object="Beds", **kw) == {'FINISHED'}
+    by_object = attribute(bpy.context.active_object, "weathering_depth")
+    np.testing.assert_allclose(np.sort(by_object), np.sort(by_normal), atol=1e-6)  # ±Y: the same planes
+    bpy.context.view_layer.objects.active = cube
+    cube.select_set(True)
+    bpy.data.objects.remove(empty)
+    with pytest.raises(RuntimeError, match="Bedding Object 'Beds' is gone"):
+        bpy.ops.object.weather_stone(bedding_object="Beds", **kw)
