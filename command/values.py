@@ -16,10 +16,10 @@ from types import SimpleNamespace
 # own `core` inside Blender.
 if "." in __package__:
     from ..core import schema
-    from ..core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings
+    from ..core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, standard_joints
 else:
     from core import schema
-    from core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings
+    from core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, standard_joints
 
 
 def single(value):
@@ -116,6 +116,12 @@ def settings_from_holder(props, images=None) -> WeatherSettings:
         images=images,
         permute=bool(props.permute),
         interpolate=bool(props.interpolate),
+        joints=standard_joints(int(props.joint_sets), strike=float(props.joint_strike),
+                               spacing=float(props.joint_spacing), width=float(props.joint_width),
+                               jitter=float(props.joint_jitter),
+                               bedding=tuple(float(v) for v in (props.normal if props.bedding_source == 'STRATA'
+                                                                else props.bedding))),
+        joint_value=float(props.joint_value),
     )
     minerals = tuple(
         MineralSpec(m.name, float(m.lower), float(m.upper), float(m.radius_scale),
@@ -138,6 +144,11 @@ def settings_from_holder(props, images=None) -> WeatherSettings:
         exposure_direction=tuple(float(v) for v in props.exposure_direction),
         exposure_strength=float(props.exposure_strength),
         invert_mask=bool(props.invert_mask),
+        anisotropy=float(props.anisotropy),
+        bedding=tuple(float(v) for v in props.bedding),
+        bedding_source=props.bedding_source.lower(),
+        runoff=float(props.runoff),
+        wetness=bool(props.wetness),
         # The material's hollows read the attribute: asking for them asks for it.
         accessibility=bool(props.accessibility) or props.hollows != 'NONE',
     )

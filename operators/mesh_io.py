@@ -16,6 +16,7 @@ COLOUR_ATTRIBUTE = "mineral_colour"
 INDEX_ATTRIBUTE = "mineral_index"
 DEPTH_ATTRIBUTE = "weathering_depth"
 ACCESSIBILITY_ATTRIBUTE = "accessibility"
+WETNESS_ATTRIBUTE = "wetness"
 
 
 def matrix_to_numpy(matrix) -> np.ndarray:

@@ -83,6 +83,27 @@ PRESETS = {
             ("sandstone", 0.25, 0.8, 1.0, 0.3, (0.8, 0.6, 0.4)),
             ("friable sand", 0.8, 1.0, 1.6, 0.4, (0.86, 0.7, 0.5)),
         ]),
+    # Bedded sandstone in a cliff (issue 24): the weathering reaches three times farther along the beds than
+    # across them, so the clay bands cut back into grooves under hard ledges.
+    "bedded_sandstone_cliff": dict(
+        material_source='STRATA', scale=0.1, jitter=0.3, smoothing=1.0, radius=5.0, iterations=2,
+        anisotropy=3.0, bedding_source='STRATA', joint_sets=2, joint_spacing=0.6, joint_width=0.03,
+        joint_jitter=0.3, joint_value=0.9,
+        minerals=[
+            ("quartz", 0.0, 0.35, 0.9, 0.3, (0.76, 0.62, 0.42)),
+            ("cemented sand", 0.35, 0.75, 1.0, 0.4, (0.7, 0.52, 0.33)),
+            ("clay band", 0.75, 1.0, 2.0, 0.5, (0.58, 0.38, 0.22)),
+        ]),
+    # A limestone block under rain (issue 24): the rain runs off the top and down the faces, and the stone
+    # wears where the water runs; undersides beyond the drip lines stay crisp.
+    "limestone_under_runoff": dict(
+        material_source='NOISE', scale=0.15, octaves=4, smoothing=1.0, radius=5.0, iterations=3,
+        exposure_direction=(0.0, 0.0, 1.0), runoff=0.8,
+        minerals=[
+            ("micrite", 0.0, 0.5, 0.8, 0.33, (0.8, 0.77, 0.68)),
+            ("shelly bed", 0.5, 0.85, 1.1, 0.4, (0.72, 0.68, 0.58)),
+            ("marl parting", 0.85, 1.0, 2.0, 0.5, (0.55, 0.52, 0.45)),
+        ]),
 }
 
 

@@ -401,7 +401,8 @@ def write_meshes(options, path: Path, results) -> None:
         mesh = trimesh.Trimesh(vertices, np.asarray(result.faces, np.int64), vertex_colors=rgba, process=False)
         # Blender's PLY exporter writes the result's point attributes as float properties: so does this.
         attributes = {"mineral_index": result.mineral_index, "weathering_depth": result.depth,
-                      "accessibility": getattr(result, "accessibility", None)}
+                      "accessibility": getattr(result, "accessibility", None),
+                      "wetness": getattr(result, "wetness", None)}
         for key, values in attributes.items():
             if values is not None and ext == ".ply":
                 mesh.vertex_attributes[key] = np.asarray(values, dtype=np.float32).reshape(-1)

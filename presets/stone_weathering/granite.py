@@ -13,6 +13,15 @@ settings.bond_offset = 0.5
 settings.octaves = 4
 settings.permute = False
 settings.interpolate = False
+settings.joint_sets = 0
+settings.joint_strike = 0.0
+settings.joint_spacing = 0.5
+settings.joint_width = 0.03
+settings.joint_jitter = 0.3
+settings.joint_value = 0.95
+settings.anisotropy = 1.0
+settings.bedding_source = 'DIRECTION'
+settings.bedding = (0.0, 0.0, 1.0)
 settings.auto_correlation = True
 settings.correlation_length = 2.0
 settings.smoothing = 0.8
@@ -22,6 +31,7 @@ settings.steps = 30
 settings.bubble_radius = 4.0
 settings.exposure_strength = 0.0
 settings.exposure_direction = (0.0, 0.0, 1.0)
+settings.runoff = 0.0
 
 settings.minerals.clear()
 mineral = settings.minerals.add()

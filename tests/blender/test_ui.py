@@ -19,6 +19,8 @@ SHIPPED = {
     "brick_wall": 'BRICKS',
     "sea_cliff": 'STRATA',
     "desert_tafoni": 'GRAINS',
+    "bedded_sandstone_cliff": 'STRATA',
+    "limestone_under_runoff": 'NOISE',
 }
 
 
