@@ -174,6 +174,50 @@ WEATHER = (
             "Blend the two nearest slices along Z instead of taking the nearest one",
             "material", shown_for=_material("IMAGE_STACK"), preset=True,
             help="blend the two nearest image slices along Z"),
+    Setting("joint_sets", INT, 0, "Joint Sets",
+            "Families of parallel joints (fractures) laid over the material, whose voxels take the Joint "
+            "Mineral value so the stone opens into blocks along them: 1 and 2 across the bedding at right "
+            "angles, 3 along it too",
+            "material", min=0, max=3, preset=True, help="families of parallel joints over the material (0 to 3)"),
+    Setting("joint_strike", FLOAT, 0.0, "Joint Strike",
+            "Angle in degrees of the first joint set's normal from world X, about the bedding normal",
+            "material", soft_min=-180.0, soft_max=180.0, shown_for=("joint_sets", (1, 2, 3)), preset=True,
+            help="the first joint set's angle from world X, degrees"),
+    Setting("joint_spacing", FLOAT, 0.5, "Joint Spacing", "Distance between neighbouring joints of a set, in "
+            "world units", "material", min=0.0001, soft_max=10.0, subtype='DISTANCE', unit='LENGTH',
+            shown_for=("joint_sets", (1, 2, 3)), preset=True, help="distance between joints of a set (world units)"),
+    Setting("joint_width", FLOAT, 0.03, "Joint Width", "Width of each joint, in world units (at least a voxel)",
+            "material", min=0.0001, soft_max=1.0, subtype='DISTANCE', unit='LENGTH',
+            shown_for=("joint_sets", (1, 2, 3)), preset=True, help="width of each joint (world units)"),
+    Setting("joint_jitter", FLOAT, 0.3, "Joint Jitter",
+            "How far each joint may sit from even spacing, as a fraction of the spacing (below 1)",
+            "material", min=0.0, max=0.99, subtype='FACTOR', shown_for=("joint_sets", (1, 2, 3)), preset=True,
+            help="each joint's shift from even spacing, a fraction of it"),
+    Setting("joint_value", FLOAT, 0.95, "Joint Mineral",
+            "The material value the joints' voxels take: a value in the interval of the mineral that plays "
+            "the mortar (the fragile one in the default table)",
+            "material", min=0.0, max=1.0, shown_for=("joint_sets", (1, 2, 3)), preset=True,
+            help="the material value of the joints' voxels (the mineral they are)"),
+    Setting("anisotropy", FLOAT, 1.0, "Anisotropy",
+            "How many times farther the weathering reaches along the bedding planes than across them: "
+            "above 1 the soft beds cut back into ledges and grooves; 1 is the same in every direction "
+            "(the paper's ball); below 1 farther across the beds. Morphological mode only",
+            "material", min=0.125, max=8.0, soft_min=1.0, soft_max=4.0, preset=True,
+            help="reach along the bedding over the reach across it (1: a ball)"),
+    Setting("bedding_source", ENUM, "DIRECTION", "Bedding",
+            "Which way the bedding planes lie for the anisotropy", "material", items=(
+                Choice("DIRECTION", "Direction", "Planes with the normal Bedding Normal (world)"),
+                Choice("STRATA", "Strata", "The strata material's own layers (its Layer Normal)"),
+            ), preset=True, help="the bedding planes: a normal (--bedding) or the strata's own"),
+    Setting("bedding", VECTOR, (0.0, 0.0, 1.0), "Bedding Normal",
+            "World normal of the bedding planes; (0, 0, 1) is horizontal beds",
+            "material", size=3, subtype='DIRECTION', shown_for=("bedding_source", ("DIRECTION",)), preset=True,
+            metavar=("X", "Y", "Z"), help="world normal of the bedding planes ((0, 0, 1): horizontal)"),
+    Setting("bedding_object", STRING, "", "Bedding Object",
+            "An object whose Z axis is the bedding planes' normal (an Empty laid in the beds); overrides "
+            "Bedding Normal, for the anisotropy and the joint sets",
+            "material", command=BLENDER_ONLY, search="exposure_objects", shown_for=("bedding_source", ("DIRECTION",)),
+            note="names a Blender object; give --bedding instead"),
     Setting("minerals", COLLECTION, (), "Minerals",
             "Mineral table: value intervals, erosion radii and colours. Empty uses the defaults",
             "minerals", preset=True, option="--mineral", metavar="NAME:LO:HI:RADIUS[:SPREAD[:R,G,B]]",
@@ -237,6 +281,16 @@ WEATHER = (
             "overrides Weather From",
             "where", command=BLENDER_ONLY, search="exposure_objects",
             note="names a Blender object; give --exposure-direction instead"),
+    Setting("runoff", FLOAT, 0.0, "Runoff",
+            "How much the rain that runs down the stone decides: the rain from Weather From runs downhill, "
+            "drips off overhangs, and the weathering grows with the water each place carries (1: only where "
+            "water runs; sheltered undersides stay as they are)",
+            "where", min=0.0, max=1.0, subtype='FACTOR', preset=True,
+            help="how much the running rain decides (0: off, 1: only where water runs)"),
+    Setting("wetness", BOOL, False, "Wetness",
+            "Give each result vertex a \"wetness\" attribute from 0 to 1: how much of the running rain passes "
+            "there, for the material to streak and darken",
+            "output", help="give each result vertex a wetness attribute (0 to 1)"),
     Setting("accessibility", BOOL, False, "Accessibility",
             "Give each result vertex an \"accessibility\" attribute: the radius of the largest ball "
             "of air that touches the surface there (small in cracks and hollows), for moss and dirt",
@@ -330,11 +384,13 @@ DEFAULT_MINERALS = (
 # The bake operator's properties (object.weather_stone_bake, operators/bake.py): maps of a result baked onto
 # a copy of its source. The file command's --bake SIZE is `size`; the rest it leaves at their defaults.
 BAKE = (
-    Setting("size", INT, 2048, "Size", "Width and height of each map in pixels", "bake", min=8, soft_max=8192,
-            max=16384, command=NOT_AN_OPTION, note="the file command's --bake SIZE"),
+    Setting("size", INT, 2048, "Size", "Width and height of each map in pixels (8 to 16384)", "bake", min=8,
+            soft_max=8192, max=16384, refused_not_clamped=True, command=NOT_AN_OPTION,
+            note="the file command's --bake SIZE"),
     Setting("directory", STRING, "//textures/", "Folder",
-            "Where the maps are written as <source>_normal.png, _occlusion.png, _colour.png and "
-            "_depth.png; // is the .blend's folder (the current working directory for a file never saved)",
+            "Where the maps are written, named after the baked object: <name>_normal.png, _occlusion.png, "
+            "_colour.png and _depth.png; // is the .blend's folder (the current working directory for a file "
+            "never saved)",
             "bake", subtype='DIR_PATH', command=NOT_AN_OPTION,
             note="the file command writes them beside OUTPUT, in <name>_maps/"),
     Setting("samples", INT, 16, "Samples", "Cycles samples per texel (the occlusion map's noise)", "bake",

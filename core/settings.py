@@ -37,6 +37,43 @@ class MineralSpec:
 
 
 @dataclass(frozen=True)
+class JointSet:
+    """A family of parallel joints (fractures) laid over the material (core.material.joints): planes with
+    unit `normal` (world), `spacing` apart (world units), each shifted by up to ±jitter/2 of the spacing,
+    `width` wide (world units, at least a voxel); `seed` is added to the job's seed for this set."""
+
+    normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    spacing: float = 0.5
+    jitter: float = 0.3
+    width: float = 0.03
+    seed: int = 0
+
+
+def standard_joints(count: int, *, strike: float = 0.0, spacing: float = 0.5, width: float = 0.03,
+                    jitter: float = 0.3, bedding=(0.0, 0.0, 1.0)) -> tuple:
+    """The panel's joint sets: up to three families as jointed rock usually has them, the first two across
+    the bedding and at right angles to each other (the first's normal turned `strike` degrees from world X
+    about the bedding normal), the third along the bedding planes; one spacing, width and jitter for all,
+    each set its own seed (1, 2, 3) so their jitter differs."""
+    count = whole_number("joint sets", count, minimum=0)
+    if count > 3:
+        raise WeatheringError(f"joint sets are 0 to 3 families, got {count}")
+    n = np.asarray(bedding, dtype=np.float64)
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        raise WeatheringError(f"the bedding direction must be three finite numbers, not all 0, got {bedding!r}")
+    n = n / np.linalg.norm(n)
+    # a direction in the bedding plane: world X projected onto it (world Y when X is the normal)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = ref - n * (ref @ n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    a = np.radians(finite_number("joint strike (degrees)", strike))
+    first = np.cos(a) * u + np.sin(a) * v
+    normals = (first, np.cross(n, first), n)
+    return tuple(JointSet(tuple(float(x) for x in normals[i]), spacing, jitter, width, i + 1) for i in range(count))
+
+
+@dataclass(frozen=True)
 class MaterialSource:
     """Which mineral sits where. Sizes are world units; values produced lie in [0, 1].
 
@@ -59,6 +96,10 @@ class MaterialSource:
     permute: bool = schema.default("permute")
     # Blend the two nearest slices along z instead of taking the nearest.
     interpolate: bool = schema.default("interpolate")
+    # Up to three joint sets over any kind; their voxels take `joint_value` (weak, like mortar: give it to
+    # the fragile mineral's interval).
+    joints: tuple[JointSet, ...] = ()
+    joint_value: float = schema.default("joint_value")
 
 
 DEFAULT_MINERALS = tuple(MineralSpec(**row) for row in schema.DEFAULT_MINERALS)
@@ -109,6 +150,29 @@ class WeatherSettings:
     # beyond (with a tile size that fits it), and tiles too where the stone fills so little of its grid
     # that the tiles near its faces are much less work (tiles.sparse_plan).
     tile_size: int = schema.default("tile_size")
+    # Bedding (issue 24): every SE an ellipsoid `anisotropy` times longer along the bedding planes than
+    # across them (1 = the paper's ball); the planes' normal is `bedding` (world) with bedding_source
+    # 'direction', or the strata material's own normal with 'strata'.
+    anisotropy: float = schema.default("anisotropy")
+    bedding: tuple[float, float, float] = schema.default("bedding")
+    bedding_source: str = schema.default("bedding_source").lower()
+    # Rain that runs (issue 24): the rain from exposure_direction runs down the surface, and the weathering
+    # grows with the water each place carries: intensity × (1 − runoff + runoff · wetness).
+    runoff: float = schema.default("runoff")
+    # Per result vertex, the wetness in [0, 1] of the water running on the weathered surface
+    # (WeatheredMesh.wetness, for the material to streak and darken).
+    wetness: bool = schema.default("wetness")
+
+
+#: Where the bedding planes' normal comes from (WeatherSettings.bedding_source).
+BEDDING_SOURCES = tuple(c.lower() for c in schema.setting("bedding_source").ids)
+
+
+def bedding_normal(settings: "WeatherSettings"):
+    """The bedding planes' normal (world = the grid's axes) the settings name."""
+    if settings.bedding_source == "strata":
+        return tuple(float(v) for v in settings.material.normal)
+    return tuple(float(v) for v in settings.bedding)
 
 
 def settings_from_dict(data: dict) -> WeatherSettings:
@@ -119,9 +183,11 @@ def settings_from_dict(data: dict) -> WeatherSettings:
     material = dict(data["material"])
     material["normal"] = tuple(material["normal"])
     material["brick_size"] = tuple(material["brick_size"])
+    material["joints"] = tuple(JointSet(**{**j, "normal": tuple(j["normal"])}) for j in material.get("joints", ()))
     data["material"] = MaterialSource(**material)
-    if "exposure_direction" in data:
-        data["exposure_direction"] = tuple(data["exposure_direction"])
+    for name in ("exposure_direction", "bedding"):
+        if name in data:
+            data[name] = tuple(data[name])
     return WeatherSettings(**data)
 
 
@@ -154,8 +220,22 @@ def check_settings(settings: WeatherSettings) -> None:
     strength = finite_number("exposure strength", settings.exposure_strength, minimum=0)
     if strength > 1:
         raise WeatheringError(f"exposure strength must be a number from 0 to 1, got {strength:g}")
-    if strength > 0:
+    from .weathering import runoff
+    from .volume.morphology import Ellipsoid
+
+    if strength > 0 or runoff.check_runoff(settings.runoff) > 0 or settings.wetness:
         exposure.check_direction(settings.exposure_direction)
+    if settings.bedding_source not in BEDDING_SOURCES:
+        raise WeatheringError(f"bedding source must be one of {', '.join(BEDDING_SOURCES)}, "
+                              f"got {settings.bedding_source!r}")
+    Ellipsoid(settings.anisotropy, bedding_normal(settings))
+    if settings.mode != "morphological" and float(settings.anisotropy) != 1.0:
+        raise WeatheringError(f"anisotropy shapes the morphological operator's structuring elements; the "
+                              f"{settings.mode} mode grows its own bubbles: set Anisotropy to 1 or use Morphological")
+    from .material.joints import check_joint_sets, check_joint_value
+
+    check_joint_sets(getattr(settings.material, "joints", ()))
+    check_joint_value(getattr(settings.material, "joint_value", 0.95))
     if settings.voxel_size is None:
         # The operator's resolution has no hard range (a script's 100000 would be clamped without a word):
         # this is where it is refused, in the file command's terms.

@@ -110,9 +110,11 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         mesh = mesh_io.build_mesh(
             name, result.vertices, result.faces, colours=result.colours, mineral_index=result.mineral_index,
             depth=result.depth, inverse_matrix=np.linalg.inv(item.matrix))
-        if getattr(result, "accessibility", None) is not None:
-            attribute = mesh.attributes.new(mesh_io.ACCESSIBILITY_ATTRIBUTE, 'FLOAT', 'POINT')
-            attribute.data.foreach_set("value", np.asarray(result.accessibility, np.float32))
+        for key, values in ((mesh_io.ACCESSIBILITY_ATTRIBUTE, getattr(result, "accessibility", None)),
+                            (mesh_io.WETNESS_ATTRIBUTE, getattr(result, "wetness", None))):
+            if values is not None:
+                attribute = mesh.attributes.new(key, 'FLOAT', 'POINT')
+                attribute.data.foreach_set("value", np.asarray(values, np.float32))
         mesh.materials.append(material)
         obj = bpy.data.objects.new(name, mesh)
         obj.matrix_world = Matrix(item.matrix.tolist())

@@ -7,6 +7,11 @@
                                                         Blender tests again on 5.2 LTS and 5.0
     python3.11 scripts/dev.py test --real-blender       ... and then scripts/real_blender: Debian's
                                                         Blender binary, headless and in a window
+    python3.11 scripts/dev.py build [--offline]         the extension's zips in dist/ (one per platform),
+                                                        built by scripts/build_extension.py with the
+                                                        newest line's venv, which has the bpy module
+
+Any python3 from 3.9 on may run this script: it finds the 3.11 and 3.13 interpreters itself.
 
 Each Blender line gets its own venv beside the checkout (.venv-bpy53, .venv-bpy52, .venv-bpy50,
 .venv-bpy42), made on first use from the matching Python and requirements-dev.txt, reused after.
@@ -79,9 +84,14 @@ class Missing(Exception):
     pass
 
 
-def venv_python(line: Line) -> Path:
+def venv_path(line: Line) -> Path:
     venv = ROOT / f".venv-bpy{line.name.replace('.', '')}"
-    python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    return venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+
+
+def venv_python(line: Line) -> Path:
+    python = venv_path(line)
+    venv = python.parent.parent
     stamp = venv / "requirements.stamp"
     wanted = "\n".join((line.python, line.bpy, line.numpy, (ROOT / "requirements-dev.txt").read_text()))
     if python.exists() and stamp.exists() and stamp.read_text() == wanted:
@@ -118,6 +128,13 @@ def test(rest: list[str]) -> int:
     # Under the test command a skip that hides a broken set-up (no bpy, no package index) is a failure.
     env = dict(os.environ, STONE_WEATHERING_STRICT="1")
     started = time.monotonic()
+    # Say every missing interpreter before downloading anything (a venv is 0.5 GB of wheels).
+    missing = sorted({line.python for line in LINES if not venv_path(line).exists() and find_python(line.python) is None})
+    if missing:
+        raise Missing(f"the test command needs Python {' and '.join(missing)} and found no "
+                      f"{', '.join('python' + v for v in missing)} on PATH, in ~/.pyenv, ~/.local/share/uv or "
+                      f"~/.asdf. Install it (for example `uv python install {missing[0]}` or `pyenv install "
+                      f"{missing[0]}`) or point STONE_WEATHERING_PYTHON{missing[0].replace('.', '')} at it.")
     pythons = {line: venv_python(line) for line in LINES}
     outcomes = [("ruff", lint(pythons[NEWEST]))]
     for line in LINES:
@@ -134,13 +151,16 @@ def test(rest: list[str]) -> int:
 
 
 def main(argv) -> int:
-    if not argv or argv[0] not in ("demo", "test"):
+    if not argv or argv[0] not in ("demo", "test", "build"):
         print(__doc__)
         return 2
     command, rest = argv[0], argv[1:]
     try:
         if command == "demo":
             return run([venv_python(NEWEST), ROOT / "scripts" / "main_job.py", *rest])
+        if command == "build":
+            # build_extension.py needs bpy (it runs the extension tool that ships inside it).
+            return run([venv_python(NEWEST), ROOT / "scripts" / "build_extension.py", *rest])
         return test(rest)
     except Missing as e:
         print(f"[dev] {e}", file=sys.stderr)

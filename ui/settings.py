@@ -17,7 +17,7 @@ MODE_SETTINGS = {mode: schema.showing("mode", mode) for mode in schema.setting("
 # The order the sections draw their settings in (tests/blender/test_ui.py checks each is its schema section).
 JOB_SETTINGS = ("resolution", "mode")
 OUTPUT_SETTINGS = ("keep_original", "materials", "sequence", "smoothing", "drop_fragments", "target_faces",
-                   "accessibility", "hollows")
+                   "accessibility", "wetness", "hollows")
 
 
 def draw_settings(layout, holder, *, after_job=None, minerals=None):
@@ -44,6 +44,7 @@ def draw_settings(layout, holder, *, after_job=None, minerals=None):
         row = sub.row()
         row.active = not holder.exposure_object
         row.prop(holder, "exposure_direction")
+        body.prop(holder, "runoff")
 
     header, body = layout.panel("stone_weathering_material", default_closed=False)
     header.label(text=schema.SECTIONS["material"])
@@ -51,6 +52,22 @@ def draw_settings(layout, holder, *, after_job=None, minerals=None):
         body.prop(holder, "material_source")
         for name in MATERIAL_FIELDS[holder.material_source]:
             body.prop(holder, name)
+        body.prop(holder, "joint_sets")
+        if holder.joint_sets:
+            for name in ("joint_strike", "joint_spacing", "joint_width", "joint_jitter", "joint_value"):
+                body.prop(holder, name)
+        # the bedding shapes the morphological operator's SE (the tafoni modes refuse an anisotropy)
+        col = body.column()
+        col.active = holder.mode == 'MORPHOLOGICAL'
+        col.prop(holder, "anisotropy")
+        sub = col.column()
+        sub.active = holder.anisotropy != 1.0
+        sub.prop(holder, "bedding_source")
+        if holder.bedding_source == 'DIRECTION':
+            sub.prop(holder, "bedding_object", icon='EMPTY_AXIS')
+            row = sub.row()
+            row.active = not holder.bedding_object
+            row.prop(holder, "bedding")
 
     if minerals is not None:
         header, body = layout.panel("stone_weathering_minerals", default_closed=False)

@@ -383,3 +383,17 @@ def test_directable_options_weather_as_the_preset_does(inputs, tmp_path):
     np.testing.assert_array_equal(a.vertices, b.vertices)
     np.testing.assert_array_equal(a.faces, b.faces)
     assert len(a.vertices) != len(c.vertices) or not np.array_equal(a.vertices, c.vertices)
+
+
+def test_bedding_joints_and_runoff_from_the_command_line(inputs, tmp_path):
+    """Issue 24's settings as options: a PLY with the wetness property, dry underneath."""
+    out = tmp_path / "strata.ply"
+    code, stdout, stderr = run_without_bpy(inputs["stl"], out, *FAST, "--anisotropy", "3", "--bedding", "0", "0", "1",
+                                           "--joint-sets", "2", "--joint-width", "0.1", "--runoff", "0.8",
+                                           "--wetness")
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    ply = trimesh.load(out, process=False)
+    wet = np.asarray(ply.metadata["_ply_raw"]["vertex"]["data"]["wetness"], np.float32)
+    assert wet.shape == (len(ply.vertices),) and 0 <= wet.min() and wet.max() <= 1 and wet.max() > 0
+    code, stdout, stderr = run_without_bpy(inputs["stl"], tmp_path / "bad.ply", *FAST, "--runoff", "2")
+    assert code == 2 and "runoff" in stderr
