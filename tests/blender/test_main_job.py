@@ -164,7 +164,7 @@ def test_blend_holds_every_result(job):
 def test_game_asset_is_baked_onto_its_low_poly_and_ages_along_the_timeline(job, paper):
     out, _ = job
     for key in ("normal", "occlusion", "colour", "depth"):
-        assert (out / "textures" / f"Column_{key}.png").is_file(), key
+        assert (out / "textures" / f"Column_baked_{key}.png").is_file(), key  # named after the baked copy
     text = (out / "timings.txt").read_text()
     difference = [line for line in text.splitlines() if "mean absolute difference" in line]
     assert len(difference) == 1, text

@@ -121,7 +121,7 @@ def test_result_material_reads_the_mineral_colour_and_depth_attributes(settings)
     assert material.name == "StoneWeathering"
     nodes = material.node_tree.nodes
     attributes = {n.attribute_name: n for n in nodes if n.bl_idname == "ShaderNodeAttribute"}
-    assert set(attributes) == {"mineral_colour", "weathering_depth"}
+    assert set(attributes) == {"mineral_colour", "weathering_depth", "wetness"}
     bsdf = next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
     assert bsdf.inputs["Roughness"].default_value == pytest.approx(0.85)
     assert bsdf.inputs["Base Color"].is_linked
