@@ -396,7 +396,7 @@ class Session:
             return
         st, maps = found
         problems = bake_start_problems(st)
-        wanted = [f"Cube_{k}.png" for k in ("colour", "depth", "normal", "occlusion")]
+        wanted = [f"Cube_baked_{k}.png" for k in ("colour", "depth", "normal", "occlusion")]
         files = sorted(os.listdir(maps)) if maps.is_dir() else []
         if files != wanted:
             problems.append(f"the maps folder holds {files}, not {wanted}")
