@@ -154,3 +154,42 @@ def test_no_private_name_is_used_from_another_module():
                     and node.value.id in aliases and _private(node.attr)):
                 offenders.append(f"{where}:{node.lineno} uses {aliases[node.value.id]}.{node.attr}")
     assert not offenders, offenders
+
+
+def _architecture_rows():
+    """{module: allowed imports} from docs/ARCHITECTURE.md's tables headed `| module | job | may import |`.
+
+    An entry of "may import" is a module or package, written from the module's own top package (`volume`
+    in a core row means core.volume) or absolutely (`core.schema` in a command row); a package allows
+    each of its modules."""
+    rows, in_table = {}, False
+    for line in (ROOT / "docs" / "ARCHITECTURE.md").read_text(encoding="utf-8").splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")] if line.startswith("|") else []
+        if cells[:3] == ["module", "job", "may import"]:
+            in_table = True
+            continue
+        if not cells:
+            in_table = False
+        if not in_table or set(cells[0]) <= set("-: "):
+            continue
+        name = cells[0].strip("`")
+        top = name.split(".")[0]
+        allowed = set()
+        for entry in (e.strip().strip("`") for e in cells[2].split(",")):
+            if entry and entry != "—":
+                allowed.add(entry if entry.split(".")[0] in PACKAGES else f"{top}.{entry}")
+        assert name not in rows, f"{name} is listed twice in docs/ARCHITECTURE.md"
+        rows[name] = allowed
+    return rows
+
+
+def test_architecture_lists_every_module_and_what_it_may_import():
+    rows = _architecture_rows()
+    assert sorted(set(MODULES) - set(rows)) == [], "modules missing from docs/ARCHITECTURE.md"
+    assert sorted(set(rows) - set(MODULES)) == [], "docs/ARCHITECTURE.md lists modules that do not exist"
+    offenders = []
+    for name, allowed in rows.items():
+        for target in sorted(_edges(name)):
+            if not any(target == a or target.startswith(a + ".") for a in allowed):
+                offenders.append(f"{name} imports {target}, which docs/ARCHITECTURE.md does not allow it")
+    assert not offenders, offenders
