@@ -22,7 +22,6 @@ import dataclasses
 import os
 import subprocess
 import sys
-import time
 from types import SimpleNamespace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -40,19 +39,10 @@ from core.weathering.minerals import Mineral  # noqa: E402
 from core.weathering.opening import weather  # noqa: E402
 from core.weathering.runoff import runoff_factor, surface_flow, wetness  # noqa: E402
 
-BUDGET = 1.5
-RADIUS = 6.0
-GRAIN = 8.0
-SEED = 1
+# The directed bell's set-up (its budget, ball, grains and minerals), so the two benchmarks time one stone.
+from bench_directable import BUDGET, GRAIN, MINERALS, RADIUS, SEED, timed  # noqa: E402,F401
+
 ANISOTROPY = 3.0
-MINERALS = [Mineral("hard", 0.0, 0.40, 5.0, 2.0), Mineral("mid", 0.40, 0.75, 6.0, 2.0),
-            Mineral("soft", 0.75, 1.0, 8.0, 2.0)]
-
-
-def timed(fn):
-    c, t = time.process_time(), time.perf_counter()
-    out = fn()
-    return (time.perf_counter() - t, time.process_time() - c), out
 
 
 def main():
