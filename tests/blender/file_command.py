@@ -142,25 +142,52 @@ ISOLATED = ("import runpy, sys; sys.path.insert(0, sys.argv[1]); sys.argv = sys.
             "runpy.run_path(sys.argv[0], run_name='__main__')")
 
 
+def _blenders_own_packages() -> set[str]:
+    """The distributions a real Blender brings with its Python: bpy's and what it requires (numpy, and on
+    5.x cattrs, requests ... which its own add-ons import at start-up), not the project's scipy or skimage."""
+    import re
+    from importlib import metadata
+
+    names, todo = {"bpy"}, ["bpy"]
+    while todo:
+        for requirement in metadata.distribution(todo.pop()).requires or ():
+            if "extra ==" in requirement:
+                continue
+            name = re.split(r"[\s;<>=!~\[(]", requirement, maxsplit=1)[0].lower()
+            if name not in names:
+                try:
+                    metadata.distribution(name)
+                except metadata.PackageNotFoundError:  # not installed here, so not importable either
+                    continue
+                names.add(name)
+                todo.append(name)
+    return names
+
+
 def run_isolated(script: Path, *args, user: Path, timeout=300):
     """(exit code, stdout, stderr) of `script ARGS` in a child that cannot import this venv's packages but
-    bpy and numpy, with Blender's user folder (extensions, their wheels) at `user`."""
-    import importlib.util
+    the ones a real Blender brings (bpy, numpy and bpy's own requirements), with Blender's user folder
+    (extensions, their wheels) at `user`."""
+    from importlib import metadata
 
     allowed = user.parent / "isolated_path"
     if not allowed.exists():
         allowed.mkdir(parents=True)
-        for name in ("bpy", "numpy"):
-            package = Path(importlib.util.find_spec(name).origin).parent
-            (allowed / name).symlink_to(package, target_is_directory=True)
-            libs = package.parent / f"{name}.libs"  # the shared libraries of manylinux wheels
-            if libs.is_dir():
-                (allowed / libs.name).symlink_to(libs, target_is_directory=True)
+        for dist in map(metadata.distribution, sorted(_blenders_own_packages())):
+            # each top-level package or module the distribution installs, and manylinux's *.libs folders
+            tops = {Path(str(f)).parts[0] for f in dist.files or ()
+                    if not Path(str(f)).parts[0].endswith((".dist-info", ".data")) and Path(str(f)).parts[0] != ".."}
+            for top in sorted(tops):
+                source = Path(dist.locate_file(top))
+                if source.exists() and not (allowed / top).exists():
+                    (allowed / top).symlink_to(source, target_is_directory=source.is_dir())
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "BLENDER_"))}
     env.update(HOME=str(user.parent / "home"), BLENDER_USER_RESOURCES=str(user))
     proc = subprocess.run([sys.executable, "-I", "-S", "-c", ISOLATED, str(allowed), str(script), *map(str, args)],
                           capture_output=True, text=True, timeout=timeout, cwd=str(user.parent), env=env)
     return proc.returncode, proc.stdout, proc.stderr
+
+
 def assert_tiles_ran_on_the_workers(ran: dict, workers: int) -> None:
     """What COUNTING_POOL_TASKS saw: the tile function, a task per tile (more than one), each finished in
     the pool, whose workers (at most `workers`) are processes other than the command's."""
