@@ -14,6 +14,7 @@ import math
 import os
 from pathlib import Path
 
+from .engine import MIN_TILE, schema
 from .presets import PRESET_FOLDER, find_preset, list_presets, preset_folders, read_preset  # noqa: F401
 from .refusals import EXIT_OK, EXIT_READ, EXIT_USAGE, EXIT_WEATHER, EXIT_WRITE, Failure, first_line  # noqa: F401
 from .values import (  # noqa: F401  (re-exported: the front end's one import)
@@ -34,12 +35,6 @@ from .values import (  # noqa: F401  (re-exported: the front end's one import)
     weather_settings,
 )
 
-if "." in __package__:
-    from ..core import schema
-    from ..core.settings import MIN_TILE
-else:
-    from core import schema
-    from core.settings import MIN_TILE
 
 COMMAND = "stone_weathering"
 FORMATS = (".obj", ".ply", ".stl", ".gltf", ".glb")

@@ -8,13 +8,10 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from .engine import schema
 from .refusals import EXIT_USAGE, Failure, first_line
 from .values import DEFAULTS, ENUMS, MINERAL_DEFAULTS, single
 
-if "." in __package__:
-    from ..core import schema
-else:
-    from core import schema
 
 # The shipped presets, beside the package's __init__ (where Blender's preset menu finds them too).
 PRESET_FOLDER = Path(__file__).resolve().parent.parent / "presets" / "stone_weathering"

@@ -12,14 +12,7 @@ import dataclasses
 import struct
 from types import SimpleNamespace
 
-# The engine is this package's sibling: `core` in a checkout (tests, scripts, the batch), the extension's
-# own `core` inside Blender.
-if "." in __package__:
-    from ..core import schema
-    from ..core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, standard_joints
-else:
-    from core import schema
-    from core.settings import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, standard_joints
+from .engine import DEFAULT_MINERALS, MaterialSource, MineralSpec, WeatherSettings, schema, standard_joints
 
 
 def single(value):
