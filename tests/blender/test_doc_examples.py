@@ -13,7 +13,8 @@ into the scratch folder; the checkout is linked in as ``extensions/user_default/
   ``blender --background --python SCRIPT -- ARGS`` is ``SCRIPT ARGS``; ``blender --background FILE
   --python-expr CODE`` opens FILE and runs CODE.
 
-``--resolution N`` and ``resolution=N`` become 24 (the grids, not the meaning, are what take time here).
+``--resolution N`` and ``resolution=N`` become 24 (the grids, not the meaning, are what take time here); a
+bake's ``size=N`` and ``samples=N`` (in a ``weather_stone_bake(...)`` call) and ``--bake N`` become 64 and 2.
 Every command must exit 0, and every mesh or .blend file it names that was not there before must exist
 after (with ``--sequence``, its ``_1`` … ``_N``).
 """
@@ -32,6 +33,7 @@ from tests import doc_blocks as docs
 
 ROOT = docs.ROOT
 SMALL = "24"
+BAKE_SIZE, BAKE_SAMPLES = "64", "2"
 OUTPUTS = (".obj", ".ply", ".stl", ".glb", ".gltf", ".blend")
 ENABLE = ("import bpy\n"
           "bpy.ops.preferences.addon_enable(module='bl_ext.user_default.stone_weathering')\n")
@@ -60,8 +62,15 @@ def scratch(tmp_path_factory):
     return folder, env
 
 
+def _small_bake(call: re.Match) -> str:
+    text = re.sub(r"\bsize=\d+", f"size={BAKE_SIZE}", call.group(0))
+    return re.sub(r"\bsamples=\d+", f"samples={BAKE_SAMPLES}", text)
+
+
 def _small(text: str) -> str:
     text = re.sub(r"(--resolution[ =])\d+", rf"\g<1>{SMALL}", text)
+    text = re.sub(r"(--bake[ =])\d+", rf"\g<1>{BAKE_SIZE}", text)
+    text = re.sub(r"\bweather_stone_bake\([^)]*\)", _small_bake, text)
     return re.sub(r"\bresolution=\d+", f"resolution={SMALL}", text)
 
 

@@ -110,3 +110,28 @@ def test_pictures_exist_and_stay_small():
             shown.add(picture)
     assert shown, "the README shows pictures"
     assert set((docs.ROOT / "docs" / "img").glob("*.png")) <= shown, "a picture in docs/img is shown nowhere"
+
+
+EXAMPLES = {  # docs/examples.md: a runnable script for each, setting at least these
+    "mask": {"mask", "invert_mask"},
+    "exposure": {"exposure_strength", "exposure_direction"},
+    "tafoni": {"mode", "steps", "bubble_radius"},
+    "aging sequence": {"iterations", "sequence"},
+    "bake": {"size", "samples", "directory"},
+    "hollows": {"hollows", "materials"},
+}
+
+
+def test_each_directable_setting_has_a_runnable_example_whose_names_are_checked():
+    """docs/examples.md's scripts name their settings where the property check reads them (keywords of the
+    operators' calls, a result's ``stone_weathering.x``), so a renamed property fails
+    test_every_documented_property_exists on examples.md; tests/blender/test_doc_examples.py runs them."""
+    path = docs.ROOT / "docs" / "examples.md"
+    scripts = [b for b in docs.blocks(path) if b.runnable and b.lang == "python"]
+    used = [set(docs.property_uses(b.text)) for b in scripts]
+    for topic, names in EXAMPLES.items():
+        assert any(names <= u for u in used), f"docs/examples.md has no runnable script setting {sorted(names)} ({topic})"
+    renamed = docs.properties() - {"exposure_strength"}
+    assert sorted({n for u in used for n in u} - renamed) == ["exposure_strength"]
+    for doc in ("README.md", "docs/headless.md"):
+        assert "examples.md" in (docs.ROOT / doc).read_text(encoding="utf-8"), f"{doc} links the examples"
