@@ -3,10 +3,14 @@
     python3.11 scripts/dev.py demo --size 320 --samples 16 --scenes defaults,bell,fig8,fig10,doll,directed
     .venv-bpy53/bin/python scripts/make_doc_images.py [--renders out/paper/renders] [--out docs/img]
                                                       [--panel out/real_blender/d_panel.png]
+                                                      [--install-from-disk out/real_blender/i_install_from_disk.png]
+                                                      [--window-only]
 
-The panel picture (docs/img/panel.png) comes from the real-window check instead (`scripts/dev.py test
---real-blender`, check d: the sidebar of Debian's Blender after a job, cropped to the UI region); it is
-written only when that screenshot exists.
+Two pictures come from the real-window check instead (`python3 scripts/real_blender --only a,d,i`, or
+`scripts/dev.py test --real-blender`): docs/img/panel.png (check d: the sidebar of Debian's Blender after a
+job, cropped to the UI region) and docs/img/install_from_disk.png (check i: the Preferences window on Get
+Extensions with its drop-down open and Install from Disk highlighted). Each is written only when its
+screenshot exists; `--window-only` writes just these two, without the demo's renders.
 
 Any Python with Pillow runs it (no Blender). The committed pictures come from exactly that demo run
 (320-px renders, 16 Cycles samples: the full demo's 480 px / 24 samples take twice as long and are
@@ -78,19 +82,29 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "img", help="default docs/img")
     parser.add_argument("--panel", type=Path, default=ROOT / "out" / "real_blender" / "d_panel.png",
                         help="the real-window check's sidebar screenshot (default out/real_blender/d_panel.png)")
+    parser.add_argument("--install-from-disk", type=Path,
+                        default=ROOT / "out" / "real_blender" / "i_install_from_disk.png",
+                        help="the real-window check's Preferences screenshot "
+                             "(default out/real_blender/i_install_from_disk.png)")
+    parser.add_argument("--window-only", action="store_true",
+                        help="only the real-window check's pictures (no demo renders needed)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     dithered = Image.Dither.FLOYDSTEINBERG  # renders: smooth shading; the UI's flat colours need none
-    written = [(f"{name}.png", sheet(args.renders, tile, columns, cells), dithered)
-               for name, (tile, columns, cells) in SHEETS.items()]
-    if args.panel.is_file():
-        with Image.open(args.panel) as shot:
-            panel = shot.convert("RGB")
-        if panel.width > 360:  # Blender's UI at 1:1 reads well; only a wide sidebar is scaled down
-            panel = panel.resize((360, round(panel.height * 360 / panel.width)), Image.Resampling.LANCZOS)
-        written.append(("panel.png", panel, Image.Dither.NONE))
-    else:
-        print(f"make_doc_images: no {args.panel} (the real-window check makes it): panel.png left as it is")
+    written = [] if args.window_only else [(f"{name}.png", sheet(args.renders, tile, columns, cells), dithered)
+                                           for name, (tile, columns, cells) in SHEETS.items()]
+    # Blender's UI at 1:1 reads well; only a picture wider than this is scaled down.
+    for filename, shot_path, widest in (("panel.png", args.panel, 360),
+                                        ("install_from_disk.png", args.install_from_disk, 720)):
+        if not shot_path.is_file():
+            print(f"make_doc_images: no {shot_path} (the real-window check makes it): {filename} left as it is")
+            continue
+        with Image.open(shot_path) as shot:
+            picture = shot.convert("RGB")
+        if picture.width > widest:
+            picture = picture.resize((widest, round(picture.height * widest / picture.width)),
+                                     Image.Resampling.LANCZOS)
+        written.append((filename, picture, Image.Dither.NONE))
     for filename, picture, dither in written:
         path = args.out / filename
         picture.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=dither) \

@@ -125,7 +125,7 @@ PLACEHOLDER_FLAGS = {"--name-with-dashes"}
 FILE_SUFFIXES = {"py", "md", "toml", "txt", "json", "png", "csv"}
 # Programs whose flags are theirs, not this project's: their lines are not checked.
 EXTERNAL = {"pip", "pip3", "apt", "apt-get", "debootstrap", "uv", "pyenv", "brew", "winget", "git",
-            "chroot", "curl", "tar", "du", "blender_ext.py", "choco", "xcode-select", "mount"}
+            "chroot", "curl", "tar", "du", "blender_ext.py", "choco", "xcode-select", "mount", "xdotool"}
 # scripts/dev.py's subcommands hand their arguments on to these.
 DEV_SUBCOMMANDS = {"demo": "main_job", "build": "build_extension", "test": "pytest"}
 

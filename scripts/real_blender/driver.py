@@ -159,6 +159,8 @@ def wait_go():
         return 0.02
     if cfg["mode"].startswith("bake"):
         return start_bake()
+    if cfg["mode"] == "install":
+        return open_preferences()
     win, area, region = view3d()
     scene = bpy.context.scene
     cube = bpy.data.objects["Cube"]
@@ -235,6 +237,59 @@ def bake_invoke():
     save()
     bpy.app.timers.register(reported(poll), first_interval=0.02)
     return None
+
+
+def open_preferences():
+    # Edit > Preferences > Get Extensions, as the README's install section says; the harness then clicks
+    # the section's drop-down and picks Install from Disk with the keyboard, as a user would.
+    win, area, region = view3d()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        state["invoke"] = sorted(bpy.ops.screen.userpref_show(section="EXTENSIONS"))
+    state["t_start"] = time.time()
+    save()
+    bpy.app.timers.register(reported(preferences_drawn), first_interval=1.0)
+    return None
+
+
+def preferences_window():
+    for win in bpy.context.window_manager.windows:
+        area = next((a for a in win.screen.areas if a.type == "PREFERENCES"), None)
+        if area is not None:
+            return win, area, next(r for r in area.regions if r.type == "WINDOW")
+    return None
+
+
+def preferences_drawn():
+    found = preferences_window()
+    if found is None:
+        if time.time() - state["t_start"] < 30:
+            return 0.1
+        raise RuntimeError("Edit > Preferences opened no window")
+    win, area, region = found
+    prefs = bpy.context.preferences
+    state.update(phase="prefs", section=prefs.active_section, prefs_window=[win.width, win.height],
+                 # the main region in window pixels from the top left, and Blender's widget unit
+                 prefs_region=[region.x, win.height - region.y - region.height, region.width, region.height],
+                 unit=round(20 * prefs.system.ui_scale, 2))
+    save()
+    bpy.app.timers.register(reported(wait_file_browser), first_interval=0.1)
+    return None
+
+
+def wait_file_browser():
+    """Until the harness's Install from Disk opens a file browser: which operator it is for."""
+    for win in bpy.context.window_manager.windows:
+        for area in win.screen.areas:
+            if area.type == "FILE_BROWSER":
+                operator = area.spaces.active.active_operator
+                state.update(phase="shot", file_browser=operator.bl_idname if operator else None,
+                             file_browser_window=[win.width, win.height], t_browser=time.time())
+                save()
+                bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+                return None
+    if command() == "quit":
+        return wait_quit()
+    return 0.1
 
 
 def watch_bake(now):

@@ -172,49 +172,11 @@ class Session:
         Screenshots and Esc are timed from the driver's `since` time: the operator's start, or for a
         bake ("t_job") the moment Blender's bake job was first seen running. bake: the bake modes' size,
         samples and maps folder (a path under the work dir)."""
-        self.start_x()
-        run_dir = self.work / "window" / tag
-        shutil.rmtree(run_dir, ignore_errors=True)
-        run_dir.mkdir(parents=True)
-        driver = self.work / "window" / "driver.py"
-        shutil.copy(DRIVER, driver)
-        state_file, command_file = run_dir / "state.json", run_dir / "command.json"
-        cfg = {"state": self.inside(state_file), "command": self.inside(command_file), "mode": mode,
-               "resolution": resolution, "iterations": iterations, "category": panel_category()}
+        cfg = {"resolution": resolution, "iterations": iterations}
         if bake is not None:
             cfg["bake"] = dict(bake, directory=self.inside(bake["directory"]))
-        (run_dir / "config.json").write_text(json.dumps(cfg), encoding="utf-8")
-        log_path = self.logs / f"window_{tag}.log"
-        log_file = open(log_path, "w")
-        proc = subprocess.Popen(["chroot", str(self.root), "blender", "--python", self.inside(driver), "--",
-                                 self.inside(run_dir / "config.json")], env=self.env, stdout=log_file,
-                                stderr=subprocess.STDOUT, cwd="/")
-
-        def read_state() -> dict:
-            try:
-                return json.loads(state_file.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                return {}
-
-        def wait_for(pred, timeout: float) -> dict:
-            end = time.time() + timeout
-            while time.time() < end:
-                st = read_state()
-                if st.get("phase") == "error":
-                    raise RuntimeError("the driver script failed: " + last_lines(st.get("error", ""), 4))
-                if pred(st):
-                    return st
-                if proc.poll() is not None:
-                    raise RuntimeError(f"Blender exited ({proc.returncode}): " + last_lines(
-                        log_path.read_text(encoding="utf-8", errors="replace")))
-                time.sleep(0.01)
-            raise RuntimeError(f"timed out after {timeout:.0f} s waiting for Blender (state {st.get('phase')})")
-
-        def send(what: str) -> None:
-            tmp = command_file.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"do": what}), encoding="utf-8")
-            os.replace(tmp, command_file)
-
+        run = self.start_driver(tag, mode, cfg)
+        read_state, wait_for, send = run.read_state, run.wait_for, run.send
         extra: dict = {"shots": []}
         try:
             st = wait_for(lambda s: s.get("phase") == "ready", 90)
@@ -256,19 +218,31 @@ class Session:
                         self.screenshot(name)
                         extra["shots"].append(name)
             send("quit")
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            log_file.close()
+            run.close()
         st = read_state()
         st.update(extra)
         return st
+
+    def start_driver(self, tag: str, mode: str, cfg: dict) -> "DriverRun":
+        """Blender in a window on the X server, running driver.py in `mode` with `cfg` besides the state and
+        command files, the mode and the extension's tab."""
+        self.start_x()
+        run_dir = self.work / "window" / tag
+        shutil.rmtree(run_dir, ignore_errors=True)
+        run_dir.mkdir(parents=True)
+        driver = self.work / "window" / "driver.py"
+        shutil.copy(DRIVER, driver)
+        state_file, command_file = run_dir / "state.json", run_dir / "command.json"
+        cfg = dict(cfg, state=self.inside(state_file), command=self.inside(command_file), mode=mode,
+                   category=panel_category())
+        (run_dir / "config.json").write_text(json.dumps(cfg), encoding="utf-8")
+        log_path = self.logs / f"window_{tag}.log"
+        log_file = open(log_path, "w")
+        proc = subprocess.Popen(["chroot", str(self.root), "blender", "--python", self.inside(driver), "--",
+                                 self.inside(run_dir / "config.json")], env=self.env, stdout=log_file,
+                                stderr=subprocess.STDOUT, cwd="/")
+        return DriverRun(proc, log_file, log_path, state_file, command_file)
 
     def check_cancel(self, name: str, esc_after: float, resolution: int, iterations: int) -> None:
         tag = f"esc_{esc_after:g}s"
@@ -334,6 +308,82 @@ class Session:
         if problems:
             text += "; " + "; ".join(problems)
         self.report("d", not problems, text)
+
+    # -- i --------------------------------------------------------------------------------------
+    def window_geometry(self, name: str) -> tuple[int, int, int, int] | None:
+        """(x, y, width, height) on the screen of the last X window whose title contains `name`."""
+        ids = self.x(["xdotool", "search", "--name", name]).stdout.split()
+        if not ids:
+            return None
+        shell = self.x(["xdotool", "getwindowgeometry", "--shell", ids[-1]]).stdout
+        values = dict(line.split("=", 1) for line in shell.split() if "=" in line)
+        return tuple(int(values[k]) for k in ("X", "Y", "WIDTH", "HEIGHT"))
+
+    def check_install_from_disk(self) -> None:
+        """i: the README's install route in the window: Edit > Preferences > Get Extensions, a click on the
+        section's drop-down (the icon at the right of its search row), Install from Disk picked with the
+        keyboard (the fifth entry), Return; passes when a file browser opens for
+        extensions.package_install_files. Screenshots i_preferences, i_menu_open, i_menu (the entry
+        highlighted), i_file_browser, and i_install_from_disk (i_menu cut to the Preferences window)."""
+        run = self.start_driver("install", "install", {})
+        problems, where = [], None
+        try:
+            st = run.wait_for(lambda s: s.get("phase") == "ready", 90)
+            x, y = st["view3d_centre"]
+            self.x(["xdotool", "mousemove", str(x), str(y)])
+            run.send("go")
+            st = run.wait_for(lambda s: s.get("phase") == "prefs", 60)
+            time.sleep(1.5)  # its first full draw
+            where = self.window_geometry("Preferences")
+            if where is None:
+                raise RuntimeError("no X window named '…Preferences…'")
+            self.screenshot("i_preferences")
+            left, top, width, _ = st["prefs_region"]
+            unit = st["unit"]
+            # The drop-down is the last item of the section's first row, at the region's right edge
+            # (Blender 4.3: its icon spans 1.2 widget units from 0.4 to 1.6 units in from that edge).
+            button = (where[0] + left + width - round(unit), where[1] + top + round(0.9 * unit))
+            # No window manager: X gives the keys to the window under the pointer; a click counts once the
+            # pointer has moved over the button.
+            for dx in (-6, 0):
+                self.x(["xdotool", "mousemove", str(button[0] + dx), str(button[1])])
+                time.sleep(0.4)
+            self.x(["xdotool", "click", "1"])
+            time.sleep(1.5)
+            self.screenshot("i_menu_open")
+            # The menu's entries, the greyed-out ones counted too: Visit Extensions Platform, Refresh Remote,
+            # Refresh Local, Install Available Updates, Install from Disk...
+            for _ in range(5):
+                self.x(["xdotool", "key", "Down"])
+                time.sleep(0.2)
+            time.sleep(1.0)
+            self.screenshot("i_menu")
+            self.x(["xdotool", "key", "Return"])
+            st = run.wait_for(lambda s: s.get("phase") == "shot", 30)
+            time.sleep(1.5)
+            self.screenshot("i_file_browser")
+            run.send("quit")
+        except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
+            problems.append(str(e))
+            st = run.read_state()
+        finally:
+            run.close()
+        if st.get("section") != "EXTENSIONS":
+            problems.append(f"Preferences opened on {st.get('section')!r}, not Get Extensions")
+        if st.get("file_browser") != "EXTENSIONS_OT_package_install_files":
+            problems.append(f"the file browser is for {st.get('file_browser')!r}, not Install from Disk "
+                            "(extensions.package_install_files)")
+        shot = self.shots / "i_menu.png"
+        if shot.is_file() and where is not None:
+            x, y, w, h = where
+            in_root(self.root, ["convert", self.inside(shot), "-crop", f"{w}x{h}+{x}+{y}", "+repage",
+                                self.inside(self.shots / "i_install_from_disk.png")], env=self.env)
+        text = (f"Edit > Preferences > Get Extensions ({st.get('section')}), window {where}; its drop-down "
+                f"clicked, Install from Disk picked: a file browser for {st.get('file_browser')}; screenshots "
+                "i_preferences, i_menu_open, i_menu, i_file_browser, i_install_from_disk")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report("i", not problems, text)
 
     # -- f, g -------------------------------------------------------------------------------------
     def bake_job(self, name: str, tag: str, size: int, samples: int, esc_after: float | None,
@@ -426,6 +476,54 @@ class Session:
             text += "; " + "; ".join(problems)
         self.report("g", not problems, text)
 
+
+
+class DriverRun:
+    """One Blender running driver.py: its state file to read, its command file to write."""
+
+    def __init__(self, proc, log_file, log_path: Path, state_file: Path, command_file: Path):
+        self.proc, self.log_file, self.log_path = proc, log_file, log_path
+        self.state_file, self.command_file = state_file, command_file
+        self.quit_sent = False
+
+    def read_state(self) -> dict:
+        try:
+            return json.loads(self.state_file.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+
+    def wait_for(self, pred, timeout: float) -> dict:
+        end = time.time() + timeout
+        st: dict = {}
+        while time.time() < end:
+            st = self.read_state()
+            if st.get("phase") == "error":
+                raise RuntimeError("the driver script failed: " + last_lines(st.get("error", ""), 4))
+            if pred(st):
+                return st
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"Blender exited ({self.proc.returncode}): " + last_lines(
+                    self.log_path.read_text(encoding="utf-8", errors="replace")))
+            time.sleep(0.01)
+        raise RuntimeError(f"timed out after {timeout:.0f} s waiting for Blender (state {st.get('phase')})")
+
+    def send(self, what: str) -> None:
+        tmp = self.command_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"do": what}), encoding="utf-8")
+        os.replace(tmp, self.command_file)
+        self.quit_sent = self.quit_sent or what == "quit"
+
+    def close(self) -> None:
+        """Give Blender 30 s to quit after `send("quit")`; kill it if it has not (at once without one)."""
+        if self.quit_sent:
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                pass
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.log_file.close()
 
 # The bake checks' stone (quick to weather in the window). Esc stops Blender's bake job at Cycles' next look
 # at its cancel flag, which on two busy cores in software GL took from 1.5 s to 10 s (the interface itself
