@@ -73,11 +73,19 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
                                                       f"weathering {done[0] + 1}/{iterations}: material")
 
+            redirect = None
+            if float(settings.runoff) > 0:
+                # The water runs on the surface each pass leaves: grooves it deepened gather more of it
+                # (rills), so every pass reads its own intensity.
+                def redirect(stone, d2):
+                    return directing_intensity(stone, d2, grid, v, t, point_mask, settings)
+
             shape = weather(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
                 intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
+                redirect=redirect,
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))

@@ -51,6 +51,7 @@ def weather(
     each_step: Optional[Callable[[int, np.ndarray], None]] = None,
     anisotropy: float = 1.0,
     bedding=(0.0, 0.0, 1.0),
+    redirect: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None,
 ) -> np.ndarray:
     """The weathering operator applied `iterations` times (Fig. 9), each time with fresh ε.
 
@@ -108,6 +109,12 @@ def weather(
     them, `bedding` their normal in the volume's axes; the longer semi-axis is the radius, so the reaches above
     hold. 1 is the ball, the same voxels as without it. With an intensity the blend's d_W is measured in the
     ellipsoid's metric (voxels along the bedding).
+
+    redirect(stone, d2): with an intensity, the intensity of the next pass from the stone so far (A's shape)
+    and its squared distance to the background; None keeps `intensity` for every pass (the blend above).
+    Given, each pass is blended onto its own input — stone_k+1 = blend(stone_k, pass(stone_k), I_k) — so
+    an intensity that follows the weathered surface (the runoff, which the grooves gather) feeds back:
+    what one pass deepened draws more weathering in the next (rills). I = 1 everywhere is still W.
     """
     a = as_volume(shape)
     table = MineralTable(minerals)
@@ -130,6 +137,10 @@ def weather(
     if intensity is not None:
         intensity, lowest, highest = check_intensity(intensity, a.shape)
         if lowest < 1:
+            if redirect is not None:
+                return _weather_redirected(a, intensity, material, field, None if field else m, table, r2, seed,
+                                           iterations, correlation_length, origin, on_iteration, distance,
+                                           each_step, metric, redirect)
             return _weather_masked(a, intensity, highest > 0, material, field, None if field else m, table, r2,
                                    seed, iterations, correlation_length, origin, on_iteration, distance, each_step,
                                    metric)
@@ -211,6 +222,48 @@ def _weather_masked(a, intensity, anywhere, material, field, m, table, r2, seed,
             del to_eroded_p, to_eroded
         else:
             sub[box] = out
+        if on_iteration is not None:
+            on_iteration(it + 1)
+        if each_step is not None:
+            each_step(it + 1, result)
+    return result
+
+
+def _weather_redirected(a, intensity, material, field, m, table, r2, seed, iterations, corr, origin,
+                        on_iteration, distance, each_step, metric, redirect):
+    """`weather` with `redirect`: each pass blended onto its own input with the intensity of that input."""
+    result = a.copy()
+    full = bounding_box(a)
+    stone = a[full] if full is not None else None
+    base = origin + np.array([s.start for s in full]) if full is not None else origin
+    # one distance transform a pass: it finds the surface the next intensity reads, that pass's first
+    # erosion (with the ball) and its blend's d_A
+    d2 = None
+    if full is not None:
+        d2 = (np.asarray(distance, dtype=np.float32)[full] if distance is not None
+              else squared_distance_to_background(stone))
+    level = np.asarray(intensity)[full] if full is not None else None
+
+    def fetch_field(band):
+        values = material.volume(mask=band, box=full)
+        table.check_covers(values[band])
+        return values
+
+    for it in range(iterations):
+        if stone is not None and level.max() > 0 and stone.any():
+            w, to_eroded_p, to_eroded = _weather_once(stone, fetch_field if field else (lambda band: m[full]), table,
+                                                      r2, seed, it, corr, base, d2 if metric is None else None,
+                                                      keep_distances=True, metric=metric)
+            stone = _blend(stone, w, d2, to_eroded_p, to_eroded, r2, level)
+            del w, to_eroded_p, to_eroded
+            result[full] = stone
+            if it + 1 < iterations:
+                # the next pass's intensity reads the surface this one left
+                d2 = squared_distance_to_background(stone)
+                whole = np.zeros(a.shape, np.float32)
+                whole[full] = d2
+                level = check_intensity(redirect(result, whole), a.shape)[0][full]
+                del whole
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:

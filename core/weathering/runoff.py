@@ -36,8 +36,14 @@ from ..volume.morphology import as_volume, bounding_box
 
 #: Relative slope difference within which two descents count as a tie (the water is split between them).
 _TIE = 1e-4
-#: The share of wet voxels whose flow is below the level that reads as fully wet.
+#: The rise (voxels) per step across a filled hollow, which lets its water find the rim it spills over.
+_FILL_STEP = 1e-3
+#: The share of wet voxels whose flow is below the level that reads as fully wet (the wetness attribute).
 _WET_PERCENTILE = 95.0
+#: What the runoff-directed weathering reads (``runoff_wetness``): the flow spread over this σ (voxels),
+#: the width running water wets, and read against this percentile.
+RILL_SPREAD = 1.0
+RILL_PERCENTILE = 99.0
 
 
 def check_runoff(strength) -> float:
@@ -100,10 +106,10 @@ def _flow(occ, rain, where):
 
     # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
     # from straight above (it is on an underside). Neighbours are found among the sorted surface indices.
-    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
+    valid = np.zeros((n, len(_OFFSETS)), bool)
     target = np.zeros((n, len(_OFFSETS)), np.int64)
     for c, off in enumerate(_OFFSETS):
-        inside = np.ones(n, bool)
+        inside = ~drips
         for axis in range(3):
             if off[axis] < 0:
                 inside &= idx[axis] > 0
@@ -114,10 +120,15 @@ def _flow(occ, rain, where):
         ok = inside & (where[pos] == key)
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
             ok &= ~drips[pos]
-        drop = height - height[pos]
-        ok &= drop > 0
-        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
+        valid[:, c] = ok
         target[:, c] = pos
+    height = _fill(height, valid, target, drips)
+    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
+    for c, off in enumerate(_OFFSETS):
+        drop = height - height[target[:, c]]
+        ok = valid[:, c] & (drop > 0)
+        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
+    del valid
     best = slope.max(axis=1)
     runs = np.isfinite(best) & ~drips
     chosen = (slope >= (best * np.float32(1 - _TIE))[:, None]) & np.isfinite(slope) & runs[:, None]
@@ -155,6 +166,32 @@ def _flow(occ, rain, where):
     return total.astype(np.float32)
 
 
+def _fill(height, valid, target, outlets):
+    """The heights with every hollow filled to the level where its water spills over (Planchon and Darboux's
+    depression filling on the surface graph): the least W ≥ height with W = height at the outlets (the
+    drips) and, elsewhere, W ≥ W(lowest neighbour it may pass water to) + a small step. Water that runs into
+    a hollow fills it and leaves over its lowest rim, instead of stopping there; where the surface already
+    descends (by more than the step) W is the height itself. Settled from the outlets uphill, updating only
+    the voxels next to those that changed, so a stone without hollows costs about one pass over its
+    surface; the fixed point is unique, so the result does not depend on the order."""
+    n = height.size
+    filled = np.where(outlets, height, np.inf)
+    rows, cols = np.nonzero(valid)
+    # who may pass water to each voxel: reached when that voxel's level changes
+    upstream = sparse.csr_matrix((np.ones(rows.size, bool), (target[rows, cols], rows)), shape=(n, n))
+    del rows, cols
+    front = np.flatnonzero(outlets)
+    while front.size:
+        ask = np.unique(upstream[front].indices)
+        below = np.where(valid[ask], filled[target[ask]], np.inf).min(axis=1) + _FILL_STEP
+        level = np.maximum(height[ask], below)
+        lower = level < filled[ask]
+        front = ask[lower]
+        filled[front] = level[lower]
+    # a voxel no outlet drains (none on a stone resting on the array's floor): its own height
+    return np.where(np.isfinite(filled), filled, height)
+
+
 def _height(occ, idx):
     """Each surface voxel's height: its centre's row moved onto the smoothed surface (level ½ of a Gaussian
     of σ = 1 voxel of the stone) by one Newton step along the gradient."""
@@ -187,15 +224,43 @@ def _height(occ, idx):
     return (idx[2].astype(np.float32) - step * g[2]).astype(np.float64)
 
 
-def wetness(flow, *, reference: Optional[float] = None) -> np.ndarray:
-    """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its 95th percentile on
-    the wet voxels), capped at 1; 0 where no water runs."""
+def spread_flow(flow, surface, sigma: float) -> np.ndarray:
+    """The flow averaged over the surface voxels within about `sigma` voxels (a normalised Gaussian on the
+    surface voxels only), 0 off them: the width over which running water wets and wears the stone."""
+    f = np.asarray(flow, np.float32)
+    if sigma <= 0:
+        return f
+    box = bounding_box(surface)
+    out = np.zeros(f.shape, np.float32)
+    if box is None:
+        return out
+    box = tuple(slice(max(0, b.start - 3), b.stop + 3) for b in box)
+    s = surface[box].astype(np.float32)
+    num = ndimage.gaussian_filter(np.where(surface[box], f[box], 0).astype(np.float32), sigma, truncate=2.0,
+                                  mode="constant", output=np.float32)
+    den = ndimage.gaussian_filter(s, sigma, truncate=2.0, mode="constant", output=np.float32)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[box] = np.where(surface[box], num / np.maximum(den, 1e-6), 0)
+    return out
+
+
+def wetness(flow, *, reference: Optional[float] = None, percentile: float = _WET_PERCENTILE) -> np.ndarray:
+    """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its `percentile`-th
+    percentile on the wet voxels, 95), capped at 1; 0 where no water runs."""
     f = np.asarray(flow, dtype=np.float32)
     wet = f[f > 0]
     if wet.size == 0:
         return np.zeros(f.shape, np.float32)
-    ref = float(np.percentile(wet, _WET_PERCENTILE)) if reference is None else float(reference)
+    ref = float(np.percentile(wet, percentile)) if reference is None else float(reference)
     return np.minimum(f / np.float32(max(ref, 1e-12)), 1.0).astype(np.float32)
+
+
+def runoff_wetness(flow, surface) -> np.ndarray:
+    """The wetness the runoff-directed weathering reads: the flow spread over the width running water wears
+    (:func:`spread_flow`, σ = ``RILL_SPREAD`` voxels, on the `surface` voxels), over its ``RILL_PERCENTILE``-th
+    percentile. The high percentile keeps the contrast between a rill and the faces beside it: over the 95th
+    the water of a whole band of the face reads 1, and a band worn alike grows no rills."""
+    return wetness(spread_flow(flow, surface, RILL_SPREAD), percentile=RILL_PERCENTILE)
 
 
 def runoff_factor(wet, strength: float) -> np.ndarray:

@@ -10,12 +10,12 @@ import trimesh
 
 from core.errors import WeatheringError
 from core.job.run import weather_mesh
-from core.settings import MaterialSource, WeatherSettings, check_settings
+from core.settings import MaterialSource, MineralSpec, WeatherSettings, check_settings
 from core.volume.grid import Grid
 from core.volume.morphology import squared_distance_to_background
 from core.weathering.directing import directing_intensity
 from core.weathering.exposure import directional_exposure
-from core.weathering.runoff import surface_flow, wetness
+from core.weathering.runoff import runoff_wetness, surface_flow
 
 
 def top_voxels(a):
@@ -42,6 +42,18 @@ def test_flow_on_an_inclined_plane_grows_linearly_with_the_rain_upstream():
     fit = np.polyfit(list(cols), carried, 1)
     assert fit[0] > 0.5
     np.testing.assert_allclose(carried, np.polyval(fit, list(cols)), rtol=0.10)
+
+
+def test_water_running_into_a_hollow_fills_it_and_runs_on_below():
+    x, y, z = np.indices((64, 20, 48))
+    plane = (x >= 4) & (x < 60) & (y >= 2) & (y < 18) & (z >= 2) & (z <= 40 - 0.5 * (x - 4))
+    hollow = plane & ~((x >= 28) & (x < 34) & (y >= 6) & (y < 14) & (z > 37 - 0.5 * (x - 4)))  # 3 voxels deep
+    # what reaches the foot of the plane (its lowest row, where the water drips off), per column across it
+    foot = [surface_flow(a)[59, 2:18, 2] for a in (plane, hollow)]
+    # the hollow keeps none of it (measured without filling: 223 of 486 reach the foot, the columns below
+    # the hollow less than half of theirs); its walls add surface voxels, and their rain, so a little more
+    assert foot[1].sum() >= 0.98 * foot[0].sum()
+    np.testing.assert_array_less(0.9 * foot[0][4:12], foot[1][4:12])
 
 
 def cone():
@@ -102,9 +114,10 @@ def test_runoff_zero_is_the_intensity_without_it():
     expected = np.where(surface, np.clip(0.4 + 0.6 * exposure, 0, 1), 0).astype(np.float32)
     np.testing.assert_array_equal(got, expected)
     assert directing_intensity(a, d2, grid, None, None, None, WeatherSettings(runoff=0.0)) is None
-    # with runoff the wet voxels keep their level and the dry ones lose the runoff's share
+    # with runoff the wet voxels keep their level and the dry ones lose the runoff's share (of the wetness
+    # the weathering reads: the flow spread over a rill's width)
     wet = directing_intensity(a, d2, grid, None, None, None, WeatherSettings(runoff=0.8))
-    w = wetness(surface_flow(a, rain=exposure))
+    w = runoff_wetness(surface_flow(a, rain=exposure), a & (d2 == 1))
     np.testing.assert_allclose(wet[surface], (0.2 + 0.8 * w)[surface], rtol=1e-6)
 
 
@@ -157,3 +170,46 @@ def test_a_vertex_between_a_wet_and_a_dry_voxel_reads_half_wet():
     vertex = np.array([[0.75, 0.5, 0.5]])  # halfway between their centres
     assert values_at(vertex, wet, grid, defined=defined)[0] == pytest.approx(0.5)
     assert values_at(vertex, wet, grid)[0] == pytest.approx(1.0)  # without: the dry voxel carries nothing
+
+
+def test_rain_running_down_a_steep_face_cuts_rills_along_the_fall_line():
+    # A slab whose top face leans 65° from the horizontal, under rain from above, one mineral that recedes
+    # wherever the water wears it, eight iterations. On a plane the water runs in parallel columns, alike
+    # across the face; only where each pass's water follows the surface the last one left (the hollows
+    # gather it and deepen) do grooves form that run downhill.
+    angle = np.radians(65.0)
+    length, width, thick = 1.6, 1.2, 0.6
+    n = np.array([np.sin(angle), 0.0, np.cos(angle)])  # the face's normal
+    down = np.array([np.cos(angle), 0.0, -np.sin(angle)])  # its fall line
+    across = np.array([0.0, 1.0, 0.0])
+    slab = trimesh.creation.box(extents=(length, width, thick))
+    slab.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 1, 0)))
+    settings = WeatherSettings(resolution=64, radius=3.0, iterations=8, seed=1, smoothing=0.5, runoff=1.0,
+                               exposure_direction=(0.0, 0.0, 1.0), material=MaterialSource("noise", scale=0.1),
+                               minerals=(MineralSpec("limestone", 0.0, 1.0, 5 / 3, 0.5),))
+    r = weather_mesh(np.asarray(slab.vertices), np.asarray(slab.faces), settings)
+    h = r.stats["voxel_size"]
+    # the face's depth map, a voxel a cell: how far its outermost vertex lies below the face, away from the
+    # slab's edges (six voxels)
+    p = r.vertices
+    nu, ny = int(length / h), int(width / h)
+    cu = np.floor((p @ down + length / 2) / h).astype(int)
+    cy = np.floor((p @ across + width / 2) / h).astype(int)
+    on = (cu >= 6) & (cu < nu - 6) & (cy >= 6) & (cy < ny - 6) & (p @ n > thick / 2 - 30 * h)
+    top = np.full((nu, ny), -np.inf)
+    np.maximum.at(top, (cu[on], cy[on]), (p @ n)[on])
+    depth = (thick / 2 - top[6:nu - 6, 6:ny - 6]) / h
+    assert np.isfinite(depth).all()
+    lower = depth[depth.shape[0] // 3:]  # the lower two thirds, where the water has gathered
+    # grooves run downhill: the depth changes far more from one cell to the next across the fall line than
+    # along it (measured 2.08 against 0.62 when each pass reads the first pass's water)
+    step_across = np.abs(np.diff(lower, axis=1)).mean()
+    step_along = np.abs(np.diff(lower, axis=0)).mean()
+    assert step_across > 1.5 * step_along, (step_across, step_along)
+    # the rills (the deepest quarter of the positions across the face, their depth averaged down it) are
+    # much deeper than the faces between them (the shallowest quarter): measured 6.83 against 2.34 voxels
+    # (14.5 against 12.5 without the feedback, where the whole face sinks alike)
+    profile = np.sort(lower.mean(axis=0))
+    quarter = len(profile) // 4
+    rills, between = profile[-quarter:].mean(), profile[:quarter].mean()
+    assert rills > 2 * between and rills - between > 2.0, (rills, between)
