@@ -28,6 +28,11 @@ Scenes (built by code):
                     desert tafoni preset's cavernous mode) and Suzanne weathered only where a vertex group
                     is painted; each measured (depth facing up vs down, volume kept and hollows, painted vs
                     unpainted depth) into timings.txt.
+9. ``strata``     — bedding and runoff (``scripts/strata_scenes.py``, issue 24): a sandstone cliff with the
+                    bedded sandstone cliff preset (strata, anisotropy 3 along the beds, two joint sets) beside
+                    the same cliff with the ball, and a limestone block whose front face leans 65° under rain,
+                    weathered 8 times with runoff 1 (rills) and without runoff; each measured (groove depth
+                    along vs across the bedding; rill depth vs the faces between them) into timings.txt.
 
 Everything runs through the operator's own function, ``operators.weather_stone.weather_objects`` (what
 ``bpy.ops.object.weather_stone`` runs, synchronously). Output (default ``out/paper``):
@@ -50,15 +55,17 @@ import directed_scenes  # noqa: E402
 import game_asset  # noqa: E402
 import paper_pictures  # noqa: E402
 import render as R  # noqa: E402
+import strata_scenes  # noqa: E402
 from blender_setup import ext  # noqa: E402
 from paper_scenes import Paper, Plan  # noqa: E402
 
-SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle", "directed", "asset")
+SCENES = ("defaults", "bell", "fig8", "fig10", "doll", "castle", "directed", "asset", "strata")
 # Each scene's collection in the .blend, in the outliner's order.
 COLLECTIONS = (("input", "Inputs (CSG)"), ("bell", "1 Bell (Fig. 7)"), ("fig8", "2 Opening vs weathering (Fig. 8)"),
                ("fig10", "3 Iterative weathering (Fig. 10)"), ("doll", "4 Ancient doll (Fig. 11)"),
                ("castle", "5 Castle wall (Fig. 12)"), ("defaults", "6 One-click defaults"),
-               ("asset", "7 Game asset (baked, aging)"), ("directed", "8 Directable weathering"))
+               ("asset", "7 Game asset (baked, aging)"), ("directed", "8 Directable weathering"),
+               ("strata", "9 Bedding and runoff (issue 24)"))
 
 
 class Timer:
@@ -184,6 +191,11 @@ def main(argv=None) -> int:
         _, pictures, made = directed_scenes.run(
             ext, R, scene, plan, cols["directed"], cols["input"], renders, out, timer, notes, bell=paper.bell_input,
             bell_settings=paper.bell_settings(), results=results, render=not args.no_render)
+        extra_pictures.update(pictures)
+        inputs.extend(made)
+    if "strata" in scenes:
+        _, pictures, made = strata_scenes.run(ext, R, scene, plan, cols["strata"], cols["input"], renders, out,
+                                              timer, notes, render=not args.no_render)
         extra_pictures.update(pictures)
         inputs.extend(made)
     if "asset" in scenes:

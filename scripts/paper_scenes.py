@@ -73,6 +73,10 @@ class Plan:
     painted_radius: float = 8.0
     painted_iterations: int = 3
     painted_grain_voxels: float = 8.0
+    cliff_resolution: int = 160  # the bedded sandstone cliff, 2 units long: beds 0.1 thick are 8 voxels
+    rill_resolution: int = 128  # the limestone block with the leaning face, 1.4 units tall
+    rill_radius: float = 3.0  # rills a few radii apart: about ten across the face
+    rill_iterations: int = 8  # rills need the feedback of several passes
 
     @classmethod
     def quick(cls) -> "Plan":
@@ -82,7 +86,8 @@ class Plan:
                    doll_radius=1.5, doll_iterations=2, doll_grain_voxels=3.0, asset_resolution=40,
                    asset_radius=1.5, asset_iterations=1, asset_bake=64, asset_steps=2, directed_iterations=2,
                    tafoni_resolution=48, tafoni_steps=None, painted_resolution=40, painted_radius=2.0,
-                   painted_iterations=1, painted_grain_voxels=3.0)
+                   painted_iterations=1, painted_grain_voxels=3.0, cliff_resolution=40, rill_resolution=40,
+                   rill_radius=1.5, rill_iterations=2)
 
 
 def minerals_arg(rows, colours, spread_scale: float):

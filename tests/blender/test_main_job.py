@@ -2,7 +2,8 @@
 paper.blend holds every result, timings.txt has a line per step; the doll is worn but keeps its face, the
 one-click result keeps the operator's defaults and material, and the directed scene's figures point the
 right way (rain wears what faces up, not what faces down; tafoni hollow the block; only the painted half
-of Suzanne weathers).
+of Suzanne weathers); the strata scene's cliff and limestone block carry the preset's settings, its
+figures are printed, and the runoff's water streaks the block's faces, not its underside.
 
 The job runs in a subprocess with this interpreter (the bpy module's Python), as the README's command does.
 No pixel-exact checks: renders are only required to be real, non-blank pictures.
@@ -24,11 +25,12 @@ RENDERS = ["bell", "opening", "weathering", "iteration_1", "iteration_2", "castl
            "castle_detail", "castle_weathered_detail", "doll", "doll_weathered", "defaults",
            "asset_source", "asset_high_textured", "asset_high", "asset_low", "aging_1", "aging_2",
            "directed_rain_none", "directed_rain", "directed_rain_none_below", "directed_rain_below",
-           "directed_tafoni", "directed_painted"]
+           "directed_tafoni", "directed_painted", "strata_cliff_ball", "strata_cliff", "strata_limestone_dry",
+           "strata_limestone"]
 SHEETS = ["sheet_opening_vs_weathering", "sheet_iterations", "sheet_castle", "sheet_doll", "sheet_asset",
-          "sheet_directed", "sheet_all"]
+          "sheet_directed", "sheet_strata", "sheet_all"]
 INPUTS = ("Bell", "Castle", "Doll", "Suzanne", "Ground", "Column", "Column_baked", "Sandstone block",
-          "Suzanne (painted)")
+          "Suzanne (painted)", "Sandstone cliff", "Limestone block")
 
 
 @pytest.fixture(scope="module")
@@ -231,3 +233,36 @@ def test_only_the_painted_half_of_suzanne_weathers(paper, ext):
     vertices, _, depth = _depths(ext, result)
     halves = d.half_depths(vertices, depth)
     assert halves["painted"] > 0 and halves["unpainted"] < 0.1 * halves["painted"], halves
+
+
+def test_strata_scene_weathers_the_cliff_along_its_beds_and_the_limestone_where_the_water_runs(job, paper, ext):
+    from scripts import strata_scenes
+    from scripts.make_presets import PRESETS
+
+    out, stdout = job
+    # the figures are computed, printed and kept (docs/main_job.md quotes the full run's)
+    lines = (out / "timings.txt").read_text().splitlines()
+    for kind in ("strata: cliff anisotropy", "strata: limestone runoff"):
+        figures = [line for line in lines if line.startswith(kind)]
+        assert len(figures) == 2 and all(line in stdout for line in figures), lines
+    preset = PRESETS["bedded_sandstone_cliff"]
+    cliff = paper.objects["Sandstone cliff, anisotropy 3"].stone_weathering
+    assert cliff.anisotropy == pytest.approx(3.0) and cliff.bedding_source == preset["bedding_source"]
+    assert cliff.joint_sets == preset["joint_sets"] and cliff.material_source == "STRATA"
+    assert paper.objects["Sandstone cliff, anisotropy 1"].stone_weathering.anisotropy == pytest.approx(1.0)
+    block = paper.objects["Limestone block, runoff 1"]
+    assert block.stone_weathering.runoff == pytest.approx(1.0) and block.stone_weathering.wetness
+    mesh_io = ext.operators.mesh_io
+    vertices, triangles = mesh_io.mesh_arrays(block.data)
+    wet = mesh_io.read_attribute(block.data, mesh_io.WETNESS_ATTRIBUTE)
+    normal_z = _directed().vertex_normals(vertices, triangles)[:, 2]
+    # rain from above runs down the leaning face and the sides; the underside gets none (away from its
+    # edges: the rills eat back into the foot of the face, and their water drips off where they end)
+    x, y, _ = vertices.T
+    underside = (normal_z < -0.9) & (x > 0.3) & (x < 0.85) & (np.abs(y) < 0.45)
+    assert underside.sum() > 20 and wet[underside].max() == 0
+    assert wet[normal_z > 0.3].mean() > 0.05
+    v0, _ = mesh_io.mesh_arrays(paper.objects["Limestone block"].data)
+    depth_map = strata_scenes.face_depth_map(vertices, max(strata_scenes.BLOCK) / block.stone_weathering.resolution)
+    assert np.isfinite(depth_map).mean() > 0.8 and np.nanmean(depth_map) > 0
+    np.testing.assert_allclose(v0.max(axis=0), np.array(strata_scenes.BLOCK) * (1, 0.5, 1), atol=1e-6)
