@@ -10,10 +10,14 @@ three minerals (radius 6, spread 2) on a dense grain material. Measured against 
 
 1. ``weather(..., anisotropy=3)`` with horizontal bedding (the distance transform with scaled spacing);
 2. the runoff's intensity alone: ``directional_exposure`` (rain from above), ``surface_flow`` on it and
-   ``runoff_factor(wetness, 1)`` on the surface voxels, as ``directing_intensity`` makes it;
+   ``runoff_factor(runoff_wetness, 1)`` on the surface voxels, as ``directing_intensity`` makes it;
 3. both together, ellipsoid and runoff-directed (masked) weathering: the issue's budget ≤ 1.5× the plain job;
 4. with ``--oblique``: the ellipsoid with the bedding tilted (1, 0, 2) (brute force over the offsets), once;
-5. with ``--pipeline``: ``core.weather_mesh`` at resolution n, plain against anisotropy 3 + runoff 1.
+5. with ``--pipeline``: ``core.weather_mesh`` at resolution n, plain against anisotropy 3 + runoff 1;
+6. with ``--iterations k`` (k > 1): the rills' feedback — k passes of the runoff-directed ellipsoidal
+   operator, each reading the water on the surface the last one left (``weather(redirect=...)``, what the
+   job runs), against k plain passes and k passes under the first pass's water alone; with ``--pipeline``
+   the whole job with k iterations too.
 """
 from __future__ import annotations
 
@@ -37,7 +41,7 @@ from core.volume.morphology import squared_distance_to_background  # noqa: E402
 from core.weathering.exposure import directional_exposure  # noqa: E402
 from core.weathering.minerals import Mineral  # noqa: E402
 from core.weathering.opening import weather  # noqa: E402
-from core.weathering.runoff import runoff_factor, surface_flow, wetness  # noqa: E402
+from core.weathering.runoff import RILL_SPREAD, runoff_factor, runoff_wetness, surface_flow  # noqa: E402
 
 # The directed bell's set-up (its budget, ball, grains and minerals), so the two benchmarks time one stone.
 from bench_directable import BUDGET, GRAIN, MINERALS, RADIUS, SEED, timed  # noqa: E402,F401
@@ -51,6 +55,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--oblique", action="store_true")
     ap.add_argument("--pipeline", action="store_true")
+    ap.add_argument("--iterations", type=int, default=1, help="also time the rills' feedback over this many passes")
     args = ap.parse_args()
     n = 128 if args.quick else 230
     scale = n / 230
@@ -81,7 +86,7 @@ def main():
         d2 = squared_distance_to_background(bell) if d2 is None else d2
         surface = bell & (d2 <= 4)
         rain = directional_exposure(bell, (0, 0, 1))
-        wet = wetness(surface_flow(bell, rain=rain, distance=d2))
+        wet = runoff_wetness(surface_flow(bell, rain=rain, distance=d2, spread=RILL_SPREAD))
         return np.where(surface, runoff_factor(wet, 1.0), 0).astype(np.float32)
 
     def both():
@@ -113,12 +118,45 @@ def main():
     if args.oblique:
         t, _ = timed(lambda: weather(bell, material, minerals, radius, anisotropy=ANISOTROPY, bedding=(1, 0, 2), **kw))
         print(f"(info) bedding (1, 0, 2), brute force: {t[0]:.1f}s = {t[0] / best['plain']:.1f}x plain")
+    if args.iterations > 1:
+        feedback(bell, material, minerals, radius, kw, args.iterations, args.repeats, runoff_intensity)
     if args.pipeline:
         pipeline(bell, n, args.repeats)
+        if args.iterations > 1:
+            pipeline(bell, n, args.repeats, iterations=args.iterations)
     print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
-def pipeline(bell, n, reps):
+def feedback(bell, material, minerals, radius, kw, k, reps, runoff_intensity):
+    from core.weathering.directing import directing_intensity
+
+    settings = SimpleNamespace(exposure_strength=0.0, runoff=1.0, invert_mask=False, exposure_direction=(0, 0, 1))
+
+    def plain():
+        return weather(bell, material, minerals, radius, iterations=k, distance=squared_distance_to_background(bell),
+                       **kw)
+
+    def fixed():
+        d2 = squared_distance_to_background(bell)
+        return weather(bell, material, minerals, radius, iterations=k, anisotropy=ANISOTROPY,
+                       intensity=runoff_intensity(d2), distance=d2, **kw)
+
+    def rills():
+        d2 = squared_distance_to_background(bell)
+        return weather(bell, material, minerals, radius, iterations=k, anisotropy=ANISOTROPY,
+                       intensity=directing_intensity(bell, d2, None, None, None, None, settings), distance=d2,
+                       redirect=lambda stone, d: directing_intensity(stone, d, None, None, None, None, settings), **kw)
+
+    best = {}
+    for _ in range(reps):
+        for key, fn in (("plain", plain), ("fixed", fixed), ("rills", rills)):
+            best[key] = min(best.get(key, np.inf), timed(fn)[0][0])
+    print(f"\n{k} passes: plain {best['plain']:.2f}s; anisotropy + runoff under the first pass's water "
+          f"{best['fixed']:.2f}s = {best['fixed'] / best['plain']:.2f}x; with the rills' feedback (each pass its own "
+          f"water) {best['rills']:.2f}s = {best['rills'] / best['plain']:.2f}x")
+
+
+def pipeline(bell, n, reps, iterations=1):
     from skimage.measure import marching_cubes
 
     from core.job.run import weather_mesh
@@ -126,7 +164,7 @@ def pipeline(bell, n, reps):
 
     verts, faces, _, _ = marching_cubes(np.pad(bell, 1).astype(np.float32), 0.5)
     verts = verts / n
-    settings = WeatherSettings(resolution=n, radius=RADIUS * n / 230, seed=SEED,
+    settings = WeatherSettings(resolution=n, radius=RADIUS * n / 230, seed=SEED, iterations=iterations,
                                material=MaterialSource("grains", scale=GRAIN / 230))
     strata = dataclasses.replace(settings, anisotropy=ANISOTROPY, runoff=1.0)
     weather_mesh(verts, faces, settings)
@@ -134,7 +172,7 @@ def pipeline(bell, n, reps):
     for _ in range(reps):
         a.append(timed(lambda: weather_mesh(verts, faces, settings))[0][0])
         b.append(timed(lambda: weather_mesh(verts, faces, strata))[0][0])
-    print(f"\ncore.weather_mesh at resolution {n}: plain {min(a):.2f}s, anisotropy + runoff {min(b):.2f}s "
+    print(f"\ncore.weather_mesh at resolution {n}, {iterations} iteration(s): plain {min(a):.2f}s, anisotropy + runoff {min(b):.2f}s "
           f"= {min(b) / min(a):.2f}x (budget <= {BUDGET}x)")
 
 

@@ -141,11 +141,12 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
     if strength > 0 and level.max() > 0:
         level *= np.float32(1.0 - strength) + np.float32(strength) * exposure.reshape(-1)[surface]
     if runoff > 0 and level.max() > 0:
-        from .runoff import runoff_factor, runoff_wetness, surface_flow
+        from .runoff import RILL_SPREAD, runoff_factor, runoff_wetness, surface_flow
 
         # the rain is the exposure, then runs; the weathering grows with the water each voxel carries
-        flow = surface_flow(occupancy, rain=exposure, distance=distance)
-        wet = runoff_wetness(flow, occupancy & (distance == 1)).reshape(-1)[surface]
+        flow = surface_flow(occupancy, rain=exposure, distance=distance, spread=RILL_SPREAD)
+        # the water runs on the voxels a face from the air, all among these: their wetness is the volume's
+        wet = runoff_wetness(flow.reshape(-1)[surface])
         level *= runoff_factor(wet, runoff)
     intensity = np.zeros(occupancy.shape, np.float32)
     intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)

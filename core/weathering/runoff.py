@@ -40,8 +40,8 @@ _TIE = 1e-4
 _FILL_STEP = 1e-3
 #: The share of wet voxels whose flow is below the level that reads as fully wet (the wetness attribute).
 _WET_PERCENTILE = 95.0
-#: What the runoff-directed weathering reads (``runoff_wetness``): the flow spread over this σ (voxels),
-#: the width running water wets, and read against this percentile.
+#: What the runoff-directed weathering reads (``runoff_wetness``): the flow spread over this σ (voxels,
+#: ``surface_flow``'s spread), the width running water wets, and read against this percentile.
 RILL_SPREAD = 1.0
 RILL_PERCENTILE = 99.0
 
@@ -61,11 +61,15 @@ def surface_voxels(shape) -> np.ndarray:
     return a & ~inner
 
 
-def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None) -> np.ndarray:
+def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None, spread: float = 0.0) -> np.ndarray:
     """float32 volume: the water each surface voxel carries (its own rain plus all that runs into it), 0 off
     the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels), or
     None for the exposure to rain coming from `rain_direction` (``directional_exposure``). distance:
-    ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels)."""
+    ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels).
+    spread: σ (voxels) over which the flow is then averaged on the surface (0: not), the width running
+    water wets and wears: a binomial kernel on the surface voxels and their 26-neighbours, 2σ² passes of
+    [1, 2, 1]/4 along each axis (σ = 1: two passes), each normalised by the weights of the neighbours on
+    the surface, so a voxel between a rill and a dry face reads between them."""
     a = as_volume(shape)
     out = np.zeros(a.shape, np.float32)
     if bounding_box(a) is None:
@@ -84,7 +88,7 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
         surf = a & (np.asarray(distance) == 1)  # nearest air a face away (the border counts as air)
     where = np.flatnonzero(surf)
     del surf
-    total = _flow(a, np.asarray(rain).reshape(-1)[where], where)
+    total = _flow(a, np.asarray(rain).reshape(-1)[where], where, passes=int(round(2 * float(spread) ** 2)))
     out.reshape(-1)[where] = total
     return out
 
@@ -92,8 +96,9 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 
 
-def _flow(occ, rain, where):
-    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain."""
+def _flow(occ, rain, where, passes=0):
+    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain; then
+    `passes` passes of the surface's binomial average (``surface_flow``'s spread)."""
     shape = occ.shape
     n = where.size
     idx = np.unravel_index(where, shape)
@@ -107,9 +112,10 @@ def _flow(occ, rain, where):
     # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
     # from straight above (it is on an underside). Neighbours are found among the sorted surface indices.
     valid = np.zeros((n, len(_OFFSETS)), bool)
+    near = np.zeros((n, len(_OFFSETS)), bool) if passes else None
     target = np.zeros((n, len(_OFFSETS)), np.int64)
     for c, off in enumerate(_OFFSETS):
-        inside = ~drips
+        inside = np.ones(n, bool)
         for axis in range(3):
             if off[axis] < 0:
                 inside &= idx[axis] > 0
@@ -117,7 +123,10 @@ def _flow(occ, rain, where):
                 inside &= idx[axis] < shape[axis] - 1
         key = where + int(off @ stride)
         pos = np.minimum(np.searchsorted(where, key), n - 1)
-        ok = inside & (where[pos] == key)
+        found = inside & (where[pos] == key)
+        if passes:
+            near[:, c] = found
+        ok = found & ~drips
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
             ok &= ~drips[pos]
         valid[:, c] = ok
@@ -135,7 +144,7 @@ def _flow(occ, rain, where):
     count = chosen.sum(axis=1)
     src, col = np.nonzero(chosen)
     rows, cols, weights = [target[src, col]], [src], [1.0 / count[src]]
-    del slope, target, chosen
+    del slope, chosen
 
     # Off a lip: down the column onto the first stone below, if any (the voxel there has air above: it is
     # on the surface).
@@ -163,6 +172,15 @@ def _flow(occ, rain, where):
         if not moving.any():
             break
         total += moving
+    del route
+    weight = np.float64(2.0) ** (3 - np.abs(_OFFSETS).sum(axis=1))  # [1, 2, 1] along each axis, the centre 8
+    for _ in range(passes):
+        num = 8.0 * total
+        den = np.full(n, 8.0)
+        for c in range(len(_OFFSETS)):
+            num += weight[c] * np.where(near[:, c], total[target[:, c]], 0.0)
+            den += weight[c] * near[:, c]
+        total = num / den
     return total.astype(np.float32)
 
 
@@ -224,26 +242,6 @@ def _height(occ, idx):
     return (idx[2].astype(np.float32) - step * g[2]).astype(np.float64)
 
 
-def spread_flow(flow, surface, sigma: float) -> np.ndarray:
-    """The flow averaged over the surface voxels within about `sigma` voxels (a normalised Gaussian on the
-    surface voxels only), 0 off them: the width over which running water wets and wears the stone."""
-    f = np.asarray(flow, np.float32)
-    if sigma <= 0:
-        return f
-    box = bounding_box(surface)
-    out = np.zeros(f.shape, np.float32)
-    if box is None:
-        return out
-    box = tuple(slice(max(0, b.start - 3), b.stop + 3) for b in box)
-    s = surface[box].astype(np.float32)
-    num = ndimage.gaussian_filter(np.where(surface[box], f[box], 0).astype(np.float32), sigma, truncate=2.0,
-                                  mode="constant", output=np.float32)
-    den = ndimage.gaussian_filter(s, sigma, truncate=2.0, mode="constant", output=np.float32)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out[box] = np.where(surface[box], num / np.maximum(den, 1e-6), 0)
-    return out
-
-
 def wetness(flow, *, reference: Optional[float] = None, percentile: float = _WET_PERCENTILE) -> np.ndarray:
     """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its `percentile`-th
     percentile on the wet voxels, 95), capped at 1; 0 where no water runs."""
@@ -255,12 +253,12 @@ def wetness(flow, *, reference: Optional[float] = None, percentile: float = _WET
     return np.minimum(f / np.float32(max(ref, 1e-12)), 1.0).astype(np.float32)
 
 
-def runoff_wetness(flow, surface) -> np.ndarray:
-    """The wetness the runoff-directed weathering reads: the flow spread over the width running water wears
-    (:func:`spread_flow`, σ = ``RILL_SPREAD`` voxels, on the `surface` voxels), over its ``RILL_PERCENTILE``-th
-    percentile. The high percentile keeps the contrast between a rill and the faces beside it: over the 95th
-    the water of a whole band of the face reads 1, and a band worn alike grows no rills."""
-    return wetness(spread_flow(flow, surface, RILL_SPREAD), percentile=RILL_PERCENTILE)
+def runoff_wetness(flow) -> np.ndarray:
+    """The wetness the runoff-directed weathering reads, of a flow spread over the width running water wears
+    (``surface_flow(..., spread=RILL_SPREAD)``): over its ``RILL_PERCENTILE``-th percentile. The high
+    percentile keeps the contrast between a rill and the faces beside it: over the 95th the water of a whole
+    band of the face reads 1, and a band worn alike grows no rills."""
+    return wetness(flow, percentile=RILL_PERCENTILE)
 
 
 def runoff_factor(wet, strength: float) -> np.ndarray:

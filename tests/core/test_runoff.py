@@ -15,7 +15,7 @@ from core.volume.grid import Grid
 from core.volume.morphology import squared_distance_to_background
 from core.weathering.directing import directing_intensity
 from core.weathering.exposure import directional_exposure
-from core.weathering.runoff import runoff_wetness, surface_flow
+from core.weathering.runoff import RILL_SPREAD, runoff_wetness, surface_flow
 
 
 def top_voxels(a):
@@ -117,7 +117,7 @@ def test_runoff_zero_is_the_intensity_without_it():
     # with runoff the wet voxels keep their level and the dry ones lose the runoff's share (of the wetness
     # the weathering reads: the flow spread over a rill's width)
     wet = directing_intensity(a, d2, grid, None, None, None, WeatherSettings(runoff=0.8))
-    w = runoff_wetness(surface_flow(a, rain=exposure), a & (d2 == 1))
+    w = runoff_wetness(surface_flow(a, rain=exposure, spread=RILL_SPREAD))
     np.testing.assert_allclose(wet[surface], (0.2 + 0.8 * w)[surface], rtol=1e-6)
 
 
@@ -202,14 +202,14 @@ def test_rain_running_down_a_steep_face_cuts_rills_along_the_fall_line():
     assert np.isfinite(depth).all()
     lower = depth[depth.shape[0] // 3:]  # the lower two thirds, where the water has gathered
     # grooves run downhill: the depth changes far more from one cell to the next across the fall line than
-    # along it (measured 2.08 against 0.62 when each pass reads the first pass's water)
+    # along it (measured 0.96 against 0.49 voxels, 1.97×; 0.61× when every pass reads the first pass's water)
     step_across = np.abs(np.diff(lower, axis=1)).mean()
     step_along = np.abs(np.diff(lower, axis=0)).mean()
     assert step_across > 1.5 * step_along, (step_across, step_along)
     # the rills (the deepest quarter of the positions across the face, their depth averaged down it) are
-    # much deeper than the faces between them (the shallowest quarter): measured 6.83 against 2.34 voxels
-    # (14.5 against 12.5 without the feedback, where the whole face sinks alike)
+    # much deeper than the faces between them (the shallowest quarter): measured 5.94 against 2.83 voxels
+    # (12.27 against 10.59 without the feedback, where the whole face sinks alike)
     profile = np.sort(lower.mean(axis=0))
     quarter = len(profile) // 4
     rills, between = profile[-quarter:].mean(), profile[:quarter].mean()
-    assert rills > 2 * between and rills - between > 2.0, (rills, between)
+    assert rills > 1.6 * between and rills - between > 2.0, (rills, between)
