@@ -13,6 +13,13 @@ water on:
 * **off a lip**: a surface voxel with air straight below drips. Its water falls down the column onto the first
   stone below (or leaves the stone), and such a voxel takes water only from the one straight above it: a
   drip line forms where the surface turns under, and the underside beyond it stays dry.
+* **through a hollow**: the heights are first filled to where each hollow's water spills over (``_fill``),
+  so water that runs into a pit leaves over its lowest rim instead of stopping in it.
+
+``surface_flow(..., spread=σ)`` then averages the flow over the surface within about σ voxels, the width
+running water wears; the runoff-directed weathering reads that, over its 99th percentile
+(``runoff_wetness``), each pass of the job on the surface the last pass left (rills, ``core.weathering.opening``'s
+``redirect``).
 
 Water is conserved (except what drips off the stone or runs off the array), so on a plane the flow grows
 linearly with the distance from the crest and, on a face of width w, the water leaving it is the rain on it.
