@@ -13,6 +13,13 @@ water on:
 * **off a lip**: a surface voxel with air straight below drips. Its water falls down the column onto the first
   stone below (or leaves the stone), and such a voxel takes water only from the one straight above it: a
   drip line forms where the surface turns under, and the underside beyond it stays dry.
+* **through a hollow**: the heights are first filled to where each hollow's water spills over (``_fill``),
+  so water that runs into a pit leaves over its lowest rim instead of stopping in it.
+
+``surface_flow(..., spread=σ)`` then averages the flow over the surface within about σ voxels, the width
+running water wears; the runoff-directed weathering reads that, over its 99th percentile
+(``runoff_wetness``), each pass of the job on the surface the last pass left (rills, ``core.weathering.opening``'s
+``redirect``).
 
 Water is conserved (except what drips off the stone or runs off the array), so on a plane the flow grows
 linearly with the distance from the crest and, on a face of width w, the water leaving it is the rain on it.
@@ -36,8 +43,14 @@ from ..volume.morphology import as_volume, bounding_box
 
 #: Relative slope difference within which two descents count as a tie (the water is split between them).
 _TIE = 1e-4
-#: The share of wet voxels whose flow is below the level that reads as fully wet.
+#: The rise (voxels) per step across a filled hollow, which lets its water find the rim it spills over.
+_FILL_STEP = 1e-3
+#: The share of wet voxels whose flow is below the level that reads as fully wet (the wetness attribute).
 _WET_PERCENTILE = 95.0
+#: What the runoff-directed weathering reads (``runoff_wetness``): the flow spread over this σ (voxels,
+#: ``surface_flow``'s spread), the width running water wets, and read against this percentile.
+RILL_SPREAD = 1.0
+RILL_PERCENTILE = 99.0
 
 
 def check_runoff(strength) -> float:
@@ -55,11 +68,15 @@ def surface_voxels(shape) -> np.ndarray:
     return a & ~inner
 
 
-def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None) -> np.ndarray:
+def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None, spread: float = 0.0) -> np.ndarray:
     """float32 volume: the water each surface voxel carries (its own rain plus all that runs into it), 0 off
     the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels), or
     None for the exposure to rain coming from `rain_direction` (``directional_exposure``). distance:
-    ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels)."""
+    ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels).
+    spread: σ (voxels) over which the flow is then averaged on the surface (0: not), the width running
+    water wets and wears: a binomial kernel on the surface voxels and their 26-neighbours, 2σ² passes of
+    [1, 2, 1]/4 along each axis (σ = 1: two passes), each normalised by the weights of the neighbours on
+    the surface, so a voxel between a rill and a dry face reads between them."""
     a = as_volume(shape)
     out = np.zeros(a.shape, np.float32)
     if bounding_box(a) is None:
@@ -78,7 +95,7 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
         surf = a & (np.asarray(distance) == 1)  # nearest air a face away (the border counts as air)
     where = np.flatnonzero(surf)
     del surf
-    total = _flow(a, np.asarray(rain).reshape(-1)[where], where)
+    total = _flow(a, np.asarray(rain).reshape(-1)[where], where, passes=int(round(2 * float(spread) ** 2)))
     out.reshape(-1)[where] = total
     return out
 
@@ -86,8 +103,9 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 
 
-def _flow(occ, rain, where):
-    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain."""
+def _flow(occ, rain, where, passes=0):
+    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain; then
+    `passes` passes of the surface's binomial average (``surface_flow``'s spread)."""
     shape = occ.shape
     n = where.size
     idx = np.unravel_index(where, shape)
@@ -100,7 +118,8 @@ def _flow(occ, rain, where):
 
     # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
     # from straight above (it is on an underside). Neighbours are found among the sorted surface indices.
-    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
+    valid = np.zeros((n, len(_OFFSETS)), bool)
+    near = np.zeros((n, len(_OFFSETS)), bool) if passes else None
     target = np.zeros((n, len(_OFFSETS)), np.int64)
     for c, off in enumerate(_OFFSETS):
         inside = np.ones(n, bool)
@@ -111,20 +130,28 @@ def _flow(occ, rain, where):
                 inside &= idx[axis] < shape[axis] - 1
         key = where + int(off @ stride)
         pos = np.minimum(np.searchsorted(where, key), n - 1)
-        ok = inside & (where[pos] == key)
+        found = inside & (where[pos] == key)
+        if passes:
+            near[:, c] = found
+        ok = found & ~drips
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
             ok &= ~drips[pos]
-        drop = height - height[pos]
-        ok &= drop > 0
-        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
+        valid[:, c] = ok
         target[:, c] = pos
+    height = _fill(height, valid, target, drips)
+    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
+    for c, off in enumerate(_OFFSETS):
+        drop = height - height[target[:, c]]
+        ok = valid[:, c] & (drop > 0)
+        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
+    del valid
     best = slope.max(axis=1)
     runs = np.isfinite(best) & ~drips
     chosen = (slope >= (best * np.float32(1 - _TIE))[:, None]) & np.isfinite(slope) & runs[:, None]
     count = chosen.sum(axis=1)
     src, col = np.nonzero(chosen)
     rows, cols, weights = [target[src, col]], [src], [1.0 / count[src]]
-    del slope, target, chosen
+    del slope, chosen
 
     # Off a lip: down the column onto the first stone below, if any (the voxel there has air above: it is
     # on the surface).
@@ -152,7 +179,42 @@ def _flow(occ, rain, where):
         if not moving.any():
             break
         total += moving
+    del route
+    weight = np.float64(2.0) ** (3 - np.abs(_OFFSETS).sum(axis=1))  # [1, 2, 1] along each axis, the centre 8
+    for _ in range(passes):
+        num = 8.0 * total
+        den = np.full(n, 8.0)
+        for c in range(len(_OFFSETS)):
+            num += weight[c] * np.where(near[:, c], total[target[:, c]], 0.0)
+            den += weight[c] * near[:, c]
+        total = num / den
     return total.astype(np.float32)
+
+
+def _fill(height, valid, target, outlets):
+    """The heights with every hollow filled to the level where its water spills over (Planchon and Darboux's
+    depression filling on the surface graph): the least W ≥ height with W = height at the outlets (the
+    drips) and, elsewhere, W ≥ W(lowest neighbour it may pass water to) + a small step. Water that runs into
+    a hollow fills it and leaves over its lowest rim, instead of stopping there; where the surface already
+    descends (by more than the step) W is the height itself. Settled from the outlets uphill, updating only
+    the voxels next to those that changed, so a stone without hollows costs about one pass over its
+    surface; the fixed point is unique, so the result does not depend on the order."""
+    n = height.size
+    filled = np.where(outlets, height, np.inf)
+    rows, cols = np.nonzero(valid)
+    # who may pass water to each voxel: reached when that voxel's level changes
+    upstream = sparse.csr_matrix((np.ones(rows.size, bool), (target[rows, cols], rows)), shape=(n, n))
+    del rows, cols
+    front = np.flatnonzero(outlets)
+    while front.size:
+        ask = np.unique(upstream[front].indices)
+        below = np.where(valid[ask], filled[target[ask]], np.inf).min(axis=1) + _FILL_STEP
+        level = np.maximum(height[ask], below)
+        lower = level < filled[ask]
+        front = ask[lower]
+        filled[front] = level[lower]
+    # a voxel no outlet drains (none on a stone resting on the array's floor): its own height
+    return np.where(np.isfinite(filled), filled, height)
 
 
 def _height(occ, idx):
@@ -187,15 +249,23 @@ def _height(occ, idx):
     return (idx[2].astype(np.float32) - step * g[2]).astype(np.float64)
 
 
-def wetness(flow, *, reference: Optional[float] = None) -> np.ndarray:
-    """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its 95th percentile on
-    the wet voxels), capped at 1; 0 where no water runs."""
+def wetness(flow, *, reference: Optional[float] = None, percentile: float = _WET_PERCENTILE) -> np.ndarray:
+    """[0, 1] float32 of a :func:`surface_flow` volume: flow over `reference` (default its `percentile`-th
+    percentile on the wet voxels, 95), capped at 1; 0 where no water runs."""
     f = np.asarray(flow, dtype=np.float32)
     wet = f[f > 0]
     if wet.size == 0:
         return np.zeros(f.shape, np.float32)
-    ref = float(np.percentile(wet, _WET_PERCENTILE)) if reference is None else float(reference)
+    ref = float(np.percentile(wet, percentile)) if reference is None else float(reference)
     return np.minimum(f / np.float32(max(ref, 1e-12)), 1.0).astype(np.float32)
+
+
+def runoff_wetness(flow) -> np.ndarray:
+    """The wetness the runoff-directed weathering reads, of a flow spread over the width running water wears
+    (``surface_flow(..., spread=RILL_SPREAD)``): over its ``RILL_PERCENTILE``-th percentile. The high
+    percentile keeps the contrast between a rill and the faces beside it: over the 95th the water of a whole
+    band of the face reads 1, and a band worn alike grows no rills."""
+    return wetness(flow, percentile=RILL_PERCENTILE)
 
 
 def runoff_factor(wet, strength: float) -> np.ndarray:
