@@ -46,7 +46,9 @@ def world_mesh(obj, depsgraph) -> tuple[np.ndarray, np.ndarray]:
         # A mirroring transform turns the winding over; Blender shows the mirrored object's faces the
         # way its local winding says, so the world triangles must be reversed to face the same way.
         triangles = triangles[:, ::-1]
-    return vertices @ matrix[:3, :3].T + matrix[:3, 3], triangles
+    # Non-finite coordinates stay non-finite (core refuses them by name); numpy's warning would only repeat it.
+    with np.errstate(invalid="ignore", over="ignore"):
+        return vertices @ matrix[:3, :3].T + matrix[:3, 3], triangles
 
 
 # The panel asks on every redraw; the faces' bounds of the active object's evaluated mesh are read once.
