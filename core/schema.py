@@ -16,6 +16,7 @@ from typing import Optional
 
 # Types of a setting.
 INT, FLOAT, BOOL, ENUM, STRING, VECTOR, COLLECTION = "int", "float", "bool", "enum", "string", "vector", "collection"
+OBJECT = "object"  # a pointer to a Blender object (a live result's source): follows renames, saved in the file
 
 # How the file command takes a setting.
 OPTION = "option"              # --name-with-dashes (the Blender path and the trimesh path alike)
@@ -315,6 +316,18 @@ WEATHER = (
             "Make every iteration a separate object in a collection \"<name>_aging\", each visible "
             "only on its own frame, so scrubbing the timeline ages the stone (one weathering pass)",
             "output", help="write every iteration 1 … N, each to OUTPUT's name with _1 … _N (one weathering pass)"),
+    Setting("live", BOOL, False, "Live",
+            "Keep the result tied to its source and to its own settings, like a modifier: a change to either "
+            "(a setting, leaving Edit Mode, sculpting, a modifier, a transform, the mask's weights) weathers it "
+            "again at the Preview Resolution and swaps its mesh in place. Weather Full and a render make it at "
+            "the full Resolution; turning Live off keeps the last mesh. Needs Keep Original; not with the aging "
+            "sequence",
+            "job", command=NOT_AN_OPTION, note="the file command weathers once; following changes is Blender's"),
+    Setting("preview_resolution", INT, 64, "Preview Resolution",
+            "Voxels along the longest axis while a live result follows its changes (Resolution is the full one, "
+            "for Weather Full and renders)",
+            "job", min=8, soft_max=256, max=2048, shown_for=("live", (True,)), command=NOT_AN_OPTION,
+            note="only for live results, which need Blender"),
 )
 
 # What only the scene's settings and a result's record hold (operators.properties.STONE_WEATHERING_PG_settings).
@@ -328,6 +341,17 @@ SCENE = (
             "Fingerprint of the mesh this result was made from, so a bake can tell a source whose mesh a later "
             "run replaced (empty on the scene settings)", "hidden", hidden=True, command=NOT_AN_OPTION,
             note="written on each result"),
+    Setting("live_source", OBJECT, None, "Live Source",
+            "The object a live result follows (a pointer: it follows renames and is cleared when the source is "
+            "deleted; empty on the scene settings)", "record", command=NOT_AN_OPTION,
+            note="written on each live result"),
+    Setting("live_key", STRING, "", "Live Key",
+            "Fingerprint of the inputs (source mesh, mask, transform, settings but the resolution) the live "
+            "result's mesh was made from, so undo, reopening a file or a render can tell whether it is current",
+            "hidden", hidden=True, command=NOT_AN_OPTION, note="written on each live result"),
+    Setting("live_resolution", INT, 0, "Live Resolution",
+            "The resolution the live result's mesh was made at (0: not made live)", "hidden", min=0,
+            hidden=True, command=NOT_AN_OPTION, note="written on each live result"),
 )
 
 # Settings of the file command that are no operator property.

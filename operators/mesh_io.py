@@ -94,6 +94,15 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
     faces: (F, k) vertex indices, all polygons with the same corner count (marching cubes gives triangles).
     colours: (V, 3|4) linear RGB(A); mineral_index: (V,) int; depth: (V,) float — all per vertex.
     """
+    mesh = bpy.data.meshes.new(name)
+    fill_mesh(mesh, vertices, faces, colours=colours, mineral_index=mineral_index, depth=depth,
+              inverse_matrix=inverse_matrix)
+    return mesh
+
+
+def fill_mesh(mesh, vertices, faces, *, colours=None, mineral_index=None, depth=None, inverse_matrix=None) -> None:
+    """Replace `mesh`'s geometry and attributes in place by build_mesh's arrays: the mesh keeps its name,
+    its materials and every user, as a live result's swap needs."""
     vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(faces, dtype=np.int64)
     if faces.size == 0:
@@ -106,7 +115,8 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
             # and export, so the local faces are wound the other way to come out facing outward.
             faces = faces[:, ::-1]
 
-    mesh = bpy.data.meshes.new(name)
+    if len(mesh.vertices) or len(mesh.polygons):
+        mesh.clear_geometry()  # every attribute and UV map goes with it; the material slots stay
     count, corners = faces.shape
     mesh.vertices.add(len(vertices))
     mesh.loops.add(count * corners)
@@ -134,7 +144,6 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
     if depth is not None:
         attribute = mesh.attributes.new(DEPTH_ATTRIBUTE, 'FLOAT', 'POINT')
         attribute.data.foreach_set("value", np.asarray(depth, dtype=np.float32).ravel())
-    return mesh
 
 
 def read_attribute(mesh, name: str) -> np.ndarray:

@@ -49,12 +49,32 @@ PROPERTY_TYPES = {schema.INT: IntProperty, schema.FLOAT: FloatProperty, schema.B
                   schema.ENUM: EnumProperty, schema.STRING: StringProperty, schema.VECTOR: FloatVectorProperty}
 
 
-def blender_property(setting: schema.Setting, collection_type=None, *, clamped=True):
+# Who hears that a setting changed on a holder (operators.live, which follows live results): set by its
+# register (operators.live imports this module, so it cannot be imported here).
+_on_change = None
+
+
+def set_change_listener(listener) -> None:
+    """`listener(holder)` is called whenever a weathering setting or a mineral row changes (None: nobody)."""
+    global _on_change
+    _on_change = listener
+
+
+def _changed(self, _context):
+    if _on_change is not None:
+        _on_change(self)
+
+
+def blender_property(setting: schema.Setting, collection_type=None, *, clamped=True, update=False):
     """The bpy.props property of one schema setting (a CollectionProperty of `collection_type` for a table);
-    with clamped False without its hard range."""
+    with clamped False without its hard range; with update, a change is told to the change listener."""
     keywords = {"name": setting.label, "description": setting.description}
     if setting.type == schema.COLLECTION:
         return CollectionProperty(type=collection_type, **keywords)
+    if setting.type == schema.OBJECT:
+        return PointerProperty(type=bpy.types.Object, **keywords)
+    if update:
+        keywords["update"] = _changed
     keywords["default"] = setting.default
     for key in ("min", "max", "soft_min", "soft_max", "precision"):
         if getattr(setting, key) is not None:
@@ -80,21 +100,21 @@ def blender_property(setting: schema.Setting, collection_type=None, *, clamped=T
     return PROPERTY_TYPES[setting.type](**keywords)
 
 
-def annotations(settings, collection_type=None) -> dict:
+def annotations(settings, collection_type=None, *, update=False) -> dict:
     """A property group's annotations: one property per schema setting."""
-    return {s.name: blender_property(s, collection_type) for s in settings}
+    return {s.name: blender_property(s, collection_type, update=update) for s in settings}
 
 
 class STONE_WEATHERING_PG_mineral(bpy.types.PropertyGroup):
     """One row of the mineral table: which material values it covers and how easily it erodes."""
 
-    __annotations__ = annotations(schema.MINERAL)
+    __annotations__ = annotations(schema.MINERAL, update=True)
 
 
 class WeatherProperties:
     """Annotations shared by the scene settings, the result record and the operator."""
 
-    __annotations__ = annotations(schema.WEATHER, STONE_WEATHERING_PG_mineral)
+    __annotations__ = annotations(schema.WEATHER, STONE_WEATHERING_PG_mineral, update=True)
 
 
 class OperatorProperties(WeatherProperties):
@@ -103,7 +123,8 @@ class OperatorProperties(WeatherProperties):
     a word and start a 2048³ job, where ``core.settings.check_settings`` refuses it naming the range, as the
     file command does. The slider keeps the panel's range."""
 
-    __annotations__ = {s.name: blender_property(s, clamped=False) for s in schema.WEATHER if s.refused_not_clamped}
+    __annotations__ = {s.name: blender_property(s, clamped=False, update=True) for s in schema.WEATHER
+                       if s.refused_not_clamped}
 
 
 # Everything the operator may take from the scene when the caller did not set it, in a stable order.

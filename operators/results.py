@@ -7,6 +7,7 @@ from mathutils import Matrix
 
 from ..core.job.worn_away import worn_advice
 from ..core.errors import WeatheringError
+from ..core.job.live import inputs_key
 from ..core.job.process import WeatherJob
 from . import mesh_io
 from .properties import copy_settings
@@ -84,6 +85,28 @@ def _swap_mesh(obj, reduced) -> None:
         reduced.materials.append(material)
 
 
+def fill_result(mesh, item, result) -> None:
+    """A finished result's geometry and attributes into `mesh` (a new one, or a live result's own, whose
+    name, materials and users stay), in the local space of the source it was read from (`item.matrix`)."""
+    mesh_io.fill_mesh(mesh, result.vertices, result.faces, colours=result.colours,
+                      mineral_index=result.mineral_index, depth=result.depth,
+                      inverse_matrix=np.linalg.inv(item.matrix))
+    for key, values in ((mesh_io.ACCESSIBILITY_ATTRIBUTE, getattr(result, "accessibility", None)),
+                        (mesh_io.WETNESS_ATTRIBUTE, getattr(result, "wetness", None))):
+        if values is not None:
+            attribute = mesh.attributes.new(key, 'FLOAT', 'POINT')
+            attribute.data.foreach_set("value", np.asarray(values, np.float32))
+
+
+def tie_live(target, original, item, settings) -> None:
+    """Record on a result made with Live on what it follows (its source) and what its mesh was made from
+    (the inputs' fingerprint and resolution), so operators.live can tell later whether it is current."""
+    record = target.stone_weathering
+    record.live_source = original
+    record.live_key = inputs_key([item], settings)
+    record.live_resolution = int(settings.resolution)
+
+
 def write_results(context, job: WeatherJob, props, notes: list | None = None) -> list:
     """Turn finished results into objects; returns the objects that now hold weathered meshes.
 
@@ -91,6 +114,9 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
     voxel size, a face target raised to keep the stone closed), for the caller's report.
     """
     notes = [] if notes is None else notes
+    if props.live and not props.keep_original:
+        notes.append("Live needs Keep Original (a live result follows its source, which replacing would "
+                     "lose); the result is not live")
     # Every check before the first write, so a refusal never leaves half the selection weathered.
     for item, result in zip(job.inputs, job.results):
         if result is not None and len(result.faces) == 0:
@@ -107,14 +133,8 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         material = result_material(depth_scale=max(props.radius, 1.0) * voxel, feature_size=voxel,
                                    hollows=props.hollows)
         name = f"{item.name}_weathered"
-        mesh = mesh_io.build_mesh(
-            name, result.vertices, result.faces, colours=result.colours, mineral_index=result.mineral_index,
-            depth=result.depth, inverse_matrix=np.linalg.inv(item.matrix))
-        for key, values in ((mesh_io.ACCESSIBILITY_ATTRIBUTE, getattr(result, "accessibility", None)),
-                            (mesh_io.WETNESS_ATTRIBUTE, getattr(result, "wetness", None))):
-            if values is not None:
-                attribute = mesh.attributes.new(key, 'FLOAT', 'POINT')
-                attribute.data.foreach_set("value", np.asarray(values, np.float32))
+        mesh = bpy.data.meshes.new(name)
+        fill_result(mesh, item, result)
         mesh.materials.append(material)
         obj = bpy.data.objects.new(name, mesh)
         obj.matrix_world = Matrix(item.matrix.tolist())
@@ -145,6 +165,10 @@ def write_results(context, job: WeatherJob, props, notes: list | None = None) ->
         copy_settings(props, target.stone_weathering)
         target.stone_weathering.source = item.name
         target.stone_weathering.source_mesh = source_mesh
+        if props.live and target is not original:
+            tie_live(target, original, item, job.settings)
+        elif props.live:
+            target.stone_weathering.live = False
         written.append(target)
         if item.name == active_name:
             new_active = target

@@ -38,7 +38,7 @@ def write_sequence(context, job, props, notes: list | None = None) -> list:
         frames = step_frames(scene, len(steps))
         objects = []
         for k, step in enumerate(steps, start=1):
-            holder = settings_holder(props, iterations=k, keep_original=True)
+            holder = settings_holder(props, iterations=k, keep_original=True, live=False)
             (obj,) = write_results(context, SimpleNamespace(inputs=[item], results=[step]), holder, notes)
             obj.name = f"{item.name}_aging_{k}"
             obj.data.name = obj.name

@@ -47,6 +47,8 @@ def write_all(context, job, props, surfaces, notes: Optional[list] = None, info:
     sequence = props.sequence
     if sequence and not props.keep_original:
         notes.append("The aging sequence adds its steps beside the original; Keep Original off was ignored")
+    if sequence and props.live:
+        notes.append("The aging sequence's steps are not live (each is one iteration of one pass); Live was ignored")
     materials = set(bpy.data.materials)
     written = (write_sequence if sequence else write_results)(context, job, props, notes)
     lines = carry_over_results(written, surfaces, job.inputs, props.materials)

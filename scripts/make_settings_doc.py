@@ -20,7 +20,8 @@ ROOT = bootstrap.ROOT
 DOC = ROOT / "docs" / "settings.md"
 
 TYPES = {schema.INT: "whole number", schema.FLOAT: "number", schema.BOOL: "on/off", schema.ENUM: "choice",
-         schema.STRING: "text", schema.VECTOR: "{size} numbers", schema.COLLECTION: "table"}
+         schema.STRING: "text", schema.VECTOR: "{size} numbers", schema.COLLECTION: "table",
+         schema.OBJECT: "object"}
 
 
 def _number(value) -> str:
@@ -34,6 +35,8 @@ def _value(setting: schema.Setting, value) -> str:
         return "the default minerals"
     if setting.type == schema.VECTOR:
         return "(" + ", ".join(_number(v) for v in value) + ")"
+    if setting.type == schema.OBJECT:
+        return "none"
     if setting.type in (schema.STRING, schema.ENUM):
         return f"`{value}`" if value else "empty"
     return _number(value)

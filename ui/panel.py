@@ -7,6 +7,10 @@ from ..core.errors import WeatheringError
 from ..core.job import memory
 from ..operators.bake import running_bake
 from ..operators.inputs import active_estimate, selected_meshes
+from ..operators.live import is_live
+from ..operators.live import state as live_state
+from ..operators.live import status as live_status
+from ..operators.live_ops import OBJECT_OT_weather_stone_full, running_full
 from ..operators.presets import PRESET_MENU
 from ..operators.weather_stone import OBJECT_OT_weather_stone, running_job
 from .lists import STONE_WEATHERING_UL_minerals
@@ -22,6 +26,17 @@ class VIEW3D_PT_stone_weathering(bpy.types.Panel):
     def draw(self, context):
         settings = context.scene.stone_weathering
         layout = self.layout
+        obj = context.active_object
+        if is_live(obj):
+            # Like a modifier's panel: a live result's own settings, which it follows.
+            draw_live(layout, obj)
+            draw_settings(layout, obj.stone_weathering, minerals=lambda l: draw_minerals(l, obj.stone_weathering,
+                                                                                         editable=False))
+            layout.separator()
+            draw_progress(layout)
+            layout.operator(OBJECT_OT_weather_stone_full.bl_idname, icon='RENDER_RESULT')
+            draw_record(layout, obj)
+            return
         row = layout.row(align=True)
         row.menu(PRESET_MENU, text=getattr(bpy.types, PRESET_MENU).bl_label)
         row.operator("stone_weathering.preset_add", text="", icon='ADD')
@@ -39,9 +54,24 @@ class VIEW3D_PT_stone_weathering(bpy.types.Panel):
         draw_record(layout, context.active_object)
 
 
+def draw_live(layout, obj):
+    """Which source the live result follows and what it is doing."""
+    record = obj.stone_weathering
+    box = layout.box()
+    source = record.live_source.name if record.live_source is not None else record.source
+    box.label(text=f"Live: '{obj.name}' follows '{source}'", icon='LINKED')
+    text = live_status(obj)
+    row = box.row()
+    row.alert = bool(live_state(obj) and live_state(obj).error)
+    row.label(text=text, icon='ERROR' if row.alert else 'INFO')
+
+
 def draw_progress(layout):
     """A bar for the weathering job and one for the bake while they run; their buttons are greyed out by
     their polls meanwhile."""
+    full = running_full()
+    if full is not None:
+        layout.progress(factor=full.fraction, type='BAR', text=f"Weather Full {int(full.fraction * 100)}% (Esc cancels)")
     job = running_job()
     if job is not None:
         layout.progress(factor=job.fraction, type='BAR', text=f"Weathering {int(job.fraction * 100)}% (Esc cancels)")
@@ -74,15 +104,18 @@ def draw_estimate(layout, context):
         row.label(text=f"Too big: {memory.format_bytes(budget)} available", icon='ERROR')
 
 
-def draw_minerals(layout, settings):
+def draw_minerals(layout, settings, editable=True):
+    """The mineral table; `editable` adds the scene table's add, remove and reset buttons (a live result's
+    rows are edited in place)."""
     row = layout.row()
     row.template_list(STONE_WEATHERING_UL_minerals.bl_idname, "", settings, "minerals",
                       settings, "active_mineral_index", rows=3)
-    col = row.column(align=True)
-    col.operator("stone_weathering.mineral_add", text="", icon='ADD')
-    col.operator("stone_weathering.mineral_remove", text="", icon='REMOVE')
-    col.separator()
-    col.operator("stone_weathering.minerals_reset", text="", icon='FILE_REFRESH')
+    if editable:
+        col = row.column(align=True)
+        col.operator("stone_weathering.mineral_add", text="", icon='ADD')
+        col.operator("stone_weathering.mineral_remove", text="", icon='REMOVE')
+        col.separator()
+        col.operator("stone_weathering.minerals_reset", text="", icon='FILE_REFRESH')
     if not settings.minerals:
         layout.label(text="Empty table: the default minerals will be used", icon='INFO')
         return

@@ -15,7 +15,7 @@ from ..operators import weather_stone
 MATERIAL_FIELDS = {kind: schema.showing("material_source", kind) for kind in schema.setting("material_source").ids}
 MODE_SETTINGS = {mode: schema.showing("mode", mode) for mode in schema.setting("mode").ids}
 # The order the sections draw their settings in (tests/blender/test_ui.py checks each is its schema section).
-JOB_SETTINGS = ("resolution", "mode")
+JOB_SETTINGS = ("resolution", "live", "mode")
 OUTPUT_SETTINGS = ("keep_original", "materials", "sequence", "smoothing", "drop_fragments", "target_faces",
                    "accessibility", "wetness", "hollows")
 
@@ -28,6 +28,8 @@ def draw_settings(layout, holder, *, after_job=None, minerals=None):
     col = layout.column()
     for name in (*JOB_SETTINGS, *MODE_SETTINGS[holder.mode], "seed"):
         col.prop(holder, name)
+        if name == "live" and holder.live:
+            col.prop(holder, "preview_resolution")
     if after_job is not None:
         after_job(layout)
 

@@ -1,0 +1,352 @@
+"""Live results (issue 23) on the real bpy module: the tie to the source and the settings, last change wins,
+undo and redo, save and reopen, deleting source or result, the render's full resolution, Live off.
+
+Timers do not run in the bpy module (it is --background), so every test drives the live loop as a script
+does: ``operators.live.wait()`` (or one ``step``) after a change. Each live mesh is compared with an
+independent reference: the one-shot operator's result (``weather_objects``) for the same source and settings.
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+PREVIEW = 12
+FULL = 20
+
+
+def local_vertices(obj):
+    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
+def reference(ext, source, record, resolution):
+    """The vertices (in the source's local space, as a result holds them) the one-shot operator makes of
+    `source` with `record`'s settings at `resolution`."""
+    scene = bpy.context.scene
+    ext.operators.properties.copy_settings(record, scene.stone_weathering)
+    (made,) = ext.operators.weather_stone.weather_objects(bpy.context, [source], resolution=resolution, live=False)
+    vertices = local_vertices(made)
+    mesh = made.data
+    bpy.data.objects.remove(made)
+    bpy.data.meshes.remove(mesh)
+    return vertices
+
+
+def same_mesh(obj, vertices):
+    mine = local_vertices(obj)
+    return mine.shape == vertices.shape and np.allclose(mine, vertices, atol=1e-5)
+
+
+@pytest.fixture
+def live(ext):
+    return ext.operators.live
+
+
+@pytest.fixture
+def stone(settings, select):
+    """A live result of an icosphere (a preview resolution of 12, a full one of 20), tied and current."""
+    settings.resolution = FULL
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, radius=1.0)
+    source = bpy.context.active_object
+    source.name = "Stone"
+    select(source)
+    assert bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW) == {'FINISHED'}
+    result = bpy.data.objects["Stone_weathered"]
+    return source, result
+
+
+def test_a_live_result_records_its_tie(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    assert record.live and record.live_source == source
+    assert record.live_resolution == FULL  # the operator's own run is a full one
+    assert live.wait() == 0  # nothing changed: nothing runs
+
+
+def test_a_setting_change_reweathers_in_place_at_the_preview_resolution(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    # What the artist gave the result stays: its own modifier, material, parent, selection, name.
+    result.modifiers.new("Bevel", 'BEVEL')
+    material = bpy.data.materials.new("Mine")
+    result.data.materials[0] = material
+    empty = bpy.data.objects.new("Holder", None)
+    bpy.context.scene.collection.objects.link(empty)
+    result.parent = empty
+    mesh_name, before = result.data.name, local_vertices(result)
+
+    record.radius = 2.5
+    assert live.wait() == 1
+    assert record.live_resolution == PREVIEW
+    assert bpy.data.objects["Stone_weathered"] == result and result.data.name == mesh_name
+    assert [m.name for m in result.modifiers] == ["Bevel"] and result.data.materials[0] == material
+    assert result.parent == empty and result.select_get()
+    assert not same_mesh(result, before)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_a_mineral_row_change_reweathers(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    before = local_vertices(result)
+    record.minerals[0].radius_scale = 3.0
+    assert live.wait() == 1
+    assert not same_mesh(result, before)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_a_source_mesh_edit_counts_when_it_leaves_edit_mode(ext, live, stone, select):
+    import bmesh
+
+    source, result = stone
+    record = result.stone_weathering
+    live.wait()
+    before = local_vertices(result)
+    select(source)
+    bpy.ops.object.mode_set(mode='EDIT')
+    edit = bmesh.from_edit_mesh(source.data)
+    for vertex in edit.verts:
+        if vertex.co.z > 0.5:
+            vertex.co.z += 0.4
+    bmesh.update_edit_mesh(source.data)
+    assert live.wait() == 0 and same_mesh(result, before)  # still editing
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert live.wait() == 1
+    assert not same_mesh(result, before)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_a_modifier_on_the_source_reweathers(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    source.modifiers.new("Cut", 'SIMPLE_DEFORM').deform_method = 'TAPER'
+    source.modifiers["Cut"].factor = 0.8
+    assert live.wait() == 1
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_a_mask_weight_change_reweathers(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    group = source.vertex_groups.new(name="Worn")
+    group.add([v.index for v in source.data.vertices if v.co.x > 0], 1.0, 'REPLACE')
+    record.mask = "Worn"
+    assert live.wait() == 1
+    masked = local_vertices(result)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+    # New weights, as painting gives them (weight paint tags the mesh; a script says so itself).
+    group.add([v.index for v in source.data.vertices], 1.0, 'REPLACE')
+    source.data.update()
+    assert live.wait() == 1
+    assert not same_mesh(result, masked)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_a_transform_of_the_source_reweathers(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    live.wait()
+    before = local_vertices(result)
+    source.rotation_euler = (0.0, 0.7, 0.3)  # the world lattice and the weather's direction turn under it
+    assert live.wait() == 1
+    assert not same_mesh(result, before)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_the_last_of_rapid_changes_wins(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    st = None
+    for k in range(20):
+        record.seed = k + 1
+        # Each change is read and its job started at once (as if the debounce had passed), then overtaken.
+        live.step(float("inf"), force=True)
+        st = live.state(result)
+        assert st.running is None or st.running.job is not None
+    assert live.wait() == 1  # exactly one mesh swapped in: the last change's
+    assert record.seed == 20
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+    assert live.wait() == 0
+
+
+def test_changes_inside_the_debounce_start_one_job(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    for k in range(20):
+        record.radius = 1.0 + 0.05 * k
+        live.step(0.0)  # the debounce has not passed: nothing starts
+        st = live.state(result)
+        assert st.running is None and st.queued is None
+    assert live.wait() == 1
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_undo_and_redo_restore_the_matching_mesh(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    bpy.ops.ed.undo_push(message="live result")
+    first = local_vertices(result)
+    record.radius = 3.0
+    bpy.ops.ed.undo_push(message="radius 3")
+    assert live.wait() == 1
+    third = local_vertices(result)
+    bpy.ops.ed.undo_push(message="after the preview")
+    record.seed = 7
+    bpy.ops.ed.undo_push(message="seed 7")
+    live.step(float("inf"), force=True)  # its job runs and ends before the timer hears of it ...
+    assert live.state(bpy.data.objects["Stone_weathered"]).running.job.wait(60)
+    bpy.ops.ed.undo()  # ... and is stale now: it must never land
+    bpy.ops.ed.undo()
+    result = bpy.data.objects["Stone_weathered"]
+    record = result.stone_weathering
+    assert record.seed == 0 and record.radius == 3.0
+    # That undo step was pushed before its preview landed, so its mesh is radius 1.5's: one re-run, and no
+    # swap of the stale seed-7 mesh before it.
+    assert live.wait() == 1
+    assert same_mesh(result, third)
+    bpy.ops.ed.undo()  # back to before radius 3: the file's own mesh, which is current
+    result = bpy.data.objects["Stone_weathered"]
+    assert result.stone_weathering.radius == 1.5
+    assert live.wait() == 0
+    assert same_mesh(result, first)
+    bpy.ops.ed.redo()
+    bpy.ops.ed.redo()
+    result = bpy.data.objects["Stone_weathered"]
+    live.wait()
+    assert result.stone_weathering.radius == 3.0
+    assert same_mesh(result, third)
+
+
+def test_a_saved_file_keeps_its_live_results_live(ext, live, stone, tmp_path):
+    source, result = stone
+    path = str(tmp_path / "live.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    saved = local_vertices(result)
+    bpy.ops.wm.read_homefile(app_template="")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    result, source = bpy.data.objects["Stone_weathered"], bpy.data.objects["Stone"]
+    assert live.wait() == 0 and same_mesh(result, saved)  # current as saved: nothing runs
+    result.stone_weathering.radius = 2.5
+    assert live.wait() == 1
+    assert same_mesh(result, reference(ext, source, result.stone_weathering, PREVIEW))
+
+
+def test_deleting_the_source_stops_its_job_and_keeps_the_mesh(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    before = local_vertices(result)
+    record.radius = 2.5
+    live.step(float("inf"), force=True)
+    job = live.state(result).running.job
+    bpy.data.objects.remove(source)
+    assert live.wait() == 0
+    assert job.wait(10) and job.cancelled
+    assert live.state(result).running is None and same_mesh(result, before)
+    assert record.live_source is None
+
+
+def test_deleting_the_source_from_the_scene_stops_following(ext, live, stone, select):
+    source, result = stone
+    before = local_vertices(result)
+    select(source)
+    bpy.ops.object.delete()  # the result's pointer keeps it in the file, in no scene
+    result.stone_weathering.radius = 2.5
+    assert live.wait() == 0 and same_mesh(result, before)
+
+
+def test_deleting_the_result_stops_its_job(ext, live, stone):
+    source, result = stone
+    result.stone_weathering.radius = 2.5
+    live.step(float("inf"), force=True)
+    job = live.state(result).running.job
+    uid = result.session_uid
+    bpy.data.objects.remove(result)
+    live.wait()
+    assert job.wait(10) and job.cancelled  # killed (or stopped before its process started)
+    assert uid not in live._states  # noqa: SLF001 — nothing is followed any more
+
+
+def test_several_live_results_each_have_their_own_bounded_jobs(ext, live, settings, select):
+    settings.resolution = FULL
+    results = []
+    for k in range(3):
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, location=(3.0 * k, 0.0, 0.0))
+        select(bpy.context.active_object)
+        bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW)
+        results.append(bpy.context.active_object)
+    for result in results:
+        result.stone_weathering.seed = 5
+    live.step(float("inf"), force=True)
+    assert live.running_count() == min(3, live.MAX_RUNNING)
+    assert all(live.state(r).running is not None or live.state(r).queued is not None for r in results)
+    assert live.wait() == 3
+    for result in results:
+        assert same_mesh(result, reference(ext, result.stone_weathering.live_source, result.stone_weathering,
+                                           PREVIEW))
+
+
+def test_live_off_keeps_the_last_mesh(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    record.radius = 2.5
+    live.wait()
+    kept = local_vertices(result)
+    record.live = False
+    record.radius = 3.5
+    source.location.x += 1.0
+    assert live.wait() == 0
+    assert same_mesh(result, kept)
+    record.live = True  # on again: it catches up with what changed meanwhile
+    assert live.wait() == 1
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def test_weather_full_makes_the_full_resolution_mesh(ext, live, stone, select):
+    source, result = stone
+    record = result.stone_weathering
+    record.radius = 2.5
+    live.wait()
+    select(result)
+    assert bpy.ops.object.weather_stone_full() == {'FINISHED'}
+    assert record.live_resolution == FULL
+    assert same_mesh(result, reference(ext, source, record, FULL))
+    assert live.wait() == 0  # the full mesh is current: no preview replaces it
+
+
+def test_a_render_uses_the_full_resolution(ext, live, stone, tmp_path):
+    source, result = stone
+    record = result.stone_weathering
+    record.radius = 2.5
+    live.wait()
+    assert record.live_resolution == PREVIEW
+    scene = bpy.context.scene
+    scene.render.engine = 'CYCLES'
+    scene.cycles.samples = 1
+    scene.cycles.device = 'CPU'
+    scene.render.resolution_x = scene.render.resolution_y = 8
+    scene.render.filepath = str(tmp_path / "frame.png")
+    bpy.ops.render.render(write_still=True)
+    assert record.live_resolution == FULL
+    full = reference(ext, source, record, FULL)
+    assert same_mesh(result, full)
+    assert live.wait() == 0 and same_mesh(result, full)
+    bpy.ops.render.render(write_still=True)  # nothing changed: the last full run is kept
+    assert same_mesh(result, full)
+
+
+def test_the_wait_operator_does_the_updates(ext, live, stone):
+    source, result = stone
+    result.stone_weathering.radius = 2.5
+    assert bpy.ops.object.weather_stone_live_wait() == {'FINISHED'}
+    assert result.stone_weathering.live_resolution == PREVIEW
+
+
+def test_a_failing_update_is_one_line_and_keeps_the_mesh(ext, live, stone):
+    source, result = stone
+    before = local_vertices(result)
+    result.stone_weathering.mask = "No Such Group"
+    with pytest.raises(ext.core.errors.WeatheringError, match="Stone"):
+        live.wait()
+    assert same_mesh(result, before)
