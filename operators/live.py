@@ -28,7 +28,7 @@ from bpy.app.handlers import persistent
 
 from ..core.errors import WeatheringError
 from ..core.job.live import inputs_key
-from ..core.job.process import WeatherJob
+from ..core.job.process import WeatherJob, keep_warm, warm_count
 from ..core.job.worn_away import worn_advice
 from . import mesh_io
 from .inputs import prepare_job
@@ -373,6 +373,10 @@ def step(now: float, force: bool = False) -> None:
     if _rescan:
         _rescan = False
         _scan()
+    # While live results are followed a child process waits with its imports done, so a preview starts
+    # weathering at once instead of a second later.
+    if warm_count() != (1 if _states else 0):
+        keep_warm(1 if _states else 0)
     for uid, st in list(_states.items()):
         obj = _find(st)
         if obj is None or not is_live(obj):
@@ -494,3 +498,4 @@ def unregister():
     for st in _states.values():
         _cancel(st)
     _states.clear()
+    keep_warm(0)

@@ -188,12 +188,11 @@ class WeatherJob:
             self.cancelled = True
             return
         try:
-            self._process = subprocess.Popen(
-                [python_executable(), "-I", "-S", "-c", _CHILD],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            self._process = _take_spare() or _launch()
         except OSError:
             self._process = None
             return self._run_here()
+        _refill()
         process = self._process
         if self._cancel.is_set():  # Esc between the start and the launch
             process.kill()
@@ -201,13 +200,18 @@ class WeatherJob:
         drain = threading.Thread(target=lambda: stderr.extend(process.stderr.read().decode(errors="replace")
                                                               .splitlines()), daemon=True)
         drain.start()
+        answered = False
         try:
             _send_request(process.stdin, self.inputs, self.settings, self.memory_budget, self.cluster)
             self._read_replies(process.stdout)
+            answered = True
         except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError):
             pass  # the child died; its exit status says how
         finally:
-            if process.poll() is None and self._cancel.is_set():
+            # A child that has said all it will is killed rather than waited for: its interpreter's
+            # teardown (numpy, scipy) takes a good part of a second that a live preview would wait (one
+            # with a cluster closes its client itself).
+            if process.poll() is None and (self._cancel.is_set() or (answered and not self.cluster)):
                 process.kill()
             try:  # a request cut off by a kill leaves unsent bytes that must not be flushed later
                 process.stdin.close()
@@ -524,9 +528,64 @@ def cluster_executor(address: str, *, lazy: bool = False):
     return executor, executor.shutdown
 
 
-def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:
+def _launch() -> subprocess.Popen:
+    """A child process given its header: it imports the engine at once, then waits for its request."""
+    process = subprocess.Popen([python_executable(), "-I", "-S", "-c", _CHILD],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     # The header goes first, alone, so the child can set sys.path before anything needs numpy.
-    pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)}, stream)
+    pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)}, process.stdin)
+    process.stdin.flush()
+    return process
+
+
+# Children started ahead of their job, their imports (numpy, scipy, scikit-image: about a second) done or
+# under way, so a job that takes one starts weathering at once: what a live preview needs. Each is used
+# once and killed by its job's cancel as any child is; a spare's parent dying closes its stdin, which ends it.
+_spares: list = []
+_spares_lock = threading.Lock()
+_warm = 0
+
+
+def keep_warm(count: int) -> None:
+    """Keep `count` child processes started ahead of the jobs that will take them (0: none, the spares
+    killed); a job taking one starts another in its place."""
+    global _warm
+    with _spares_lock:
+        _warm = max(int(count), 0)
+        alive = [p for p in _spares if p.poll() is None]
+        while len(alive) > _warm:
+            alive.pop().kill()
+        _spares[:] = alive
+    _refill()
+
+
+def warm_count() -> int:
+    """How many spare child processes are kept (keep_warm's count)."""
+    return _warm
+
+
+def _refill() -> None:
+    if python_executable() is None:
+        return
+    with _spares_lock:
+        _spares[:] = [p for p in _spares if p.poll() is None]
+        while len(_spares) < _warm:
+            try:
+                _spares.append(_launch())
+            except OSError:
+                return
+
+
+def _take_spare() -> Optional[subprocess.Popen]:
+    with _spares_lock:
+        while _spares:
+            process = _spares.pop(0)
+            if process.poll() is None:
+                return process
+    return None
+
+
+def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:
     _send(stream, {
         "settings": dataclasses.asdict(settings),
         "memory_budget": memory_budget,
@@ -537,8 +596,23 @@ def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> N
     stream.close()
 
 
+def _warm_up() -> None:
+    """Weather a tiny box once, so every module a job imports on first use (scipy's, scikit-image's, edt)
+    is loaded before the request comes: a spare child then starts weathering at once."""
+    import numpy as np
+
+    corners = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    try:
+        weather_mesh(corners, faces, WeatherSettings(resolution=12, radius=1.0))
+    except WeatheringError:
+        pass  # only the imports matter
+
+
 def child_main(stdin, out) -> None:
     """The child process: weather what the parent sent, reporting progress and results on `out`."""
+    _warm_up()
     request = _receive(stdin)
     settings = settings_from_dict(request["settings"])
     inputs = request["inputs"]
