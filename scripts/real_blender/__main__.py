@@ -1,6 +1,6 @@
 """Check the extension in a real Blender binary (Debian 13's blender 4.3), headless and in a window.
 
-The command line: the options, the root and the zip (built side by side), then the checks a to g.
+The command line: the options, the root and the zip (built side by side), then the checks a to i.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from real_blender.chroot import (CHECKOUT, DEFAULT_ROOT, IN_CHECKOUT, IN_WORK, R
 from real_blender.files import build_zip, write_sphere_stl  # noqa: E402
 from real_blender.session import Session  # noqa: E402
 
-CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
                         session.check_bake_cancel(args.bake_esc_size, 256)
                     if "g" in only:
                         session.check_bake_finish(512, 16)
+                    if "i" in only:
+                        session.check_live(64, 0.5)
+                        session.check_live(128, 1.5)
                 finally:
                     session.stop_x()
                 if "e" in only:

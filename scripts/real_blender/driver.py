@@ -159,6 +159,8 @@ def wait_go():
         return 0.02
     if cfg["mode"].startswith("bake"):
         return start_bake()
+    if cfg["mode"] == "live":
+        return start_live()
     win, area, region = view3d()
     scene = bpy.context.scene
     cube = bpy.data.objects["Cube"]
@@ -182,6 +184,150 @@ def wait_go():
     save()
     bpy.app.timers.register(reported(poll), first_interval=0.02)
     return None
+
+
+def start_live():
+    """Issue 23's measurement: a live result of a 20,480-face stone at preview resolution cfg["resolution"];
+    its seed changed from a timer (what a slider release does: the property's update), and each change's
+    time to the swapped mesh and to the 3D view's next draw after it; then 20 changes in 2 s."""
+    import math
+
+    win, area, region = view3d()
+    live = extension_module("operators.live")
+    scene = bpy.context.scene
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        t = time.perf_counter()
+        bpy.ops.wm.redraw_timer(type="DRAW", iterations=5)
+        state["view3d_redraw_s"] = (time.perf_counter() - t) / 5
+        bpy.ops.object.select_all(action="DESELECT")
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=5, radius=1.0)
+        stone = bpy.context.view_layer.objects.active
+        stone.name = "Stone"
+        # Roughened, so it is a stone rather than a sphere (the same bumps every run).
+        co = array.array("f", [0.0]) * (3 * len(stone.data.vertices))
+        stone.data.vertices.foreach_get("co", co)
+        for i in range(0, len(co), 3):
+            x, y, z = co[i:i + 3]
+            f = 1.0 + 0.08 * math.sin(5 * x + 1) * math.sin(4 * y + 2) * math.sin(6 * z + 3)
+            co[i:i + 3] = array.array("f", [x * f, y * f * 0.8, z * f * 0.6])
+        stone.data.vertices.foreach_set("co", co)
+        stone.data.update()
+        settings = scene.stone_weathering
+        settings.materials = "MINERALS"
+        settings.resolution = cfg["resolution"]
+        state["faces"] = len(stone.data.polygons)
+        t = time.time()
+        state["weather"] = sorted(bpy.ops.object.weather_stone(live=True, preview_resolution=cfg["resolution"]))
+        state["first_run_s"] = time.time() - t
+        result = bpy.data.objects["Stone_weathered"]
+        stone.hide_set(True)
+        bpy.ops.view3d.view_selected()
+    state["result"] = result.name
+    applied = state.setdefault("applied", [])
+    apply, step = live.apply, live.step
+
+    def spy_apply(obj, run):
+        out = apply(obj, run)
+        applied.append(time.time())
+        return out
+
+    state["step_max_s"] = 0.0
+
+    def spy_step(now, force=False):
+        t = time.perf_counter()
+        out = step(now, force)
+        state["step_max_s"] = max(state["step_max_s"], time.perf_counter() - t)
+        return out
+
+    live.apply, live.step = spy_apply, spy_step
+    handles.append((bpy.types.SpaceView3D.draw_handler_add(drawn_live, (), "WINDOW", "POST_PIXEL"), "WINDOW"))
+    state["t_start"] = time.time()
+    state["phase"] = "running"
+    state["t_last_tick"] = time.time()
+    save()
+    runner = live_sequence(live, result)
+    bpy.app.timers.register(reported(lambda: live_tick(runner)), first_interval=0.02)
+    return None
+
+
+draws = []
+
+
+def drawn_live():
+    draws.append(time.time())
+    del draws[:-4]
+
+
+def live_tick(runner):
+    now = time.time()
+    gap = now - state["t_last_tick"]
+    state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
+    if gap > 0.25:
+        state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
+    state["t_last_tick"] = now
+    try:
+        next(runner)
+    except StopIteration:
+        for handle, kind in handles:
+            bpy.types.SpaceView3D.draw_handler_remove(handle, kind)
+        state["phase"] = "done"
+        save()
+        bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+        return None
+    if now - state.get("t_saved", 0) > 0.2:
+        state["t_saved"] = now
+        save()
+    return 0.02
+
+
+def live_sequence(live, result):
+    """A generator the 20 ms timer steps: one change at a time, then the burst."""
+    record = result.stone_weathering
+    swapped, drawn = state.setdefault("swapped_s", []), state.setdefault("drawn_s", [])
+    for k in range(1, 8):
+        t0 = time.time()
+        seen = len(state["applied"])
+        record.seed = k
+        while len(state["applied"]) == seen:
+            if time.time() - t0 > 60:
+                raise RuntimeError(f"no mesh 60 s after change {k}")
+            yield
+        t_swap = state["applied"][-1]
+        while not draws or draws[-1] <= t_swap:
+            yield
+        swapped.append(t_swap - t0)
+        drawn.append(next(t for t in draws if t > t_swap) - t0)
+        t1 = time.time()
+        while time.time() - t1 < 0.6:
+            yield
+    # Twenty changes in two seconds: exactly one mesh must land, the last change's.
+    seen = len(state["applied"])
+    t0 = time.time()
+    for k in range(20):
+        record.seed = 100 + k
+        while time.time() < t0 + 0.1 * (k + 1):
+            yield
+    state["burst_s"] = time.time() - t0
+    t1 = time.time()
+    while live.pending() or time.time() - t1 < 1.5:
+        yield
+    state["burst_swaps"] = len(state["applied"]) - seen
+    state["burst_last_s"] = state["applied"][-1] - (t0 + 1.9) if state["burst_swaps"] else None
+    mine = mesh_hash(result)
+    weather_stone = extension_module("operators.weather_stone")
+    properties = extension_module("operators.properties")
+    scene = bpy.context.scene
+    properties.copy_settings(record, scene.stone_weathering)
+    stone = record.live_source
+    (made,) = weather_stone.weather_objects(bpy.context, [stone], resolution=cfg["resolution"], live=False)
+    state["burst_is_last"] = mine == mesh_hash(made) and record.seed == 119
+    bpy.data.objects.remove(made)
+
+
+def mesh_hash(obj):
+    co = array.array("f", [0.0]) * (3 * len(obj.data.vertices))
+    obj.data.vertices.foreach_get("co", co)
+    return hashlib.sha256(co.tobytes()).hexdigest()
 
 
 def start_bake():

@@ -5,6 +5,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -334,6 +335,42 @@ class Session:
         if problems:
             text += "; " + "; ".join(problems)
         self.report("d", not problems, text)
+
+    # -- i ------------------------------------------------------------------------------------------
+    def check_live(self, preview: int, target: float) -> None:
+        """Issue 23 in the window: a live result's setting changed, to the swapped mesh and its next draw
+        (median of 7), the longest stall of a 20 ms timer while previews run, and 20 changes in 2 s."""
+        name = f"i@{preview}"
+        try:
+            st = self.window_job(f"live_{preview}", "live", preview, 1, None, [(6.0, f"i_live_{preview}")])
+        except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
+            self.report(name, False, f"live result at preview {preview}: {e}")
+            return
+        swapped, drawn = st.get("swapped_s", []), st.get("drawn_s", [])
+        problems = []
+        if len(drawn) < 7:
+            problems.append(f"only {len(drawn)} of 7 changes reached the screen")
+        if st.get("burst_swaps") != 1:
+            problems.append(f"20 changes in {st.get('burst_s', 0):.1f} s swapped in {st.get('burst_swaps')} meshes, not 1")
+        if not st.get("burst_is_last"):
+            problems.append("the mesh after the burst is not the last change's")
+
+        def median(values):
+            return statistics.median(values) if values else float("nan")
+
+        stall = st.get("ticks_max_gap", 0.0)
+        text = (f"live result of a {st.get('faces')}-face stone at preview {preview}: change → mesh swapped "
+                f"median {median(swapped):.2f} s (max {max(swapped, default=float('nan')):.2f}), → drawn median "
+                f"{median(drawn):.2f} s (target ≤ {target:g} s: {'met' if median(drawn) <= target else 'NOT met'}); "
+                f"longest UI stall {stall:.2f} s while previews ran (target ≤ 0.1 s: "
+                f"{'met' if stall <= 0.1 else 'NOT met'}; idle {st.get('idle_max_gap', 0):.2f} s, one 3D-view redraw "
+                f"{st.get('view3d_redraw_s', 0):.2f} s), longest live timer step on the main thread "
+                f"{st.get('step_max_s', 0):.3f} s; 20 changes in {st.get('burst_s', 0):.1f} s → "
+                f"{st.get('burst_swaps')} mesh(es) swapped, the last change's: {st.get('burst_is_last')}; "
+                f"first (full) run {st.get('first_run_s', 0):.1f} s; load {os.getloadavg()[0]:.1f}")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report(name, not problems, text)
 
     # -- f, g -------------------------------------------------------------------------------------
     def bake_job(self, name: str, tag: str, size: int, samples: int, esc_after: float | None,
