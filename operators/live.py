@@ -18,6 +18,7 @@ Timers do not run in ``--background``: :func:`wait` does the timer's work until 
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -346,6 +347,10 @@ def apply(obj, run: Run) -> None:
                               "mesh is kept")
     fill_result(obj.data, item, result)
     surface = run.surfaces.get(item.name)
+    if surface is not None and run.resolution != record.resolution:
+        # A preview takes only the source's materials: mapping its UV maps and attributes onto every
+        # vertex is most of a swap's time on the main thread (0.45 s for a 154k-face preview at 128).
+        surface = dataclasses.replace(surface, uv_maps={}, attributes={})
     if surface is not None:
         carry_over(obj, surface, record.materials, item.estimate.voxel_size)
     record.live_key = run.key

@@ -18,6 +18,7 @@ import ipaddress
 import os
 import pickle
 import re
+import signal
 import socket
 import struct
 import subprocess
@@ -131,6 +132,7 @@ class WeatherJob:
 
     def start(self) -> None:
         """Run the job in a child process (in a thread of this one where no interpreter is at hand)."""
+        _ignore_broken_pipes()
         target = self._run_child if python_executable() else self._run_here
         self._thread = threading.Thread(target=target, name="stone-weathering", daemon=True)
         self._thread.start()
@@ -192,7 +194,6 @@ class WeatherJob:
         except OSError:
             self._process = None
             return self._run_here()
-        _refill()
         process = self._process
         if self._cancel.is_set():  # Esc between the start and the launch
             process.kill()
@@ -219,6 +220,8 @@ class WeatherJob:
                 pass
             code = process.wait()
             drain.join(timeout=5)
+        # The next spare starts now, not beside this job: its imports would take a core from it.
+        _refill()
         if self._cancel.is_set():
             self.cancelled = True
         elif self.error is None and any(r is None for r in self.results):
@@ -528,6 +531,17 @@ def cluster_executor(address: str, *, lazy: bool = False):
     return executor, executor.shutdown
 
 
+def _ignore_broken_pipes() -> None:
+    """Writing to a child killed mid-request must be an EPIPE error, not SIGPIPE's death of this process.
+
+    Python ignores SIGPIPE when it is the program, but Blender embeds it and leaves the default, which
+    terminates: a live preview killed while its 1 MB request was still being written took Blender 4.3 down
+    (exit -13). Only the main thread may set it; subprocess gives children the default back."""
+    if hasattr(signal, "SIGPIPE") and threading.current_thread() is threading.main_thread():
+        if signal.getsignal(signal.SIGPIPE) is not signal.SIG_IGN:
+            signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+
+
 def _launch() -> subprocess.Popen:
     """A child process given its header: it imports the engine at once, then waits for its request."""
     process = subprocess.Popen([python_executable(), "-I", "-S", "-c", _CHILD],
@@ -550,6 +564,7 @@ def keep_warm(count: int) -> None:
     """Keep `count` child processes started ahead of the jobs that will take them (0: none, the spares
     killed); a job taking one starts another in its place."""
     global _warm
+    _ignore_broken_pipes()
     with _spares_lock:
         _warm = max(int(count), 0)
         alive = [p for p in _spares if p.poll() is None]

@@ -199,8 +199,9 @@ def start_live():
         t = time.perf_counter()
         bpy.ops.wm.redraw_timer(type="DRAW", iterations=5)
         state["view3d_redraw_s"] = (time.perf_counter() - t) / 5
+        bpy.data.objects.remove(bpy.data.objects["Cube"])  # it would hide the stone
         bpy.ops.object.select_all(action="DESELECT")
-        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=5, radius=1.0)
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=6, radius=1.0)  # 20,480 faces
         stone = bpy.context.view_layer.objects.active
         stone.name = "Stone"
         # Roughened, so it is a stone rather than a sphere (the same bumps every run).
@@ -240,6 +241,15 @@ def start_live():
         return out
 
     live.apply, live.step = spy_apply, spy_step
+    job_class = extension_module("core.job.process").WeatherJob
+    start = job_class.start
+    started = state.setdefault("started", [])
+
+    def spy_start(job):
+        started.append(time.time())
+        return start(job)
+
+    job_class.start = spy_start
     handles.append((bpy.types.SpaceView3D.draw_handler_add(drawn_live, (), "WINDOW", "POST_PIXEL"), "WINDOW"))
     state["t_start"] = time.time()
     state["phase"] = "running"
@@ -295,6 +305,7 @@ def live_sequence(live, result):
         t_swap = state["applied"][-1]
         while not draws or draws[-1] <= t_swap:
             yield
+        state.setdefault("to_start_s", []).append(next((t for t in state["started"] if t > t0), t_swap) - t0)
         swapped.append(t_swap - t0)
         drawn.append(next(t for t in draws if t > t_swap) - t0)
         t1 = time.time()

@@ -360,7 +360,8 @@ class Session:
 
         stall = st.get("ticks_max_gap", 0.0)
         text = (f"live result of a {st.get('faces')}-face stone at preview {preview}: change → mesh swapped "
-                f"median {median(swapped):.2f} s (max {max(swapped, default=float('nan')):.2f}), → drawn median "
+                f"median {median(swapped):.2f} s (max {max(swapped, default=float('nan')):.2f}; its job started "
+                f"after a median {median(st.get('to_start_s', [])):.2f} s), → drawn median "
                 f"{median(drawn):.2f} s (target ≤ {target:g} s: {'met' if median(drawn) <= target else 'NOT met'}); "
                 f"longest UI stall {stall:.2f} s while previews ran (target ≤ 0.1 s: "
                 f"{'met' if stall <= 0.1 else 'NOT met'}; idle {st.get('idle_max_gap', 0):.2f} s, one 3D-view redraw "
