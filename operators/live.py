@@ -3,7 +3,8 @@
 Blender says what changed in ``depsgraph_update_post`` (the source's mesh or transform, a mask's weights)
 and in a setting's update callback (``operators.properties.set_change_listener``); both only mark the
 result dirty, since data must not change there. A timer (``bpy.app.timers``, every ``TICK`` s) does the
-work on the main thread: after ``DEBOUNCE`` s without a newer change it reads the inputs at the Preview
+work on the main thread: at once for the first change after a quiet spell, else after ``DEBOUNCE`` s
+without a newer change, it reads the inputs at the Preview
 Resolution (``operators.inputs.prepare_job``), compares their fingerprint (``core.job.live.inputs_key``)
 with the one the result's mesh was made from, and when they differ starts the job in a child process
 (``core.job.process.WeatherJob``), killing the result's older job first: the last change wins. The UI never
@@ -64,6 +65,7 @@ class LiveState:
     name: str
     generation: int = 0  # changes heard
     changed_at: float = 0.0
+    leading: bool = False  # the first change after a quiet spell: it starts at once, the ones after it wait
     dirty: bool = True
     queued: Optional[Run] = None
     running: Optional[Run] = None
@@ -119,10 +121,18 @@ def _mark(obj) -> None:
     st = _states.get(uid)
     if st is None:
         st = _states[uid] = LiveState(uid, obj.name)
-    st.generation += 1
-    st.changed_at = time.monotonic()
-    st.dirty = True
+    _heard(st, time.monotonic())
     _ensure_timer()
+
+
+def _heard(st: LiveState, now: float) -> None:
+    # A slider's first step or a lone click starts its job at the next tick; a drag's later steps wait
+    # for DEBOUNCE of quiet, and each restart kills the job before it (the last change wins).
+    st.leading = (not st.dirty and st.running is None and st.queued is None
+                  and now - st.changed_at >= DEBOUNCE)
+    st.generation += 1
+    st.changed_at = now
+    st.dirty = True
 
 
 def _setting_changed(holder) -> None:
@@ -160,9 +170,7 @@ def _on_depsgraph(_scene, depsgraph) -> None:
         if uid in watchers and (update.is_updated_geometry or update.is_updated_transform):
             now = time.monotonic()
             for st in watchers[uid]:
-                st.generation += 1
-                st.changed_at = now
-                st.dirty = True
+                _heard(st, now)
     if _rescan or any(st.dirty for st in _states.values()):
         _ensure_timer()
 
@@ -397,7 +405,8 @@ def step(now: float, force: bool = False) -> None:
         if record.live_resolution and _source_gone(record.live_source):
             _cancel(st)  # deleting the source stops its job; the last mesh stays
         _finish(st, obj)
-        if st.dirty and not st.held and (force or now - st.changed_at >= DEBOUNCE):
+        if st.dirty and not st.held and (force or st.leading or now - st.changed_at >= DEBOUNCE):
+            st.leading = False
             _evaluate(st, obj)
     waiting = sorted((st for st in _states.values() if st.queued is not None and st.running is None),
                      key=lambda s: s.changed_at)

@@ -7,6 +7,8 @@ independent reference: the one-shot operator's result (``weather_objects``) for 
 """
 from __future__ import annotations
 
+import time
+
 import bpy
 import numpy as np
 import pytest
@@ -174,11 +176,15 @@ def test_the_last_of_rapid_changes_wins(ext, live, stone):
 def test_changes_inside_the_debounce_start_one_job(ext, live, stone):
     source, result = stone
     record = result.stone_weathering
+    live.wait()
+    time.sleep(live.DEBOUNCE)  # quiet: the first change starts at once, the drag's later ones wait
+    jobs = set()
     for k in range(20):
         record.radius = 1.0 + 0.05 * k
-        live.step(0.0)  # the debounce has not passed: nothing starts
+        live.step(time.monotonic())
         st = live.state(result)
-        assert st.running is None and st.queued is None
+        jobs |= {id(run.job) for run in (st.running, st.queued) if run is not None}
+    assert len(jobs) == 1
     assert live.wait() == 1
     assert same_mesh(result, reference(ext, source, record, PREVIEW))
 

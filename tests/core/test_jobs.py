@@ -198,3 +198,37 @@ def test_the_memory_budget_reaches_the_job_and_tiles_it():
     assert any("tile" in m for m in seen)
     want = weather_mesh(src.vertices, src.triangles, settings, memory_budget=2**40)
     assert len(job.results[0].vertices) == len(want.vertices)
+
+
+def test_a_spare_child_gives_the_same_result_and_is_killed_by_cancel():
+    """keep_warm(1) starts a child ahead (its imports and warm-up job done before a request): the next job
+    takes that very process, gives exactly the in-process result, and a cancel kills it like any child;
+    keep_warm(0) leaves no spare running."""
+    from core.job import process as job_process
+
+    job_process.keep_warm(1)
+    try:
+        (spare,) = job_process._spares  # noqa: SLF001 — which process the job must take
+        first = WeatherJob([item("a")], SMALL)
+        first.start()
+        assert first.wait(timeout=120) and first.error is None
+        assert first._process is spare  # noqa: SLF001
+        want = weather_mesh(item("a").vertices, item("a").triangles, SMALL)
+        np.testing.assert_array_equal(first.results[0].vertices, want.vertices)
+        np.testing.assert_array_equal(first.results[0].faces, want.faces)
+        # It answered, so it was killed rather than waited for; a new spare took its place.
+        assert gone(spare.pid)
+        (again,) = job_process._spares  # noqa: SLF001
+        assert again is not spare
+        big = WeatherJob([item("big")], dataclasses.replace(SMALL, resolution=400, iterations=4))
+        big.start()
+        time.sleep(1.0)
+        big.cancel()
+        assert big.wait(timeout=5) and big.cancelled and big._process is again  # noqa: SLF001
+        assert gone(again.pid)
+    finally:
+        spares = list(job_process._spares)  # noqa: SLF001
+        job_process.keep_warm(0)
+    for left in spares:
+        left.wait(timeout=5)
+        assert gone(left.pid)
