@@ -360,7 +360,7 @@ def apply(obj, run: Run) -> None:
         # vertex is most of a swap's time on the main thread (0.45 s for a 154k-face preview at 128).
         surface = dataclasses.replace(surface, uv_maps={}, attributes={})
     if surface is not None:
-        carry_over(obj, surface, record.materials, item.estimate.voxel_size)
+        carry_over(obj, surface, record.materials, item.estimate.voxel_size, matrix=item.matrix)
     record.live_key = run.key
     record.live_resolution = run.resolution
     if record.live_source is not None:

@@ -106,14 +106,15 @@ def _read(collection, key, dtype, count):
     return values
 
 
-def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=None) -> dict:
+def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=None, matrix=None) -> dict:
     """Give `obj` (a result, its mesh already written) the source's UV maps, materials and point attributes.
 
     mode: 'SOURCE' keeps the source's material slots when it has materials, 'MINERALS' keeps what the
     result has (StoneWeathering). index: a ``core.surface.nearest.SurfaceIndex`` of the source to reuse (the
     aging sequence's steps share one). Returns what was done: ``uv_maps``, ``seam_faces`` (per UV map, the
     faces that straddled a seam), ``materials`` (True when the source's slots were kept), ``attributes``,
-    and ``index`` for reuse.
+    and ``index`` for reuse. matrix: the world matrix of the mesh's space (default the object's; a live
+    result's mesh is in its source's space, wherever the result itself was moved).
     """
     mesh = obj.data
     done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
@@ -123,7 +124,7 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
         index = SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
     count = len(mesh.vertices)
     local = _read(mesh.attributes["position"].data, "vector", np.float32, count * 3).reshape(-1, 3)
-    matrix = mesh_io.matrix_to_numpy(obj.matrix_world)
+    matrix = mesh_io.matrix_to_numpy(obj.matrix_world) if matrix is None else np.asarray(matrix, np.float64)
     world = local.astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
     corner_vertices = _read(mesh.attributes[".corner_vert"].data, "value", np.int32, len(mesh.loops))
     faces = len(mesh.polygons)

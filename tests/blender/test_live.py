@@ -356,3 +356,73 @@ def test_a_failing_update_is_one_line_and_keeps_the_mesh(ext, live, stone):
     with pytest.raises(ext.core.errors.WeatheringError, match="Stone"):
         live.wait()
     assert same_mesh(result, before)
+
+
+class Recorder:
+    """Stands in for a UILayout (no window here): the settings drawn (holder, name) and the operators."""
+
+    def __init__(self, drawn=None, operators=None):
+        self.drawn = [] if drawn is None else drawn
+        self.operators = [] if operators is None else operators
+
+    def prop(self, holder, name, **_kw):
+        self.drawn.append((holder, name))
+
+    def operator(self, idname, **_kw):
+        self.operators.append(idname)
+        return Recorder(self.drawn, self.operators)
+
+    def panel(self, *_args, **_kw):
+        return self, self
+
+    def __getattr__(self, _name):
+        return lambda *_a, **_kw: Recorder(self.drawn, self.operators)
+
+
+def test_the_panel_shows_an_active_live_results_own_settings(ext, live, stone, select):
+    source, result = stone
+    select(result)
+    layout = Recorder()
+    bpy.types.VIEW3D_PT_stone_weathering.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+    record, scene = result.stone_weathering, bpy.context.scene.stone_weathering
+    mine = {name for holder, name in layout.drawn if holder == record}
+    assert {"live", "preview_resolution", "resolution", "radius", "seed", "material_source"} <= mine
+    assert not [name for holder, name in layout.drawn if holder == scene]  # like a modifier's panel
+    assert "object.weather_stone_full" in layout.operators
+    assert "object.weather_stone" not in layout.operators
+    select(source)  # the source is no live result: the scene's settings and Weather Stone again
+    layout = Recorder()
+    bpy.types.VIEW3D_PT_stone_weathering.draw(type("Panel", (), {"layout": layout})(), bpy.context)
+    assert "object.weather_stone" in layout.operators
+    assert {name for holder, name in layout.drawn if holder == scene} >= {"live", "resolution"}
+
+
+def face_materials(obj):
+    values = np.empty(len(obj.data.polygons), dtype=np.int32)
+    obj.data.polygons.foreach_get("material_index", values)
+    return values
+
+
+def test_a_moved_live_result_keeps_its_sources_materials_where_the_source_has_them(ext, live, settings, select):
+    """Materials: Source on a preview: each face takes its nearest source face's slot, found in the source's
+    space wherever the artist moved the result (the one-shot operator's result sits on the source)."""
+    settings.resolution = FULL
+    settings.materials = 'SOURCE'
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
+    source = bpy.context.active_object
+    for name in ("Left", "Right"):
+        source.data.materials.append(bpy.data.materials.new(name))
+    for polygon in source.data.polygons:
+        polygon.material_index = 1 if polygon.center.x > 0 else 0
+    select(source)
+    bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW)
+    result = bpy.data.objects[source.name + "_weathered"]
+    result.location.x = 5.0
+    result.stone_weathering.seed = 3
+    assert live.wait() == 1
+    record = result.stone_weathering
+    ext.operators.properties.copy_settings(record, bpy.context.scene.stone_weathering)
+    (made,) = ext.operators.weather_stone.weather_objects(bpy.context, [source], resolution=PREVIEW, live=False)
+    assert [m.name for m in result.data.materials] == ["Left", "Right"]
+    assert set(face_materials(made)) == {0, 1}
+    np.testing.assert_array_equal(face_materials(result), face_materials(made))
