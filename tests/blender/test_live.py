@@ -426,3 +426,16 @@ def test_a_moved_live_result_keeps_its_sources_materials_where_the_source_has_th
     assert [m.name for m in result.data.materials] == ["Left", "Right"]
     assert set(face_materials(made)) == {0, 1}
     np.testing.assert_array_equal(face_materials(result), face_materials(made))
+
+
+def test_turning_the_weather_object_reweathers(ext, live, stone):
+    source, result = stone
+    record = result.stone_weathering
+    record.exposure_strength = 1.0
+    record.exposure_object = "Light"
+    assert live.wait() == 1
+    before = local_vertices(result)
+    bpy.data.objects["Light"].rotation_euler = (2.5, 0.0, 0.0)  # the weather now comes from below
+    assert live.wait() == 1
+    assert not same_mesh(result, before)
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
