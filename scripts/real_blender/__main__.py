@@ -23,7 +23,7 @@ from real_blender.chroot import (CHECKOUT, DEFAULT_ROOT, IN_CHECKOUT, IN_WORK, R
 from real_blender.files import build_zip, write_sphere_stl  # noqa: E402
 from real_blender.session import Session  # noqa: E402
 
-CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i", "j")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
                         session.check_bake_finish(512, 16)
                     if "i" in only:
                         session.check_install_from_disk()
+                    if "j" in only:
+                        session.check_live(64, 0.5)
+                        session.check_live(128, 1.5)
                 finally:
                     session.stop_x()
                 if "e" in only:
