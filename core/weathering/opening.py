@@ -23,7 +23,7 @@ from ..errors import WeatheringError, finite_number, whole_number
 from ..volume.morphology import (Ellipsoid, as_volume, bounding_box, dilate_ball, dilate_ellipsoid, edt_squared,
                                  keep_labels, label_pieces, label_sizes, metric_distance_to_background,
                                  metric_edt_squared, near_blocks, radius_squared, squared_distance_to_background)
-from ..material.noise import hash_uniform, value_noise_grid
+from ..material.noise import hash_uniform, value_noise, value_noise_grid
 from ..parallel import THREADS, map_threads
 from .directing import check_intensity, surface_voxel
 from .minerals import Mineral, MineralTable
@@ -117,7 +117,7 @@ def weather(
             raise WeatheringError(f"the material field's grid {tuple(material.grid.shape)} differs from the shape "
                                   f"volume's {a.shape}")
     else:
-        m = _check_material(material, a.shape, table)
+        m = check_material(material, a.shape, table)
     r2, iterations, correlation_length = check_parameters(radius, iterations, correlation_length)
     metric = None if float(anisotropy) == 1.0 else Ellipsoid(anisotropy, bedding)
     if metric is not None:
@@ -255,8 +255,8 @@ def check_fragment_fraction(min_fraction) -> float:
     return value
 
 
-def _check_material(material, shape, table: "MineralTable") -> np.ndarray:
-    """The material as an array, refused unless the table covers it."""
+def check_material(material, shape, table: "MineralTable") -> np.ndarray:
+    """The material as an array, refused unless the table covers it (what `weather` checks of an array)."""
     m = np.asarray(material)
     if m.shape != shape:
         raise WeatheringError(f"the material volume's shape {m.shape} differs from the shape volume's {shape}")
@@ -273,7 +273,7 @@ def erosion_p(shape, material, minerals: Sequence[Mineral], *, seed: int = 0, it
     (the stochastic erosion alone)."""
     a = as_volume(shape)
     table = MineralTable(minerals)
-    m = _check_material(material, a.shape, table)
+    m = check_material(material, a.shape, table)
     metric = None if float(anisotropy) == 1.0 else Ellipsoid(anisotropy, bedding)
     d2 = _distance(a, metric, table, 0)
     return _erosion_p(d2, m, table, seed, iteration, float(correlation_length), np.asarray(lattice_origin, np.int64))
@@ -395,6 +395,18 @@ def _erosion_p(d2, m, table, seed, iteration, corr, offset, kept=None, band=None
 
     map_threads(slab, range(0, n, step))
     return kept
+
+
+def epsilon_at(index, seed: int, iteration: int, correlation_length: float, lattice_origin) -> np.ndarray:
+    """ε / s at the voxels ``index`` (three int arrays of a volume's indices, its voxel (0, 0, 0) at global
+    lattice index `lattice_origin`): the values `weather`'s pass `iteration` draws there, bit for bit, point by
+    point (``value_noise`` gives ``value_noise_grid``'s float32 values), for engines that visit voxels sparsely."""
+    stream = _EPSILON_STREAM + int(iteration)
+    g = [np.asarray(w, dtype=np.int64) + int(o) for w, o in zip(index, np.asarray(lattice_origin).reshape(3))]
+    if correlation_length < 0.5:
+        return 2.0 * hash_uniform(g[0], g[1], g[2], seed=seed, stream=stream) - 1.0
+    noise = value_noise(np.stack(g, axis=-1), correlation_length, seed=seed, stream=stream)
+    return np.clip(_NOISE_GAIN * noise, -1.0, 1.0)
 
 
 def _epsilon(where, rows, shape, seed, iteration, corr, offset) -> np.ndarray:

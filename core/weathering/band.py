@@ -1,0 +1,370 @@
+"""The narrow-band engine of the weathering operator (issue 21): `opening.weather`'s voxels, bit for bit, with
+the work on the bricks of stone within reach of the air only.
+
+Every voxel of the result is stone, and a stone voxel x with d²(x) > T = max(r², (max W + s)²) (d: the
+distance to the air, the array's border counting as air) lies in the plain erosion and in erosion_p, so in
+both dilations: it is kept whatever its neighbours. Only the inner band, d² ≤ T, needs an answer, and that
+answer reads the erosions within r of it, which read d² within their own reach. So a pass works on 8³ bricks:
+
+* a brick is *air* (no stone), *deep* (stone only, every voxel farther than √T + r along some axis from any
+  air: kept untouched, never read but as "all eroded") or *active* (the rest: the band, the stone within r of
+  it, and every brick holding both stone and air). Bricks are classified from per-brick any/all reductions
+  and a chessboard distance on the brick grid, so the classification costs a pass over the grid at a 512th
+  of its size plus the reductions.
+* on the active bricks only (a stack of 8³ blocks), each distance is a separable transform clipped at its
+  reach H (the distance to the nearest target voxel within H voxels along every axis, exact wherever the true
+  distance is ≤ H, and > H² elsewhere, which is all a threshold ≤ H² needs): three 1-D passes, each reading
+  the bricks beside it along its axis, deep and air bricks giving their constant values. Squared distances
+  between voxels are integers, so the float32 sums and comparisons are exact, as the dense transform's are.
+* erosion_p reads the material and ε only at the band's voxels (``MaterialField.at``, ``opening.epsilon_at``:
+  the values the dense pass reads there), so it costs what the dense pass's band costs.
+
+Work and memory of a pass follow the active bricks (about the band), not the grid; the input and the result
+are still whole arrays (the job's voxeliser and mesher are dense), and the classification reads the grid.
+
+Cases that fall back to the dense ``weather`` (the same voxels, the dense cost): an intensity (a painted mask
+or the exposure; their blend reads distances far beyond the band) and an anisotropic structuring element (the
+ellipsoid's q is not an integer, so matching the dense transform's float32 rounding would need its order of
+operations).
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import WeatheringError
+from ..parallel import THREADS, map_threads
+from ..volume.morphology import as_volume
+from .directing import check_intensity
+from .minerals import Mineral, MineralTable
+from .opening import check_material, check_parameters, epsilon_at, weather
+
+#: The brick edge (voxels): OpenVDB's leaf size; small enough that the active bricks hug the band.
+BRICK = 8
+#: Bricks per task of a pass (about 1 M voxels: long enough array operations to run outside the GIL).
+_CHUNK = 2048
+
+
+def weather_band(
+    shape,
+    material,
+    minerals: Sequence[Mineral],
+    radius: float,
+    *,
+    seed: int = 0,
+    iterations: int = 1,
+    correlation_length: float = 8.0,
+    lattice_origin=(0, 0, 0),
+    on_iteration: Optional[Callable[[int], None]] = None,
+    distance=None,
+    intensity=None,
+    each_step: Optional[Callable[[int, np.ndarray], None]] = None,
+    anisotropy: float = 1.0,
+    bedding=(0.0, 0.0, 1.0),
+    stats: Optional[dict] = None,
+) -> np.ndarray:
+    """``opening.weather`` with the same arguments and the same voxels, its passes on the active bricks only
+    (see the module's docstring); an intensity below 1 somewhere, or an anisotropy other than 1, runs the dense
+    ``weather`` itself. `distance` is checked and otherwise unused (the band's own distances are cheaper than
+    reading it). stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
+    grid's bricks) and ``active`` (the bricks each pass worked on)."""
+    a = as_volume(shape)
+    dense_args = dict(seed=seed, iterations=iterations, correlation_length=correlation_length,
+                      lattice_origin=lattice_origin, on_iteration=on_iteration, distance=distance,
+                      intensity=intensity, each_step=each_step, anisotropy=anisotropy, bedding=bedding)
+    stats = {} if stats is None else stats
+    stats["engine"] = "dense"
+    if float(anisotropy) != 1.0:
+        return weather(a, material, minerals, radius, **dense_args)
+    if intensity is not None:
+        _, lowest, _ = check_intensity(intensity, a.shape)
+        if lowest < 1:
+            return weather(a, material, minerals, radius, **dense_args)
+    stats.update(engine="band", bricks=int(np.prod([-(-n // BRICK) for n in a.shape])), active=[])
+    table = MineralTable(minerals)
+    field = hasattr(material, "volume")
+    if field:
+        if tuple(material.grid.shape) != a.shape:
+            raise WeatheringError(f"the material field's grid {tuple(material.grid.shape)} differs from the shape "
+                                  f"volume's {a.shape}")
+        m = None
+    else:
+        m = check_material(material, a.shape, table)
+    r2, iterations, correlation_length = check_parameters(radius, iterations, correlation_length)
+    if distance is not None and np.shape(distance) != a.shape:
+        raise WeatheringError(f"the distance volume's shape {np.shape(distance)} differs from the shape volume's {a.shape}")
+    origin = np.asarray(lattice_origin, dtype=np.int64).reshape(3)
+
+    def values_at(index):
+        if not field:
+            return m[index]
+        values = material.at(np.stack(index, axis=1))
+        table.check_covers(values)
+        return values
+
+    result = a.copy()
+    for it in range(iterations):
+        if not result.any():
+            break  # as the dense engine: no stone left, no more passes (nor their callbacks)
+        stats["active"].append(_band_pass(result, values_at, table, r2, int(seed), it, correlation_length, origin))
+        if on_iteration is not None:
+            on_iteration(it + 1)
+        if each_step is not None:
+            each_step(it + 1, result)
+    return result
+
+
+class Bricks:
+    """The 8³ bricks of a volume's grid, a ring of air bricks around it (the border counts as air): which
+    hold stone, which hold air, and each brick's chessboard distance (in bricks) to a brick holding air."""
+
+    def __init__(self, volume: np.ndarray):
+        a = volume
+        self.shape = a.shape
+        stone = a
+        full = a
+        for axis in range(3):
+            stone = _runs(stone, axis, np.logical_or)
+            full = _runs(full, axis, np.logical_and)
+        n = stone.shape
+        self.has_stone = np.zeros(tuple(k + 2 for k in n), bool)
+        self.has_stone[1:-1, 1:-1, 1:-1] = stone
+        self.has_air = np.ones_like(self.has_stone)
+        # a last brick cut by the grid's edge holds the air beyond it
+        inner = full.copy()
+        for axis, size in enumerate(a.shape):
+            if size % BRICK:
+                inner[(slice(None),) * axis + (-1,)] = False
+        self.has_air[1:-1, 1:-1, 1:-1] = ~inner
+        self.to_air = ndimage.distance_transform_cdt(~self.has_air, metric="chessboard").astype(np.int32)
+
+
+def bricks_within(voxels: int) -> int:
+    """The brick (chessboard) distance two voxels at most `voxels` apart along every axis can have."""
+    return 0 if voxels <= 0 else (int(voxels) - 1) // BRICK + 1
+
+
+def _runs(a: np.ndarray, axis: int, op) -> np.ndarray:
+    """op-reduction of each run of BRICK voxels along `axis` (the last run may be shorter)."""
+    def every(k):
+        return a[(slice(None),) * axis + (slice(k, None, BRICK),)]
+
+    out = every(0).copy()
+    for k in range(1, BRICK):
+        part = every(k)
+        sub = (slice(None),) * axis + (slice(0, part.shape[axis]),)
+        out[sub] = op(out[sub], part)
+    return out
+
+
+def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, iteration: int, corr: float,
+               origin) -> int:
+    """One pass of the operator on `result`, in place: the active bricks weathered, the rest as they are;
+    how many bricks were active."""
+    r_lo, r_hi = table.reach()
+    # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
+    t = int(np.floor(max(float(r2), r_hi * r_hi)))
+    reach_d = int(np.floor(np.sqrt(t)))
+    r = int(np.floor(np.sqrt(r2)))
+    bricks = Bricks(result)
+    coords, with_stone = active_bricks(bricks, bricks_within(reach_d) + bricks_within(r), bricks_within(r))
+    if len(coords) == 0:
+        return 0
+    stack = Stack(bricks, coords)
+    stone = stack.gather(result)
+
+    # d²: the distance of each stone voxel to the air (0 on air), exact up to reach_d
+    d2 = np.zeros(stone.shape, _distance_dtype(t))
+    d2[:with_stone] = Stack(bricks, coords[:with_stone]).distance(~stone[:with_stone], t, air=True, deep=False)
+    eroded = d2 > r2
+    kept = d2 > r_hi * r_hi
+    band = (d2 > r_lo * r_lo) & ~kept
+    where = np.nonzero(band)
+    if where[0].size:
+        index = stack.voxel_index(where)
+        pos = table.positions(values_at(index))
+        eps = epsilon_at(index, seed, iteration, corr, origin)
+        radius = table.radius[pos] + table.spread[pos] * eps
+        kept[where] = d2[where] > np.square(np.maximum(radius, 0.0))
+    del d2, band
+    # the dilations: within r of a voxel of each erosion (deep bricks are all eroded, air bricks none)
+    out = stone
+    for eroded_set in (eroded, kept):
+        to = stack.distance(eroded_set, r2, air=False, deep=True)
+        out &= to <= r2
+        del to
+    stack.scatter(result, out)
+    return len(coords)
+
+
+def active_bricks(bricks: Bricks, reach: int, through: int):
+    """(coords, n): the bricks a pass works on, in the brick grid's coordinates, the n holding stone first:
+    stone within `reach` bricks of a brick holding air, then the air bricks within `through` bricks of those.
+    A dilation's separable passes go through the air beside the stone: the 1-D distances there are not
+    constant (an air brick beside eroded stone has finite ones), so those air bricks are worked on too; a
+    pass's intermediate points take each coordinate from the voxel or its target, so never beyond the grid."""
+    active = bricks.has_stone & (bricks.to_air <= reach)
+    air = np.zeros_like(active)
+    if through:
+        near = ndimage.maximum_filter(active.view(np.uint8), size=2 * through + 1, mode="constant").view(bool)
+        air[1:-1, 1:-1, 1:-1] = near[1:-1, 1:-1, 1:-1] & ~bricks.has_stone[1:-1, 1:-1, 1:-1]
+    stone = np.argwhere(active)
+    return np.concatenate([stone, np.argwhere(air)]), len(stone)
+
+
+class Stack:
+    """The active bricks as an (n, 8, 8, 8) stack, and for each the slots of its neighbours along each axis."""
+
+    def __init__(self, bricks: Bricks, coords: np.ndarray):
+        self.bricks = bricks
+        self.coords = coords
+        n = len(coords)
+        self.count = n
+        slot = np.full(bricks.has_stone.shape, -1, np.int64)
+        slot[tuple(coords.T)] = np.arange(n)
+        # bricks off the stack: the constant ones, AIR or DEEP (their slots after the stack's)
+        slot[(slot < 0) & ~bricks.has_stone] = n
+        slot[(slot < 0) & bricks.has_stone] = n + 1
+        self.slot = slot
+
+    def neighbours(self, axis: int, steps: int) -> np.ndarray:
+        """(2·steps + 1, n) slots of the bricks at offsets −steps..steps along `axis`."""
+        out = np.empty((2 * steps + 1, self.count), np.int64)
+        lim = np.array(self.slot.shape) - 1
+        for k, o in enumerate(range(-steps, steps + 1)):
+            c = self.coords.copy()
+            c[:, axis] += o
+            inside = (c[:, axis] >= 0) & (c[:, axis] <= lim[axis])
+            c[:, axis] = np.clip(c[:, axis], 0, lim[axis])
+            s = self.slot[tuple(c.T)]
+            out[k] = np.where(inside, s, self.count)  # beyond the ring: air
+        return out
+
+    def gather(self, volume: np.ndarray) -> np.ndarray:
+        """The stack's voxels of `volume` (bool), False beyond the grid."""
+        out = np.zeros((self.count, BRICK, BRICK, BRICK), bool)
+        shape = np.array(volume.shape)
+        start = (self.coords - 1) * BRICK
+        whole = np.all(start + BRICK <= shape, axis=1)
+        local = np.arange(BRICK)
+
+        def part(bounds):
+            lo, hi = bounds
+            sel = np.flatnonzero(whole[lo:hi]) + lo
+            s = start[sel]
+            i = s[:, 0, None, None, None] + local[None, :, None, None]
+            j = s[:, 1, None, None, None] + local[None, None, :, None]
+            k = s[:, 2, None, None, None] + local[None, None, None, :]
+            out[sel] = volume[i, j, k]
+
+        map_threads(part, _chunks(self.count))
+        for b in np.flatnonzero(~whole):
+            s = start[b]
+            e = np.minimum(s + BRICK, shape)
+            out[b, :e[0] - s[0], :e[1] - s[1], :e[2] - s[2]] = volume[s[0]:e[0], s[1]:e[1], s[2]:e[2]]
+        return out
+
+    def scatter(self, volume: np.ndarray, values: np.ndarray) -> None:
+        """Write the stack's voxels back into `volume` (those within the grid)."""
+        shape = np.array(volume.shape)
+        start = (self.coords - 1) * BRICK
+        whole = np.all(start + BRICK <= shape, axis=1)
+        local = np.arange(BRICK)
+
+        def part(bounds):
+            lo, hi = bounds
+            sel = np.flatnonzero(whole[lo:hi]) + lo
+            s = start[sel]
+            i = s[:, 0, None, None, None] + local[None, :, None, None]
+            j = s[:, 1, None, None, None] + local[None, None, :, None]
+            k = s[:, 2, None, None, None] + local[None, None, None, :]
+            volume[i, j, k] = values[sel]
+
+        # bricks never overlap, so the threads write disjoint voxels
+        map_threads(part, _chunks(self.count))
+        for b in np.flatnonzero(~whole):
+            s = start[b]
+            e = np.minimum(s + BRICK, shape)
+            volume[s[0]:e[0], s[1]:e[1], s[2]:e[2]] = values[b, :e[0] - s[0], :e[1] - s[1], :e[2] - s[2]]
+
+    def voxel_index(self, where) -> tuple:
+        """Volume indices (three int64 arrays) of the stack's voxels `where` (brick, i, j, k)."""
+        start = (self.coords[where[0]] - 1) * BRICK
+        return tuple(start[:, axis] + where[axis + 1] for axis in range(3))
+
+    def distance(self, targets: np.ndarray, limit: int, *, air: bool, deep: bool) -> np.ndarray:
+        """Squared distance from each stack voxel to the nearest of `targets` (a bool stack), exact where it
+        is ≤ `limit`, limit + 1 elsewhere; bricks off the stack are all targets or none (`air`, `deep`: whether
+        an air or a deep brick is). Every offset v with |v|² ≤ limit has each |v_i| ≤ reach = ⌊√limit⌋, so the
+        passes look that far. Small integers (uint8 up to limit 127): each pass clips at limit + 1, so a sum
+        never exceeds 2·limit + 1, and the true value along the best path never exceeds the result, so
+        nothing ≤ limit is clipped."""
+        limit = int(limit)
+        reach = int(np.floor(np.sqrt(limit)))
+        while (reach + 1) ** 2 <= limit:
+            reach += 1
+        while reach * reach > limit:
+            reach -= 1
+        dtype = _distance_dtype(limit)
+        zero, far = dtype(0), dtype(limit + 1)
+        g = np.where(targets, zero, far)
+        values = (far if not air else zero, far if not deep else zero)
+        for axis in range(3):
+            g = self._pass(g, axis, reach, values, far)
+        return g
+
+    def _pass(self, g: np.ndarray, axis: int, reach: int, values, far) -> np.ndarray:
+        """min(far, min over |s| ≤ reach of g(x + s·e_axis) + s²): the separable transform's 1-D step."""
+        if reach == 0:
+            return g
+        steps = bricks_within(reach)
+        nbr = self.neighbours(axis, steps)
+        n = self.count
+        out = np.empty_like(g)
+        width = BRICK * (2 * steps + 1)
+        centre = BRICK * steps
+        dtype = g.dtype.type
+
+        def along(start, stop):
+            return (slice(None),) * (axis + 1) + (slice(start, stop),)
+
+        def part(bounds):
+            lo, hi = bounds
+            shape = [hi - lo, BRICK, BRICK, BRICK]
+            shape[axis + 1] = width
+            line = np.empty(shape, g.dtype)
+            for k in range(2 * steps + 1):
+                s = nbr[k, lo:hi]
+                view = line[along(k * BRICK, (k + 1) * BRICK)]
+                real = s < n
+                view[real] = g[s[real]]
+                view[s == n] = values[0]
+                view[s == n + 1] = values[1]
+            res = line[along(centre, centre + BRICK)].copy()
+            tmp = np.empty_like(res)
+            for d in range(1, reach + 1):
+                d2 = dtype(d * d)
+                for sign in (-1, 1):
+                    np.add(line[along(centre + sign * d, centre + sign * d + BRICK)], d2, out=tmp)
+                    np.minimum(res, tmp, out=res)
+            np.minimum(res, far, out=res)
+            out[lo:hi] = res
+
+        map_threads(part, _chunks(n))
+        return out
+
+
+def _distance_dtype(limit: int):
+    """The integer type `Stack.distance` works in for squared distances up to `limit`."""
+    if 2 * int(limit) + 1 <= np.iinfo(np.uint8).max:
+        return np.uint8
+    if 2 * int(limit) + 1 <= np.iinfo(np.uint16).max:
+        return np.uint16
+    raise WeatheringError(f"the band engine measures distances up to 180 voxels, not {np.sqrt(limit):.0f}")
+
+
+def _chunks(n: int):
+    step = max(1, min(_CHUNK, -(-n // max(1, THREADS))))
+    return [(lo, min(n, lo + step)) for lo in range(0, n, step)]

@@ -1,0 +1,228 @@
+"""The narrow-band engine (issue 21): the dense `weather`'s voxels bit for bit, the paper's set definitions,
+and work on the bricks near the air only."""
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from core.errors import WeatheringError
+from core.material.field import MaterialField
+from core.material.noise import hash_uniform
+from core.settings import MaterialSource
+from core.volume import morphology as mo
+from core.volume.grid import Grid
+from core.weathering import band
+from core.weathering.band import Bricks, Stack, weather_band
+from core.weathering.minerals import Mineral
+from core.weathering.opening import weather
+
+THREE = [Mineral("hard", 0.0, 0.4, 3.0, 1.0), Mineral("mid", 0.4, 0.75, 4.0, 1.0), Mineral("soft", 0.75, 1.0, 6.0, 1.5)]
+
+
+def blob(shape, seed, sigma=3.0, level=0.5):
+    rng = np.random.default_rng(seed)
+    return ndimage.gaussian_filter(rng.random(shape), sigma) > level
+
+
+def plates(shape):
+    """Thin plates one to three voxels thick, one leaning, and a rod: parts the opening removes or keeps."""
+    a = np.zeros(shape, bool)
+    a[4:-4, 4:-4, 5:6] = True
+    a[4:-4, 10:12, 4:-4] = True
+    a[6:-6, 20:23, 6:-6] = True
+    i, j, k = np.indices(shape)
+    a |= np.abs(i - k - 2) <= 1
+    return a
+
+
+def parts(shape):
+    """Several separate parts: a ball, a box touching the grid's border, a pebble."""
+    i, j, k = np.indices(shape)
+    a = (i - 14) ** 2 + (j - 14) ** 2 + (k - 14) ** 2 <= 100
+    a |= (i >= shape[0] - 12) & (j < 20) & (k >= 3)
+    a |= (i - 8) ** 2 + (j - shape[1] + 8) ** 2 + (k - 30) ** 2 <= 9
+    return a
+
+
+def grains(shape, grain=4, seed=5):
+    i, j, k = np.indices(shape)
+    return hash_uniform(i // grain, j // grain, k // grain, seed=seed).astype(np.float32)
+
+
+SHAPES = {
+    "blob": lambda: blob((45, 38, 41), 1),
+    "blob touching every face": lambda: blob((30, 33, 27), 2, sigma=2.5, level=0.48),
+    "plates": lambda: plates((40, 36, 44)),
+    "parts": lambda: parts((42, 40, 39)),
+    "pebbles": lambda: pebbles((44, 40, 42), 3),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SHAPES))
+@pytest.mark.parametrize("iterations", [1, 2, 3])
+def test_band_gives_the_dense_voxels(name, iterations):
+    a = SHAPES[name]()
+    m = grains(a.shape)
+    for radius in (0.0, 1.5, 3.0, 4.2):
+        for corr in (0.0, 5.0):
+            kw = dict(seed=iterations, iterations=iterations, correlation_length=corr, lattice_origin=(7, -3, 11))
+            dense = weather(a, m, THREE, radius, **kw)
+            stats = {}
+            got = weather_band(a, m, THREE, radius, stats=stats, **kw)
+            assert stats["engine"] == "band"
+            assert np.array_equal(got, dense), (name, radius, corr, int((got ^ dense).sum()))
+
+
+@pytest.mark.parametrize("spread", [0.0, 0.5, 2.0, 4.0])
+def test_band_gives_the_dense_voxels_for_every_spread(spread):
+    a = blob((40, 40, 40), 3)
+    m = grains(a.shape, grain=3)
+    minerals = [Mineral("a", 0.0, 0.5, 2.5, spread), Mineral("b", 0.5, 1.0, 5.5, spread)]
+    for radius in (2.0, 5.0):
+        dense = weather(a, m, minerals, radius, seed=4, iterations=2, correlation_length=3.0)
+        assert np.array_equal(weather_band(a, m, minerals, radius, seed=4, iterations=2, correlation_length=3.0),
+                              dense)
+
+
+def test_band_with_a_material_field_and_its_callbacks():
+    """The job's case: a MaterialField (evaluated point by point in the band), the lattice origin, and the
+    per-iteration callbacks seeing what the dense engine's see."""
+    a = blob((48, 44, 40), 6)
+    grid = Grid((0.3, -0.2, 0.1), 0.05, a.shape)
+    field = MaterialField(grid, MaterialSource(kind="grains", scale=0.2), seed=3)
+    seen = {"dense": [], "band": []}
+    out = {}
+    for key, fn in (("dense", weather), ("band", weather_band)):
+        out[key] = fn(a, field, THREE, 4.0, seed=2, iterations=3, correlation_length=6.0,
+                      lattice_origin=grid.lattice_origin, on_iteration=seen[key].append,
+                      each_step=lambda k, stone, key=key: seen[key].append(int(stone.sum())))
+    assert np.array_equal(out["band"], out["dense"])
+    assert seen["band"] == seen["dense"]
+
+
+def ball_se(radius):
+    """The digital ball as scipy's structure: every offset with |v|² ≤ r²."""
+    n = int(radius)
+    return np.sum(np.square(np.indices((2 * n + 1,) * 3) - n), axis=0) <= mo.radius_squared(radius)
+
+
+def test_band_without_spread_is_the_papers_operator_by_scipy():
+    """Spread 0: erosion_p is the union over minerals of (mineral k) ∩ erosion(A, ball(W_k)), and the result
+    dilation(erosion_p, E) ∩ opening(A, E), each by scipy's binary morphology (outside the array: air)."""
+    a = parts((36, 34, 38)) | plates((36, 34, 38))
+    m = grains(a.shape, grain=5, seed=9)
+    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.0), Mineral("b", 0.5, 1.0, 3.6, 0.0)]
+    radius = 3.0
+    eroded_p = np.zeros_like(a)
+    for mineral in minerals:
+        here = (m >= mineral.lower) & ((m < mineral.upper) | (mineral.upper == 1.0))
+        eroded_p |= here & ndimage.binary_erosion(a, ball_se(mineral.radius), border_value=0)
+    e = ball_se(radius)
+    expected = ndimage.binary_dilation(eroded_p, e) & ndimage.binary_opening(a, e, border_value=0)
+    assert np.array_equal(weather_band(a, m, minerals, radius, correlation_length=0.0), expected)
+
+
+def test_band_with_every_mineral_at_the_radius_is_the_opening_by_the_set_definitions():
+    a = blob((30, 28, 26), 8, sigma=2.0)
+    m = grains(a.shape)
+    minerals = [Mineral("a", 0.0, 0.5, 2.0, 0.0), Mineral("b", 0.5, 1.0, 2.0, 0.0)]
+    # radius 2: 33 offsets, above the shift limit; the generic path of the set definitions is forced
+    se = mo.ball(2.0)
+    opened = np.zeros_like(a)
+    eroded = np.ones_like(a)
+    for e in se:  # erosion(A, E) = ∩ trans(A; −e), outside the array background
+        shifted = np.zeros_like(a)
+        dst = tuple(slice(max(0, -d), n - max(0, d)) for d, n in zip(e, a.shape))
+        src = tuple(slice(max(0, d), n - max(0, -d)) for d, n in zip(e, a.shape))
+        shifted[dst] = a[src]
+        eroded &= shifted
+    for e in se:  # dilation = ∪ trans(erosion; e)
+        dst = tuple(slice(max(0, d), n - max(0, -d)) for d, n in zip(e, a.shape))
+        src = tuple(slice(max(0, -d), n - max(0, d)) for d, n in zip(e, a.shape))
+        opened[dst] |= eroded[src]
+    assert np.array_equal(weather_band(a, m, minerals, 2.0), opened)
+
+
+def pebbles(shape, seed):
+    """Small balls far apart: most bricks hold no stone, so the passes cross air bricks."""
+    rng = np.random.default_rng(seed)
+    i, j, k = np.indices(shape)
+    a = np.zeros(shape, bool)
+    for _ in range(6):
+        c = rng.uniform(4, np.array(shape) - 4)
+        a |= (i - c[0]) ** 2 + (j - c[1]) ** 2 + (k - c[2]) ** 2 <= rng.uniform(2, 6) ** 2
+    return a
+
+
+@pytest.mark.parametrize("limit", [0, 1, 2, 8, 36, 50, 120, 130])
+@pytest.mark.parametrize("kind", ["blob", "pebbles"])
+def test_stack_distance_is_exact_up_to_its_limit(limit, kind):
+    """The separable transform on the bricks a pass works on (``active_bricks``) against scipy's exact one:
+    on every stone brick equal wherever the true squared distance is ≤ limit, limit + 1 elsewhere; air bricks
+    off the stack hold no target."""
+    rng = np.random.default_rng(limit)
+    shape = (37, 45, 30)
+    stone = ndimage.gaussian_filter(rng.random(shape), 2) > 0.45 if kind == "blob" else pebbles(shape, limit)
+    targets = stone & (rng.random(shape) < 0.05)
+    bricks = Bricks(stone)
+    reach = band.bricks_within(int(np.floor(np.sqrt(limit))))
+    coords, with_stone = band.active_bricks(bricks, 10 ** 6, reach)  # every stone brick, the air beside them
+    assert with_stone == int(bricks.has_stone.sum())
+    stack = Stack(bricks, coords)
+    got = stack.distance(stack.gather(targets), limit, air=False, deep=True)[:with_stone]
+    truth = ndimage.distance_transform_edt(~targets) ** 2 if targets.any() else np.full(shape, np.inf)
+    where = np.nonzero(np.ones(got.shape, bool))
+    index = stack.voxel_index(where)
+    inside = np.all([i < n for i, n in zip(index, shape)], axis=0)
+    values = got[where][inside].astype(np.float64)
+    true = np.rint(truth[tuple(i[inside] for i in index)])
+    assert np.array_equal(values, np.where(true <= limit, true, limit + 1))
+
+
+def test_deep_bricks_are_not_worked_on():
+    """A big block: the bricks more than the band's reach from the air are kept without work, so the work
+    follows the surface; the result is still the dense one."""
+    a = np.zeros((96, 96, 96), bool)
+    a[2:94, 2:94, 2:94] = True
+    m = grains(a.shape)
+    stats = {}
+    got = weather_band(a, m, THREE, 4.0, stats=stats, correlation_length=0.0)
+    assert np.array_equal(got, weather(a, m, THREE, 4.0, correlation_length=0.0))
+    # reach: √(7.5²) → 7 voxels and the dilation's 4: three bricks in from the air are active, the 6³ core not
+    assert stats["bricks"] == 12 ** 3
+    assert stats["active"][0] <= 12 ** 3 - 6 ** 3
+
+
+def test_fallbacks_give_the_dense_voxels():
+    """Anisotropy and an intensity below 1 run the dense engine (said in stats)."""
+    a = blob((34, 30, 32), 4)
+    m = grains(a.shape)
+    stats = {}
+    kw = dict(seed=1, anisotropy=2.0, bedding=(0, 0, 1))
+    assert np.array_equal(weather_band(a, m, THREE, 3.0, stats=stats, **kw), weather(a, m, THREE, 3.0, **kw))
+    assert stats["engine"] == "dense"
+    level = np.clip(np.indices(a.shape)[0] / a.shape[0], 0, 1).astype(np.float32)
+    assert np.array_equal(weather_band(a, m, THREE, 3.0, intensity=level), weather(a, m, THREE, 3.0, intensity=level))
+    full = np.ones(a.shape, np.float32)  # intensity 1 everywhere is the plain operator: stays in the band
+    stats = {}
+    assert np.array_equal(weather_band(a, m, THREE, 3.0, intensity=full, stats=stats), weather(a, m, THREE, 3.0))
+    assert stats["engine"] == "band"
+
+
+def test_band_refuses_what_the_dense_engine_refuses():
+    a = blob((20, 20, 20), 5)
+    bad = grains(a.shape) * 2.0  # values up to 2, the table covers [0, 1]
+    for fn in (weather, weather_band):
+        with pytest.raises(WeatheringError, match="covered by no mineral"):
+            fn(a, bad, THREE, 3.0)
+        with pytest.raises(WeatheringError, match="iterations"):
+            fn(a, grains(a.shape), THREE, 3.0, iterations=-1)
+
+
+def test_inputs_are_not_modified_and_empty_volumes_work():
+    a = blob((24, 26, 22), 7)
+    m = grains(a.shape)
+    before = a.copy(), m.copy()
+    weather_band(a, m, THREE, 3.0, iterations=2)
+    assert np.array_equal(a, before[0]) and np.array_equal(m, before[1])
+    empty = np.zeros((17, 9, 12), bool)
+    assert not weather_band(empty, grains(empty.shape), THREE, 3.0).any()
