@@ -82,7 +82,7 @@ def child(resolution: int, engine: str, core_only: bool) -> dict:
     reset_peak()
     start = time.perf_counter()
     cpu = time.process_time()
-    result = weather_mesh(vertices, faces, settings, **({} if engine == "dense" else {"engine": None if engine == "auto" else engine}))
+    result = weather_mesh(vertices, faces, settings, engine=None if engine == "auto" else engine)
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu
     return {"seconds": seconds, "cpu": cpu, "peak": peak(), "vertices": len(result.vertices),

@@ -18,14 +18,20 @@ from .worn_away import worn_away_message
 
 
 def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
-                  bounds, voxel_size: float, point_mask: Optional[np.ndarray] = None) -> WeatheredMesh:
+                  bounds, voxel_size: float, point_mask: Optional[np.ndarray] = None,
+                  engine: Optional[str] = None) -> WeatheredMesh:
     """``weather_mesh`` on the whole grid at once: the world-space mesh (`vertices` float64, `triangles`)
     within `bounds` (``units.face_bounds``) at `voxel_size`, the settings checked; `point_mask` the checked
-    per-vertex mask (``directing.check_point_mask``) or None."""
+    per-vertex mask (``directing.check_point_mask``) or None. engine: 'dense', 'band' or None (automatic,
+    ``plan.weathering_engine``): the band engine weathers on the bricks near the air and measures the
+    distance to the air there only (``band.band_distance``, exact as far as the depth attribute reads it),
+    the same result; ``stats['engine']`` says which ran."""
     from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..volume.morphology import squared_distance_to_background
+    from ..weathering.band import band_distance, weather_band
     from ..weathering.opening import drop_fragments, weather
+    from .plan import depth_limit, weathering_engine
 
     report = progress or (lambda fraction, message: None)
     timings = {}
@@ -45,6 +51,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     # the weathering never grows the stone, so extra background would only cost work.
     occupancy, grid, signed_distance = voxelise.solid(v, t, voxel_size=h)
     step("voxelise", 0.15)
+    engine = weathering_engine(grid.shape, settings, directed=point_mask is not None, engine=engine)
 
     minerals = core_minerals(settings)
     iterations = int(settings.iterations)
@@ -53,8 +60,10 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
         sdf = pool.submit(signed_distance, False)
-        # One distance transform serves the weathering's first erosion and the depth of deep hollows.
-        distance = squared_distance_to_background(occupancy)
+        # One distance transform serves the weathering's first erosion and the depth of deep hollows (the
+        # band engine's as far as those read it).
+        distance = (band_distance(occupancy, depth_limit(settings)) if engine == "band"
+                    else squared_distance_to_background(occupancy))
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
@@ -73,7 +82,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
                                                       f"weathering {done[0] + 1}/{iterations}: material")
 
-            shape = weather(
+            shape = (weather_band if engine == "band" else weather)(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
@@ -87,6 +96,8 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():
+        if engine == "band":  # the message reads the deepest voxel's depth, which the band does not measure
+            distance = squared_distance_to_background(occupancy)
         raise WeatheringError(worn_away_message(settings, sdf, distance))
 
     def finish(shape, fraction):
@@ -120,6 +131,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             "voxels_before": int(occupancy.sum()),
             "voxels_after": int(shape.sum()),
             "timings": dict(timings),
+            "engine": engine,
         }
         return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
                              accessibility=reach, wetness=wet)

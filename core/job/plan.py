@@ -358,3 +358,42 @@ def _triangle_meets_box(tri, lo, hi) -> np.ndarray:
         reach = np.einsum("nj,nj->n", half, np.abs(axis))
         apart |= (proj.min(axis=1) > reach) | (proj.max(axis=1) < -reach)
     return ~apart
+
+
+#: Engines of the weathering in a dense job: the dense reference and issue 21's narrow band.
+ENGINES = ("dense", "band")
+#: From this many voxels (645³) the automatic choice runs the band engine. Measured on the compact stone
+#: (benchmarks/README.md, bench_band.py): the whole job 0.55x the dense one's speed at 256, 0.58x at 384, 0.88x
+#: to 1.39x at 512 (134 M voxels) in two runs on the loaded 2 cores; the dense transforms' cost grows with the grid,
+#: the band's with the surface, so the band is ahead beyond 512 wherever the dense job still fits.
+BAND_FROM = 2**28
+
+
+def band_applies(settings: WeatherSettings, *, directed: bool = False) -> bool:
+    """Whether the band engine can weather this job by itself: the morphological mode with something to
+    erode, a ball (anisotropy 1) and nothing directing it (no painted mask, exposure or runoff, whose blend
+    reads distances beyond the band). Otherwise the band engine would only hand the job to the dense one."""
+    return (settings.mode == "morphological" and float(settings.radius) > 0 and int(settings.iterations) > 0
+            and float(settings.anisotropy) == 1.0 and not directed and float(settings.exposure_strength) <= 0
+            and float(settings.runoff) <= 0)
+
+
+def weathering_engine(grid_shape, settings: WeatherSettings, *, directed: bool = False,
+                      engine: Optional[str] = None) -> str:
+    """'band' or 'dense' for a dense job on `grid_shape`: `engine` when given ('band' still runs dense what
+    it cannot do, see ``band_applies``), else the band from ``BAND_FROM`` voxels where it applies."""
+    if engine is not None and engine not in ENGINES:
+        raise WeatheringError(f"engine must be one of {', '.join(ENGINES)} or None (automatic), got {engine!r}")
+    if not band_applies(settings, directed=directed):
+        return "dense"
+    if engine is not None:
+        return engine
+    return "band" if int(np.prod(grid_shape)) >= BAND_FROM else "dense"
+
+
+def depth_limit(settings: WeatherSettings) -> int:
+    """The squared distance to the air (voxels²) up to which a dense job's depth attribute reads it: a vertex
+    lies at most ``halo_widths``' depth below the original surface, and the reads around it (its cell, the
+    gradient's half steps) reach two voxels more along each axis, so √3·2 < 4 voxels farther."""
+    depth = halo_widths(settings, 1.0)["depth"]
+    return int((depth + 4) ** 2)

@@ -37,7 +37,8 @@ def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] =
 
 
 def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
-                 point_mask=None, executor=None, memory_budget: Optional[int] = None) -> WeatheredMesh:
+                 point_mask=None, executor=None, memory_budget: Optional[int] = None,
+                 engine: Optional[str] = None) -> WeatheredMesh:
     """Voxelise a world-space triangle mesh, weather it, mesh it back with mineral colours and depth.
 
     In tiles (core.job.tiled) when ``settings.tile_size`` says so, or with 0 when the dense job would not
@@ -48,6 +49,9 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     point_mask: (V,) numbers from 0 to 1, one per vertex (a painted vertex group), saying where the stone
     may weather: each surface voxel takes the value at its nearest point of the mesh; None weathers
     everywhere. With ``settings.invert_mask`` it is read as 1 − mask.
+
+    engine: the weathering engine of a dense job, 'dense' (the reference), 'band' (issue 21's narrow band:
+    the same result) or None, automatic (``plan.weathering_engine``); tiles run the dense one in each tile.
     """
     from ..volume.voxelise import grid_for
 
@@ -65,4 +69,5 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     plan = sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
     if plan is not None:
         return weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
-    return weather_dense(v, t, settings, progress, bounds=(lower, upper), voxel_size=h, point_mask=mask)
+    return weather_dense(v, t, settings, progress, bounds=(lower, upper), voxel_size=h, point_mask=mask,
+                         engine=engine)

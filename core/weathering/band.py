@@ -67,8 +67,9 @@ def weather_band(
 ) -> np.ndarray:
     """``opening.weather`` with the same arguments and the same voxels, its passes on the active bricks only
     (see the module's docstring); an intensity below 1 somewhere, or an anisotropy other than 1, runs the dense
-    ``weather`` itself. `distance` is checked and otherwise unused (the band's own distances are cheaper than
-    reading it). stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
+    ``weather`` itself. distance: the squared distance to the air of `shape` exact up to max(r², (W + s)²) at
+    least (``band_distance``, or the dense ``squared_distance_to_background``), read by the first pass
+    instead of measuring it. stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
     grid's bricks) and ``active`` (the bricks each pass worked on)."""
     a = as_volume(shape)
     dense_args = dict(seed=seed, iterations=iterations, correlation_length=correlation_length,
@@ -108,12 +109,32 @@ def weather_band(
     for it in range(iterations):
         if not result.any():
             break  # as the dense engine: no stone left, no more passes (nor their callbacks)
-        stats["active"].append(_band_pass(result, values_at, table, r2, int(seed), it, correlation_length, origin))
+        stats["active"].append(_band_pass(result, values_at, table, r2, int(seed), it, correlation_length, origin,
+                                          distance if it == 0 else None))
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:
             each_step(it + 1, result)
     return result
+
+
+def band_distance(shape, limit: int) -> np.ndarray:
+    """float32 squared distance of each stone voxel to the air (the array's border counting as air), as
+    ``morphology.squared_distance_to_background`` gives it, exact wherever it is ≤ `limit`; limit + 1 on every
+    stone voxel farther in; 0 on the air. Worked out on the bricks of stone within reach of the air only (the
+    deep stone is filled, never measured): what the band engine's first pass and a job's depth attribute read."""
+    a = as_volume(shape)
+    limit = int(limit)
+    out = np.where(a, np.float32(limit + 1), np.float32(0.0))
+    if not a.any():
+        return out
+    bricks = Bricks(a)
+    reach = int(np.floor(np.sqrt(limit)))
+    coords, _ = active_bricks(bricks, bricks_within(reach), 0)
+    if len(coords):
+        stack = Stack(bricks, coords)
+        stack.scatter(out, stack.distance(~stack.gather(a), limit, air=True, deep=False).astype(np.float32))
+    return out
 
 
 class Bricks:
@@ -160,9 +181,10 @@ def _runs(a: np.ndarray, axis: int, op) -> np.ndarray:
 
 
 def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, iteration: int, corr: float,
-               origin) -> int:
+               origin, distance=None) -> int:
     """One pass of the operator on `result`, in place: the active bricks weathered, the rest as they are;
-    how many bricks were active."""
+    how many bricks were active. distance: the squared distance to the air of `result`, exact up to the
+    pass's largest threshold at least (``band_distance``), read instead of measured."""
     r_lo, r_hi = table.reach()
     # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
     t = int(np.floor(max(float(r2), r_hi * r_hi)))
@@ -177,7 +199,12 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
 
     # d²: the distance of each stone voxel to the air (0 on air), exact up to reach_d
     d2 = np.zeros(stone.shape, _distance_dtype(t))
-    d2[:with_stone] = Stack(bricks, coords[:with_stone]).distance(~stone[:with_stone], t, air=True, deep=False)
+    if distance is not None:
+        # clipped where it exceeds t, as the measured one is: every threshold is ≤ t
+        d2[:with_stone] = np.minimum(Stack(bricks, coords[:with_stone]).gather(np.asarray(distance, np.float32)),
+                                     np.float32(t + 1))
+    else:
+        d2[:with_stone] = Stack(bricks, coords[:with_stone]).distance(~stone[:with_stone], t, air=True, deep=False)
     eroded = d2 > r2
     kept = d2 > r_hi * r_hi
     band = (d2 > r_lo * r_lo) & ~kept
@@ -243,8 +270,8 @@ class Stack:
         return out
 
     def gather(self, volume: np.ndarray) -> np.ndarray:
-        """The stack's voxels of `volume` (bool), False beyond the grid."""
-        out = np.zeros((self.count, BRICK, BRICK, BRICK), bool)
+        """The stack's voxels of `volume`, 0 (False) beyond the grid."""
+        out = np.zeros((self.count, BRICK, BRICK, BRICK), volume.dtype)
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
@@ -311,12 +338,18 @@ class Stack:
         zero, far = dtype(0), dtype(limit + 1)
         g = np.where(targets, zero, far)
         values = (far if not air else zero, far if not deep else zero)
-        for axis in range(3):
-            g = self._pass(g, axis, reach, values, far)
-        return g
+        g = self._pass(g, 0, reach, values, far)
+        g = self._pass(g, 1, reach, values, far)
+        # along the bricks' last axis the slices would be 8 contiguous voxels: numpy runs far faster on
+        # the brick transposed, the pass then slicing its first axis
+        g = np.ascontiguousarray(np.swapaxes(g, 1, 3))
+        g = self._pass(g, 2, reach, values, far, dim=1)
+        return np.ascontiguousarray(np.swapaxes(g, 1, 3))
 
-    def _pass(self, g: np.ndarray, axis: int, reach: int, values, far) -> np.ndarray:
-        """min(far, min over |s| ≤ reach of g(x + s·e_axis) + s²): the separable transform's 1-D step."""
+    def _pass(self, g: np.ndarray, axis: int, reach: int, values, far, dim=None) -> np.ndarray:
+        """min(far, min over |s| ≤ reach of g(x + s·e_axis) + s²): the separable transform's 1-D step, the
+        bricks' `axis` being the stack's dimension `dim` (axis + 1 unless transposed)."""
+        dim = axis + 1 if dim is None else dim
         if reach == 0:
             return g
         steps = bricks_within(reach)
@@ -328,12 +361,12 @@ class Stack:
         dtype = g.dtype.type
 
         def along(start, stop):
-            return (slice(None),) * (axis + 1) + (slice(start, stop),)
+            return (slice(None),) * dim + (slice(start, stop),)
 
         def part(bounds):
             lo, hi = bounds
             shape = [hi - lo, BRICK, BRICK, BRICK]
-            shape[axis + 1] = width
+            shape[dim] = width
             line = np.empty(shape, g.dtype)
             for k in range(2 * steps + 1):
                 s = nbr[k, lo:hi]
@@ -345,10 +378,11 @@ class Stack:
             res = line[along(centre, centre + BRICK)].copy()
             tmp = np.empty_like(res)
             for d in range(1, reach + 1):
-                d2 = dtype(d * d)
-                for sign in (-1, 1):
-                    np.add(line[along(centre + sign * d, centre + sign * d + BRICK)], d2, out=tmp)
-                    np.minimum(res, tmp, out=res)
+                # both sides at once: they share d²
+                np.minimum(line[along(centre - d, centre - d + BRICK)], line[along(centre + d, centre + d + BRICK)],
+                           out=tmp)
+                np.add(tmp, dtype(d * d), out=tmp)
+                np.minimum(res, tmp, out=res)
             np.minimum(res, far, out=res)
             out[lo:hi] = res
 

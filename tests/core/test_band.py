@@ -226,3 +226,81 @@ def test_inputs_are_not_modified_and_empty_volumes_work():
     assert np.array_equal(a, before[0]) and np.array_equal(m, before[1])
     empty = np.zeros((17, 9, 12), bool)
     assert not weather_band(empty, grains(empty.shape), THREE, 3.0).any()
+
+
+def lumpy_stone(subdivisions=4):
+    """A closed lumpy stone: an icosphere moved along its radius by smooth noise (bench_band's, smaller)."""
+    import trimesh
+
+    from core.material.noise import value_noise
+
+    m = trimesh.creation.icosphere(subdivisions, 1.0)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    bump = 0.06 * value_noise((v + 2.0) * 4.0, 1.0, seed=3) + 0.02 * value_noise((v + 2.0) * 4.0, 0.35, seed=4)
+    return v * (1.0 + bump.astype(np.float64))[:, None], np.asarray(m.faces)
+
+
+JOBS = {
+    "defaults at radius 6": dict(resolution=90, radius=6.0),
+    "three iterations, the aging sequence": dict(resolution=80, radius=3.0, iterations=3, keep_steps=True),
+    "strata, smoothing 2, accessibility": dict(resolution=84, radius=4.0, smoothing=2.0, accessibility=True,
+                                              material="strata"),
+    "small radius, two iterations, fragments dropped": dict(resolution=100, radius=1.5, iterations=2,
+                                                            drop_fragments=0.2),
+}
+
+
+@pytest.mark.parametrize("name", sorted(JOBS))
+def test_the_job_on_the_band_engine_gives_the_dense_result(name):
+    """The whole job (voxelise, weather, mesh, attributes; each step of an aging sequence) is the same with
+    either engine, vertices to the depth attribute, bit for bit."""
+    from core.job.run import weather_mesh
+    from core.settings import WeatherSettings
+
+    options = dict(JOBS[name])
+    kind = options.pop("material", None)
+    if kind:
+        options["material"] = MaterialSource(kind=kind, scale=0.15)
+    v, f = lumpy_stone()
+    settings = WeatherSettings(**options)
+    dense = weather_mesh(v, f, settings, engine="dense")
+    got = weather_mesh(v, f, settings, engine="band")
+    assert dense.stats["engine"] == "dense" and got.stats["engine"] == "band"
+    for a, b in zip((dense,) + tuple(dense.steps), (got,) + tuple(got.steps)):
+        for field in ("vertices", "faces", "mineral_index", "colours", "depth", "accessibility"):
+            x, y = getattr(a, field), getattr(b, field)
+            assert (x is None and y is None) or np.array_equal(x, y), field
+    assert len(got.steps) == len(dense.steps)
+    assert got.stats["voxels_after"] == dense.stats["voxels_after"]
+
+
+def test_band_distance_is_the_distance_to_the_air_up_to_its_limit():
+    from core.weathering.band import band_distance
+
+    a = parts((40, 36, 44)) | blob((40, 36, 44), 11, level=0.55)
+    exact = mo.squared_distance_to_background(a)
+    for limit in (3, 50, 200, 500):
+        got = band_distance(a, limit)
+        near = exact <= limit
+        assert np.array_equal(got[near], exact[near])
+        assert (got[~near] > limit).all()
+
+
+def test_the_automatic_engine_and_its_refusals():
+    """Automatic: the band from BAND_FROM voxels where it weathers alone; dense below it and for what it would
+    hand back (a mask, exposure, runoff, an ellipsoid, tafoni, nothing to erode). An unknown engine is refused."""
+    from core.job import plan
+    from core.settings import WeatherSettings
+
+    big, small = (plan.BAND_FROM, 1, 1), (64, 64, 64)
+    plain = WeatherSettings(radius=4.0)
+    assert plan.weathering_engine(big, plain) == "band"
+    assert plan.weathering_engine(small, plain) == "dense"
+    assert plan.weathering_engine(small, plain, engine="band") == "band"
+    assert plan.weathering_engine(big, plain, engine="dense") == "dense"
+    assert plan.weathering_engine(big, plain, directed=True) == "dense"
+    for other in (dict(anisotropy=2.0), dict(exposure_strength=0.5), dict(runoff=0.5), dict(mode="spheroidal"),
+                  dict(radius=0.0), dict(iterations=0)):
+        assert plan.weathering_engine(big, WeatherSettings(**{"radius": 4.0, **other}), engine="band") == "dense"
+    with pytest.raises(WeatheringError, match="engine must be one of"):
+        plan.weathering_engine(small, plain, engine="sparse")

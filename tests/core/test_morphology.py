@@ -180,8 +180,10 @@ def test_dilate_ball_near_is_exact_on_the_voxels_it_was_made_for(seed, radius, b
     r2 = mo.radius_squared(radius)
     near = mo.near_blocks(stone, int(np.floor(np.sqrt(r2))), block)
     # scipy's dilation with the ball as its structure: an implementation independent of ours
-    ball = np.zeros((2 * int(radius) + 1,) * 3, bool)
-    ball[tuple((mo.ball(radius) + int(radius)).T)] = True
+    # (its reach is ⌊√r²⌋, which a radius a hair under a whole number rounds up to: not int(radius))
+    reach = int(np.floor(np.sqrt(r2)))
+    ball = np.zeros((2 * reach + 1,) * 3, bool)
+    ball[tuple((mo.ball(radius) + reach).T)] = True
     expected = ndimage.binary_dilation(b, structure=ball) if b.any() else np.zeros_like(b)
     got = mo.dilate_ball(b, r2, near=near)
     assert np.array_equal(got & stone, expected & stone)
