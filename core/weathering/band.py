@@ -45,6 +45,8 @@ from .opening import check_material, check_parameters, epsilon_at, weather
 BRICK = 8
 #: Bricks per task of a pass (about 1 M voxels: long enough array operations to run outside the GIL).
 _CHUNK = 2048
+#: Band voxels whose material and ε are evaluated at once.
+_BAND_VOXELS = 1 << 20
 
 
 def weather_band(
@@ -208,14 +210,19 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
     eroded = d2 > r2
     kept = d2 > r_hi * r_hi
     band = (d2 > r_lo * r_lo) & ~kept
-    where = np.nonzero(band)
-    if where[0].size:
+    flat = np.flatnonzero(band)
+    del band
+
+    def decide(bounds):
+        # in runs of _BAND_VOXELS: the material's and the noise's temporaries are many times the voxels'
+        where = np.unravel_index(flat[bounds[0]:bounds[1]], kept.shape)
         index = stack.voxel_index(where)
         pos = table.positions(values_at(index))
         eps = epsilon_at(index, seed, iteration, corr, origin)
         radius = table.radius[pos] + table.spread[pos] * eps
         kept[where] = d2[where] > np.square(np.maximum(radius, 0.0))
-    del d2, band
+
+    map_threads(decide, [(lo, min(flat.size, lo + _BAND_VOXELS)) for lo in range(0, flat.size, _BAND_VOXELS)])
     # the dilations: within r of a voxel of each erosion (deep bricks are all eroded, air bricks none)
     out = stone
     for eroded_set in (eroded, kept):
