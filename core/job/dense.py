@@ -67,6 +67,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
+        band_stats = {}
         intensity = directing_intensity(occupancy, distance, grid, v, t, point_mask, settings) if weathers else None
         if weathers and not morphological:
             shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
@@ -82,13 +83,14 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             material_field.on_slab = lambda f: report(0.15 + 0.6 * (done[0] + 0.5 * f) / iterations,
                                                       f"weathering {done[0] + 1}/{iterations}: material")
 
+            engine_options = {"stats": band_stats} if engine == "band" else {}
             shape = (weather_band if engine == "band" else weather)(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
                 lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
                 intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
-                if settings.keep_steps else None)
+                if settings.keep_steps else None, **engine_options)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
@@ -133,6 +135,8 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             "timings": dict(timings),
             "engine": engine,
         }
+        if band_stats:  # the grid's bricks and those each pass worked on
+            stats["band"] = {"bricks": band_stats["bricks"], "active": list(band_stats["active"])}
         return WeatheredMesh(verts, faces, index, colours, depth, tuple(m.name for m in settings.minerals), stats,
                              accessibility=reach, wetness=wet)
 

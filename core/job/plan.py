@@ -365,7 +365,7 @@ ENGINES = ("dense", "band")
 #: From this many voxels (512³) the automatic choice runs the band engine. Measured on the compact stone
 #: (benchmarks/README.md, bench_band.py, the 2 cores at load 4-8): the whole job 0.55x the dense one's speed at
 #: 256 and 0.58x at 384 across; at 512 (134.4 M voxels) 1.16x and 1.39x (0.88x before the band's passes took the
-#: last axis transposed), and 2.5x for the weathering alone at 1024; the dense transforms' cost grows with the
+#: last axis transposed), and 2.95x for the weathering alone at 1024; the dense transforms' cost grows with the
 #: grid, the band's with the surface.
 BAND_FROM = 2**27
 

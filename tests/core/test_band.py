@@ -266,6 +266,8 @@ def test_the_job_on_the_band_engine_gives_the_dense_result(name):
     dense = weather_mesh(v, f, settings, engine="dense")
     got = weather_mesh(v, f, settings, engine="band")
     assert dense.stats["engine"] == "dense" and got.stats["engine"] == "band"
+    assert "band" not in dense.stats and len(got.stats["band"]["active"]) == settings.iterations
+    assert 0 < max(got.stats["band"]["active"]) <= got.stats["band"]["bricks"]
     for a, b in zip((dense,) + tuple(dense.steps), (got,) + tuple(got.steps)):
         for field in ("vertices", "faces", "mineral_index", "colours", "depth", "accessibility"):
             x, y = getattr(a, field), getattr(b, field)
