@@ -8,6 +8,9 @@ Scene: factory startup, the cube deleted, Suzanne with a Subdivision Surface mod
 so the operator and the node setup get the identical mesh. For N in (120, 230) (or ``--sizes``): voxel
 size h = longest bounding-box extent / N, r = 6 voxels (6 h in world units).
 
+``--mesh stone``: issue 21's compact stone (``bench_band.stone``: trimesh's icosphere, 5 subdivisions, 20 480
+faces, displaced by smooth noise), closed, so both sides weather the same solid.
+
 ``--mesh closed``: the same Suzanne, then a Remesh modifier (mode Voxel, voxel size 0.01) applied, which
 makes it watertight (151 816 faces, volume 2.0076); both sides get that mesh. It exists because Suzanne
 (``--mesh suzanne``, the default, which the published figures use) is not watertight: its eyes are
@@ -24,7 +27,8 @@ at 300 it works). On the closed mesh it works at 512 (564 930 faces, volume 2.00
   time), so it is the target; band 16 is timed once per N for information (not with ``--quick``, which
   with ``--sizes`` drops only that run, about twice the band-8 one). A node result with no faces, or with
   less than half the original's volume, is not an opening of the mesh: the script says the baseline is
-  invalid at that size, and the ratio is reported as "baseline invalid", not PASS or MISS.
+  invalid at that size, and the ratio is reported as "baseline invalid", not PASS or MISS. ``--band`` goes
+  down to r + 1 = 7 voxels, the narrowest band an offset by −r works in (issue 21 times the peer there).
 * Operator: ``bpy.ops.object.weather_stone(resolution=N, radius=6, iterations=1, keep_original=True,
   target_faces=0)`` on Suzanne selected and active, timed end to end (reading the evaluated mesh,
   voxelise, material, weather, meshing, attributes, building the new object and its material). When the
@@ -81,6 +85,7 @@ VALID_VOLUME = 0.5  # a node result below this fraction of the original's volume
 MESHES = {
     "suzanne": "Suzanne, Subdivision Surface levels 2 applied",
     "closed": f"Suzanne, Subdivision Surface levels 2 applied, then Remesh (voxel, size {REMESH_VOXEL:g}) applied",
+    "stone": "the compact stone: a displaced icosphere, 20 480 faces (bench_band.stone, issue 21)",
 }
 GIB = 2.0 ** 30
 
@@ -168,6 +173,18 @@ def build_scene(mesh_kind: str = "suzanne"):
     enable_extension()
     for obj in list(bpy.data.objects):
         bpy.data.objects.remove(obj)
+    if mesh_kind == "stone":
+        from benchmarks.bench_band import stone
+
+        v, f = stone()
+        mesh = bpy.data.meshes.new("Stone")
+        mesh.from_pydata(v.tolist(), [], f.tolist())
+        mesh.update()
+        obj = bpy.data.objects.new("Stone", mesh)
+        bpy.context.scene.collection.objects.link(obj)
+        bpy.context.view_layer.objects.active = obj
+        bpy.context.view_layer.update()
+        return obj
     bpy.ops.mesh.primitive_monkey_add()
     suzanne = bpy.context.active_object
     modifier = suzanne.modifiers.new("Subdivision", 'SUBSURF')
@@ -465,7 +482,7 @@ def main(argv=None):
           f"volume {src_volume:.4f}, longest extent {extent:.4f}; watertight: "
           f"{'yes' if watertight(suzanne.data) else 'no'}")
 
-    band = max(args.band, RADIUS_VOXELS + 2)  # the offset must stay inside the band
+    band = max(args.band, RADIUS_VOXELS + 1)  # the offset must stay inside the band: r + 1 is the narrowest that works
     if args.isolate:
         print(f"warm-up: inside each child process at N = {WARM}, before its timed run (the first-call costs are "
               "not timed); peak RSS: the child's VmHWM over the timed run, reset just before it")

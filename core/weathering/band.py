@@ -6,26 +6,28 @@ distance to the air, the array's border counting as air) lies in the plain erosi
 both dilations: it is kept whatever its neighbours. Only the inner band, d² ≤ T, needs an answer, and that
 answer reads the erosions within r of it, which read d² within their own reach. So a pass works on 8³ bricks:
 
-* a brick is *air* (no stone), *deep* (stone only, every voxel farther than √T + r along some axis from any
-  air: kept untouched, never read but as "all eroded") or *active* (the rest: the band, the stone within r of
-  it, and every brick holding both stone and air). Bricks are classified from per-brick any/all reductions
-  and a chessboard distance on the brick grid, so the classification costs a pass over the grid at a 512th
-  of its size plus the reductions.
+* a brick is *air* (no stone), *deep* (stone only, its chessboard distance in bricks to a brick holding air
+  more than the reach of √T and r: every voxel farther than √T + r along some axis from any air, kept
+  untouched, read only as "all eroded") or *active*: the stone bricks within that reach (the band, the stone
+  within r of it, every brick holding both stone and air) and the air bricks within r of them, which a
+  dilation's separable passes cross (``active_bricks``). Bricks are classified from per-brick any/all
+  reductions and a chessboard distance on the brick grid, a 512th of the grid's size.
 * on the active bricks only (a stack of 8³ blocks), each distance is a separable transform clipped at its
-  reach H (the distance to the nearest target voxel within H voxels along every axis, exact wherever the true
-  distance is ≤ H, and > H² elsewhere, which is all a threshold ≤ H² needs): three 1-D passes, each reading
-  the bricks beside it along its axis, deep and air bricks giving their constant values. Squared distances
-  between voxels are integers, so the float32 sums and comparisons are exact, as the dense transform's are.
+  limit L (the squared distance to the nearest target voxel, exact wherever it is ≤ L, L + 1 elsewhere, which
+  is all a threshold ≤ L needs): three 1-D passes of reach ⌊√L⌋, each reading the bricks beside it along its
+  axis, deep and air bricks giving their constant values. Squared distances between voxels are integers, so
+  the small-integer sums (uint8 up to L = 127, else uint16) and the comparisons are exact, as the dense
+  transform's float32 ones are.
 * erosion_p reads the material and ε only at the band's voxels (``MaterialField.at``, ``opening.epsilon_at``:
-  the values the dense pass reads there), so it costs what the dense pass's band costs.
+  the values the dense pass reads there), in runs of a million voxels on every thread.
 
 Work and memory of a pass follow the active bricks (about the band), not the grid; the input and the result
 are still whole arrays (the job's voxeliser and mesher are dense), and the classification reads the grid.
 
-Cases that fall back to the dense ``weather`` (the same voxels, the dense cost): an intensity (a painted mask
-or the exposure; their blend reads distances far beyond the band) and an anisotropic structuring element (the
-ellipsoid's q is not an integer, so matching the dense transform's float32 rounding would need its order of
-operations).
+Cases that fall back to the dense ``weather`` (the same voxels, the dense cost): an intensity below 1 anywhere
+(a painted mask, the exposure, the runoff; their blend reads distances far beyond the band) and an anisotropic
+structuring element (the ellipsoid's q is not an integer, so matching the dense transform's float32 rounding
+would need its order of operations). Pure numpy: no compiled kernel yet.
 """
 from __future__ import annotations
 
