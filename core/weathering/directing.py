@@ -2,6 +2,7 @@
 where on the surface each voxel reads it (the plain opening, the masked opening and tafoni read it alike)."""
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Optional
 
 import numpy as np
@@ -137,17 +138,31 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
     if (strength > 0 or runoff > 0) and level.max() > 0:
         from .exposure import directional_exposure
 
-        exposure = directional_exposure(occupancy, settings.exposure_direction)
+        if runoff > 0:
+            # The water's routes need only the stone: they are made while the exposure (the rain) is.
+            with ThreadPoolExecutor(1) as pool:
+                rain = pool.submit(directional_exposure, occupancy, settings.exposure_direction)
+                flow = _runoff_flow(occupancy, distance, rain.result)
+            exposure = rain.result()
+        else:
+            exposure = directional_exposure(occupancy, settings.exposure_direction)
     if strength > 0 and level.max() > 0:
         level *= np.float32(1.0 - strength) + np.float32(strength) * exposure.reshape(-1)[surface]
     if runoff > 0 and level.max() > 0:
-        from .runoff import RILL_SPREAD, runoff_factor, runoff_wetness, surface_flow
+        from .runoff import runoff_factor, runoff_wetness
 
         # the rain is the exposure, then runs; the weathering grows with the water each voxel carries
-        flow = surface_flow(occupancy, rain=exposure, distance=distance, spread=RILL_SPREAD)
         # the water runs on the voxels a face from the air, all among these: their wetness is the volume's
         wet = runoff_wetness(flow.reshape(-1)[surface])
         level *= runoff_factor(wet, runoff)
     intensity = np.zeros(occupancy.shape, np.float32)
     intensity.reshape(-1)[surface] = np.clip(level, 0.0, 1.0)
     return intensity
+
+
+def _runoff_flow(occupancy, distance, rain):
+    """The flow the runoff reads: `rain` (a callable giving the exposure) run down the stone and spread over
+    the width running water wears."""
+    from .runoff import RILL_SPREAD, surface_flow
+
+    return surface_flow(occupancy, rain=rain, distance=distance, spread=RILL_SPREAD)

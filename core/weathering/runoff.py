@@ -35,7 +35,7 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy import ndimage, sparse
+from scipy import ndimage
 
 from ..errors import WeatheringError, finite_number
 from ..parallel import THREADS, map_threads
@@ -70,7 +70,8 @@ def surface_voxels(shape) -> np.ndarray:
 
 def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=None, spread: float = 0.0) -> np.ndarray:
     """float32 volume: the water each surface voxel carries (its own rain plus all that runs into it), 0 off
-    the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels), or
+    the surface. rain: the water landing per voxel (a volume of A's shape, read on the surface voxels; or a
+    callable giving it, called once the routes are made, so that the caller can compute it meanwhile), or
     None for the exposure to rain coming from `rain_direction` (``directional_exposure``). distance:
     ``squared_distance_to_background(shape)`` if the caller has it (its 1s are the surface voxels).
     spread: σ (voxels) over which the flow is then averaged on the surface (0: not), the width running
@@ -85,7 +86,7 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
         from .exposure import directional_exposure
 
         rain = directional_exposure(a, rain_direction)
-    elif np.shape(rain) != a.shape:
+    if not callable(rain) and np.shape(rain) != a.shape:
         raise WeatheringError(f"the rain volume's shape {np.shape(rain)} differs from the shape volume's {a.shape}")
     if distance is None:
         surf = surface_voxels(a)
@@ -95,17 +96,26 @@ def surface_flow(shape, *, rain=None, rain_direction=(0.0, 0.0, 1.0), distance=N
         surf = a & (np.asarray(distance) == 1)  # nearest air a face away (the border counts as air)
     where = np.flatnonzero(surf)
     del surf
-    total = _flow(a, np.asarray(rain).reshape(-1)[where], where, passes=int(round(2 * float(spread) ** 2)))
-    out.reshape(-1)[where] = total
+    def rain_at():
+        volume = rain() if callable(rain) else rain
+        if np.shape(volume) != a.shape:
+            raise WeatheringError(f"the rain volume's shape {np.shape(volume)} differs from the shape volume's "
+                                  f"{a.shape}")
+        return np.asarray(volume).reshape(-1)[where]
+
+    total = _flow(a, rain_at, where, passes=int(round(2 * float(spread) ** 2)), lookup=out.view(np.int32))
+    out.reshape(-1)[where] = total  # the lookup's only non-zero entries
     return out
 
 
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 
 
-def _flow(occ, rain, where, passes=0):
-    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain; then
-    `passes` passes of the surface's binomial average (``surface_flow``'s spread)."""
+def _flow(occ, rain, where, passes=0, lookup=None):
+    """The water carried by the surface voxels at the (sorted) flat indices `where`, given their rain (a
+    callable giving it there, asked for once the routes are made); then
+    `passes` passes of the surface's binomial average (``surface_flow``'s spread). lookup: an int32 volume
+    of occ's shape, all 0, to work in (``surface_flow`` lends its output); left 0 but at `where`."""
     shape = occ.shape
     n = where.size
     idx = np.unravel_index(where, shape)
@@ -118,39 +128,57 @@ def _flow(occ, rain, where, passes=0):
 
     # Downhill: the steepest lower neighbours, ties shared. A neighbour with air below takes water only
     # from straight above (it is on an underside). Neighbours are found among the sorted surface indices.
-    valid = np.zeros((n, len(_OFFSETS)), bool)
-    near = np.zeros((n, len(_OFFSETS)), bool) if passes else None
-    target = np.zeros((n, len(_OFFSETS)), np.int64)
+    # one row per offset, each contiguous
+    valid = np.zeros((len(_OFFSETS), n), bool)
+    near = np.zeros((len(_OFFSETS), n), bool) if passes else None
+    target = np.zeros((len(_OFFSETS), n), np.int64)
+    # each surface voxel's place among `where` + 1 (0: not on the surface), a volume's worth of int32: one
+    # gather a neighbour instead of a binary search
+    number = np.zeros(flat.size, np.int32) if lookup is None else lookup.reshape(-1)
+    number[where] = np.arange(1, n + 1, dtype=np.int32)
+    border = any(int(x.min()) == 0 or int(x.max()) == m - 1 for x, m in zip(idx, shape))
     for c, off in enumerate(_OFFSETS):
-        inside = np.ones(n, bool)
-        for axis in range(3):
-            if off[axis] < 0:
-                inside &= idx[axis] > 0
-            elif off[axis] > 0:
-                inside &= idx[axis] < shape[axis] - 1
-        key = where + int(off @ stride)
-        pos = np.minimum(np.searchsorted(where, key), n - 1)
-        found = inside & (where[pos] == key)
+        if border:
+            inside = np.ones(n, bool)
+            for axis in range(3):
+                if off[axis] < 0:
+                    inside &= idx[axis] > 0
+                elif off[axis] > 0:
+                    inside &= idx[axis] < shape[axis] - 1
+            pos = number[np.where(inside, where + int(off @ stride), 0)].astype(np.int64) - 1
+            found = inside & (pos >= 0)
+        else:
+            pos = number[where + int(off @ stride)].astype(np.int64) - 1
+            found = pos >= 0
+        pos[~found] = 0
         if passes:
-            near[:, c] = found
+            near[c] = found
         ok = found & ~drips
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
             ok &= ~drips[pos]
-        valid[:, c] = ok
-        target[:, c] = pos
-    height = _fill(height, valid, target, drips)
-    slope = np.full((n, len(_OFFSETS)), -np.inf, np.float32)
-    for c, off in enumerate(_OFFSETS):
-        drop = height - height[target[:, c]]
-        ok = valid[:, c] & (drop > 0)
-        slope[ok, c] = drop[ok] / np.float32(np.linalg.norm(off))
-    del valid
-    best = slope.max(axis=1)
+        valid[c] = ok
+        target[c] = pos
+    # the routes a voxel may pass water along, grouped by that voxel
+    cols, rows = np.nonzero(valid)
+    order = np.argsort(rows, kind="stable")
+    rows, cols = rows[order], cols[order]
+    down = target[cols, rows]
+    del order
+    height = _fill(height, rows, down, drips)
+    length = np.linalg.norm(_OFFSETS, axis=1).astype(np.float32)
+    drop = height[rows] - height[down]
+    keep = drop > 0
+    rows, cols, down = rows[keep], cols[keep], down[keep]
+    slope = np.full((len(_OFFSETS), n), -np.inf, np.float32)
+    slope[cols, rows] = drop[keep] / length[cols]
+    del valid, drop, keep
+    best = slope.max(axis=0)
     runs = np.isfinite(best) & ~drips
-    chosen = (slope >= (best * np.float32(1 - _TIE))[:, None]) & np.isfinite(slope) & runs[:, None]
-    count = chosen.sum(axis=1)
-    src, col = np.nonzero(chosen)
-    rows, cols, weights = [target[src, col]], [src], [1.0 / count[src]]
+    # the routes as steep as the steepest (ties shared); `rows` is sorted, so the edges stay grouped by voxel
+    chosen = (slope[cols, rows] >= best[rows] * np.float32(1 - _TIE)) & runs[rows]
+    src, down = rows[chosen], down[chosen]
+    count = np.bincount(src, minlength=n)
+    rows, cols, weights = [down], [src], [1.0 / count[src]]
     del slope, chosen
 
     # Off a lip: down the column onto the first stone below, if any (the voxel there has air above: it is
@@ -163,58 +191,90 @@ def _flow(occ, rain, where, passes=0):
         hit = below.any(axis=1)
         land = shape[2] - 1 - np.argmax(below[:, ::-1], axis=1)
         key = i[hit] * stride[0] + j[hit] * stride[1] + land[hit]
-        pos = np.minimum(np.searchsorted(where, key), n - 1)
-        found = where[pos] == key
+        pos = number[key].astype(np.int64) - 1
+        found = pos >= 0
         rows.append(pos[found])
         cols.append(dripping[hit][found])
         weights.append(np.ones(int(found.sum())))
-    route = sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-
-    moving = np.asarray(rain, np.float64)
-    total = moving.copy()
-    # Every route goes down, so the water is gone after at most as many passes as there are surface
-    # voxels; in practice a few times the stone's height.
-    for _ in range(n):
-        moving = route @ moving
-        if not moving.any():
-            break
-        total += moving
-    del route
+    total = _accumulate(np.concatenate(cols), np.concatenate(rows), np.concatenate(weights),
+                        np.asarray(rain(), np.float64))
     weight = np.float64(2.0) ** (3 - np.abs(_OFFSETS).sum(axis=1))  # [1, 2, 1] along each axis, the centre 8
     for _ in range(passes):
         num = 8.0 * total
         den = np.full(n, 8.0)
         for c in range(len(_OFFSETS)):
-            num += weight[c] * np.where(near[:, c], total[target[:, c]], 0.0)
-            den += weight[c] * near[:, c]
+            num += weight[c] * np.where(near[c], total[target[c]], 0.0)
+            den += weight[c] * near[c]
         total = num / den
     return total.astype(np.float32)
 
 
-def _fill(height, valid, target, outlets):
+def _accumulate(src, dst, share, rain):
+    """Each node's rain plus all the water routed into it along the edges src → dst (each passing `share` of
+    what src carries), the graph being acyclic (every route goes down). One sweep in topological order:
+    a node passes its water on once everything upstream of it has arrived, so each edge is visited once,
+    level by level (the sources first), instead of routing the whole surface's water again until none moves."""
+    n = rain.size
+    total = rain.copy()
+    order = np.argsort(src, kind="stable")
+    src, dst, share = src[order], dst[order], share[order]
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=start[1:])
+    waiting = np.bincount(dst, minlength=n)  # edges still to arrive at each node
+    front = np.flatnonzero(waiting == 0)
+    while front.size:
+        count = start[front + 1] - start[front]
+        front = front[count > 0]
+        count = count[count > 0]
+        if not front.size:
+            break
+        # the edges leaving the front, gathered as consecutive runs
+        first = np.repeat(start[front] - np.cumsum(count) + count, count)
+        edges = first + np.arange(first.size)
+        to = dst[edges]
+        np.add.at(total, to, total[src[edges]] * share[edges])
+        np.subtract.at(waiting, to, 1)
+        front = np.unique(to[waiting[to] == 0])
+    return total
+
+
+def _fill(height, rows, down, outlets):
     """The heights with every hollow filled to the level where its water spills over (Planchon and Darboux's
     depression filling on the surface graph): the least W ≥ height with W = height at the outlets (the
     drips) and, elsewhere, W ≥ W(lowest neighbour it may pass water to) + a small step. Water that runs into
     a hollow fills it and leaves over its lowest rim, instead of stopping there; where the surface already
-    descends (by more than the step) W is the height itself. Settled from the outlets uphill, updating only
-    the voxels next to those that changed, so a stone without hollows costs about one pass over its
-    surface; the fixed point is unique, so the result does not depend on the order."""
+    descends (by more than the step) W is the height itself. rows → down: the routes a voxel may pass water
+    along, sorted by rows. Settled from the outlets uphill, updating only the voxels next to those that
+    changed, so a stone without hollows costs about one pass over its surface; the fixed point is unique,
+    so the result does not depend on the order."""
     n = height.size
     filled = np.where(outlets, height, np.inf)
-    rows, cols = np.nonzero(valid)
-    # who may pass water to each voxel: reached when that voxel's level changes
-    upstream = sparse.csr_matrix((np.ones(rows.size, bool), (target[rows, cols], rows)), shape=(n, n))
-    del rows, cols
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=start[1:])
+    # who may pass water to each voxel (reached when that voxel's level changes), grouped by that voxel
+    order = np.argsort(down, kind="stable")
+    upstream = rows[order]
+    first = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(down, minlength=n), out=first[1:])
+    del order
     front = np.flatnonzero(outlets)
     while front.size:
-        ask = np.unique(upstream[front].indices)
-        below = np.where(valid[ask], filled[target[ask]], np.inf).min(axis=1) + _FILL_STEP
-        level = np.maximum(height[ask], below)
+        ask = np.unique(upstream[_runs(first, front)])  # each has a route to the front: none is empty
+        count = start[ask + 1] - start[ask]
+        below = np.minimum.reduceat(filled[down[_runs(start, ask, count)]], np.cumsum(count) - count)
+        level = np.maximum(height[ask], below + _FILL_STEP)
         lower = level < filled[ask]
         front = ask[lower]
         filled[front] = level[lower]
     # a voxel no outlet drains (none on a stone resting on the array's floor): its own height
     return np.where(np.isfinite(filled), filled, height)
+
+
+def _runs(start, nodes, count=None):
+    """The positions start[v] ≤ p < start[v + 1] of every v in `nodes`, run after run."""
+    if count is None:
+        count = start[nodes + 1] - start[nodes]
+    return np.repeat(start[nodes] - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
 
 
 def _height(occ, idx):
