@@ -23,8 +23,9 @@ running water wears; the runoff-directed weathering reads that, over its 99th pe
 
 Water is conserved (except what drips off the stone or runs off the array), so on a plane the flow grows
 linearly with the distance from the crest and, on a face of width w, the water leaving it is the rain on it.
-The accumulation runs as repeated passes of the (sparse) routing, exact once no water is left moving (a
-downhill route can't loop: every step lowers the height, and a drop lowers the row by at least two voxels).
+The accumulation is one sweep in topological order (``_accumulate``): a voxel passes its water on once all
+that runs into it has arrived, each route visited once (a downhill route can't loop: every step lowers the
+height, and a drop lowers the row by at least two voxels).
 
 :func:`wetness` maps the flow to [0, 1] relative to the stone's own runoff (the flow over its 95th percentile
 on wet voxels, capped at 1), so it reads the same at any resolution; ``runoff_factor`` turns it into the
@@ -131,11 +132,12 @@ def _flow(occ, rain, where, passes=0, lookup=None):
     # one row per offset, each contiguous
     valid = np.zeros((len(_OFFSETS), n), bool)
     near = np.zeros((len(_OFFSETS), n), bool) if passes else None
-    target = np.zeros((len(_OFFSETS), n), np.int64)
+    target = np.zeros((len(_OFFSETS), n), np.int32)  # n < 2³¹: a volume's int32 numbers them
     # each surface voxel's place among `where` + 1 (0: not on the surface), a volume's worth of int32: one
     # gather a neighbour instead of a binary search
     number = np.zeros(flat.size, np.int32) if lookup is None else lookup.reshape(-1)
     number[where] = np.arange(1, n + 1, dtype=np.int32)
+    dry = ~drips
     border = any(int(x.min()) == 0 or int(x.max()) == m - 1 for x, m in zip(idx, shape))
     for c, off in enumerate(_OFFSETS):
         if border:
@@ -145,17 +147,17 @@ def _flow(occ, rain, where, passes=0, lookup=None):
                     inside &= idx[axis] > 0
                 elif off[axis] > 0:
                     inside &= idx[axis] < shape[axis] - 1
-            pos = number[np.where(inside, where + int(off @ stride), 0)].astype(np.int64) - 1
+            pos = number[np.where(inside, where + int(off @ stride), 0)] - 1
             found = inside & (pos >= 0)
         else:
-            pos = number[where + int(off @ stride)].astype(np.int64) - 1
+            pos = number[where + int(off @ stride)] - 1
             found = pos >= 0
-        pos[~found] = 0
+        np.maximum(pos, 0, out=pos)
         if passes:
             near[c] = found
-        ok = found & ~drips
+        ok = found & dry
         if not (off[0] == 0 and off[1] == 0 and off[2] == -1):
-            ok &= ~drips[pos]
+            ok &= dry[pos]
         valid[c] = ok
         target[c] = pos
     # the routes a voxel may pass water along, grouped by that voxel
