@@ -93,12 +93,15 @@ PRESETS = {
         ]),
     # A limestone block under rain (issue 24): the rain runs off the top and down the faces, and the stone
     # wears where the water runs; undersides beyond the drip lines stay crisp.
+    # Rills need a limestone that dissolves wherever water runs (every SE larger than the averaged one, so a
+    # flat face under running water recedes) and several passes, each reading the water on the last one's
+    # surface: the main job's leaning limestone face (scripts/strata_scenes.py).
     "limestone_under_runoff": dict(
-        material_source='NOISE', scale=0.15, octaves=4, smoothing=1.0, radius=5.0, iterations=3,
-        exposure_direction=(0.0, 0.0, 1.0), runoff=0.8,
+        material_source='NOISE', scale=0.15, octaves=4, smoothing=1.0, radius=2.0, iterations=8,
+        exposure_direction=(0.0, 0.0, 1.0), runoff=1.0,
         minerals=[
-            ("micrite", 0.0, 0.5, 0.8, 0.33, (0.8, 0.77, 0.68)),
-            ("shelly bed", 0.5, 0.85, 1.1, 0.4, (0.72, 0.68, 0.58)),
+            ("micrite", 0.0, 0.5, 1.6, 0.5, (0.8, 0.77, 0.68)),
+            ("shelly bed", 0.5, 0.85, 1.7, 0.5, (0.72, 0.68, 0.58)),
             ("marl parting", 0.85, 1.0, 2.0, 0.5, (0.55, 0.52, 0.45)),
         ]),
 }

@@ -135,7 +135,9 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
         values = np.einsum("vk,vk->v", found.weights, mask[np.asarray(triangles)[found.triangle]])
         level = values.astype(np.float32)[which.reshape(-1)]
     exposure = None
-    if (strength > 0 or runoff > 0) and level.max() > 0:
+    # A pass may have worn the stone away (no surface left): the job then says so, as without runoff.
+    anywhere = bool(level.size) and level.max() > 0
+    if (strength > 0 or runoff > 0) and anywhere:
         from .exposure import directional_exposure
 
         if runoff > 0:
@@ -146,9 +148,9 @@ def directing_intensity(occupancy, distance, grid, vertices, triangles, mask, se
             exposure = rain.result()
         else:
             exposure = directional_exposure(occupancy, settings.exposure_direction)
-    if strength > 0 and level.max() > 0:
+    if strength > 0 and anywhere:
         level *= np.float32(1.0 - strength) + np.float32(strength) * exposure.reshape(-1)[surface]
-    if runoff > 0 and level.max() > 0:
+    if runoff > 0 and anywhere and level.max() > 0:
         from .runoff import runoff_factor, runoff_wetness
 
         # the rain is the exposure, then runs; the weathering grows with the water each voxel carries

@@ -1,8 +1,8 @@
 import bpy
 settings = bpy.context.scene.stone_weathering
 
-settings.radius = 5.0
-settings.iterations = 3
+settings.radius = 2.0
+settings.iterations = 8
 settings.material_source = 'NOISE'
 settings.scale = 0.15
 settings.normal = (0.0, 0.0, 1.0)
@@ -31,22 +31,22 @@ settings.steps = 30
 settings.bubble_radius = 4.0
 settings.exposure_strength = 0.0
 settings.exposure_direction = (0.0, 0.0, 1.0)
-settings.runoff = 0.8
+settings.runoff = 1.0
 
 settings.minerals.clear()
 mineral = settings.minerals.add()
 mineral.name = 'micrite'
 mineral.lower = 0.0
 mineral.upper = 0.5
-mineral.radius_scale = 0.8
-mineral.spread_scale = 0.33
+mineral.radius_scale = 1.6
+mineral.spread_scale = 0.5
 mineral.colour = (0.8, 0.77, 0.68)
 mineral = settings.minerals.add()
 mineral.name = 'shelly bed'
 mineral.lower = 0.5
 mineral.upper = 0.85
-mineral.radius_scale = 1.1
-mineral.spread_scale = 0.4
+mineral.radius_scale = 1.7
+mineral.spread_scale = 0.5
 mineral.colour = (0.72, 0.68, 0.58)
 mineral = settings.minerals.add()
 mineral.name = 'marl parting'

@@ -213,3 +213,16 @@ def test_rain_running_down_a_steep_face_cuts_rills_along_the_fall_line():
     quarter = len(profile) // 4
     rills, between = profile[-quarter:].mean(), profile[:quarter].mean()
     assert rills > 1.6 * between and rills - between > 2.0, (rills, between)
+
+
+def test_runoff_that_wears_the_stone_away_is_refused_as_worn_away():
+    # Each pass reads the water on the surface the last one left; once a pass leaves no stone there is no
+    # surface for the water, and the job must say the stone is gone (a WeatheringError the operator reports),
+    # not fail inside the flow.
+    cube = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    soluble = (MineralSpec("micrite", 0.0, 0.5, 1.6, 0.5), MineralSpec("shelly bed", 0.5, 0.85, 1.7, 0.5),
+               MineralSpec("marl parting", 0.85, 1.0, 2.0, 0.5))
+    settings = WeatherSettings(resolution=16, radius=3.0, iterations=8, runoff=1.0, minerals=soluble,
+                               exposure_direction=(0.0, 0.0, 1.0), material=MaterialSource("noise", scale=0.15))
+    with pytest.raises(WeatheringError, match="removed the whole object"):
+        weather_mesh(np.asarray(cube.vertices), np.asarray(cube.faces), settings)
