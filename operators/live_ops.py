@@ -10,12 +10,11 @@ from __future__ import annotations
 import bpy
 
 from ..core.errors import WeatheringError
-from ..core.job.process import modal_action
 from . import checks, live
-from .progress import end_modal, show_status, work_progress
+from .progress import JobModal, end_modal, show_status, work_progress
 
 
-class OBJECT_OT_weather_stone_full(bpy.types.Operator):
+class OBJECT_OT_weather_stone_full(JobModal, bpy.types.Operator):
     """Weather the active live result at its full Resolution now (a render does it too); Esc cancels"""
 
     bl_idname = "object.weather_stone_full"
@@ -80,22 +79,9 @@ class OBJECT_OT_weather_stone_full(bpy.types.Operator):
 
     def modal(self, context, event):
         job = self._run.job
-        action = modal_action(job, event.type, event.value, self._cancelling)
-        if action == 'CANCEL':
-            job.cancel()
-            self._cancelling = True
-            if not job.done:
-                self._status(context)
-                return {'RUNNING_MODAL'}
-            action = 'FINISH'
-        if action == 'PASS':
-            return {'PASS_THROUGH'}
-        if action == 'IGNORE':
-            return {'RUNNING_MODAL'}
-        if action == 'PROGRESS':
-            context.window_manager.progress_update(int(job.fraction * 100))
-            self._status(context)
-            return {'RUNNING_MODAL'}
+        running = self.job_event(context, event, job)
+        if running is not None:
+            return running
         obj = self._stop(context)
         if obj is None:
             self.report({'ERROR'}, f"'{self._name}' was deleted while it was weathered")

@@ -4,6 +4,8 @@ import contextlib
 
 import bpy
 
+from ..core.job.process import modal_action
+
 
 def redraw_panels(context) -> None:
     """Redraw the 3D views, whose sidebar shows the running job's or bake's bar."""
@@ -57,3 +59,31 @@ def end_modal(context, timer) -> None:
     wm.progress_end()
     if context.workspace is not None:
         context.workspace.status_text_set(None)
+
+
+class JobModal:
+    """The modal loop of an operator that runs a ``WeatherJob``: Esc cancels it, the timer moves the bar.
+    The operator keeps ``_cancelling`` and gives ``_status(context)``."""
+
+    def job_event(self, context, event, job):
+        """What `modal` returns for this event while the job runs; None once it has ended (finished,
+        failed, or cancelled and stopped), when the operator stops and reports."""
+        action = modal_action(job, event.type, event.value, self._cancelling)
+        if action == 'CANCEL':
+            # A child process is killed at once; work in this process stops at its next progress report,
+            # and the UI stays alive until it has.
+            job.cancel()
+            self._cancelling = True
+            if not job.done:
+                self._status(context)
+                return {'RUNNING_MODAL'}
+            return None
+        if action == 'PASS':
+            return {'PASS_THROUGH'}
+        if action == 'IGNORE':
+            return {'RUNNING_MODAL'}
+        if action == 'PROGRESS':
+            context.window_manager.progress_update(int(job.fraction * 100))
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        return None

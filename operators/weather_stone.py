@@ -11,10 +11,10 @@ from typing import Optional
 import bpy
 
 from ..core.errors import WeatheringError
-from ..core.job.process import WeatherJob, modal_action
+from ..core.job.process import WeatherJob
 from . import checks
 from .inputs import prepare_job
-from .progress import end_modal, show_status, work_progress
+from .progress import JobModal, end_modal, show_status, work_progress
 from .properties import OperatorProperties, copy_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
@@ -63,7 +63,7 @@ def write_all(context, job, props, surfaces, notes: Optional[list] = None, info:
 
 
 
-class OBJECT_OT_weather_stone(OperatorProperties, bpy.types.Operator):
+class OBJECT_OT_weather_stone(OperatorProperties, JobModal, bpy.types.Operator):
     """Weather the selected stones: erode them with the minerals' structuring elements and remesh"""
 
     bl_idname = "object.weather_stone"
@@ -121,25 +121,9 @@ class OBJECT_OT_weather_stone(OperatorProperties, bpy.types.Operator):
 
     def modal(self, context, event):
         job = self._job
-        action = modal_action(job, event.type, event.value, self._cancelling)
-        if action == 'CANCEL':
-            # A child process is killed at once; work in this process stops at its next progress report,
-            # and the UI stays alive until it has.
-            job.cancel()
-            self._cancelling = True
-            if not job.done:
-                self._status(context)
-                return {'RUNNING_MODAL'}
-            action = 'FINISH'
-        if action == 'PASS':
-            return {'PASS_THROUGH'}
-        if action == 'IGNORE':
-            return {'RUNNING_MODAL'}
-        if action == 'PROGRESS':
-            context.window_manager.progress_update(int(job.fraction * 100))
-            self._status(context)
-            return {'RUNNING_MODAL'}
-        # FINISH
+        running = self.job_event(context, event, job)
+        if running is not None:
+            return running
         self._stop(context)
         if job.cancelled or self._cancelling:
             self.report({'INFO'}, "Weathering cancelled; nothing was changed")

@@ -740,7 +740,7 @@ def _driven_operator(ext, job):
     op = ext.operators.properties.settings_holder(bpy.context.scene.stone_weathering)
     op.__dict__.update(_job=job, _surfaces={}, _cancelling=False, _timer=None,
                        report=lambda kind, message: reports.append((set(kind), message)))
-    for name in ("_status", "_stop", "_finished"):
+    for name in ("_status", "_stop", "_finished", "job_event"):
         setattr(op, name, MethodType(getattr(cls, name), op))
     return (lambda event_type, value='NOTHING': cls.modal(op, bpy.context, SimpleNamespace(type=event_type, value=value))), reports
 
