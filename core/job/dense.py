@@ -16,6 +16,10 @@ from .result import WeatheredMesh
 from .units import core_minerals, correlation_voxels
 from .worn_away import worn_away_message
 
+#: The band job's first distance to the air is exact this far at least (voxels²): the largest the band's
+#: uint8 passes hold, reach 11, past the depth of most hollows a pass at radius ≤ 10 leaves.
+NARROW_LIMIT = 127
+
 
 def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
                   bounds, voxel_size: float, point_mask: Optional[np.ndarray] = None,
@@ -29,7 +33,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..volume.morphology import squared_distance_to_background
-    from ..weathering.band import band_distance, weather_band
+    from ..weathering.band import band_distance, pass_limit, weather_band
     from ..weathering.opening import drop_fragments, weather
     from .plan import depth_limit, weathering_engine
 
@@ -62,8 +66,25 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         sdf = pool.submit(signed_distance, False)
         # One distance transform serves the weathering's first erosion and the depth of deep hollows (the
         # band engine's as far as those read it).
-        distance = (band_distance(occupancy, depth_limit(settings)) if engine == "band"
-                    else squared_distance_to_background(occupancy))
+        depth_options = {}
+        if engine == "band":
+            # The passes read the distance to their own reach; the depth attribute's deep hollows are
+            # usually far shallower than its limit: one narrow transform serves both, and the wide one is
+            # measured only if a depth reads a voxel the narrow one clipped (the same depths either way).
+            wide_limit = depth_limit(settings)
+            narrow = max(pass_limit(minerals, float(settings.radius)), min(wide_limit, NARROW_LIMIT))
+            distance = band_distance(occupancy, narrow)
+            if narrow < wide_limit:
+                wide = []
+
+                def wider():
+                    if not wide:
+                        wide.append(band_distance(occupancy, wide_limit))
+                    return wide[0]
+
+                depth_options = {"distance_limit": narrow, "wider_distance": wider}
+        else:
+            distance = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
@@ -117,7 +138,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                                                     smoothing=float(settings.smoothing), normals=True)
         step("mesh", start + 0.6 * span)
         index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
-                                                  distance=distance)
+                                                  distance=distance, **depth_options)
         colours = meshing.mineral_colours(index, [m.colour for m in settings.minerals])
         reach = None
         if settings.accessibility:

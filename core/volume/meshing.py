@@ -421,13 +421,16 @@ def _touches_border(field: np.ndarray) -> bool:
 
 
 def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, original_sdf, *, faces=None,
-                       normals=None, distance=None):
+                       normals=None, distance=None, distance_limit=None, wider_distance=None):
     """Per-vertex (mineral_index (V,) int32, depth (V,) float32 world units).
 
     material: the material volume on ``grid``, or a ``core.material.field.MaterialField`` on it, whose ``at`` reads
     only the voxels the surface needs. minerals: the ``core.weathering.minerals.Mineral`` table. distance:
     ``squared_distance_to_background`` of the original solid (``original_sdf < 0``) if the caller has it,
-    for depths beyond the stored band; otherwise it is computed here.
+    for depths beyond the stored band; otherwise it is computed here. distance_limit: `distance` is exact
+    only up to it (limit + 1 on every voxel farther in, as ``core.weathering.band.band_distance`` gives it);
+    if a depth would read a voxel so clipped, ``wider_distance()`` (the grid's distance exact further) is read
+    instead, so the depth is what the wider distance gives, bit for bit, while the narrow one usually serves.
 
     mineral_index: the mineral whose interval [lower, upper) holds the material value at the vertex (the
     topmost interval includes its upper bound; values outside every interval take the nearest one).
@@ -471,17 +474,19 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
     depth = -ndimage.map_coordinates(orig, idx.T, order=1, mode="nearest")
     deep = depth > SDF_BAND - 0.5
     if deep.any():
-        depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance))
+        depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance, distance_limit,
+                                                                 wider_distance))
     depth = np.maximum(depth, 0.0) * grid.voxel_size
     return index.astype(np.int32), depth.astype(np.float32)
 
 
-def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None) -> np.ndarray:
+def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limit=None, wider=None) -> np.ndarray:
     """Depth in voxels below the original surface of index-space points deeper than the stored band.
 
     The distance e to the nearest outside voxel centre y overshoots the surface by y's own (sub-voxel,
     stored) distance outside, so e - sdf(y) is exact for a plane; y is found along the gradient of e.
-    distance: the squared e on the whole grid, if known.
+    distance: the squared e on the whole grid, if known; limit, wider: as ``surface_attributes``'
+    distance_limit and wider_distance.
     """
     if distance is None:
         # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
@@ -492,13 +497,28 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None) -> n
         lo = np.maximum(np.floor(points.min(axis=0)).astype(int) - 2, 0)
         hi = np.minimum(np.ceil(points.max(axis=0)).astype(int) + 3, orig.shape)
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
-        outside = np.sqrt(np.asarray(distance, dtype=np.float32)[box])
+        outside = np.asarray(distance, dtype=np.float32)[box]
     local = points - np.array([b.start for b in box], dtype=np.float64)
-    e = ndimage.map_coordinates(outside, local.T, order=1, mode="nearest")
-    grad = np.empty_like(points)
+    steps = []
     for a in range(3):
         step = np.zeros(3)
         step[a] = 0.5
+        steps.append(step)
+    # every point e and its gradient read, each interpolated from the corners around it
+    reads = [local] + [local + sign * step for step in steps for sign in (-1.0, 1.0)]
+    if distance is not None and limit is not None and wider is not None:
+        # a clipped corner with a nonzero weight gives the 0/1 indicator a positive interpolation; a
+        # corner of zero weight adds nothing to either interpolation
+        clipped = (outside > np.float32(limit)).view(np.uint8)
+        if any(ndimage.map_coordinates(clipped, at.T, order=1, mode="nearest", output=np.float64).any()
+               for at in reads):
+            outside = np.asarray(wider(), dtype=np.float32)[box]
+        del clipped
+    if distance is not None:
+        outside = np.sqrt(outside)
+    e = ndimage.map_coordinates(outside, local.T, order=1, mode="nearest")
+    grad = np.empty_like(points)
+    for a, step in enumerate(steps):
         grad[:, a] = (ndimage.map_coordinates(outside, (local - step).T, order=1, mode="nearest")
                       - ndimage.map_coordinates(outside, (local + step).T, order=1, mode="nearest"))
     norm = np.linalg.norm(grad, axis=1)

@@ -141,6 +141,19 @@ def band_distance(shape, limit: int) -> np.ndarray:
     return out
 
 
+def pass_limit(minerals: Sequence[Mineral], radius: float) -> int:
+    """The squared distance to the air up to which a pass of ``weather_band`` reads it: its `distance`
+    must be exact that far (``band_distance`` with at least this limit)."""
+    r2, _, _ = check_parameters(radius, 1, 0.0)
+    return _pass_limit(MineralTable(minerals), r2)
+
+
+def _pass_limit(table: MineralTable, r2: int) -> int:
+    # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
+    _, r_hi = table.reach()
+    return int(np.floor(max(float(r2), r_hi * r_hi)))
+
+
 class Bricks:
     """The 8³ bricks of a volume's grid, a ring of air bricks around it (the border counts as air): which
     hold stone, which hold air, and each brick's chessboard distance (in bricks) to a brick holding air."""
@@ -190,8 +203,7 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
     how many bricks were active. distance: the squared distance to the air of `result`, exact up to the
     pass's largest threshold at least (``band_distance``), read instead of measured."""
     r_lo, r_hi = table.reach()
-    # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
-    t = int(np.floor(max(float(r2), r_hi * r_hi)))
+    t = _pass_limit(table, r2)
     reach_d = int(np.floor(np.sqrt(t)))
     r = int(np.floor(np.sqrt(r2)))
     bricks = Bricks(result)

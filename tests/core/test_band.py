@@ -276,6 +276,29 @@ def test_the_job_on_the_band_engine_gives_the_dense_result(name):
     assert got.stats["voxels_after"] == dense.stats["voxels_after"]
 
 
+def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(monkeypatch):
+    """The band job measures the distance to the air as far as its passes and most hollows read it, and the
+    depth attribute's whole reach only when a depth reads past that: then too its depths are the dense job's.
+    (The narrow limit brought down to the passes' own, so these hollows, 3 voxels deep, read past it.)"""
+    import core.job.dense as dense_job
+    from core.job.plan import depth_limit
+    from core.job.run import weather_mesh
+    from core.job.units import core_minerals
+    from core.settings import WeatherSettings
+
+    monkeypatch.setattr(dense_job, "NARROW_LIMIT", 0)
+    limits = []
+    measure = band.band_distance
+    monkeypatch.setattr(band, "band_distance", lambda a, limit: limits.append(limit) or measure(a, limit))
+    v, f = lumpy_stone()
+    settings = WeatherSettings(resolution=80, radius=2.0, iterations=6)
+    got = weather_mesh(v, f, settings, engine="band")
+    assert limits == [band.pass_limit(core_minerals(settings), 2.0), depth_limit(settings)]
+    dense = weather_mesh(v, f, settings, engine="dense")
+    for field in ("vertices", "faces", "mineral_index", "depth"):
+        assert np.array_equal(getattr(dense, field), getattr(got, field)), field
+
+
 def test_band_distance_is_the_distance_to_the_air_up_to_its_limit():
     from core.weathering.band import band_distance
 

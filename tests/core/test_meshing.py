@@ -390,6 +390,35 @@ def test_depth_is_how_far_the_surface_receded(weathered_slab, recession):
     assert len(asked) == 1 and len(np.unique(asked[0], axis=0)) == len(asked[0]) < len(v)
 
 
+def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
+    """The band job's depth attribute reads a distance exact only up to a limit, and the grid's wider one
+    where a depth would read a clipped voxel: its depths are the wide distance's, bit for bit, whether the
+    narrow one sufficed or not. (Reading the clipped distance without the fallback fails the first case.)"""
+    from core.volume.morphology import squared_distance_to_background
+    from core.weathering.band import band_distance
+
+    s = weathered_slab
+    g = s.vox.grid
+    p = centres(g)
+    k_top = np.floor((s.top - g.origin[2]) / g.voxel_size)
+    floor = g.origin[2] + (k_top - 6 + 0.5) * g.voxel_size
+    v, f = mesh_volume(s.vox.occupancy & ~((p[..., 0] > 0.0) & (p[..., 2] > floor)), g, original_sdf=s.vox.sdf)
+    material = np.full(g.shape, 0.3)
+    wide = squared_distance_to_background(s.vox.occupancy)
+    _, want = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
+    assert want.max() > SDF_BAND * g.voxel_size  # the hollow is deeper than the stored band: the distance is read
+    for limit, widened in ((16, True), (200, False)):
+        calls = []
+        narrow = band_distance(s.vox.occupancy, limit)
+        _, got = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow,
+                                    distance_limit=limit, wider_distance=lambda: calls.append(1) or wide)
+        np.testing.assert_array_equal(got, want)
+        assert len(calls) == int(widened), limit
+        if widened:  # the clipped distance alone gives other depths
+            _, clipped = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow)
+            assert not np.array_equal(clipped, want)
+
+
 def test_minerals_cover_their_intervals_and_the_top_bound():
     g = Grid((0.0, 0.0, 0.0), 1.0, (4, 1, 1))
     material = np.array([0.0, 0.5, 1.0, 1.7]).reshape(4, 1, 1)
