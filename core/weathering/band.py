@@ -296,16 +296,13 @@ class Stack:
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        local = np.arange(BRICK)
+        view = _brick_view(volume)
+        at = self.coords - 1
 
         def part(bounds):
             lo, hi = bounds
             sel = np.flatnonzero(whole[lo:hi]) + lo
-            s = start[sel]
-            i = s[:, 0, None, None, None] + local[None, :, None, None]
-            j = s[:, 1, None, None, None] + local[None, None, :, None]
-            k = s[:, 2, None, None, None] + local[None, None, None, :]
-            out[sel] = volume[i, j, k]
+            out[sel] = view[at[sel, 0], at[sel, 1], at[sel, 2]]
 
         map_threads(part, _chunks(self.count))
         for b in np.flatnonzero(~whole):
@@ -319,16 +316,13 @@ class Stack:
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        local = np.arange(BRICK)
+        view = _brick_view(volume)
+        at = self.coords - 1
 
         def part(bounds):
             lo, hi = bounds
             sel = np.flatnonzero(whole[lo:hi]) + lo
-            s = start[sel]
-            i = s[:, 0, None, None, None] + local[None, :, None, None]
-            j = s[:, 1, None, None, None] + local[None, None, :, None]
-            k = s[:, 2, None, None, None] + local[None, None, None, :]
-            volume[i, j, k] = values[sel]
+            view[at[sel, 0], at[sel, 1], at[sel, 2]] = values[sel]
 
         # bricks never overlap, so the threads write disjoint voxels
         map_threads(part, _chunks(self.count))
@@ -409,6 +403,16 @@ class Stack:
 
         map_threads(part, _chunks(n))
         return out
+
+
+def _brick_view(volume: np.ndarray) -> np.ndarray:
+    """The volume's whole bricks as a (bricks along each axis, 8, 8, 8) view of its own memory: a brick's
+    voxels are then read or written by one index per brick, not one per voxel."""
+    n = [size // BRICK for size in volume.shape]
+    s = volume.strides
+    return np.lib.stride_tricks.as_strided(volume, shape=(*n, BRICK, BRICK, BRICK),
+                                           strides=(s[0] * BRICK, s[1] * BRICK, s[2] * BRICK, *s),
+                                           writeable=volume.flags.writeable)
 
 
 def _distance_dtype(limit: int):
