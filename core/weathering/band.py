@@ -141,6 +141,19 @@ def band_distance(shape, limit: int) -> np.ndarray:
     return out
 
 
+def pass_limit(minerals: Sequence[Mineral], radius: float) -> int:
+    """The squared distance to the air up to which a pass of ``weather_band`` reads it: its `distance`
+    must be exact that far (``band_distance`` with at least this limit)."""
+    r2, _, _ = check_parameters(radius, 1, 0.0)
+    return _pass_limit(MineralTable(minerals), r2)
+
+
+def _pass_limit(table: MineralTable, r2: int) -> int:
+    # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
+    _, r_hi = table.reach()
+    return int(np.floor(max(float(r2), r_hi * r_hi)))
+
+
 class Bricks:
     """The 8³ bricks of a volume's grid, a ring of air bricks around it (the border counts as air): which
     hold stone, which hold air, and each brick's chessboard distance (in bricks) to a brick holding air."""
@@ -190,8 +203,7 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
     how many bricks were active. distance: the squared distance to the air of `result`, exact up to the
     pass's largest threshold at least (``band_distance``), read instead of measured."""
     r_lo, r_hi = table.reach()
-    # every threshold the distance to the air meets is ≤ t: exact up to ⌊t⌋, anything above it is > t
-    t = int(np.floor(max(float(r2), r_hi * r_hi)))
+    t = _pass_limit(table, r2)
     reach_d = int(np.floor(np.sqrt(t)))
     r = int(np.floor(np.sqrt(r2)))
     bricks = Bricks(result)
@@ -284,16 +296,13 @@ class Stack:
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        local = np.arange(BRICK)
+        view = _brick_view(volume)
+        at = self.coords - 1
 
         def part(bounds):
             lo, hi = bounds
             sel = np.flatnonzero(whole[lo:hi]) + lo
-            s = start[sel]
-            i = s[:, 0, None, None, None] + local[None, :, None, None]
-            j = s[:, 1, None, None, None] + local[None, None, :, None]
-            k = s[:, 2, None, None, None] + local[None, None, None, :]
-            out[sel] = volume[i, j, k]
+            out[sel] = view[at[sel, 0], at[sel, 1], at[sel, 2]]
 
         map_threads(part, _chunks(self.count))
         for b in np.flatnonzero(~whole):
@@ -307,16 +316,13 @@ class Stack:
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        local = np.arange(BRICK)
+        view = _brick_view(volume)
+        at = self.coords - 1
 
         def part(bounds):
             lo, hi = bounds
             sel = np.flatnonzero(whole[lo:hi]) + lo
-            s = start[sel]
-            i = s[:, 0, None, None, None] + local[None, :, None, None]
-            j = s[:, 1, None, None, None] + local[None, None, :, None]
-            k = s[:, 2, None, None, None] + local[None, None, None, :]
-            volume[i, j, k] = values[sel]
+            view[at[sel, 0], at[sel, 1], at[sel, 2]] = values[sel]
 
         # bricks never overlap, so the threads write disjoint voxels
         map_threads(part, _chunks(self.count))
@@ -397,6 +403,16 @@ class Stack:
 
         map_threads(part, _chunks(n))
         return out
+
+
+def _brick_view(volume: np.ndarray) -> np.ndarray:
+    """The volume's whole bricks as a (bricks along each axis, 8, 8, 8) view of its own memory: a brick's
+    voxels are then read or written by one index per brick, not one per voxel."""
+    n = [size // BRICK for size in volume.shape]
+    s = volume.strides
+    return np.lib.stride_tricks.as_strided(volume, shape=(*n, BRICK, BRICK, BRICK),
+                                           strides=(s[0] * BRICK, s[1] * BRICK, s[2] * BRICK, *s),
+                                           writeable=volume.flags.writeable)
 
 
 def _distance_dtype(limit: int):
