@@ -49,7 +49,7 @@ from . import checks
 from .bake_checks import MAX_SIZE, MIN_SIZE
 from .bake_modal import ModalBake
 from .bake_run import MAPS, BakeRun
-from .progress import end_modal, progress_printer, show_status, work_progress
+from .progress import begin_modal, end_modal, progress_printer, show_status, work_progress
 
 
 def bake(context, result, *, size: int = 2048, directory: str = "//textures/", samples: int = 16,
@@ -151,11 +151,8 @@ class OBJECT_OT_weather_stone_bake(bpy.types.Operator):
         global _RUNNING
         self._bake = _RUNNING = ModalBake(run)
         bpy.app.handlers.object_bake_cancel.append(self._bake.on_cancel)
-        wm = context.window_manager
         # Our handler goes first, so each map's bake, started from modal(), sits above it and gets Esc.
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        wm.progress_begin(0, 100)
+        self._timer = begin_modal(context, self)
         self._status(context)
         return {'RUNNING_MODAL'}
 

@@ -11,7 +11,7 @@ import bpy
 
 from ..core.errors import WeatheringError
 from . import checks, live
-from .progress import JobModal, end_modal, show_status, work_progress
+from .progress import JobModal, begin_modal, end_modal, show_status, work_progress
 
 
 class OBJECT_OT_weather_stone_full(JobModal, bpy.types.Operator):
@@ -70,10 +70,7 @@ class OBJECT_OT_weather_stone_full(JobModal, bpy.types.Operator):
         _running = run.job
         live.hold(obj, True)
         run.job.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        wm.progress_begin(0, 100)
+        self._timer = begin_modal(context, self)
         self._status(context)
         return {'RUNNING_MODAL'}
 

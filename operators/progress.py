@@ -49,6 +49,16 @@ def show_status(context, text) -> None:
     redraw_panels(context)
 
 
+def begin_modal(context, operator):
+    """A modal operator's progress set out (``end_modal`` puts it away): its modal handler, the window
+    manager's progress and a 0.1 s timer, which it returns."""
+    wm = context.window_manager
+    timer = wm.event_timer_add(0.1, window=context.window)
+    wm.modal_handler_add(operator)
+    wm.progress_begin(0, 100)
+    return timer
+
+
 def end_modal(context, timer) -> None:
     """A modal operator's progress put away: the panels redrawn, its `timer` (if any) removed, the window
     manager's progress ended and the status bar given back."""

@@ -14,7 +14,7 @@ from ..core.errors import WeatheringError
 from ..core.job.process import WeatherJob
 from . import checks
 from .inputs import prepare_job
-from .progress import JobModal, end_modal, show_status, work_progress
+from .progress import JobModal, begin_modal, end_modal, show_status, work_progress
 from .properties import OperatorProperties, copy_settings, settings_holder
 from .results import write_results
 from .sequence import write_sequence
@@ -112,10 +112,7 @@ class OBJECT_OT_weather_stone(OperatorProperties, JobModal, bpy.types.Operator):
         global _RUNNING
         _RUNNING = self._job
         self._job.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        wm.progress_begin(0, 100)
+        self._timer = begin_modal(context, self)
         self._status(context)
         return {'RUNNING_MODAL'}
 
