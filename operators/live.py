@@ -486,12 +486,16 @@ def make_full(context, obj) -> bool:
     return True
 
 
+def _handlers():
+    """(Blender's handler list, our function) for every event a live result follows."""
+    h = bpy.app.handlers
+    return ((h.depsgraph_update_post, _on_depsgraph), (h.undo_post, _on_undo), (h.redo_post, _on_undo),
+            (h.load_pre, _on_load_pre), (h.load_post, _on_load_post), (h.render_pre, _on_render_pre))
+
+
 def register():
     set_change_listener(_setting_changed)
-    for handlers, function in ((bpy.app.handlers.depsgraph_update_post, _on_depsgraph),
-                               (bpy.app.handlers.undo_post, _on_undo), (bpy.app.handlers.redo_post, _on_undo),
-                               (bpy.app.handlers.load_pre, _on_load_pre), (bpy.app.handlers.load_post, _on_load_post),
-                               (bpy.app.handlers.render_pre, _on_render_pre)):
+    for handlers, function in _handlers():
         if function not in handlers:
             handlers.append(function)
     global _rescan
@@ -501,10 +505,7 @@ def register():
 
 def unregister():
     set_change_listener(None)
-    for handlers, function in ((bpy.app.handlers.depsgraph_update_post, _on_depsgraph),
-                               (bpy.app.handlers.undo_post, _on_undo), (bpy.app.handlers.redo_post, _on_undo),
-                               (bpy.app.handlers.load_pre, _on_load_pre), (bpy.app.handlers.load_post, _on_load_post),
-                               (bpy.app.handlers.render_pre, _on_render_pre)):
+    for handlers, function in _handlers():
         if function in handlers:
             handlers.remove(function)
     if bpy.app.timers.is_registered(_tick):
