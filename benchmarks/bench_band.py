@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
@@ -120,12 +119,9 @@ def core_child(vertices, faces, settings, engine):
 
 
 def run(resolution: int, engine: str, core_only: bool) -> dict:
-    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", str(resolution), engine, "1" if core_only else "0"]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    if out.returncode:
-        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    from bench_tiles import run_child
+
+    return run_child(__file__, resolution, engine, "1" if core_only else "0")
 
 
 def show(label, r, base=None):

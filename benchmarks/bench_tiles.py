@@ -112,14 +112,19 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
             "tiles": result.stats.get("tiles")}
 
 
-def run(shape, resolution, tile, skip=True, budget=0) -> dict:
+def run_child(script: str, *args) -> dict:
+    """`script --child args...` in a fresh process (its peak memory its own): the JSON of its last printed
+    line, or {'error': its last error line}."""
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
-    cmd = [sys.executable, os.path.abspath(__file__), "--child", shape, str(resolution), str(tile),
-           "1" if skip else "0", str(int(budget))]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, os.path.abspath(script), "--child", *map(str, args)], env=env,
+                         capture_output=True, text=True)
     if out.returncode:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run(shape, resolution, tile, skip=True, budget=0) -> dict:
+    return run_child(__file__, shape, resolution, tile, "1" if skip else "0", int(budget))
 
 
 def show(label, r, base=None):

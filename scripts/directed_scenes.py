@@ -31,6 +31,25 @@ MEASURE_GAP = 0.2  # the halves compared leave out |x| < this, the painted edge 
 
 # ------------------------------------------------------------------------------------------ figures
 
+
+def scene_operator(ext, R, collection, notes: list):
+    """operator(source, name, **props): the Weather Stone operator on `source` (kept), its result renamed,
+    moved into the scene's `collection` and shaded smooth; the operator's notes go to `notes`."""
+    import bpy
+
+    weather_objects = ext("operators.weather_stone").weather_objects
+
+    def operator(source, name, **props):
+        (obj,) = weather_objects(bpy.context, [source], notes=notes, keep_original=True, **props)
+        obj.name = name
+        for col in list(obj.users_collection):
+            col.objects.unlink(obj)
+        collection.objects.link(obj)
+        R.shade_smooth(obj)
+        return obj
+
+    return operator
+
 def vertex_normals(vertices, triangles) -> np.ndarray:
     """Area-weighted unit vertex normals of a triangle mesh (outward for an outward-wound mesh)."""
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
@@ -158,17 +177,8 @@ def run(ext, R, scene, plan, collection, input_collection, renders: Path, out: P
     The inputs go into input_collection. Returns (results by key, pictures by key, the inputs made)."""
     import bpy
 
-    weather_objects = ext("operators.weather_stone").weather_objects
+    operator = scene_operator(ext, R, collection, notes)
     mine, pictures, inputs = {}, {}, []
-
-    def operator(source, name, **props):
-        (obj,) = weather_objects(bpy.context, [source], notes=notes, keep_original=True, **props)
-        obj.name = name
-        for col in list(obj.users_collection):
-            col.objects.unlink(obj)
-        collection.objects.link(obj)
-        R.shade_smooth(obj)
-        return obj
 
     # 1. The bell under rain from above, and without exposure.
     k, radius = plan.directed_iterations, bell_settings["radius"]

@@ -225,20 +225,12 @@ def run(ext, R, scene, plan, collection, input_collection, renders, out, timer, 
         render: bool) -> tuple[dict, dict, list]:
     """The main job's scene: (results by key, pictures by key, the inputs made). The figures go to `notes`
     (timings.txt) and are printed."""
-    import bpy
 
-    weather_objects = ext("operators.weather_stone").weather_objects
+    from directed_scenes import scene_operator
+
+    operator = scene_operator(ext, R, collection, notes)
     mesh_io = ext("operators.mesh_io")
     mine, pictures, inputs = {}, {}, []
-
-    def operator(source, name, **props):
-        (obj,) = weather_objects(bpy.context, [source], notes=notes, keep_original=True, **props)
-        obj.name = name
-        for col in list(obj.users_collection):
-            col.objects.unlink(obj)
-        collection.objects.link(obj)
-        R.shade_smooth(obj)
-        return obj
 
     def arrays(obj):
         vertices, _ = mesh_io.mesh_arrays(obj.data)
