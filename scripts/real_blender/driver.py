@@ -180,13 +180,19 @@ def wait_go():
         bpy.context.view_layer.objects.active = cube
         state["t_start"] = time.time()
         state["invoke"] = sorted(bpy.ops.object.weather_stone("INVOKE_DEFAULT"))
+    return watch_invoked(win)
+
+
+
+def watch_invoked(win):
+    """After an operator's INVOKE: the state says it runs, and a 20 ms timer polls it (None: wait_go's timer
+    is done)."""
     state["running_after_invoke"] = running(win)
     state["phase"] = "running"
     state["t_last_tick"] = time.time()
     save()
     bpy.app.timers.register(reported(poll), first_interval=0.02)
     return None
-
 
 def start_live():
     """Issue 23's measurement: a live result of a 20,480-face stone at preview resolution cfg["resolution"];
@@ -388,12 +394,7 @@ def bake_invoke():
         state["t_start"] = time.time()
         state["invoke"] = sorted(bpy.ops.object.weather_stone_bake(
             "INVOKE_DEFAULT", size=bake["size"], samples=bake["samples"], directory=bake["directory"]))
-    state["running_after_invoke"] = running(win)
-    state["phase"] = "running"
-    state["t_last_tick"] = time.time()
-    save()
-    bpy.app.timers.register(reported(poll), first_interval=0.02)
-    return None
+    return watch_invoked(win)
 
 
 def open_preferences():
