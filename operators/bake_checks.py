@@ -29,13 +29,15 @@ CLEAR = {"normal": (0.5, 0.5, 1.0), "occlusion": (0.0, 0.0, 0.0), "colour": (0.0
 # here rather than by the property (core.options checks the file command's --bake against the same).
 MIN_SIZE, MAX_SIZE = 8, 16384
 # Memory a bake needs at its peak, refused before anything is allocated. Measured (peak RSS of a whole
-# four-map bake in a fresh process, Cycles on the CPU, bpy 5.3 and 4.2, 1024-4096 px): about 240 bytes
-# a texel (Blender's pixel arrays for the low- and the high-poly, the bake result, Cycles' render buffers,
-# the four images: three float, one byte), 60-120 MiB for the scene and Cycles, and about 240 bytes a
-# face of the high-poly (Cycles' copy and BVH); check_reach's arrays of both meshes come before Cycles.
-BYTES_PER_TEXEL = 256
+# four-map bake in a fresh process, Cycles on the CPU, bpy 4.2-5.3, 1024-4096 px): 230-250 bytes a texel
+# (Blender's pixel arrays for the low- and the high-poly, the bake result, Cycles' render buffers, the
+# four images: three float, one byte), 60-170 MiB for the scene and Cycles (the most on a fresh CI clone
+# on 4.2, where 1024 px peaked at 410 MiB), and about 240 bytes a face of the high-poly (Cycles' copy and
+# BVH); check_reach's arrays of both meshes come before Cycles. The constants sit above the largest of
+# those, so the estimate is never under a bake and stays within 1.7x of one.
+BYTES_PER_TEXEL = 288
 BYTES_PER_FACE = 512
-BAKE_OVERHEAD = 128 * memory.MIB
+BAKE_OVERHEAD = 192 * memory.MIB
 
 
 def bake_bytes(size: int, faces: int) -> int:

@@ -606,10 +606,10 @@ def test_a_size_too_big_for_memory_is_refused_naming_the_largest_that_fits(ext, 
     import re
 
     cube, result = weathered_cube(select, resolution=32)
-    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(200 * 2 ** 20))
+    monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(300 * 2 ** 20))
     before = everything(state)
-    with pytest.raises(RuntimeError, match=r"Size 2048 would need about 1\.1 GiB for the four maps and Cycles' "
-                                           r"bake, but only 200\.0 MiB is available; use Size \d+ or less$") as refused:
+    with pytest.raises(RuntimeError, match=r"Size 2048 would need about 1\.3 GiB for the four maps and Cycles' "
+                                           r"bake, but only 300\.0 MiB is available; use Size \d+ or less$") as refused:
         bpy.ops.object.weather_stone_bake(size=2048, samples=1, directory=str(tmp_path / "maps"))
     assert everything(state) == before and not (tmp_path / "maps").exists()
     fits = int(re.search(r"use Size (\d+)", str(refused.value)).group(1))
