@@ -460,8 +460,12 @@ class Session:
         if left:
             problems.append(f"files left in the maps folder: {left}")
         events = [kind for _, kind in st.get("bake_events", [])]
-        if events != ["cancel"]:
-            problems.append(f"Blender's bake handlers heard {events}, not one cancel (Esc went elsewhere?)")
+        # On an idle machine a map or two may finish before the keypress (each map is its own Blender job);
+        # what Esc must bring is one cancel, and nothing after it.
+        after_key = [kind for t, kind in st.get("bake_events", []) if t >= st.get("t_key_before", 0.0)]
+        if after_key != ["cancel"] or events.count("cancel") != 1:
+            problems.append(f"Blender's bake handlers heard {events} ({after_key} after Esc), not one cancel "
+                            f"(Esc went elsewhere?)")
         end = st.get("bake_end")
         if end != ["CANCELLED", {"job_stopped": True, "operator_saw_esc": False}]:
             problems.append(f"the bake ended {end}, not cancelled by Blender's stopped job")
