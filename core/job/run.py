@@ -59,7 +59,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
     lower, upper = face_bounds(v, t)
-    mask = check_point_mask(point_mask, len(v))
+    mask = check_point_mask(point_mask, len(v), settings.invert_mask)
     h = voxel_size_for(lower, upper, settings)
     if tiled_plan(grid_for(lower, upper, h, 0), settings, memory_budget, directed=mask is not None) is not None:
         return weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),

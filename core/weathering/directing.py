@@ -76,9 +76,10 @@ def surface_voxel(d2a, where, d_air):
     return np.unravel_index(target, d2a.shape)
 
 
-def check_point_mask(point_mask, vertex_count: int) -> Optional[np.ndarray]:
+def check_point_mask(point_mask, vertex_count: int, invert: bool = False) -> Optional[np.ndarray]:
     """The per-vertex mask as float32 in [0, 1] (values outside are clipped: a painted attribute may
-    overshoot), or None for "everywhere"; refused when it does not match the vertices or is not finite."""
+    overshoot), or None for "everywhere"; refused when it does not match the vertices or is not finite,
+    and when it would weather nothing (0 everywhere, or 1 everywhere with `invert`)."""
     if point_mask is None:
         return None
     mask = np.asarray(point_mask)
@@ -90,7 +91,16 @@ def check_point_mask(point_mask, vertex_count: int) -> Optional[np.ndarray]:
     mask = mask.astype(np.float32)
     if not np.isfinite(mask).all():
         raise WeatheringError("the mask holds NaN or infinite values; repaint or recompute it")
-    return np.clip(mask, 0.0, 1.0)
+    mask = np.clip(mask, 0.0, 1.0)
+    # A mask that spares every vertex is a group created and never painted (or painted over), not a
+    # request: the job would run and return the stone as it was.
+    if not ((1.0 - mask) if invert else mask).any():
+        raise WeatheringError(
+            "the mask is 1 on every vertex and Invert Mask is on, so nothing would weather; turn Invert Mask "
+            "off, or paint weight 0 where the stone should wear" if invert else
+            "the mask is 0 on every vertex, so nothing would weather; paint weights above 0 where the stone "
+            "should wear (Weight Paint), or clear Mask")
+    return mask
 
 
 # The surface voxels the directed operators read the intensity at (surface_voxel's choice: a

@@ -84,6 +84,17 @@ def test_a_missing_mask_is_refused_naming_what_there_is(cube, state):
     assert state() == before
 
 
+def test_a_mask_group_made_and_never_painted_is_refused(cube, state):
+    # New in Weight Paint, set as the Mask, not painted yet: the job would give the stone back unchanged.
+    cube.vertex_groups.new(name="Wear")
+    before = state()
+    with pytest.raises(RuntimeError, match="'Cube': the mask is 0 on every vertex, so nothing would weather"):
+        bpy.ops.object.weather_stone(mask="Wear")
+    assert state() == before
+    cube.vertex_groups["Wear"].add([0], 0.5, 'REPLACE')
+    assert bpy.ops.object.weather_stone(mask="Wear") == {'FINISHED'}
+
+
 def all_one_mask(obj, kind):
     """The whole stone painted (weight 1 everywhere): a mask that changes nothing, unless it is lost."""
     if kind == "group":

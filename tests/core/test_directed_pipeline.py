@@ -43,16 +43,21 @@ def eaten(result, where):
     return float(result.depth[pick].mean())
 
 
-def test_a_zero_mask_keeps_the_stone_and_a_full_one_changes_nothing(sphere):
+def test_a_full_mask_changes_nothing_and_one_that_spares_everything_is_refused(sphere):
     v, f = sphere
-    remeshed = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
     plain = weather_mesh(v, f, SETTINGS)
     assert plain.stats["voxels_after"] < plain.stats["voxels_before"]
-    same(weather_mesh(v, f, SETTINGS, point_mask=np.zeros(len(v))), remeshed)
     same(weather_mesh(v, f, SETTINGS, point_mask=np.ones(len(v))), plain)
-    # inverted, the two swap
-    same(weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=True), point_mask=np.ones(len(v))),
-         remeshed)
+    same(weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=True), point_mask=np.zeros(len(v))), plain)
+    # A mask that would weather nothing is a group made and never painted: refused, not run to give the
+    # stone back unchanged. One vertex painted a little is a request.
+    with pytest.raises(WeatheringError, match="the mask is 0 on every vertex, so nothing would weather"):
+        weather_mesh(v, f, SETTINGS, point_mask=np.zeros(len(v)))
+    with pytest.raises(WeatheringError, match="the mask is 1 on every vertex and Invert Mask is on"):
+        weather_mesh(v, f, dataclasses.replace(SETTINGS, invert_mask=True), point_mask=np.ones(len(v)))
+    speck = np.zeros(len(v), np.float32)
+    speck[0] = 0.01
+    assert weather_mesh(v, f, SETTINGS, point_mask=speck).stats["voxels_after"] > 0
 
 
 @pytest.mark.parametrize("invert", [False, True])
@@ -90,8 +95,6 @@ def test_the_tafoni_modes_take_the_mask_too(block, mode):
     settings = dataclasses.replace(SETTINGS, mode=mode, steps=30, bubble_radius=3.0)
     out = weather_mesh(v, f, settings)
     assert out.stats["voxels_after"] < out.stats["voxels_before"]
-    remeshed = weather_mesh(v, f, dataclasses.replace(SETTINGS, radius=0))
-    same(weather_mesh(v, f, settings, point_mask=np.zeros(len(v))), remeshed)
     half = weather_mesh(v, f, settings, point_mask=(v[:, 0] > 0).astype(np.float32))
     assert eaten(half, lambda p: p[:, 0] < -0.5) < 0.05 * eaten(out, lambda p: p[:, 0] < -0.5)
     assert eaten(half, lambda p: p[:, 0] > 0.5) == pytest.approx(eaten(out, lambda p: p[:, 0] > 0.5), rel=0.15)
