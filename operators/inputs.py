@@ -16,6 +16,7 @@ from ..core.job.units import face_bounds, voxel_size_for
 
 from ..core.settings import MIN_RESOLUTION, WeatherSettings, check_settings, standard_joints
 from ..core.errors import WeatheringError
+from ..core.surface.carry import CarryRequest
 from ..core.job.process import WeatherJob
 from ..core.job import memory
 from . import image_stack, mesh_io
@@ -40,6 +41,7 @@ class ObjectInput:
     point_mask: Optional[np.ndarray] = None  # per vertex, from the Mask vertex group or attribute
     note: str = ""  # for the report: what was done with it other than asked
     hint: str = ""  # for a refusal about it: a fix that is not in the engine's message
+    carry: Optional[CarryRequest] = None  # the source's surface data to map onto the result in the job (live)
 
 
 def read_objects(context, objects, settings, mask: str = "", budget: Optional[int] = None) -> list[ObjectInput]:

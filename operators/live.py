@@ -19,7 +19,6 @@ Timers do not run in ``--background``: :func:`wait` does the timer's work until 
 """
 from __future__ import annotations
 
-import dataclasses
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -36,7 +35,7 @@ from . import mesh_io
 from .inputs import prepare_job
 from .properties import set_change_listener, settings_holder
 from .results import fill_result
-from .transfer import carry_over, read_sources
+from .transfer import carry_request, read_sources, write_carried
 
 # Seconds between the timer's looks; of quiet after a change before its job starts (a slider dragged or
 # a sculpt stroke gives many changes, of which only the last is weathered).
@@ -304,7 +303,20 @@ def _evaluate(st: LiveState, obj) -> None:
         st.queued = None
         return
     _cancel(st)  # last change wins
-    st.queued = Run(job, key, resolution, read_sources(bpy.context, job.inputs), st.generation)
+    st.queued = Run(job, key, resolution, _sources(bpy.context, job, record, resolution), st.generation)
+
+
+def _sources(context, job, record, resolution: int) -> dict:
+    """The job's source surfaces (for the swap's material slots and UV map names), each input given its
+    ``carry``: the child process maps them onto the result, so the swap on the main thread only writes
+    arrays. A preview takes only the source's materials: its UV maps and attributes are not even read."""
+    full = resolution == record.resolution
+    surfaces = read_sources(context, job.inputs, with_uv_maps=full, with_attributes=full)
+    for item in job.inputs:
+        surface = surfaces.get(item.name)
+        if surface is not None:
+            item.carry = carry_request(surface, record.materials, item.estimate.voxel_size, item.matrix)
+    return surfaces
 
 
 def _current(st: LiveState, run: Run, obj) -> bool:
@@ -354,13 +366,9 @@ def apply(obj, run: Run) -> None:
         raise WeatheringError(f"Weathering removed all of '{item.name}'; {worn_advice(record.mode)}; the last "
                               "mesh is kept")
     fill_result(obj.data, item, result)
-    surface = run.surfaces.get(item.name)
-    if surface is not None and run.resolution != record.resolution:
-        # A preview takes only the source's materials: mapping its UV maps and attributes onto every
-        # vertex is most of a swap's time on the main thread (0.45 s for a 154k-face preview at 128).
-        surface = dataclasses.replace(surface, uv_maps={}, attributes={})
-    if surface is not None:
-        carry_over(obj, surface, record.materials, item.estimate.voxel_size, matrix=item.matrix)
+    surface, carried = run.surfaces.get(item.name), run.job.carried[0]
+    if surface is not None and carried is not None:
+        write_carried(obj, surface, carried, record.materials)
     record.live_key = run.key
     record.live_resolution = run.resolution
     if record.live_source is not None:
@@ -458,7 +466,8 @@ def full_run(context, obj) -> Optional[Run]:
     if record.live_key == key and record.live_resolution == record.resolution:
         return None
     st = state(obj)
-    return Run(job, key, int(record.resolution), read_sources(context, job.inputs), st.generation if st else 0)
+    resolution = int(record.resolution)
+    return Run(job, key, resolution, _sources(context, job, record, resolution), st.generation if st else 0)
 
 
 def hold(obj, held: bool) -> None:

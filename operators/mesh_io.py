@@ -10,6 +10,7 @@ import bpy
 import numpy as np
 
 from ..core.job.units import face_bounds
+from ..core.surface.carry import local_mesh
 from ..core.errors import WeatheringError
 
 COLOUR_ATTRIBUTE = "mineral_colour"
@@ -105,17 +106,8 @@ def build_mesh(name: str, vertices, faces, *, colours=None, mineral_index=None, 
 def fill_mesh(mesh, vertices, faces, *, colours=None, mineral_index=None, depth=None, inverse_matrix=None) -> None:
     """Replace `mesh`'s geometry and attributes in place by build_mesh's arrays: the mesh keeps its name,
     its materials and every user, as a live result's swap needs."""
-    vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    faces = np.asarray(faces, dtype=np.int64)
-    if faces.size == 0:
-        faces = faces.reshape(0, 3)
-    if inverse_matrix is not None:
-        inverse_matrix = np.asarray(inverse_matrix, dtype=np.float64)
-        vertices = vertices @ inverse_matrix[:3, :3].T + inverse_matrix[:3, 3]
-        if np.linalg.det(inverse_matrix[:3, :3]) < 0:
-            # Into a mirrored object's space: its transform turns the winding over again on display
-            # and export, so the local faces are wound the other way to come out facing outward.
-            faces = faces[:, ::-1]
+    # core.surface.carry maps a live preview's surface data onto these same local arrays in its child process.
+    vertices, faces = local_mesh(vertices, faces, inverse_matrix)
 
     if len(mesh.vertices) or len(mesh.polygons):
         mesh.clear_geometry()  # every attribute and UV map goes with it; the material slots stay

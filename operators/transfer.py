@@ -4,6 +4,8 @@ The source is read on the main thread before the job starts (``read_sources``), 
 mesh the job weathers, and carried onto each result after it is written (``carry_over``) with
 ``core.surface``: every result vertex takes the values at its nearest point of the source surface, every
 face the material of its nearest source face, and a face across a UV seam all its corners from one island.
+A live preview's mapping runs in its child process instead (``carry_request`` goes with the job, the
+child answers ``core.surface.carry.Carried``), and its swap only writes the arrays (``write_carried``).
 """
 from __future__ import annotations
 
@@ -14,9 +16,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import WeatheringError
-from ..core.surface.nearest import SurfaceIndex
-from ..core.surface.surface_map import map_surface
-from ..core.surface.uv import uv_islands
+from ..core.surface.carry import Carried, CarryRequest, carry
 from . import mesh_io
 
 # The result's own attributes, which the source's (a result weathered again) must not replace.
@@ -47,8 +47,9 @@ class SourceSurface:
         return any(m is not None for m in self.materials)
 
 
-def read_source(obj, depsgraph) -> SourceSurface:
-    """The evaluated object's surface data (what the job weathers: modifiers applied, world space)."""
+def read_source(obj, depsgraph, with_uv_maps: bool = True, with_attributes: bool = True) -> SourceSurface:
+    """The evaluated object's surface data (what the job weathers: modifiers applied, world space); without
+    `with_uv_maps` or `with_attributes` those are left unread (a live preview carries neither)."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
@@ -60,13 +61,13 @@ def read_source(obj, depsgraph) -> SourceSurface:
         polygon_materials = _read(mesh.polygons, "material_index", np.int32, len(mesh.polygons))
         co = _read(mesh.vertices, "co", np.float32, len(mesh.vertices) * 3).reshape(-1, 3).astype(np.float64)
         uv_maps = {}
-        for layer in mesh.uv_layers:
+        for layer in (mesh.uv_layers if with_uv_maps else ()):
             uv = _read(layer.uv, "vector", np.float32, len(mesh.loops) * 2).reshape(-1, 2).astype(np.float64)
             uv_maps[layer.name] = uv[loops]
         active_uv = mesh.uv_layers.active.name if mesh.uv_layers.active else None
         render_uv = next((layer.name for layer in mesh.uv_layers if layer.active_render), None)
         attributes = {}
-        for attribute in mesh.attributes:
+        for attribute in (mesh.attributes if with_attributes else ()):
             if (attribute.domain != 'POINT' or attribute.data_type not in CARRIED_TYPES
                     or attribute.name.startswith(".") or attribute.is_internal or attribute.is_required
                     or attribute.name in OWN_ATTRIBUTES):
@@ -87,15 +88,15 @@ def read_source(obj, depsgraph) -> SourceSurface:
                          render_uv, attributes, active_colour, render_colour)
 
 
-def read_sources(context, inputs) -> dict:
+def read_sources(context, inputs, with_uv_maps: bool = True, with_attributes: bool = True) -> dict:
     """The surfaces of a job's inputs by name, read now, before anything runs (a job's objects may change
-    while it runs in a child process)."""
+    while it runs in a child process); `with_uv_maps` and `with_attributes` as for :func:`read_source`."""
     depsgraph = context.evaluated_depsgraph_get()
     surfaces = {}
     for item in inputs:
         obj = bpy.data.objects.get(item.name)
         if obj is not None and obj.type == 'MESH':
-            surfaces[item.name] = read_source(obj, depsgraph)
+            surfaces[item.name] = read_source(obj, depsgraph, with_uv_maps, with_attributes)
     return surfaces
 
 
@@ -106,25 +107,37 @@ def _read(collection, key, dtype, count):
     return values
 
 
+def carry_request(surface: SourceSurface, mode: str, voxel_size: float, matrix,
+                  uv_maps: bool = True, attributes: bool = True) -> Optional[CarryRequest]:
+    """What a result in the space of `matrix` is to take from `surface` (``core.surface.carry``), or None
+    when there is nothing to carry: no UV map or attribute (or they are left out), and `mode` 'MINERALS'
+    or a source without materials."""
+    request = CarryRequest(surface.vertices, surface.triangles, np.asarray(matrix, np.float64), float(voxel_size),
+                           uv_maps=dict(surface.uv_maps) if uv_maps else {},
+                           attributes=({name: values for name, (_, values) in surface.attributes.items()}
+                                       if attributes else {}))
+    if mode == 'SOURCE' and surface.has_materials:
+        request.triangle_materials = surface.polygon_materials[surface.triangle_polygons]
+    return request if request.wanted else None
+
+
 def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=None, matrix=None) -> dict:
     """Give `obj` (a result, its mesh already written) the source's UV maps, materials and point attributes.
 
     mode: 'SOURCE' keeps the source's material slots when it has materials, 'MINERALS' keeps what the
     result has (StoneWeathering). index: a ``core.surface.nearest.SurfaceIndex`` of the source to reuse (the
-    aging sequence's steps share one). Returns what was done: ``uv_maps``, ``seam_faces`` (per UV map, the
-    faces that straddled a seam), ``materials`` (True when the source's slots were kept), ``attributes``,
-    and ``index`` for reuse. matrix: the world matrix of the mesh's space (default the object's; a live
-    result's mesh is in its source's space, wherever the result itself was moved).
+    aging sequence's steps share one). Returns what was done (:func:`write_carried`) and ``index`` for reuse.
+    matrix: the world matrix of the mesh's space (default the object's; a live result's mesh is in its
+    source's space, wherever the result itself was moved).
     """
     mesh = obj.data
-    done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
-    if not surface.uv_maps and not surface.attributes and not (mode == 'SOURCE' and surface.has_materials):
-        return done  # nothing to carry: no surface query (a second or more on a big result)
-    if index is None:
-        index = SurfaceIndex.for_voxels(surface.vertices, surface.triangles, voxel_size)
+    matrix = mesh_io.matrix_to_numpy(obj.matrix_world) if matrix is None else np.asarray(matrix, np.float64)
+    request = carry_request(surface, mode, voxel_size, matrix)
+    if request is None:
+        # nothing to carry: no surface query (a second or more on a big result)
+        return {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": [], "index": index}
     count = len(mesh.vertices)
     local = _read(mesh.attributes["position"].data, "vector", np.float32, count * 3).reshape(-1, 3)
-    matrix = mesh_io.matrix_to_numpy(obj.matrix_world) if matrix is None else np.asarray(matrix, np.float64)
     world = local.astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
     corner_vertices = _read(mesh.attributes[".corner_vert"].data, "value", np.int32, len(mesh.loops))
     faces = len(mesh.polygons)
@@ -134,41 +147,49 @@ def carry_over(obj, surface: SourceSurface, mode: str, voxel_size: float, index=
         corner_faces = np.repeat(np.arange(faces), 3)
     else:
         corner_faces = np.repeat(np.arange(faces), _read(mesh.polygons, "loop_total", np.int32, faces))
-    surface_map = map_surface(index, world, corner_vertices, corner_faces, faces)
+    carried, index = carry(request, world, corner_vertices, corner_faces, faces, index)
+    done = write_carried(obj, surface, carried, mode)
     done["index"] = index
+    return done
 
-    for name, uvs in surface.uv_maps.items():
-        islands = uv_islands(surface.triangles, uvs)
-        corner_uvs, straddling = surface_map.corner_uvs(uvs, islands)
+
+def write_carried(obj, surface: SourceSurface, carried: Carried, mode: str) -> dict:
+    """Write `carried` (mapped for `obj`'s mesh as it is now) into it: UV maps, point attributes, the
+    source's material slots and face materials. Only foreach_set work: what a live swap does on the main
+    thread. Returns what was done: ``uv_maps``, ``seam_faces`` (per UV map, the faces that straddled a
+    seam), ``materials`` (True when the source's slots were kept) and ``attributes``."""
+    mesh = obj.data
+    done = {"uv_maps": [], "seam_faces": {}, "materials": False, "attributes": []}
+    for name, corner_uvs in carried.corner_uvs.items():
         layer = mesh.uv_layers.new(name=name, do_init=False)
         if layer is None:
             raise WeatheringError(f"'{obj.name}' cannot take the UV map '{name}': a mesh holds at most "
                                   f"{len(mesh.uv_layers)} UV maps")
-        layer.uv.foreach_set("vector", corner_uvs.astype(np.float32).ravel())
+        layer.uv.foreach_set("vector", np.asarray(corner_uvs, np.float32).ravel())
         done["uv_maps"].append(layer.name)
-        done["seam_faces"][layer.name] = straddling
+        done["seam_faces"][layer.name] = carried.seam_faces.get(name, 0)
     for layer in mesh.uv_layers:
         if layer.name == surface.active_uv:
             mesh.uv_layers.active = layer
         layer.active_render = layer.name == (surface.render_uv or surface.active_uv)
 
-    for name, (data_type, values) in surface.attributes.items():
-        if name in mesh.attributes:
+    for name, values in carried.point_values.items():
+        if name in mesh.attributes or name not in surface.attributes:
             continue
-        key, width = CARRIED_TYPES[data_type]
+        data_type = surface.attributes[name][0]
+        key, _width = CARRIED_TYPES[data_type]
         attribute = mesh.attributes.new(name, data_type, 'POINT')
-        attribute.data.foreach_set(key, surface_map.point_values(values).astype(np.float32).ravel())
+        attribute.data.foreach_set(key, np.asarray(values, np.float32).ravel())
         done["attributes"].append(name)
 
-    if mode == 'SOURCE' and surface.has_materials:
+    if mode == 'SOURCE' and surface.has_materials and carried.face_materials is not None:
         mesh.materials.clear()
         for material in surface.materials:
             mesh.materials.append(material)
         slots = max(len(surface.materials), 1)
-        face_material = surface_map.face_values(surface.polygon_materials[surface.triangle_polygons])
         # The generic attribute takes the buffer in one copy; MeshPolygon's wrapper is a few hundred times slower.
         index = mesh.attributes.get("material_index") or mesh.attributes.new("material_index", 'INT', 'FACE')
-        index.data.foreach_set("value", np.clip(face_material, 0, slots - 1).astype(np.int32))
+        index.data.foreach_set("value", np.clip(carried.face_materials, 0, slots - 1).astype(np.int32))
         done["materials"] = True
         # The source's shaders read its colours by name or, unnamed, the render colour: point them at the
         # source's again.

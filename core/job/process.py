@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from ..errors import Cancelled, WeatheringError
+from ..surface.carry import Carried, CarryRequest, carry_result
 from ..settings import ProgressFn, WeatherSettings, settings_from_dict
 from .result import WeatheredMesh
 from .run import weather_mesh
@@ -72,6 +73,10 @@ class WeatherJob:
     ``voxel_size``, world units, to use instead of the settings' for that input, and ``hint``, a sentence
     added to a refusal about it) in turn.
 
+    An input may also have ``carry``, a ``core.surface.carry.CarryRequest``: its source's UV maps, point
+    attributes and materials are then mapped onto the result where it is weathered, into ``carried`` (one
+    ``Carried`` or None per input), so the caller (a live preview on Blender's main thread) only writes them.
+
     After it ends, ``results`` holds one ``WeatheredMesh`` per input, or ``error`` the exception that
     stopped it (a ``WeatheringError`` or ``MemoryError`` for the user; anything else is a bug), or
     ``cancelled`` is true.
@@ -91,6 +96,7 @@ class WeatherJob:
         self.memory_budget = memory_budget
         self.cluster = check_cluster_address(cluster)  # a typo is refused before any work
         self.results: list[Optional[WeatheredMesh]] = [None] * len(self.inputs)
+        self.carried: list[Optional[Carried]] = [None] * len(self.inputs)
         self.error: Optional[BaseException] = None
         self.cancelled = False
         self.on_progress = on_progress
@@ -126,6 +132,7 @@ class WeatherJob:
                     item.name, item.vertices, item.triangles, self._settings_for(item), self._progress_for(index),
                     getattr(item, "hint", ""), getattr(item, "point_mask", None), executor=executor,
                     memory_budget=self.memory_budget)
+                self.carried[index] = carry_input(getattr(item, "carry", None), self.results[index])
                 self._set_progress((index + 1) / len(self.inputs), f"{item.name}: done")
         finally:
             close()
@@ -240,6 +247,9 @@ class WeatherJob:
             elif kind == "result":
                 index, fields = body
                 self.results[index] = WeatheredMesh(**fields)
+            elif kind == "carried":
+                index, fields = body
+                self.carried[index] = Carried(**fields)
             elif kind == "error":
                 error_type, message = body
                 self.error = {"WeatheringError": WeatheringError, "MemoryError": MemoryError}.get(
@@ -278,6 +288,13 @@ def weather_input(name: str, vertices, triangles, settings: WeatherSettings,
                             executor=executor, memory_budget=memory_budget)
     except WeatheringError as e:
         raise WeatheringError(f"'{name}': {e}" + (f"; {hint}" if hint else "")) from None
+
+
+def carry_input(request: Optional[CarryRequest], result: Optional[WeatheredMesh]) -> Optional[Carried]:
+    """The source's surface data mapped onto a weathered input (None without a request or a face)."""
+    if request is None or result is None or len(result.faces) == 0:
+        return None
+    return carry_result(request, result.vertices, result.faces)
 
 
 def _send(stream, obj) -> None:
@@ -606,7 +623,8 @@ def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> N
         "memory_budget": memory_budget,
         "cluster": cluster,
         "inputs": [(item.name, item.vertices, item.triangles, getattr(item, "voxel_size", None),
-                    getattr(item, "hint", ""), getattr(item, "point_mask", None)) for item in inputs],
+                    getattr(item, "hint", ""), getattr(item, "point_mask", None),
+                    None if getattr(item, "carry", None) is None else item.carry.to_dict()) for item in inputs],
     })
     stream.close()
 
@@ -634,7 +652,7 @@ def child_main(stdin, out) -> None:
     close = lambda: None  # noqa: E731
     try:
         executor, close = cluster_executor(request.get("cluster", ""), lazy=True)
-        for index, (name, vertices, triangles, voxel_size, hint, point_mask) in enumerate(inputs):
+        for index, (name, vertices, triangles, voxel_size, hint, point_mask, carry) in enumerate(inputs):
             def progress(fraction, message, index=index, name=name):
                 fraction = min(max(float(fraction), 0.0), 1.0)
                 _send(out, ("progress", (index + fraction) / len(inputs), f"{name}: {message}"))
@@ -643,6 +661,11 @@ def child_main(stdin, out) -> None:
             result = weather_input(name, vertices, triangles, own, progress, hint, point_mask, executor=executor,
                                    memory_budget=request.get("memory_budget"))
             _send(out, ("result", index, {f.name: getattr(result, f.name) for f in dataclasses.fields(result)}))
+            if carry is not None:
+                progress(1.0, "carrying the source's surface data over")
+                carried = carry_input(CarryRequest(**carry), result)
+                if carried is not None:
+                    _send(out, ("carried", index, carried.to_dict()))
             _send(out, ("progress", (index + 1) / len(inputs), f"{name}: done"))
         _send(out, ("done",))
     except (WeatheringError, MemoryError) as e:

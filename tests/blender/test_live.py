@@ -439,3 +439,47 @@ def test_turning_the_weather_object_reweathers(ext, live, stone):
     assert live.wait() == 1
     assert not same_mesh(result, before)
     assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def uv_corners(obj, name):
+    layer = obj.data.uv_layers[name]
+    values = np.empty(len(obj.data.loops) * 2, dtype=np.float32)
+    layer.uv.foreach_get("vector", values)
+    return values.reshape(-1, 2)
+
+
+def test_a_full_resolution_swap_carries_uvs_and_attributes_mapped_in_its_job(ext, live, settings, select):
+    """At a Preview Resolution equal to the Resolution every swap is a full mesh and takes the source's UV
+    map and point attributes, mapped in the job's child process (the main thread only writes them): the same
+    UVs and values as the one-shot operator's, which maps the mesh it wrote. The source is mirrored, so the
+    child must map the corners in the winding the mirrored mesh is written with."""
+    settings.resolution = PREVIEW
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)  # with its UV map "UVMap"
+    source = bpy.context.active_object
+    source.scale = (-1.0, 1.0, 1.3)
+    height = source.data.attributes.new("height", 'FLOAT', 'POINT')
+    height.data.foreach_set("value", np.array([v.co.z for v in source.data.vertices], np.float32))
+    select(source)
+    bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW)
+    result = bpy.data.objects[source.name + "_weathered"]
+    record = result.stone_weathering
+    record.seed = 5
+    assert live.wait() == 1
+    run_carried = {"UVMap", "height"} <= set(result.data.attributes.keys()) | set(result.data.uv_layers.keys())
+    assert run_carried and record.live_resolution == PREVIEW == record.resolution
+    ext.operators.properties.copy_settings(record, bpy.context.scene.stone_weathering)
+    (made,) = ext.operators.weather_stone.weather_objects(bpy.context, [source], resolution=PREVIEW, live=False)
+    np.testing.assert_array_equal(local_vertices(result), local_vertices(made))
+    np.testing.assert_array_equal(uv_corners(result, "UVMap"), uv_corners(made, "UVMap"))
+    np.testing.assert_array_equal(ext.operators.mesh_io.read_attribute(result.data, "height"),
+                                  ext.operators.mesh_io.read_attribute(made.data, "height"))
+    assert result.data.uv_layers.active.name == "UVMap"
+
+
+def test_a_preview_below_the_resolution_takes_no_uv_map(ext, live, stone):
+    # A preview takes only the source's materials (its UV maps and attributes are not even read).
+    source, result = stone
+    assert "UVMap" in source.data.uv_layers and "UVMap" in result.data.uv_layers  # the operator's full run
+    result.stone_weathering.seed = 4
+    assert live.wait() == 1
+    assert result.stone_weathering.live_resolution == PREVIEW and len(result.data.uv_layers) == 0

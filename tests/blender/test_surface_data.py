@@ -240,7 +240,7 @@ def test_a_source_with_nothing_to_carry_makes_no_surface_query(ext, monkeypatch)
     def no_query(*args, **kw):
         raise AssertionError("a surface query with nothing to carry")
 
-    monkeypatch.setattr(ext.operators.transfer.SurfaceIndex, "for_voxels", no_query)
+    monkeypatch.setattr(ext.core.surface.carry.SurfaceIndex, "for_voxels", no_query)  # where the mapping queries
     done = ext.operators.transfer.carry_over(copy, surface, 'SOURCE', 0.05)
     assert done["uv_maps"] == [] and done["attributes"] == [] and not done["materials"]
     assert len(copy.data.uv_layers) == 0
