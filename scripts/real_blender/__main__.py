@@ -23,7 +23,7 @@ from real_blender.chroot import (CHECKOUT, DEFAULT_ROOT, IN_CHECKOUT, IN_WORK, R
 from real_blender.files import build_zip, write_sphere_stl  # noqa: E402
 from real_blender.session import Session  # noqa: E402
 
-CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i", "j")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i", "j", "k")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
                         session.check_live(128, 1.5)
                 finally:
                     session.stop_x()
+                if "k" in only:
+                    session.check_render_live()
                 if "e" in only:
                     session.weather_file("e", ["-c", "stone_weathering", session.inside(stl),
                                                session.inside(work_inside / "out2.ply")], work_inside / "out2.ply")

@@ -231,6 +231,9 @@ def start_live():
         result = bpy.data.objects["Stone_weathered"]
         stone.hide_set(True)
         bpy.ops.view3d.view_selected()
+        t = time.perf_counter()
+        bpy.ops.wm.redraw_timer(type="DRAW", iterations=3)
+        state["stone_redraw_s"] = (time.perf_counter() - t) / 3  # the frame every swap is drawn in
     state["result"] = result.name
     applied = state.setdefault("applied", [])
     apply, step = live.apply, live.step
@@ -241,11 +244,15 @@ def start_live():
         return out
 
     state["step_max_s"] = 0.0
+    steps = state.setdefault("steps_s", [])
 
     def spy_step(now, force=False):
         t = time.perf_counter()
         out = step(now, force)
-        state["step_max_s"] = max(state["step_max_s"], time.perf_counter() - t)
+        took = time.perf_counter() - t
+        state["step_max_s"] = max(state["step_max_s"], took)
+        if took > 0.002:  # a step that did something (read, started or swapped), not a look at a running job
+            steps.append(round(took, 4))
         return out
 
     live.apply, live.step = spy_apply, spy_step
@@ -279,7 +286,8 @@ def drawn_live():
 def live_tick(runner):
     now = time.time()
     gap = now - state["t_last_tick"]
-    state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
+    key = "baseline_max_gap" if state.get("baseline") else "ticks_max_gap"
+    state[key] = max(state.get(key, 0.0), gap)
     if gap > 0.25:
         state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
     state["t_last_tick"] = now
@@ -302,6 +310,20 @@ def live_sequence(live, result):
     """A generator the 20 ms timer steps: one change at a time, then the burst."""
     record = result.stone_weathering
     swapped, drawn = state.setdefault("swapped_s", []), state.setdefault("drawn_s", [])
+    # The machine's own share: 2 s of the 3D view redrawn on every tick with no change and no job, whose
+    # longest timer gap is what drawing this stone alone stalls the interface by.
+    # (After 1.5 s: the spare child process the live loop keeps warm imports numpy and scipy first.)
+    _win, area, _region = view3d()
+    t0 = time.time()
+    while time.time() - t0 < 1.5:
+        yield
+    state["baseline"] = True
+    t0 = time.time()
+    while time.time() - t0 < 2.0:
+        area.tag_redraw()
+        yield
+    state["baseline"] = False
+    state["t_last_tick"] = time.time()
     for k in range(1, 8):
         t0 = time.time()
         seen = len(state["applied"])

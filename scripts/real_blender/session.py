@@ -15,6 +15,8 @@ from .files import panel_category, ply_faces, png_header
 
 # The script Blender runs in the window, copied into the run's scratch space.
 DRIVER = Path(__file__).with_name("driver.py")
+# Check k's script, run from the checkout (the root mounts it).
+RENDER_LIVE = Path(__file__).with_name("render_live.py")
 
 
 class Session:
@@ -164,6 +166,54 @@ class Session:
         detail = f"{output.name}: {faces} faces" if output.is_file() else f"no {output.name}"
         self.report(name, ok, f"`blender {what}` exited {code} in {took:.1f} s, {detail}"
                     + ("" if ok else ": " + last_lines(text)))
+
+    # -- k ----------------------------------------------------------------------------------------
+    def check_render_live(self) -> None:
+        """Issue 23: `blender -b file.blend -f 1` of a saved file whose live result holds a preview mesh
+        renders the full-resolution one (render_live.py: one Blender makes and saves the file, a second
+        renders it and writes what the frame was made from)."""
+        folder = self.work / "k"
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        blend, made_file, probe_file = folder / "live.blend", folder / "made.json", folder / "probe.json"
+        script = self.inside(RENDER_LIVE)
+        code, text, took_make = self.blender(["--background", "--python", script, "--", "make", self.inside(blend),
+                                              self.inside(made_file)], "k_make")
+        if code != 0 or "Traceback" in text or not made_file.is_file() or not blend.is_file():
+            self.report("k", False, f"making the live file: exit {code}: " + last_lines(text))
+            return
+        made = json.loads(made_file.read_text())
+        env = dict(self.env, RENDER_LIVE_PROBE=self.inside(probe_file))
+        code, text, took = self.blender(["-b", self.inside(blend), "--python", script, "-o",
+                                         self.inside(folder / "frame_#"), "-F", "PNG", "-f", "1"], "k_render", env=env)
+        seen = json.loads(probe_file.read_text()) if probe_file.is_file() else {}
+        frames = sorted(p.name for p in folder.glob("frame_*.png"))
+        problems = []
+        if code != 0 or "Traceback" in text:
+            problems.append(f"the render exited {code}: " + last_lines(text))
+        if made.get("swaps") != 1 or made.get("saved_resolution") == seen.get("resolution"):
+            problems.append(f"the saved result was not a preview (swaps {made.get('swaps')}, resolution "
+                            f"{made.get('saved_resolution')})")
+        if seen.get("before") != made.get("saved"):
+            problems.append("the reopened file does not hold the saved preview mesh")
+        if "rendered" not in seen:
+            problems.append("render_post never ran")
+        elif seen["rendered"] != made.get("reference") or seen.get("evaluated_faces") != made["reference"]["faces"]:
+            problems.append(f"the frame was made from a {seen['rendered']['faces']}-face mesh (evaluated "
+                            f"{seen.get('evaluated_faces')}), not the one-shot full-resolution "
+                            f"{made['reference']['faces']}-face one")
+        if not frames:
+            problems.append("no frame written")
+        rendered = seen.get("rendered", {})
+        text = (f"`blender -b live.blend -f 1`: the saved live result held a {made['saved']['faces']}-face preview "
+                f"(resolution {made.get('saved_resolution')}); the frame ({', '.join(frames) or 'none'}) was rendered "
+                f"from {rendered.get('faces')} faces at resolution {seen.get('rendered_resolution')}, the one-shot "
+                f"operator's full mesh {made['reference']['faces']} faces, same vertices: "
+                f"{rendered.get('hash') == made['reference']['hash']}; making the file {took_make:.1f} s, the render "
+                f"{took:.1f} s")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report("k", not problems, text)
 
     # -- c, d -------------------------------------------------------------------------------------
     def window_job(self, tag: str, mode: str, resolution: int, iterations: int, esc_after: float | None,
@@ -415,8 +465,11 @@ class Session:
                 f"{median(drawn):.2f} s (target ≤ {target:g} s: {'met' if median(drawn) <= target else 'NOT met'}); "
                 f"longest UI stall {stall:.2f} s while previews ran (target ≤ 0.1 s: "
                 f"{'met' if stall <= 0.1 else 'NOT met'}; idle {st.get('idle_max_gap', 0):.2f} s, one 3D-view redraw "
-                f"{st.get('view3d_redraw_s', 0):.2f} s), longest live timer step on the main thread "
-                f"{st.get('step_max_s', 0):.3f} s; 20 changes in {st.get('burst_s', 0):.1f} s → "
+                f"{st.get('view3d_redraw_s', 0):.2f} s; with the stone {st.get('stone_redraw_s', 0):.2f} s, its view "
+                f"redrawn every tick with nothing running stalls {st.get('baseline_max_gap', 0):.2f} s; swap → drawn "
+                f"median {median([d - w for d, w in zip(drawn, swapped)]):.2f} s), longest live timer step on the "
+                f"main thread {st.get('step_max_s', 0):.3f} s (median of the working ones "
+                f"{median(st.get('steps_s', [])):.3f} s, {len(st.get('steps_s', []))} of them); 20 changes in {st.get('burst_s', 0):.1f} s → "
                 f"{st.get('burst_swaps')} mesh(es) swapped, the last change's: {st.get('burst_is_last')}; "
                 f"first (full) run {st.get('first_run_s', 0):.1f} s; load {os.getloadavg()[0]:.1f}")
         if problems:
