@@ -139,28 +139,6 @@ def _setting_changed(holder) -> None:
     if isinstance(owner, bpy.types.Object) and owner.stone_weathering.source:
         if owner.stone_weathering.live or owner.session_uid in _states:
             _mark(owner)
-            _start_leading(owner)
-
-
-def _start_leading(obj) -> None:
-    """A lone setting change (a click, a slider's release or first step) of a tied live result starts its
-    job here, in the setting's update, not at the timer's next tick: in a window that tick comes only after
-    the frame this change redraws (0.3 s with software OpenGL). Reading the inputs and starting a child
-    process change no data; the swap still waits for the timer."""
-    st = _states.get(obj.session_uid)
-    record = obj.stone_weathering
-    if (st is None or not st.leading or st.held or not is_live(obj) or not record.live_resolution
-            or _source_gone(record.live_source) or running_count() >= MAX_RUNNING):
-        return  # the timer's step does it (a result being tied, a busy machine, a source gone or edited)
-    try:
-        st.leading = False
-        _evaluate(st, obj)
-        if st.queued is not None and st.running is None:
-            st.running, st.queued = st.queued, None
-            st.running.job.start()
-    except Exception:  # noqa: BLE001 — an update callback that raises breaks the slider; the timer retries
-        st.dirty = True
-        traceback.print_exc()
 
 
 @persistent
