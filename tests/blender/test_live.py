@@ -189,6 +189,21 @@ def test_changes_inside_the_debounce_start_one_job(ext, live, stone):
     assert same_mesh(result, reference(ext, source, record, PREVIEW))
 
 
+def test_turning_live_on_for_a_result_made_without_it_ties_it(ext, live, settings, select):
+    settings.resolution = FULL
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
+    source = bpy.context.active_object
+    select(source)
+    bpy.ops.object.weather_stone(live=False, preview_resolution=PREVIEW)
+    result = bpy.data.objects[source.name + "_weathered"]
+    record = result.stone_weathering
+    assert record.live_source is None and not record.live
+    record.live = True
+    assert live.wait() == 1
+    assert record.live_source == source and record.live_resolution == PREVIEW
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
 def test_undo_and_redo_restore_the_matching_mesh(ext, live, stone):
     source, result = stone
     record = result.stone_weathering
