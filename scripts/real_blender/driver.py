@@ -286,7 +286,7 @@ def drawn_live():
 def live_tick(runner):
     now = time.time()
     gap = now - state["t_last_tick"]
-    key = "baseline_max_gap" if state.get("baseline") else "ticks_max_gap"
+    key = {True: "baseline_max_gap", "rewrite": "rewrite_max_gap"}.get(state.get("baseline"), "ticks_max_gap")
     state[key] = max(state.get(key, 0.0), gap)
     if gap > 0.25:
         state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
@@ -322,6 +322,29 @@ def live_sequence(live, result):
     while time.time() - t0 < 2.0:
         area.tag_redraw()
         yield
+    # And a new mesh's frame without a job: the result's own mesh written again, 5 times 0.6 s apart, as a
+    # swap writes it (mesh_io.fill_mesh, the foreach_set work); Blender then evaluates it and builds its
+    # draw batches afresh before drawing. Its longest timer gap is the swap's stall with no child running.
+    mesh = result.data
+    co = array.array("f", [0.0]) * (3 * len(mesh.vertices))
+    mesh.vertices.foreach_get("co", co)
+    corners = array.array("i", [0]) * len(mesh.loops)
+    mesh.attributes[".corner_vert"].data.foreach_get("value", corners)
+    import numpy as np
+
+    vertices, faces = np.asarray(co, np.float64).reshape(-1, 3), np.asarray(corners, np.int64).reshape(-1, 3)
+    fill_mesh = extension_module("operators.mesh_io").fill_mesh
+    state["baseline"] = "rewrite"
+    state["t_last_tick"] = time.time()
+    writes = state.setdefault("rewrite_s", [])
+    for _ in range(5):
+        t = time.perf_counter()
+        fill_mesh(mesh, vertices, faces)
+        writes.append(round(time.perf_counter() - t, 4))
+        area.tag_redraw()
+        t0 = time.time()
+        while time.time() - t0 < 0.6:
+            yield
     state["baseline"] = False
     state["t_last_tick"] = time.time()
     for k in range(1, 8):
