@@ -19,6 +19,8 @@ Timers do not run in ``--background``: :func:`wait` does the timer's work until 
 """
 from __future__ import annotations
 
+import queue
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -206,8 +208,12 @@ def _on_load_post(*_args) -> None:
     _ensure_timer()
 
 
-@persistent
-def _on_render_pre(scene, *_args) -> None:
+# Seconds a render started in a job thread (F12) waits for the main thread to make its full meshes.
+RENDER_WAIT = 600.0
+_for_main: "queue.SimpleQueue" = queue.SimpleQueue()  # (scene name, threading.Event) from a render's thread
+
+
+def _make_scene_full(scene) -> None:
     for obj in list(scene.objects):
         if is_live(obj) and obj.stone_weathering.live_source is not None:
             try:
@@ -216,15 +222,49 @@ def _on_render_pre(scene, *_args) -> None:
                 print(f"Stone Weathering: live result '{obj.name}' kept its last mesh for the render: {e}")
 
 
+@persistent
+def on_render_pre(scene, *_args) -> None:
+    if threading.current_thread() is threading.main_thread() or scene.render.use_lock_interface:
+        # `blender -b -f` and render.render() without INVOKE render here; Lock Interface keeps the window
+        # off the scene's data while a render job runs.
+        _make_scene_full(scene)
+        return
+    if not any(is_live(obj) for obj in scene.objects):
+        return
+    # F12 renders in a job thread while the window draws the scene: its meshes may only change on the main
+    # thread. The live timer (running while live results are followed) makes them; the render reads the
+    # scene only after render_pre returns, so it waits.
+    done = threading.Event()
+    _for_main.put((scene.name, done))
+    if not done.wait(RENDER_WAIT):
+        print(f"Stone Weathering: the live results of '{scene.name}' were not made at full resolution within "
+              f"{RENDER_WAIT:g} s; the render uses their last meshes")
+
+
+def _renders_waiting() -> None:
+    while True:
+        try:
+            name, done = _for_main.get_nowait()
+        except queue.Empty:
+            return
+        try:
+            scene = bpy.data.scenes.get(name)
+            if scene is not None:
+                _make_scene_full(scene)
+        finally:
+            done.set()
+
+
 # -- the timer's work (main thread) ---------------------------------------------------------------------
 
 def _ensure_timer() -> None:
-    if not bpy.app.timers.is_registered(_tick):
-        bpy.app.timers.register(_tick, first_interval=TICK, persistent=True)
+    if not bpy.app.timers.is_registered(tick):
+        bpy.app.timers.register(tick, first_interval=TICK, persistent=True)
 
 
-def _tick():
+def tick():
     try:
+        _renders_waiting()
         step(time.monotonic())
     except Exception:  # noqa: BLE001 — a timer that raises is dropped by Blender, and live updates with it
         traceback.print_exc()
@@ -499,7 +539,7 @@ def _handlers():
     """(Blender's handler list, our function) for every event a live result follows."""
     h = bpy.app.handlers
     return ((h.depsgraph_update_post, _on_depsgraph), (h.undo_post, _on_undo), (h.redo_post, _on_undo),
-            (h.load_pre, _on_load_pre), (h.load_post, _on_load_post), (h.render_pre, _on_render_pre))
+            (h.load_pre, _on_load_pre), (h.load_post, _on_load_post), (h.render_pre, on_render_pre))
 
 
 def register():
@@ -517,8 +557,8 @@ def unregister():
     for handlers, function in _handlers():
         if function in handlers:
             handlers.remove(function)
-    if bpy.app.timers.is_registered(_tick):
-        bpy.app.timers.unregister(_tick)
+    if bpy.app.timers.is_registered(tick):
+        bpy.app.timers.unregister(tick)
     for st in _states.values():
         _cancel(st)
     _states.clear()

@@ -118,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
                     if "j" in only:
                         session.check_live(64, 0.5)
                         session.check_live(128, 1.5)
+                    if "k" in only:
+                        session.check_render_window()
                 finally:
                     session.stop_x()
                 if "k" in only:

@@ -163,6 +163,8 @@ def wait_go():
         return open_preferences()
     if cfg["mode"] == "live":
         return start_live()
+    if cfg["mode"] == "render":
+        return start_render()
     win, area, region = view3d()
     scene = bpy.context.scene
     cube = bpy.data.objects["Cube"]
@@ -386,6 +388,93 @@ def live_sequence(live, result):
     (made,) = weather_stone.weather_objects(bpy.context, [stone], resolution=cfg["resolution"], live=False)
     state["burst_is_last"] = mine == mesh_hash(made) and record.seed == 119
     bpy.data.objects.remove(made)
+
+
+def start_render():
+    """Issue 23's F12 in the window (check k@F12): a live result holding a preview mesh, then
+    render.render('INVOKE_DEFAULT') as F12 calls it (a render job beside the interface); records the mesh
+    the frame was made from (render_post), on which thread render_pre ran, and how the render ended."""
+    import math
+    import threading
+
+    win, area, region = view3d()
+    live = extension_module("operators.live")
+    scene = bpy.context.scene
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=4, radius=1.0)
+        stone = bpy.context.view_layer.objects.active
+        stone.name = "Stone"
+        for v in stone.data.vertices:
+            x, y, z = v.co
+            f = 1.0 + 0.08 * math.sin(5 * x + 1) * math.sin(4 * y + 2) * math.sin(6 * z + 3)
+            v.co = (x * f, y * f * 0.8, z * f * 0.6)
+        settings = scene.stone_weathering
+        settings.materials = "MINERALS"
+        settings.resolution = cfg["resolution"]
+        state["weather"] = sorted(bpy.ops.object.weather_stone(live=True, preview_resolution=16))
+    result = bpy.data.objects["Stone_weathered"]
+    record = result.stone_weathering
+    record.seed = 9
+    state["swaps"] = live.wait()
+    state["preview"] = {"faces": len(result.data.polygons), "resolution": record.live_resolution}
+    extension_module("operators.properties").copy_settings(record, settings)
+    (full,) = extension_module("operators.weather_stone").weather_objects(bpy.context, [stone],
+                                                                          resolution=cfg["resolution"], live=False)
+    state["reference"] = {"faces": len(full.data.polygons), "hash": mesh_hash(full)}
+    mesh = full.data
+    bpy.data.objects.remove(full)
+    bpy.data.meshes.remove(mesh)
+    stone.hide_render = True
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.device = "CPU"
+    scene.cycles.use_denoising = False  # Debian's build has no OpenImageDenoise
+    scene.render.resolution_x = scene.render.resolution_y = 16
+
+    def pre(*_args):
+        state["render_pre_main_thread"] = threading.current_thread() is threading.main_thread()
+
+    apply = live.apply
+    written = state.setdefault("full_written_on_main", [])
+
+    def spy_apply(obj, run):  # where the full mesh is written: Blender's data may change only on the main thread
+        written.append(threading.current_thread() is threading.main_thread())
+        return apply(obj, run)
+
+    live.apply = spy_apply
+
+    def post(scene_, *_args):
+        obj = scene_.objects["Stone_weathered"]
+        state["rendered"] = {"faces": len(obj.data.polygons), "hash": mesh_hash(obj),
+                             "resolution": obj.stone_weathering.live_resolution}
+
+    def ended(kind):
+        return lambda *_args: state.setdefault("render_end", kind)
+
+    handlers = bpy.app.handlers
+    handlers.render_pre.insert(0, pre)  # before operators.live's, which makes the full mesh
+    handlers.render_post.append(post)
+    handlers.render_complete.append(ended("complete"))
+    handlers.render_cancel.append(ended("cancel"))
+    state["t_start"] = time.time()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        state["invoke"] = sorted(bpy.ops.render.render("INVOKE_DEFAULT"))
+    state["phase"] = "running"
+    save()
+    bpy.app.timers.register(reported(watch_render), first_interval=0.1)
+    return None
+
+
+def watch_render():
+    if "render_end" not in state and time.time() - state["t_start"] < 120:
+        return 0.1
+    state["render_s"] = time.time() - state["t_start"]
+    state["after"] = {"faces": len(bpy.data.objects["Stone_weathered"].data.polygons)}
+    state["phase"] = "done"
+    save()
+    bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+    return None
 
 
 def mesh_hash(obj):

@@ -215,6 +215,35 @@ class Session:
             text += "; " + "; ".join(problems)
         self.report("k", not problems, text)
 
+    def check_render_window(self, resolution: int = 40) -> None:
+        """k@F12: the same in the window, F12's render.render('INVOKE_DEFAULT') (a render job)."""
+        name = "k@F12"
+        try:
+            st = self.window_job("render_f12", "render", resolution, 1, None, [(2.0, "k_render_f12")])
+        except Exception as e:  # noqa: BLE001 — one check's failure is one FAIL line
+            self.report(name, False, f"F12 of a live result in the window: {e}")
+            return
+        rendered, reference, preview = st.get("rendered", {}), st.get("reference", {}), st.get("preview", {})
+        problems = []
+        if st.get("swaps") != 1 or preview.get("resolution") == resolution:
+            problems.append(f"the live result did not hold a preview (swaps {st.get('swaps')})")
+        if st.get("render_end") != "complete":
+            problems.append(f"the render ended {st.get('render_end', 'never (120 s)')}")
+        if st.get("full_written_on_main") != [True]:
+            problems.append(f"the full mesh was not written once on the main thread ({st.get('full_written_on_main')})")
+        if rendered.get("hash") != reference.get("hash"):
+            problems.append(f"the frame was made from {rendered.get('faces')} faces, not the one-shot "
+                            f"full-resolution {reference.get('faces')}")
+        text = (f"F12 (render.render INVOKE_DEFAULT, Cycles 1 sample 16 px) of a live result holding a "
+                f"{preview.get('faces')}-face preview: rendered from {rendered.get('faces')} faces at resolution "
+                f"{rendered.get('resolution')}, the one-shot full mesh {reference.get('faces')}, same vertices: "
+                f"{rendered.get('hash') == reference.get('hash')}; render_pre on the main thread: "
+                f"{st.get('render_pre_main_thread')}, the full mesh written on the main thread: "
+                f"{st.get('full_written_on_main')}; ended {st.get('render_end')} after {st.get('render_s', 0):.1f} s")
+        if problems:
+            text += "; " + "; ".join(problems)
+        self.report(name, not problems, text)
+
     # -- c, d -------------------------------------------------------------------------------------
     def window_job(self, tag: str, mode: str, resolution: int, iterations: int, esc_after: float | None,
                    shots: list[tuple[float, str]], bake: dict | None = None, since: str = "t_start") -> dict:

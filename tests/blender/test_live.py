@@ -357,6 +357,40 @@ def test_a_render_uses_the_full_resolution(ext, live, stone, tmp_path):
     assert same_mesh(result, full)
 
 
+def test_a_render_in_a_job_thread_has_the_main_thread_make_the_full_mesh(ext, live, stone):
+    """F12 calls render_pre from its render job's thread while the window draws: the full mesh is made by
+    the live timer on the main thread (here _tick called as Blender's timer would), and the render's thread
+    waits for it."""
+    import threading
+
+    source, result = stone
+    record = result.stone_weathering
+    record.seed = 8
+    live.wait()
+    assert record.live_resolution == PREVIEW
+    threads, apply = [], live.apply
+
+    def spy(obj, run):
+        threads.append(threading.current_thread() is threading.main_thread())
+        return apply(obj, run)
+
+    live.apply = spy
+    try:
+        render = threading.Thread(target=live.on_render_pre, args=(bpy.context.scene,))
+        render.start()
+        deadline = time.monotonic() + 60
+        while render.is_alive() and time.monotonic() < deadline:
+            live.tick()
+            time.sleep(0.01)
+        render.join(1)
+    finally:
+        live.apply = apply
+    assert not render.is_alive()
+    assert threads == [True]  # one full mesh, written on the main thread
+    assert record.live_resolution == FULL
+    assert same_mesh(result, reference(ext, source, record, FULL))
+
+
 def test_the_wait_operator_does_the_updates(ext, live, stone):
     source, result = stone
     result.stone_weathering.radius = 2.5
