@@ -359,7 +359,7 @@ def test_a_render_uses_the_full_resolution(ext, live, stone, tmp_path):
 
 def test_a_render_in_a_job_thread_has_the_main_thread_make_the_full_mesh(ext, live, stone):
     """F12 calls render_pre from its render job's thread while the window draws: the full mesh is made by
-    the live timer on the main thread (here _tick called as Blender's timer would), and the render's thread
+    the live timer on the main thread (here tick called as Blender's timer would), and the render's thread
     waits for it."""
     import threading
 
