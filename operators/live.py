@@ -19,7 +19,8 @@ Timers do not run in ``--background``: :func:`wait` does the timer's work until 
 """
 from __future__ import annotations
 
-import dataclasses
+import queue
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ from . import mesh_io
 from .inputs import prepare_job
 from .properties import set_change_listener, settings_holder
 from .results import fill_result
-from .transfer import carry_over, read_sources
+from .transfer import carry_request, read_sources, write_carried
 
 # Seconds between the timer's looks; of quiet after a change before its job starts (a slider dragged or
 # a sculpt stroke gives many changes, of which only the last is weathered).
@@ -207,8 +208,12 @@ def _on_load_post(*_args) -> None:
     _ensure_timer()
 
 
-@persistent
-def _on_render_pre(scene, *_args) -> None:
+# Seconds a render started in a job thread (F12) waits for the main thread to make its full meshes.
+RENDER_WAIT = 600.0
+_for_main: "queue.SimpleQueue" = queue.SimpleQueue()  # (scene name, threading.Event) from a render's thread
+
+
+def _make_scene_full(scene) -> None:
     for obj in list(scene.objects):
         if is_live(obj) and obj.stone_weathering.live_source is not None:
             try:
@@ -217,15 +222,49 @@ def _on_render_pre(scene, *_args) -> None:
                 print(f"Stone Weathering: live result '{obj.name}' kept its last mesh for the render: {e}")
 
 
+@persistent
+def on_render_pre(scene, *_args) -> None:
+    if threading.current_thread() is threading.main_thread() or scene.render.use_lock_interface:
+        # `blender -b -f` and render.render() without INVOKE render here; Lock Interface keeps the window
+        # off the scene's data while a render job runs.
+        _make_scene_full(scene)
+        return
+    if not any(is_live(obj) for obj in scene.objects):
+        return
+    # F12 renders in a job thread while the window draws the scene: its meshes may only change on the main
+    # thread. The live timer (running while live results are followed) makes them; the render reads the
+    # scene only after render_pre returns, so it waits.
+    done = threading.Event()
+    _for_main.put((scene.name, done))
+    if not done.wait(RENDER_WAIT):
+        print(f"Stone Weathering: the live results of '{scene.name}' were not made at full resolution within "
+              f"{RENDER_WAIT:g} s; the render uses their last meshes")
+
+
+def _renders_waiting() -> None:
+    while True:
+        try:
+            name, done = _for_main.get_nowait()
+        except queue.Empty:
+            return
+        try:
+            scene = bpy.data.scenes.get(name)
+            if scene is not None:
+                _make_scene_full(scene)
+        finally:
+            done.set()
+
+
 # -- the timer's work (main thread) ---------------------------------------------------------------------
 
 def _ensure_timer() -> None:
-    if not bpy.app.timers.is_registered(_tick):
-        bpy.app.timers.register(_tick, first_interval=TICK, persistent=True)
+    if not bpy.app.timers.is_registered(tick):
+        bpy.app.timers.register(tick, first_interval=TICK, persistent=True)
 
 
-def _tick():
+def tick():
     try:
+        _renders_waiting()
         step(time.monotonic())
     except Exception:  # noqa: BLE001 — a timer that raises is dropped by Blender, and live updates with it
         traceback.print_exc()
@@ -304,7 +343,20 @@ def _evaluate(st: LiveState, obj) -> None:
         st.queued = None
         return
     _cancel(st)  # last change wins
-    st.queued = Run(job, key, resolution, read_sources(bpy.context, job.inputs), st.generation)
+    st.queued = Run(job, key, resolution, _sources(bpy.context, job, record, resolution), st.generation)
+
+
+def _sources(context, job, record, resolution: int) -> dict:
+    """The job's source surfaces (for the swap's material slots and UV map names), each input given its
+    ``carry``: the child process maps them onto the result, so the swap on the main thread only writes
+    arrays. A preview takes only the source's materials: its UV maps and attributes are not even read."""
+    full = resolution == record.resolution
+    surfaces = read_sources(context, job.inputs, with_uv_maps=full, with_attributes=full)
+    for item in job.inputs:
+        surface = surfaces.get(item.name)
+        if surface is not None:
+            item.carry = carry_request(surface, record.materials, item.estimate.voxel_size, item.matrix)
+    return surfaces
 
 
 def _current(st: LiveState, run: Run, obj) -> bool:
@@ -354,13 +406,9 @@ def apply(obj, run: Run) -> None:
         raise WeatheringError(f"Weathering removed all of '{item.name}'; {worn_advice(record.mode)}; the last "
                               "mesh is kept")
     fill_result(obj.data, item, result)
-    surface = run.surfaces.get(item.name)
-    if surface is not None and run.resolution != record.resolution:
-        # A preview takes only the source's materials: mapping its UV maps and attributes onto every
-        # vertex is most of a swap's time on the main thread (0.45 s for a 154k-face preview at 128).
-        surface = dataclasses.replace(surface, uv_maps={}, attributes={})
-    if surface is not None:
-        carry_over(obj, surface, record.materials, item.estimate.voxel_size, matrix=item.matrix)
+    surface, carried = run.surfaces.get(item.name), run.job.carried[0]
+    if surface is not None and carried is not None:
+        write_carried(obj, surface, carried, record.materials)
     record.live_key = run.key
     record.live_resolution = run.resolution
     if record.live_source is not None:
@@ -458,7 +506,8 @@ def full_run(context, obj) -> Optional[Run]:
     if record.live_key == key and record.live_resolution == record.resolution:
         return None
     st = state(obj)
-    return Run(job, key, int(record.resolution), read_sources(context, job.inputs), st.generation if st else 0)
+    resolution = int(record.resolution)
+    return Run(job, key, resolution, _sources(context, job, record, resolution), st.generation if st else 0)
 
 
 def hold(obj, held: bool) -> None:
@@ -490,7 +539,7 @@ def _handlers():
     """(Blender's handler list, our function) for every event a live result follows."""
     h = bpy.app.handlers
     return ((h.depsgraph_update_post, _on_depsgraph), (h.undo_post, _on_undo), (h.redo_post, _on_undo),
-            (h.load_pre, _on_load_pre), (h.load_post, _on_load_post), (h.render_pre, _on_render_pre))
+            (h.load_pre, _on_load_pre), (h.load_post, _on_load_post), (h.render_pre, on_render_pre))
 
 
 def register():
@@ -508,8 +557,8 @@ def unregister():
     for handlers, function in _handlers():
         if function in handlers:
             handlers.remove(function)
-    if bpy.app.timers.is_registered(_tick):
-        bpy.app.timers.unregister(_tick)
+    if bpy.app.timers.is_registered(tick):
+        bpy.app.timers.unregister(tick)
     for st in _states.values():
         _cancel(st)
     _states.clear()

@@ -23,7 +23,7 @@ from real_blender.chroot import (CHECKOUT, DEFAULT_ROOT, IN_CHECKOUT, IN_WORK, R
 from real_blender.files import build_zip, write_sphere_stl  # noqa: E402
 from real_blender.session import Session  # noqa: E402
 
-CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i", "j")
+CHECKS = ("a", "b", "h", "c", "d", "e", "f", "g", "i", "j", "k")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,8 +118,12 @@ def main(argv: list[str] | None = None) -> int:
                     if "j" in only:
                         session.check_live(64, 0.5)
                         session.check_live(128, 1.5)
+                    if "k" in only:
+                        session.check_render_window()
                 finally:
                     session.stop_x()
+                if "k" in only:
+                    session.check_render_live()
                 if "e" in only:
                     session.weather_file("e", ["-c", "stone_weathering", session.inside(stl),
                                                session.inside(work_inside / "out2.ply")], work_inside / "out2.ply")

@@ -163,6 +163,8 @@ def wait_go():
         return open_preferences()
     if cfg["mode"] == "live":
         return start_live()
+    if cfg["mode"] == "render":
+        return start_render()
     win, area, region = view3d()
     scene = bpy.context.scene
     cube = bpy.data.objects["Cube"]
@@ -231,6 +233,9 @@ def start_live():
         result = bpy.data.objects["Stone_weathered"]
         stone.hide_set(True)
         bpy.ops.view3d.view_selected()
+        t = time.perf_counter()
+        bpy.ops.wm.redraw_timer(type="DRAW", iterations=3)
+        state["stone_redraw_s"] = (time.perf_counter() - t) / 3  # the frame every swap is drawn in
     state["result"] = result.name
     applied = state.setdefault("applied", [])
     apply, step = live.apply, live.step
@@ -241,11 +246,15 @@ def start_live():
         return out
 
     state["step_max_s"] = 0.0
+    steps = state.setdefault("steps_s", [])
 
     def spy_step(now, force=False):
         t = time.perf_counter()
         out = step(now, force)
-        state["step_max_s"] = max(state["step_max_s"], time.perf_counter() - t)
+        took = time.perf_counter() - t
+        state["step_max_s"] = max(state["step_max_s"], took)
+        if took > 0.002:  # a step that did something (read, started or swapped), not a look at a running job
+            steps.append(round(took, 4))
         return out
 
     live.apply, live.step = spy_apply, spy_step
@@ -279,7 +288,8 @@ def drawn_live():
 def live_tick(runner):
     now = time.time()
     gap = now - state["t_last_tick"]
-    state["ticks_max_gap"] = max(state["ticks_max_gap"], gap)
+    key = {True: "baseline_max_gap", "rewrite": "rewrite_max_gap"}.get(state.get("baseline"), "ticks_max_gap")
+    state[key] = max(state.get(key, 0.0), gap)
     if gap > 0.25:
         state.setdefault("stalls", []).append([round(state["t_last_tick"] - state["t_start"], 2), round(gap, 2)])
     state["t_last_tick"] = now
@@ -302,6 +312,43 @@ def live_sequence(live, result):
     """A generator the 20 ms timer steps: one change at a time, then the burst."""
     record = result.stone_weathering
     swapped, drawn = state.setdefault("swapped_s", []), state.setdefault("drawn_s", [])
+    # The machine's own share: 2 s of the 3D view redrawn on every tick with no change and no job, whose
+    # longest timer gap is what drawing this stone alone stalls the interface by.
+    # (After 1.5 s: the spare child process the live loop keeps warm imports numpy and scipy first.)
+    _win, area, _region = view3d()
+    t0 = time.time()
+    while time.time() - t0 < 1.5:
+        yield
+    state["baseline"] = True
+    t0 = time.time()
+    while time.time() - t0 < 2.0:
+        area.tag_redraw()
+        yield
+    # And a new mesh's frame without a job: the result's own mesh written again, 5 times 0.6 s apart, as a
+    # swap writes it (mesh_io.fill_mesh, the foreach_set work); Blender then evaluates it and builds its
+    # draw batches afresh before drawing. Its longest timer gap is the swap's stall with no child running.
+    mesh = result.data
+    co = array.array("f", [0.0]) * (3 * len(mesh.vertices))
+    mesh.vertices.foreach_get("co", co)
+    corners = array.array("i", [0]) * len(mesh.loops)
+    mesh.attributes[".corner_vert"].data.foreach_get("value", corners)
+    import numpy as np
+
+    vertices, faces = np.asarray(co, np.float64).reshape(-1, 3), np.asarray(corners, np.int64).reshape(-1, 3)
+    fill_mesh = extension_module("operators.mesh_io").fill_mesh
+    state["baseline"] = "rewrite"
+    state["t_last_tick"] = time.time()
+    writes = state.setdefault("rewrite_s", [])
+    for _ in range(5):
+        t = time.perf_counter()
+        fill_mesh(mesh, vertices, faces)
+        writes.append(round(time.perf_counter() - t, 4))
+        area.tag_redraw()
+        t0 = time.time()
+        while time.time() - t0 < 0.6:
+            yield
+    state["baseline"] = False
+    state["t_last_tick"] = time.time()
     for k in range(1, 8):
         t0 = time.time()
         seen = len(state["applied"])
@@ -341,6 +388,93 @@ def live_sequence(live, result):
     (made,) = weather_stone.weather_objects(bpy.context, [stone], resolution=cfg["resolution"], live=False)
     state["burst_is_last"] = mine == mesh_hash(made) and record.seed == 119
     bpy.data.objects.remove(made)
+
+
+def start_render():
+    """Issue 23's F12 in the window (check k@F12): a live result holding a preview mesh, then
+    render.render('INVOKE_DEFAULT') as F12 calls it (a render job beside the interface); records the mesh
+    the frame was made from (render_post), on which thread render_pre ran, and how the render ended."""
+    import math
+    import threading
+
+    win, area, region = view3d()
+    live = extension_module("operators.live")
+    scene = bpy.context.scene
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=4, radius=1.0)
+        stone = bpy.context.view_layer.objects.active
+        stone.name = "Stone"
+        for v in stone.data.vertices:
+            x, y, z = v.co
+            f = 1.0 + 0.08 * math.sin(5 * x + 1) * math.sin(4 * y + 2) * math.sin(6 * z + 3)
+            v.co = (x * f, y * f * 0.8, z * f * 0.6)
+        settings = scene.stone_weathering
+        settings.materials = "MINERALS"
+        settings.resolution = cfg["resolution"]
+        state["weather"] = sorted(bpy.ops.object.weather_stone(live=True, preview_resolution=16))
+    result = bpy.data.objects["Stone_weathered"]
+    record = result.stone_weathering
+    record.seed = 9
+    state["swaps"] = live.wait()
+    state["preview"] = {"faces": len(result.data.polygons), "resolution": record.live_resolution}
+    extension_module("operators.properties").copy_settings(record, settings)
+    (full,) = extension_module("operators.weather_stone").weather_objects(bpy.context, [stone],
+                                                                          resolution=cfg["resolution"], live=False)
+    state["reference"] = {"faces": len(full.data.polygons), "hash": mesh_hash(full)}
+    mesh = full.data
+    bpy.data.objects.remove(full)
+    bpy.data.meshes.remove(mesh)
+    stone.hide_render = True
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.cycles.device = "CPU"
+    scene.cycles.use_denoising = False  # Debian's build has no OpenImageDenoise
+    scene.render.resolution_x = scene.render.resolution_y = 16
+
+    def pre(*_args):
+        state["render_pre_main_thread"] = threading.current_thread() is threading.main_thread()
+
+    apply = live.apply
+    written = state.setdefault("full_written_on_main", [])
+
+    def spy_apply(obj, run):  # where the full mesh is written: Blender's data may change only on the main thread
+        written.append(threading.current_thread() is threading.main_thread())
+        return apply(obj, run)
+
+    live.apply = spy_apply
+
+    def post(scene_, *_args):
+        obj = scene_.objects["Stone_weathered"]
+        state["rendered"] = {"faces": len(obj.data.polygons), "hash": mesh_hash(obj),
+                             "resolution": obj.stone_weathering.live_resolution}
+
+    def ended(kind):
+        return lambda *_args: state.setdefault("render_end", kind)
+
+    handlers = bpy.app.handlers
+    handlers.render_pre.insert(0, pre)  # before operators.live's, which makes the full mesh
+    handlers.render_post.append(post)
+    handlers.render_complete.append(ended("complete"))
+    handlers.render_cancel.append(ended("cancel"))
+    state["t_start"] = time.time()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        state["invoke"] = sorted(bpy.ops.render.render("INVOKE_DEFAULT"))
+    state["phase"] = "running"
+    save()
+    bpy.app.timers.register(reported(watch_render), first_interval=0.1)
+    return None
+
+
+def watch_render():
+    if "render_end" not in state and time.time() - state["t_start"] < 120:
+        return 0.1
+    state["render_s"] = time.time() - state["t_start"]
+    state["after"] = {"faces": len(bpy.data.objects["Stone_weathered"].data.polygons)}
+    state["phase"] = "done"
+    save()
+    bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
+    return None
 
 
 def mesh_hash(obj):

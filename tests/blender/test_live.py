@@ -189,6 +189,21 @@ def test_changes_inside_the_debounce_start_one_job(ext, live, stone):
     assert same_mesh(result, reference(ext, source, record, PREVIEW))
 
 
+def test_turning_live_on_for_a_result_made_without_it_ties_it(ext, live, settings, select):
+    settings.resolution = FULL
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
+    source = bpy.context.active_object
+    select(source)
+    bpy.ops.object.weather_stone(live=False, preview_resolution=PREVIEW)
+    result = bpy.data.objects[source.name + "_weathered"]
+    record = result.stone_weathering
+    assert record.live_source is None and not record.live
+    record.live = True
+    assert live.wait() == 1
+    assert record.live_source == source and record.live_resolution == PREVIEW
+    assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
 def test_undo_and_redo_restore_the_matching_mesh(ext, live, stone):
     source, result = stone
     record = result.stone_weathering
@@ -342,6 +357,40 @@ def test_a_render_uses_the_full_resolution(ext, live, stone, tmp_path):
     assert same_mesh(result, full)
 
 
+def test_a_render_in_a_job_thread_has_the_main_thread_make_the_full_mesh(ext, live, stone):
+    """F12 calls render_pre from its render job's thread while the window draws: the full mesh is made by
+    the live timer on the main thread (here tick called as Blender's timer would), and the render's thread
+    waits for it."""
+    import threading
+
+    source, result = stone
+    record = result.stone_weathering
+    record.seed = 8
+    live.wait()
+    assert record.live_resolution == PREVIEW
+    threads, apply = [], live.apply
+
+    def spy(obj, run):
+        threads.append(threading.current_thread() is threading.main_thread())
+        return apply(obj, run)
+
+    live.apply = spy
+    try:
+        render = threading.Thread(target=live.on_render_pre, args=(bpy.context.scene,))
+        render.start()
+        deadline = time.monotonic() + 60
+        while render.is_alive() and time.monotonic() < deadline:
+            live.tick()
+            time.sleep(0.01)
+        render.join(1)
+    finally:
+        live.apply = apply
+    assert not render.is_alive()
+    assert threads == [True]  # one full mesh, written on the main thread
+    assert record.live_resolution == FULL
+    assert same_mesh(result, reference(ext, source, record, FULL))
+
+
 def test_the_wait_operator_does_the_updates(ext, live, stone):
     source, result = stone
     result.stone_weathering.radius = 2.5
@@ -439,3 +488,47 @@ def test_turning_the_weather_object_reweathers(ext, live, stone):
     assert live.wait() == 1
     assert not same_mesh(result, before)
     assert same_mesh(result, reference(ext, source, record, PREVIEW))
+
+
+def uv_corners(obj, name):
+    layer = obj.data.uv_layers[name]
+    values = np.empty(len(obj.data.loops) * 2, dtype=np.float32)
+    layer.uv.foreach_get("vector", values)
+    return values.reshape(-1, 2)
+
+
+def test_a_full_resolution_swap_carries_uvs_and_attributes_mapped_in_its_job(ext, live, settings, select):
+    """At a Preview Resolution equal to the Resolution every swap is a full mesh and takes the source's UV
+    map and point attributes, mapped in the job's child process (the main thread only writes them): the same
+    UVs and values as the one-shot operator's, which maps the mesh it wrote. The source is mirrored, so the
+    child must map the corners in the winding the mirrored mesh is written with."""
+    settings.resolution = PREVIEW
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)  # with its UV map "UVMap"
+    source = bpy.context.active_object
+    source.scale = (-1.0, 1.0, 1.3)
+    height = source.data.attributes.new("height", 'FLOAT', 'POINT')
+    height.data.foreach_set("value", np.array([v.co.z for v in source.data.vertices], np.float32))
+    select(source)
+    bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW)
+    result = bpy.data.objects[source.name + "_weathered"]
+    record = result.stone_weathering
+    record.seed = 5
+    assert live.wait() == 1
+    run_carried = {"UVMap", "height"} <= set(result.data.attributes.keys()) | set(result.data.uv_layers.keys())
+    assert run_carried and record.live_resolution == PREVIEW == record.resolution
+    ext.operators.properties.copy_settings(record, bpy.context.scene.stone_weathering)
+    (made,) = ext.operators.weather_stone.weather_objects(bpy.context, [source], resolution=PREVIEW, live=False)
+    np.testing.assert_array_equal(local_vertices(result), local_vertices(made))
+    np.testing.assert_array_equal(uv_corners(result, "UVMap"), uv_corners(made, "UVMap"))
+    np.testing.assert_array_equal(ext.operators.mesh_io.read_attribute(result.data, "height"),
+                                  ext.operators.mesh_io.read_attribute(made.data, "height"))
+    assert result.data.uv_layers.active.name == "UVMap"
+
+
+def test_a_preview_below_the_resolution_takes_no_uv_map(ext, live, stone):
+    # A preview takes only the source's materials (its UV maps and attributes are not even read).
+    source, result = stone
+    assert "UVMap" in source.data.uv_layers and "UVMap" in result.data.uv_layers  # the operator's full run
+    result.stone_weathering.seed = 4
+    assert live.wait() == 1
+    assert result.stone_weathering.live_resolution == PREVIEW and len(result.data.uv_layers) == 0
