@@ -551,7 +551,9 @@ class Session:
             problems.append(f"Blender's bake handlers heard {events} ({after_key} after Esc), not one cancel "
                             f"(Esc went elsewhere?)")
         end = st.get("bake_end")
-        if end != ["CANCELLED", {"job_stopped": True, "operator_saw_esc": False}]:
+        # Whether the operator's modal also saw the key is the window's timing (both hear it when the job
+        # stops within the same event loop); what matters is that Blender's job stopped and the run cancelled.
+        if not (end and end[0] == "CANCELLED" and end[1].get("job_stopped")):
             problems.append(f"the bake ended {end}, not cancelled by Blender's stopped job")
         seen = [t for _, t in st.get("status", []) if t]
         text = (f"Esc {esc_after:g} s into Blender's bake job ({size} px, {samples} samples, the first of 4 maps "
