@@ -146,11 +146,12 @@ class WeatherJob:
 
     def cancel(self) -> None:
         """Stop now: a child process is killed at once; work in this process stops at its next report."""
-        self._cancel.set()
-        process = self._process
-        if process is not None and process.poll() is None:
-            process.kill()
-            self.cancelled = True
+        with self._lock:
+            self._cancel.set()
+            process = self._process
+            if process is not None and process.poll() is None:
+                process.kill()
+                self.cancelled = True
 
     def wait(self, timeout: Optional[float] = None) -> bool:
         if self._thread is not None:
@@ -197,17 +198,14 @@ class WeatherJob:
             self.cancelled = True
             return
         try:
-            self._process = _take_spare() or _launch()
+            child = _take_spare() or _Child()
         except OSError:
             self._process = None
             return self._run_here()
-        process = self._process
+        process = self._process = child.process
         if self._cancel.is_set():  # Esc between the start and the launch
             process.kill()
-        stderr = deque(maxlen=40)
-        drain = threading.Thread(target=lambda: stderr.extend(process.stderr.read().decode(errors="replace")
-                                                              .splitlines()), daemon=True)
-        drain.start()
+        child.stderr.clear()
         answered = False
         try:
             _send_request(process.stdin, self.inputs, self.settings, self.memory_budget, self.cluster)
@@ -216,19 +214,27 @@ class WeatherJob:
         except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError):
             pass  # the child died; its exit status says how
         finally:
-            # A child that has said all it will is killed rather than waited for: its interpreter's
-            # teardown (numpy, scipy) takes a good part of a second that a live preview would wait (one
-            # with a cluster closes its client itself).
-            if process.poll() is None and (self._cancel.is_set() or (answered and not self.cluster)):
-                process.kill()
-            try:  # a request cut off by a kill leaves unsent bytes that must not be flushed later
-                process.stdin.close()
-            except OSError:
-                pass
-            code = process.wait()
-            drain.join(timeout=5)
+            # A child that has answered goes back among the spares while spares are wanted (a live
+            # preview's next job then starts at once, not after a fresh interpreter's imports); otherwise
+            # it is killed rather than waited for: its interpreter's teardown (numpy, scipy) takes a good
+            # part of a second. One with a cluster closes its client itself and ends.
+            # (Only after a success: a child that ran out of memory or hit a bug starts afresh.)
+            kept = (answered and self.error is None and not self.cluster and not self._cancel.is_set()
+                    and _keep(child, self))
+            code = 0
+            if not kept:
+                if process.poll() is None and (self._cancel.is_set() or (answered and not self.cluster)):
+                    process.kill()
+                try:  # a request cut off by a kill leaves unsent bytes that must not be flushed later
+                    process.stdin.close()
+                except OSError:
+                    pass
+                code = process.wait()
+                child.drain.join(timeout=5)
+            stderr = list(child.stderr)
         # The next spare starts now, not beside this job: its imports would take a core from it.
-        _refill()
+        if not kept:
+            _refill()
         if self._cancel.is_set():
             self.cancelled = True
         elif self.error is None and any(r is None for r in self.results):
@@ -559,19 +565,33 @@ def _ignore_broken_pipes() -> None:
             signal.signal(signal.SIGPIPE, signal.SIG_IGN)
 
 
-def _launch() -> subprocess.Popen:
-    """A child process given its header: it imports the engine at once, then waits for its request."""
-    process = subprocess.Popen([python_executable(), "-I", "-S", "-c", _CHILD],
-                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    # The header goes first, alone, so the child can set sys.path before anything needs numpy.
-    pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)}, process.stdin)
-    process.stdin.flush()
-    return process
+class _Child:
+    """A child process given its header (it imports the engine at once, then waits for requests), and the
+    last lines of its stderr, read for its whole life by a thread of ours."""
+
+    def __init__(self):
+        self.process = subprocess.Popen([python_executable(), "-I", "-S", "-c", _CHILD],
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        # The header goes first, alone, so the child can set sys.path before anything needs numpy.
+        pickle.dump({"sys_path": list(sys.path), "package": CORE_PACKAGE, "folder": str(CORE_DIR)},
+                    self.process.stdin)
+        self.process.stdin.flush()
+        self.stderr: deque = deque(maxlen=40)
+        self.drain = threading.Thread(target=self._read_stderr, daemon=True)
+        self.drain.start()
+
+    def _read_stderr(self) -> None:
+        for line in iter(self.process.stderr.readline, b""):
+            self.stderr.append(line.decode(errors="replace").rstrip("\n"))
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
 
 
 # Children started ahead of their job, their imports (numpy, scipy, scikit-image: about a second) done or
-# under way, so a job that takes one starts weathering at once: what a live preview needs. Each is used
-# once and killed by its job's cancel as any child is; a spare's parent dying closes its stdin, which ends it.
+# under way, so a job that takes one starts weathering at once: what a live preview needs. A child that
+# answered its job comes back here while fewer than keep_warm's count wait; a job's cancel kills it as any
+# child; a spare's parent dying closes its stdin, which ends it.
 _spares: list = []
 _spares_lock = threading.Lock()
 _warm = 0
@@ -584,9 +604,9 @@ def keep_warm(count: int) -> None:
     _ignore_broken_pipes()
     with _spares_lock:
         _warm = max(int(count), 0)
-        alive = [p for p in _spares if p.poll() is None]
+        alive = [c for c in _spares if c.alive()]
         while len(alive) > _warm:
-            alive.pop().kill()
+            alive.pop().process.kill()
         _spares[:] = alive
     _refill()
 
@@ -600,21 +620,34 @@ def _refill() -> None:
     if python_executable() is None:
         return
     with _spares_lock:
-        _spares[:] = [p for p in _spares if p.poll() is None]
+        _spares[:] = [c for c in _spares if c.alive()]
         while len(_spares) < _warm:
             try:
-                _spares.append(_launch())
+                _spares.append(_Child())
             except OSError:
                 return
 
 
-def _take_spare() -> Optional[subprocess.Popen]:
+def _take_spare() -> Optional[_Child]:
     with _spares_lock:
         while _spares:
-            process = _spares.pop(0)
-            if process.poll() is None:
-                return process
+            child = _spares.pop(0)
+            if child.alive():
+                return child
     return None
+
+
+def _keep(child: _Child, job: WeatherJob) -> bool:
+    """Hand a child that answered `job` back to the spares, if fewer than keep_warm's count wait."""
+    with job._lock, _spares_lock:  # a cancel() now must not reach a child another job may take
+        if job._cancel.is_set() or not child.alive():
+            return False
+        _spares[:] = [c for c in _spares if c.alive()]
+        if len(_spares) >= _warm:
+            return False
+        job._process = None
+        _spares.append(child)
+        return True
 
 
 def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> None:
@@ -626,7 +659,6 @@ def _send_request(stream, inputs, settings, memory_budget=None, cluster="") -> N
                     getattr(item, "hint", ""), getattr(item, "point_mask", None),
                     None if getattr(item, "carry", None) is None else item.carry.to_dict()) for item in inputs],
     })
-    stream.close()
 
 
 def _warm_up() -> None:
@@ -646,7 +678,18 @@ def _warm_up() -> None:
 def child_main(stdin, out) -> None:
     """The child process: weather what the parent sent, reporting progress and results on `out`."""
     _warm_up()
-    request = _receive(stdin)
+    while True:
+        try:
+            request = _receive(stdin)
+        except EOFError:
+            return  # the parent closed the pipe: no more jobs
+        _answer(request, out)
+        if request.get("cluster"):
+            return  # its client is closed; the parent waits for this process to end
+
+
+def _answer(request, out) -> None:
+    """Weather one request, reporting progress and results on `out`, ending with 'done' or 'error'."""
     settings = settings_from_dict(request["settings"])
     inputs = request["inputs"]
     close = lambda: None  # noqa: E731

@@ -200,25 +200,31 @@ def test_the_memory_budget_reaches_the_job_and_tiles_it():
     assert len(job.results[0].vertices) == len(want.vertices)
 
 
-def test_a_spare_child_gives_the_same_result_and_is_killed_by_cancel():
+def test_a_spare_child_gives_the_same_result_serves_the_next_job_and_is_killed_by_cancel():
     """keep_warm(1) starts a child ahead (its imports and warm-up job done before a request): the next job
-    takes that very process, gives exactly the in-process result, and a cancel kills it like any child;
-    keep_warm(0) leaves no spare running."""
+    takes that very process and gives exactly the in-process result; having answered, the child waits for
+    the next job (a live preview's next change starts at once) and gives it its exact result too; a cancel
+    kills it like any child; keep_warm(0) leaves no spare running."""
     from core.job import process as job_process
 
     job_process.keep_warm(1)
     try:
-        (spare,) = job_process._spares  # noqa: SLF001 — which process the job must take
-        first = WeatherJob([item("a")], SMALL)
-        first.start()
-        assert first.wait(timeout=120) and first.error is None
-        assert first._process is spare  # noqa: SLF001
-        want = weather_mesh(item("a").vertices, item("a").triangles, SMALL)
-        np.testing.assert_array_equal(first.results[0].vertices, want.vertices)
-        np.testing.assert_array_equal(first.results[0].faces, want.faces)
-        # It answered, so it was killed rather than waited for; a new spare took its place.
+        (spare,) = [c.process for c in job_process._spares]  # noqa: SLF001 — which process the job must take
+        for name, settings in (("a", SMALL), ("b", dataclasses.replace(SMALL, seed=5, radius=2.5))):
+            job = WeatherJob([item(name)], settings)
+            job.start()
+            assert job.wait(timeout=120) and job.error is None
+            want = weather_mesh(item(name).vertices, item(name).triangles, settings)
+            np.testing.assert_array_equal(job.results[0].vertices, want.vertices)
+            np.testing.assert_array_equal(job.results[0].faces, want.faces)
+            # The same process served it, and is the spare again (no new interpreter was started).
+            assert [c.process for c in job_process._spares] == [spare] and spare.poll() is None  # noqa: SLF001
+        # A failed job's child is not handed on: the next starts afresh.
+        failed = WeatherJob([item("c")], dataclasses.replace(SMALL, radius=40.0, iterations=8))
+        failed.start()
+        assert failed.wait(timeout=120) and failed.error is not None
         assert gone(spare.pid)
-        (again,) = job_process._spares  # noqa: SLF001
+        (again,) = [c.process for c in job_process._spares]  # noqa: SLF001
         assert again is not spare
         big = WeatherJob([item("big")], dataclasses.replace(SMALL, resolution=400, iterations=4))
         big.start()
@@ -227,7 +233,7 @@ def test_a_spare_child_gives_the_same_result_and_is_killed_by_cancel():
         assert big.wait(timeout=5) and big.cancelled and big._process is again  # noqa: SLF001
         assert gone(again.pid)
     finally:
-        spares = list(job_process._spares)  # noqa: SLF001
+        spares = [c.process for c in job_process._spares]  # noqa: SLF001
         job_process.keep_warm(0)
     for left in spares:
         left.wait(timeout=5)
