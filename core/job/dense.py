@@ -33,7 +33,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..volume.morphology import squared_distance_to_background
-    from ..weathering.band import band_distance, pass_limit, weather_band
+    from ..weathering.band import band_distance, measure_distance, pass_limit, weather_band
     from ..weathering.opening import drop_fragments, weather
     from .plan import depth_limit, weathering_engine
 
@@ -73,7 +73,10 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             # measured only if a depth reads a voxel the narrow one clipped (the same depths either way).
             wide_limit = depth_limit(settings)
             narrow = max(pass_limit(minerals, float(settings.radius)), min(wide_limit, NARROW_LIMIT))
-            distance = band_distance(occupancy, narrow)
+            # its bricks and stack go to the first pass, which then neither classifies the grid again nor
+            # gathers the float32 volume
+            measured = measure_distance(occupancy, narrow)
+            distance = measured.volume
             if narrow < wide_limit:
                 wide = []
 
@@ -84,7 +87,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
 
                 depth_options = {"distance_limit": narrow, "wider_distance": wider}
         else:
-            distance = squared_distance_to_background(occupancy)
+            distance = measured = squared_distance_to_background(occupancy)
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
@@ -115,14 +118,14 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             shape = (weather_band if engine == "band" else weather)(
                 occupancy, material_field, minerals, float(settings.radius), seed=int(settings.seed),
                 iterations=iterations, correlation_length=correlation_voxels(settings, h),
-                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=distance,
+                lattice_origin=grid.lattice_origin, on_iteration=on_iteration, distance=measured,
                 intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None, **engine_options)
             shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
         else:
             shape = occupancy
-        del intensity
+        del intensity, measured
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():

@@ -73,9 +73,13 @@ def weather_band(
     (see the module's docstring); an intensity below 1 somewhere, or an anisotropy other than 1, runs the dense
     ``weather`` itself. distance: the squared distance to the air of `shape` exact up to max(r², (W + s)²) at
     least (``band_distance``, or the dense ``squared_distance_to_background``), read by the first pass
-    instead of measuring it. stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
+    instead of measuring it; or ``measure_distance(shape, ...)``'s ``BandDistance``, whose bricks and stack the
+    first pass reads instead of classifying the grid again and gathering the float32 volume. stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
     grid's bricks) and ``active`` (the bricks each pass worked on)."""
     a = as_volume(shape)
+    measured = distance if isinstance(distance, BandDistance) else None
+    if measured is not None:
+        distance = measured.volume
     dense_args = dict(seed=seed, iterations=iterations, correlation_length=correlation_length,
                       lattice_origin=lattice_origin, on_iteration=on_iteration, distance=distance,
                       intensity=intensity, each_step=each_step, anisotropy=anisotropy, bedding=bedding)
@@ -114,7 +118,7 @@ def weather_band(
         if not result.any():
             break  # as the dense engine: no stone left, no more passes (nor their callbacks)
         stats["active"].append(_band_pass(result, values_at, table, r2, int(seed), it, correlation_length, origin,
-                                          distance if it == 0 else None))
+                                          (measured if measured is not None else distance) if it == 0 else None))
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:
@@ -122,23 +126,65 @@ def weather_band(
     return result
 
 
+class BandDistance:
+    """``band_distance``'s volume with what measured it, for a pass on the same shape to read again:
+    ``volume`` (float32, the grid), ``limit``, ``bricks`` (the shape's ``Bricks``), ``coords`` (the bricks
+    measured) and ``stack`` (their squared distances, ``Stack.distance``'s integers)."""
+
+    def __init__(self, volume, limit, bricks, coords, stack):
+        self.volume, self.limit, self.bricks, self.coords, self.stack = volume, limit, bricks, coords, stack
+
+    def on_bricks(self, coords: np.ndarray, limit: int, dtype) -> np.ndarray:
+        """The squared distances on the bricks `coords` (stone bricks of the same grid), clipped at
+        limit + 1 (limit ≤ the measured one), as `dtype`: what gathering ``volume`` there and clipping it
+        gives, voxels beyond the grid 0 (air), read from the stack instead. A stone brick that was not
+        measured holds no air and lies beyond the limit: limit + 1 on all of it."""
+        limit = int(limit)
+        if limit > self.limit:
+            raise WeatheringError(f"the band distance was measured up to {self.limit}, not {limit}")
+        slot = np.full(self.bricks.has_stone.shape, -1, np.int64)
+        slot[tuple(self.coords.T)] = np.arange(len(self.coords))
+        at = slot[tuple(coords.T)]
+        out = np.full((len(coords), BRICK, BRICK, BRICK), limit + 1, dtype)
+        have = np.flatnonzero(at >= 0)
+
+        def part(bounds):
+            sel = have[bounds[0]:bounds[1]]
+            out[sel] = np.minimum(self.stack[at[sel]], limit + 1)
+
+        map_threads(part, _chunks(len(have)))
+        return out
+
+
 def band_distance(shape, limit: int) -> np.ndarray:
     """float32 squared distance of each stone voxel to the air (the array's border counting as air), as
     ``morphology.squared_distance_to_background`` gives it, exact wherever it is ≤ `limit`; limit + 1 on every
     stone voxel farther in; 0 on the air. Worked out on the bricks of stone within reach of the air only (the
     deep stone is filled, never measured): what the band engine's first pass and a job's depth attribute read."""
+    return measure_distance(shape, limit).volume
+
+
+def measure_distance(shape, limit: int) -> BandDistance:
+    """``band_distance`` with the bricks it classified and the stack it measured (``BandDistance``), which
+    ``weather_band``'s first pass on the same shape reads instead of doing that work again."""
     a = as_volume(shape)
     limit = int(limit)
-    out = np.where(a, np.float32(limit + 1), np.float32(0.0))
-    if not a.any():
-        return out
+    out = np.empty(a.shape, np.float32)
+    far = np.float32(limit + 1)
+    # limit + 1 on the stone, 0 on the air, in slabs on every thread (a bool times a float32 is either)
+    map_threads(lambda b: np.multiply(a[b[0]:b[1]], far, out=out[b[0]:b[1]]), _slabs(len(a)))
     bricks = Bricks(a)
+    dtype = _distance_dtype(limit)
+    if not a.any():
+        return BandDistance(out, limit, bricks, np.zeros((0, 3), np.int64), np.zeros((0,) + (BRICK,) * 3, dtype))
     reach = int(np.floor(np.sqrt(limit)))
     coords, _ = active_bricks(bricks, bricks_within(reach), 0)
+    stack = np.zeros((0,) + (BRICK,) * 3, dtype)
     if len(coords):
-        stack = Stack(bricks, coords)
-        stack.scatter(out, stack.distance(~stack.gather(a), limit, air=True, deep=False).astype(np.float32))
-    return out
+        bricks_stack = Stack(bricks, coords)
+        stack = bricks_stack.distance(~bricks_stack.gather(a), limit, air=True, deep=False)
+        bricks_stack.scatter(out, stack.astype(np.float32))
+    return BandDistance(out, limit, bricks, coords, stack)
 
 
 def pass_limit(minerals: Sequence[Mineral], radius: float) -> int:
@@ -206,7 +252,9 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
     t = _pass_limit(table, r2)
     reach_d = int(np.floor(np.sqrt(t)))
     r = int(np.floor(np.sqrt(r2)))
-    bricks = Bricks(result)
+    measured = distance if isinstance(distance, BandDistance) and distance.limit >= t else None
+    # a measured distance of this very shape (the first pass) brings its bricks: the grid is not read again
+    bricks = measured.bricks if measured is not None else Bricks(result)
     coords, with_stone = active_bricks(bricks, bricks_within(reach_d) + bricks_within(r), bricks_within(r))
     if len(coords) == 0:
         return 0
@@ -215,7 +263,11 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
 
     # d²: the distance of each stone voxel to the air (0 on air), exact up to reach_d
     d2 = np.zeros(stone.shape, _distance_dtype(t))
-    if distance is not None:
+    if measured is not None:
+        d2[:with_stone] = measured.on_bricks(coords[:with_stone], t, d2.dtype)
+    elif distance is not None:
+        if isinstance(distance, BandDistance):
+            distance = distance.volume
         # clipped where it exceeds t, as the measured one is: every threshold is ≤ t
         d2[:with_stone] = np.minimum(Stack(bricks, coords[:with_stone]).gather(np.asarray(distance, np.float32)),
                                      np.float32(t + 1))
@@ -422,6 +474,12 @@ def _distance_dtype(limit: int):
     if 2 * int(limit) + 1 <= np.iinfo(np.uint16).max:
         return np.uint16
     raise WeatheringError(f"the band engine measures distances up to 180 voxels, not {np.sqrt(limit):.0f}")
+
+
+def _slabs(n: int):
+    """Row ranges along axis 0 of a volume n rows long, four a thread."""
+    step = max(1, -(-n // (4 * max(1, THREADS))))
+    return [(lo, min(n, lo + step)) for lo in range(0, n, step)]
 
 
 def _chunks(n: int):

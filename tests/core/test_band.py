@@ -288,8 +288,8 @@ def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(m
 
     monkeypatch.setattr(dense_job, "NARROW_LIMIT", 0)
     limits = []
-    measure = band.band_distance
-    monkeypatch.setattr(band, "band_distance", lambda a, limit: limits.append(limit) or measure(a, limit))
+    measure = band.measure_distance  # band_distance's too
+    monkeypatch.setattr(band, "measure_distance", lambda a, limit: limits.append(limit) or measure(a, limit))
     v, f = lumpy_stone()
     settings = WeatherSettings(resolution=80, radius=2.0, iterations=6)
     got = weather_mesh(v, f, settings, engine="band")
@@ -329,3 +329,38 @@ def test_the_automatic_engine_and_its_refusals():
         assert plan.weathering_engine(big, WeatherSettings(**{"radius": 4.0, **other}), engine="band") == "dense"
     with pytest.raises(WeatheringError, match="engine must be one of"):
         plan.weathering_engine(small, plain, engine="sparse")
+
+
+def block_with_pits():
+    """A block whose core bricks are beyond a band distance's reach (not measured), its faces pitted."""
+    a = np.zeros((66, 60, 64), bool)
+    a[2:63, 3:58, 2:62] = True
+    return a & ~blob(a.shape, 9, sigma=2.0, level=0.56)
+
+
+@pytest.mark.parametrize("name", ["blob", "blob touching every face", "pebbles", "parts", "block"])
+def test_a_measured_band_distance_serves_the_first_pass_as_its_volume_does(name):
+    """``measure_distance``'s bricks and stack, read by the first pass instead of classifying the grid again
+    and gathering the float32 volume: the pass's clipped distances are the volume's gathered and clipped on
+    every brick (measured or not), and the weathering's voxels are the dense engine's, iterations after the
+    first measuring their own."""
+    a = block_with_pits() if name == "block" else SHAPES[name]()
+    m = grains(a.shape)
+    limit = band.pass_limit(THREE, 3.0)
+    measured = band.measure_distance(a, limit)
+    assert np.array_equal(measured.volume, band.band_distance(a, limit))
+    coords, with_stone = band.active_bricks(measured.bricks, 10 ** 6, 0)  # every stone brick
+    if name == "block":
+        assert with_stone > len(measured.coords)  # some were not measured
+    for t in (limit, 9, 0):
+        dtype = band._distance_dtype(t)
+        got = measured.on_bricks(coords[:with_stone], t, dtype)
+        gathered = Stack(measured.bricks, coords[:with_stone]).gather(measured.volume)
+        assert got.dtype == dtype and np.array_equal(got, np.minimum(gathered, t + 1).astype(dtype))
+    with pytest.raises(WeatheringError, match="measured up to"):
+        measured.on_bricks(coords[:with_stone], limit + 1, np.uint8)
+    for iterations in (1, 2):
+        kw = dict(seed=3, iterations=iterations)
+        reference = weather(a, m, THREE, 3.0, **kw)
+        assert np.array_equal(weather_band(a, m, THREE, 3.0, distance=measured, **kw), reference)
+        assert np.array_equal(weather_band(a, m, THREE, 3.0, distance=measured.volume, **kw), reference)
