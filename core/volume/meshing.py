@@ -49,8 +49,10 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
     orig = None if original_sdf is None else _check_sdf(original_sdf, grid)
     # The surface lies within one cell of the solids' box (a blur never pushes it past a bounding plane),
     # so the padding the weathering needed costs the meshing nothing.
-    was = None if orig is None else orig < 0
-    box = bounding_box(vol if orig is None else vol | was, 1 + int(np.ceil(3 * sigma)))
+    was = None if orig is None else _below_zero(orig)
+    reach = 1 + int(np.ceil(3 * sigma))
+    # the box of vol | was is the union of their boxes: no grid-sized union is written
+    box = bounding_box(vol, reach) if orig is None else _union_box(bounding_box(vol, reach), bounding_box(was, reach))
     if orig is None:
         field = _smoothed_indicator(vol[box], sigma)
     else:
@@ -136,8 +138,8 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
 
     _in_slabs(soft, field)
     if was is None:
-        was = orig < 0
-    index = np.flatnonzero(vol != was)
+        was = _below_zero(orig)
+    index = _changed(vol, was)
     if not len(index):
         return field
     # +1 removed, -1 added (a weathered volume has no added voxels, but a caller's may)
@@ -155,6 +157,30 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
         np.maximum(value, flat[index], out=value)
     flat[index] = value
     return field
+
+
+def _below_zero(field: np.ndarray) -> np.ndarray:
+    """field < 0, in slabs on every thread."""
+    out = np.empty(field.shape, bool)
+    _in_slabs(lambda a, b: np.less(field[a:b], 0, out=out[a:b]), field)
+    return out
+
+
+def _union_box(a, b):
+    """The smallest box holding both boxes (``bounding_box``'s slices, either None where empty)."""
+    if a is None or b is None:
+        return b if a is None else a
+    return tuple(slice(min(x.start, y.start), max(x.stop, y.stop)) for x, y in zip(a, b))
+
+
+def _changed(vol: np.ndarray, was: np.ndarray) -> np.ndarray:
+    """np.flatnonzero(vol != was), in slabs along axis 0 on every thread (the same sorted indices)."""
+    n = len(vol)
+    plane = int(np.prod(vol.shape[1:]))
+    cuts = np.linspace(0, n, min(n, 4 * THREADS) + 1).astype(int) if n else np.zeros(1, int)
+    parts = map_threads(lambda k: np.flatnonzero(vol[cuts[k]:cuts[k + 1]] != was[cuts[k]:cuts[k + 1]]) + cuts[k] * plane,
+                        range(len(cuts) - 1))
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
 def _add_dense_blur(field: np.ndarray, index: np.ndarray, change: np.ndarray, sigma: float, any_added: bool):
@@ -509,13 +535,17 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
     if distance is not None and limit is not None and wider is not None:
         # a clipped corner with a nonzero weight gives the 0/1 indicator a positive interpolation; a
         # corner of zero weight adds nothing to either interpolation
-        clipped = (outside > np.float32(limit)).view(np.uint8)
+        clipped = np.empty(outside.shape, bool)
+        _in_slabs(lambda a, b: np.greater(outside[a:b], np.float32(limit), out=clipped[a:b]), outside)
+        clipped = clipped.view(np.uint8)
         if any(ndimage.map_coordinates(clipped, at.T, order=1, mode="nearest", output=np.float64).any()
                for at in reads):
             outside = np.asarray(wider(), dtype=np.float32)[box]
         del clipped
     if distance is not None:
-        outside = np.sqrt(outside)
+        root = np.empty(outside.shape, np.float32)
+        _in_slabs(lambda a, b: np.sqrt(outside[a:b], out=root[a:b]), outside)
+        outside = root
     e = ndimage.map_coordinates(outside, local.T, order=1, mode="nearest")
     grad = np.empty_like(points)
     for a, step in enumerate(steps):

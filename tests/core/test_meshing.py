@@ -513,3 +513,32 @@ def test_the_dense_blur_of_a_large_change_gives_the_same_field(weathered_slab, a
     assert meshing._blur_sparse(np.flatnonzero(changed), np.ones(changed.sum(), np.float32), vol.shape, 1.3) is None
     dense = meshing._blended_field(vol, s.vox.sdf, 1.3)
     np.testing.assert_array_equal(sparse, dense)
+
+
+def test_the_meshers_threaded_whole_box_passes_are_numpys():
+    """mesh_volume's whole-box passes in slabs on every thread give what numpy's one call gives: the changed
+    voxels' flat indices (on a box's non-contiguous view, as the mesher passes them), where the distance is
+    below zero, and the box of vol | was as the union of their boxes (either empty too)."""
+    from core.volume import meshing
+    from core.volume.morphology import bounding_box
+
+    rng = np.random.default_rng(4)
+    big = rng.random((43, 38, 41)) < 0.3
+    other = rng.random(big.shape) < 0.3
+    box = (slice(2, 40), slice(5, 37), slice(0, 39))
+    vol, was = big[box], other[box]
+    assert not vol.flags.c_contiguous
+    assert np.array_equal(meshing._changed(vol, was), np.flatnonzero(vol != was))
+    assert np.array_equal(meshing._changed(vol[:1], vol[:1]), np.zeros(0, np.int64))
+    field = rng.normal(size=big.shape).astype(np.float32)
+    field[::3] = 0.0
+    field[1::7] = -0.0
+    assert np.array_equal(meshing._below_zero(field), field < 0)
+    for margin in (0, 3):
+        for a, b in ((big, other), (np.zeros_like(big), other), (big, np.zeros_like(big))):
+            a, b = a.copy(), b.copy()
+            a[:10], b[20:], b[:, :7] = False, False, False
+            for x, y in ((a, b), (b, a)):
+                assert meshing._union_box(bounding_box(x, margin), bounding_box(y, margin)) == bounding_box(x | y, margin)
+    empty = np.zeros_like(big)
+    assert meshing._union_box(bounding_box(empty), bounding_box(empty)) is None
