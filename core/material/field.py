@@ -111,7 +111,8 @@ class MaterialField:
     of it), in slabs of at most ``chunk_voxels`` along axis 0; a thin ``mask`` (the band of a shell the
     weathering reads) is evaluated voxel by voxel, with the same values. ``on_slab(fraction)`` is called
     after each slab. ``at(index)``: the values ``volume`` gives the voxels at integer ``index`` (N, 3),
-    without building a volume (the surface attributes need a few thousand of them).
+    without building a volume (the surface attributes need a few thousand of them). ``unit_interval``: every
+    value is a finite number in [0, 1] (the procedural kinds, not an image stack).
     """
 
     def __init__(self, grid: Grid, source, *, seed: int = 0, image_box=None):
@@ -119,6 +120,9 @@ class MaterialField:
             raise WeatheringError("a material field needs a core.volume.grid.Grid")
         self.grid = grid
         self._on_axes, self._at_points = _evaluators(grid, source, check_seed(seed), image_box)
+        # The procedural kinds give finite values in [0, 1) (joints a checked value in [0, 1]); an image
+        # stack's floats are only clipped, so a NaN pixel stays one.
+        self.unit_interval = _attr(source, "kind") != "image_stack"
         # Called after each slab of every `volume` call that passes none of its own (a job's progress).
         self.on_slab = None
 

@@ -49,6 +49,9 @@ BRICK = 8
 _CHUNK = 2048
 #: Band voxels whose material and ε are evaluated at once.
 _BAND_VOXELS = 1 << 20
+#: Up to this many minerals each one's verdict is tried before the material is read (a few array operations
+#: a mineral, against the material's dozens).
+_MINERALS_COMPARED = 8
 
 
 def weather_band(
@@ -113,12 +116,19 @@ def weather_band(
         table.check_covers(values)
         return values
 
+    # Where every value the material can take lies in the table (an array, checked whole above, or a field
+    # in [0, 1] and a table covering it), a voxel whose verdict is the same for every mineral needs no value:
+    # nothing unread could have been refused.
+    covers_unit = table.contiguous and table.lower[0] <= 0.0 and table.upper[-1] >= 1.0
+    bounded = not field or (bool(getattr(material, "unit_interval", False)) and covers_unit)
+
     result = a.copy()
     for it in range(iterations):
         if not result.any():
             break  # as the dense engine: no stone left, no more passes (nor their callbacks)
         stats["active"].append(_band_pass(result, values_at, table, r2, int(seed), it, correlation_length, origin,
-                                          (measured if measured is not None else distance) if it == 0 else None))
+                                          (measured if measured is not None else distance) if it == 0 else None,
+                                          bounded=bounded))
         if on_iteration is not None:
             on_iteration(it + 1)
         if each_step is not None:
@@ -244,10 +254,11 @@ def _runs(a: np.ndarray, axis: int, op) -> np.ndarray:
 
 
 def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, iteration: int, corr: float,
-               origin, distance=None) -> int:
+               origin, distance=None, *, bounded: bool = False) -> int:
     """One pass of the operator on `result`, in place: the active bricks weathered, the rest as they are;
     how many bricks were active. distance: the squared distance to the air of `result`, exact up to the
-    pass's largest threshold at least (``band_distance``), read instead of measured."""
+    pass's largest threshold at least (``band_distance``), read instead of measured. bounded: every value
+    `values_at` could give is covered by the table (so a voxel need not be read to be refused)."""
     r_lo, r_hi = table.reach()
     t = _pass_limit(table, r2)
     reach_d = int(np.floor(np.sqrt(t)))
@@ -279,14 +290,35 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
     flat = np.flatnonzero(band)
     del band
 
+    # the mineral decides only between the least and the largest radius ε gives a voxel: elsewhere every
+    # mineral's verdict is the same, and the material (most of a pass's time) is not read
+    by_mineral = bounded and len(table.radius) <= _MINERALS_COMPARED
+
     def decide(bounds):
         # in runs of _BAND_VOXELS: the material's and the noise's temporaries are many times the voxels'
         where = np.unravel_index(flat[bounds[0]:bounds[1]], kept.shape)
         index = stack.voxel_index(where)
-        pos = table.positions(values_at(index))
         eps = epsilon_at(index, seed, iteration, corr, origin)
-        radius = table.radius[pos] + table.spread[pos] * eps
-        kept[where] = d2[where] > np.square(np.maximum(radius, 0.0))
+        depth = d2[where]
+        if not by_mineral:
+            pos = table.positions(values_at(index))
+            radius = table.radius[pos] + table.spread[pos] * eps
+            kept[where] = depth > np.square(np.maximum(radius, 0.0))
+            return
+        # each mineral's verdict with the very operations the gathered one makes (its (1,) arrays promote
+        # as the gathered arrays do)
+        every = some = None
+        for k in range(len(table.radius)):
+            radius = table.radius[k:k + 1] + table.spread[k:k + 1] * eps
+            verdict = depth > np.square(np.maximum(radius, 0.0))
+            every = verdict if every is None else every & verdict
+            some = verdict if some is None else some | verdict
+        open_ = np.flatnonzero(some & ~every)
+        if open_.size:
+            pos = table.positions(values_at(tuple(i[open_] for i in index)))
+            radius = table.radius[pos] + table.spread[pos] * eps[open_]
+            every[open_] = depth[open_] > np.square(np.maximum(radius, 0.0))
+        kept[where] = every
 
     map_threads(decide, [(lo, min(flat.size, lo + _BAND_VOXELS)) for lo in range(0, flat.size, _BAND_VOXELS)])
     # the dilations: within r of a voxel of each erosion (deep bricks are all eroded, air bricks none)

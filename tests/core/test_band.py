@@ -364,3 +364,36 @@ def test_a_measured_band_distance_serves_the_first_pass_as_its_volume_does(name)
         reference = weather(a, m, THREE, 3.0, **kw)
         assert np.array_equal(weather_band(a, m, THREE, 3.0, distance=measured, **kw), reference)
         assert np.array_equal(weather_band(a, m, THREE, 3.0, distance=measured.volume, **kw), reference)
+
+
+@pytest.mark.parametrize("kind", ["grains", "strata"])
+def test_the_material_is_read_only_where_the_mineral_decides(kind):
+    """A band voxel whose verdict is the same for every mineral (its ε fixed) is not read from a material
+    field in [0, 1] under a table covering it: fewer voxels read, the dense voxels still. Not so where a value
+    could be refused (an image stack's NaN, a table with a gap): every band voxel is read, as before."""
+    a = blob((44, 40, 42), 12)
+    grid = Grid((0.3, -0.2, 0.1), 0.05, a.shape)
+    field = MaterialField(grid, MaterialSource(kind=kind, scale=0.2), seed=3)
+    assert field.unit_interval
+    read = []
+    at = field.at
+    field.at = lambda index: read.append(len(index)) or at(index)
+    kw = dict(seed=2, iterations=2, correlation_length=4.0)
+    reference = weather(a, field, THREE, 3.0, **kw)
+    read.clear()
+    assert np.array_equal(weather_band(a, field, THREE, 3.0, **kw), reference)
+    fewer = sum(read)
+    read.clear()
+    field.unit_interval = False
+    assert np.array_equal(weather_band(a, field, THREE, 3.0, **kw), reference)
+    every = sum(read)
+    assert 0 < fewer < every
+    field.unit_interval = True
+    gap = [Mineral("hard", 0.0, 0.4, 3.0, 1.0), Mineral("soft", 0.5, 1.0, 5.0, 1.0)]  # [0.4, 0.5) is no mineral's
+    refused = []
+    for fn in (weather, weather_band):
+        try:
+            refused.append(np.array_equal(fn(a, field, gap, 3.0, **kw), reference) and False)
+        except WeatheringError as error:
+            refused.append("covered by no mineral" in str(error))
+    assert refused[0] == refused[1] and refused[0] == (kind == "grains")  # these strata miss the gap
