@@ -362,12 +362,13 @@ def _triangle_meets_box(tri, lo, hi) -> np.ndarray:
 
 #: Engines of the weathering in a dense job: the dense reference and issue 21's narrow band.
 ENGINES = ("dense", "band")
-#: From this many voxels (512³) the automatic choice runs the band engine. Measured on the compact stone
-#: (benchmarks/README.md, bench_band.py, the 2 cores at load 4-8): the whole job 0.55x the dense one's speed at
-#: 256 and 0.58x at 384 across; at 512 (134.4 M voxels) 1.16x and 1.39x (0.88x before the band's passes took the
-#: last axis transposed), and 2.95x for the weathering alone at 1024; the dense transforms' cost grows with the
-#: grid, the band's with the surface.
-BAND_FROM = 2**27
+#: From this many voxels (about 161³) the automatic choice runs the band engine. Measured (benchmarks/README.md,
+#: "The band engine from 2²² voxels"; the 2 cores at load 3-4, the same process alternating): since the band
+#: reads the material only where the mineral decides (repo 25aa16b) the whole band job is 1.5x the dense one on
+#: the compact stone at 160, 256 and 384 across and 1.6x on the closed Suzanne at 512 (66 M voxels), 1.4-1.6x on
+#: the subdivided Suzanne at 256 (8 M voxels); at 120 (1 M voxels) and 64 they take the same CPU, so the dense
+#: engine, the reference, stays below this. (Before 25aa16b the band was 0.55-0.58x at 256-384 and this was 512³.)
+BAND_FROM = 2**22
 
 
 def band_applies(settings: WeatherSettings, *, directed: bool = False) -> bool:
