@@ -532,7 +532,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         steps.append(step)
     # every point e and its gradient read, each interpolated from the corners around it
     reads = [local] + [local + sign * step for step in steps for sign in (-1.0, 1.0)]
-    if distance is not None and limit is not None and wider is not None:
+    if distance is not None and limit is not None and wider is not None and not _all_within(outside, local, limit):
         # a clipped corner with a nonzero weight gives the 0/1 indicator a positive interpolation; a
         # corner of zero weight adds nothing to either interpolation
         clipped = np.empty(outside.shape, bool)
@@ -558,6 +558,17 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
     y = points + direction * e[:, None]
     beyond = ndimage.map_coordinates(orig, y.T, order=1, mode="nearest")
     return e - np.where(ok, np.clip(beyond, 0.0, 1.0), 0.5)
+
+
+def _all_within(outside: np.ndarray, local: np.ndarray, limit) -> bool:
+    """Whether every voxel the depth's reads around `local` (the points and half a voxel either way along
+    each axis, linearly interpolated) can touch has a squared distance ≤ `limit` in `outside` (so none of them
+    was clipped), told from the voxel at each point's floor alone: those voxels lie within 2 along each axis
+    of it (√12 away at most) and the distance to the air moves by no more than the step. True only where
+    that is sure; False sends the caller to the exact check."""
+    base = np.clip(np.floor(local).astype(np.int64), 0, np.asarray(outside.shape) - 1)
+    d = outside[base[:, 0], base[:, 1], base[:, 2]].astype(np.float64)
+    return bool(len(d) == 0 or np.sqrt(d.max()) + np.sqrt(12.0) + 1e-6 <= np.sqrt(float(limit)))
 
 
 def mineral_colours(mineral_index, colours) -> np.ndarray:

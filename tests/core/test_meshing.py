@@ -407,13 +407,13 @@ def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
     wide = squared_distance_to_background(s.vox.occupancy)
     _, want = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
     assert want.max() > SDF_BAND * g.voxel_size  # the hollow is deeper than the stored band: the distance is read
-    for limit, widened in ((16, True), (200, False)):
+    for limit, widened in ((16, True), (60, None), (90, None), (200, False)):
         calls = []
         narrow = band_distance(s.vox.occupancy, limit)
         _, got = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow,
                                     distance_limit=limit, wider_distance=lambda: calls.append(1) or wide)
         np.testing.assert_array_equal(got, want)
-        assert len(calls) == int(widened), limit
+        assert widened is None or len(calls) == int(widened), limit
         if widened:  # the clipped distance alone gives other depths
             _, clipped = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow)
             assert not np.array_equal(clipped, want)
@@ -542,3 +542,29 @@ def test_the_meshers_threaded_whole_box_passes_are_numpys():
                 assert meshing._union_box(bounding_box(x, margin), bounding_box(y, margin)) == bounding_box(x | y, margin)
     empty = np.zeros_like(big)
     assert meshing._union_box(bounding_box(empty), bounding_box(empty)) is None
+
+
+def test_the_depths_quick_check_of_a_narrow_distance_is_sure():
+    """The depth attribute skips its exact check of a narrow distance where the voxel at each point's floor
+    is far enough inside the limit: then no voxel any of its reads touches (up to 2 voxels along each axis) was
+    clipped, checked against every such voxel; and it does skip somewhere (not a check that is never true)."""
+    from core.volume import meshing
+    from core.volume.morphology import squared_distance_to_background
+
+    rng = np.random.default_rng(8)
+    a = np.zeros((40, 36, 38), bool)
+    a[3:37, 4:33, 2:35] = True
+    exact = squared_distance_to_background(a)
+    said = []
+    for limit in (4, 20, 40, 60, 90, 130):
+        for trial in range(30):
+            centre = rng.uniform(4, np.array(a.shape) - 5)
+            local = centre + rng.uniform(-1.5, 1.5, (50, 3))
+            sure = meshing._all_within(np.minimum(exact, limit + 1).astype(np.float32), local, limit)
+            said.append(sure)
+            if sure:
+                base = np.floor(local).astype(int)
+                for offset in np.ndindex(4, 4, 4):
+                    at = np.clip(base + np.array(offset) - 1, 0, np.array(a.shape) - 1)
+                    assert (exact[at[:, 0], at[:, 1], at[:, 2]] <= limit).all(), (limit, offset)
+    assert any(said) and not all(said)
