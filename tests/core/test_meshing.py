@@ -407,13 +407,13 @@ def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
     wide = squared_distance_to_background(s.vox.occupancy)
     _, want = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
     assert want.max() > SDF_BAND * g.voxel_size  # the hollow is deeper than the stored band: the distance is read
-    for limit, widened in ((16, True), (200, False)):
+    for limit, widened in ((16, True), (60, None), (90, None), (200, False)):
         calls = []
         narrow = band_distance(s.vox.occupancy, limit)
         _, got = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow,
                                     distance_limit=limit, wider_distance=lambda: calls.append(1) or wide)
         np.testing.assert_array_equal(got, want)
-        assert len(calls) == int(widened), limit
+        assert widened is None or len(calls) == int(widened), limit
         if widened:  # the clipped distance alone gives other depths
             _, clipped = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=narrow)
             assert not np.array_equal(clipped, want)
@@ -513,3 +513,58 @@ def test_the_dense_blur_of_a_large_change_gives_the_same_field(weathered_slab, a
     assert meshing._blur_sparse(np.flatnonzero(changed), np.ones(changed.sum(), np.float32), vol.shape, 1.3) is None
     dense = meshing._blended_field(vol, s.vox.sdf, 1.3)
     np.testing.assert_array_equal(sparse, dense)
+
+
+def test_the_meshers_threaded_whole_box_passes_are_numpys():
+    """mesh_volume's whole-box passes in slabs on every thread give what numpy's one call gives: the changed
+    voxels' flat indices (on a box's non-contiguous view, as the mesher passes them), where the distance is
+    below zero, and the box of vol | was as the union of their boxes (either empty too)."""
+    from core.volume import meshing
+    from core.volume.morphology import bounding_box
+
+    rng = np.random.default_rng(4)
+    big = rng.random((43, 38, 41)) < 0.3
+    other = rng.random(big.shape) < 0.3
+    box = (slice(2, 40), slice(5, 37), slice(0, 39))
+    vol, was = big[box], other[box]
+    assert not vol.flags.c_contiguous
+    assert np.array_equal(meshing._changed(vol, was), np.flatnonzero(vol != was))
+    assert np.array_equal(meshing._changed(vol[:1], vol[:1]), np.zeros(0, np.int64))
+    field = rng.normal(size=big.shape).astype(np.float32)
+    field[::3] = 0.0
+    field[1::7] = -0.0
+    assert np.array_equal(meshing._below_zero(field), field < 0)
+    for margin in (0, 3):
+        for a, b in ((big, other), (np.zeros_like(big), other), (big, np.zeros_like(big))):
+            a, b = a.copy(), b.copy()
+            a[:10], b[20:], b[:, :7] = False, False, False
+            for x, y in ((a, b), (b, a)):
+                assert meshing._union_box(bounding_box(x, margin), bounding_box(y, margin)) == bounding_box(x | y, margin)
+    empty = np.zeros_like(big)
+    assert meshing._union_box(bounding_box(empty), bounding_box(empty)) is None
+
+
+def test_the_depths_quick_check_of_a_narrow_distance_is_sure():
+    """The depth attribute skips its exact check of a narrow distance where the voxel at each point's floor
+    is far enough inside the limit: then no voxel any of its reads touches (up to 2 voxels along each axis) was
+    clipped, checked against every such voxel; and it does skip somewhere (not a check that is never true)."""
+    from core.volume import meshing
+    from core.volume.morphology import squared_distance_to_background
+
+    rng = np.random.default_rng(8)
+    a = np.zeros((40, 36, 38), bool)
+    a[3:37, 4:33, 2:35] = True
+    exact = squared_distance_to_background(a)
+    said = []
+    for limit in (4, 20, 40, 60, 90, 130):
+        for trial in range(30):
+            centre = rng.uniform(4, np.array(a.shape) - 5)
+            local = centre + rng.uniform(-1.5, 1.5, (50, 3))
+            sure = meshing._all_within(np.minimum(exact, limit + 1).astype(np.float32), local, limit)
+            said.append(sure)
+            if sure:
+                base = np.floor(local).astype(int)
+                for offset in np.ndindex(4, 4, 4):
+                    at = np.clip(base + np.array(offset) - 1, 0, np.array(a.shape) - 1)
+                    assert (exact[at[:, 0], at[:, 1], at[:, 2]] <= limit).all(), (limit, offset)
+    assert any(said) and not all(said)
