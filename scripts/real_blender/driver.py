@@ -394,29 +394,19 @@ def start_render():
     """Issue 23's F12 in the window (check k@F12): a live result holding a preview mesh, then
     render.render('INVOKE_DEFAULT') as F12 calls it (a render job beside the interface); records the mesh
     the frame was made from (render_post), on which thread render_pre ran, and how the render ended."""
-    import math
     import threading
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import render_live  # copied beside this file: check k's stone
 
     win, area, region = view3d()
     live = extension_module("operators.live")
     scene = bpy.context.scene
-    bpy.data.objects.remove(bpy.data.objects["Cube"])
     with bpy.context.temp_override(window=win, area=area, region=region):
-        bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=4, radius=1.0)
-        stone = bpy.context.view_layer.objects.active
-        stone.name = "Stone"
-        for v in stone.data.vertices:
-            x, y, z = v.co
-            f = 1.0 + 0.08 * math.sin(5 * x + 1) * math.sin(4 * y + 2) * math.sin(6 * z + 3)
-            v.co = (x * f, y * f * 0.8, z * f * 0.6)
-        settings = scene.stone_weathering
-        settings.materials = "MINERALS"
-        settings.resolution = cfg["resolution"]
-        state["weather"] = sorted(bpy.ops.object.weather_stone(live=True, preview_resolution=16))
-    result = bpy.data.objects["Stone_weathered"]
+        result, state["swaps"] = render_live.live_stone(cfg["resolution"], 16)
+    state["weather"] = ["FINISHED"]  # live_stone asserts it
+    settings, stone = scene.stone_weathering, bpy.data.objects["Stone"]
     record = result.stone_weathering
-    record.seed = 9
-    state["swaps"] = live.wait()
     state["preview"] = {"faces": len(result.data.polygons), "resolution": record.live_resolution}
     extension_module("operators.properties").copy_settings(record, settings)
     (full,) = extension_module("operators.weather_stone").weather_objects(bpy.context, [stone],

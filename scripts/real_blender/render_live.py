@@ -38,7 +38,10 @@ def write(path, data) -> None:
         json.dump(data, f)
 
 
-def make(blend: str, out: str) -> None:
+def live_stone(resolution: int = FULL, preview: int = PREVIEW):
+    """The default cube replaced by a roughened 5,120-face icosphere weathered with Live on, its seed then
+    changed so the result holds a preview mesh: (the result, how many meshes the wait swapped in). Also
+    the window's F12 check's (driver.py)."""
     scene = bpy.context.scene
     bpy.data.objects.remove(bpy.data.objects["Cube"])
     bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=4, radius=1.0)
@@ -50,12 +53,18 @@ def make(blend: str, out: str) -> None:
         v.co = (x * f, y * f * 0.8, z * f * 0.6)
     settings = scene.stone_weathering
     settings.materials = "MINERALS"
-    settings.resolution = FULL
-    assert bpy.ops.object.weather_stone(live=True, preview_resolution=PREVIEW) == {"FINISHED"}
+    settings.resolution = resolution
+    assert bpy.ops.object.weather_stone(live=True, preview_resolution=preview) == {"FINISHED"}
     result = bpy.data.objects["Stone_weathered"]
+    result.stone_weathering.seed = 9
+    return result, extension_module("operators.live").wait()
+
+
+def make(blend: str, out: str) -> None:
+    scene = bpy.context.scene
+    settings, (result, swaps) = scene.stone_weathering, live_stone()
+    stone = bpy.data.objects["Stone"]
     record = result.stone_weathering
-    record.seed = 9
-    swaps = extension_module("operators.live").wait()
     made = {"swaps": swaps, "saved": mesh_stats(result), "saved_resolution": record.live_resolution}
     extension_module("operators.properties").copy_settings(record, settings)
     (full,) = extension_module("operators.weather_stone").weather_objects(bpy.context, [stone], resolution=FULL,

@@ -313,6 +313,7 @@ class Session:
         run_dir.mkdir(parents=True)
         driver = self.work / "window" / "driver.py"
         shutil.copy(DRIVER, driver)
+        shutil.copy(RENDER_LIVE, driver.with_name(RENDER_LIVE.name))  # the F12 check's stone
         state_file, command_file = run_dir / "state.json", run_dir / "command.json"
         cfg = dict(cfg, state=self.inside(state_file), command=self.inside(command_file), mode=mode,
                    category=panel_category())
