@@ -532,3 +532,43 @@ def test_a_preview_below_the_resolution_takes_no_uv_map(ext, live, stone):
     result.stone_weathering.seed = 4
     assert live.wait() == 1
     assert result.stone_weathering.live_resolution == PREVIEW and len(result.data.uv_layers) == 0
+
+
+def test_escape_in_weather_fulls_modal_loop_keeps_the_mesh_it_had(ext, live, stone, select):
+    # The window's path of Weather Full (the bpy module has no window, so the operator's own invoke and
+    # modal methods run on a stand-in instance): Esc while the child weathers kills it, the result keeps
+    # its preview mesh, and the live result is no longer held.
+    from types import MethodType, SimpleNamespace
+
+    source, result = stone
+    record = result.stone_weathering
+    record.resolution, record.iterations = 160, 3  # long enough to be at work when Esc comes
+    live.wait()
+    kept = local_vertices(result)
+    select(result)
+    cls = ext.operators.live_ops.OBJECT_OT_weather_stone_full
+    reports = []
+    op = SimpleNamespace(report=lambda kind, message: reports.append((set(kind), message)), _timer=None)
+    for name in ("_prepare", "_status", "_stop", "_finished", "job_event"):
+        setattr(op, name, MethodType(getattr(cls, name), op))
+    obj, run = op._prepare(bpy.context)
+    op._run, op._cancelling = run, False
+    live.hold(obj, True)
+    run.job.start()
+    deadline = time.monotonic() + 60
+    while run.job.fraction == 0.0 and time.monotonic() < deadline:  # the child is at work
+        time.sleep(0.01)
+
+    def modal(event_type, value='NOTHING'):
+        return cls.modal(op, bpy.context, SimpleNamespace(type=event_type, value=value))
+
+    assert modal('TIMER') == {'RUNNING_MODAL'} and not run.job.done
+    process = run.job._process
+    assert process is not None and process.poll() is None
+    assert modal('ESC', 'PRESS') == {'CANCELLED'}
+    assert run.job.cancelled and run.job.wait(5)
+    assert reports == [({'INFO'}, "Weather Full cancelled; the result keeps the mesh it had")]
+    assert same_mesh(result, kept) and record.live_resolution == PREVIEW
+    # Not held any more: a change re-weathers it at the preview resolution again.
+    record.seed += 1
+    assert live.wait(timeout=30) == 1  # a result still held would wait for ever
