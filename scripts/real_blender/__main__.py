@@ -63,10 +63,13 @@ def main(argv: list[str] | None = None) -> int:
 
     # The root build is the slow part; the zip builds meanwhile.
     zip_result: dict = {}
+    # The zip's folder (about 370 MB with its wheels) goes with the run's files: thirty runs once filled
+    # the disk this runs on.
+    zip_dir = None if args.zip else Path(tempfile.mkdtemp(prefix="sw_zip_"))
 
     def make_zip() -> None:
         try:
-            zip_result["zip"] = args.zip.resolve() if args.zip else build_zip(Path(tempfile.mkdtemp(prefix="sw_zip_")))
+            zip_result["zip"] = args.zip.resolve() if args.zip else build_zip(zip_dir)
         except Exception as e:  # noqa: BLE001
             zip_result["error"] = e
 
@@ -132,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"kept the run's files in {work_inside} (inside the root: {IN_WORK} while mounted)")
         else:
             shutil.rmtree(work_inside, ignore_errors=True)
+            if zip_dir is not None:
+                shutil.rmtree(zip_dir, ignore_errors=True)
     results = session.results if session else []
     failed = [name for name, ok, _ in results if not ok]
     took = time.monotonic() - t0
