@@ -30,6 +30,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from bench_tiles import peak, run_child  # noqa: E402  (this folder is the script's, so first on sys.path)
+
 RADIUS_VOXELS = 6.0
 
 
@@ -49,15 +51,6 @@ def stone():
     lattice = (v + 2.0) * 4.0  # noise lattice units: features about a quarter of the radius
     bump = 0.06 * value_noise(lattice, 1.0, seed=3) + 0.02 * value_noise(lattice, 0.35, seed=4)
     return v * (1.0 + bump.astype(np.float64))[:, None], np.asarray(m.faces)
-
-
-def peak() -> int:
-    """This process's peak RSS (VmHWM) in bytes."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    return 0
 
 
 def reset_peak():
@@ -119,8 +112,6 @@ def core_child(vertices, faces, settings, engine):
 
 
 def run(resolution: int, engine: str, core_only: bool) -> dict:
-    from bench_tiles import run_child
-
     return run_child(__file__, resolution, engine, "1" if core_only else "0")
 
 
