@@ -296,12 +296,7 @@ def live_tick(runner):
     try:
         next(runner)
     except StopIteration:
-        for handle, kind in handles:
-            bpy.types.SpaceView3D.draw_handler_remove(handle, kind)
-        state["phase"] = "done"
-        save()
-        bpy.app.timers.register(reported(wait_quit), first_interval=0.1)
-        return None
+        return end_drawing("done", 0.1)
     if now - state.get("t_saved", 0) > 0.2:
         state["t_saved"] = now
         save()
@@ -679,11 +674,17 @@ def wait_drawn():
     if min(state.get("drawn_UI", 0), state.get("drawn_WINDOW", 0)) < state["t_tab"]:
         if time.time() - state["t_tab"] < 60:
             return 0.1
+    return end_drawing("shot", 1.0)
+
+
+def end_drawing(phase: str, quit_after: float):
+    """The draw handlers removed, `phase` saved for the harness, wait_quit after `quit_after` s: a
+    measuring timer's last step (None: the timer stops)."""
     for handle, kind in handles:
         bpy.types.SpaceView3D.draw_handler_remove(handle, kind)
-    state["phase"] = "shot"
+    state["phase"] = phase
     save()
-    bpy.app.timers.register(reported(wait_quit), first_interval=1.0)
+    bpy.app.timers.register(reported(wait_quit), first_interval=quit_after)
     return None
 
 
