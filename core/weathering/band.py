@@ -374,14 +374,18 @@ class Stack:
             out[k] = np.where(inside, s, self.count)  # beyond the ring: air
         return out
 
-    def gather(self, volume: np.ndarray) -> np.ndarray:
-        """The stack's voxels of `volume`, 0 (False) beyond the grid."""
-        out = np.zeros((self.count, BRICK, BRICK, BRICK), volume.dtype)
+    def _placed(self, volume: np.ndarray):
+        """Where the stack's bricks sit in `volume`: (its shape, each brick's first voxel, whether the brick
+        lies wholly inside, the volume as a grid of whole bricks, each brick's place in that grid)."""
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        view = _brick_view(volume)
-        at = self.coords - 1
+        return shape, start, whole, _brick_view(volume), self.coords - 1
+
+    def gather(self, volume: np.ndarray) -> np.ndarray:
+        """The stack's voxels of `volume`, 0 (False) beyond the grid."""
+        out = np.zeros((self.count, BRICK, BRICK, BRICK), volume.dtype)
+        shape, start, whole, view, at = self._placed(volume)
 
         def part(bounds):
             lo, hi = bounds
@@ -397,11 +401,7 @@ class Stack:
 
     def scatter(self, volume: np.ndarray, values: np.ndarray) -> None:
         """Write the stack's voxels back into `volume` (those within the grid)."""
-        shape = np.array(volume.shape)
-        start = (self.coords - 1) * BRICK
-        whole = np.all(start + BRICK <= shape, axis=1)
-        view = _brick_view(volume)
-        at = self.coords - 1
+        shape, start, whole, view, at = self._placed(volume)
 
         def part(bounds):
             lo, hi = bounds
