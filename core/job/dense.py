@@ -33,9 +33,9 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     from ..material.field import MaterialField
     from ..volume import meshing, voxelise
     from ..volume.morphology import squared_distance_to_background
-    from ..weathering.band import band_distance, measure_distance, pass_limit, weather_band
+    from ..weathering.band import weather_band
     from ..weathering.opening import drop_fragments, weather
-    from .plan import depth_limit, weathering_engine
+    from .plan import weathering_engine
 
     report = progress or (lambda fraction, message: None)
     timings = {}
@@ -64,30 +64,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
         sdf = pool.submit(signed_distance, False)
-        # One distance transform serves the weathering's first erosion and the depth of deep hollows (the
-        # band engine's as far as those read it).
-        depth_options = {}
-        if engine == "band":
-            # The passes read the distance to their own reach; the depth attribute's deep hollows are
-            # usually far shallower than its limit: one narrow transform serves both, and the wide one is
-            # measured only if a depth reads a voxel the narrow one clipped (the same depths either way).
-            wide_limit = depth_limit(settings)
-            narrow = max(pass_limit(minerals, float(settings.radius)), min(wide_limit, NARROW_LIMIT))
-            # its bricks and stack go to the first pass, which then neither classifies the grid again nor
-            # gathers the float32 volume
-            measured = measure_distance(occupancy, narrow)
-            distance = measured.volume
-            if narrow < wide_limit:
-                wide = []
-
-                def wider():
-                    if not wide:
-                        wide.append(band_distance(occupancy, wide_limit))
-                    return wide[0]
-
-                depth_options = {"distance_limit": narrow, "wider_distance": wider}
-        else:
-            distance = measured = squared_distance_to_background(occupancy)
+        measured, distance, depth_options = first_distance(occupancy, settings, engine)
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))
         kept = {}
@@ -185,6 +162,38 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
     result.steps = tuple(earlier)
     return result
+
+
+def first_distance(occupancy, settings: WeatherSettings, engine: str):
+    """(what the first pass reads, the distance volume, the depth attribute's options) of a voxelised box:
+    one distance transform serves the weathering's first erosion and the depth of deep hollows.
+
+    The dense engine's is the whole transform. The band engine's passes read the distance to their own
+    reach, and the depth attribute's deep hollows are usually far shallower than its limit: one narrow
+    transform on the bricks near the air serves both (``band.measure_distance``, whose bricks and stack the
+    first pass reads instead of classifying the box again), and the wide one is measured only if a depth
+    reads a voxel the narrow one clipped: the same depths either way. Where the whole stone is worn away its
+    every voxel lay within the passes' reach, so even the clipped volume's largest value is exact."""
+    from ..volume.morphology import squared_distance_to_background
+    from ..weathering.band import band_distance, measure_distance, pass_limit
+    from .plan import depth_limit
+
+    if engine != "band":
+        distance = squared_distance_to_background(occupancy)
+        return distance, distance, {}
+    wide_limit = depth_limit(settings)
+    narrow = max(pass_limit(core_minerals(settings), float(settings.radius)), min(wide_limit, NARROW_LIMIT))
+    measured = measure_distance(occupancy, narrow)
+    if narrow >= wide_limit:
+        return measured, measured.volume, {}
+    wide = []
+
+    def wider():
+        if not wide:
+            wide.append(band_distance(occupancy, wide_limit))
+        return wide[0]
+
+    return measured, measured.volume, {"distance_limit": narrow, "wider_distance": wider}
 
 
 def _tafoni(occupancy, distance, grid, material_field, intensity, settings: WeatherSettings, report):

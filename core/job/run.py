@@ -51,7 +51,7 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     everywhere. With ``settings.invert_mask`` it is read as 1 − mask.
 
     engine: the weathering engine of a dense job, 'dense' (the reference), 'band' (issue 21's narrow band:
-    the same result) or None, automatic (``plan.weathering_engine``); tiles run the dense one in each tile.
+    the same result) or None, automatic (``plan.weathering_engine``), in tiles each tile's on its grown box.
     """
     from ..volume.voxelise import grid_for
 
@@ -63,11 +63,12 @@ def weather_mesh(vertices, triangles, settings: WeatherSettings, progress: Optio
     h = voxel_size_for(lower, upper, settings)
     if tiled_plan(grid_for(lower, upper, h, 0), settings, memory_budget, directed=mask is not None) is not None:
         return weather_tiled(v, t, settings, progress, executor=executor, tile_size=int(settings.tile_size),
-                             budget=memory_budget)
+                             budget=memory_budget, engine=engine)
     # Automatic, and dense (it fits, or tiles would need more): still tiles where the stone fills little of
     # its grid.
     plan = sparse_plan(v, t, h, settings) if mask is None and not int(settings.tile_size) else None
     if plan is not None:
-        return weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan)
+        return weather_tiled(v, t, settings, progress, executor=executor, budget=memory_budget, plan=plan,
+                             engine=engine)
     return weather_dense(v, t, settings, progress, bounds=(lower, upper), voxel_size=h, point_mask=mask,
                          engine=engine)

@@ -276,13 +276,16 @@ def test_the_job_on_the_band_engine_gives_the_dense_result(name):
     assert got.stats["voxels_after"] == dense.stats["voxels_after"]
 
 
-def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(monkeypatch):
+@pytest.mark.parametrize("tiles", [False, True])
+def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(monkeypatch, tiles):
     """The band job measures the distance to the air as far as its passes and most hollows read it, and the
-    depth attribute's whole reach only when a depth reads past that: then too its depths are the dense job's.
-    (The narrow limit brought down to the passes' own, so these hollows, 3 voxels deep, read past it.)"""
+    depth attribute's whole reach only when a depth reads past that: then too its depths are the dense job's,
+    whole or in tiles on the band engine. (The narrow limit brought down to the passes' own, so these hollows,
+    3 voxels deep, read past it.)"""
     import core.job.dense as dense_job
     from core.job.plan import depth_limit
     from core.job.run import weather_mesh
+    from core.job.tiled.driver import weather_tiled
     from core.job.units import core_minerals
     from core.settings import WeatherSettings
 
@@ -292,9 +295,18 @@ def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(m
     monkeypatch.setattr(band, "measure_distance", lambda a, limit: limits.append(limit) or measure(a, limit))
     v, f = lumpy_stone()
     settings = WeatherSettings(resolution=80, radius=2.0, iterations=6)
-    got = weather_mesh(v, f, settings, engine="band")
-    assert limits == [band.pass_limit(core_minerals(settings), 2.0), depth_limit(settings)]
+    narrow = band.pass_limit(core_minerals(settings), 2.0)
     dense = weather_mesh(v, f, settings, engine="dense")
+    if tiles:
+        got = weather_tiled(v, f, settings, tile_size=24, engine="band")
+        assert got.stats["tiles"]["band"] == got.stats["tiles"]["processed"] > 1
+        assert set(limits) == {narrow, depth_limit(settings)}
+        # the welded vertices come in the tiles' order; their depths and counts are the dense job's
+        assert got.stats["voxels_after"] == dense.stats["voxels_after"] and len(got.faces) == len(dense.faces)
+        np.testing.assert_allclose(np.sort(got.depth), np.sort(dense.depth), rtol=0, atol=1e-6)
+        return
+    got = weather_mesh(v, f, settings, engine="band")
+    assert limits == [narrow, depth_limit(settings)]
     for field in ("vertices", "faces", "mineral_index", "depth"):
         assert np.array_equal(getattr(dense, field), getattr(got, field)), field
 

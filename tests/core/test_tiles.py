@@ -197,6 +197,22 @@ def test_a_fragment_that_falls_is_dropped_across_tiles():
     assert tiled.stats["tiles"]["remeshed"] > 0
 
 
+
+@pytest.mark.parametrize("case", ["torus", "fragments"])
+def test_tiles_on_the_band_engine_give_the_dense_mesh(case):
+    """Each tile weathers on the band engine (issue 21's tiles over the band) and the welded mesh is still the
+    dense job's: two iterations on the torus, and a fragment that falls across tiles (links and remeshing).
+    (test_band checks a tile's depths read from the wide distance where its narrow one was clipped.)"""
+    mesh, settings, tile = {
+        "torus": (torus(), WeatherSettings(resolution=96, radius=3, iterations=2), 24),
+        "fragments": (dumbbell(), WeatherSettings(resolution=64, radius=3, iterations=1, drop_fragments=0.2), 16),
+    }[case]
+    dense, tiled = compare(mesh, settings, tile, engine="band")
+    assert dense.stats["engine"] == "dense"
+    assert tiled.stats["engine"] == "band" and tiled.stats["tiles"]["band"] == tiled.stats["tiles"]["processed"]
+    if case == "fragments":
+        assert tiled.stats["tiles"]["remeshed"] > 0
+
 def _mesh(m):
     return m.vertices, m.faces
 

@@ -23,11 +23,13 @@ from .weld import weld
 
 def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Optional[ProgressFn] = None, *,
                   executor: Optional[Executor] = None, tile_size: int = 0, budget: Optional[int] = None,
-                  skip: bool = True, plan: Optional[SparsePlan] = None) -> WeatheredMesh:
+                  skip: bool = True, plan: Optional[SparsePlan] = None,
+                  engine: Optional[str] = None) -> WeatheredMesh:
     """``weather_mesh`` in tiles: the same WeatheredMesh (vertices after welding within float32
     rounding of the dense ones, the same faces and attributes). tile_size 0 picks one for the budget
     (bytes; default the memory available); ``skip=False`` runs every tile (what skipping gains, for the
-    benchmark); ``plan``: ``sparse_plan``'s, whose tile size and closed, indexed triangles it takes."""
+    benchmark); ``plan``: ``sparse_plan``'s, whose tile size and closed, indexed triangles it takes;
+    ``engine``: each tile's weathering engine, as ``weather_dense``'s (None: automatic, per tile box)."""
     from ...volume import voxelise
     from ...volume.meshing import mineral_colours
 
@@ -79,7 +81,7 @@ def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Opti
         sel = voxelise.triangles_near(p, box_lo, box_hi, bounds)
         return TileTask(tuple(index), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
                        tuple(int(x) for x in box_lo), tuple(int(x) for x in box_hi), grid,
-                       p[sel], settings, image_box, widths, labels, phase, **extra)
+                       p[sel], settings, image_box, widths, labels, phase, engine=engine, **extra)
 
     todo = [tuple(int(i) for i in idx) for idx in np.argwhere(kinds == PROCESS)]
     pool = ThreadPoolExecutor(max_workers=workers) if own else executor
@@ -137,6 +139,10 @@ def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Opti
                   "stone": len(stone_tiles), "remeshed": len(redo),
                   "seconds": float(sum(r.seconds for r in results.values()))},
     }
+    engines = [r.engine for r in results.values()]
+    if engines:  # the one most tiles ran (automatic may give a narrow last tile the dense one)
+        stats["engine"] = max(("band", "dense"), key=engines.count)
+        stats["tiles"]["band"] = engines.count("band")
     return WeatheredMesh(verts, faces, mineral, colours, depth, tuple(m.name for m in settings.minerals), stats)
 
 

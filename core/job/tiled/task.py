@@ -39,6 +39,7 @@ class TileTask:
     final: Optional[np.ndarray] = None
     final_lo: tuple = ()
     final_hi: tuple = ()
+    engine: Optional[str] = None  # the weathering engine: 'dense', 'band' or None (automatic, per box)
 
 
 @dataclass
@@ -60,6 +61,7 @@ class TileResult:
     depth: Optional[np.ndarray] = None
     fragments: dict = field(default_factory=dict)
     seconds: float = 0.0
+    engine: str = "dense"
 
 
 def run_tile(task: TileTask) -> TileResult:
@@ -67,8 +69,10 @@ def run_tile(task: TileTask) -> TileResult:
     'mesh'), mesh its cube's cells with their attributes; with ``labels`` also the fragment links."""
     from ...material.field import MaterialField
     from ...volume import meshing, voxelise
-    from ...volume.morphology import squared_distance_to_background
+    from ...weathering.band import weather_band
     from ...weathering.opening import weather
+    from ..dense import first_distance
+    from ..plan import weathering_engine
 
     start = time.perf_counter()
     settings = task.settings
@@ -80,11 +84,13 @@ def run_tile(task: TileTask) -> TileResult:
     core = tuple(slice(a, b) for a, b in zip(lo, hi))
     occ, signed_distance = voxelise.solid_box(task.triangles, grid.shape, box_lo, box_hi)
     tile_grid = grid.crop(box_lo, box_hi)
-    distance = squared_distance_to_background(occ)
+    # The engine is chosen per box, as a dense job's is per grid: the same voxels either way.
+    engine = weathering_engine(occ.shape, settings, engine=task.engine)
+    measured, distance, depth_options = first_distance(occ, settings, engine)
     field_ = MaterialField(tile_grid, settings.material, seed=int(settings.seed),
                             image_box=task.image_box)
     minerals = core_minerals(settings)
-    result = TileResult(task.index, task.phase)
+    result = TileResult(task.index, task.phase, engine=engine)
     result.voxels_before = int(np.count_nonzero(occ[core]))
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering, as the
     # dense job does.
@@ -92,11 +98,11 @@ def run_tile(task: TileTask) -> TileResult:
         sdf = pool.submit(signed_distance, False)
         if task.phase == "weather":
             if task.widths["iterations"] > 0:
-                shape = weather(
+                shape = (weather_band if engine == "band" else weather)(
                     occ, field_, minerals, float(settings.radius), seed=int(settings.seed),
                     iterations=int(settings.iterations),
                     correlation_length=correlation_voxels(settings, grid.voxel_size),
-                    lattice_origin=tile_grid.lattice_origin, distance=distance,
+                    lattice_origin=tile_grid.lattice_origin, distance=measured,
                     anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings))
             else:
                 shape = occ
@@ -138,6 +144,6 @@ def run_tile(task: TileTask) -> TileResult:
         result.faces = faces
         tile_vertices = local * grid.voxel_size + np.asarray(tile_grid.origin)
         result.mineral, result.depth = meshing.surface_attributes(
-            tile_vertices, tile_grid, field_, minerals, sdf, normals=normals, distance=distance)
+            tile_vertices, tile_grid, field_, minerals, sdf, normals=normals, distance=distance, **depth_options)
     result.seconds = time.perf_counter() - start
     return result
