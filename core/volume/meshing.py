@@ -523,7 +523,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         lo = np.maximum(np.floor(points.min(axis=0)).astype(int) - 2, 0)
         hi = np.minimum(np.ceil(points.max(axis=0)).astype(int) + 3, orig.shape)
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
-        outside = np.asarray(distance, dtype=np.float32)[box]
+        outside = np.asarray(distance)[box]  # the band's is uint8 or uint16: a view, not a float32 grid
     local = points - np.array([b.start for b in box], dtype=np.float64)
     steps = []
     for a in range(3):
@@ -540,11 +540,12 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         clipped = clipped.view(np.uint8)
         if any(ndimage.map_coordinates(clipped, at.T, order=1, mode="nearest", output=np.float64).any()
                for at in reads):
-            outside = np.asarray(wider(), dtype=np.float32)[box]
+            outside = np.asarray(wider())[box]
         del clipped
     if distance is not None:
         root = np.empty(outside.shape, np.float32)
-        _in_slabs(lambda a, b: np.sqrt(outside[a:b], out=root[a:b]), outside)
+        # float32's loop whatever the type (numpy would take float16's for a small integer)
+        _in_slabs(lambda a, b: np.sqrt(outside[a:b], out=root[a:b], dtype=np.float32), outside)
         outside = root
     e = ndimage.map_coordinates(outside, local.T, order=1, mode="nearest")
     grad = np.empty_like(points)

@@ -77,7 +77,7 @@ def weather_band(
     ``weather`` itself. distance: the squared distance to the air of `shape` exact up to max(r², (W + s)²) at
     least (``band_distance``, or the dense ``squared_distance_to_background``), read by the first pass
     instead of measuring it; or ``measure_distance(shape, ...)``'s ``BandDistance``, whose bricks and stack the
-    first pass reads instead of classifying the grid again and gathering the float32 volume. stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
+    first pass reads instead of classifying the grid again and gathering the volume. stats: a dict that gets ``engine`` ('band', or 'dense' where it fell back), ``bricks`` (the
     grid's bricks) and ``active`` (the bricks each pass worked on)."""
     a = as_volume(shape)
     measured = distance if isinstance(distance, BandDistance) else None
@@ -138,7 +138,7 @@ def weather_band(
 
 class BandDistance:
     """``band_distance``'s volume with what measured it, for a pass on the same shape to read again:
-    ``volume`` (float32, the grid), ``limit``, ``bricks`` (the shape's ``Bricks``), ``coords`` (the bricks
+    ``volume`` (the grid, uint8 or uint16), ``limit``, ``bricks`` (the shape's ``Bricks``), ``coords`` (the bricks
     measured) and ``stack`` (their squared distances, ``Stack.distance``'s integers)."""
 
     def __init__(self, volume, limit, bricks, coords, stack):
@@ -167,9 +167,10 @@ class BandDistance:
 
 
 def band_distance(shape, limit: int) -> np.ndarray:
-    """float32 squared distance of each stone voxel to the air (the array's border counting as air), as
+    """Squared distance of each stone voxel to the air (the array's border counting as air), as
     ``morphology.squared_distance_to_background`` gives it, exact wherever it is ≤ `limit`; limit + 1 on every
-    stone voxel farther in; 0 on the air. Worked out on the bricks of stone within reach of the air only (the
+    stone voxel farther in; 0 on the air. In the smallest unsigned type that holds limit + 1 (uint8 up to 254,
+    then uint16): the values are small integers, and a grid of float32 would be four times the memory. Worked out on the bricks of stone within reach of the air only (the
     deep stone is filled, never measured): what the band engine's first pass and a job's depth attribute read."""
     return measure_distance(shape, limit).volume
 
@@ -179,9 +180,10 @@ def measure_distance(shape, limit: int) -> BandDistance:
     ``weather_band``'s first pass on the same shape reads instead of doing that work again."""
     a = as_volume(shape)
     limit = int(limit)
-    out = np.empty(a.shape, np.float32)
-    far = np.float32(limit + 1)
-    # limit + 1 on the stone, 0 on the air, in slabs on every thread (a bool times a float32 is either)
+    volume_dtype = _volume_dtype(limit)
+    out = np.empty(a.shape, volume_dtype)
+    far = volume_dtype(limit + 1)
+    # limit + 1 on the stone, 0 on the air, in slabs on every thread (a bool times the value is either)
     map_threads(lambda b: np.multiply(a[b[0]:b[1]], far, out=out[b[0]:b[1]]), _slabs(len(a)))
     bricks = Bricks(a)
     dtype = _distance_dtype(limit)
@@ -193,7 +195,7 @@ def measure_distance(shape, limit: int) -> BandDistance:
     if len(coords):
         bricks_stack = Stack(bricks, coords)
         stack = bricks_stack.distance(~bricks_stack.gather(a), limit, air=True, deep=False)
-        bricks_stack.scatter(out, stack.astype(np.float32))
+        bricks_stack.scatter(out, stack.astype(volume_dtype))
     return BandDistance(out, limit, bricks, coords, stack)
 
 
@@ -280,7 +282,7 @@ def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, itera
         if isinstance(distance, BandDistance):
             distance = distance.volume
         # clipped where it exceeds t, as the measured one is: every threshold is ≤ t
-        d2[:with_stone] = np.minimum(Stack(bricks, coords[:with_stone]).gather(np.asarray(distance, np.float32)),
+        d2[:with_stone] = np.minimum(Stack(bricks, coords[:with_stone]).gather(np.asarray(distance)),
                                      np.float32(t + 1))
     else:
         d2[:with_stone] = Stack(bricks, coords[:with_stone]).distance(~stone[:with_stone], t, air=True, deep=False)
@@ -506,6 +508,14 @@ def _distance_dtype(limit: int):
     if 2 * int(limit) + 1 <= np.iinfo(np.uint16).max:
         return np.uint16
     raise WeatheringError(f"the band engine measures distances up to 180 voxels, not {np.sqrt(limit):.0f}")
+
+
+def _volume_dtype(limit: int):
+    """The type of a grid of squared distances up to limit + 1 (``band_distance``)."""
+    for dtype in (np.uint8, np.uint16):
+        if int(limit) + 1 <= np.iinfo(dtype).max:
+            return dtype
+    return np.float32
 
 
 def _slabs(n: int):

@@ -321,6 +321,8 @@ def test_band_distance_is_the_distance_to_the_air_up_to_its_limit():
         near = exact <= limit
         assert np.array_equal(got[near], exact[near])
         assert (got[~near] > limit).all()
+        # a grid of small integers: a byte a voxel up to 254, two beyond (a float32 grid is 4 GiB at 1024³)
+        assert got.dtype == (np.uint8 if limit < 254 else np.uint16)
 
 
 def test_the_automatic_engine_and_its_refusals():
