@@ -1,7 +1,8 @@
 """The one memory and time model of a job, dense or in tiles: its figures from the grid alone, before
 anything is allocated.
 
-Memory: a dense job's peak is about ``BYTES_PER_VOXEL`` per voxel of its grid plus ``FIXED_BYTES``; a tile's
+Memory: a dense job's peak is about ``BYTES_PER_VOXEL`` per voxel of its grid plus ``FIXED_BYTES`` (on the band
+engine ``BAND_BYTES_PER_VOXEL`` and ``BAND_BYTES_PER_AREA`` of its box's surface); a tile's
 working set is the same per voxel of its grown box (the cap of ``voxelise.MAX_VOXELS`` applies per tile), and
 a tiled job adds the bits of the processed cubes and the output mesh, sized from the bounding box's area.
 """
@@ -29,6 +30,22 @@ SECONDS_PER_VOXEL_ITERATION = 6e-8
 # A spheroidal or cavernous step is one FFT convolution of the stone's box (bench_tafoni: 30 steps on
 # 128³ in 0.6-0.9 s).
 SECONDS_PER_VOXEL_STEP = 2e-8
+# The band engine's job (issue 21; ``plan.weathering_engine``) holds whole-grid arrays (the occupancy, the
+# sub-voxel distance as float32, the band distance as uint8, the result, the fragments' labels, meshing's
+# field over the box) and, for its passes, stacks of the bricks near the surface: bytes per voxel of the grid
+# plus bytes per voxel² of its box's surface (the surface taken as the box's, as for a tiled job's mesh).
+# Measured with VmHWM (imports warmed up) on the compact stone (bench_band, one iteration, r 6) at 512, 768
+# and 1024 across (1.89, 5.85, 13.42 GiB) and the sphere at 183 (test_memory_estimate, 172 MiB): fitted by
+# 10.3 B/voxel + 584 B/voxel²; a quarter more is kept, and never more than the dense engine's figure.
+# Accessibility, wetness and the aging sequence add whole-grid arrays of their own (accessibility
+# 24.3 B/voxel at 512, three kept steps 19.4): those jobs keep the dense figure.
+BAND_BYTES_PER_VOXEL = 13
+BAND_BYTES_PER_AREA = 730
+# Its time: a part that follows the grid (voxelise, meshing, the bricks' classification, the labelling)
+# and one that follows the surface, per iteration (taken as the grid box's area, voxels²); fitted to the
+# same runs (13.5 s at 512, 66 s at 1024; 256 and 768 within 30 %).
+BAND_SECONDS_PER_VOXEL = 2.5e-8
+BAND_SECONDS_PER_AREA_ITERATION = 6.5e-6
 #: Output mesh of a tiled job: lattice-edge vertices per voxel² of the bounding box's surface (a sphere
 #: makes about 0.65, a sculpted stone with hollows more) and bytes per vertex while it is welded
 #: (positions, normals, attributes, keys, faces, and the copies the weld makes).
@@ -61,25 +78,45 @@ class TiledEstimate:
     seconds: float
 
 
-def dense_estimate(grid: Grid, voxel_size: float, settings: WeatherSettings) -> Estimate:
-    """The dense job's peak memory and time on its grid."""
+def dense_estimate(grid: Grid, voxel_size: float, settings: WeatherSettings, engine: str = "dense") -> Estimate:
+    """The dense job's peak memory and time on its grid, its weathering on `engine` ('dense' or 'band',
+    ``plan.weathering_engine``'s choice)."""
     n = grid.voxel_count
-    if settings.mode == "morphological":
-        work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
+    if engine == "band":
+        seconds = n * BAND_SECONDS_PER_VOXEL + box_area(grid.shape) * BAND_SECONDS_PER_AREA_ITERATION * int(
+            settings.iterations)
     else:
-        work = SECONDS_PER_VOXEL_STEP * int(settings.steps)
-    seconds = n * (SECONDS_PER_VOXEL + work)
+        if settings.mode == "morphological":
+            work = SECONDS_PER_VOXEL_ITERATION * (int(settings.iterations) if settings.radius > 0 else 0)
+        else:
+            work = SECONDS_PER_VOXEL_STEP * int(settings.steps)
+        seconds = n * (SECONDS_PER_VOXEL + work)
     # Each kept step holds its stone as bits until it is meshed.
     kept = n * (int(settings.iterations) - 1) // 8 if settings.keep_steps else 0
-    return Estimate(grid.shape, voxel_size, int(n * BYTES_PER_VOXEL + FIXED_BYTES + kept), float(seconds))
+    return Estimate(grid.shape, voxel_size, int(job_bytes(grid.shape, settings, engine) + kept), float(seconds))
 
 
-def dense_fits(grid_shape, budget: int) -> bool:
+def job_bytes(grid_shape, settings: WeatherSettings, engine: str = "dense") -> int:
+    """Peak bytes of the dense job on a grid of this shape, its weathering on `engine` (without the aging
+    sequence's kept bits): the band's figure where nothing adds whole-grid arrays of its own."""
+    n = int(np.prod(grid_shape, dtype=np.int64))
+    dense = n * BYTES_PER_VOXEL + FIXED_BYTES
+    if engine == "band" and not (settings.accessibility or settings.wetness or settings.keep_steps):
+        return min(dense, n * BAND_BYTES_PER_VOXEL + int(box_area(grid_shape) * BAND_BYTES_PER_AREA) + FIXED_BYTES)
+    return dense
+
+
+def box_area(grid_shape) -> float:
+    """The surface of a grid's box, voxels²."""
+    x, y, z = (float(n) for n in grid_shape)
+    return 2.0 * (x * y + y * z + x * z)
+
+
+def dense_fits(grid_shape, budget: int, settings: WeatherSettings, engine: str = "dense") -> bool:
     """Whether the dense job on a grid of this shape stays within the voxel cap and the budget (bytes)."""
     from ..volume.voxelise import MAX_VOXELS
 
-    n = int(np.prod(grid_shape, dtype=np.int64))
-    return n <= MAX_VOXELS and n * BYTES_PER_VOXEL + FIXED_BYTES <= budget
+    return int(np.prod(grid_shape, dtype=np.int64)) <= MAX_VOXELS and job_bytes(grid_shape, settings, engine) <= budget
 
 
 def tile_bytes(tile: int, halo: int) -> int:
@@ -94,8 +131,7 @@ def tiled_figures(grid_shape, widths: dict, tile: int, counts, workers: int) -> 
     curvature), the rest as skipped."""
     halo = widths["halo"]
     counts = tuple(int(n) for n in counts)
-    shape = np.array(grid_shape, dtype=np.float64)
-    area = 2.0 * (shape[0] * shape[1] + shape[1] * shape[2] + shape[0] * shape[2])
+    area = box_area(grid_shape)
     vertices = int(area * VERTICES_PER_AREA)
     mesh = vertices * BYTES_PER_VERTEX
     total_tiles = int(np.prod(counts))

@@ -72,7 +72,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         intensity = directing_intensity(occupancy, distance, grid, v, t, point_mask, settings) if weathers else None
         if weathers and not morphological:
             shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
-            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
+            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments), copy=False)
         elif weathers:
             done = [0]
 
@@ -99,7 +99,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                 intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None, **engine_options)
-            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments))
+            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments), copy=False)
         else:
             shape = occupancy
         del intensity, measured
@@ -155,7 +155,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                 break
             # Every step is a superset of the last, which is not empty: none of them is.
             stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
-            stone = drop_fragments(stone, occupancy, float(settings.drop_fragments))
+            stone = drop_fragments(stone, occupancy, float(settings.drop_fragments), copy=False)
             earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
     result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
     if settings.keep_steps and iterations > 1 and not weathers:

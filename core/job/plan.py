@@ -92,7 +92,8 @@ def use_tiles(grid_shape, settings: WeatherSettings, budget: Optional[int] = Non
         check_tileable(settings)
     except WeatheringError:
         return False
-    return not dense_fits(grid_shape, default_budget() if budget is None else int(budget))
+    return not dense_fits(grid_shape, default_budget() if budget is None else int(budget), settings,
+                          weathering_engine(grid_shape, settings))
 
 
 def tiled_plan(grid, settings: WeatherSettings, budget: Optional[int] = None, *, directed: bool = False,
@@ -100,8 +101,8 @@ def tiled_plan(grid, settings: WeatherSettings, budget: Optional[int] = None, *,
     """The tiled estimate (``TiledEstimate``) when the job on `grid` runs in tiles, None when it
     runs dense: what ``estimate`` reports and ``weather_mesh`` runs.
 
-    In tiles when ``use_tiles`` says so (an explicit tile size, or automatic and the dense job
-    would not fit the budget), except that automatic keeps a job dense that the tiles would need more
+    In tiles when ``use_tiles`` says so (an explicit tile size, or automatic and the dense job, on the engine
+    ``weathering_engine`` picks for it, would not fit the budget), except that automatic keeps a job dense that the tiles would need more
     memory for than it (a small grid under a budget below the fixed part, where halos and the tiles' own
     machinery cost more than they save): either is refused then, and the refusal quotes the smaller.
     """
@@ -110,7 +111,8 @@ def tiled_plan(grid, settings: WeatherSettings, budget: Optional[int] = None, *,
     if not use_tiles(grid.shape, settings, budget, directed=directed):
         return None
     tiled = estimate_tiled(grid, settings, tile_size=int(settings.tile_size), budget=budget)
-    dense = dense_estimate(grid, grid.voxel_size, settings) if dense is None else dense
+    if dense is None:
+        dense = dense_estimate(grid, grid.voxel_size, settings, weathering_engine(grid.shape, settings))
     if not int(settings.tile_size) and grid.voxel_count <= MAX_VOXELS and tiled.peak_bytes >= dense.peak_bytes:
         return None
     return tiled

@@ -14,7 +14,7 @@ from ..settings import ProgressFn, WeatherSettings, check_settings
 from ..weathering.directing import check_point_mask
 from .costs import Estimate, dense_estimate
 from .dense import weather_dense
-from .plan import sparse_plan, tiled_plan
+from .plan import sparse_plan, tiled_plan, weathering_engine
 from .result import WeatheredMesh
 from .tiled.driver import weather_tiled
 from .units import face_bounds, voxel_size_for
@@ -31,7 +31,7 @@ def estimate(lower, upper, settings: WeatherSettings, *, budget: Optional[int] =
 
     h = voxel_size_for(lower, upper, settings)
     grid = grid_for(lower, upper, h, 0)
-    dense = dense_estimate(grid, h, settings)
+    dense = dense_estimate(grid, h, settings, weathering_engine(grid.shape, settings, directed=directed))
     tiled = tiled_plan(grid, settings, budget, directed=directed, dense=dense)
     return dense if tiled is None else Estimate(grid.shape, h, tiled.peak_bytes, tiled.seconds)
 

@@ -476,9 +476,10 @@ def _epsilon(where, rows, shape, seed, iteration, corr, offset) -> np.ndarray:
     return np.clip(_NOISE_GAIN * noise, -1.0, 1.0)
 
 
-def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
+def drop_fragments(shape, original, min_fraction: float, *, copy: bool = True) -> np.ndarray:
     """Remove pieces that broke off: connected parts of `shape` holding less than `min_fraction` of the
-    voxels of the `original` part they came from.
+    voxels of the `original` part they came from. copy=False: where nothing falls, `shape` itself is returned
+    (a job's own working array: a copy of a 1024³ grid is a gigabyte and a second).
 
     Not part of the paper's operator, which keeps whatever the morphology leaves; a real stone's loose
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
@@ -490,14 +491,14 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
         raise WeatheringError(f"the original volume's shape {o.shape} differs from the weathered one's {a.shape}")
     min_fraction = check_fragment_fraction(min_fraction)
     if min_fraction == 0.0 or not a.any():
-        return a.copy()
+        return a.copy() if copy else a
     pieces, count = label_pieces(a)
     if count <= 1:
-        return a.copy()
+        return a.copy() if copy else a
     piece_size = label_sizes(pieces, count)
     stone = int(np.count_nonzero(o))
     if piece_size[1:].min() >= min_fraction * stone:
-        return a.copy()  # no part is bigger than the whole original: every piece stays
+        return a.copy() if copy else a  # no part is bigger than the whole original: every piece stays
     parts, part_count = label_pieces(o)
     # one part (what a stone mostly is): its size is the stone's, not a pass over its labels
     part_size = label_sizes(parts, part_count) if part_count > 1 else np.array([o.size - stone, stone])
@@ -507,4 +508,6 @@ def drop_fragments(shape, original, min_fraction: float) -> np.ndarray:
         origin_part[pieces[a]] = parts[a]
     keep = np.zeros(count + 1, bool)
     keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part[1:]]
+    if keep[1:].all():
+        return a.copy() if copy else a
     return keep_labels(pieces, keep)

@@ -75,3 +75,29 @@ def test_a_masked_job_is_estimated_dense_as_it_runs():
     assert core.estimate(lower, upper, settings, budget=budget).peak_bytes <= budget  # tiles, unmasked
     assert core.estimate(lower, upper, settings, budget=budget, directed=True) == dense
     assert np.prod(dense.grid_shape) > 128 ** 3
+
+
+def test_a_band_job_is_estimated_on_the_band_and_kept_whole_where_it_fits():
+    """A grid the band engine weathers (BAND_FROM voxels and more) is estimated at the band's bytes per voxel,
+    so a budget between the band's figure and the dense engine's keeps it whole (it ran in tiles before);
+    what the band cannot weather alone (a mask) or what adds whole-grid arrays (accessibility) keeps the
+    dense figure. Run under such a budget, the job runs whole on the band engine."""
+    from core.job.costs import BAND_BYTES_PER_VOXEL, BYTES_PER_VOXEL
+    from core.job.plan import BAND_FROM, weathering_engine
+
+    sphere = trimesh.creation.icosphere(4, 1.0)
+    settings = core.WeatherSettings(resolution=176, radius=3)
+    lower, upper = core.face_bounds(sphere.vertices, sphere.faces)
+    whole = core.estimate(lower, upper, settings, budget=2**40)
+    voxels = int(np.prod(whole.grid_shape))
+    assert voxels >= BAND_FROM and weathering_engine(whole.grid_shape, settings) == "band"
+    assert BAND_BYTES_PER_VOXEL * voxels < whole.peak_bytes < BYTES_PER_VOXEL * voxels
+    masked = core.estimate(lower, upper, settings, budget=2**40, directed=True)
+    assert masked.peak_bytes > BYTES_PER_VOXEL * voxels
+    reach = core.WeatherSettings(resolution=176, radius=3, accessibility=True)
+    assert core.estimate(lower, upper, reach, budget=2**40).peak_bytes == masked.peak_bytes
+    budget = whole.peak_bytes + MIB  # below the dense engine's figure
+    assert core.estimate(lower, upper, settings, budget=budget) == whole
+    assert core.estimate(lower, upper, settings, budget=whole.peak_bytes - MIB).peak_bytes < whole.peak_bytes
+    out = core.weather_mesh(sphere.vertices, sphere.faces, settings, memory_budget=budget)
+    assert "tiles" not in out.stats and out.stats["engine"] == "band"

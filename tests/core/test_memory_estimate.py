@@ -86,6 +86,8 @@ JOBS = [
     ("dense sphere", sphere, S(resolution=128, radius=2, iterations=1), None, None),
     ("dense box r3 x3", box, S(resolution=180, radius=3, iterations=3), None, None),
     ("dense box, steps kept", box, S(resolution=128, radius=2, iterations=4, keep_steps=True), None, None),
+    # 176 x 176 x 176 voxels, past plan.BAND_FROM: the band engine, estimated at its own bytes per voxel
+    ("band sphere", sphere, S(resolution=176, radius=3, iterations=1), None, None),
     ("tiled torus", torus, S(resolution=192, radius=2, iterations=1, tile_size=64), None, 64),
     ("torus tiled for its budget", torus, S(resolution=192, radius=2, iterations=1), 150 * 10**6, "auto"),
 ]
