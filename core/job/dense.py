@@ -3,6 +3,7 @@ aging sequence, every step)."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Optional
@@ -32,7 +33,6 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     the same result; ``stats['engine']`` says which ran."""
     from ..material.field import MaterialField
     from ..volume import meshing, voxelise
-    from ..volume.morphology import squared_distance_to_background
     from ..weathering.band import weather_band
     from ..weathering.opening import drop_fragments, weather
     from .plan import weathering_engine
@@ -106,8 +106,6 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         sdf = sdf.result()
     step("weather", 0.75)
     if not shape.any():
-        if engine == "band":  # the message reads the deepest voxel's depth, which the band does not measure
-            distance = squared_distance_to_background(occupancy)
         raise WeatheringError(worn_away_message(settings, sdf, distance))
 
     def finish(shape, fraction):
@@ -172,8 +170,9 @@ def first_distance(occupancy, settings: WeatherSettings, engine: str):
     reach, and the depth attribute's deep hollows are usually far shallower than its limit: one narrow
     transform on the bricks near the air serves both (``band.measure_distance``, whose bricks and stack the
     first pass reads instead of classifying the box again), and the wide one is measured only if a depth
-    reads a voxel the narrow one clipped: the same depths either way. Where the whole stone is worn away its
-    every voxel lay within the passes' reach, so even the clipped volume's largest value is exact."""
+    reads a voxel the narrow one clipped: the same depths either way. The narrow one also reaches
+    (r + ½)² - 1: a stone worn away whole is told from its largest value (``worn_away_message``), and a clipped
+    one, limit + 1, is then as deep as the radius, so the message is the one the whole transform gives."""
     from ..volume.morphology import squared_distance_to_background
     from ..weathering.band import band_distance, measure_distance, pass_limit
     from .plan import depth_limit
@@ -182,7 +181,9 @@ def first_distance(occupancy, settings: WeatherSettings, engine: str):
         distance = squared_distance_to_background(occupancy)
         return distance, distance, {}
     wide_limit = depth_limit(settings)
-    narrow = max(pass_limit(core_minerals(settings), float(settings.radius)), min(wide_limit, NARROW_LIMIT))
+    radius = float(settings.radius)
+    worn = int(math.ceil((radius + 0.5) ** 2)) - 1
+    narrow = max(pass_limit(core_minerals(settings), radius), min(wide_limit, NARROW_LIMIT), worn)
     measured = measure_distance(occupancy, narrow)
     if narrow >= wide_limit:
         return measured, measured.volume, {}

@@ -311,6 +311,28 @@ def test_the_band_jobs_depths_read_the_wide_distance_where_its_hollows_need_it(m
         assert np.array_equal(getattr(dense, field), getattr(got, field)), field
 
 
+
+@pytest.mark.parametrize("radius", [4.0, 14.0, 25.0])
+def test_a_band_jobs_distance_tells_a_worn_away_stone_as_the_whole_transform_does(radius):
+    """A stone worn away whole is told from the largest distance to the air of its original. The band job's
+    is clipped, so it must reach far enough that a clipped value reads as deep as the radius: the message is
+    then the whole transform's, dense or in tiles (each tile reports its box's largest). Minerals that erode
+    no farther than the radius (scale 0.8, no spread) give passes that read only r²: the case to cover."""
+    from core.job.dense import first_distance
+    from core.job.worn_away import worn_away_message
+    from core.settings import MineralSpec, WeatherSettings
+
+    minerals = (MineralSpec("soft", 0.0, 0.5, radius_scale=0.8, spread_scale=0.0),
+                MineralSpec("hard", 0.5, 1.0, radius_scale=0.6, spread_scale=0.0))
+    settings = WeatherSettings(radius=radius, minerals=minerals)
+    sdf = np.full((1,), -(3.0 + radius), np.float32)  # deeper than the sub-voxel band: the distance decides
+    for depth in (int(radius) - 1, int(radius) + 1, 2 * int(radius) + 6):
+        block = np.zeros((2 * depth + 2,) * 3, bool)
+        block[1:-1, 1:-1, 1:-1] = True  # its deepest voxel is depth voxels from the air
+        _, clipped, _ = first_distance(block, settings, "band")
+        exact = mo.squared_distance_to_background(block)
+        assert worn_away_message(settings, sdf, clipped) == worn_away_message(settings, sdf, exact), depth
+
 def test_band_distance_is_the_distance_to_the_air_up_to_its_limit():
     from core.weathering.band import band_distance
 
