@@ -180,13 +180,13 @@ def measure_distance(shape, limit: int) -> BandDistance:
     ``weather_band``'s first pass on the same shape reads instead of doing that work again."""
     a = as_volume(shape)
     limit = int(limit)
-    volume_dtype = _volume_dtype(limit)
+    dtype = _distance_dtype(limit)  # refuses a limit the passes cannot hold, before the grid is allocated
+    volume_dtype = np.min_scalar_type(limit + 1)  # uint8 or uint16 within that limit
     out = np.empty(a.shape, volume_dtype)
-    far = volume_dtype(limit + 1)
+    far = volume_dtype.type(limit + 1)
     # limit + 1 on the stone, 0 on the air, in slabs on every thread (a bool times the value is either)
     map_threads(lambda b: np.multiply(a[b[0]:b[1]], far, out=out[b[0]:b[1]]), _slabs(len(a)))
     bricks = Bricks(a)
-    dtype = _distance_dtype(limit)
     if not a.any():
         return BandDistance(out, limit, bricks, np.zeros((0, 3), np.int64), np.zeros((0,) + (BRICK,) * 3, dtype))
     reach = int(np.floor(np.sqrt(limit)))
@@ -508,14 +508,6 @@ def _distance_dtype(limit: int):
     if 2 * int(limit) + 1 <= np.iinfo(np.uint16).max:
         return np.uint16
     raise WeatheringError(f"the band engine measures distances up to 180 voxels, not {np.sqrt(limit):.0f}")
-
-
-def _volume_dtype(limit: int):
-    """The type of a grid of squared distances up to limit + 1 (``band_distance``)."""
-    for dtype in (np.uint8, np.uint16):
-        if int(limit) + 1 <= np.iinfo(dtype).max:
-            return dtype
-    return np.float32
 
 
 def _slabs(n: int):
