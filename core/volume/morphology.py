@@ -23,6 +23,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import WeatheringError
+from .bricks import brick_runs
 from ..parallel import THREADS as _THREADS
 
 try:  # a multi-threaded exact EDT, about 3x faster than scipy's and far lighter on memory
@@ -162,26 +163,13 @@ def near_blocks(volume: np.ndarray, reach: int, block: int = 4) -> np.ndarray:
         return a.copy()
     coarse = a
     for axis in range(3):
-        coarse = _any_in_runs(coarse, axis, block)
+        coarse = brick_runs(coarse, axis, np.logical_or, block)
     steps = -(-int(reach) // block)
     if steps:
         coarse = ndimage.maximum_filter(coarse.view(np.uint8), size=2 * steps + 1, mode="constant").view(bool)
     for axis in range(3):
         coarse = np.take(coarse, np.arange(a.shape[axis]) // block, axis=axis)
     return coarse
-
-
-def _any_in_runs(a: np.ndarray, axis: int, run: int) -> np.ndarray:
-    """Whether any voxel is True in each run of `run` voxels along `axis` (the last run may be shorter):
-    strided ORs, many times faster than ``np.logical_or.reduceat``."""
-    def every(k):
-        return a[(slice(None),) * axis + (slice(k, None, run),)]
-
-    out = every(0).copy()
-    for k in range(1, run):
-        part = every(k)
-        out[(slice(None),) * axis + (slice(0, part.shape[axis]),)] |= part
-    return out
 
 
 def bounding_box(volume: np.ndarray, margin: int = 0):
@@ -219,7 +207,8 @@ def label_pieces(volume: np.ndarray):
     a = np.ascontiguousarray(as_volume(volume))
     if _cc3d is not None:
         labels, count = _cc3d.connected_components(a, connectivity=26, return_N=True)
-        return labels, int(count)
+        # cc3d gives an empty volume's labels as bool, which would index as a mask
+        return labels.astype(np.uint32, copy=False), int(count)
     return ndimage.label(a, structure=np.ones((3, 3, 3), bool))
 
 

@@ -38,13 +38,12 @@ from scipy import ndimage
 
 from ..errors import WeatheringError
 from ..parallel import THREADS, map_threads
+from ..volume.bricks import BRICK, brick_reduce, brick_view, whole_bricks
 from ..volume.morphology import as_volume
 from .directing import check_intensity
 from .minerals import Mineral, MineralTable
 from .opening import check_material, check_parameters, epsilon_at, weather
 
-#: The brick edge (voxels): OpenVDB's leaf size; small enough that the active bricks hug the band.
-BRICK = 8
 #: Bricks per task of a pass (about 1 M voxels: long enough array operations to run outside the GIL).
 _CHUNK = 2048
 #: Band voxels whose material and ε are evaluated at once.
@@ -217,42 +216,20 @@ class Bricks:
     hold stone, which hold air, and each brick's chessboard distance (in bricks) to a brick holding air."""
 
     def __init__(self, volume: np.ndarray):
-        a = volume
-        self.shape = a.shape
-        stone = a
-        full = a
-        for axis in range(3):
-            stone = _runs(stone, axis, np.logical_or)
-            full = _runs(full, axis, np.logical_and)
-        n = stone.shape
-        self.has_stone = np.zeros(tuple(k + 2 for k in n), bool)
+        self.shape = volume.shape
+        stone = brick_reduce(volume, np.logical_or)
+        full = brick_reduce(volume, np.logical_and)
+        self.has_stone = np.zeros(tuple(k + 2 for k in stone.shape), bool)
         self.has_stone[1:-1, 1:-1, 1:-1] = stone
         self.has_air = np.ones_like(self.has_stone)
         # a last brick cut by the grid's edge holds the air beyond it
-        inner = full.copy()
-        for axis, size in enumerate(a.shape):
-            if size % BRICK:
-                inner[(slice(None),) * axis + (-1,)] = False
-        self.has_air[1:-1, 1:-1, 1:-1] = ~inner
+        self.has_air[1:-1, 1:-1, 1:-1] = ~(full & whole_bricks(volume.shape))
         self.to_air = ndimage.distance_transform_cdt(~self.has_air, metric="chessboard").astype(np.int32)
 
 
 def bricks_within(voxels: int) -> int:
     """The brick (chessboard) distance two voxels at most `voxels` apart along every axis can have."""
     return 0 if voxels <= 0 else (int(voxels) - 1) // BRICK + 1
-
-
-def _runs(a: np.ndarray, axis: int, op) -> np.ndarray:
-    """op-reduction of each run of BRICK voxels along `axis` (the last run may be shorter)."""
-    def every(k):
-        return a[(slice(None),) * axis + (slice(k, None, BRICK),)]
-
-    out = every(0).copy()
-    for k in range(1, BRICK):
-        part = every(k)
-        sub = (slice(None),) * axis + (slice(0, part.shape[axis]),)
-        out[sub] = op(out[sub], part)
-    return out
 
 
 def _band_pass(result, values_at, table: MineralTable, r2: int, seed: int, iteration: int, corr: float,
@@ -382,7 +359,7 @@ class Stack:
         shape = np.array(volume.shape)
         start = (self.coords - 1) * BRICK
         whole = np.all(start + BRICK <= shape, axis=1)
-        return shape, start, whole, _brick_view(volume), self.coords - 1
+        return shape, start, whole, brick_view(volume), self.coords - 1
 
     def gather(self, volume: np.ndarray) -> np.ndarray:
         """The stack's voxels of `volume`, 0 (False) beyond the grid."""
@@ -489,16 +466,6 @@ class Stack:
 
         map_threads(part, _chunks(n))
         return out
-
-
-def _brick_view(volume: np.ndarray) -> np.ndarray:
-    """The volume's whole bricks as a (bricks along each axis, 8, 8, 8) view of its own memory: a brick's
-    voxels are then read or written by one index per brick, not one per voxel."""
-    n = [size // BRICK for size in volume.shape]
-    s = volume.strides
-    return np.lib.stride_tricks.as_strided(volume, shape=(*n, BRICK, BRICK, BRICK),
-                                           strides=(s[0] * BRICK, s[1] * BRICK, s[2] * BRICK, *s),
-                                           writeable=volume.flags.writeable)
 
 
 def _distance_dtype(limit: int):

@@ -21,8 +21,9 @@ import numpy as np
 
 from ..errors import WeatheringError, finite_number, whole_number
 from ..volume.morphology import (Ellipsoid, as_volume, bounding_box, dilate_ball, dilate_ellipsoid, edt_squared,
-                                 keep_labels, label_pieces, label_sizes, metric_distance_to_background,
+                                 metric_distance_to_background,
                                  metric_edt_squared, near_blocks, radius_squared, squared_distance_to_background)
+from ..volume.pieces import BrickPieces, pieces
 from ..material.noise import hash_uniform, value_noise, value_noise_grid
 from ..parallel import THREADS, map_threads
 from .directing import check_intensity, surface_voxel
@@ -492,22 +493,19 @@ def drop_fragments(shape, original, min_fraction: float, *, copy: bool = True) -
     min_fraction = check_fragment_fraction(min_fraction)
     if min_fraction == 0.0 or not a.any():
         return a.copy() if copy else a
-    pieces, count = label_pieces(a)
-    if count <= 1:
+    found = pieces(a)
+    if found.count <= 1:
         return a.copy() if copy else a
-    piece_size = label_sizes(pieces, count)
+    piece_size = found.sizes
     stone = int(np.count_nonzero(o))
     if piece_size[1:].min() >= min_fraction * stone:
         return a.copy() if copy else a  # no part is bigger than the whole original: every piece stays
-    parts, part_count = label_pieces(o)
+    parts = pieces(o, on_bricks=isinstance(found, BrickPieces))
     # one part (what a stone mostly is): its size is the stone's, not a pass over its labels
-    part_size = label_sizes(parts, part_count) if part_count > 1 else np.array([o.size - stone, stone])
-    # Every piece lies inside one original part (weathering never adds voxels).
-    origin_part = np.ones(count + 1, dtype=np.int64)
-    if part_count > 1:
-        origin_part[pieces[a]] = parts[a]
-    keep = np.zeros(count + 1, bool)
+    part_size = parts.sizes if parts.count > 1 else np.array([o.size - stone, stone])
+    origin_part = found.part_of(parts)  # every piece lies inside one original part (weathering adds none)
+    keep = np.zeros(found.count + 1, bool)
     keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part[1:]]
     if keep[1:].all():
         return a.copy() if copy else a
-    return keep_labels(pieces, keep)
+    return found.keep(keep)

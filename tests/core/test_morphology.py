@@ -306,3 +306,69 @@ def test_label_sizes_and_keep_labels_match_their_definitions(seed, density, few)
                  rng.random(count + 1) < 0.5):
         keep[0] = False
         assert np.array_equal(mo.keep_labels(labels, keep), keep[labels])
+
+
+def pieces_on_bricks(volume):
+    """BrickPieces' partition as labelled_pieces reads it: a label per voxel from its ``at``."""
+    from core.volume.pieces import BrickPieces
+
+    found = BrickPieces(volume)
+    labels = np.zeros(volume.shape, np.int64)
+    where = np.nonzero(volume)
+    labels[where] = found.at(where)
+    return found, labels
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.15, 0.97), st.tuples(*[st.integers(1, 27)] * 3))
+def test_pieces_on_bricks_match_a_flood_fill(seed, density, shape):
+    # rings of ten voxels round each brick the surface crosses, full bricks joined on the brick grid: the
+    # same pieces as the flood fill, their sizes, and a voxel of each; shapes cut by the grid's edge or not,
+    # a last axis of whole 64-bit words or not, and dense enough that whole bricks are full
+    a = np.random.default_rng(seed).random(shape) < density
+    if density > 0.6:
+        a = ~mo.dilation(~a, mo.ball(1)) | (np.random.default_rng(seed + 1).random(shape) < 0.02)
+    found, labels = pieces_on_bricks(a)
+    assert {frozenset(as_set(labels == k)) for k in range(1, found.count + 1)} == brute_pieces(a)
+    assert np.array_equal(found.sizes, np.bincount(labels.ravel(), minlength=found.count + 1))
+    assert np.array_equal(found.at(found.first_voxels()), np.arange(1, found.count + 1))
+
+
+@pytest.mark.parametrize("case", ["corner", "gap", "full only", "crumb in a ring", "edge cut", "all", "none"])
+def test_pieces_on_bricks_join_full_bricks_at_a_corner_and_keep_a_one_voxel_gap(case):
+    a = np.zeros((24, 24, 24), bool)
+    if case == "corner":  # two full bricks touching at one corner, through no ring: one piece
+        a[0:8, 0:8, 0:8] = a[8:16, 8:16, 8:16] = True
+    elif case == "gap":  # a voxel's gap between two solid blocks: two pieces, bricks of both full
+        a[0:8, 0:16, 0:16] = a[9:24, 0:16, 0:16] = True
+    elif case == "full only":  # a piece of full bricks only, beside a crumb
+        a[8:24, 8:24, 8:16] = True
+        a[2, 2, 2] = True
+    elif case == "crumb in a ring":  # a crumb in one brick diagonal to a corner of another's piece
+        a[7, 7, 7] = a[8, 8, 8] = a[15, 16, 15] = True
+    elif case == "edge cut":  # stone up to a grid edge that cuts its last bricks
+        a = np.ones((19, 13, 21), bool)
+        a[5, :, :] = False
+    elif case == "all":
+        a[:] = True
+    found, labels = pieces_on_bricks(a)
+    assert {frozenset(as_set(labels == k)) for k in range(1, found.count + 1)} == brute_pieces(a)
+    assert np.array_equal(found.sizes, np.bincount(labels.ravel(), minlength=found.count + 1))
+    keep = np.zeros(found.count + 1, bool)
+    keep[1::2] = True
+    assert np.array_equal(found.keep(keep), keep[labels])
+
+
+@pytest.mark.parametrize("shape", [(9, 10, 16), (17, 3, 8), (8, 8, 24), (5, 6, 7)])
+def test_brick_any_and_all_read_in_words_match_the_runs(shape):
+    # a bool volume with whole words along its last axis is reduced eight voxels at a time
+    from core.volume.bricks import brick_reduce, brick_runs
+
+    rng = np.random.default_rng(sum(shape))
+    for a in (rng.random(shape) < 0.5, rng.random(shape) < 0.97, np.ones(shape, bool)):
+        for op in (np.logical_or, np.logical_and):
+            runs = a
+            for axis in range(3):
+                runs = brick_runs(runs, axis, op)
+            assert np.array_equal(brick_reduce(a, op), runs)
+            assert np.array_equal(brick_reduce(a[:, :, ::-1], op), brick_reduce(np.ascontiguousarray(a[:, :, ::-1]), op))

@@ -307,8 +307,13 @@ def test_default_settings_depart_visibly_from_the_opening_on_the_bell(small_bell
     assert (surface & ~w).sum() > 0.05 * surface.sum()
 
 
-def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones():
+@pytest.mark.parametrize("on_bricks", [False, True], ids=["grid", "bricks"])
+def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones(on_bricks, monkeypatch):
+    # the pieces labelled over the grid and, as a big volume is, on its bricks: the same rule, the same voxels
+    from core.volume import pieces as pieces_module
     from core.weathering.opening import drop_fragments
+
+    monkeypatch.setattr(pieces_module, "ON_BRICKS_FROM", 0 if on_bricks else 1 << 62)
 
     original = np.zeros((40, 40, 40), bool)
     original[2:30, 2:30, 2:30] = True  # a block
