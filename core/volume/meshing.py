@@ -21,6 +21,7 @@ from skimage.measure import marching_cubes
 
 from ..errors import WeatheringError, finite_number
 from .grid import Grid
+from .bricks import BRICK, brick_reduce
 from .morphology import edt_squared, bounding_box
 from ..parallel import THREADS, map_threads
 from .voxelise import SDF_BAND
@@ -47,6 +48,10 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         raise WeatheringError("the volume is empty: nothing is left to mesh (weathering removed everything; "
                               "lower the radius or the number of iterations)")
     orig = None if original_sdf is None else _check_sdf(original_sdf, grid)
+    if orig is not None and vol.size >= CHUNKED_FROM:
+        chunked = _mesh_in_chunks(vol, orig, sigma, grid)
+        if chunked is not None:
+            return chunked if normals else chunked[:2]
     # The surface lies within one cell of the solids' box (a blur never pushes it past a bounding plane),
     # so the padding the weathering needed costs the meshing nothing.
     was = None if orig is None else _below_zero(orig)
@@ -421,6 +426,82 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
 
 #: Voxels beyond a tile's cells whose field mesh_cells reads (its normals' ring of cells and differences).
 MESH_REACH = 3
+
+#: From this many voxels a volume is meshed in chunks of CHUNK³ cells, only those its surface may cross.
+CHUNKED_FROM = 1 << 24
+CHUNK = 96
+
+
+def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, sigma: float, grid: Grid):
+    """mesh_volume's surface (vertices, faces, normals) from ``mesh_cells`` on the chunks of cells it may
+    cross, welded on the lattice edges; None where the stone or the original reaches the grid's border
+    (mesh_volume closes it with a padding the chunks do not have) or no chunk holds a surface.
+
+    A chunk is skipped where the volume and the original are both all stone, or both all air, over its
+    cells' corners and e = max(1, the blur's reach) voxels more: no change is blurred into it, and each
+    corner's 26 neighbours agree with it, so the original's distance there is at least 1/√3 (every crossing
+    on its axes is a voxel or more away), the field's magnitude at least 0.29, far past the nudge, and of
+    one sign: no cell changes side. Told at brick level, from the bricks' any and all.
+
+    The same vertices as one march over the box up to float32 rounding (a vertex is the corner's index plus
+    its fraction, in float32, from the chunk's region here, from the box there: within 1e-4 voxel), the
+    same faces and normals; vertices in the order of their lattice edges, faces chunk by chunk."""
+    was = _below_zero(orig)
+    if any((np.take(a, i, axis=k)).any() for a in (vol, was) for k in range(3) for i in (0, -1)):
+        return None
+    blur = int(3.0 * sigma + 0.5) if sigma > 0 else 0  # scipy's kernel radius for truncate=3
+    e = max(1, blur)
+    stone = brick_reduce(vol, np.logical_and) & brick_reduce(was, np.logical_and)
+    air = ~brick_reduce(vol, np.logical_or) & ~brick_reduce(was, np.logical_or)
+    mixed = ~(stone | air)
+    shape = np.asarray(vol.shape, np.int64)
+    counts = -(-(shape - 1) // CHUNK)  # cells run to one fewer than the voxels along each axis
+    wanted = []
+    for c in np.ndindex(*counts):
+        lo = np.asarray(c, np.int64) * CHUNK
+        hi = np.minimum(lo + CHUNK, shape - 1)
+        b = tuple(slice(max(0, int(a - e) // BRICK), min(n, int(z + e) // BRICK + 1))
+                  for a, z, n in zip(lo, hi, stone.shape))
+        if mixed[b].any() or (stone[b].any() and air[b].any()):
+            wanted.append((lo, hi))
+    del was, stone, air, mixed
+    if not wanted:
+        return None
+    m = MESH_REACH + int(np.ceil(3 * sigma))
+
+    def chunk(bounds):
+        lo, hi = bounds
+        r_lo = np.maximum(lo - m, 0)
+        r_hi = np.minimum(hi + m, shape)
+        region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
+        verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo)
+        return verts + r_lo, faces, normals
+
+    parts = [p for p in map_threads(chunk, wanted) if len(p[1])]
+    if not parts:
+        return None
+    index = np.concatenate([p[0] for p in parts])
+    keys = lattice_edge_keys(index, vol.shape)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int32)
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    faces = np.concatenate([inverse[p[1] + o] for p, o in zip(parts, offsets)])
+    vertices = index[first] * grid.voxel_size + np.asarray(grid.origin)
+    normals = np.concatenate([p[2] for p in parts])[first]
+    return vertices, faces, normals
+
+
+def lattice_edge_keys(index: np.ndarray, shape) -> np.ndarray:
+    """The lattice edge each marching-cubes vertex lies on, as one integer (its lower corner and axis):
+    vertices are (V, 3) array indices, two of each whole, one strictly between two lattice points (the
+    farthest from a whole number, so indices read back from world coordinates name their edges too)."""
+    whole = np.rint(index)
+    axis = np.argmax(np.abs(index - whole), axis=1)
+    corner = whole.astype(np.int64)
+    rows = np.arange(len(corner))
+    corner[rows, axis] = np.floor(index[rows, axis]).astype(np.int64)
+    n = np.asarray(shape, np.int64)
+    return ((corner[:, 0] * n[1] + corner[:, 1]) * n[2] + corner[:, 2]) * 3 + axis
 
 
 _MASK_CORNER = []

@@ -568,3 +568,94 @@ def test_the_depths_quick_check_of_a_narrow_distance_is_sure():
                     at = np.clip(base + np.array(offset) - 1, 0, np.array(a.shape) - 1)
                     assert (exact[at[:, 0], at[:, 1], at[:, 2]] <= limit).all(), (limit, offset)
     assert any(said) and not all(said)
+
+
+def lattice_order(v, f, grid):
+    """Vertices, normals' order and faces in a form two meshes of one surface share: vertices sorted by the
+    lattice edge they lie on, each face as its sorted vertices' ranks from its smallest, winding kept."""
+    from core.volume.meshing import lattice_edge_keys
+
+    keys = lattice_edge_keys(grid.voxel_index(v), grid.shape)
+    order = np.argsort(keys)
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    faces = rank[f]
+    faces = np.take_along_axis(faces, (np.argmin(faces, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+    return keys[order], order, faces[np.lexsort(faces.T[::-1])]
+
+
+@pytest.mark.parametrize("smoothing", [0.0, 1.0, 2.0])
+def test_a_big_volume_meshed_in_chunks_is_the_whole_boxs_surface(weathered_slab, smoothing, monkeypatch):
+    # From CHUNKED_FROM voxels the cells are marched in chunks, only those the surface may cross, and welded on
+    # the lattice edges: the same vertices (up to float32 rounding of a corner index plus its fraction), the
+    # same faces and normals as one march over the box. Chunks of 16 here, so most seams cross the surface.
+    import core.volume.meshing as meshing
+
+    s = weathered_slab
+    g = s.vox.grid
+    h = g.voxel_size
+    # a crumb the weathering left loose, its own small piece of surface inside one chunk
+    vol = s.volume.copy()
+    vol[40:43, 40:43, 5:8] = False
+    vol[41, 41, 6] = True
+    whole = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, normals=True)
+    calls = []
+    cells = meshing.mesh_cells
+    monkeypatch.setattr(meshing, "mesh_cells", lambda *a: calls.append(1) or cells(*a))
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
+    monkeypatch.setattr(meshing, "CHUNK", 16)
+    chunked = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, normals=True)
+    chunks = int(np.prod(-(-(np.array(g.shape) - 1) // 16)))
+    assert 0 < len(calls) < chunks  # the chunks the surface cannot cross are skipped
+    kw, ow, fw = lattice_order(whole[0], whole[1], g)
+    kc, oc, fc = lattice_order(chunked[0], chunked[1], g)
+    np.testing.assert_array_equal(kc, kw)
+    np.testing.assert_allclose(chunked[0][oc], whole[0][ow], rtol=0, atol=1e-4 * h)
+    np.testing.assert_array_equal(fc, fw)
+    np.testing.assert_allclose(chunked[2][oc], whole[2][ow], rtol=0, atol=1e-5)
+    # closed and outward, with the whole box's pieces: the slab, the hollow the crumb was freed in, and the crumb
+    # unless the blur took it
+    assert_closed_and_outward(chunked[0], chunked[1], genus=(2 - as_trimesh(*whole[:2]).euler_number) // 2)
+    # without normals, the same two arrays
+    v, f = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing)
+    np.testing.assert_array_equal(v, chunked[0])
+    np.testing.assert_array_equal(f, chunked[1])
+
+
+def test_a_volume_at_the_grids_border_is_meshed_whole_and_closed(monkeypatch):
+    # the whole box's march pads a border the stone reaches; chunks would leave it open, so they are not used
+    import core.volume.meshing as meshing
+
+    grid = Grid((0.0, 0.0, 0.0), 0.1, (40, 36, 30))
+    vol = np.zeros(grid.shape, bool)
+    vol[:20, 5:30, 3:25] = True
+    sdf = np.where(vol, -1.0, 1.0).astype(np.float32)
+    expected = mesh_volume(vol, grid, original_sdf=sdf, smoothing=1.0)
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
+    monkeypatch.setattr(meshing, "CHUNK", 16)
+    v, f = mesh_volume(vol, grid, original_sdf=sdf, smoothing=1.0)
+    np.testing.assert_array_equal(v, expected[0])
+    np.testing.assert_array_equal(f, expected[1])
+    assert_closed_and_outward(v, f)
+
+
+def test_threads_started_from_a_thread_of_map_threads_run_in_it():
+    # a pool per small inner call costs more than its work: inner calls run inline, in order, same results
+    import threading
+
+    from core.parallel import THREADS, map_threads
+
+    seen = []
+
+    def inner(k):
+        seen.append(threading.get_ident())
+        return k * k
+
+    def outer(k):
+        mine = threading.get_ident()
+        out = map_threads(inner, range(k, k + 5))
+        assert all(ident == mine for ident in seen[-5:]) or THREADS == 1
+        return out
+
+    assert map_threads(outer, range(4)) == [[j * j for j in range(k, k + 5)] for k in range(4)]
+    assert map_threads(inner, range(3)) == [0, 1, 4]

@@ -8,6 +8,7 @@ import trimesh
 from skimage.measure import marching_cubes
 
 from core.volume import shapes, voxelise
+from core.volume.meshing import lattice_edge_keys
 from core.errors import Cancelled, WeatheringError
 from core.settings import WeatherSettings
 import core.job.plan
@@ -21,14 +22,7 @@ from core.job.tiled.task import TileTask, run_tile
 
 def edge_keys(vertices, grid):
     """The lattice edge each vertex lies on (lower corner and axis) as one integer."""
-    g = grid.voxel_index(vertices)
-    whole = np.rint(g)
-    axis = np.argmax(np.abs(g - whole), axis=1)
-    corner = whole.astype(np.int64)
-    rows = np.arange(len(corner))
-    corner[rows, axis] = np.floor(g[rows, axis]).astype(np.int64)
-    s = grid.shape
-    return ((corner[:, 0] * s[1] + corner[:, 1]) * s[2] + corner[:, 2]) * 3 + axis
+    return lattice_edge_keys(grid.voxel_index(vertices), grid.shape)
 
 
 def assert_same_mesh(dense, tiled, mesh):

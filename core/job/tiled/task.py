@@ -131,14 +131,7 @@ def run_tile(task: TileTask) -> TileResult:
     if len(faces):
         local = verts + r_lo  # array indices of the tile's box (float64, exact shift)
         gidx = local + box_lo  # the grid's indices
-        whole = np.rint(gidx)
-        along = np.abs(gidx - whole) > 0  # the one coordinate that lies between two lattice points
-        axis = np.argmax(along, axis=1)
-        corner = whole.astype(np.int64)
-        rows = np.arange(len(corner))
-        corner[rows, axis] = np.floor(gidx[rows, axis]).astype(np.int64)
-        shape_ = np.asarray(grid.shape, np.int64)
-        result.keys = ((corner[:, 0] * shape_[1] + corner[:, 1]) * shape_[2] + corner[:, 2]) * 3 + axis
+        result.keys = meshing.lattice_edge_keys(gidx, grid.shape)
         # As mesh_volume places its vertices: array index times the voxel size from the grid's origin.
         result.vertices = gidx * grid.voxel_size + np.asarray(grid.origin)
         result.faces = faces
