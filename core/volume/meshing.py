@@ -594,17 +594,45 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
     stored) distance outside, so e - sdf(y) is exact for a plane; y is found along the gradient of e.
     distance: the squared e on the whole grid, if known; limit, wider: as ``surface_attributes``'
     distance_limit and wider_distance.
+
+    With a distance the points go in groups, one per DEPTH_GROUP³ block of the grid, each reading e on its
+    own box: a point's value is its eight corners and its fractions (the same whatever box holds them, the
+    boxes reaching two voxels past their points and clipped only at the grid's edges, as one box would be),
+    and e, its square root, is then taken over those boxes, not over the box of every hollow on the stone.
     """
     if distance is None:
         # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
         box = bounding_box(orig < 0, 1)
-        outside = _distance_to(orig[box] >= 0)
-    else:
+        return _depth_in_box(orig, points, _distance_to(orig[box] >= 0), box, None, None, None)
+    if wider is not None:
+        wide, asked = [], wider
+
+        def wider():  # one grid for every group that needs it
+            if not wide:
+                wide.append(asked())
+            return wide[0]
+    block = np.floor(points / DEPTH_GROUP).astype(np.int64)
+    group = (block[:, 0] * (1 << 20) + block[:, 1]) * (1 << 20) + block[:, 2]
+    order = np.argsort(group, kind="stable")
+    cuts = np.flatnonzero(np.diff(group[order])) + 1
+    out = np.empty(len(points))
+    for rows in np.split(order, cuts):
+        p = points[rows]
         # e is read within a voxel of the points only (the step to y reads the sdf instead).
-        lo = np.maximum(np.floor(points.min(axis=0)).astype(int) - 2, 0)
-        hi = np.minimum(np.ceil(points.max(axis=0)).astype(int) + 3, orig.shape)
+        lo = np.maximum(np.floor(p.min(axis=0)).astype(int) - 2, 0)
+        hi = np.minimum(np.ceil(p.max(axis=0)).astype(int) + 3, orig.shape)
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
-        outside = np.asarray(distance)[box]  # the band's is uint8 or uint16: a view, not a float32 grid
+        # the band's distance is uint8 or uint16: a view, not a float32 grid
+        out[rows] = _depth_in_box(orig, p, np.asarray(distance)[box], box, limit, wider, True)
+    return out
+
+
+#: Points whose depth reads the distance together: those in one block of this many voxels a side.
+DEPTH_GROUP = 64
+
+
+def _depth_in_box(orig, points, outside, box, limit, wider, squared) -> np.ndarray:
+    """``_depth_beyond_band`` for points whose reads lie in `box`, where `outside` holds e (squared: e²)."""
     local = points - np.array([b.start for b in box], dtype=np.float64)
     steps = []
     for a in range(3):
@@ -613,7 +641,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         steps.append(step)
     # every point e and its gradient read, each interpolated from the corners around it
     reads = [local] + [local + sign * step for step in steps for sign in (-1.0, 1.0)]
-    if distance is not None and limit is not None and wider is not None and not _all_within(outside, local, limit):
+    if limit is not None and wider is not None and not _all_within(outside, local, limit):
         # a clipped corner with a nonzero weight gives the 0/1 indicator a positive interpolation; a
         # corner of zero weight adds nothing to either interpolation
         clipped = np.empty(outside.shape, bool)
@@ -623,7 +651,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
                for at in reads):
             outside = np.asarray(wider())[box]
         del clipped
-    if distance is not None:
+    if squared:
         root = np.empty(outside.shape, np.float32)
         # float32's loop whatever the type (numpy would take float16's for a small integer)
         _in_slabs(lambda a, b: np.sqrt(outside[a:b], out=root[a:b], dtype=np.float32), outside)

@@ -419,6 +419,28 @@ def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
             assert not np.array_equal(clipped, want)
 
 
+@pytest.mark.parametrize("group", [4, 16])
+def test_depths_read_in_groups_of_points_are_one_boxs(weathered_slab, group, monkeypatch):
+    # each group of hollow points reads the distance on its own small box: bit for bit one box's depths
+    import core.volume.meshing as meshing
+    from core.volume.morphology import squared_distance_to_background
+
+    s = weathered_slab
+    g = s.vox.grid
+    p = centres(g)
+    k_top = np.floor((s.top - g.origin[2]) / g.voxel_size)
+    floor = g.origin[2] + (k_top - 6 + 0.5) * g.voxel_size
+    v, f = mesh_volume(s.vox.occupancy & ~((p[..., 0] > 0.0) & (p[..., 2] > floor)), g, original_sdf=s.vox.sdf)
+    material = np.full(g.shape, 0.3)
+    wide = squared_distance_to_background(s.vox.occupancy)
+    monkeypatch.setattr(meshing, "DEPTH_GROUP", 1 << 20)
+    _, one_box = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
+    assert one_box.max() > SDF_BAND * g.voxel_size  # hollow points deeper than the band: the distance is read
+    monkeypatch.setattr(meshing, "DEPTH_GROUP", group)
+    _, grouped = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
+    np.testing.assert_array_equal(grouped, one_box)
+
+
 def test_minerals_cover_their_intervals_and_the_top_bound():
     g = Grid((0.0, 0.0, 0.0), 1.0, (4, 1, 1))
     material = np.array([0.0, 0.5, 1.0, 1.7]).reshape(4, 1, 1)
