@@ -369,13 +369,14 @@ def _in_slabs(fn, volume: np.ndarray):
     map_threads(lambda k: fn(cuts[k], cuts[k + 1]), range(len(cuts) - 1))
 
 
-def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
+def mesh_cells(volume, original_sdf, smoothing: float, lo, hi, *, was=None):
     """The part of :func:`mesh_volume` that the cells lo <= c < hi (by lowest corner, array indices) make,
     for a tile of a larger volume: (vertices (V, 3) array indices, float64 holding scikit-image's float32
     values, faces (F, 3) int32, outward normals (V, 3) float32). Identical to mesh_volume's vertices, faces
     and normals in those cells when the arrays reach ``MESH_REACH + ceil(3 * smoothing)`` voxels beyond
     them on every side (or the volume's border, where there is no surface): the field there is the same
-    blur of the same voxels. Empty arrays where no surface crosses the cells."""
+    blur of the same voxels. Empty arrays where no surface crosses the cells. was: original_sdf < 0, if the
+    caller has it."""
     vol = np.asarray(volume, dtype=bool)
     orig = np.asarray(original_sdf, dtype=np.float32)
     sigma = check_smoothing(smoothing)
@@ -384,7 +385,7 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
     empty = (np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros((0, 3), np.float32))
     if np.any(hi <= lo):
         return empty
-    field = _blended_field(vol, orig, sigma)
+    field = _blended_field(vol, orig, sigma, was)
     # scikit-image sums a vertex's normal over the cells around its edge, from central differences at
     # their corners: the ring of cells around these and one corner more are read for the normals.
     s_lo = np.maximum(lo - 2, 0)
@@ -398,13 +399,22 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
         cells = tuple(slice(max(a, 0), b) for a, b in zip(c_lo - s_lo, c_hi - s_lo))
         wanted = np.zeros(mixed.shape, dtype=bool)
         wanted[cells] = mixed[cells]
-        if not wanted.any():
+        box = bounding_box(wanted)
+        if box is None:
             return None
+        # Only the box of the wanted cells is marched (scikit-image visits every cell of what it is given),
+        # with the corners around it their normals' differences read.
+        b_lo = np.array([max(b.start - 2, 0) for b in box])
+        b_hi = np.minimum([b.stop + 3 for b in box], f.shape)
+        sub = f[tuple(slice(a, b) for a, b in zip(b_lo, b_hi))]
         # The mask is read at one corner of each cell (which one depends on scikit-image's version).
-        mask = np.zeros(f.shape, dtype=bool)
+        mask = np.zeros(sub.shape, dtype=bool)
         k = _mask_corner()
-        mask[k:k + mixed.shape[0], k:k + mixed.shape[1], k:k + mixed.shape[2]] = wanted
-        return marching_cubes(f, level=0.0, gradient_direction="descent", allow_degenerate=True, mask=mask)
+        n = np.array(sub.shape) - 1
+        mask[k:k + n[0], k:k + n[1], k:k + n[2]] = wanted[tuple(slice(a, a + c) for a, c in zip(b_lo, n))]
+        verts, faces_, normals_, _ = marching_cubes(sub, level=0.0, gradient_direction="descent",
+                                                    allow_degenerate=True, mask=mask)
+        return verts.astype(np.float64) + b_lo, faces_, normals_  # exact: small whole numbers added
 
     # One march over the cells and a ring more: its vertices on our cells' edges have their complete
     # normals, and a cell's triangles depend on its own corners only, so ours are the ones whose centroid
@@ -419,7 +429,7 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi):
     if not len(faces):
         return empty
     used, faces = np.unique(faces, return_inverse=True)
-    verts = r_verts[used].astype(np.float64) + s_lo  # exact: small whole numbers added in float64
+    verts = r_verts[used] + s_lo  # exact: small whole numbers added in float64
     inward = r_normals[used]
     return verts, faces.reshape(-1, 3).astype(np.int32), np.negative(inward, out=inward)
 
@@ -464,7 +474,7 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, sigma: float, grid: Grid)
                   for a, z, n in zip(lo, hi, stone.shape))
         if mixed[b].any() or (stone[b].any() and air[b].any()):
             wanted.append((lo, hi))
-    del was, stone, air, mixed
+    del stone, air, mixed
     if not wanted:
         return None
     m = MESH_REACH + int(np.ceil(3 * sigma))
@@ -474,7 +484,7 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, sigma: float, grid: Grid)
         r_lo = np.maximum(lo - m, 0)
         r_hi = np.minimum(hi + m, shape)
         region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
-        verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo)
+        verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo, was=was[region])
         return verts + r_lo, faces, normals
 
     parts = [p for p in map_threads(chunk, wanted) if len(p[1])]

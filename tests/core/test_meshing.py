@@ -623,7 +623,7 @@ def test_a_big_volume_meshed_in_chunks_is_the_whole_boxs_surface(weathered_slab,
     whole = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, normals=True)
     calls = []
     cells = meshing.mesh_cells
-    monkeypatch.setattr(meshing, "mesh_cells", lambda *a: calls.append(1) or cells(*a))
+    monkeypatch.setattr(meshing, "mesh_cells", lambda *a, **k: calls.append(1) or cells(*a, **k))
     monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
     monkeypatch.setattr(meshing, "CHUNK", 16)
     chunked = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, normals=True)
