@@ -112,7 +112,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         # Each step is meshed on its own, so its surface is exactly what a run with that many iterations makes.
         start = 0.75 + 0.25 * fraction[0]
         span = 0.25 * (fraction[1] - fraction[0])
-        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf,
+        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, original_inside=occupancy,
                                                     smoothing=float(settings.smoothing), normals=True)
         step("mesh", start + 0.6 * span)
         index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,

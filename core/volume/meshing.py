@@ -34,13 +34,15 @@ from ..weathering.minerals import mineral_index
 _ZERO_NUDGE = 1e-3
 
 
-def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0, normals: bool = False):
+def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0, normals: bool = False,
+                original_inside=None):
     """Watertight, outward-wound mesh of a bool volume: (vertices (V, 3) float64 world, faces (F, 3) int32),
     and with ``normals`` also (V, 3) float32 outward unit normals (the field's gradient at each vertex).
 
     original_sdf: ``Voxels.sdf`` of the unweathered shape on the same grid; where the volume was not
     changed the surface follows it exactly. smoothing: Gaussian sigma in voxels for weathered surfaces
-    (0 = raw voxel faces).
+    (0 = raw voxel faces). original_inside: original_sdf < 0, if the caller has it (the voxeliser's
+    occupancy is exactly that: its distance is never 0), which spares a pass and a grid.
     """
     vol = _check_volume(volume, grid, "volume")
     sigma = check_smoothing(smoothing)
@@ -48,13 +50,16 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         raise WeatheringError("the volume is empty: nothing is left to mesh (weathering removed everything; "
                               "lower the radius or the number of iterations)")
     orig = None if original_sdf is None else _check_sdf(original_sdf, grid)
+    was = None
+    if orig is not None:
+        was = _below_zero(orig) if original_inside is None else _check_volume(original_inside, grid,
+                                                                              "original_inside")
     if orig is not None and vol.size >= CHUNKED_FROM:
-        chunked = _mesh_in_chunks(vol, orig, sigma, grid)
+        chunked = _mesh_in_chunks(vol, orig, was, sigma, grid)
         if chunked is not None:
             return chunked if normals else chunked[:2]
     # The surface lies within one cell of the solids' box (a blur never pushes it past a bounding plane),
     # so the padding the weathering needed costs the meshing nothing.
-    was = None if orig is None else _below_zero(orig)
     reach = 1 + int(np.ceil(3 * sigma))
     # the box of vol | was is the union of their boxes: no grid-sized union is written
     box = bounding_box(vol, reach) if orig is None else _union_box(bounding_box(vol, reach), bounding_box(was, reach))
@@ -442,7 +447,7 @@ CHUNKED_FROM = 1 << 24
 CHUNK = 96
 
 
-def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, sigma: float, grid: Grid):
+def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: float, grid: Grid):
     """mesh_volume's surface (vertices, faces, normals) from ``mesh_cells`` on the chunks of cells it may
     cross, welded on the lattice edges; None where the stone or the original reaches the grid's border
     (mesh_volume closes it with a padding the chunks do not have) or no chunk holds a surface.
@@ -455,8 +460,7 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, sigma: float, grid: Grid)
 
     The same vertices as one march over the box up to float32 rounding (a vertex is the corner's index plus
     its fraction, in float32, from the chunk's region here, from the box there: within 1e-4 voxel), the
-    same faces and normals; vertices in the order of their lattice edges, faces chunk by chunk."""
-    was = _below_zero(orig)
+    same faces and normals; vertices in the order of their lattice edges, faces chunk by chunk. was: orig < 0."""
     if any((np.take(a, i, axis=k)).any() for a in (vol, was) for k in range(3) for i in (0, -1)):
         return None
     blur = int(3.0 * sigma + 0.5) if sigma > 0 else 0  # scipy's kernel radius for truncate=3

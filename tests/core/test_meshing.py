@@ -638,10 +638,15 @@ def test_a_big_volume_meshed_in_chunks_is_the_whole_boxs_surface(weathered_slab,
     # closed and outward, with the whole box's pieces: the slab, the hollow the crumb was freed in, and the crumb
     # unless the blur took it
     assert_closed_and_outward(chunked[0], chunked[1], genus=(2 - as_trimesh(*whole[:2]).euler_number) // 2)
-    # without normals, the same two arrays
-    v, f = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing)
-    np.testing.assert_array_equal(v, chunked[0])
-    np.testing.assert_array_equal(f, chunked[1])
+    # without normals, and given the original's inside (the occupancy), the same two arrays
+    for inside in (None, s.vox.occupancy):
+        v, f = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, original_inside=inside)
+        np.testing.assert_array_equal(v, chunked[0])
+        np.testing.assert_array_equal(f, chunked[1])
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 1 << 62)
+    v, f = mesh_volume(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing, original_inside=s.vox.occupancy)
+    np.testing.assert_array_equal(v, whole[0])
+    np.testing.assert_array_equal(f, whole[1])
 
 
 def test_a_volume_at_the_grids_border_is_meshed_whole_and_closed(monkeypatch):
