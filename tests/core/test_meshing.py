@@ -390,21 +390,27 @@ def test_depth_is_how_far_the_surface_receded(weathered_slab, recession):
     assert len(asked) == 1 and len(np.unique(asked[0], axis=0)) == len(asked[0]) < len(v)
 
 
-def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
-    """The band job's depth attribute reads a distance exact only up to a limit, and the grid's wider one
-    where a depth would read a clipped voxel: its depths are the wide distance's, bit for bit, whether the
-    narrow one sufficed or not. (Reading the clipped distance without the fallback fails the first case.)"""
+def receded_by_six(s):
+    """The slab's right half receded six voxels (a hollow deeper than the stored band): its grid, mesh, a
+    material of one mineral and the original's whole distance to the air."""
     from core.volume.morphology import squared_distance_to_background
-    from core.weathering.band import band_distance
 
-    s = weathered_slab
     g = s.vox.grid
     p = centres(g)
     k_top = np.floor((s.top - g.origin[2]) / g.voxel_size)
     floor = g.origin[2] + (k_top - 6 + 0.5) * g.voxel_size
     v, f = mesh_volume(s.vox.occupancy & ~((p[..., 0] > 0.0) & (p[..., 2] > floor)), g, original_sdf=s.vox.sdf)
-    material = np.full(g.shape, 0.3)
-    wide = squared_distance_to_background(s.vox.occupancy)
+    return g, v, f, np.full(g.shape, 0.3), squared_distance_to_background(s.vox.occupancy)
+
+
+def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
+    """The band job's depth attribute reads a distance exact only up to a limit, and the grid's wider one
+    where a depth would read a clipped voxel: its depths are the wide distance's, bit for bit, whether the
+    narrow one sufficed or not. (Reading the clipped distance without the fallback fails the first case.)"""
+    from core.weathering.band import band_distance
+
+    s = weathered_slab
+    g, v, f, material, wide = receded_by_six(s)
     _, want = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
     assert want.max() > SDF_BAND * g.voxel_size  # the hollow is deeper than the stored band: the distance is read
     for limit, widened in ((16, True), (60, None), (90, None), (200, False)):
@@ -423,16 +429,9 @@ def test_a_narrow_distance_gives_the_wide_ones_depths(weathered_slab):
 def test_depths_read_in_groups_of_points_are_one_boxs(weathered_slab, group, monkeypatch):
     # each group of hollow points reads the distance on its own small box: bit for bit one box's depths
     import core.volume.meshing as meshing
-    from core.volume.morphology import squared_distance_to_background
 
     s = weathered_slab
-    g = s.vox.grid
-    p = centres(g)
-    k_top = np.floor((s.top - g.origin[2]) / g.voxel_size)
-    floor = g.origin[2] + (k_top - 6 + 0.5) * g.voxel_size
-    v, f = mesh_volume(s.vox.occupancy & ~((p[..., 0] > 0.0) & (p[..., 2] > floor)), g, original_sdf=s.vox.sdf)
-    material = np.full(g.shape, 0.3)
-    wide = squared_distance_to_background(s.vox.occupancy)
+    g, v, f, material, wide = receded_by_six(s)
     monkeypatch.setattr(meshing, "DEPTH_GROUP", 1 << 20)
     _, one_box = surface_attributes(v, g, material, TWO_MINERALS, s.vox.sdf, faces=f, distance=wide)
     assert one_box.max() > SDF_BAND * g.voxel_size  # hollow points deeper than the band: the distance is read
