@@ -94,7 +94,8 @@ class BrickPieces:
         self.local = local
         nodes = local + full_count + 1  # 0 (the air), the rings' labels, then the full bricks' pieces
         first, second = self._joins(local)
-        graph = coo_matrix((np.ones(len(first), bool), (first, second)), shape=(nodes, nodes))  # bool: duplicates sum to True, never wrap to 0
+        # bool weights: duplicate joins sum to True (small integers would wrap to 0, which is no edge)
+        graph = coo_matrix((np.ones(len(first), bool), (first, second)), shape=(nodes, nodes))
         _, component = connected_components(graph, directed=False)
 
         inner = self.rings[:, 1:1 + BRICK, 1:1 + BRICK, 1:1 + BRICK]
