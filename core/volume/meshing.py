@@ -495,14 +495,22 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: f
     if not parts:
         return None
     index = np.concatenate([p[0] for p in parts])
-    keys = lattice_edge_keys(index, vol.shape)
-    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1).astype(np.int32)
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
-    faces = np.concatenate([inverse[p[1] + o] for p, o in zip(parts, offsets)])
+    first, faces = weld_on_edges(lattice_edge_keys(index, vol.shape), [p[1] for p in parts],
+                                 [len(p[0]) for p in parts])
     vertices = index[first] * grid.voxel_size + np.asarray(grid.origin)
     normals = np.concatenate([p[2] for p in parts])[first]
     return vertices, faces, normals
+
+
+def weld_on_edges(keys: np.ndarray, faces: Sequence[np.ndarray], counts: Sequence[int]):
+    """One mesh from pieces whose vertices are named by their lattice edges (`keys`, the pieces' vertices'
+    ``lattice_edge_keys`` one piece after another, `counts` a piece): (the index of each welded vertex's
+    first copy, the pieces' faces re-indexed to the welded vertices, int32). Both pieces sharing an edge
+    give its vertex from the same two field values."""
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int32)
+    offsets = np.cumsum([0] + list(counts))
+    return first, np.concatenate([inverse[f + o] for f, o in zip(faces, offsets)]).astype(np.int32, copy=False)
 
 
 def lattice_edge_keys(index: np.ndarray, shape) -> np.ndarray:
@@ -617,7 +625,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
     if distance is None:
         # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
         box = bounding_box(orig < 0, 1)
-        return _depth_in_box(orig, points, _distance_to(orig[box] >= 0), box, None, None, None)
+        return _depth_in_box(orig, points, _distance_to(orig[box] >= 0), box, None, None, False)
     if wider is not None:
         wide, asked = [], wider
 

@@ -7,18 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...volume.meshing import weld_on_edges
+
 
 def weld(results):
     """One mesh from the tiles' pieces: vertices by lattice edge (the first tile's copy), faces re-indexed."""
     parts = [r for r in results if r.faces is not None and len(r.faces)]
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
-    keys = np.concatenate([r.keys for r in parts])
-    offsets = np.cumsum([0] + [len(r.keys) for r in parts])
-    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1).astype(np.int32)
-    faces = np.concatenate([inverse[r.faces + o] for r, o in zip(parts, offsets)])
+    first, faces = weld_on_edges(np.concatenate([r.keys for r in parts]), [r.faces for r in parts],
+                                 [len(r.keys) for r in parts])
     verts = np.concatenate([r.vertices for r in parts])[first]
     mineral = np.concatenate([r.mineral for r in parts])[first]
     depth = np.concatenate([r.depth for r in parts])[first]
-    return verts, faces.astype(np.int32), mineral.astype(np.int32), depth.astype(np.float32)
+    return verts, faces, mineral.astype(np.int32), depth.astype(np.float32)
