@@ -32,7 +32,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     distance to the air there only (``band.band_distance``, exact as far as the depth attribute reads it),
     the same result; ``stats['engine']`` says which ran."""
     from ..material.field import MaterialField
-    from ..volume import meshing, voxelise
+    from ..volume import meshing, sdf_bricks, voxelise
     from ..weathering.band import weather_band
     from ..weathering.opening import drop_fragments, weather
     from .plan import weathering_engine
@@ -63,7 +63,7 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     weathers = settings.radius > 0 and iterations > 0 if morphological else int(settings.steps) > 0
     # The sub-voxel distance is only needed for meshing: it is computed beside the weathering.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        sdf = pool.submit(signed_distance, False)
+        sdf = pool.submit(signed_distance, False, grid.voxel_count >= sdf_bricks.ON_BRICKS_FROM)
         measured, distance, depth_options = first_distance(occupancy, settings, engine)
         # An image stack spans the object's bounds, as the paper stacks its slices.
         material_field = MaterialField(grid, settings.material, seed=int(settings.seed), image_box=(lower, upper))

@@ -24,6 +24,7 @@ from .grid import Grid
 from .bricks import BRICK, brick_reduce
 from .morphology import edt_squared, bounding_box
 from ..parallel import THREADS, map_threads
+from .sdf_bricks import BrickSdf, sdf_at
 from .voxelise import SDF_BAND
 from ..weathering.minerals import mineral_index
 
@@ -52,8 +53,8 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
     orig = None if original_sdf is None else _check_sdf(original_sdf, grid)
     was = None
     if orig is not None:
-        was = _below_zero(orig) if original_inside is None else _check_volume(original_inside, grid,
-                                                                              "original_inside")
+        was = _inside(orig) if original_inside is None else _check_volume(original_inside, grid,
+                                                                          "original_inside")
     if orig is not None and vol.size >= CHUNKED_FROM:
         chunked = _mesh_in_chunks(vol, orig, was, sigma, grid)
         if chunked is not None:
@@ -107,7 +108,12 @@ def _check_volume(volume, grid: Grid, name: str) -> np.ndarray:
     return vol
 
 
-def _check_sdf(sdf, grid: Grid) -> np.ndarray:
+def _check_sdf(sdf, grid: Grid):
+    """The original's distance as float32: an array, or a BrickSdf kept as it is (read by boxes and points)."""
+    if isinstance(sdf, BrickSdf):
+        if sdf.shape != tuple(grid.shape):
+            raise WeatheringError(f"original_sdf has shape {sdf.shape} but the grid is {tuple(grid.shape)}")
+        return sdf
     arr = np.asarray(sdf)
     if arr.shape != tuple(grid.shape):
         raise WeatheringError(f"original_sdf has shape {arr.shape} but the grid is {tuple(grid.shape)}; pass "
@@ -167,6 +173,11 @@ def _blended_field(vol: np.ndarray, orig: np.ndarray, sigma: float, was=None) ->
         np.maximum(value, flat[index], out=value)
     flat[index] = value
     return field
+
+
+def _inside(orig) -> np.ndarray:
+    """orig < 0: a BrickSdf's occupancy, which is exactly that (the voxeliser's distance is never 0)."""
+    return orig.occupancy if isinstance(orig, BrickSdf) else _below_zero(orig)
 
 
 def _below_zero(field: np.ndarray) -> np.ndarray:
@@ -600,7 +611,7 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
     cells = np.stack(np.unravel_index(lin, grid.shape), axis=1)
     index = mineral_index(np.asarray(at(cells))[back], minerals, nearest=True)
 
-    depth = -ndimage.map_coordinates(orig, idx.T, order=1, mode="nearest")
+    depth = -sdf_at(orig, idx)
     deep = depth > SDF_BAND - 0.5
     if deep.any():
         depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance, distance_limit,
@@ -624,7 +635,7 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
     """
     if distance is None:
         # Past the original's box plus one layer every voxel is outside, so the transform needs no more.
-        box = bounding_box(orig < 0, 1)
+        box = bounding_box(_inside(orig), 1)
         return _depth_in_box(orig, points, _distance_to(orig[box] >= 0), box, None, None, False)
     if wider is not None:
         wide, asked = [], wider
@@ -688,7 +699,7 @@ def _depth_in_box(orig, points, outside, box, limit, wider, squared) -> np.ndarr
     ok = norm > 0.5
     direction = np.divide(grad, norm[:, None], out=np.zeros_like(grad), where=ok[:, None])
     y = points + direction * e[:, None]
-    beyond = ndimage.map_coordinates(orig, y.T, order=1, mode="nearest")
+    beyond = sdf_at(orig, y)
     return e - np.where(ok, np.clip(beyond, 0.0, 1.0), 0.5)
 
 

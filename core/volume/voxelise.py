@@ -27,7 +27,9 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from ..errors import WeatheringError, positive_number, whole_number
+from .bricks import BRICK
 from .grid import Grid, point_bounds
+from .sdf_bricks import BrickSdf
 from ..parallel import map_threads
 
 #: |sdf| is clamped to this many voxels; marching cubes and the meshing blend only read the first couple.
@@ -70,7 +72,9 @@ def voxelise(vertices, triangles, *, resolution=None, voxel_size=None, padding=0
 def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
     """:func:`voxelise` in two steps: (occupancy, grid, signed_distance), where ``signed_distance()``
     computes ``Voxels.sdf``; a caller may run it on another thread while it works with the occupancy
-    (which it must not modify), and then pass ``threads=False`` so it takes one core, not all."""
+    (which it must not modify), and then pass ``threads=False`` so it takes one core, not all.
+    ``signed_distance(bricks=True)`` gives the same values as a ``sdf_bricks.BrickSdf`` (without padding;
+    with it, the grid), which keeps reading the occupancy."""
     tri, corner = _clean_triangles(vertices, triangles)
     lower, upper = point_bounds(tri.reshape(-1, 3))
     extent = float((upper - lower).max())
@@ -95,8 +99,8 @@ def solid(vertices, triangles, *, resolution=None, voxel_size=None, padding=0):
             f"voxel of {h:.4g}); raise the resolution or give the mesh thickness (Solidify)")
     core = tuple(slice(padding, padding + n) for n in inner.shape)
 
-    def signed_distance(threads: bool = True):
-        dist = _signed_distance(occ, hits, threads)
+    def signed_distance(threads: bool = True, bricks: bool = False):
+        dist = _signed_distance(occ, hits, threads, bricks and padding == 0)
         if padding == 0:
             return dist
         sdf = np.full(grid.shape, SDF_BAND, dtype=np.float32)
@@ -149,7 +153,7 @@ def solid_box(p: np.ndarray, shape, lo, hi):
     if not lo.any() and np.array_equal(hi, shape):
         # the whole grid (a job in one tile): solid's own voxelisation, whose rays are the box's
         hits, whole = _rays(p, tuple(int(n) for n in shape))
-        return whole, lambda threads=True: _signed_distance(whole, hits, threads)
+        return whole, lambda threads=True, bricks=False: _signed_distance(whole, hits, threads, bricks)
     lines = [np.arange(a, b, dtype=np.int64) for a, b in zip(lo, hi)]
     occ, hits = _occupancy_on_lines(p, shape, lines)
     box_shape = tuple(int(n) for n in hi - lo)
@@ -161,8 +165,8 @@ def solid_box(p: np.ndarray, shape, lo, hi):
         key = np.ravel_multi_index(tuple(x[keep] - o for x, o in zip(g, lo)), box_shape)
         local.append(_Hits(h.axis, key, h.frac[keep], h.sign[keep]))
 
-    def signed_distance(threads: bool = True):
-        return _signed_distance(occ, local, threads)
+    def signed_distance(threads: bool = True, bricks: bool = False):
+        return _signed_distance(occ, local, threads, bricks)
 
     return occ, signed_distance
 
@@ -573,50 +577,142 @@ def _changes(occupancy: np.ndarray, axis: int) -> np.ndarray:
     return np.concatenate(parts)
 
 
-def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True) -> np.ndarray:
+def _signed_distance(occupancy: np.ndarray, hits, threads: bool = True, bricks: bool = False):
+    """The sub-voxel distance of solid's voxels: a float32 grid, or with `bricks` a :class:`BrickSdf` of the
+    same values on the bricks the crossings reach."""
     # Per axis, the nearest crossing's 1/d^2 (max of 1/d^2 = min of d when a ray crosses several times
     # nearby), summed over the axes. This happens in slabs of planes across axis 0 that stay in the
     # cache: the maxima scattered over the whole grid spend most of their time waiting on memory.
     run = map_threads if threads else (lambda fn, items: list(map(fn, items)))
-    near = run(lambda h: _axis_inv2(occupancy, h), hits)
+    axes = run(lambda h: _axis_inv2(occupancy, h), hits)
+    near = [groups for groups, _ in axes]
+    shape = occupancy.shape
     plane = occupancy[0].size
-    step = max(1, (1 << 19) // max(plane, 1))  # planes in 2 MB of float32
+    if bricks:
+        # a slab is one plane of bricks: its stored bricks are consecutive rows of the store
+        step = BRICK
+        table = _reached_bricks(shape, [(h.axis, below) for h, (_, below) in zip(hits, axes)])
+        store = np.empty((int(table.max(initial=-1)) + 3, BRICK, BRICK, BRICK), dtype=np.float32)
+        widest = int((table >= 0).sum(axis=(1, 2)).max(initial=0))
+    else:
+        step = max(1, (1 << 19) // max(plane, 1))  # planes in 2 MB of float32
+        inv2 = np.empty(shape, dtype=np.float32)
+    del axes
     edges = np.append(np.arange(0, len(occupancy), step), len(occupancy))
     # each group's rows in each slab
     rows = [[np.searchsorted(key, edges * plane) for key, _, _ in groups] for groups in near]
-    inv2 = np.empty(occupancy.shape, dtype=np.float32)
 
     def slabs(first):
-        scratch = np.zeros(step * plane, dtype=np.float32)
+        scratch = np.zeros(step * plane if not bricks else widest * BRICK**3, dtype=np.float32)
         for s in range(first, len(edges) - 1, 2 if threads else 1):
-            out = inv2[edges[s]:edges[s + 1]]
+            if bricks:
+                in_slab = table[s] >= 0
+                if not in_slab.any():
+                    continue
+                slots = table[s][in_slab]
+                out = store[slots[0]:slots[-1] + 1]
+
+                def place(at, first_slot=int(slots[0]), s=s):
+                    return _brick_positions(at, shape, table[s], first_slot)
+                inside = _brick_occupancy(occupancy[edges[s]:edges[s + 1]], np.nonzero(in_slab))
+            else:
+                out = inv2[edges[s]:edges[s + 1]]
+                start = edges[s] * plane
+
+                def place(at, start=start):
+                    return at - start
+                inside = occupancy[edges[s]:edges[s + 1]]
             flat = out.reshape(-1)
             flat.fill(0)
-            start = edges[s] * plane
             for axis, groups in enumerate(near):
                 # the first axis' maxima are the sum so far; the others' are added to it
                 target = flat if axis == 0 else scratch[:len(flat)]
                 for (_, at, value), bounds in zip(groups, rows[axis]):
                     a, b = bounds[s], bounds[s + 1]
-                    np.maximum.at(target, at[a:b].reshape(-1) - start, value[a:b].reshape(-1))
+                    np.maximum.at(target, place(at[a:b].reshape(-1)), value[a:b].reshape(-1))
                 if axis:
                     flat += target
                     target.fill(0)
             # No crossing within reach on any axis (inv2 == 0) ends up at the band like everything
             # beyond it.
-            np.maximum(out, np.float32(1 / SDF_BAND**2), out=out)
-            np.sqrt(out, out=out)
-            np.divide(1.0, out, out=out)
-            np.negative(out, out=out, where=occupancy[edges[s]:edges[s + 1]])
+            _distance_from_inv2(out, inside)
 
     run(slabs, range(2 if threads else 1))
+    if bricks:
+        # the bricks no crossing reaches read the band's value, of their occupancy's sign
+        far = _distance_from_inv2(np.zeros(2, np.float32), np.array([False, True]))
+        store[-2:] = far[:, None, None, None]
+        # one voxel tells a far brick's occupancy (a brick with both holds a change)
+        corner = occupancy[::BRICK, ::BRICK, ::BRICK]
+        table[table < 0] = len(store) - 2 + corner[table < 0]
+        return BrickSdf(table, store, occupancy)
     return inv2
+
+
+def _distance_from_inv2(out: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """The summed 1/d² turned into the signed distance in place, clamped to the band (no crossing within
+    reach, a sum of 0, reads the band as everything beyond it does)."""
+    np.maximum(out, np.float32(1 / SDF_BAND**2), out=out)
+    np.sqrt(out, out=out)
+    np.divide(1.0, out, out=out)
+    np.negative(out, out=out, where=inside)
+    return out
+
+
+def _reached_bricks(shape, changes) -> np.ndarray:
+    """(bricks along each axis) int32: a row of the store for each brick some change's crossings reach (in
+    C order, so a plane of bricks has consecutive rows), -1 elsewhere. changes: (axis, sorted flat indices
+    of the voxels before a change along it)."""
+    # the crossings reach _AXIS_REACH voxels either way along their axis: the change's brick and its
+    # neighbours along the axis
+    assert _AXIS_REACH <= BRICK
+    n = tuple(-(-int(k) // BRICK) for k in shape)
+    reached = np.zeros(n, dtype=bool)
+    for axis, below in changes:
+        marked = np.zeros(n, dtype=bool)
+        cells = np.unravel_index(below, shape)
+        marked[tuple(c >> 3 for c in cells)] = True
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        spread = marked.copy()
+        spread[tuple(lo)] |= marked[tuple(hi)]
+        spread[tuple(hi)] |= marked[tuple(lo)]
+        reached |= spread
+    table = np.full(n, -1, dtype=np.int32)
+    table[reached] = np.arange(int(reached.sum()), dtype=np.int32)
+    return table
+
+
+def _brick_positions(at: np.ndarray, shape, table_plane: np.ndarray, first_slot: int) -> np.ndarray:
+    """Flat grid indices (all in one plane of bricks) as flat indices into that plane's stored bricks."""
+    # int32 throughout (a grid has fewer than 2**31 voxels, a plane's bricks far fewer): numpy divides
+    # int32 by a scalar in vector registers, int64 one element at a time
+    n1, n2 = np.int32(shape[1]), np.int32(shape[2])
+    at = at.astype(np.int32)
+    i = at // (n1 * n2)
+    r = at - i * (n1 * n2)
+    j = r // n2
+    k = r - j * n2
+    slot = table_plane.reshape(-1)[(j >> 3) * np.int32(table_plane.shape[1]) + (k >> 3)] - np.int32(first_slot)
+    return ((slot * BRICK + (i & 7)) * BRICK + (j & 7)) * BRICK + (k & 7)
+
+
+def _brick_occupancy(slab: np.ndarray, bricks) -> np.ndarray:
+    """(len(bricks), 8, 8, 8) bool: the occupancy of the given bricks (their (j, k) in a plane of bricks)
+    of a slab of at most 8 planes, False past the grid's edge."""
+    m, n1, n2 = slab.shape
+    whole = np.zeros((BRICK, -(-n1 // BRICK) * BRICK, -(-n2 // BRICK) * BRICK), dtype=bool)
+    whole[:m, :n1, :n2] = slab
+    per_brick = whole.reshape(BRICK, whole.shape[1] // BRICK, BRICK, whole.shape[2] // BRICK, BRICK)
+    return per_brick.transpose(1, 3, 0, 2, 4)[bricks]
 
 
 def _axis_inv2(occupancy: np.ndarray, h: _Hits):
     """The voxels within `_AXIS_REACH` of each change of occupancy along h.axis on its ray, and their
     float32 1/d^2 to it, as groups (key, at, value): at (flat indices) and value have a row per entry of
-    key, sorted flat indices in the slab of the row's voxels. One voxel may be listed several times."""
+    key, sorted flat indices in the slab of the row's voxels. One voxel may be listed several times.
+    Also the changes: the sorted flat indices of the voxels before each."""
     shape = occupancy.shape
     axis, n = h.axis, shape[h.axis]
     stride = (shape[1] * shape[2], shape[2], 1)[axis]
@@ -655,7 +751,7 @@ def _axis_inv2(occupancy: np.ndarray, h: _Hits):
         for o in range(reach):
             at += [below - o * stride, below + (1 + o) * stride]
             value += [1 / (down + o) ** 2, 1 / (up + o) ** 2]
-        return list(zip(at, at, value))
+        return list(zip(at, at, value)), below
     # A ray along axis 1 or 2 lies in one plane: one group, a row per change, so the voxels come in the
     # order of the changes and stay near each other.
     o = np.arange(reach)
@@ -674,4 +770,4 @@ def _axis_inv2(occupancy: np.ndarray, h: _Hits):
         at[edge] = np.where(beyond, below[edge, None], at[edge])
         value[edge] = np.where(beyond, np.float32(0), value[edge])
     # the slab of a row is the slab of its change
-    return [(below, at, value)]
+    return [(below, at, value)], below
