@@ -4,7 +4,8 @@ anything is allocated.
 Memory: a dense job's peak is about ``BYTES_PER_VOXEL`` per voxel of its grid plus ``FIXED_BYTES`` (on the band
 engine ``BAND_BYTES_PER_VOXEL`` and ``BAND_BYTES_PER_AREA`` of its box's surface); a tile's
 working set is the same per voxel of its grown box (the cap of ``voxelise.MAX_VOXELS`` applies per tile), and
-a tiled job adds the bits of the processed cubes and the output mesh, sized from the bounding box's area.
+a tiled job adds the bits of the processed cubes and the mesh pieces while tiles run, then the weld of the
+output mesh, both sized from the bounding box's area.
 """
 from __future__ import annotations
 
@@ -50,10 +51,15 @@ BAND_BYTES_PER_AREA = 900
 BAND_SECONDS_PER_VOXEL = 1.25e-8
 BAND_SECONDS_PER_AREA_ITERATION = 3.5e-6
 #: Output mesh of a tiled job: lattice-edge vertices per voxel² of the bounding box's surface (a sphere
-#: makes about 0.65, a sculpted stone with hollows more) and bytes per vertex while it is welded
-#: (positions, normals, attributes, keys, faces, and the copies the weld makes).
+#: makes about 0.65, the compact stone 0.78, a sculpted stone with hollows more), the bytes per vertex of the
+#: tiles' pieces held until the weld (keys, positions, faces, mineral, depth: 64), and the bytes per vertex
+#: the weld adds to a process that still holds the tiles' working sets (their memory is not handed back):
+#: the pieces as the weld consumes them, its sort, the result with colours. Fitted to the compact stone
+#: (bench_big, the cubes' bits still held then): 2048 across 5.47 GiB at its peak (24.5 M voxels² of box,
+#: 19.0 M vertices), 4096 across 16.87 GiB (98.0 M, 75.9 M vertices): 118 and 154 B a voxel² over the tiles.
 VERTICES_PER_AREA = 1.0
-BYTES_PER_VERTEX = 240
+PIECE_BYTES_PER_VERTEX = 64
+BYTES_PER_VERTEX = 160
 
 
 @dataclass(frozen=True)
@@ -141,7 +147,9 @@ def tiled_figures(grid_shape, widths: dict, tile: int, counts, workers: int) -> 
     surface_tiles = min(total_tiles, int(math.ceil(2.0 * area / (tile * tile))) + 1)
     per_tile = tile_bytes(tile, halo)
     bits = surface_tiles * tile ** 3 // 8
-    peak = FIXED_BYTES + min(workers, surface_tiles) * per_tile + mesh + bits
+    # The tiles' working sets, and then the larger of what they leave while they run (the cubes' bits, the
+    # pieces so far) and the weld (the bits dropped before it).
+    peak = FIXED_BYTES + min(workers, surface_tiles) * per_tile + max(bits + vertices * PIECE_BYTES_PER_VERTEX, mesh)
     work = widths["iterations"]
     seconds = surface_tiles * (tile + 2 * halo) ** 3 * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
     # the tiles share the cores as the dense job's arrays do; a fifth more for the per-tile work

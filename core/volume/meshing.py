@@ -444,10 +444,15 @@ def mesh_cells(volume, original_sdf, smoothing: float, lo, hi, *, was=None):
     faces = r_faces[np.all((cell >= lo) & (cell < hi), axis=1)]
     if not len(faces):
         return empty
-    used, faces = np.unique(faces, return_inverse=True)
+    # the vertices the kept faces use, in their order, and the faces renumbered to them (np.unique's
+    # sorted values and inverse, without its sort)
+    kept = np.zeros(len(r_verts), bool)
+    kept[faces] = True
+    used = np.flatnonzero(kept)
+    faces = (np.cumsum(kept, dtype=np.int32) - np.int32(1))[faces]
     verts = r_verts[used] + s_lo  # exact: small whole numbers added in float64
     inward = r_normals[used]
-    return verts, faces.reshape(-1, 3).astype(np.int32), np.negative(inward, out=inward)
+    return verts, faces, np.negative(inward, out=inward)
 
 
 #: Voxels beyond a tile's cells whose field mesh_cells reads (its normals' ring of cells and differences).
@@ -521,7 +526,13 @@ def weld_on_edges(keys: np.ndarray, faces: Sequence[np.ndarray], counts: Sequenc
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1).astype(np.int32)
     offsets = np.cumsum([0] + list(counts))
-    return first, np.concatenate([inverse[f + o] for f, o in zip(faces, offsets)]).astype(np.int32, copy=False)
+    # written piece by piece into the one array (a concatenation would hold every piece's copy as well)
+    out = np.empty((sum(len(f) for f in faces), 3), np.int32)
+    at = 0
+    for f, o in zip(faces, offsets):
+        out[at:at + len(f)] = inverse[f + o]
+        at += len(f)
+    return first, out
 
 
 def lattice_edge_keys(index: np.ndarray, shape) -> np.ndarray:

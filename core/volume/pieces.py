@@ -87,13 +87,16 @@ class BrickPieces:
         self.full_labels = full_labels
 
         own = self._gather()
-        rings = self._rings(own)
+        # each direction's neighbours, looked up once for the rings and the joins
+        neighbours = {d: self._neighbour(d) for d in _DIRECTIONS}
+        rings = self._rings(own, neighbours)
         # one labelling of every ring: a blank plane after each keeps them apart
         labels, local = label_pieces(rings.reshape(-1, _RING, _RING))
         self.rings = labels.reshape(rings.shape)
         self.local = local
         nodes = local + full_count + 1  # 0 (the air), the rings' labels, then the full bricks' pieces
-        first, second = self._joins(local)
+        first, second = self._joins(local, neighbours)
+        del neighbours
         # bool weights: duplicate joins sum to True (small integers would wrap to 0, which is no edge)
         graph = coo_matrix((np.ones(len(first), bool), (first, second)), shape=(nodes, nodes))
         _, component = connected_components(graph, directed=False)
@@ -140,12 +143,13 @@ class BrickPieces:
         at = tuple(c.T)
         return np.where(inside, self.slot[at], -1), inside & self.full[at], at
 
-    def _rings(self, own: np.ndarray) -> np.ndarray:
-        """Each partial brick with the ring of voxels around it, (n, 11, 10, 10): the eleventh plane blank."""
+    def _rings(self, own: np.ndarray, neighbours: dict) -> np.ndarray:
+        """Each partial brick with the ring of voxels around it, (n, 11, 10, 10): the eleventh plane blank.
+        neighbours: ``_neighbour(d)`` of each direction."""
         rings = np.zeros((len(own), _RING + 1, _RING, _RING), bool)
         rings[:, 1:1 + BRICK, 1:1 + BRICK, 1:1 + BRICK] = own
         for d in _DIRECTIONS:
-            slot, full, _ = self._neighbour(d)
+            slot, full, _ = neighbours[d]
             dst = _ring_side(d)
             src = tuple(slice(None) if k == 0 else (0 if k > 0 else BRICK - 1) for k in d)
             have = np.flatnonzero(slot >= 0)
@@ -153,11 +157,11 @@ class BrickPieces:
             rings[(np.flatnonzero(full),) + dst] = True
         return rings
 
-    def _joins(self, local: int):
+    def _joins(self, local: int, neighbours: dict):
         """The graph's edges: ring voxels that are voxels of a neighbouring brick, node against node."""
         first, second = [], []
         for d in _DIRECTIONS:
-            slot, full, at = self._neighbour(d)
+            slot, full, at = neighbours[d]
             dst = _ring_side(d)
             if d in _FORWARD:
                 have = np.flatnonzero(slot >= 0)

@@ -122,6 +122,9 @@ def weather_tiled(vertices, triangles, settings: WeatherSettings, progress: Opti
             deepest, reach = -3.0, max(reach, float(halo + 1) ** 2)
         raise WeatheringError(worn_away_message(settings, np.array([deepest]), np.array([reach])))
     report(0.95, "welding")
+    # the cubes' bits and links served the fragments only; at 4096 across they are gigabytes the weld needs
+    for r in results.values():
+        r.core, r.fragments = None, {}
     verts, faces, mineral, depth = weld([results[i] for i in sorted(results)])
     if len(faces) == 0:
         raise WeatheringError("nothing is left to mesh: what is left is thinner than a voxel everywhere and "
