@@ -32,18 +32,19 @@ SECONDS_PER_VOXEL_ITERATION = 6e-8
 # 128³ in 0.6-0.9 s).
 SECONDS_PER_VOXEL_STEP = 2e-8
 # The band engine's job (issue 21; ``plan.weathering_engine``) holds whole-grid arrays (the occupancy, the
-# sub-voxel distance as float32, the band distance as uint8, the result) and, for its passes, stacks of the
-# bricks near the surface; from 2^24 voxels its fragments are labelled and its mesh marched on the bricks the
-# surface crosses (``volume.pieces``, ``meshing.CHUNKED_FROM``): bytes per voxel of the grid plus bytes per
-# voxel² of its box's surface (the surface taken as the box's, as for a tiled job's mesh). Measured with
-# VmHWM less the RSS at the start (imports warmed up; MALLOC_MMAP_THRESHOLD_=131072) on the compact stone
-# (bench_band, one iteration, r 6) at 200, 256, 384, 512, 768 and 1024 across (0.26, 0.45, 0.97, 1.54, 4.24,
-# 9.03 GiB, repo 8db0ef4) and the sphere at 183 (test_memory_estimate, 171 MiB): fitted by 6.0 B/voxel +
-# 538 B/voxel², which the small grids (below 2^24 voxels, labelled and meshed whole) exceed by up to a fifth;
-# 7 and 900 keep 1.16 (256) to 1.62 (the sphere) of the measured peaks, and never more than the dense
-# engine's figure. Accessibility, wetness and the aging sequence add whole-grid arrays of their own
-# (accessibility 24.3 B/voxel at 512, three kept steps 19.4): those jobs keep the dense figure.
-BAND_BYTES_PER_VOXEL = 7
+# band distance as uint8, the result) and, for its passes, stacks of the bricks near the surface; from 2^24
+# voxels its sub-voxel distance is kept on the bricks its crossings reach (``volume.sdf_bricks``), its
+# fragments labelled and its mesh marched on the bricks the surface crosses (``volume.pieces``,
+# ``meshing.CHUNKED_FROM``): bytes per voxel of the grid plus bytes per voxel² of its box's surface (the
+# surface taken as the box's, as for a tiled job's mesh). Measured with VmHWM less the RSS at the start
+# (imports warmed up; MALLOC_MMAP_THRESHOLD_=131072) on the compact stone (bench_band, one iteration, r 6) at
+# 200, 256, 384, 512, 768 and 1024 across (0.26, 0.36, 0.78, 1.32, 2.54, 4.77 GiB, repo fb92a3b; at 8db0ef4,
+# with the distance on the grid, 0.26, 0.45, 0.97, 1.54, 4.24, 9.03): fitted from 256 on by 0.25 B/voxel +
+# 767 B/voxel², the memory now following the surface; 2 and 900 keep 1.11 (200, below 2^24 voxels, whose
+# distance is a grid) to 1.51 (768 and 1024) of the measured peaks, and never more than the dense engine's
+# figure. Accessibility, wetness and the aging sequence add whole-grid arrays of their own (accessibility
+# 24.3 B/voxel at 512, three kept steps 19.4): those jobs keep the dense figure.
+BAND_BYTES_PER_VOXEL = 2
 BAND_BYTES_PER_AREA = 900
 # Its time: a part that follows the grid (voxelise, the sub-voxel distance, the bricks' classification) and
 # one that follows the surface, per iteration (taken as the grid box's area, voxels²); fitted to the same

@@ -71,7 +71,12 @@ def test_estimate_predicts_the_grid_before_allocating(box):
     big = estimate(v.min(0), v.max(0), WeatherSettings(resolution=400, radius=3))
     voxels = lambda est: np.prod(est.grid_shape)
     assert voxels(big) > 200 * voxels(e)
-    assert big.peak_bytes > voxels(big) * 24 and big.seconds > 100 * e.seconds
+    # the band engine's figure follows the surface more than the grid (core.job.costs): beyond the fixed
+    # part it grows at least as the box's area does
+    from core.job.costs import FIXED_BYTES, box_area
+
+    grown = box_area(big.grid_shape) / box_area(e.grid_shape)
+    assert big.peak_bytes - FIXED_BYTES > grown * (e.peak_bytes - FIXED_BYTES) and big.seconds > 100 * e.seconds
 
 
 def test_progress_is_reported_and_cancel_stops(box):
