@@ -47,7 +47,7 @@ def child(size: int, budget_gib: float, log: str, tile: int) -> None:
 
     import core
     import core.job.tiled.driver as driver
-    from bench_band import stone
+    from bench_band import reset_peak, stone
     from bench_tiles import peak
     from core.job.units import face_bounds
     from core.settings import WeatherSettings
@@ -70,11 +70,7 @@ def child(size: int, budget_gib: float, log: str, tile: int) -> None:
         return r
 
     driver.run_tile = logged
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-    except OSError:
-        pass
+    reset_peak()
     start = time.perf_counter()
     cpu = time.process_time()
 

@@ -81,15 +81,12 @@ def child(shape: str, resolution: int, tile: int, skip: bool, budget: int) -> di
     import core.job.run
     from core.job.run import weather_mesh
     from core.job.tiled.driver import weather_tiled
+    from bench_band import reset_peak
     from core.settings import WeatherSettings
 
     vertices, faces = make_mesh(shape)
     settings = WeatherSettings(resolution=resolution, radius=4.0, iterations=1)
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-    except OSError:
-        pass
+    reset_peak()
     start = time.perf_counter()
     cpu = time.process_time()
     if tile == -1:
