@@ -177,3 +177,25 @@ def test_meshes_and_depths_from_the_bricks_are_the_grids(smoothing, monkeypatch)
 
 def mesh_volume_(meshing, vol, grid, sdf, smoothing, inside):
     return meshing.mesh_volume(vol, grid, original_sdf=sdf, smoothing=smoothing, normals=True, original_inside=inside)
+
+
+@pytest.mark.parametrize("thickness, settings", [
+    (0.05, dict(resolution=32, radius=3)),  # under a voxel's worth of depth: the resolution is the limit
+    (0.2, dict(resolution=32, radius=9)),
+    (0.2, dict(resolution=32, mode="spheroidal", steps=60, bubble_radius=4)),
+])
+def test_a_stone_worn_away_is_told_the_same_from_the_bricks(thickness, settings, monkeypatch):
+    # The message reads the original's deepest value (BrickSdf.min): the same words either way.
+    import core.volume.sdf_bricks as sdf_bricks
+    from core.errors import WeatheringError
+    from core.job.run import weather_mesh
+    from core.settings import WeatherSettings
+
+    m = trimesh.creation.box(extents=(1.0, 1.0, thickness))
+    messages = []
+    for start in (1 << 62, 0):
+        monkeypatch.setattr(sdf_bricks, "ON_BRICKS_FROM", start)
+        with pytest.raises(WeatheringError, match="removed the whole object") as caught:
+            weather_mesh(np.asarray(m.vertices), np.asarray(m.faces), WeatherSettings(**settings))
+        messages.append(str(caught.value))
+    assert messages[0] == messages[1]
