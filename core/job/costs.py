@@ -134,7 +134,7 @@ def tile_bytes(tile: int, halo: int) -> int:
     return int((tile + 2 * halo) ** 3 * BYTES_PER_VOXEL)
 
 
-def tiled_figures(grid_shape, widths: dict, tile: int, counts, workers: int) -> TiledEstimate:
+def tiled_figures(grid_shape, widths: dict, tile: int, counts, workers: int, *, band: bool = False) -> TiledEstimate:
     """The tiled job's figures for one tile size (``counts``: the tiles along each axis; ``widths``: the
     halo and the iterations, ``plan.halo_widths``). Unknown before voxelising: which tiles the surface
     crosses; taken as those along the bounding box's surface (its area over a tile's face, doubled for
@@ -152,6 +152,14 @@ def tiled_figures(grid_shape, widths: dict, tile: int, counts, workers: int) -> 
     # pieces so far) and the weld (the bits dropped before it).
     peak = FIXED_BYTES + min(workers, surface_tiles) * per_tile + max(bits + vertices * PIECE_BYTES_PER_VERTEX, mesh)
     work = widths["iterations"]
-    seconds = surface_tiles * (tile + 2 * halo) ** 3 * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
-    # the tiles share the cores as the dense job's arrays do; a fifth more for the per-tile work
+    box = tile + 2 * halo
+    if band:
+        # a band tile on its box as a band job on its grid, one core each, `workers` at a time (bench_big: a
+        # 312³ box 2.5 tile-seconds at 2048 and 4096 across, the model 2.4)
+        seconds = surface_tiles * (box ** 3 * BAND_SECONDS_PER_VOXEL + box_area((box,) * 3)
+                                   * BAND_SECONDS_PER_AREA_ITERATION * work) / max(1, min(workers, surface_tiles))
+    else:
+        # the tiles share the cores as the dense job's arrays do
+        seconds = surface_tiles * box ** 3 * (SECONDS_PER_VOXEL + SECONDS_PER_VOXEL_ITERATION * work)
+    # a fifth more for the per-tile work
     return TiledEstimate(tile, halo, counts, per_tile, vertices, int(mesh), int(peak), float(seconds * 1.2))

@@ -244,17 +244,20 @@ def estimate_tiled(grid: Grid, settings: WeatherSettings, *, tile_size: int = 0,
     budget = default_budget() if budget is None else int(budget)
     widths = halo_widths(settings, grid.voxel_size)
     if tile_size:
-        return _figures(grid, widths, int(tile_size), workers)
+        return _figures(grid, widths, int(tile_size), workers, settings)
     longest = int(max(grid.shape))
     for t in AUTO_TILES:
-        est = _figures(grid, widths, min(t, longest), workers)
+        est = _figures(grid, widths, min(t, longest), workers, settings)
         if est.peak_bytes <= budget and (est.tile_size + 2 * est.halo) ** 3 <= MAX_VOXELS:
             return est
     return est
 
 
-def _figures(grid: Grid, widths: dict, tile: int, workers: int) -> TiledEstimate:
-    return tiled_figures(grid.shape, widths, tile, tile_counts(grid.shape, tile, widths["halo"]), workers)
+def _figures(grid: Grid, widths: dict, tile: int, workers: int, settings: WeatherSettings) -> TiledEstimate:
+    box = tile + 2 * widths["halo"]
+    band = weathering_engine((box, box, box), settings) == "band"  # as each tile chooses on its grown box
+    return tiled_figures(grid.shape, widths, tile, tile_counts(grid.shape, tile, widths["halo"]), workers,
+                         band=band)
 
 
 def tile_counts(shape, tile: int, halo: int) -> np.ndarray:
