@@ -51,16 +51,16 @@ BAND_BYTES_PER_AREA = 900
 # stone (about 7 s at 512, 28-38 s at 1024 on bpy 5.3 and 5.0's Pythons).
 BAND_SECONDS_PER_VOXEL = 1.25e-8
 BAND_SECONDS_PER_AREA_ITERATION = 3.5e-6
-#: Output mesh of a tiled job: lattice-edge vertices per voxel² of the bounding box's surface (a sphere
-#: makes about 0.65, the compact stone 0.78, a sculpted stone with hollows more), the bytes per vertex of the
-#: tiles' pieces held until the weld (keys, positions, faces, mineral, depth: 64), and the bytes per vertex
-#: the weld adds to a process that still holds the tiles' working sets (their memory is not handed back):
-#: the pieces as the weld consumes them, its sort, the result with colours. Fitted to the compact stone
-#: (bench_big, the cubes' bits still held then): 2048 across 5.47 GiB at its peak (24.5 M voxels² of box,
-#: 19.0 M vertices), 4096 across 16.87 GiB (98.0 M, 75.9 M vertices): 118 and 154 B a voxel² over the tiles.
+#: Output mesh of a tiled job: lattice-edge vertices per voxel² of the bounding box's surface (1 on a box's
+#: own faces, a sphere about 0.65, the compact stone 0.78, a sculpted stone with hollows more), the bytes per
+#: vertex of the tiles' pieces held until the weld (keys, positions, faces, mineral, depth: 64), and the bytes
+#: per vertex the weld adds to a process that still holds the tiles' working sets (their memory is not handed
+#: back): the pieces as the weld consumes them, its sort, the result with colours. Measured on the compact
+#: stone (bench_big, the cubes' bits still held then): 2048 across 5.47 GiB at its peak (19.0 M vertices),
+#: 4096 across 16.87 GiB (75.9 M): 152 and 199 B a vertex over the two tiles' working sets.
 VERTICES_PER_AREA = 1.0
 PIECE_BYTES_PER_VERTEX = 64
-BYTES_PER_VERTEX = 160
+BYTES_PER_VERTEX = 200
 
 
 @dataclass(frozen=True)

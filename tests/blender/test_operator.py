@@ -531,7 +531,7 @@ def test_a_masked_job_the_tiles_would_fit_is_refused_for_its_dense_figure(ext, s
 
 
 def test_a_job_bigger_than_this_machine_is_refused_without_allocating(settings, state, monkeypatch):
-    # 2048³ voxels would need hundreds of GiB dense; in tiles about 10 GiB (its output mesh and one tile
+    # 2048³ voxels would need hundreds of GiB dense; in tiles over 5 GiB (its output mesh and one tile
     # per core). Under a 4 GiB budget even that is refused. Were it allocated, the test would crash or
     # run for an hour rather than see the refusal.
     monkeypatch.setenv("STONE_WEATHERING_MEMORY_LIMIT", str(4 * 2**30))
