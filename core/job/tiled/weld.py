@@ -12,8 +12,8 @@ def weld(results):
     """One mesh from the tiles' pieces: vertices by lattice edge (the first tile's copy), faces re-indexed.
 
     The pieces are consumed: each kind of array is dropped from the results once it is joined, so the tiles'
-    copies and the joined ones are not all held at once (at 4096 across the mesh is tens of GiB at its
-    peak otherwise)."""
+    copies and the joined ones are not all held at once (a concatenation holds every kind twice; at 4096
+    across the pieces are 5 GB)."""
     parts = [r for r in results if r.faces is not None and len(r.faces)]
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
