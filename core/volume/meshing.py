@@ -13,6 +13,8 @@ Fields are negative inside, float32, and read only for their zero crossing.
 """
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import numpy as np
@@ -617,17 +619,25 @@ def surface_attributes(vertices, grid: Grid, material, minerals: Sequence, origi
         # and smoothed pits, whose surface floats up to half a voxel into the air, still read stone.
         probe = idx - normals
     cell = np.clip(np.rint(probe).astype(np.int64), 0, np.asarray(grid.shape) - 1)
-    # Neighbouring vertices share probe voxels: each is looked up once.
-    lin, back = np.unique(np.ravel_multi_index(tuple(cell.T), grid.shape), return_inverse=True)
-    cells = np.stack(np.unravel_index(lin, grid.shape), axis=1)
-    index = mineral_index(np.asarray(at(cells))[back], minerals, nearest=True)
+    del probe
 
-    depth = -sdf_at(orig, idx)
-    deep = depth > SDF_BAND - 0.5
-    if deep.any():
-        depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance, distance_limit,
-                                                                 wider_distance))
-    depth = np.maximum(depth, 0.0) * grid.voxel_size
+    def minerals_at():
+        # Neighbouring vertices share probe voxels: each is looked up once.
+        lin, back = np.unique(np.ravel_multi_index(tuple(cell.T), grid.shape), return_inverse=True)
+        cells = np.stack(np.unravel_index(lin, grid.shape), axis=1)
+        return mineral_index(np.asarray(at(cells))[back], minerals, nearest=True)
+
+    # The material's lookup and the depth read different things, and much of each holds the GIL (the
+    # grains' Python, the sort): side by side they share the cores.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        index = pool.submit(minerals_at)
+        depth = -sdf_at(orig, idx)
+        deep = depth > SDF_BAND - 0.5
+        if deep.any():
+            depth[deep] = np.maximum(depth[deep], _depth_beyond_band(orig, idx[deep], distance, distance_limit,
+                                                                     wider_distance))
+        depth = np.maximum(depth, 0.0) * grid.voxel_size
+        index = index.result()
     return index.astype(np.int32), depth.astype(np.float32)
 
 
@@ -649,18 +659,20 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         box = bounding_box(_inside(orig), 1)
         return _depth_in_box(orig, points, _distance_to(orig[box] >= 0), box, None, None, False)
     if wider is not None:
-        wide, asked = [], wider
+        wide, asked, lock = [], wider, threading.Lock()
 
         def wider():  # one grid for every group that needs it
-            if not wide:
-                wide.append(asked())
+            with lock:
+                if not wide:
+                    wide.append(asked())
             return wide[0]
     block = np.floor(points / DEPTH_GROUP).astype(np.int64)
     group = (block[:, 0] * (1 << 20) + block[:, 1]) * (1 << 20) + block[:, 2]
     order = np.argsort(group, kind="stable")
     cuts = np.flatnonzero(np.diff(group[order])) + 1
     out = np.empty(len(points))
-    for rows in np.split(order, cuts):
+
+    def depth_of(rows):
         p = points[rows]
         # e is read within a voxel of the points only (the step to y reads the sdf instead).
         lo = np.maximum(np.floor(p.min(axis=0)).astype(int) - 2, 0)
@@ -668,6 +680,8 @@ def _depth_beyond_band(orig: np.ndarray, points: np.ndarray, distance=None, limi
         box = tuple(slice(a, b) for a, b in zip(lo, hi))
         # the band's distance is uint8 or uint16: a view, not a float32 grid
         out[rows] = _depth_in_box(orig, p, np.asarray(distance)[box], box, limit, wider, True)
+
+    map_threads(depth_of, np.split(order, cuts))  # each group writes its own rows
     return out
 
 

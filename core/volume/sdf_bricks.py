@@ -11,11 +11,15 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from ..parallel import map_threads
 from .bricks import BRICK
 
 #: From this many voxels a job keeps its sub-voxel distance on bricks (where it also meshes in chunks);
 #: below it the grid is small and its own array is as quick to read.
 ON_BRICKS_FROM = 1 << 24
+
+#: Points a thread interpolates at a time: a run's cube and indices (about 80 B a point) stay small.
+INTERPOLATE_RUN = 1 << 18
 
 
 class BrickSdf:
@@ -73,7 +77,8 @@ class BrickSdf:
                                                  for a, b, z in zip(lo, hi, b_lo))])
 
     def interpolate(self, points: np.ndarray) -> np.ndarray:
-        """``map_coordinates(grid, points.T, order=1, mode="nearest")`` (float32) at (N, 3) index points.
+        """``map_coordinates(grid, points.T, order=1, mode="nearest")`` (float32) at (N, 3) index points,
+        in runs of INTERPOLATE_RUN points on every thread (each point's value is its own cube's).
 
         Each point's 2³ corners are gathered into a cube of its own, and scipy interpolates in the cube
         at the point's place in it: the point less the cube's whole-number corner is exact in float64,
@@ -81,6 +86,12 @@ class BrickSdf:
         axis, read at a whole number (weight 1 on the point's own cube, 0 on the next: the same products,
         and zeros added to the sum)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(p) <= INTERPOLATE_RUN:
+            return self._interpolate(p)
+        runs = map_threads(lambda lo: self._interpolate(p[lo:lo + INTERPOLATE_RUN]), range(0, len(p), INTERPOLATE_RUN))
+        return np.concatenate(runs)
+
+    def _interpolate(self, p: np.ndarray) -> np.ndarray:
         if not len(p):
             return np.zeros(0, np.float32)
         size = np.asarray(self.shape)

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 from scipy import ndimage
 
+from core.volume import sdf_bricks
 from core.volume import voxelise as vx
 from core.volume.bricks import BRICK
 from core.volume.sdf_bricks import BrickSdf, sdf_at
@@ -101,7 +102,11 @@ def test_boxes_and_minima_read_as_the_grids(sphere_bricks):
         sdf[::2]
 
 
-def test_interpolation_is_scipys_on_the_grid_bit_for_bit(sphere_bricks):
+@pytest.mark.parametrize("run", [None, 999])
+def test_interpolation_is_scipys_on_the_grid_bit_for_bit(sphere_bricks, run, monkeypatch):
+    # run: the points split into runs of that many, on every thread, as a big surface's are
+    if run is not None:
+        monkeypatch.setattr(sdf_bricks, "INTERPOLATE_RUN", run)
     dense, sdf = sphere_bricks
     rng = np.random.default_rng(1)
     n = np.array(dense.shape)
@@ -123,7 +128,6 @@ def test_every_fixed_job_gives_the_recorded_result_with_the_distance_on_bricks(m
     # bricks, and meshes and reads its depths from them: the recorded hashes hold.
     import json
 
-    import core.volume.sdf_bricks as sdf_bricks
     from core.volume.sdf_bricks import BrickSdf as Bricks
 
     recorded = json.loads(result_hashes.HASHES.read_text())
