@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..parallel import THREADS, map_threads
+
 #: The brick edge (voxels): OpenVDB's leaf size; small enough that bricks hug a surface.
 BRICK = 8
 
@@ -28,7 +30,20 @@ def brick_runs(a: np.ndarray, axis: int, op, run: int = BRICK) -> np.ndarray:
 def brick_reduce(a: np.ndarray, op) -> np.ndarray:
     """op-reduction of each brick (the last along an axis may be cut by the grid's edge): one value a brick.
     A bool volume's any (op np.logical_or) or all (np.logical_and) reads its last axis eight voxels to a
-    64-bit word where its rows are whole words: a pass over the volume instead of eight."""
+    64-bit word where its rows are whole words: a pass over the volume instead of eight. A big volume is
+    reduced in slabs of whole bricks along its first axis, on every thread."""
+    n = len(a) if a.ndim else 0
+    if a.size >= _SLABS_FROM and n > BRICK and THREADS > 1:
+        rows = BRICK * -(-(-(-n // BRICK)) // (4 * THREADS))
+        return np.concatenate(map_threads(lambda lo: _brick_reduce(a[lo:lo + rows], op), range(0, n, rows)))
+    return _brick_reduce(a, op)
+
+
+#: From this many voxels brick_reduce works in slabs on every thread.
+_SLABS_FROM = 1 << 22
+
+
+def _brick_reduce(a: np.ndarray, op) -> np.ndarray:
     axes = (0, 1, 2)
     if (a.dtype == bool and op in (np.logical_or, np.logical_and) and a.flags.c_contiguous and a.size
             and a.shape[-1] % BRICK == 0):

@@ -334,7 +334,8 @@ def test_pieces_on_bricks_match_a_flood_fill(seed, density, shape):
     assert np.array_equal(found.at(found.first_voxels()), np.arange(1, found.count + 1))
 
 
-@pytest.mark.parametrize("case", ["corner", "gap", "full only", "crumb in a ring", "edge cut", "all", "none"])
+@pytest.mark.parametrize("case", ["corner", "gap", "full only", "crumb in a ring", "edge cut", "all", "none",
+                                  "random"])
 def test_pieces_on_bricks_join_full_bricks_at_a_corner_and_keep_a_one_voxel_gap(case):
     a = np.zeros((24, 24, 24), bool)
     if case == "corner":  # two full bricks touching at one corner, through no ring: one piece
@@ -351,6 +352,8 @@ def test_pieces_on_bricks_join_full_bricks_at_a_corner_and_keep_a_one_voxel_gap(
         a[5, :, :] = False
     elif case == "all":
         a[:] = True
+    elif case == "random":  # many small pieces across many rings
+        a = np.random.default_rng(5).random((24, 24, 24)) < 0.3
     found, labels = pieces_on_bricks(a)
     assert {frozenset(as_set(labels == k)) for k in range(1, found.count + 1)} == brute_pieces(a)
     assert np.array_equal(found.sizes, np.bincount(labels.ravel(), minlength=found.count + 1))
@@ -359,10 +362,17 @@ def test_pieces_on_bricks_join_full_bricks_at_a_corner_and_keep_a_one_voxel_gap(
     assert np.array_equal(found.keep(keep), keep[labels])
 
 
-@pytest.mark.parametrize("shape", [(9, 10, 16), (17, 3, 8), (8, 8, 24), (5, 6, 7)])
-def test_brick_any_and_all_read_in_words_match_the_runs(shape):
-    # a bool volume with whole words along its last axis is reduced eight voxels at a time
+@pytest.mark.parametrize("slabs", [False, True])
+@pytest.mark.parametrize("shape", [(9, 10, 16), (17, 3, 8), (8, 8, 24), (5, 6, 7), (75, 4, 9)])
+def test_brick_any_and_all_read_in_words_match_the_runs(shape, slabs, monkeypatch):
+    # a bool volume with whole words along its last axis is reduced eight voxels at a time; slabs: a big
+    # volume's slabs of whole bricks on every thread (the last one cut by the grid's edge or not)
+    from core.volume import bricks
     from core.volume.bricks import brick_reduce, brick_runs
+
+    if slabs:
+        monkeypatch.setattr(bricks, "_SLABS_FROM", 0)
+        monkeypatch.setattr(bricks, "THREADS", 2)
 
     rng = np.random.default_rng(sum(shape))
     for a in (rng.random(shape) < 0.5, rng.random(shape) < 0.97, np.ones(shape, bool)):
