@@ -238,7 +238,8 @@ def check_tileable(settings: WeatherSettings) -> None:
 def estimate_tiled(grid: Grid, settings: WeatherSettings, *, tile_size: int = 0, budget: Optional[int] = None,
                    workers: int = 2) -> TiledEstimate:
     """Peak memory and time of the tiled job from the grid alone; with ``tile_size`` 0 the largest of
-    ``AUTO_TILES`` whose peak fits the budget (the smallest if none does); ``costs.tiled_figures``."""
+    ``AUTO_TILES`` whose peak fits the budget (if none does, the largest whose peak is within ``NEAR_PEAK``
+    of the least); ``costs.tiled_figures``."""
     from ..volume.voxelise import MAX_VOXELS
 
     budget = default_budget() if budget is None else int(budget)
@@ -246,11 +247,27 @@ def estimate_tiled(grid: Grid, settings: WeatherSettings, *, tile_size: int = 0,
     if tile_size:
         return _figures(grid, widths, int(tile_size), workers, settings)
     longest = int(max(grid.shape))
+    tried = []
     for t in AUTO_TILES:
         est = _figures(grid, widths, min(t, longest), workers, settings)
-        if est.peak_bytes <= budget and (est.tile_size + 2 * est.halo) ** 3 <= MAX_VOXELS:
+        if (est.tile_size + 2 * est.halo) ** 3 > MAX_VOXELS:
+            continue
+        if est.peak_bytes <= budget:
             return est
-    return est
+        tried.append(est)
+    if not tried:
+        return est
+    # Nothing fits. A smaller tile saves only its working set, while the halos' share of the work grows
+    # (a 32-voxel tile with the halo of 28 the defaults give at 4096 works on 21 times its cube): where the
+    # mesh or the fixed part is most of
+    # the peak, the smallest tile would need nearly as much and take hours. The largest within NEAR_PEAK of
+    # the least peak is taken (and quoted).
+    least = min(e.peak_bytes for e in tried)
+    return next(e for e in tried if e.peak_bytes <= least * NEAR_PEAK)
+
+
+#: estimate_tiled's choice when no tile size fits: the largest whose peak is within this factor of the least.
+NEAR_PEAK = 1.05
 
 
 def _figures(grid: Grid, widths: dict, tile: int, workers: int, settings: WeatherSettings) -> TiledEstimate:

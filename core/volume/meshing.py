@@ -507,14 +507,16 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: f
         r_hi = np.minimum(hi + m, shape)
         region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
         verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo, was=was[region])
-        return verts + r_lo, faces, normals
+        verts += r_lo
+        # each chunk's lattice edges on its own thread: the weld after them runs on one
+        return verts, faces, normals, lattice_edge_keys(verts, shape)
 
     parts = [p for p in map_threads(chunk, wanted) if len(p[1])]
     if not parts:
         return None
-    index = np.concatenate([p[0] for p in parts])
-    first, faces = weld_on_edges(lattice_edge_keys(index, vol.shape), [p[1] for p in parts],
+    first, faces = weld_on_edges(np.concatenate([p[3] for p in parts]), [p[1] for p in parts],
                                  [len(p[0]) for p in parts])
+    index = np.concatenate([p[0] for p in parts])
     vertices = index[first] * grid.voxel_size + np.asarray(grid.origin)
     normals = np.concatenate([p[2] for p in parts])[first]
     return vertices, faces, normals

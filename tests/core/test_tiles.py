@@ -378,6 +378,27 @@ def test_the_estimate_is_bounded_by_the_tile_not_the_grid():
     assert small.tile_bytes < est.tile_bytes
 
 
+@pytest.mark.parametrize("budget_gib", [1, 4, 19, 20, 22, 64])
+def test_the_automatic_tile_is_the_largest_that_fits_or_nearly_the_least_memory(budget_gib):
+    # A 4096 stone under a budget its mesh alone nearly fills: the smallest tiles would save a few hundred MB
+    # and take hours (ten thousands of tiles whose halos are most of their work); the largest tile whose
+    # peak is within NEAR_PEAK of the least is taken instead. Where some fit, the largest of those.
+    from core.job import plan
+    from core.volume.grid import Grid
+
+    settings = WeatherSettings(resolution=4096, radius=6, iterations=1)
+    grid = Grid((0.0, 0.0, 0.0), 1.0 / 4096, (4100, 4000, 4110))
+    budget = budget_gib * 2**30
+    each = [estimate_tiled(grid, settings, tile_size=t, budget=budget, workers=2) for t in plan.AUTO_TILES]
+    fits = [e for e in each if e.peak_bytes <= budget]
+    least = min(e.peak_bytes for e in each)
+    want = fits[0] if fits else next(e for e in each if e.peak_bytes <= least * plan.NEAR_PEAK)
+    got = estimate_tiled(grid, settings, budget=budget, workers=2)
+    assert got == want
+    if not fits:
+        assert got.tile_size >= 128 and got.seconds < 0.5 * each[-1].seconds
+
+
 def test_a_sub_box_voxelises_like_the_whole_grid():
     mesh = torus()
     occ, grid, sdf = voxelise.solid(mesh.vertices, mesh.faces, voxel_size=2.8 / 50)
