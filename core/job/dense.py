@@ -72,7 +72,6 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
         intensity = directing_intensity(occupancy, distance, grid, v, t, point_mask, settings) if weathers else None
         if weathers and not morphological:
             shape = _tafoni(occupancy, distance, grid, material_field, intensity, settings, report)
-            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments), copy=False)
         elif weathers:
             done = [0]
 
@@ -99,7 +98,6 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
                 intensity=intensity, anisotropy=float(settings.anisotropy), bedding=bedding_normal(settings),
                 each_step=(lambda k, stone: kept.__setitem__(k, np.packbits(stone)) if k < iterations else None)
                 if settings.keep_steps else None, **engine_options)
-            shape = drop_fragments(shape, occupancy, float(settings.drop_fragments), copy=False)
         else:
             shape = occupancy
         del intensity, measured
@@ -108,12 +106,19 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
     if not shape.any():
         raise WeatheringError(worn_away_message(settings, sdf, distance))
 
-    def finish(shape, fraction):
+    def finish(shape, fraction, drop=False):
         # Each step is meshed on its own, so its surface is exactly what a run with that many iterations makes.
+        # drop: the shape's fallen fragments are still to drop (the last step's, beside its mesh).
         start = 0.75 + 0.25 * fraction[0]
         span = 0.25 * (fraction[1] - fraction[0])
-        verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, original_inside=occupancy,
-                                                    smoothing=float(settings.smoothing), normals=True)
+        if drop:
+            shape, mesh = drop_and_mesh(shape, occupancy, grid, sdf, settings)
+            if mesh is None:  # every piece fell
+                raise WeatheringError(worn_away_message(settings, sdf, distance))
+            verts, faces, normals = mesh
+        else:
+            verts, faces, normals = meshing.mesh_volume(shape, grid, original_sdf=sdf, original_inside=occupancy,
+                                                        smoothing=float(settings.smoothing), normals=True)
         step("mesh", start + 0.6 * span)
         index, depth = meshing.surface_attributes(verts, grid, material_field, minerals, sdf, normals=normals,
                                                   distance=distance, **depth_options)
@@ -155,11 +160,44 @@ def weather_dense(vertices, triangles, settings: WeatherSettings, progress: Opti
             stone = np.unpackbits(kept.pop(k), count=occupancy.size).reshape(occupancy.shape).view(bool)
             stone = drop_fragments(stone, occupancy, float(settings.drop_fragments), copy=False)
             earlier.append(finish(stone, ((k - 1) / iterations, k / iterations)))
-    result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0))
+    result = finish(shape, ((iterations - 1) / iterations if earlier else 0.0, 1.0), drop=weathers)
     if settings.keep_steps and iterations > 1 and not weathers:
         earlier = [result] * (iterations - 1)  # nothing erodes: every step is the remeshed original
     result.steps = tuple(earlier)
     return result
+
+
+def drop_and_mesh(shape, original, grid, original_sdf, settings: WeatherSettings):
+    """(what ``drop_fragments`` keeps of `shape`, its mesh (vertices, faces, normals)); the mesh None when
+    nothing is kept (the caller tells the stone it wore away).
+
+    A big volume (``meshing.mesh_chunks``) is meshed while its fragments are found, on the other core: the
+    labelling mostly runs on one, and usually nothing falls, so the mesh is then already made; where pieces
+    do fall, only the chunks within reach of them are meshed again. The same voxels and mesh as dropping
+    first and meshing after."""
+    from ..volume import meshing
+    from ..weathering.opening import drop_fragments
+
+    fraction = float(settings.drop_fragments)
+    smoothing = float(settings.smoothing)
+    draft = None
+    if fraction > 0 and shape.size >= meshing.CHUNKED_FROM:
+        with ThreadPoolExecutor(max_workers=1) as side:
+            fallen = side.submit(drop_fragments, shape, original, fraction, copy=False)
+            draft = meshing.mesh_chunks(shape, grid, original_sdf=original_sdf, smoothing=smoothing,
+                                        original_inside=original)
+            kept = fallen.result()  # never written into `shape`, which the mesh read meanwhile
+        if draft is not None and kept is not shape and kept.any():
+            draft = draft.again(kept)
+    else:
+        kept = drop_fragments(shape, original, fraction, copy=False)
+    if not kept.any():
+        return kept, None
+    mesh = None if draft is None else draft.mesh()
+    if mesh is None:
+        mesh = meshing.mesh_volume(kept, grid, original_sdf=original_sdf, original_inside=original,
+                                   smoothing=smoothing, normals=True)
+    return kept, mesh
 
 
 def first_distance(occupancy, settings: WeatherSettings, engine: str):

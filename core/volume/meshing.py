@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -58,9 +58,10 @@ def mesh_volume(volume, grid: Grid, *, original_sdf=None, smoothing: float = 1.0
         was = _inside(orig) if original_inside is None else _check_volume(original_inside, grid,
                                                                           "original_inside")
     if orig is not None and vol.size >= CHUNKED_FROM:
-        chunked = _mesh_in_chunks(vol, orig, was, sigma, grid)
+        chunked = ChunkedMesh.of(vol, orig, was, sigma, grid)
+        chunked = None if chunked is None else chunked.mesh(normals)
         if chunked is not None:
-            return chunked if normals else chunked[:2]
+            return chunked
     # The surface lies within one cell of the solids' box (a blur never pushes it past a bounding plane),
     # so the padding the weathering needed costs the meshing nothing.
     reach = 1 + int(np.ceil(3 * sigma))
@@ -465,10 +466,22 @@ CHUNKED_FROM = 1 << 24
 CHUNK = 96
 
 
-def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: float, grid: Grid):
+def mesh_chunks(volume, grid: Grid, *, original_sdf, smoothing: float = 1.0, original_inside=None):
+    """``mesh_volume``'s surface of a big volume (from ``CHUNKED_FROM`` voxels, with an original) as a
+    ``ChunkedMesh``, whose ``mesh()`` welds it and whose ``again(volume)`` meshes a volume differing from this
+    one in places only where it differs; None where mesh_volume meshes the volume in one march (small, no
+    original, the stone at the grid's border, or no chunk holding a surface)."""
+    vol = _check_volume(volume, grid, "volume")
+    if vol.size < CHUNKED_FROM or original_sdf is None:
+        return None
+    orig = _check_sdf(original_sdf, grid)
+    was = _inside(orig) if original_inside is None else _check_volume(original_inside, grid, "original_inside")
+    return ChunkedMesh.of(vol, orig, was, check_smoothing(smoothing), grid)
+
+
+class ChunkedMesh:
     """mesh_volume's surface (vertices, faces, normals) from ``mesh_cells`` on the chunks of cells it may
-    cross, welded on the lattice edges; None where the stone or the original reaches the grid's border
-    (mesh_volume closes it with a padding the chunks do not have) or no chunk holds a surface.
+    cross, welded on the lattice edges.
 
     A chunk is skipped where the volume and the original are both all stone, or both all air, over its
     cells' corners and e = max(1, the blur's reach) voxels more: no change is blurred into it, and each
@@ -478,9 +491,77 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: f
 
     The same vertices as one march over the box up to float32 rounding (a vertex is the corner's index plus
     its fraction, in float32, from the chunk's region here, from the box there: within 1e-4 voxel), the
-    same faces and normals; vertices in the order of their lattice edges, faces chunk by chunk. was: orig < 0."""
-    if any((np.take(a, i, axis=k)).any() for a in (vol, was) for k in range(3) for i in (0, -1)):
-        return None
+    same faces and normals; vertices in the order of their lattice edges, faces chunk by chunk. A chunk's
+    piece depends on the voxels of its region alone (its cells and ``MESH_REACH`` + the blur's reach more),
+    so ``again`` keeps every piece whose region the change does not reach: the pieces, and so the mesh, are
+    those of meshing the new volume afresh."""
+
+    def __init__(self, vol, orig, was, sigma: float, grid: Grid, pieces: dict):
+        self.vol, self.orig, self.was, self.sigma, self.grid = vol, orig, was, sigma, grid
+        self.pieces = pieces  # {a chunk's lowest cell: (vertices, faces, normals, lattice edge keys)}
+
+    @classmethod
+    def of(cls, vol, orig, was, sigma: float, grid: Grid, *, before=None, changed=None):
+        """The volume's pieces (None where it reaches the grid's border: mesh_volume closes it with a padding
+        the chunks do not have); those of `before` kept where `changed` (a brick grid) is False over a
+        chunk's region."""
+        if any((np.take(a, i, axis=k)).any() for a in (vol, was) for k in range(3) for i in (0, -1)):
+            return None
+        wanted = _wanted_chunks(vol, was, sigma)
+        shape = np.asarray(vol.shape, np.int64)
+        m = MESH_REACH + int(np.ceil(3 * sigma))
+        kept, todo = {}, []
+        for lo, hi in wanted:
+            key = tuple(int(x) for x in lo)
+            if before is not None and key in before.pieces:
+                r_lo = np.maximum(lo - m, 0) // BRICK
+                r_hi = -(-np.minimum(hi + m, shape) // BRICK)
+                if not changed[tuple(slice(a, b) for a, b in zip(r_lo, r_hi))].any():
+                    kept[key] = before.pieces[key]
+                    continue
+            todo.append((lo, hi))
+
+        def chunk(bounds):
+            lo, hi = bounds
+            r_lo = np.maximum(lo - m, 0)
+            r_hi = np.minimum(hi + m, shape)
+            region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
+            verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo,
+                                               was=was[region])
+            verts += r_lo
+            # each chunk's lattice edges on its own thread: the weld after them runs on one
+            return verts, faces, normals, lattice_edge_keys(verts, shape)
+
+        for (lo, _), piece in zip(todo, map_threads(chunk, todo)):
+            kept[tuple(int(x) for x in lo)] = piece
+        # in the chunks' order (np.ndindex's), as a fresh march lists them
+        pieces = {tuple(int(x) for x in lo): kept[tuple(int(x) for x in lo)] for lo, _ in wanted}
+        return cls(vol, orig, was, sigma, grid, pieces)
+
+    def again(self, volume) -> Optional["ChunkedMesh"]:
+        """The ChunkedMesh of `volume` (on the same grid, with the same original), its pieces meshed again
+        only where it differs from this one's volume."""
+        vol = _check_volume(volume, self.grid, "volume")
+        return ChunkedMesh.of(vol, self.orig, self.was, self.sigma, self.grid, before=self,
+                              changed=_changed_bricks(vol, self.vol))
+
+    def mesh(self, normals: bool = True):
+        """(vertices (V, 3) float64 world, faces (F, 3) int32[, normals (V, 3) float32]) as mesh_volume gives
+        them; None where no chunk holds a surface (mesh_volume's one march then says why)."""
+        parts = [p for p in self.pieces.values() if len(p[1])]
+        if not parts:
+            return None
+        first, faces = weld_on_edges(np.concatenate([p[3] for p in parts]), [p[1] for p in parts],
+                                     [len(p[0]) for p in parts])
+        index = np.concatenate([p[0] for p in parts])
+        vertices = index[first] * self.grid.voxel_size + np.asarray(self.grid.origin)
+        if not normals:
+            return vertices, faces
+        return vertices, faces, np.concatenate([p[2] for p in parts])[first]
+
+
+def _wanted_chunks(vol: np.ndarray, was: np.ndarray, sigma: float) -> list:
+    """The (lo, hi) cells of the chunks the surface may cross (``ChunkedMesh``'s rule), in np.ndindex order."""
     blur = int(3.0 * sigma + 0.5) if sigma > 0 else 0  # scipy's kernel radius for truncate=3
     e = max(1, blur)
     stone = brick_reduce(vol, np.logical_and) & brick_reduce(was, np.logical_and)
@@ -496,30 +577,17 @@ def _mesh_in_chunks(vol: np.ndarray, orig: np.ndarray, was: np.ndarray, sigma: f
                   for a, z, n in zip(lo, hi, stone.shape))
         if mixed[b].any() or (stone[b].any() and air[b].any()):
             wanted.append((lo, hi))
-    del stone, air, mixed
-    if not wanted:
-        return None
-    m = MESH_REACH + int(np.ceil(3 * sigma))
+    return wanted
 
-    def chunk(bounds):
-        lo, hi = bounds
-        r_lo = np.maximum(lo - m, 0)
-        r_hi = np.minimum(hi + m, shape)
-        region = tuple(slice(a, b) for a, b in zip(r_lo, r_hi))
-        verts, faces, normals = mesh_cells(vol[region], orig[region], sigma, lo - r_lo, hi - r_lo, was=was[region])
-        verts += r_lo
-        # each chunk's lattice edges on its own thread: the weld after them runs on one
-        return verts, faces, normals, lattice_edge_keys(verts, shape)
 
-    parts = [p for p in map_threads(chunk, wanted) if len(p[1])]
-    if not parts:
-        return None
-    first, faces = weld_on_edges(np.concatenate([p[3] for p in parts]), [p[1] for p in parts],
-                                 [len(p[0]) for p in parts])
-    index = np.concatenate([p[0] for p in parts])
-    vertices = index[first] * grid.voxel_size + np.asarray(grid.origin)
-    normals = np.concatenate([p[2] for p in parts])[first]
-    return vertices, faces, normals
+def _changed_bricks(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(bricks along each axis) bool: the bricks where two bool volumes differ, in slabs of whole bricks on
+    every thread (no grid-sized difference is written)."""
+    n = len(a)
+    rows = BRICK * max(1, -(-(-(-n // BRICK)) // (4 * THREADS)))
+    parts = map_threads(lambda lo: brick_reduce(np.not_equal(a[lo:lo + rows], b[lo:lo + rows]), np.logical_or),
+                        range(0, n, rows))
+    return np.concatenate(parts)
 
 
 def weld_on_edges(keys: np.ndarray, faces: Sequence[np.ndarray], counts: Sequence[int]):

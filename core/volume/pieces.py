@@ -67,9 +67,8 @@ class GridPieces:
             origin[self.labels[stone]] = parts.labels[stone]
         return origin
 
-    def keep(self, keep: np.ndarray, *, in_place: bool = False) -> np.ndarray:
-        """The volume with the pieces whose `keep` (one bool a piece, index 0 False) is False removed
-        (in_place: a grid small enough to label whole is written anew all the same)."""
+    def keep(self, keep: np.ndarray) -> np.ndarray:
+        """The volume with the pieces whose `keep` (one bool a piece, index 0 False) is False removed."""
         return keep_labels(self.labels, keep)
 
 
@@ -218,10 +217,9 @@ class BrickPieces:
             origin[1:] = parts.at(self.first_voxels())
         return origin
 
-    def keep(self, keep: np.ndarray, *, in_place: bool = False) -> np.ndarray:
-        """As ``GridPieces.keep``, written into a copy of the volume brick by brick (in_place: into the
-        volume itself, a job's own array: a copy at 1024³ is a gigabyte)."""
-        out = self.volume if in_place else self.volume.copy()
+    def keep(self, keep: np.ndarray) -> np.ndarray:
+        """As ``GridPieces.keep``, written into a copy of the volume brick by brick."""
+        out = self.volume.copy()
         piece_keep = np.asarray(keep, bool)
         dropped_full = np.argwhere(self.full & ~piece_keep[self.node_piece[self.local + self.full_labels]])
         brick_view(out)[tuple(dropped_full.T)] = False

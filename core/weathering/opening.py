@@ -479,9 +479,9 @@ def _epsilon(where, rows, shape, seed, iteration, corr, offset) -> np.ndarray:
 
 def drop_fragments(shape, original, min_fraction: float, *, copy: bool = True) -> np.ndarray:
     """Remove pieces that broke off: connected parts of `shape` holding less than `min_fraction` of the
-    voxels of the `original` part they came from. copy=False: `shape` is the caller's own working array
-    (a copy of a 1024³ grid is a gigabyte and a second): where nothing falls it is returned itself, and a big
-    one (labelled on bricks) loses its fallen pieces in place.
+    voxels of the `original` part they came from. copy=False: where nothing falls, `shape` itself is returned
+    (a job's own working array: a copy of a 1024³ grid is a gigabyte and a second); `shape` is never written
+    (a job meshes it on another thread meanwhile, ``core.job.dense``).
 
     Not part of the paper's operator, which keeps whatever the morphology leaves; a real stone's loose
     fragments fall, so the product drops them by default. Separate parts of the original (several stones
@@ -509,4 +509,4 @@ def drop_fragments(shape, original, min_fraction: float, *, copy: bool = True) -
     keep[1:] = piece_size[1:] >= min_fraction * part_size[origin_part[1:]]
     if keep[1:].all():
         return a.copy() if copy else a
-    return found.keep(keep, in_place=not copy)
+    return found.keep(keep)

@@ -648,6 +648,78 @@ def test_a_big_volume_meshed_in_chunks_is_the_whole_boxs_surface(weathered_slab,
     np.testing.assert_array_equal(f, whole[1])
 
 
+@pytest.mark.parametrize("smoothing", [0.0, 1.0])
+def test_a_chunked_mesh_meshed_again_after_a_change_is_the_fresh_one(weathered_slab, smoothing, monkeypatch):
+    # A chunk's piece depends on its region's voxels alone: meshing a changed volume again keeps the pieces
+    # the change cannot reach and gives, bit for bit, the mesh of the changed volume meshed afresh. Changes:
+    # a crumb removed (what dropping a fragment does), a corner of the slab cut, a cut just below a seam, and
+    # none.
+    import core.volume.meshing as meshing
+
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
+    monkeypatch.setattr(meshing, "CHUNK", 16)
+    s = weathered_slab
+    g = s.vox.grid
+    vol = s.volume.copy()
+    vol[40:43, 40:43, 5:8] = False
+    vol[41, 41, 6] = True
+    before = meshing.mesh_chunks(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing)
+    assert before is not None
+    crumb = vol.copy()
+    crumb[41, 41, 6] = False
+    cut = vol.copy()
+    cut[:12, :12, :] = False
+    # just below a seam: the next chunk's cells start at 16, and their blur and normals read these voxels
+    seam = vol.copy()
+    seam[14:16, 16:32, :] = False
+    for changed in (crumb, cut, seam, vol.copy()):
+        calls = []
+        cells = meshing.mesh_cells
+        monkeypatch.setattr(meshing, "mesh_cells", lambda *a, **k: calls.append(1) or cells(*a, **k))
+        again = before.again(changed)
+        monkeypatch.setattr(meshing, "mesh_cells", cells)
+        fresh = meshing.mesh_chunks(changed, g, original_sdf=s.vox.sdf, smoothing=smoothing)
+        assert len(calls) < len(fresh.pieces)  # only the chunks within reach of the change
+        assert (len(calls) == 0) == np.array_equal(changed, vol)
+        for a, b in zip(again.mesh(), fresh.mesh()):
+            np.testing.assert_array_equal(a, b)
+        for a, b in zip(again.mesh(), mesh_volume(changed, g, original_sdf=s.vox.sdf, smoothing=smoothing,
+                                                   normals=True)):
+            np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("falls", [True, False])
+def test_fragments_dropped_beside_the_mesh_give_the_dropped_stones_mesh(weathered_slab, falls, monkeypatch):
+    # the dense job finds its fragments while it meshes the weathered stone, then meshes again where pieces
+    # fell: the same stone and, bit for bit, the same mesh as dropping first and meshing after
+    import core.volume.meshing as meshing
+    from core.job.dense import drop_and_mesh
+    from core.settings import WeatherSettings
+    from core.weathering.opening import drop_fragments
+
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
+    monkeypatch.setattr(meshing, "CHUNK", 16)
+    s = weathered_slab
+    g = s.vox.grid
+    vol = s.volume.copy()
+    if falls:  # a loose crumb in a hollow: 1 voxel of the slab's thousands
+        vol[40:43, 40:43, 5:8] = False
+        vol[41, 41, 6] = True
+    settings = WeatherSettings(drop_fragments=0.01)
+    kept, mesh = drop_and_mesh(vol, s.vox.occupancy, g, s.vox.sdf, settings)
+    want = drop_fragments(vol, s.vox.occupancy, 0.01)
+    np.testing.assert_array_equal(kept, want)
+    assert np.array_equal(kept, vol) != falls
+    for a, b in zip(mesh, mesh_volume(want, g, original_sdf=s.vox.sdf, original_inside=s.vox.occupancy,
+                                      smoothing=float(settings.smoothing), normals=True)):
+        np.testing.assert_array_equal(a, b)
+    # a stone whose every piece falls (two crumbs; a single piece never does) gets no mesh: the job tells the
+    # stone it wore away
+    crumbs = np.zeros_like(vol)
+    crumbs[41, 41, 6] = crumbs[20, 20, 6] = True
+    assert drop_and_mesh(crumbs, s.vox.occupancy, g, s.vox.sdf, settings)[1] is None
+
+
 def test_a_volume_at_the_grids_border_is_meshed_whole_and_closed(monkeypatch):
     # the whole box's march pads a border the stone reaches; chunks would leave it open, so they are not used
     import core.volume.meshing as meshing

@@ -327,14 +327,11 @@ def test_drop_fragments_removes_broken_off_pieces_but_keeps_separate_stones(on_b
     assert out[33:38, 33:38, 33:38].all()  # the pebble is judged against itself
     assert np.array_equal(out & ~weathered, np.zeros_like(out))
     assert np.array_equal(drop_fragments(weathered, original, 0.0), weathered)
-    # copy=False hands back the job's own array where nothing falls
+    # copy=False hands back the job's own array where nothing falls, a new one where something does
     assert drop_fragments(original, original, 0.01, copy=False) is original
     assert drop_fragments(original, original, 0.01) is not original
-    own = weathered.copy()
-    fallen = drop_fragments(own, original, 0.01, copy=False)
-    assert np.array_equal(fallen, out)
-    # on bricks the job's own array loses its fallen pieces in place; labelled whole, it is written anew
-    assert (fallen is own) == on_bricks and np.array_equal(own, out if on_bricks else weathered)
+    fallen = drop_fragments(weathered, original, 0.01, copy=False)
+    assert fallen is not weathered and np.array_equal(fallen, out)
     with pytest.raises(WeatheringError, match="fraction"):
         drop_fragments(weathered, original, 2.0)
     # against the definition, with the parts' sizes counted label by label, for an original of one part
