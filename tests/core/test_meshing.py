@@ -648,21 +648,33 @@ def test_a_big_volume_meshed_in_chunks_is_the_whole_boxs_surface(weathered_slab,
     np.testing.assert_array_equal(f, whole[1])
 
 
+def chunks_of_16(monkeypatch):
+    """core.volume.meshing, meshing every volume in chunks of 16 cells (most seams then cross the surface)."""
+    import core.volume.meshing as meshing
+
+    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
+    monkeypatch.setattr(meshing, "CHUNK", 16)
+    return meshing
+
+
+def with_a_crumb(volume):
+    """A copy of the weathered slab's volume with a crumb left loose in a hollow, inside one chunk."""
+    vol = volume.copy()
+    vol[40:43, 40:43, 5:8] = False
+    vol[41, 41, 6] = True
+    return vol
+
+
 @pytest.mark.parametrize("smoothing", [0.0, 1.0])
 def test_a_chunked_mesh_meshed_again_after_a_change_is_the_fresh_one(weathered_slab, smoothing, monkeypatch):
     # A chunk's piece depends on its region's voxels alone: meshing a changed volume again keeps the pieces
     # the change cannot reach and gives, bit for bit, the mesh of the changed volume meshed afresh. Changes:
     # a crumb removed (what dropping a fragment does), a corner of the slab cut, a cut just below a seam, and
     # none.
-    import core.volume.meshing as meshing
-
-    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
-    monkeypatch.setattr(meshing, "CHUNK", 16)
+    meshing = chunks_of_16(monkeypatch)
     s = weathered_slab
     g = s.vox.grid
-    vol = s.volume.copy()
-    vol[40:43, 40:43, 5:8] = False
-    vol[41, 41, 6] = True
+    vol = with_a_crumb(s.volume)
     before = meshing.mesh_chunks(vol, g, original_sdf=s.vox.sdf, smoothing=smoothing)
     assert before is not None
     crumb = vol.copy()
@@ -692,19 +704,15 @@ def test_a_chunked_mesh_meshed_again_after_a_change_is_the_fresh_one(weathered_s
 def test_fragments_dropped_beside_the_mesh_give_the_dropped_stones_mesh(weathered_slab, falls, monkeypatch):
     # the dense job finds its fragments while it meshes the weathered stone, then meshes again where pieces
     # fell: the same stone and, bit for bit, the same mesh as dropping first and meshing after
-    import core.volume.meshing as meshing
     from core.job.dense import drop_and_mesh
     from core.settings import WeatherSettings
     from core.weathering.opening import drop_fragments
 
-    monkeypatch.setattr(meshing, "CHUNKED_FROM", 0)
-    monkeypatch.setattr(meshing, "CHUNK", 16)
+    chunks_of_16(monkeypatch)
     s = weathered_slab
     g = s.vox.grid
-    vol = s.volume.copy()
-    if falls:  # a loose crumb in a hollow: 1 voxel of the slab's thousands
-        vol[40:43, 40:43, 5:8] = False
-        vol[41, 41, 6] = True
+    # a loose crumb in a hollow: 1 voxel of the slab's thousands
+    vol = with_a_crumb(s.volume) if falls else s.volume.copy()
     settings = WeatherSettings(drop_fragments=0.01)
     kept, mesh = drop_and_mesh(vol, s.vox.occupancy, g, s.vox.sdf, settings)
     want = drop_fragments(vol, s.vox.occupancy, 0.01)
