@@ -259,9 +259,8 @@ def estimate_tiled(grid: Grid, settings: WeatherSettings, *, tile_size: int = 0,
         return est
     # Nothing fits. A smaller tile saves only its working set, while the halos' share of the work grows
     # (a 32-voxel tile with the halo of 28 the defaults give at 4096 works on 21 times its cube): where the
-    # mesh or the fixed part is most of
-    # the peak, the smallest tile would need nearly as much and take hours. The largest within NEAR_PEAK of
-    # the least peak is taken (and quoted).
+    # mesh or the fixed part is most of the peak, the smallest tile would need nearly as much and take
+    # hours. The largest within NEAR_PEAK of the least peak is taken (and quoted).
     least = min(e.peak_bytes for e in tried)
     return next(e for e in tried if e.peak_bytes <= least * NEAR_PEAK)
 

@@ -34,9 +34,14 @@ def brick_reduce(a: np.ndarray, op) -> np.ndarray:
     reduced in slabs of whole bricks along its first axis, on every thread."""
     n = len(a) if a.ndim else 0
     if a.size >= _SLABS_FROM and n > BRICK and THREADS > 1:
-        rows = BRICK * -(-(-(-n // BRICK)) // (4 * THREADS))
+        rows = slab_rows(n)
         return np.concatenate(map_threads(lambda lo: _brick_reduce(a[lo:lo + rows], op), range(0, n, rows)))
     return _brick_reduce(a, op)
+
+
+def slab_rows(n: int) -> int:
+    """Rows of a slab of whole bricks along a first axis n long, about four slabs a thread."""
+    return BRICK * max(1, -(-(-(-n // BRICK)) // (4 * THREADS)))
 
 
 #: From this many voxels brick_reduce works in slabs on every thread.

@@ -23,7 +23,7 @@ from skimage.measure import marching_cubes
 
 from ..errors import WeatheringError, finite_number
 from .grid import Grid
-from .bricks import BRICK, brick_reduce
+from .bricks import BRICK, brick_reduce, slab_rows
 from .morphology import edt_squared, bounding_box
 from ..parallel import THREADS, map_threads
 from .sdf_bricks import BrickSdf, sdf_at
@@ -584,7 +584,7 @@ def _changed_bricks(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(bricks along each axis) bool: the bricks where two bool volumes differ, in slabs of whole bricks on
     every thread (no grid-sized difference is written)."""
     n = len(a)
-    rows = BRICK * max(1, -(-(-(-n // BRICK)) // (4 * THREADS)))
+    rows = slab_rows(n)
     parts = map_threads(lambda lo: brick_reduce(np.not_equal(a[lo:lo + rows], b[lo:lo + rows]), np.logical_or),
                         range(0, n, rows))
     return np.concatenate(parts)
