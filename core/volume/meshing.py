@@ -510,16 +510,16 @@ class ChunkedMesh:
         wanted = _wanted_chunks(vol, was, sigma)
         shape = np.asarray(vol.shape, np.int64)
         m = MESH_REACH + int(np.ceil(3 * sigma))
+        keys = [tuple(int(x) for x in lo) for lo, _ in wanted]
         kept, todo = {}, []
-        for lo, hi in wanted:
-            key = tuple(int(x) for x in lo)
+        for key, (lo, hi) in zip(keys, wanted):
             if before is not None and key in before.pieces:
                 r_lo = np.maximum(lo - m, 0) // BRICK
                 r_hi = -(-np.minimum(hi + m, shape) // BRICK)
                 if not changed[tuple(slice(a, b) for a, b in zip(r_lo, r_hi))].any():
                     kept[key] = before.pieces[key]
                     continue
-            todo.append((lo, hi))
+            todo.append((key, (lo, hi)))
 
         def chunk(bounds):
             lo, hi = bounds
@@ -532,10 +532,10 @@ class ChunkedMesh:
             # each chunk's lattice edges on its own thread: the weld after them runs on one
             return verts, faces, normals, lattice_edge_keys(verts, shape)
 
-        for (lo, _), piece in zip(todo, map_threads(chunk, todo)):
-            kept[tuple(int(x) for x in lo)] = piece
+        for (key, _), piece in zip(todo, map_threads(chunk, [bounds for _, bounds in todo])):
+            kept[key] = piece
         # in the chunks' order (np.ndindex's), as a fresh march lists them
-        pieces = {tuple(int(x) for x in lo): kept[tuple(int(x) for x in lo)] for lo, _ in wanted}
+        pieces = {key: kept[key] for key in keys}
         return cls(vol, orig, was, sigma, grid, pieces)
 
     def again(self, volume) -> Optional["ChunkedMesh"]:

@@ -190,7 +190,6 @@ def mesh_volume_(meshing, vol, grid, sdf, smoothing, inside):
 ])
 def test_a_stone_worn_away_is_told_the_same_from_the_bricks(thickness, settings, monkeypatch):
     # The message reads the original's deepest value (BrickSdf.min): the same words either way.
-    import core.volume.sdf_bricks as sdf_bricks
     from core.errors import WeatheringError
     from core.job.run import weather_mesh
     from core.settings import WeatherSettings
